@@ -1,0 +1,1 @@
+"""The dqlqr command line."""

@@ -1,0 +1,595 @@
+r"""Robots from URDF: the unit dual quaternion pose and the 8xn dual quaternion Jacobian.
+
+Pinocchio computes forward kinematics and the geometric Jacobian; this module turns them into
+the paper's quantities:
+
+- the pose ``h = r + eps (1/2) t r`` of the tool frame in the world, and
+- the pose Jacobian ``J`` (8 x nv) with ``vec(dh/dt) = J qdot`` (Eq. (2)),
+
+    ``J = (1/2) H8-(h) [0; Jw; 0; Jv + p x Jw]``,
+
+from Pinocchio's ``LOCAL_WORLD_ALIGNED`` frame Jacobian ``[Jv; Jw]`` (velocity of the frame
+origin and angular velocity, both in world axes): ``dh/dt = (1/2) xi h`` with the twist
+``xi = w + eps (pdot + p x w)``.
+
+**The sign of h.** A rotation has two unit quaternions and the invariant error ``1 - h* h_d``
+differs for ``h`` and ``-h``. Pinocchio gives rotation matrices, so the sign is ours to choose.
+We follow DQ Robotics, whose numbers the paper's are: ``h`` is the product of the joints' dual
+quaternions along the chain, each joint contributing its fixed placement (sign fixed once, when
+the model is loaded) times its motion ``cos(q/2) + sin(q/2) axis``. That product is a
+continuous (smooth) function of ``q``; it flips sign when a revolute joint turns by 2 pi, as
+the geometry of rotations requires. In code: Pinocchio gives the rotation, the half-angle
+chain product of the rotation quaternions (cheap, rotation only) gives the sign.
+Joints without a half-angle (spherical, free-flyer, planar) contribute the quaternion of their
+motion with non-negative scalar part; for continuous joints stored as ``(cos, sin)`` the angle
+is taken in ``(-pi, pi]``. On such joints ``pose`` is continuous except where that choice wraps.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dqlqr import dualquat as dq
+from dqlqr.errors import FrameNotFound, InputError, RobotError
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class BuiltinRobot:
+    """A robot that ``load_robot(name)`` knows: where it comes from and its tool frame."""
+
+    name: str
+    frame: str
+    source: str
+    description: str
+    urdf: str | None = None  # a file in dqlqr's urdf/ folder
+    erd_loader: str | None = None  # an example_robot_data.robots_loader class name
+    locked_joints: tuple[str, ...] = ()
+    home: tuple[float, ...] | None = None
+
+
+_THETA0 = (0.0, 0.0, -math.pi / 2, 0.0, math.pi / 2, 0.0)
+
+BUILTINS: dict[str, BuiltinRobot] = {
+    b.name: b
+    for b in [
+        BuiltinRobot(
+            "comau_smart_six",
+            "tool",
+            "dqlqr",
+            "COMAU Smart Six (the paper's arm, DQ Robotics' DH)",
+            urdf="comau_smart_six.urdf",
+            home=_THETA0,
+        ),
+        BuiltinRobot(
+            "ur3", "tool0", "example-robot-data", "Universal Robots UR3", erd_loader="UR3Loader"
+        ),
+        BuiltinRobot(
+            "ur5", "tool0", "example-robot-data", "Universal Robots UR5", erd_loader="UR5Loader"
+        ),
+        BuiltinRobot(
+            "ur10", "tool0", "example-robot-data", "Universal Robots UR10", erd_loader="UR10Loader"
+        ),
+        BuiltinRobot(
+            "panda",
+            "panda_hand_tcp",
+            "example-robot-data",
+            "Franka Emika Panda, 7-joint arm (fingers locked)",
+            erd_loader="PandaLoader",
+            locked_joints=("panda_finger_joint1", "panda_finger_joint2"),
+        ),
+        BuiltinRobot(
+            "xarm7", "link_eef", "example-robot-data", "UFactory xArm 7", erd_loader="xArm7Loader"
+        ),
+    ]
+}
+
+
+def urdf_dir() -> Path:
+    """The folder of the URDF files shipped with dqlqr (inside the wheel, or the source tree)."""
+    packaged = resources.files("dqlqr") / "urdf"
+    if packaged.is_dir():
+        return Path(str(packaged))
+    return Path(__file__).resolve().parents[2] / "urdf"
+
+
+# Half-angle chain element kinds.
+_FIXED, _REVOLUTE, _UNBOUNDED, _OTHER = 0, 1, 2, 3
+
+
+@dataclass
+class _ChainLink:
+    joint_id: int
+    placement: tuple[float, float, float, float]  # rotation quaternion of the joint placement
+    kind: int
+    idx_q: int
+    axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
+
+
+@dataclass
+class Robot:
+    """A Pinocchio model with a tool frame: the pose and pose Jacobian of the paper.
+
+    Build one with :func:`load_robot`. ``model``/``data`` are Pinocchio's; ``visual_model`` and
+    ``collision_model`` (may be ``None``) are used for playback.
+    """
+
+    model: Any
+    frame: str
+    name: str = "robot"
+    urdf_path: Path | None = None
+    package_dirs: tuple[str, ...] = ()
+    visual_model: Any = None
+    collision_model: Any = None
+    home: Array | None = None
+    data: Any = field(init=False, repr=False)
+    frame_id: int = field(init=False)
+    _chain: list[_ChainLink] = field(init=False, repr=False)
+    _tool_quat: tuple[float, float, float, float] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        import pinocchio as pin
+
+        if not self.model.existFrame(self.frame):
+            names = [f.name for f in self.model.frames if f.name != "universe"]
+            close = difflib.get_close_matches(self.frame, names, n=1)
+            hint = f" Did you mean {close[0]!r}?" if close else ""
+            raise FrameNotFound(
+                f"frame {self.frame!r} is not in robot {self.name!r}.{hint} "
+                f"Frames that exist: {', '.join(names)}"
+            )
+        self.data = self.model.createData()
+        self.frame_id = int(self.model.getFrameId(self.frame))
+        self._pin = pin
+        self._rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        self._build_chain()
+
+    # ----------------------------------------------------------------- description
+
+    @property
+    def nq(self) -> int:
+        """Size of the configuration vector ``q``."""
+        return int(self.model.nq)
+
+    @property
+    def nv(self) -> int:
+        """Number of joint velocities (columns of the Jacobian)."""
+        return int(self.model.nv)
+
+    @property
+    def lower_limits(self) -> Array:
+        """Joint position lower limits (nq,), rad or m (``-inf`` where unbounded)."""
+        return np.asarray(self.model.lowerPositionLimit, dtype=float).copy()
+
+    @property
+    def upper_limits(self) -> Array:
+        """Joint position upper limits (nq,)."""
+        return np.asarray(self.model.upperPositionLimit, dtype=float).copy()
+
+    @property
+    def velocity_limits(self) -> Array:
+        """Joint velocity limits (nv,), rad/s or m/s."""
+        return np.asarray(self.model.velocityLimit, dtype=float).copy()
+
+    @property
+    def joint_names(self) -> list[str]:
+        """Names of the movable joints, in configuration order."""
+        return [str(n) for n in list(self.model.names)[1:]]
+
+    def neutral(self) -> Array:
+        """Pinocchio's neutral configuration (all zeros for revolute arms)."""
+        return np.asarray(self._pin.neutral(self.model), dtype=float)
+
+    def random_configuration(self, seed: int | np.random.Generator | None = None) -> Array:
+        """A configuration drawn uniformly within the joint limits (bounded to +-pi if infinite)."""
+        rng = np.random.default_rng(seed)
+        lo = np.where(np.isfinite(self.lower_limits), self.lower_limits, -math.pi)
+        hi = np.where(np.isfinite(self.upper_limits), self.upper_limits, math.pi)
+        lo, hi = np.maximum(lo, -4 * math.pi), np.minimum(hi, 4 * math.pi)
+        q = self.neutral()
+        # sample a tangent step from neutral, so continuous joints (nq != nv) stay normalised
+        if self.nq == self.nv:
+            return np.asarray(rng.uniform(lo, hi), dtype=float)
+        v = rng.uniform(-math.pi, math.pi, self.nv)
+        return self.integrate(q, v)
+
+    def integrate(self, q: ArrayLike, v: ArrayLike) -> Array:
+        """``q (+) v``: the configuration reached from ``q`` along the tangent vector ``v`` (nv,).
+
+        ``pin.integrate``, right also for joints with ``nq != nv`` (continuous, free-flyer).
+        """
+        qv = self.check_q(q)
+        vv = _check_vector(v, self.nv, "v")
+        return np.asarray(self._pin.integrate(self.model, qv, vv), dtype=float)
+
+    def check_q(self, q: ArrayLike, name: str = "q") -> Array:
+        """``q`` as a float array of shape (nq,), or an :class:`InputError` saying what is wrong."""
+        return _check_vector(q, self.nq, name, robot=self.name)
+
+    def spec(self) -> dict[str, Any]:
+        """A JSON-able description from which :func:`robot_from_spec` loads this robot again."""
+        if self.name in BUILTINS and self.frame == BUILTINS[self.name].frame:
+            return {"name": self.name, "frame": self.frame}
+        return {
+            "name": self.name,
+            "urdf": str(self.urdf_path) if self.urdf_path else None,
+            "frame": self.frame,
+            "package_dirs": list(self.package_dirs),
+        }
+
+    # ------------------------------------------------------------------ kinematics
+
+    def placement(self, q: ArrayLike) -> Any:
+        """The tool frame's placement in the world, a :class:`pinocchio.SE3` (a copy)."""
+        qv = self.check_q(q)
+        self._pin.framesForwardKinematics(self.model, self.data, qv)
+        return self.data.oMf[self.frame_id].copy()
+
+    def pose(self, q: ArrayLike) -> Array:
+        """The tool pose ``h = r + eps (1/2) t r`` (8,), sign as in the module docstring."""
+        qv = self.check_q(q)
+        self._pin.framesForwardKinematics(self.model, self.data, qv)
+        return self._pose_from_data(qv)
+
+    def pose_jacobian(self, q: ArrayLike) -> Array:
+        """The pose Jacobian ``J`` (8, nv) with ``vec(dh/dt) = J qdot``."""
+        return self.pose_and_jacobian(q)[1]
+
+    def pose_and_jacobian(self, q: ArrayLike) -> tuple[Array, Array]:
+        r"""``(h, J)`` in one forward kinematics pass.
+
+        ``J = (1/2) H8-(h) [0; Jw; 0; Jv + p x Jw]`` (the twist ``xi = w + eps (pdot + p x w)``
+        mapped through ``vec(dh/dt) = (1/2) H8-(h) vec xi``).
+        """
+        qv = self.check_q(q)
+        J6 = self._pin.computeFrameJacobian(self.model, self.data, qv, self.frame_id, self._rf)
+        h = self._pose_from_data(qv)
+        p = self.data.oMf[self.frame_id].translation
+        Jv, Jw = J6[:3], J6[3:]
+        xi = np.zeros((8, self.nv))
+        xi[1:4] = Jw
+        xi[5:8] = Jv + np.cross(p, Jw, axis=0)
+        return h, 0.5 * dq.hminus(h) @ xi
+
+    def _pose_from_data(self, q: Array) -> Array:
+        M = self.data.oMf[self.frame_id]
+        R = np.asarray(M.rotation)
+        r = dq.quat_from_matrix(R)
+        if _qdot(r, self._sign_quaternion(q)) < 0.0:
+            r = -r
+        return dq.from_pose(r, np.asarray(M.translation))
+
+    # ------------------------------------------------------------- sign of h
+
+    def _build_chain(self) -> None:
+        """The chain of joint rotations from the root to the tool frame, for the sign of ``h``.
+
+        Read from the URDF when there is one: each ``<origin rpy>`` becomes the quaternion
+        ``qz(yaw/2) qy(pitch/2) qx(roll/2)`` with half angles, as a DH table would give it
+        (Pinocchio keeps only the matrix, which loses the sign). Without a URDF, Pinocchio's
+        placements with non-negative scalar part are used.
+        """
+        chain = _urdf_chain(self.urdf_path, self.frame, self.model) if self.urdf_path else None
+        if chain is None:
+            chain = self._pinocchio_chain()
+        # fold consecutive fixed rotations into the next link's placement
+        folded: list[_ChainLink] = []
+        pending = (1.0, 0.0, 0.0, 0.0)
+        for link in chain:
+            pending = _qmul_t(pending, link.placement)
+            if link.kind == _FIXED:
+                continue
+            folded.append(_ChainLink(link.joint_id, pending, link.kind, link.idx_q, link.axis))
+            pending = (1.0, 0.0, 0.0, 0.0)
+        self._chain = folded
+        self._tool_quat = pending
+
+    def _pinocchio_chain(self) -> list[_ChainLink]:
+        model = self.model
+        frame = model.frames[self.frame_id]
+        support = [int(j) for j in model.supports[int(frame.parentJoint)]][1:]
+        chain = []
+        for j in support:
+            jm = model.joints[j]
+            kind, axis = _joint_kind(jm.shortname(), np.asarray(getattr(jm, "axis", [0, 0, 1])))
+            chain.append(
+                _ChainLink(
+                    j, _quat_tuple(model.jointPlacements[j].rotation), kind, int(jm.idx_q), axis
+                )
+            )
+        chain.append(_ChainLink(0, _quat_tuple(frame.placement.rotation), _FIXED, 0))
+        return chain
+
+    def _sign_quaternion(self, q: Array) -> tuple[float, float, float, float]:
+        """The rotation part of the product of the joint dual quaternions (module docstring)."""
+        r = (1.0, 0.0, 0.0, 0.0)
+        for link in self._chain:
+            r = _qmul_t(r, link.placement)
+            if link.kind == _REVOLUTE:
+                half = 0.5 * float(q[link.idx_q])
+                s = math.sin(half)
+                ax = link.axis
+                r = _qmul_t(r, (math.cos(half), s * ax[0], s * ax[1], s * ax[2]))
+            elif link.kind == _UNBOUNDED:
+                half = 0.5 * math.atan2(float(q[link.idx_q + 1]), float(q[link.idx_q]))
+                s = math.sin(half)
+                ax = link.axis
+                r = _qmul_t(r, (math.cos(half), s * ax[0], s * ax[1], s * ax[2]))
+            elif link.kind == _OTHER:
+                M = self.data.liMi[link.joint_id]
+                motion = self.model.jointPlacements[link.joint_id].rotation.T @ M.rotation
+                r = _qmul_t(r, _quat_tuple(motion))
+        return _qmul_t(r, self._tool_quat)
+
+
+def _joint_kind(short: str, axis: Array) -> tuple[int, tuple[float, float, float]]:
+    unit = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
+    if short in ("JointModelRX", "JointModelRY", "JointModelRZ"):
+        return _REVOLUTE, unit[short[-1]]
+    if short == "JointModelRevoluteUnaligned":
+        a = axis.ravel() / np.linalg.norm(axis)
+        return _REVOLUTE, (float(a[0]), float(a[1]), float(a[2]))
+    if short in ("JointModelRUBX", "JointModelRUBY", "JointModelRUBZ"):
+        return _UNBOUNDED, unit[short[-1]]
+    if short == "JointModelRevoluteUnboundedUnaligned":
+        a = axis.ravel() / np.linalg.norm(axis)
+        return _UNBOUNDED, (float(a[0]), float(a[1]), float(a[2]))
+    if short in ("JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"):
+        return _FIXED, (0.0, 0.0, 1.0)
+    return _OTHER, (0.0, 0.0, 1.0)
+
+
+def _rpy_quat(rpy: Sequence[float]) -> tuple[float, float, float, float]:
+    """``qz(y) qy(p) qx(r)`` with half angles: the URDF's ``Rz(y) Ry(p) Rx(r)`` as a quaternion."""
+    r, p, y = (0.5 * float(a) for a in rpy)
+    qx = (math.cos(r), math.sin(r), 0.0, 0.0)
+    qy = (math.cos(p), 0.0, math.sin(p), 0.0)
+    qz = (math.cos(y), 0.0, 0.0, math.sin(y))
+    return _qmul_t(_qmul_t(qz, qy), qx)
+
+
+def _urdf_chain(path: Path, frame: str, model: Any) -> list[_ChainLink] | None:
+    """The URDF joints from the root link to ``frame`` (a link or joint name), or ``None``."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except (OSError, ET.ParseError):
+        return None
+    by_child = {}
+    by_name = {}
+    for j in root.iter("joint"):
+        child = j.find("child")
+        if child is None:
+            return None
+        by_child[child.get("link")] = j
+        by_name[j.get("name")] = j
+    link = by_name[frame].find("child").get("link") if frame in by_name else frame  # type: ignore[union-attr]
+    joints = []
+    while link in by_child:
+        j = by_child[link]
+        joints.append(j)
+        parent = j.find("parent")
+        link = parent.get("link") if parent is not None else None
+    chain: list[_ChainLink] = []
+    for j in reversed(joints):
+        origin = j.find("origin")
+        rpy = [
+            float(v)
+            for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()
+        ]
+        name = j.get("name") or ""
+        jtype = j.get("type")
+        if jtype == "fixed" or not model.existJointName(name):
+            # fixed, or locked in a reduced model (at its neutral position, where it adds no turn)
+            chain.append(_ChainLink(0, _rpy_quat(rpy), _FIXED, 0))
+            continue
+        jid = int(model.getJointId(name))
+        jm = model.joints[jid]
+        kind, axis = _joint_kind(jm.shortname(), np.asarray(getattr(jm, "axis", [0, 0, 1])))
+        if kind in (_REVOLUTE, _UNBOUNDED):
+            ax_el = j.find("axis")
+            if ax_el is not None:
+                a = np.array([float(v) for v in ax_el.get("xyz", "1 0 0").split()])
+                a = a / np.linalg.norm(a)
+                axis = (float(a[0]), float(a[1]), float(a[2]))
+        chain.append(_ChainLink(jid, _rpy_quat(rpy), kind, int(jm.idx_q), axis))
+    return chain
+
+
+def _quat_tuple(R: ArrayLike) -> tuple[float, float, float, float]:
+    q = dq.quat_from_matrix(np.asarray(R, dtype=float))
+    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+
+def _qmul_t(
+    a: tuple[float, float, float, float], b: tuple[float, float, float, float]
+) -> tuple[float, float, float, float]:
+    a0, a1, a2, a3 = a
+    b0, b1, b2, b3 = b
+    return (
+        a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
+        a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+        a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
+        a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
+    )
+
+
+def _qdot(a: Array, b: tuple[float, float, float, float]) -> float:
+    return float(a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3])
+
+
+def _check_vector(v: ArrayLike, n: int, name: str, robot: str | None = None) -> Array:
+    where = f" for robot {robot!r}" if robot else ""
+    try:
+        arr = np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name}: expected {n} numbers{where}, got {v!r}") from exc
+    if arr.shape != (n,):
+        raise InputError(f"{name}: expected a vector of length {n}{where}, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = [i for i, x in enumerate(arr) if not math.isfinite(x)]
+        raise InputError(f"{name}: entries {bad} are not finite (NaN or infinity){where}")
+    return arr
+
+
+# ------------------------------------------------------------------------- loading
+
+
+def builtin_names() -> list[str]:
+    """Names accepted by ``load_robot(name)``."""
+    return list(BUILTINS)
+
+
+def load_robot(
+    name: str | None = None,
+    *,
+    urdf: str | Path | None = None,
+    frame: str | None = None,
+    package_dirs: Sequence[str | Path] = (),
+    locked_joints: Sequence[str] = (),
+) -> Robot:
+    """Load a built-in robot by name, or any arm from a URDF file.
+
+    Parameters
+    ----------
+    name
+        A built-in (see :data:`BUILTINS` or ``dqlqr robots``), e.g. ``"comau_smart_six"``.
+    urdf, frame, package_dirs
+        Instead of ``name``: a URDF file, the tool frame, and the folders that *contain* the
+        ``package://`` folders its meshes refer to (default: the URDF's folder and its parents).
+    locked_joints
+        Joints to lock at their neutral position (a reduced model), e.g. gripper fingers.
+    """
+    if (name is None) == (urdf is None):
+        raise InputError("load_robot: give either a built-in name or urdf=PATH (with frame=NAME)")
+    if name is not None:
+        spec = BUILTINS.get(name)
+        if spec is None:
+            close = difflib.get_close_matches(name, list(BUILTINS), n=1)
+            hint = f" Did you mean {close[0]!r}?" if close else ""
+            raise RobotError(
+                f"unknown robot {name!r}.{hint} Built-in robots: {', '.join(BUILTINS)}"
+            )
+        return _load_builtin(spec, frame)
+    assert urdf is not None
+    if frame is None:
+        raise InputError(f"load_robot: urdf={str(urdf)!r} needs frame=NAME (the tool frame)")
+    return _load_urdf(Path(urdf), frame, package_dirs, locked_joints, name=Path(urdf).stem)
+
+
+def robot_from_spec(spec: dict[str, Any]) -> Robot:
+    """Load the robot described by :meth:`Robot.spec` (as stored in trace and schedule files)."""
+    if spec.get("urdf"):
+        return load_robot(
+            urdf=spec["urdf"], frame=spec["frame"], package_dirs=spec.get("package_dirs", ())
+        )
+    return load_robot(str(spec.get("name")), frame=spec.get("frame"))
+
+
+def _load_builtin(spec: BuiltinRobot, frame: str | None) -> Robot:
+    if spec.urdf is not None:
+        robot = _load_urdf(
+            urdf_dir() / spec.urdf, frame or spec.frame, (), spec.locked_joints, name=spec.name
+        )
+    else:
+        from example_robot_data import robots_loader
+
+        # by loader class, not erd.load(name): example-robot-data 5.0 maps "ur3" to the UR5
+        wrapper = getattr(robots_loader, str(spec.erd_loader))().robot
+        model, visual, collision = wrapper.model, wrapper.visual_model, wrapper.collision_model
+        if spec.locked_joints:
+            model, visual, collision = _reduce(
+                model, visual, collision, spec.locked_joints, np.asarray(wrapper.q0), spec.name
+            )
+        robot = Robot(
+            model,
+            frame or spec.frame,
+            name=spec.name,
+            urdf_path=Path(wrapper.urdf),
+            package_dirs=(str(Path(wrapper.urdf).resolve().parents[2]),),
+            visual_model=visual,
+            collision_model=collision,
+        )
+    if spec.home is not None:
+        robot.home = np.array(spec.home)
+    return robot
+
+
+def _load_urdf(
+    path: Path, frame: str, package_dirs: Sequence[str | Path], locked: Sequence[str], name: str
+) -> Robot:
+    import pinocchio as pin
+
+    if not path.is_file():
+        raise RobotError(f"{path}: URDF file not found")
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except OSError as exc:
+        raise RobotError(f"{path}: cannot read the URDF file ({exc.strerror})") from exc
+    if "<robot" not in text:
+        raise RobotError(
+            f"{path}: not a URDF file (expected an XML document with a <robot> element)"
+        )
+    dirs = [str(Path(p)) for p in package_dirs] or [
+        str(p) for p in [path.parent, *path.parents][:4]
+    ]
+    try:
+        model = pin.buildModelFromUrdf(str(path))
+    except (RuntimeError, ValueError) as exc:
+        raise RobotError(f"{path}: Pinocchio cannot parse this URDF: {_first_line(exc)}") from exc
+    visual = collision = None
+    try:
+        visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL, package_dirs=dirs)
+        collision = pin.buildGeomFromUrdf(
+            model, str(path), pin.GeometryType.COLLISION, package_dirs=dirs
+        )
+    except (RuntimeError, ValueError):
+        visual = collision = None  # kinematics works without meshes; playback draws frames only
+    if locked:
+        model, visual, collision = _reduce(
+            model, visual, collision, locked, np.asarray(pin.neutral(model)), name
+        )
+    return Robot(
+        model,
+        frame,
+        name=name,
+        urdf_path=path,
+        package_dirs=tuple(dirs),
+        visual_model=visual,
+        collision_model=collision,
+    )
+
+
+def _reduce(
+    model: Any, visual: Any, collision: Any, locked: Sequence[str], q_ref: Array, name: str
+) -> tuple[Any, Any, Any]:
+    import pinocchio as pin
+
+    ids = []
+    for jn in locked:
+        if not model.existJointName(jn):
+            raise RobotError(
+                f"robot {name!r}: cannot lock joint {jn!r}; joints: "
+                f"{', '.join(list(model.names)[1:])}"
+            )
+        ids.append(model.getJointId(jn))
+    if visual is None or collision is None:
+        return pin.buildReducedModel(model, ids, q_ref), visual, collision
+    reduced, geoms = pin.buildReducedModel(model, [visual, collision], ids, q_ref)
+    return reduced, geoms[0], geoms[1]
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__

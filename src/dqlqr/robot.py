@@ -368,7 +368,7 @@ def _urdf_chain(path: Path, frame: str, model: Any) -> list[_ChainLink] | None:
         return None
     by_child = {}
     by_name = {}
-    for j in root.iter("joint"):
+    for j in root.findall("joint"):  # not iter(): <transmission> has <joint> too
         child = j.find("child")
         if child is None:
             return None
@@ -529,17 +529,25 @@ def _load_builtin(spec: BuiltinRobot, frame: str | None) -> Robot:
 def _load_urdf(
     path: Path, frame: str, package_dirs: Sequence[str | Path], locked: Sequence[str], name: str
 ) -> Robot:
+    import xml.etree.ElementTree as ET
+
     import pinocchio as pin
 
     if not path.is_file():
         raise RobotError(f"{path}: URDF file not found")
     try:
-        text = path.read_text(encoding="utf-8", errors="replace")
+        root = ET.parse(path).getroot()
     except OSError as exc:
         raise RobotError(f"{path}: cannot read the URDF file ({exc.strerror})") from exc
-    if "<robot" not in text:
+    except ET.ParseError as exc:
         raise RobotError(
-            f"{path}: not a URDF file (expected an XML document with a <robot> element)"
+            f"{path}: not a URDF file (expected an XML document with a <robot> element; "
+            f"the XML is not well-formed: {exc})"
+        ) from exc
+    if root.tag != "robot":
+        raise RobotError(
+            f"{path}: not a URDF file (expected an XML document with a <robot> element, "
+            f"found <{root.tag}>)"
         )
     dirs = [str(Path(p)) for p in package_dirs] or [
         str(p) for p in [path.parent, *path.parents][:4]

@@ -132,6 +132,8 @@ class Robot:
     visual_model: Any = None
     collision_model: Any = None
     home: Array | None = None
+    locked_joints: tuple[str, ...] = ()
+    builtin: bool = False  # loaded by name: spec() then records the name, not the file
     data: Any = field(init=False, repr=False)
     frame_id: int = field(init=False)
     _chain: list[_ChainLink] = field(init=False, repr=False)
@@ -218,14 +220,17 @@ class Robot:
 
     def spec(self) -> dict[str, Any]:
         """A JSON-able description from which :func:`robot_from_spec` loads this robot again."""
-        if self.name in BUILTINS and self.frame == BUILTINS[self.name].frame:
+        if self.builtin:
             return {"name": self.name, "frame": self.frame}
-        return {
+        out: dict[str, Any] = {
             "name": self.name,
-            "urdf": str(self.urdf_path) if self.urdf_path else None,
+            "urdf": str(self.urdf_path.resolve()) if self.urdf_path else None,
             "frame": self.frame,
             "package_dirs": list(self.package_dirs),
         }
+        if self.locked_joints:
+            out["locked_joints"] = list(self.locked_joints)
+        return out
 
     # ------------------------------------------------------------------ kinematics
 
@@ -492,7 +497,10 @@ def robot_from_spec(spec: dict[str, Any]) -> Robot:
     """Load the robot described by :meth:`Robot.spec` (as stored in trace and schedule files)."""
     if spec.get("urdf"):
         return load_robot(
-            urdf=spec["urdf"], frame=spec["frame"], package_dirs=spec.get("package_dirs", ())
+            urdf=spec["urdf"],
+            frame=spec["frame"],
+            package_dirs=spec.get("package_dirs", ()),
+            locked_joints=spec.get("locked_joints", ()),
         )
     return load_robot(str(spec.get("name")), frame=spec.get("frame"))
 
@@ -517,13 +525,24 @@ def _load_builtin(spec: BuiltinRobot, frame: str | None) -> Robot:
             frame or spec.frame,
             name=spec.name,
             urdf_path=Path(wrapper.urdf),
-            package_dirs=(str(Path(wrapper.urdf).resolve().parents[2]),),
+            package_dirs=(_erd_package_dir(Path(wrapper.urdf)),),
+            locked_joints=spec.locked_joints,
             visual_model=visual,
             collision_model=collision,
         )
     if spec.home is not None:
         robot.home = np.array(spec.home)
+    robot.builtin = True
     return robot
+
+
+def _erd_package_dir(urdf: Path) -> str:
+    """The folder containing ``example-robot-data``, which its ``package://`` meshes name."""
+    resolved = urdf.resolve()
+    for parent in resolved.parents:
+        if parent.name == "example-robot-data":
+            return str(parent.parent)
+    return str(resolved.parent)
 
 
 def _load_urdf(
@@ -549,9 +568,7 @@ def _load_urdf(
             f"{path}: not a URDF file (expected an XML document with a <robot> element, "
             f"found <{root.tag}>)"
         )
-    dirs = [str(Path(p)) for p in package_dirs] or [
-        str(p) for p in [path.parent, *path.parents][:4]
-    ]
+    dirs = [str(Path(p)) for p in package_dirs] or [str(p) for p in path.resolve().parents][:5]
     try:
         model = pin.buildModelFromUrdf(str(path))
     except (RuntimeError, ValueError) as exc:
@@ -576,6 +593,7 @@ def _load_urdf(
         package_dirs=tuple(dirs),
         visual_model=visual,
         collision_model=collision,
+        locked_joints=tuple(locked),
     )
 
 

@@ -1,6 +1,88 @@
-"""dqlqr: dual quaternion linear-quadratic optimal trajectory tracking for robot arms."""
+"""dqlqr: dual quaternion linear-quadratic optimal trajectory tracking for robot arms.
+
+The public names below are imported lazily, so ``import dqlqr`` (and ``dqlqr --help``) stays
+fast: Pinocchio, scipy and matplotlib load only when something needs them.
+
+>>> import dqlqr
+>>> robot = dqlqr.load_robot("comau_smart_six")
+>>> scn = dqlqr.load_scenario("paper")
+>>> schedule = dqlqr.plan(scn.trajectory, scn.weights, horizon=scn.horizon, step=scn.step)
+>>> trace = dqlqr.simulate(robot, scn.q0, scn.trajectory, dqlqr.LQRController(schedule),
+...                        horizon=scn.horizon, step=scn.step)
+>>> dqlqr.metrics(trace)["error"]  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
 
 from dqlqr.errors import DqlqrError
 
 __version__ = "0.1.0"
-__all__ = ["DqlqrError", "__version__"]
+
+_LAZY = {
+    "load_robot": "dqlqr.robot",
+    "Robot": "dqlqr.robot",
+    "Trajectory": "dqlqr.trajectory",
+    "PaperTrajectory": "dqlqr.trajectory",
+    "Weights": "dqlqr.weights",
+    "plan": "dqlqr.lqr",
+    "Schedule": "dqlqr.lqr",
+    "Controller": "dqlqr.control",
+    "LQRController": "dqlqr.control",
+    "ProportionalController": "dqlqr.control",
+    "FeedforwardController": "dqlqr.control",
+    "Pseudoinverse": "dqlqr.control",
+    "BaseDrift": "dqlqr.disturbance",
+    "simulate": "dqlqr.simulate",
+    "Trace": "dqlqr.simulate",
+    "metrics": "dqlqr.metrics",
+    "load_scenario": "dqlqr.scenario",
+    "Scenario": "dqlqr.scenario",
+}
+_SUBMODULES = {
+    "dualquat",
+    "robot",
+    "trajectory",
+    "weights",
+    "lqr",
+    "control",
+    "disturbance",
+    "simulate",
+    "metrics",
+    "paper",
+    "scenario",
+    "errors",
+    "viz",
+}
+
+__all__ = ["DqlqrError", "__version__", *_LAZY]
+
+if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports lazily
+    from dqlqr.control import Controller as Controller
+    from dqlqr.control import FeedforwardController as FeedforwardController
+    from dqlqr.control import LQRController as LQRController
+    from dqlqr.control import ProportionalController as ProportionalController
+    from dqlqr.control import Pseudoinverse as Pseudoinverse
+    from dqlqr.disturbance import BaseDrift as BaseDrift
+    from dqlqr.lqr import Schedule as Schedule
+    from dqlqr.lqr import plan as plan
+    from dqlqr.metrics import metrics as metrics
+    from dqlqr.robot import Robot as Robot
+    from dqlqr.robot import load_robot as load_robot
+    from dqlqr.simulate import Trace as Trace
+    from dqlqr.simulate import simulate as simulate
+    from dqlqr.trajectory import PaperTrajectory as PaperTrajectory
+    from dqlqr.trajectory import Trajectory as Trajectory
+    from dqlqr.weights import Weights as Weights
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    if name in _SUBMODULES:
+        return importlib.import_module(f"dqlqr.{name}")
+    raise AttributeError(f"module 'dqlqr' has no attribute {name!r}")

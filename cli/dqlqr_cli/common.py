@@ -1,0 +1,90 @@
+"""Shared pieces of the commands: error handling, JSON output, progress on stderr."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import sys
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import typer
+
+
+def fail(message: str, code: int = 2) -> typer.Exit:
+    """Print ``dqlqr: error: message`` on stderr and return the Exit to raise."""
+    typer.echo(f"dqlqr: error: {message}", err=True)
+    return typer.Exit(code=code)
+
+
+@contextlib.contextmanager
+def guarded() -> Iterator[None]:
+    """Turn dqlqr errors into one line on stderr and exit 2 (bad input) or 1 (failed run)."""
+    from dqlqr.errors import DqlqrError
+
+    try:
+        yield
+    except DqlqrError as exc:
+        raise fail(str(exc), exc.exit_code) from None
+    except KeyboardInterrupt:
+        typer.echo("dqlqr: interrupted", err=True)
+        raise typer.Exit(code=130) from None
+
+
+def emit_json(obj: Any) -> None:
+    """Print one JSON object on stdout (NaN and infinity are refused: they are not JSON)."""
+    typer.echo(json.dumps(_finite(obj), indent=2, allow_nan=False))
+
+
+def _finite(obj: Any) -> Any:
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+class Progress:
+    """A rich progress bar on stderr, silent with ``quiet`` or when stderr is not a terminal."""
+
+    def __init__(self, quiet: bool) -> None:
+        self.enabled = not quiet and sys.stderr.isatty()
+        self._progress: Any = None
+        self._tasks: dict[str, Any] = {}
+
+    def __enter__(self) -> Progress:
+        if self.enabled:
+            from rich.console import Console
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+            self._progress = Progress(
+                TextColumn("{task.description:>14s}"),
+                BarColumn(),
+                TextColumn("{task.percentage:>3.0f}%"),
+                TimeElapsedColumn(),
+                console=Console(stderr=True),
+                transient=False,
+            )
+            self._progress.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._progress is not None:
+            self._progress.__exit__(*exc)
+
+    def update(self, label: str, done: int, total: int) -> None:
+        """Report ``done`` of ``total`` for the task ``label``."""
+        if self._progress is None:
+            return
+        if label not in self._tasks:
+            self._tasks[label] = self._progress.add_task(label, total=total)
+        self._progress.update(self._tasks[label], completed=done, total=total)
+
+    def bind(self, label: str) -> Callable[[int, int], None] | None:
+        """A ``progress(k, N)`` callback for the library, or None when silent."""
+        if self._progress is None:
+            return None
+        return lambda k, n: self.update(label, k, n)

@@ -1,0 +1,401 @@
+"""The planner: error dynamics, the three Riccati solvers against ground truth, schedule files."""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from dqlqr import dualquat as dq
+from dqlqr.errors import InputError, RunError, ScheduleError, TrajectoryError
+from dqlqr.lqr import (
+    SOLVERS,
+    Schedule,
+    error_dynamics,
+    plan,
+    riccati_rhs,
+)
+from dqlqr.trajectory import ConstantTrajectory, FunctionTrajectory, PaperTrajectory, Trajectory
+from dqlqr.weights import Weights
+
+PAPER = PaperTrajectory()
+
+
+@pytest.fixture(scope="module")
+def paper_plans() -> dict[str, Schedule]:
+    """The paper's plan (r = 0.001, 3 s, 1 ms) by each solver, computed once."""
+    return {s: plan(PAPER, Weights.paper(r=0.001), 3.0, 0.001, solver=s) for s in SOLVERS}
+
+
+class Screw(Trajectory):
+    """``h_d(t) = h0 exp(t g)`` for a constant pure ``g``, so ``h_d* dh_d = g``: ``A`` is constant.
+
+    The exponential is computed independently of dqlqr: ``vec exp(t g) = expm(t H8+(g)) vec 1``.
+    """
+
+    def __init__(self, h0: np.ndarray, g: np.ndarray) -> None:
+        self.h0, self.g = h0, g
+
+    def sample(self, t: Any) -> tuple[np.ndarray, np.ndarray]:
+        t = np.asarray(t, dtype=float)
+        e = scipy.linalg.expm(t[..., None, None] * dq.hplus(self.g)) @ dq.ONE
+        h = dq.mul(self.h0, e)
+        return h, dq.mul(h, self.g)
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "screw", "g": self.g.tolist()}
+
+
+G = 0.5 * np.array([0.0, 0.3, -0.2, 0.5, 0.0, 0.1, 0.4, -0.3])
+SCREW = Screw(PAPER.sample(0.0)[0], G)
+
+
+class ConstantDrift:
+    """A modelled disturbance with constant terms (the protocol of ``plan(disturbance=...)``)."""
+
+    def __init__(self, da: np.ndarray, dc: np.ndarray) -> None:
+        self.da, self.dc = da, dc
+
+    def error_terms(self, t: np.ndarray, h_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = np.shape(t)
+        return np.broadcast_to(self.da, n + (8, 8)), np.broadcast_to(self.dc, n + (8,))
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "constant_drift"}
+
+
+# ----------------------------------------------------------------------- error dynamics
+
+
+def test_error_dynamics_of_a_screw_is_constant() -> None:
+    h, dh = SCREW.sample(np.linspace(0, 2, 5))
+    np.testing.assert_allclose(dq.norm(h), np.tile([1.0, 0.0], (5, 1)), atol=1e-14)
+    A, c = error_dynamics(h, dh)
+    np.testing.assert_allclose(A, np.broadcast_to(dq.hminus(G), (5, 8, 8)), atol=1e-14)
+    np.testing.assert_allclose(c, np.broadcast_to(-G, (5, 8)), atol=1e-14)
+
+
+def test_error_dynamics_match_a_finite_difference_of_the_error() -> None:
+    # Eq. (5) with u = 0 (the pose h held still): de/dt = A e + c, e = 1 - h* h_d(t)
+    h = dq.normalize(np.array([0.1, 0.9, 0.3, -0.2, 0.05, -0.4, 0.2, 0.3]))
+    t = np.linspace(0, 3, 31)
+    e = dq.error(h, PAPER.sample(t)[0])
+    de = (dq.error(h, PAPER.sample(t + 1e-6)[0]) - dq.error(h, PAPER.sample(t - 1e-6)[0])) / 2e-6
+    A, c = error_dynamics(*PAPER.sample(t))
+    np.testing.assert_allclose((A @ e[..., None])[..., 0] + c, de, atol=1e-8)
+
+
+def test_error_dynamics_adds_disturbance_terms() -> None:
+    h, dh = PAPER.sample([0.1, 0.2])
+    A0, c0 = error_dynamics(h, dh)
+    A, c = error_dynamics(h, dh, (np.eye(8), np.ones(8)))
+    np.testing.assert_array_equal(A, A0 + np.eye(8))
+    np.testing.assert_array_equal(c, c0 + 1.0)
+    with pytest.raises(InputError, match="disturbance_terms"):
+        error_dynamics(h, dh, (np.eye(3), np.ones(8)))
+
+
+# ------------------------------------------------------------------- solver ground truth
+
+
+@pytest.mark.parametrize(("solver", "step"), [("euler", 0.005), ("rk4", 0.01), ("lsoda", 0.01)])
+def test_long_horizon_tends_to_the_algebraic_riccati_solution(solver: str, step: float) -> None:
+    A = dq.hminus(G)
+    c = -G
+    q, r = np.diag(np.linspace(0.5, 2.0, 8)), 0.25
+    # scipy solves A^T X + X A - X B R^-1 B^T X + Q = 0: with B = I that is our Pdot = 0
+    X = scipy.linalg.solve_continuous_are(A, np.eye(8), q, r * np.eye(8))
+    dP, _ = riccati_rhs(X, np.zeros(8), A, c, q, np.eye(8) / r)
+    assert np.abs(dP).max() < 1e-12
+    # the feed-forward tends to its fixed point: (P R^-1 - A^T) xi = P c
+    xi_inf = np.linalg.solve(X / r - A.T, X @ c)
+    w = Weights(s=0.0, q=q, r=r)
+    errors = []
+    for horizon in (1.0, 2.0, 16.0):
+        sch = plan(SCREW, w, horizon, step, solver=solver)
+        errors.append(np.abs(sch.P[0] - X).max() / np.abs(X).max())
+    # the slowest closed-loop mode of A - R^-1 X decays at 1.69 /s, so the gap in P closes like
+    # exp(-2 * 1.69 T) and in xi like exp(-1.69 T) (2e-12 at T = 16); what is left is the
+    # solver's own error (none for euler, whose fixed point is exactly the CARE)
+    assert errors[0] > errors[1] > errors[2]
+    assert errors[2] < 1e-9
+    np.testing.assert_allclose(sch.xi[0], xi_inf, atol=1e-9 * np.abs(xi_inf).max())
+
+
+def test_rk4_and_lsoda_agree_on_the_paper_plan(paper_plans: dict[str, Schedule]) -> None:
+    # Both are accurate far beyond the step: rk4's own error is O(step^4) ~ 5e-10 here
+    # (measured by halving the step), lsoda runs at rtol 1e-10. max |P| = 0.0316.
+    rk4, lsoda = paper_plans["rk4"], paper_plans["lsoda"]
+    scale = np.abs(rk4.P).max()
+    assert np.abs(rk4.P - lsoda.P).max() < 5e-8 * scale
+    assert np.abs(rk4.xi - lsoda.xi).max() < 5e-8 * np.abs(rk4.xi).max()
+
+
+def test_euler_is_first_order(paper_plans: dict[str, Schedule]) -> None:
+    # euler's global error is O(step): at 1 ms it is about 0.6% of max |P| (1.9e-4), and it
+    # doubles when the step doubles
+    rk4 = paper_plans["rk4"]
+    scale = np.abs(rk4.P).max()
+    gap_1ms = np.abs(paper_plans["euler"].P - rk4.P).max()
+    assert gap_1ms < 0.01 * scale
+    assert np.abs(paper_plans["euler"].xi - rk4.xi).max() < 0.01 * np.abs(rk4.xi).max()
+    w = Weights.paper(r=0.001)
+    gap_2ms = np.abs(plan(PAPER, w, 3.0, 0.002).P - plan(PAPER, w, 3.0, 0.002, "rk4").P).max()
+    assert 1.8 < gap_2ms / gap_1ms < 2.2
+
+
+def test_lsoda_restarts_at_knots_off_the_grid() -> None:
+    # the kinks of Q and R at 0.2505, 0.5005 and 0.7505 s are between the 1 ms grid points but
+    # on the 0.5 ms grid, where rk4 integrates each smooth piece to O(step^4)
+    w = Weights(s=0.0, q=[[0.2505, 0.001], [0.7505, 1.0]], r=[[0.0, 0.01], [0.5005, 0.02]])
+    fine = plan(PAPER, w, 1.0, 0.0005, solver="rk4")
+    lsoda = plan(PAPER, w, 1.0, 0.001, solver="lsoda")
+    assert np.abs(fine.P[::2] - lsoda.P).max() < 1e-8 * np.abs(lsoda.P).max()
+    assert np.abs(fine.xi[::2] - lsoda.xi).max() < 1e-8 * np.abs(lsoda.xi).max()
+
+
+def test_plan_terminal_conditions_and_symmetry(paper_plans: dict[str, Schedule]) -> None:
+    for sch in paper_plans.values():
+        np.testing.assert_array_equal(sch.P[-1], np.zeros((8, 8)))
+        np.testing.assert_array_equal(sch.xi[-1], np.zeros(8))
+        np.testing.assert_array_equal(sch.P, np.swapaxes(sch.P, 1, 2))
+        assert np.linalg.eigvalsh(sch.P[0])[0] > 0
+    s = np.diag(np.arange(8.0))
+    sch = plan(PAPER, Weights(s=s, q=1.0, r=0.1), 0.1, 0.01, solver="rk4")
+    np.testing.assert_array_equal(sch.P[-1], s)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_xi_stays_zero_when_c_is_zero(solver: str) -> None:
+    # c = 0 (a held pose) and a modelled disturbance giving A != 0 but dc = 0
+    hold = ConstantTrajectory(PAPER.sample(0.0)[0])
+    drift = ConstantDrift(dq.hminus(G), np.zeros(8))
+    sch = plan(hold, Weights.paper(r=0.01), 1.0, 0.01, solver=solver, disturbance=drift)
+    assert np.all(sch.xi == 0.0)
+    assert np.abs(sch.P[0]).max() > 0.01
+    assert sch.meta["disturbance"] == {"kind": "constant_drift"}
+
+
+def test_disturbance_enters_the_plan_as_c_plus_dc() -> None:
+    # planning the held pose with dc equals planning the screw (same A, c) without it
+    hold = ConstantTrajectory(SCREW.sample(0.0)[0])
+    w = Weights(q=1.0, r=0.1)
+    a = plan(hold, w, 1.0, 0.01, "rk4", disturbance=ConstantDrift(dq.hminus(G), -G))
+    b = plan(SCREW, w, 1.0, 0.01, "rk4")
+    np.testing.assert_allclose(a.P, b.P, atol=1e-13)
+    np.testing.assert_allclose(a.xi, b.xi, atol=1e-13)
+
+
+def test_euler_diverges_for_tiny_r_and_lsoda_does_not() -> None:
+    # explicit euler needs step * 2 sqrt(q / r) < 2: at r = 1e-7 that is 6.3 > 2
+    w = Weights.paper(r=1e-7)
+    with pytest.raises(RunError, match=r"solver 'euler' diverged.*'lsoda' or a smaller step"):
+        plan(PAPER, w, 3.0, 0.001)
+    sch = plan(PAPER, w, 3.0, 0.001, solver="lsoda")
+    # P tends to sqrt(q r) I = 3.2e-4 I where q = 1
+    np.testing.assert_allclose(np.diag(sch.P[1500]), np.sqrt(1e-7), rtol=0.05)
+
+
+# ------------------------------------------------------------------------------ inputs
+
+
+@pytest.mark.parametrize(
+    ("horizon", "step", "pattern"),
+    [
+        (3.0, 0.0, "step: expected a finite time > 0"),
+        (3.0, -0.001, "step: expected a finite time > 0"),
+        (3.0, np.nan, "step: expected a finite time > 0"),
+        (3.0, np.inf, "step: expected a finite time > 0"),
+        (3.0, 0.0007, r"does not divide the horizon 3 s"),
+        (1.0, 3.0, r"does not divide the horizon"),
+        (0.0, 0.001, "horizon: expected a finite time > 0"),
+        (-3.0, 0.001, "horizon: expected a finite time > 0"),
+        (np.inf, 0.001, "horizon: expected a finite time > 0"),
+        ("x", 0.001, "expected numbers"),
+    ],
+)
+def test_bad_grid_is_refused(horizon: Any, step: Any, pattern: str) -> None:
+    with pytest.raises(InputError, match=pattern):
+        plan(PAPER, Weights.paper(), horizon, step)
+
+
+def test_grid_within_rounding_is_accepted() -> None:
+    sch = plan(PAPER, Weights.paper(), 0.3, 0.1)  # 0.3 / 0.1 = 2.9999999999999996
+    assert sch.n_steps == 3
+    np.testing.assert_array_equal(sch.t, [0.0, 0.1, 0.2, 0.1 * 3])
+
+
+def test_unknown_solver_lists_the_valid_ones() -> None:
+    with pytest.raises(InputError, match="solver: expected one of euler, rk4, lsoda, got 'bdf'"):
+        plan(PAPER, Weights.paper(), 1.0, 0.01, solver="bdf")
+
+
+def test_trajectory_must_cover_the_horizon() -> None:
+    short = FunctionTrajectory(lambda t: PAPER.sample(t)[0], lambda t: PAPER.sample(t)[1], "s", 1)
+    with pytest.raises(TrajectoryError, match="shorter than the horizon"):
+        plan(short, Weights.paper(), 2.0, 0.01)
+
+
+# ---------------------------------------------------------------------------- schedule
+
+
+def test_schedule_properties_and_meta(paper_plans: dict[str, Schedule]) -> None:
+    sch = paper_plans["euler"]
+    assert (sch.step, sch.horizon, sch.n_steps) == (0.001, 3.0, 3000)
+    assert sch.t.shape == (3001,) and sch.P.shape == (3001, 8, 8) and sch.xi.shape == (3001, 8)
+    np.testing.assert_array_equal(sch.Rinv, np.broadcast_to(1000 * np.eye(8), (3001, 8, 8)))
+    m = sch.meta
+    assert json.loads(json.dumps(m)) == m
+    assert m["format_version"] == 1
+    assert m["solver"] == "euler" and m["step"] == 0.001 and m["horizon"] == 3.0
+    assert m["trajectory"] == PAPER.describe()
+    assert m["weights"] == Weights.paper().describe()
+    assert len(m["reference_hash"]) == 64 and len(m["weights_hash"]) == 64
+    assert m["disturbance"] is None and m["disturbance_hash"] is None
+    assert paper_plans["lsoda"].meta["solver_options"] == {"rtol": 1e-10, "atol": 1e-12}
+    assert sch.index(1.5) == 1500 and sch.index(3.0) == 3000
+    with pytest.raises(InputError, match="outside"):
+        sch.index(3.1)
+    with pytest.raises(ValueError, match="read-only"):
+        sch.P[0, 0, 0] = 1.0
+
+
+def test_command_is_minus_rinv_p_e_plus_xi(paper_plans: dict[str, Schedule]) -> None:
+    sch = paper_plans["rk4"]
+    rng = np.random.default_rng(0)
+    e = rng.normal(size=(sch.t.size, 8))
+    want = -np.einsum("kij,kj->ki", sch.Rinv, np.einsum("kij,kj->ki", sch.P, e) + sch.xi)
+    got = np.stack([sch.command(k, e[k]) for k in range(0, sch.t.size, 100)])
+    np.testing.assert_allclose(got, want[::100], rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(sch.commands(e), want, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(sch.commands(e[5:8], [5, 6, 7]), want[5:8], rtol=1e-13, atol=1e-15)
+
+
+def test_save_load_round_trip_is_bit_identical(
+    paper_plans: dict[str, Schedule], tmp_path: Path
+) -> None:
+    sch = paper_plans["lsoda"]
+    path = sch.save(tmp_path / "s.npz")
+    back = Schedule.load(path)
+    for name in ("t", "P", "xi", "Rinv"):
+        assert getattr(back, name).tobytes() == getattr(sch, name).tobytes()
+    assert back.meta == sch.meta
+    assert os.listdir(tmp_path) == ["s.npz"]  # no temporary file left behind
+    back.check_matches(PAPER, Weights.paper(r=0.001), 0.001, 3.0)
+    sch.save(path)  # overwriting is fine
+    assert Schedule.load(path).meta == sch.meta
+
+
+def test_save_refuses_a_missing_folder(tmp_path: Path) -> None:
+    sch = plan(PAPER, Weights.paper(), 0.1, 0.01)
+    with pytest.raises(InputError, match=r"nowhere.*does not exist"):
+        sch.save(tmp_path / "nowhere" / "s.npz")
+
+
+def test_check_matches_names_the_difference(paper_plans: dict[str, Schedule]) -> None:
+    sch = paper_plans["euler"]
+    w = Weights.paper(r=0.001)
+    sch.check_matches(PAPER, w, 0.001, 3.0)
+    moved = PaperTrajectory(center=(0.99707, 0.1, 1.08))
+    cases = [
+        ((PAPER, w, 0.002, 3.0), "step differs: the schedule has 0.001 s, asked for 0.002 s"),
+        ((PAPER, w, 0.001, 2.0), "horizon differs"),
+        ((moved, w, 0.001, 3.0), "reference hash differs"),
+        ((PAPER, Weights.paper(r=0.1), 0.001, 3.0), "weights hash differs"),
+    ]
+    for args, pattern in cases:
+        with pytest.raises(ScheduleError, match=pattern):
+            sch.check_matches(*args)
+    drift = ConstantDrift(np.zeros((8, 8)), np.ones(8))
+    with pytest.raises(ScheduleError, match="disturbance hash differs"):
+        sch.check_matches(PAPER, w, 0.001, 3.0, disturbance=drift)
+
+
+@pytest.fixture
+def small(tmp_path: Path) -> tuple[Schedule, Path]:
+    sch = plan(PAPER, Weights.paper(), 0.5, 0.01)
+    return sch, sch.save(tmp_path / "small.npz")
+
+
+def _rewrite(path: Path, **changes: Any) -> None:
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays.update(changes)
+    for k in [k for k, v in changes.items() if v is None]:
+        del arrays[k]
+    np.savez(path, **arrays)
+
+
+def test_load_refuses_missing_and_non_npz_files(small: tuple[Schedule, Path]) -> None:
+    _, path = small
+    with pytest.raises(ScheduleError, match=r"schedule file '.*nope.npz' does not exist"):
+        Schedule.load(path.parent / "nope.npz")
+    with pytest.raises(ScheduleError, match="is not a file"):
+        Schedule.load(path.parent)
+    text = path.parent / "text.npz"
+    text.write_text("hello")
+    with pytest.raises(ScheduleError, match=r"'.*text.npz' is not a valid .npz schedule"):
+        Schedule.load(text)
+    npy = path.parent / "one.npy"
+    np.save(npy, np.zeros(3))
+    with pytest.raises(ScheduleError, match=r"not an \.npz archive"):
+        Schedule.load(npy)
+
+
+def test_load_refuses_truncated_and_corrupted_files(small: tuple[Schedule, Path]) -> None:
+    _, path = small
+    data = path.read_bytes()
+    truncated = path.parent / "truncated.npz"
+    truncated.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ScheduleError, match=r"truncated.npz' is not a valid .npz schedule"):
+        Schedule.load(truncated)
+    # flip bytes inside P's data: the zip CRC catches it
+    with zipfile.ZipFile(path) as z:
+        info = z.getinfo("P.npy")
+    offset = info.header_offset + 30 + len(info.filename) + 200
+    corrupted = path.parent / "corrupted.npz"
+    corrupted.write_bytes(
+        data[:offset] + bytes(b ^ 0xFF for b in data[offset : offset + 8]) + data[offset + 8 :]
+    )
+    with pytest.raises(ScheduleError, match=r"corrupted.npz' is not a valid .npz schedule"):
+        Schedule.load(corrupted)
+
+
+def test_load_refuses_bad_contents(small: tuple[Schedule, Path]) -> None:
+    sch, path = small
+    nan_p = sch.P.copy()
+    nan_p[3, 1, 2] = nan_p[3, 2, 1] = np.nan
+    asym = sch.P.copy()
+    asym[10, 0, 1] += 1e-3
+    meta = dict(sch.meta)
+    cases: list[tuple[dict[str, Any], str]] = [
+        ({"P": nan_p}, r"'P' has NaN or inf \(first at index 3\)"),
+        ({"P": asym}, r"'P' is not symmetric at t = 0.1 s"),
+        ({"xi": sch.xi[:-1]}, r"'xi' must have shape \(51, 8\)"),
+        ({"Rinv": None}, r"lacks the arrays \['Rinv'\]"),
+        ({"t": sch.t * 1.5}, r"meta step = 0.01 but the grid has 0.015"),
+        ({"t": sch.t[::-1].copy()}, "'t' must start at 0"),
+        ({"meta": np.array("{not json")}, "'meta' is not valid JSON"),
+        ({"meta": np.array(json.dumps({**meta, "format_version": 2}))}, "format_version is 2"),
+        ({"meta": np.array(json.dumps({"format_version": 1}))}, "'meta' lacks the key 'step'"),
+    ]
+    for change, pattern in cases:
+        bad = path.parent / "bad.npz"
+        bad.write_bytes(path.read_bytes())
+        _rewrite(bad, **change)
+        with pytest.raises(ScheduleError, match=pattern) as info:
+            Schedule.load(bad)
+        assert "bad.npz" in str(info.value)
+
+
+def test_loaded_schedule_with_another_hash_is_refused(small: tuple[Schedule, Path]) -> None:
+    sch, path = small
+    _rewrite(path, meta=np.array(json.dumps({**sch.meta, "reference_hash": "0" * 64})))
+    with pytest.raises(ScheduleError, match="reference hash differs"):
+        Schedule.load(path).check_matches(PAPER, Weights.paper(), 0.01, 0.5)

@@ -224,7 +224,7 @@ class Robot:
             return {"name": self.name, "frame": self.frame}
         out: dict[str, Any] = {
             "name": self.name,
-            "urdf": str(self.urdf_path.resolve()) if self.urdf_path else None,
+            "urdf": str(self.urdf_path) if self.urdf_path else None,
             "frame": self.frame,
             "package_dirs": list(self.package_dirs),
         }
@@ -258,6 +258,7 @@ class Robot:
         """
         qv = self.check_q(q)
         J6 = self._pin.computeFrameJacobian(self.model, self.data, qv, self.frame_id, self._rf)
+        J6 = J6.reshape(6, self.nv)  # eigenpy hands a 6x1 Jacobian over as a vector (6,)
         h = self._pose_from_data(qv)
         p = self.data.oMf[self.frame_id].translation
         Jv, Jw = J6[:3], J6[3:]
@@ -589,7 +590,7 @@ def _load_urdf(
         model,
         frame,
         name=name,
-        urdf_path=path,
+        urdf_path=path.resolve(),  # absolute: a spec is read again from other folders
         package_dirs=tuple(dirs),
         visual_model=visual,
         collision_model=collision,

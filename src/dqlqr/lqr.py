@@ -514,6 +514,9 @@ def _dynamics_on(
 
 
 def _inverse(R: Array) -> Array:
+    """Symmetric ``R^-1`` of a batch; one inversion when all ``R`` are the same."""
+    if R.ndim == 3 and R.shape[0] > 1 and np.all(R == R[0]):
+        return np.broadcast_to(_inverse(R[0]), R.shape).copy()
     ri = np.linalg.inv(R)
     return np.asarray(0.5 * (ri + np.swapaxes(ri, -1, -2)), dtype=np.float64)
 
@@ -575,24 +578,44 @@ def plan(
         raise InputError(f"solver: expected one of {', '.join(SOLVERS)}, got {solver!r}")
     n, t = _grid(horizon, step)
     trajectory.check_covers(float(t[-1]))
-    s = float(step)
+    if solver == "lsoda":
+        # load scipy (and its own BLAS) before pinning, so the pin covers it
+        import scipy.integrate
+        import scipy.interpolate  # noqa: F401
+    with single_blas_thread():
+        return _plan(
+            trajectory, weights, disturbance, n, t, float(step), float(horizon), solver, rtol, atol
+        )
+
+
+def _plan(
+    trajectory: Trajectory,
+    weights: Weights,
+    disturbance: ModelledDisturbance | None,
+    n: int,
+    t: Array,
+    step: float,
+    horizon: float,
+    solver: str,
+    rtol: float,
+    atol: float,
+) -> Schedule:
+    """The body of :func:`plan`, on a checked grid, BLAS pinned to one thread."""
     h_d, dh_d, A, c = _dynamics_on(trajectory, disturbance, t)
     Q = weights.q.at(t)
     Rinv = _inverse(weights.r.at(t))
     S = weights.S
 
-    if solver == "lsoda":
-        P, xi = _lsoda(trajectory, weights, disturbance, t, S, rtol, atol)
-    else:
-        if solver == "rk4":
-            tm = t[:-1] + 0.5 * s
+    with np.errstate(over="ignore", invalid="ignore"):
+        if solver == "euler":
+            P, xi = _euler(A, c, Q, Rinv, S, step)
+        elif solver == "rk4":
+            tm = t[:-1] + 0.5 * step
             _, _, Am, cm = _dynamics_on(trajectory, disturbance, tm)
             Qm, Rinvm = weights.q.at(tm), _inverse(weights.r.at(tm))
-        with single_blas_thread(), np.errstate(over="ignore", invalid="ignore"):
-            if solver == "euler":
-                P, xi = _euler(A, c, Q, Rinv, S, s)
-            else:
-                P, xi = _rk4(A, c, Q, Rinv, Am, cm, Qm, Rinvm, S, s)
+            P, xi = _rk4(A, c, Q, Rinv, Am, cm, Qm, Rinvm, S, step)
+        else:
+            P, xi = _lsoda(trajectory, weights, disturbance, t, S, rtol, atol)
 
     bad = ~(np.isfinite(P).all(axis=(1, 2)) & np.isfinite(xi).all(axis=1))
     if bad.any():
@@ -600,7 +623,7 @@ def plan(
         raise RunError(
             f"solver {solver!r} diverged: P or xi is not finite at t = {t[k]:g} s (integrating "
             f"backwards from {t[-1]:g} s); the Riccati equation is too stiff for this step "
-            f"({s:g} s): use solver 'lsoda' or a smaller step"
+            f"({step:g} s): use solver 'lsoda' or a smaller step"
         )
     meta: dict[str, Any] = {
         "format_version": FORMAT_VERSION,
@@ -609,8 +632,8 @@ def plan(
         "disturbance": _describe(disturbance),
         "solver": solver,
         "solver_options": {"rtol": rtol, "atol": atol} if solver == "lsoda" else {},
-        "step": s,
-        "horizon": float(horizon),
+        "step": step,
+        "horizon": horizon,
         "n_steps": n,
         "reference_hash": _hash(h_d, dh_d),
         "weights_hash": weights_hash(weights, t),
@@ -631,15 +654,16 @@ def _euler(A: Array, c: Array, Q: Array, Rinv: Array, S: Array, step: float) -> 
     xi = np.empty((n + 1, 8))
     P[n] = S
     xi[n] = 0.0
-    AT = np.ascontiguousarray(np.swapaxes(A, -1, -2))
-    Qs = step * Q
+    # everything pre-multiplied by tau, so the loop does only products and sums
+    tA, tQ, tRinv, tc = step * A, step * Q, step * Rinv, step * c
+    tAT = np.ascontiguousarray(np.swapaxes(tA, -1, -2))
     for k in range(n, 0, -1):
         p, x = P[k], xi[k]
-        pa = p @ A[k]
-        m = p @ Rinv[k]
-        pn = p + step * (pa + pa.T - m @ p) + Qs[k]
+        pa = p @ tA[k]
+        m = p @ tRinv[k]
+        pn = p + pa + pa.T - m @ p + tQ[k]
         P[k - 1] = 0.5 * (pn + pn.T)
-        xi[k - 1] = x + step * (AT[k] @ x - m @ x + p @ c[k])
+        xi[k - 1] = x + tAT[k] @ x - m @ x + p @ tc[k]
     return P, xi
 
 
@@ -722,23 +746,22 @@ def _lsoda(
     P = np.empty((n + 1, 8, 8))
     xi = np.empty((n + 1, 8))
     y = np.concatenate([S[_IU], np.zeros(8)])
-    with single_blas_thread(), np.errstate(over="ignore", invalid="ignore"):
-        for t0, t1 in itertools.pairwise(breaks):
-            # grid points in [t1, t0], then t1 itself, where the next segment starts
-            sel = np.flatnonzero((t <= t0) & (t >= t1))[::-1]
-            t_eval = t[sel]
-            if not sel.size or t_eval[-1] != t1:
-                t_eval = np.append(t_eval, t1)
-            sol = solve_ivp(rhs, (t0, t1), y, method="LSODA", t_eval=t_eval, rtol=rtol, atol=atol)
-            if sol.status != 0 or sol.y.shape[1] != t_eval.size:
-                raise RunError(
-                    f"solver 'lsoda' failed between t = {t1:g} and {t0:g} s: {sol.message}; "
-                    "try a looser rtol/atol"
-                )
-            ys = sol.y.T
-            if sel.size and t_eval[0] == t0:
-                ys[0] = y  # the start value exactly (LSODA interpolates even there)
-            P[sel] = ys[: sel.size, :36][:, _PACK]
-            xi[sel] = ys[: sel.size, 36:]
-            y = ys[-1]
+    for t0, t1 in itertools.pairwise(breaks):
+        # grid points in [t1, t0], then t1 itself, where the next segment starts
+        sel = np.flatnonzero((t <= t0) & (t >= t1))[::-1]
+        t_eval = t[sel]
+        if not sel.size or t_eval[-1] != t1:
+            t_eval = np.append(t_eval, t1)
+        sol = solve_ivp(rhs, (t0, t1), y, method="LSODA", t_eval=t_eval, rtol=rtol, atol=atol)
+        if sol.status != 0 or sol.y.shape[1] != t_eval.size:
+            raise RunError(
+                f"solver 'lsoda' failed between t = {t1:g} and {t0:g} s: {sol.message}; "
+                "try a looser rtol/atol"
+            )
+        ys = sol.y.T
+        if sel.size and t_eval[0] == t0:
+            ys[0] = y  # the start value exactly (LSODA interpolates even there)
+        P[sel] = ys[: sel.size, :36][:, _PACK]
+        xi[sel] = ys[: sel.size, 36:]
+        y = ys[-1]
     return P, xi

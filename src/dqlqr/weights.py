@@ -211,8 +211,9 @@ def _matrix(value: Any, name: str) -> Array:
         return np.diag(m)
     if m.shape == (8, 8):
         return m
+    hint = "" if "knot" in name else "; time knots are written [[t, value], ...]"
     raise WeightsError(
-        f"{name}: expected a number, 8 numbers (diagonal) or 8x8 numbers, got shape {m.shape}"
+        f"{name}: expected a number, 8 numbers (diagonal) or 8x8 numbers, got shape {m.shape}{hint}"
     )
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -122,7 +123,7 @@ class Trace:
                 meta = json.loads(str(z["meta"]))
         except KeyError as exc:
             raise InputError(f"{path}: not a dqlqr trace (missing array {exc.args[0]!r})") from exc
-        except (OSError, ValueError, EOFError) as exc:
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
             raise InputError(f"{path}: not a readable .npz trace file ({exc})") from exc
         n = data["t"].shape[0]
         for name in _FIELDS:

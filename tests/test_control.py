@@ -1,0 +1,151 @@
+"""Controllers: the control laws, the pseudo-inverse, and exact tracking from on the trajectory."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dqlqr import dualquat as dq
+from dqlqr.control import (
+    FeedforwardController,
+    LQRController,
+    ProportionalController,
+    Pseudoinverse,
+)
+from dqlqr.errors import InputError, ScheduleError
+from dqlqr.lqr import plan
+from dqlqr.paper import THETA0
+from dqlqr.simulate import simulate
+from dqlqr.trajectory import FunctionTrajectory, PaperTrajectory
+from dqlqr.weights import Weights
+
+
+def joint_line_trajectory(robot, q0, w):
+    """h_d(t) = FK(q0 + w t): a reference the arm can follow exactly, with exact derivative."""
+    q0, w = np.asarray(q0, float), np.asarray(w, float)
+
+    def h(t):
+        return np.stack([robot.pose(q0 + w * ti) for ti in np.atleast_1d(t)]).reshape(
+            np.shape(t) + (8,)
+        )
+
+    def dh(t):
+        return np.stack([robot.pose_jacobian(q0 + w * ti) @ w for ti in np.atleast_1d(t)]).reshape(
+            np.shape(t) + (8,)
+        )
+
+    return FunctionTrajectory(h, dh, name="joint_line")
+
+
+@pytest.mark.parametrize("feedforward", ["current", "desired"])
+def test_kff_from_on_the_trajectory_stays_at_numerical_zero(comau, feedforward):
+    """On the trajectory, K+FF commands the true joint velocity; with a constant joint velocity
+    forward Euler is exact, so the error stays at rounding level (not merely small)."""
+    w = np.array([0.3, -0.2, 0.25, 0.4, -0.3, 0.5])
+    traj = joint_line_trajectory(comau, THETA0, w)
+    trace = simulate(comau, THETA0, traj, FeedforwardController(10.0, feedforward), 0.5, 0.001)
+    assert np.abs(trace.e).max() < 1e-10
+    assert np.abs(trace.qdot[:-1] - w).max() < 1e-8
+
+
+def test_k_controller_lags_on_the_same_motion(comau):
+    w = np.array([0.3, -0.2, 0.25, 0.4, -0.3, 0.5])
+    traj = joint_line_trajectory(comau, THETA0, w)
+    trace = simulate(comau, THETA0, traj, ProportionalController(10.0), 0.5, 0.001)
+    # without feed-forward the error settles near |dh_d| / k, far from zero
+    assert np.linalg.norm(trace.e[-1]) > 1e-3
+
+
+def test_control_laws_match_the_formulas(comau):
+    rng = np.random.default_rng(3)
+    q = comau.random_configuration(rng)
+    h, J = comau.pose_and_jacobian(q)
+    h_d, dh_d = PaperTrajectory().sample(0.7)
+    e = dq.error(h, h_d)
+    N = dq.hminus(h_d) @ dq.C8 @ J
+    Np = np.linalg.pinv(N)
+
+    k = ProportionalController(10.0).command(0, h, J, h_d, dh_d)
+    np.testing.assert_allclose(k.u, -10.0 * e, atol=1e-15)
+    np.testing.assert_allclose(k.qdot, Np @ (10.0 * e), atol=1e-9)
+    np.testing.assert_allclose(k.e, e, atol=1e-15)
+
+    ff = FeedforwardController(10.0).command(0, h, J, h_d, dh_d)
+    np.testing.assert_allclose(ff.qdot, Np @ (10.0 * e - dq.mul(dq.conj(h), dh_d)), atol=1e-9)
+    ffd = FeedforwardController(10.0, "desired").command(0, h, J, h_d, dh_d)
+    np.testing.assert_allclose(ffd.qdot, Np @ (10.0 * e - dq.mul(dq.conj(h_d), dh_d)), atol=1e-9)
+    assert k.sigma_min == pytest.approx(np.linalg.svd(N, compute_uv=False)[-1])
+
+
+def test_lqr_law_is_eq_14(comau):
+    traj = PaperTrajectory()
+    schedule = plan(traj, Weights.paper(r=0.05), horizon=0.2, step=0.001)
+    rng = np.random.default_rng(5)
+    q = comau.random_configuration(rng)
+    h, J = comau.pose_and_jacobian(q)
+    h_d, dh_d = traj.sample(0.1)
+    cmd = LQRController(schedule).command(100, h, J, h_d, dh_d)
+    e = dq.error(h, h_d)
+    P, xi = schedule.P[100], schedule.xi[100]
+    np.testing.assert_allclose(cmd.u, -(P @ e + xi) / 0.05, rtol=1e-12, atol=1e-14)
+    N = dq.hminus(h_d) @ dq.C8 @ J
+    np.testing.assert_allclose(cmd.qdot, np.linalg.pinv(N) @ ((P @ e + xi) / 0.05), atol=1e-9)
+
+
+def test_pseudoinverse_is_exact_away_from_singularity_and_bounded_at_it():
+    rng = np.random.default_rng(0)
+    N = rng.normal(size=(8, 6))
+    b = rng.normal(size=8)
+    x, smin = Pseudoinverse().solve(N, b)
+    np.testing.assert_allclose(x, np.linalg.pinv(N) @ b, rtol=1e-10)
+    # make N singular: the undamped inverse blows up, the damped one stays bounded
+    U, s, Vt = np.linalg.svd(N, full_matrices=False)
+    s[-1] = 1e-9
+    Ns = U @ np.diag(s) @ Vt
+    x_damped, smin = Pseudoinverse(threshold=1e-2, damping=1e-2).solve(Ns, b)
+    assert smin == pytest.approx(1e-9)
+    assert np.linalg.norm(x_damped) < 1e3 * np.linalg.norm(b)
+    x_plain, _ = Pseudoinverse(threshold=0.0).solve(Ns, b)
+    assert np.linalg.norm(x_plain) > 1e6
+    # continuity across the threshold: no jump where damping switches on
+    s_hi, s_lo = s.copy(), s.copy()
+    s_hi[-1], s_lo[-1] = 1e-2 * (1 + 1e-9), 1e-2 * (1 - 1e-9)
+    xa, _ = Pseudoinverse().solve(U @ np.diag(s_hi) @ Vt, b)
+    xb, _ = Pseudoinverse().solve(U @ np.diag(s_lo) @ Vt, b)
+    np.testing.assert_allclose(xa, xb, rtol=1e-6)
+
+
+def test_bad_controller_parameters():
+    with pytest.raises(InputError, match="k: expected a finite gain > 0"):
+        ProportionalController(-1.0)
+    with pytest.raises(InputError, match="k: expected"):
+        ProportionalController(float("nan"))
+    with pytest.raises(InputError, match="feedforward"):
+        FeedforwardController(10.0, "sideways")
+    with pytest.raises(InputError, match="threshold"):
+        Pseudoinverse(threshold=float("inf"))
+
+
+def test_schedule_grid_must_match_the_simulation(comau):
+    schedule = plan(PaperTrajectory(), Weights.paper(), horizon=0.2, step=0.001)
+    with pytest.raises(ScheduleError, match="does not match the simulation"):
+        simulate(comau, THETA0, PaperTrajectory(), LQRController(schedule), 0.3, 0.001)
+    with pytest.raises(ScheduleError, match="does not match"):
+        simulate(comau, THETA0, PaperTrajectory(), LQRController(schedule), 0.2, 0.002)
+
+
+def test_kff_desired_variant_is_smaller_than_the_papers(paper_traces, comau):
+    """Reading notes: with h_d* in the feed-forward the error is about 5% below the table's."""
+    from dqlqr import paper
+
+    current = next(tr for c, tr in paper_traces.items() if c.controller == "kff")
+    desired = simulate(
+        comau,
+        THETA0,
+        PaperTrajectory(),
+        FeedforwardController(10.0, "desired"),
+        paper.HORIZON,
+        paper.STEP,
+    )
+    ratio = desired.meta["metrics"]["error"] / current.meta["metrics"]["error"]
+    assert 0.9 < ratio < 0.97

@@ -1,0 +1,1 @@
+"""Views of a trace: meshcat playback (live or one offline HTML file) and matplotlib figures."""

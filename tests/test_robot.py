@@ -445,3 +445,40 @@ def test_bad_configuration_with_nq_not_nv(two_link_urdf: Path) -> None:
     robot = load_robot(urdf=two_link_urdf, frame="tip")
     _raises(lambda: robot.pose(np.zeros(2)), InputError, "q:", "length 3", "'two_link'")
     _raises(lambda: robot.integrate(robot.neutral(), np.zeros(3)), InputError, "v:", "length 2")
+
+
+def test_lean_path_equals_the_reference(robot: Robot) -> None:
+    """The lean pose path (#6) equals the plain numpy one, for far jumps and small steps.
+
+    Far jumps take the sign from the chain product, small steps from the previous pose; the
+    rotation comes from Eigen's quaternion instead of our Shepperd, so a few ulps differ.
+    """
+    assert robot._fast is not None
+    rng = np.random.default_rng(16)
+    for _ in range(100):
+        q = robot.random_configuration(rng)
+        for qq in (q, q + rng.normal(0.0, 0.02, robot.nq)):
+            h, J = robot.pose_and_jacobian(qq)
+            h_ref, J_ref = robot._pose_and_jacobian_reference(qq)
+            np.testing.assert_allclose(h, h_ref, rtol=0, atol=2e-15)
+            np.testing.assert_allclose(J, J_ref, rtol=0, atol=1e-15)
+            np.testing.assert_allclose(robot.pose(qq), h_ref, rtol=0, atol=2e-15)
+            np.testing.assert_array_equal(robot.pose_jacobian(qq), J)
+
+
+def test_lean_path_sign_along_a_slow_full_turn(comau: Robot) -> None:
+    """Stepping slowly through a full turn (the sign from the previous pose each step) ends on
+    ``-h``, as the chain product does."""
+    q = THETA0.copy()
+    h = comau.pose(q)
+    for k in range(1, 2001):
+        qk = q.copy()
+        qk[0] += 2 * math.pi * k / 2000
+        hk = comau.pose(qk)
+        assert float(np.dot(hk[:4], comau._sign_quaternion(qk))) > 0.99
+    np.testing.assert_allclose(hk, -h, atol=1e-12)
+
+
+def test_lean_path_is_off_for_continuous_joints(two_link_urdf: Path) -> None:
+    robot = load_robot(urdf=two_link_urdf, frame="tip")
+    assert robot._fast is None

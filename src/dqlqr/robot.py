@@ -138,6 +138,7 @@ class Robot:
     frame_id: int = field(init=False)
     _chain: list[_ChainLink] = field(init=False, repr=False)
     _tool_quat: tuple[float, float, float, float] = field(init=False, repr=False)
+    _fast: _FastPath | None = field(init=False, repr=False, default=None)
 
     def __post_init__(self) -> None:
         import pinocchio as pin
@@ -155,6 +156,7 @@ class Robot:
         self._pin = pin
         self._rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         self._build_chain()
+        self._build_fast_path()
 
     # ----------------------------------------------------------------- description
 
@@ -242,9 +244,12 @@ class Robot:
 
     def pose(self, q: ArrayLike) -> Array:
         """The tool pose ``h = r + eps (1/2) t r`` (8,), sign as in the module docstring."""
-        qv = self.check_q(q)
+        fast = self._fast
+        if fast is None:
+            return self._pose_reference(q)
+        qv, ql = fast.checked(q, self)
         self._pin.framesForwardKinematics(self.model, self.data, qv)
-        return self._pose_from_data(qv)
+        return fast.pose(ql, self._pin.SE3ToXYZQUAT(self.data.oMf[self.frame_id]).tolist())
 
     def pose_jacobian(self, q: ArrayLike) -> Array:
         """The pose Jacobian ``J`` (8, nv) with ``vec(dh/dt) = J qdot``."""
@@ -255,7 +260,34 @@ class Robot:
 
         ``J = (1/2) H8-(h) [0; Jw; 0; Jv + p x Jw]`` (the twist ``xi = w + eps (pdot + p x w)``
         mapped through ``vec(dh/dt) = (1/2) H8-(h) vec xi``).
+
+        For chains of revolute joints (every built-in robot) this runs a lean path: one
+        Pinocchio call for the ``WORLD`` Jacobian, whose linear rows are already
+        ``Jv + p x Jw``, the pose from plain floats, and ``J = K(h) [Jv + p x Jw; Jw]`` with
+        the 8x6 matrix ``K(h) = (1/2) H8-(h)[:, (5, 6, 7, 1, 2, 3)]`` (linear in ``h``, so one
+        product with a constant). It equals :meth:`_pose_and_jacobian_reference` to rounding.
         """
+        fast = self._fast
+        if fast is None:
+            return self._pose_and_jacobian_reference(q)
+        qv, ql = fast.checked(q, self)
+        pin = self._pin
+        J6 = pin.computeFrameJacobian(self.model, self.data, qv, self.frame_id, fast.world)
+        # a WORLD Jacobian runs forward kinematics but leaves data.oMf as it was
+        M = pin.updateFramePlacement(self.model, self.data, self.frame_id)
+        h = fast.pose(ql, pin.SE3ToXYZQUAT(M).tolist())
+        if J6.ndim == 1:  # eigenpy hands a 6x1 Jacobian over as a vector (6,)
+            J6 = J6.reshape(6, 1)
+        return h, (h @ fast.jk).reshape(8, 6) @ J6
+
+    def _pose_reference(self, q: ArrayLike) -> Array:
+        """:meth:`pose` computed the plain way (Shepperd on Pinocchio's rotation, numpy)."""
+        qv = self.check_q(q)
+        self._pin.framesForwardKinematics(self.model, self.data, qv)
+        return self._pose_from_data(qv)
+
+    def _pose_and_jacobian_reference(self, q: ArrayLike) -> tuple[Array, Array]:
+        """:meth:`pose_and_jacobian` computed the plain way, as the formula reads."""
         qv = self.check_q(q)
         J6 = self._pin.computeFrameJacobian(self.model, self.data, qv, self.frame_id, self._rf)
         J6 = J6.reshape(6, self.nv)  # eigenpy hands a 6x1 Jacobian over as a vector (6,)
@@ -300,6 +332,29 @@ class Robot:
         self._chain = folded
         self._tool_quat = pending
 
+    def _build_fast_path(self) -> None:
+        """Turn on the lean pose path for chains of revolute joints, after checking it.
+
+        It needs ``nq == nv`` and every moving joint of the chain revolute about a fixed axis;
+        it must then equal the reference path at a few random configurations (to 1e-12), or
+        it stays off and :meth:`pose` uses the reference path.
+        """
+        if self.nq != self.nv or self.nv == 0:
+            return
+        if any(link.kind != _REVOLUTE for link in self._chain):
+            return
+        fast = _FastPath(self._chain, self._tool_quat, self.nq, self._pin)
+        self._fast = fast
+        rng = np.random.default_rng(12345)
+        for _ in range(4):
+            q = self.random_configuration(rng)
+            h, J = self.pose_and_jacobian(q)
+            fast.forget()
+            h_ref, J_ref = self._pose_and_jacobian_reference(q)
+            if np.abs(h - h_ref).max() > 1e-12 or np.abs(J - J_ref).max() > 1e-12:
+                self._fast = None
+                return
+
     def _pinocchio_chain(self) -> list[_ChainLink]:
         model = self.model
         frame = model.frames[self.frame_id]
@@ -336,6 +391,106 @@ class Robot:
                 motion = self.model.jointPlacements[link.joint_id].rotation.T @ M.rotation
                 r = _qmul_t(r, _quat_tuple(motion))
         return _qmul_t(r, self._tool_quat)
+
+
+_F8 = np.dtype(np.float64)
+# Joints may move this much in total (sum of |dq_i|, rad) between two poses for the sign of the
+# previous one to decide the next one's: the chain quaternion then turns by at most 0.5 rad on
+# the unit sphere, so its dot product with the previous one stays above cos(0.5) = 0.88.
+_SIGN_STEP = 1.0
+
+
+class _FastPath:
+    """The lean single-pose path of a revolute chain: plain floats, one numpy product.
+
+    **Sign.** The chain quaternion ``s(q) = prod_i F_i (cos(q_i/2) + sin(q_i/2) a_i) T``
+    (module docstring) moves on the unit sphere by at most ``(1/2) sum_i |dq_i|`` when ``q``
+    changes by ``dq``. So when the joints moved less than ``_SIGN_STEP`` in total since the
+    last pose this path computed, the sign of Pinocchio's rotation quaternion is the one on the
+    side of that pose's: the very sign the chain product gives (no approximation), for the
+    cost of a dot product instead of the chain. A closed loop always takes that shortcut.
+    """
+
+    def __init__(
+        self,
+        chain: list[_ChainLink],
+        tool: tuple[float, float, float, float],
+        nq: int,
+        pin: Any,
+    ) -> None:
+        links = []
+        for link in chain:
+            f = link.placement
+            fa = _qmul_t(f, (0.0, *link.axis))
+            links.append((*f, *fa, link.idx_q))
+        self.links = tuple(links)
+        self.tool = tool
+        self.shape = (nq,)
+        self.world = pin.ReferenceFrame.WORLD
+        # K(h) = (1/2) H8-(h)[:, (5, 6, 7, 1, 2, 3)] is linear in h: K.ravel() = h @ jk
+        cols = [5, 6, 7, 1, 2, 3]
+        self.jk = np.stack([0.5 * dq.hminus(np.eye(8)[j])[:, cols].ravel() for j in range(8)])
+        self.jk.setflags(write=False)
+        self._last: tuple[list[float], float, float, float, float] | None = None
+
+    def forget(self) -> None:
+        """Drop the last pose, so the next sign comes from the chain product."""
+        self._last = None
+
+    def checked(self, q: Any, robot: Robot) -> tuple[Array, list[float]]:
+        """``q`` as a float array and a list, with one cheap finiteness test on the fast way."""
+        if q.__class__ is np.ndarray and q.dtype == _F8 and q.shape == self.shape:
+            ql = q.tolist()
+            s = sum(ql)
+            if s - s == 0.0:  # NaN or infinity in q make it NaN
+                return q, ql
+        qv = robot.check_q(q)
+        return qv, qv.tolist()
+
+    def chain(self, ql: list[float]) -> tuple[float, float, float, float]:
+        """The chain quaternion ``s(q)`` (see the class docstring), unrolled in floats."""
+        cos, sin = math.cos, math.sin
+        r0, r1, r2, r3 = 1.0, 0.0, 0.0, 0.0
+        for f0, f1, f2, f3, a0, a1, a2, a3, i in self.links:
+            half = 0.5 * ql[i]
+            c = cos(half)
+            s = sin(half)
+            g0 = c * f0 + s * a0
+            g1 = c * f1 + s * a1
+            g2 = c * f2 + s * a2
+            g3 = c * f3 + s * a3
+            r0, r1, r2, r3 = (
+                r0 * g0 - r1 * g1 - r2 * g2 - r3 * g3,
+                r0 * g1 + r1 * g0 + r2 * g3 - r3 * g2,
+                r0 * g2 - r1 * g3 + r2 * g0 + r3 * g1,
+                r0 * g3 + r1 * g2 - r2 * g1 + r3 * g0,
+            )
+        return _qmul_t((r0, r1, r2, r3), self.tool)
+
+    def pose(self, ql: list[float], xyzquat: list[float]) -> Array:
+        """``h = r + eps (1/2) t r`` from ``SE3ToXYZQUAT`` (``x y z qx qy qz qw``), signed."""
+        x, y, z, b, c, d, a = xyzquat
+        last = self._last
+        if last is not None and sum(map(abs, map(float.__sub__, ql, last[0]))) <= _SIGN_STEP:
+            dot = a * last[1] + b * last[2] + c * last[3] + d * last[4]
+        else:
+            s0, s1, s2, s3 = self.chain(ql)
+            dot = a * s0 + b * s1 + c * s2 + d * s3
+        if dot < 0.0:
+            a, b, c, d = -a, -b, -c, -d
+        self._last = (ql, a, b, c, d)
+        return np.array(
+            (
+                a,
+                b,
+                c,
+                d,
+                0.5 * (-x * b - y * c - z * d),
+                0.5 * (x * a + y * d - z * c),
+                0.5 * (-x * d + y * a + z * b),
+                0.5 * (x * c - y * b + z * a),
+            )
+        )
 
 
 def _joint_kind(short: str, axis: Array) -> tuple[int, tuple[float, float, float]]:

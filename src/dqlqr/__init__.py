@@ -19,6 +19,12 @@ from typing import TYPE_CHECKING, Any
 
 from dqlqr.errors import DqlqrError
 
+# Eager, because the submodules ``dqlqr.metrics`` and ``dqlqr.simulate`` would otherwise shadow
+# the functions of the same names as soon as anything imports them (this loads numpy, not
+# Pinocchio, scipy or matplotlib).
+from dqlqr.metrics import metrics
+from dqlqr.simulate import simulate
+
 __version__ = "0.1.0"
 
 _LAZY = {
@@ -35,9 +41,7 @@ _LAZY = {
     "FeedforwardController": "dqlqr.control",
     "Pseudoinverse": "dqlqr.control",
     "BaseDrift": "dqlqr.disturbance",
-    "simulate": "dqlqr.simulate",
     "Trace": "dqlqr.simulate",
-    "metrics": "dqlqr.metrics",
     "load_scenario": "dqlqr.scenario",
     "Scenario": "dqlqr.scenario",
 }
@@ -57,7 +61,7 @@ _SUBMODULES = {
     "viz",
 }
 
-__all__ = ["DqlqrError", "__version__", *_LAZY]
+__all__ = ["DqlqrError", "__version__", "metrics", "simulate", *_LAZY]
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports lazily
     from dqlqr.control import Controller as Controller
@@ -68,11 +72,9 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports
     from dqlqr.disturbance import BaseDrift as BaseDrift
     from dqlqr.lqr import Schedule as Schedule
     from dqlqr.lqr import plan as plan
-    from dqlqr.metrics import metrics as metrics
     from dqlqr.robot import Robot as Robot
     from dqlqr.robot import load_robot as load_robot
     from dqlqr.simulate import Trace as Trace
-    from dqlqr.simulate import simulate as simulate
     from dqlqr.trajectory import PaperTrajectory as PaperTrajectory
     from dqlqr.trajectory import Trajectory as Trajectory
     from dqlqr.weights import Weights as Weights

@@ -17,11 +17,11 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
 
 def metrics(trace: Any) -> dict[str, float]:
     """The integral norms of the module docstring for a :class:`dqlqr.simulate.Trace`."""
+    import numpy as np  # here, so that ``import dqlqr`` stays light
+
     tau = float(trace.t[1] - trace.t[0])
     e = np.linalg.norm(trace.e, axis=1)
     u = np.linalg.norm(trace.u, axis=1)

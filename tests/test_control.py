@@ -149,3 +149,19 @@ def test_kff_desired_variant_is_smaller_than_the_papers(paper_traces, comau):
     )
     ratio = desired.meta["metrics"]["error"] / current.meta["metrics"]["error"]
     assert 0.9 < ratio < 0.97
+
+
+def test_normal_equations_agree_with_the_svd_where_they_are_used():
+    """Far from singular ``solve`` takes Cholesky on ``N^T N`` (#6): the SVD's answer to 1e-12."""
+    rng = np.random.default_rng(3)
+    pinv = Pseudoinverse()
+    for cond in (1.0, 10.0, 99.0, 1e3, 1e6):
+        U, _ = np.linalg.qr(rng.normal(size=(8, 6)))
+        V, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+        s = np.geomspace(1.0, 1.0 / cond, 6)
+        N = U @ np.diag(s) @ V.T
+        b = rng.normal(size=8)
+        x, smin = pinv.solve(N, b)
+        x_svd, smin_svd = pinv.solve_svd(N, b)
+        np.testing.assert_allclose(x, x_svd, rtol=1e-12, atol=1e-12 * np.abs(x_svd).max())
+        assert smin == pytest.approx(smin_svd, rel=1e-12)

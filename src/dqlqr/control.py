@@ -17,10 +17,18 @@ smoothly: with the smallest singular value ``s_min`` below ``threshold``,
 ``lambda^2 = (1 - (s_min/threshold)^2) damping^2`` and ``N^+ = V diag(s / (s^2 + lambda^2)) U^T``
 (Nakamura & Hanafusa's singularity-robust inverse). Far from singularities it is the exact
 pseudo-inverse, so the paper's numbers are unchanged.
+
+**Speed** (#6). A control step must fit a robot's control period, so the arithmetic avoids
+numpy's per-call overhead where it can: ``vec(h* h_d) = H8-(h_d) C8 vec h``, so one matrix
+``H8-(h_d) C8`` (built by one product with a constant) gives both the error and ``N``; and
+far from singular (``s_min`` above the threshold, ``cond(N) <= 100``) the pseudo-inverse of a
+full-column-rank ``N`` is ``(N^T N)^-1 N^T``, solved by Cholesky, with ``s_min`` from the
+eigenvalues of ``N^T N`` (both within ``cond(N)^2 eps = 1e-12`` of the SVD's).
 """
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -37,6 +45,29 @@ if TYPE_CHECKING:
 Array = NDArray[np.float64]
 
 _C8 = np.diag(dq.C8).copy()
+# H8-(x) C8 is linear in x: (x @ _HMC).reshape(8, 8); entries 0 and +-1, so exact
+_HMC = np.stack([(dq.hminus(np.eye(8)[j]) * _C8).ravel() for j in range(8)])
+_HMC.setflags(write=False)
+_ONE = dq.ONE
+#: ``cond(N)^2`` up to which the normal equations replace the SVD (error ``<= 1e4 eps``).
+_NORMAL_COND2 = 1e4
+
+
+def hminus_c8(x: Array) -> Array:
+    """``H8-(x) C8`` (8, 8) of one dual quaternion ``x`` (8,): ``vec(y* x) = H8-(x) C8 vec y``."""
+    return (x @ _HMC).reshape(8, 8)
+
+
+def _lapack() -> Any:
+    global _LAPACK
+    if _LAPACK is None:
+        from scipy.linalg import lapack
+
+        _LAPACK = lapack
+    return _LAPACK
+
+
+_LAPACK: Any = None
 
 
 @dataclass(frozen=True)
@@ -71,7 +102,23 @@ class Pseudoinverse:
                 raise InputError(f"{name}: expected a finite number >= 0, got {v!r}")
 
     def solve(self, N: Array, b: Array) -> tuple[Array, float]:
-        """``(N^+ b, s_min)``: the (damped) least-squares joint velocity and ``N``'s s_min."""
+        """``(N^+ b, s_min)``: the (damped) least-squares joint velocity and ``N``'s s_min.
+
+        Far from singular (``s_min >= 1.01 threshold`` and ``cond(N) <= 100``) by the normal
+        equations (module docstring), else by the SVD; the two agree to ``1e-12``.
+        """
+        lapack = _lapack()
+        G = N.T @ N
+        w = lapack.dsyevd(G, compute_v=0)[0]
+        lo = float(w[0])
+        if lo >= (1.01 * self.threshold) ** 2 and lo * _NORMAL_COND2 >= float(w[-1]):
+            _, x, info = lapack.dposv(G, N.T @ b)
+            if info == 0:
+                return x, math.sqrt(lo)
+        return self.solve_svd(N, b)
+
+    def solve_svd(self, N: Array, b: Array) -> tuple[Array, float]:
+        """:meth:`solve` always by the SVD: ``N^+ = V diag(inv(s)) U^T``."""
         U, s, Vt = np.linalg.svd(N, full_matrices=False)
         s_min = float(s[-1])
         if s_min < self.threshold:
@@ -112,10 +159,10 @@ class Controller(ABC):
         J = np.asarray(J, dtype=float)
         h_d = np.asarray(h_d, dtype=float)
         dh_d = np.asarray(dh_d, dtype=float)
-        e = dq.error(h, h_d)
+        hc = hminus_c8(h_d)
+        e = _ONE - hc @ h  # Eq. (4): e = 1 - h* h_d
         u = self.task_command(k, e, h, h_d, dh_d)
-        N = dq.hminus(h_d) @ (_C8[:, None] * J)
-        qdot, s_min = self.pinv.solve(N, -u)
+        qdot, s_min = self.pinv.solve(hc @ J, -u)
         return Command(qdot, u, e, s_min)
 
     def step(self, robot: Any, k: int, q: ArrayLike, h_d: ArrayLike, dh_d: ArrayLike) -> Command:
@@ -159,7 +206,7 @@ class FeedforwardController(ProportionalController):
 
     def task_command(self, k: int, e: Array, h: Array, h_d: Array, dh_d: Array) -> Array:
         x = h if self.feedforward == "current" else h_d
-        return -(self.k * e - dq.mul(dq.conj(x), dh_d))
+        return hminus_c8(dh_d) @ x - self.k * e  # -(K e - vec(x* dh_d))
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "feedforward": self.feedforward}

@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from dqlqr_cli.common import Progress, emit_json, fail, guarded
+from dqlqr_cli.outputs import Outputs
+
+if TYPE_CHECKING:
+    from dqlqr.lqr import Schedule
+    from dqlqr.scenario import Scenario
+    from dqlqr.simulate import Trace
 
 app = typer.Typer(
     name="dqlqr",
@@ -24,6 +31,34 @@ app = typer.Typer(
 
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="Hide the progress bar.")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
+ScenarioArg = Annotated[
+    str,
+    typer.Argument(
+        metavar="SCENARIO",
+        help="A scenario TOML file, or a built-in scenario name (paper: the paper's Section IV).",
+    ),
+]
+ROpt = Annotated[float | None, typer.Option("--r", help="Override [weights] r: R = r I8 (r > 0).")]
+KOpt = Annotated[
+    float | None, typer.Option("--k", help="Override [controller] k, the gain of K and K+FF.")
+]
+HorizonOpt = Annotated[float | None, typer.Option("--horizon", help="Override [time] horizon (s).")]
+StepOpt = Annotated[
+    float | None,
+    typer.Option("--step", help="Override [time] step (s); it must divide the horizon."),
+]
+SolverOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--solver", help="Override [controller] solver: euler (the paper's), rk4 or lsoda."
+    ),
+]
+ControllerOpt = Annotated[
+    str | None,
+    typer.Option("--controller", help="Override [controller] kind: lqr, k or kff."),
+]
+
+_PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 
 
 @app.command()
@@ -114,9 +149,331 @@ def reproduce(
         typer.echo(paper.ACCELERATION_NOTE)
 
 
+def _scenario(
+    name: str,
+    *,
+    r: float | None = None,
+    k: float | None = None,
+    horizon: float | None = None,
+    step: float | None = None,
+    solver: str | None = None,
+    controller: str | None = None,
+) -> Scenario:
+    """Load the scenario and apply the command line's overrides (errors name the option)."""
+    from dqlqr.errors import DqlqrError
+    from dqlqr.scenario import load_scenario
+
+    scn = load_scenario(name)
+    try:
+        return scn.with_overrides(
+            r=r, k=k, horizon=horizon, step=step, solver=solver, controller=controller
+        )
+    except DqlqrError as exc:
+        raise fail(f"--{exc}") from None
+
+
+def _load_schedule(path: Path, scn: Scenario) -> Schedule:
+    """Read ``--schedule`` and check that it was planned for this scenario."""
+    from dqlqr.errors import ScheduleError
+    from dqlqr.lqr import Schedule
+
+    if scn.controller_kind != "lqr":
+        raise fail(
+            f"--schedule {path}: only the lqr controller plays a schedule, this run's controller "
+            f"is {scn.controller_kind!r}"
+        )
+    schedule = Schedule.load(path)
+    try:
+        scn.check_schedule(schedule)
+    except ScheduleError as exc:
+        raise fail(f"--schedule {path}: not planned for {scn.name}: {exc}") from None
+    return schedule
+
+
+def _plan(scn: Scenario, bar: Progress) -> Schedule:
+    bar.update("plan", 0, 1)
+    schedule = scn.plan()
+    bar.update("plan", 1, 1)
+    return schedule
+
+
+@app.command()
+def plan(
+    scenario: ScenarioArg = "paper",
+    out: Annotated[
+        Path,
+        typer.Option("--out", "-o", help="The schedule file to write (.npz)."),
+    ] = ...,  # type: ignore[assignment]
+    r: ROpt = None,
+    horizon: HorizonOpt = None,
+    step: StepOpt = None,
+    solver: SolverOpt = None,
+    json_out: JsonOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Solve the Riccati and feed-forward equations (Eq. (13)) into a schedule file.
+
+    The schedule depends only on the scenario's reference, weights, grid and solver (and a
+    modelled base drift), never on the robot; it records a hash of each, so that
+    `dqlqr simulate --schedule` refuses it for another scenario.
+
+    \b
+    Examples:
+      dqlqr plan paper -o schedule.npz
+      dqlqr plan scenario.toml -o schedule.npz --r 0.05 --solver lsoda
+    """
+    with guarded():
+        outputs = Outputs()
+        outputs.add("--out", out)
+        scn = _scenario(scenario, r=r, horizon=horizon, step=step, solver=solver)
+        with Progress(quiet) as bar:
+            schedule = _plan(scn, bar)
+        with outputs.writing() as staged:
+            schedule.save(staged("--out"))
+        meta = schedule.meta
+        if json_out:
+            emit_json(
+                {
+                    "schedule": str(out),
+                    "scenario": scn.name,
+                    "steps": schedule.n_steps,
+                    "horizon": schedule.horizon,
+                    "step": schedule.step,
+                    "solver": meta["solver"],
+                    "weights": meta["weights"],
+                    "trajectory": meta["trajectory"],
+                    "reference_hash": meta["reference_hash"],
+                    "weights_hash": meta["weights_hash"],
+                    "disturbance_hash": meta["disturbance_hash"],
+                }
+            )
+            return
+        typer.echo(
+            f"planned {scn.name}: {schedule.n_steps} steps of {schedule.step:g} s "
+            f"(solver {meta['solver']}, r = {_gain_text(meta['weights']['r'])}) -> {out}"
+        )
+
+
+@app.command()
+def simulate(
+    scenario: ScenarioArg = "paper",
+    schedule_path: Annotated[
+        Path | None,
+        typer.Option(
+            "--schedule", help="Play this schedule (from `dqlqr plan`) instead of planning."
+        ),
+    ] = None,
+    controller: ControllerOpt = None,
+    r: ROpt = None,
+    k: KOpt = None,
+    horizon: HorizonOpt = None,
+    step: StepOpt = None,
+    solver: SolverOpt = None,
+    json_out: JsonOpt = False,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Write the trace as .npz (for `dqlqr view`).")
+    ] = None,
+    csv: Annotated[
+        Path | None, typer.Option("--csv", help="Write the trace as CSV, one row per step.")
+    ] = None,
+    plot: Annotated[
+        Path | None,
+        typer.Option("--plot", help="Write the paper's Fig. 1/2 panels for this run (.png)."),
+    ] = None,
+    html: Annotated[
+        Path | None,
+        typer.Option("--html", help="Write one offline HTML file that plays the run."),
+    ] = None,
+    view: Annotated[
+        bool,
+        typer.Option("--view", help="Play the run in meshcat in the browser until Ctrl-C."),
+    ] = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Simulate the closed loop of a scenario and print its Table I metrics.
+
+    Without a SCENARIO this is the paper's DQ-LQR run with r = 0.001: the COMAU Smart Six
+    from theta0 on the paper's reference, 3 s at 1 ms.
+
+    \b
+    Examples:
+      dqlqr simulate
+      dqlqr simulate paper --schedule schedule.npz --json
+      dqlqr simulate scenario.toml --controller kff --out trace.npz --plot fig.png
+    """
+    with guarded():
+        outputs = Outputs()
+        outputs.add("--out", out)
+        outputs.add("--csv", csv)
+        outputs.add("--plot", plot, _PLOT_SUFFIXES)
+        outputs.add("--html", html)
+        scn = _scenario(
+            scenario,
+            r=r,
+            k=k,
+            horizon=horizon,
+            step=step,
+            solver=solver,
+            controller=controller,
+        )
+        schedule = _load_schedule(schedule_path, scn) if schedule_path is not None else None
+        if scn.start_alignment() < -1e-9:
+            typer.echo(
+                f"dqlqr: warning: {scn.name}: the reference starts on the far side of the "
+                "robot's start pose (h(q0) . h_d(0) < 0), so the controller turns the long way "
+                'round; for a sampled reference set [trajectory] sign = "start"',
+                err=True,
+            )
+        with Progress(quiet) as bar:
+            if scn.controller_kind == "lqr" and schedule is None:
+                schedule = _plan(scn, bar)
+            ctrl = scn.controller(schedule)
+            trace = scn.simulate(ctrl, progress=bar.bind("simulate"))
+        _write_trace(outputs, scn, trace)
+        result = _result(scn, trace, schedule_path, outputs)
+        if json_out:
+            emit_json(result)
+        else:
+            _print_result(result)
+        if view:
+            from dqlqr.viz import playback
+
+            playback.serve(scn.robot, trace, out=sys.stderr if json_out else None)
+
+
+def _write_trace(outputs: Outputs, scn: Scenario, trace: Trace) -> None:
+    if not outputs:
+        return
+    with outputs.writing() as staged:
+        if "--out" in outputs:
+            trace.save(staged("--out"))
+        if "--csv" in outputs:
+            trace.save_csv(staged("--csv"))
+        if "--plot" in outputs:
+            from dqlqr.viz import figures
+
+            figures.plot_trace({_label(scn): trace}, staged("--plot"))
+        if "--html" in outputs:
+            from dqlqr.viz import playback
+
+            playback.write_html(staged("--html"), scn.robot, trace)
+
+
+def _label(scn: Scenario) -> str:
+    if scn.controller_kind == "lqr":
+        return f"LQR r={_gain_text(scn.gain())}"
+    return f"{'K' if scn.controller_kind == 'k' else 'K+FF'} k={scn.k:g}"
+
+
+def _gain_text(gain: Any) -> str:
+    return f"{gain:g}" if isinstance(gain, int | float) else "(time-varying or matrix)"
+
+
+def _result(
+    scn: Scenario, trace: Trace, schedule_path: Path | None, outputs: Outputs
+) -> dict[str, Any]:
+    m = dict(trace.meta["metrics"])
+    return {
+        "scenario": scn.name,
+        "controller": scn.controller_kind,
+        "gain": scn.gain(),
+        "solver": scn.solver if scn.controller_kind == "lqr" else None,
+        "robot": scn.robot.name,
+        "metrics": m,
+        "final_error": m["final_error"],
+        "steps": int(trace.t.size - 1),
+        "horizon": scn.horizon,
+        "step": scn.step,
+        "schedule": str(schedule_path) if schedule_path is not None else None,
+        "outputs": {option.lstrip("-"): str(path) for option, path in outputs.items()},
+    }
+
+
+_METRIC_NOTES = {
+    "error": 'integral of ||e|| dt (Table I "Err.")',
+    "velocity": 'integral of ||u|| dt (Table I "Vel.")',
+    "acceleration": 'sum of ||u_k - u_(k-1)|| (see README on Table I\'s "Acc.")',
+    "final_error": "||e(t_f)||",
+    "peak_joint_speed": "max |qdot_i| (rad/s)",
+    "min_sigma": "smallest singular value of N seen",
+    "error_after_1_5s": "max ||e(t)|| for t >= 1.5 s",
+}
+
+
+def _print_result(result: dict[str, Any]) -> None:
+    ctrl = result["controller"]
+    gain = result["gain"]
+    what = (
+        f"r = {_gain_text(gain)}, solver {result['solver']}" if ctrl == "lqr" else f"k = {gain:g}"
+    )
+    typer.echo(
+        f"{result['scenario']}: {result['robot']}, {ctrl} ({what}), "
+        f"{result['steps']} steps of {result['step']:g} s"
+    )
+    for key, value in result["metrics"].items():
+        typer.echo(f"  {key:18s} {value:12.6f}  {_METRIC_NOTES.get(key, '')}".rstrip())
+    for option, path in result["outputs"].items():
+        typer.echo(f"wrote {path} (--{option})")
+
+
+@app.command()
+def view(
+    trace_path: Annotated[
+        Path, typer.Argument(metavar="TRACE.npz", help="A trace written by simulate --out.")
+    ],
+    html: Annotated[
+        Path | None,
+        typer.Option("--html", help="Write one offline HTML file instead of serving it live."),
+    ] = None,
+    open_browser: Annotated[
+        bool, typer.Option("--open", help="Open the live view in the default browser.")
+    ] = False,
+    port: Annotated[
+        int | None, typer.Option("--port", help="The web port of the live meshcat server.")
+    ] = None,
+) -> None:
+    """Play a saved trace in meshcat: live in the browser until Ctrl-C, or as one HTML file.
+
+    \b
+    Examples:
+      dqlqr view trace.npz --open
+      dqlqr view trace.npz --html play.html
+    """
+    with guarded():
+        outputs = Outputs()
+        outputs.add("--html", html)
+        trace = _load_trace(trace_path)
+        from dqlqr.viz import playback
+
+        if html is not None:
+            with outputs.writing() as staged:
+                playback.write_html(staged("--html"), None, trace)
+            typer.echo(f"wrote {html}")
+            return
+        playback.serve(None, trace, open_browser=open_browser, port=port)
+
+
+def _load_trace(path: Path) -> Trace:
+    import zipfile
+    import zlib
+
+    from dqlqr.simulate import Trace
+
+    try:
+        return Trace.load(path)
+    except (zipfile.BadZipFile, zlib.error) as exc:
+        raise fail(
+            f"{path}: not a readable .npz trace file (corrupted or truncated?): {exc}"
+        ) from None
+
+
 def main() -> None:
     """Console-script entry point."""
-    app()
+    try:
+        app()
+    except KeyboardInterrupt:  # outside a command's guard (while parsing, importing)
+        typer.echo("dqlqr: interrupted", err=True)
+        raise SystemExit(130) from None
 
 
 if __name__ == "__main__":

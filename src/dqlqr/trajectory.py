@@ -13,8 +13,10 @@ defined on ``[0, duration]``.
 
 from __future__ import annotations
 
+import os
 from abc import ABC, abstractmethod
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -270,3 +272,358 @@ class FunctionTrajectory(Trajectory):
     def describe(self) -> dict[str, Any]:
         """``{"kind": "function", "name": ..., "duration": ...}``."""
         return {"kind": "function", "name": self.name, "duration": self.duration}
+
+
+#: The columns of a sampled reference file, in the order of :meth:`SampledTrajectory.from_file`.
+SAMPLE_COLUMNS: tuple[str, ...] = ("t", "x", "y", "z", "qw", "qx", "qy", "qz")
+#: Quaternion norms within this of one are normalised; further off is an error.
+NORM_TOLERANCE = 1e-6
+#: The fewest rows: a not-a-knot cubic spline is a genuine cubic only from four points on (with
+#: three it degenerates to one parabola, with two to a line), and ``dh_d/dt`` must be smooth.
+MIN_ROWS = 4
+# |dot| below this does not decide a sign (a reference 180 degrees away, or a zero component)
+_SIGN_TOL = 1e-9
+
+
+class SampledTrajectory(Trajectory):
+    r"""A reference from sampled poses: cubic splines through positions and orientations.
+
+    Positions go through :class:`scipy.interpolate.CubicSpline` (not-a-knot), orientations
+    through :class:`scipy.spatial.transform.RotationSpline` (a cubic in rotation vectors, with
+    continuous angular rate and acceleration). At any ``t`` in the sampled range,
+
+    .. math::
+
+        \underline h_d = r + \varepsilon \tfrac12 p\, r, \qquad
+        \dot r = \tfrac12 r\, \omega_b, \qquad
+        \dot{\underline h}_d = \dot r + \varepsilon \tfrac12 (\dot p\, r + p\, \dot r),
+
+    with ``omega_b`` the spline's angular rate (scipy gives it in the body frame, ``r* dr/dt =
+    omega_b / 2``) and ``dp/dt`` the position spline's derivative: the exact derivative of the
+    spline pose, not a finite difference.
+
+    **Signs.** ``q`` and ``-q`` are the same rotation, so each row's sign is arbitrary. The
+    samples are made sign-continuous (each row flipped so that its dot product with the previous
+    row is >= 0) and the first row's sign is then fixed: on the side of ``sign_reference`` when
+    one is given and not 90 degrees away from it (``|dot| > 1e-9``), else so that its first
+    component of magnitude > 1e-9 (``qw``, then ``qx``, ...) is positive. So flipping the sign of
+    any rows changes nothing. The interpolated quaternion takes the sign of the nearest sample.
+
+    Parameters
+    ----------
+    t
+        Sample times ``(n,)`` in seconds, finite and strictly increasing, ``n >= 4``, the first
+        ``<= 0``; the trajectory is defined on ``[0, t[-1]]``.
+    position
+        Tool positions ``(n, 3)`` in metres.
+    orientation
+        Unit quaternions ``(n, 4)`` ``[qw, qx, qy, qz]`` (scalar first); norms within ``1e-6`` of
+        one are normalised.
+    source
+        Where the samples come from (a file name), for :meth:`describe` and error messages.
+    sign_reference
+        Optional quaternion ``(4,)`` or pose ``(8,)`` whose side the first sample is put on
+        (e.g. the robot's start pose, so that the controller turns the short way).
+    kind
+        The ``"kind"`` of :meth:`describe` (``"csv"``, ``"npz"`` or ``"samples"``).
+    header_lines
+        Lines before the first row in ``source`` (1 for a CSV header): error messages then
+        give the file's line number too.
+
+    Raises
+    ------
+    TrajectoryError
+        Naming ``source``, the row and what was expected.
+    """
+
+    def __init__(
+        self,
+        t: ArrayLike,
+        position: ArrayLike,
+        orientation: ArrayLike,
+        *,
+        source: str = "samples",
+        sign_reference: ArrayLike | None = None,
+        kind: str = "samples",
+        header_lines: int | None = None,
+    ) -> None:
+        from scipy.interpolate import CubicSpline
+        from scipy.spatial.transform import Rotation, RotationSpline
+
+        self.source = source
+        self.kind = kind
+        self._header_lines = header_lines
+        tt = self._array(t, "t", 1)
+        n = tt.shape[0]
+        p = self._array(position, "position", 2, n, 3)
+        q = self._array(orientation, "orientation", 2, n, 4)
+        if n < MIN_ROWS:
+            raise TrajectoryError(
+                f"{source}: {n} row{'s' if n != 1 else ''}, expected at least {MIN_ROWS} (a cubic "
+                "spline through positions and orientations needs four points)"
+            )
+        for name, arr in (("t", tt[:, None]), ("x, y, z", p), ("qw, qx, qy, qz", q)):
+            bad = ~np.all(np.isfinite(arr), axis=1)
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                raise TrajectoryError(
+                    f"{self._row(i)}: {name} must be finite numbers, got "
+                    f"{_fmt_row(arr[i])} (NaN or infinity)"
+                )
+        steps = np.diff(tt)
+        if np.any(steps <= 0):
+            i = int(np.flatnonzero(steps <= 0)[0]) + 1
+            raise TrajectoryError(
+                f"{self._row(i)}: t = {float(tt[i])!r} s is not greater than the previous row's "
+                f"t = {float(tt[i - 1])!r} s; expected strictly increasing times"
+            )
+        if tt[0] > 0.0:
+            raise TrajectoryError(
+                f"{source}: the first row is at t = {float(tt[0])!r} s, expected t <= 0 so that "
+                "the reference covers [0, horizon]"
+            )
+        norms = np.linalg.norm(q, axis=1)
+        off = np.abs(norms - 1.0) > NORM_TOLERANCE
+        if off.any():
+            i = int(np.flatnonzero(off)[0])
+            raise TrajectoryError(
+                f"{self._row(i)}: quaternion [qw, qx, qy, qz] = {_fmt_row(q[i])} has norm "
+                f"{norms[i]:.9g}, expected a unit quaternion (norm within {NORM_TOLERANCE:g} of 1)"
+            )
+        q = q / norms[:, None]
+        q = _sign_continuous(q, sign_reference)
+
+        self.times: Array = tt
+        self.positions: Array = p
+        self.orientations: Array = q
+        self.duration = float(tt[-1])
+        for a in (self.times, self.positions, self.orientations):
+            a.setflags(write=False)
+        self._position = CubicSpline(tt, p, axis=0)
+        self._velocity = self._position.derivative()
+        self._rotation = RotationSpline(tt, Rotation.from_quat(q[:, [1, 2, 3, 0]]))
+
+    @classmethod
+    def from_file(
+        cls, path: str | os.PathLike[str], *, sign_reference: ArrayLike | None = None
+    ) -> SampledTrajectory:
+        """Read a reference from a CSV file or an ``.npz`` archive (chosen by the suffix).
+
+        A CSV has the header ``t,x,y,z,qw,qx,qy,qz`` (any order of those eight names, nothing
+        else) and one row of numbers per sample; an ``.npz`` holds the same names as 1-d arrays
+        of one length. Units: seconds, metres; quaternions scalar first.
+
+        Raises
+        ------
+        TrajectoryError
+            Naming the file: missing or unreadable, a missing or unknown column, a cell that
+            is not a number, and everything the constructor refuses.
+        """
+        p = Path(path)
+        if not p.exists():
+            raise TrajectoryError(f"{p}: reference file not found")
+        if not p.is_file():
+            raise TrajectoryError(f"{p}: is not a file (expected a .csv or .npz reference)")
+        if p.suffix.lower() == ".npz":
+            cols = _read_npz_columns(p)
+            kind, header = "npz", None
+        else:
+            cols = _read_csv_columns(p)
+            kind, header = "csv", 1
+        return cls(
+            cols["t"],
+            np.stack([cols["x"], cols["y"], cols["z"]], axis=1),
+            np.stack([cols["qw"], cols["qx"], cols["qy"], cols["qz"]], axis=1),
+            source=str(p),
+            sign_reference=sign_reference,
+            kind=kind,
+            header_lines=header,
+        )
+
+    def _array(self, a: ArrayLike, name: str, ndim: int, *shape: int) -> Array:
+        try:
+            arr = np.array(a, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise TrajectoryError(f"{self.source}: {name}: expected numbers") from None
+        want = shape if shape else None
+        if arr.ndim != ndim or (want is not None and arr.shape != want):
+            expect = f"shape {want}" if want else f"{ndim} dimension(s)"
+            raise TrajectoryError(f"{self.source}: {name}: expected {expect}, got {arr.shape}")
+        return arr
+
+    def _row(self, i: int) -> str:
+        line = "" if self._header_lines is None else f", line {i + 1 + self._header_lines}"
+        return f"{self.source}: row {i + 1}{line}"
+
+    def sample(self, t: ArrayLike) -> tuple[Array, Array]:
+        """``h_d(t)`` and its exact (spline) derivative; ``t`` must lie in ``[0, duration]``."""
+        tt = as_times(t, self.duration)
+        flat = np.clip(tt.reshape(-1), self.times[0], self.times[-1])
+        p = self._position(flat)
+        dp = self._velocity(flat)
+        rq = self._rotation(flat).as_quat()
+        r = np.ascontiguousarray(rq[:, [3, 0, 1, 2]])
+        # the sign of the nearest (sign-continuous) sample
+        i = np.clip(np.searchsorted(self.times, flat), 1, self.times.size - 1)
+        nearer_left = flat - self.times[i - 1] <= self.times[i] - flat
+        nearest = np.where(nearer_left, i - 1, i)
+        r *= np.where(np.sum(r * self.orientations[nearest], axis=1) < 0.0, -1.0, 1.0)[:, None]
+        w = np.asarray(self._rotation(flat, 1), dtype=np.float64).reshape(-1, 3)
+        zero = np.zeros((flat.size, 1))
+        dr = 0.5 * dq.qmul(r, np.concatenate([zero, w], axis=1))
+        pq = np.concatenate([zero, p], axis=1)
+        dpq = np.concatenate([zero, dp], axis=1)
+        h = np.concatenate([r, 0.5 * dq.qmul(pq, r)], axis=1)
+        dh = np.concatenate([dr, 0.5 * (dq.qmul(dpq, r) + dq.qmul(pq, dr))], axis=1)
+        return h.reshape(tt.shape + (8,)), dh.reshape(tt.shape + (8,))
+
+    def describe(self) -> dict[str, Any]:
+        """``{"kind": "csv" | "npz" | "samples", "path": ..., "rows": n, "duration": t_n}``."""
+        return {
+            "kind": self.kind,
+            "path": self.source,
+            "rows": int(self.times.size),
+            "duration": self.duration,
+        }
+
+
+def _fmt_row(a: Array) -> str:
+    return "[" + ", ".join(f"{float(x):.9g}" for x in a) + "]"
+
+
+def _first_sign(q: Array) -> float:
+    """+1 or -1 so that the first component of ``q`` with magnitude > 1e-9 becomes positive."""
+    for c in q:
+        if abs(c) > _SIGN_TOL:
+            return 1.0 if c > 0 else -1.0
+    return 1.0
+
+
+def _sign_continuous(q: Array, reference: ArrayLike | None) -> Array:
+    """Flip rows so consecutive dot products are >= 0, then fix the first row's sign."""
+    dots = np.sum(q[1:] * q[:-1], axis=1)
+    signs = np.cumprod(np.concatenate([[1.0], np.where(dots < 0.0, -1.0, 1.0)]))
+    q = q * signs[:, None]
+    first = q[0]
+    sign = _first_sign(first)
+    if reference is not None:
+        ref = np.asarray(reference, dtype=np.float64).reshape(-1)
+        if ref.shape not in ((4,), (8,)) or not np.all(np.isfinite(ref)):
+            raise TrajectoryError(
+                f"sign_reference: expected a quaternion (4,) or a pose (8,), got shape {ref.shape}"
+            )
+        d = float(np.dot(first, ref[:4]))
+        if abs(d) > _SIGN_TOL:
+            sign = 1.0 if d > 0 else -1.0
+    return np.asarray(q * sign, dtype=np.float64)
+
+
+def _read_csv_columns(path: Path) -> dict[str, Array]:
+    import csv
+
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            rows = [
+                (n, r) for n, r in enumerate(csv.reader(f), start=1) if any(c.strip() for c in r)
+            ]
+    except PermissionError as exc:
+        raise TrajectoryError(f"{path}: cannot read the reference file ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise TrajectoryError(
+            f"{path}: not a text CSV file (not UTF-8); expected the header "
+            f"{','.join(SAMPLE_COLUMNS)} and rows of numbers"
+        ) from None
+    except (OSError, csv.Error) as exc:
+        raise TrajectoryError(f"{path}: cannot read the reference file ({exc})") from None
+    if not rows:
+        raise TrajectoryError(f"{path}: empty file, expected the header {','.join(SAMPLE_COLUMNS)}")
+    header = [c.strip() for c in rows[0][1]]
+    index = _columns(path, header)
+    data = np.empty((len(rows) - 1, len(SAMPLE_COLUMNS)))
+    for k, (line, row) in enumerate(rows[1:]):
+        if len(row) != len(header):
+            raise TrajectoryError(
+                f"{path}: row {k + 1}, line {line}: {len(row)} fields, expected {len(header)} "
+                f"({','.join(header)})"
+            )
+        for j, name in enumerate(SAMPLE_COLUMNS):
+            cell = row[index[name]].strip()
+            try:
+                data[k, j] = float(cell)
+            except ValueError:
+                raise TrajectoryError(
+                    f"{path}: row {k + 1}, line {line}: {name} = {cell!r} is not a number"
+                ) from None
+    return {name: data[:, j] for j, name in enumerate(SAMPLE_COLUMNS)}
+
+
+def _columns(path: Path, header: list[str]) -> dict[str, int]:
+    """Map each of :data:`SAMPLE_COLUMNS` to its position in ``header``; refuse others."""
+    import difflib
+
+    expected = ",".join(SAMPLE_COLUMNS)
+    for name in header:
+        if name not in SAMPLE_COLUMNS:
+            lower = name.lower()
+            close = (
+                [lower]
+                if lower in SAMPLE_COLUMNS
+                else difflib.get_close_matches(lower, SAMPLE_COLUMNS, n=1, cutoff=0.5)
+            )
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise TrajectoryError(
+                f"{path}: unknown column {name!r}{hint}; expected the header {expected}"
+            )
+    dup = sorted({n for n in header if header.count(n) > 1})
+    if dup:
+        raise TrajectoryError(f"{path}: column {dup[0]!r} appears twice; expected {expected}")
+    missing = [n for n in SAMPLE_COLUMNS if n not in header]
+    if missing:
+        raise TrajectoryError(
+            f"{path}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
+            f"expected the header {expected}"
+        )
+    return {n: header.index(n) for n in SAMPLE_COLUMNS}
+
+
+def _read_npz_columns(path: Path) -> dict[str, Array]:
+    import zipfile
+    import zlib
+
+    expected = ", ".join(SAMPLE_COLUMNS)
+    try:
+        # open the file here: np.load leaks its own handle when the zip is unreadable
+        with open(path, "rb") as f:
+            z = np.load(f, allow_pickle=False)
+            if not isinstance(z, np.lib.npyio.NpzFile):
+                raise TrajectoryError(
+                    f"{path}: not an .npz archive (a single .npy array?); expected the arrays "
+                    f"{expected}"
+                )
+            with z:
+                missing = [n for n in SAMPLE_COLUMNS if n not in z.files]
+                if missing:
+                    raise TrajectoryError(
+                        f"{path}: missing array{'s' if len(missing) > 1 else ''} "
+                        f"{', '.join(missing)} (has {', '.join(sorted(z.files)) or 'none'}); "
+                        f"expected the arrays {expected}"
+                    )
+                cols = {n: np.asarray(z[n]) for n in SAMPLE_COLUMNS}
+    except TrajectoryError:
+        raise
+    except PermissionError as exc:
+        raise TrajectoryError(f"{path}: cannot read the reference file ({exc.strerror})") from None
+    except (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError, KeyError) as exc:
+        raise TrajectoryError(
+            f"{path}: not a valid .npz reference (corrupted or truncated?): {exc}"
+        ) from None
+    n = cols["t"].shape
+    for name, a in cols.items():
+        if a.dtype.kind not in "fiu":
+            raise TrajectoryError(f"{path}: array {name!r} must hold numbers, got dtype {a.dtype}")
+        if a.ndim != 1 or a.shape != n:
+            raise TrajectoryError(
+                f"{path}: array {name!r} has shape {a.shape}, expected 1-d arrays of one length "
+                f"(t has {n})"
+            )
+    return {name: np.asarray(a, dtype=np.float64) for name, a in cols.items()}

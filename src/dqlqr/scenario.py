@@ -1,0 +1,757 @@
+r"""Scenarios: one TOML file to the robot, start configuration, reference, weights and grid.
+
+A scenario holds everything a run needs; :func:`load_scenario` reads it from a file, or
+builds the built-in ``"paper"`` (the paper's Section IV: the COMAU Smart Six at ``theta0`` on
+the paper's reference, LQR with ``r = 0.001``). Every key but ``[robot]`` is optional and
+defaults to the paper's value::
+
+    [robot]
+    name = "comau_smart_six"      # built-in; or: urdf = "arm.urdf", frame = "tool0",
+                                  #   package_dirs = ["..."], locked_joints = ["..."]
+    q0 = [0.0, 0.0, -1.5707963267948966, 0.0, 1.5707963267948966, 0.0]
+                                  # default: the built-in's home (only the COMAU has one)
+    [time]
+    horizon = 3.0                 # s
+    step = 0.001                  # s, must divide the horizon
+    [trajectory]
+    kind = "paper"                # "paper" (center, amplitude, orientation_offset)
+                                  # | "csv" | "npz" (path; header t,x,y,z,qw,qx,qy,qz)
+    sign = "start"                # csv/npz: the first sample on the side of h(q0) ("start")
+                                  # or with its first component > 0 ("data")
+    [weights]
+    s = 0.0                       # a number, 8 numbers (diagonal) or 8x8
+    q = [[0.0, 0.001], [0.5, 0.001], [1.0, 1.0]]   # also (t, value) knots
+    r = 0.001                     # must be > 0
+    [controller]
+    kind = "lqr"                  # "lqr" | "k" | "kff"
+    k = 10.0
+    solver = "euler"              # "euler" | "rk4" | "lsoda"
+    feedforward = "current"       # kff: vec(h* dh_d) ("current", the paper's) or h_d ("desired")
+    [disturbance]                 # optional: the base drifts with a known twist (world axes)
+    linear = [0.0, 0.0, 0.0]      # m/s
+    angular = [0.0, 0.0, 0.0]     # rad/s
+    modelled = true               # include it in the plan or not
+
+Relative paths (``urdf``, ``package_dirs``, ``path``) resolve against the scenario file's
+folder. An unknown table or key is an error (with the nearest valid key suggested), never
+silently ignored; every error is a :class:`~dqlqr.errors.ScenarioError` (or a subclass) whose
+message starts ``<file>: [<table>] <key>:`` and says what was expected.
+
+**Why ``sign = "start"``.** The error ``e = 1 - h* h_d`` differs for ``h_d`` and ``-h_d``, and
+a sampled file does not fix the sign of its quaternions. Putting the reference on the side of
+the robot's start pose ``h(q0)`` (``h(q0) . h_d(0) >= 0``) makes the controller turn the short
+way; with the other sign it would turn a full extra revolution. The sign depends on the robot
+only through ``h(q0)``, and a schedule's reference hash records the samples it was planned
+for.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import json
+import math
+import os
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dqlqr import dualquat as dq
+from dqlqr.control import (
+    Controller,
+    FeedforwardController,
+    LQRController,
+    ProportionalController,
+)
+from dqlqr.disturbance import BaseDrift
+from dqlqr.errors import (
+    DqlqrError,
+    FrameNotFound,
+    RobotError,
+    RunError,
+    ScenarioError,
+    ScheduleError,
+    TrajectoryError,
+)
+from dqlqr.lqr import SOLVERS, Schedule, plan
+from dqlqr.robot import BUILTINS, Robot, load_robot
+from dqlqr.simulate import Trace, simulate, time_grid
+from dqlqr.trajectory import PaperTrajectory, SampledTrajectory, Trajectory
+from dqlqr.weights import Weights, WeightSpec
+
+Array = NDArray[np.float64]
+
+#: The scenarios :func:`load_scenario` knows by name.
+BUILTIN_SCENARIOS: tuple[str, ...] = ("paper",)
+#: Controller kinds.
+CONTROLLERS: tuple[str, ...] = ("lqr", "k", "kff")
+#: Trajectory kinds.
+TRAJECTORIES: tuple[str, ...] = ("paper", "csv", "npz")
+
+#: Every table of a scenario file and its keys.
+SCHEMA: dict[str, tuple[str, ...]] = {
+    "robot": ("name", "urdf", "frame", "package_dirs", "locked_joints", "q0"),
+    "time": ("horizon", "step"),
+    "trajectory": ("kind", "path", "sign", "center", "amplitude", "orientation_offset"),
+    "weights": ("s", "q", "r"),
+    "controller": ("kind", "k", "solver", "feedforward"),
+    "disturbance": ("linear", "angular", "modelled"),
+}
+
+_PAPER_Q = [[0.0, 0.001], [0.5, 0.001], [1.0, 1.0]]
+_PAPER_R = 0.001
+_PAPER_HORIZON = 3.0
+_PAPER_STEP = 0.001
+_PAPER_K = 10.0
+_PAPER_KEYS = ("center", "amplitude", "orientation_offset")
+_WEIGHT_FORMS = {
+    "s": "a number >= 0, an 8-vector or an 8x8 matrix",
+    "q": "a number >= 0, an 8-vector or (t, value) knots",
+    "r": "a number > 0, an 8-vector or (t, value) knots",
+}
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A robot, its start configuration, a reference, weights, a time grid and a controller.
+
+    Attributes
+    ----------
+    robot, q0
+        The arm and its start configuration ``(nq,)`` in rad (or m).
+    trajectory
+        The reference ``h_d(t)``; covers ``[0, horizon]``.
+    weights
+        ``S``, ``Q(t)``, ``R(t)`` of Eq. (6).
+    horizon, step
+        ``t_f`` and ``tau`` in seconds; the grid is ``t_k = k step``.
+    controller_kind, k, solver, feedforward
+        ``"lqr"``, ``"k"`` or ``"kff"``; the gain of K and K+FF; the Riccati solver of LQR;
+        the K+FF feed-forward variant.
+    disturbance, disturbance_modelled
+        The base drift the robot undergoes (or None), and whether the plan includes it.
+    path
+        The scenario file, or None for a built-in.
+    name
+        The file as given, or the built-in's name (used in messages).
+    """
+
+    robot: Robot
+    q0: Array
+    trajectory: Trajectory
+    weights: Weights
+    horizon: float
+    step: float
+    controller_kind: str = "lqr"
+    k: float = _PAPER_K
+    solver: str = "euler"
+    disturbance: BaseDrift | None = None
+    disturbance_modelled: bool = False
+    path: Path | None = None
+    name: str = "paper"
+    feedforward: str = "current"
+
+    @property
+    def modelled_disturbance(self) -> BaseDrift | None:
+        """The disturbance the plan includes: :attr:`disturbance` if modelled, else None."""
+        return self.disturbance if self.disturbance_modelled else None
+
+    @property
+    def n_steps(self) -> int:
+        """``N = round(horizon / step)``."""
+        return round(self.horizon / self.step)
+
+    def with_overrides(
+        self,
+        *,
+        r: WeightSpec | None = None,
+        k: float | None = None,
+        horizon: float | None = None,
+        step: float | None = None,
+        solver: str | None = None,
+        controller: str | None = None,
+    ) -> Scenario:
+        """A copy with some scalars replaced (the command line's ``--r``, ``--k``, ...).
+
+        Each argument left ``None`` keeps the scenario's value; ``r`` replaces ``R(t)`` (any
+        spec of :func:`dqlqr.weights.as_weight`), keeping ``S`` and ``Q(t)``.
+
+        Raises
+        ------
+        ScenarioError
+            Whose message starts with the argument's name, e.g. ``"r: expected ..."``.
+        """
+        changes: dict[str, Any] = {}
+        if r is not None:
+            if _is_number(r) and not float(r) > 0:  # type: ignore[arg-type]
+                raise ScenarioError(f"r: expected a number > 0 (R = r I8 > 0), got {r!r}")
+            try:
+                changes["weights"] = Weights(s=self.weights.s, q=self.weights.q, r=r)
+            except DqlqrError as exc:
+                raise ScenarioError(str(exc)) from None
+        if k is not None:
+            if not (_is_number(k) and math.isfinite(k) and k > 0):
+                raise ScenarioError(f"k: expected a finite gain > 0, got {k!r}")
+            changes["k"] = float(k)
+        for key, value in (("horizon", horizon), ("step", step)):
+            if value is not None:
+                if not (_is_number(value) and math.isfinite(value) and value > 0):
+                    raise ScenarioError(f"{key}: expected a number of seconds > 0, got {value!r}")
+                changes[key] = float(value)
+        if solver is not None:
+            if solver not in SOLVERS:
+                raise ScenarioError(f"solver: expected one of {', '.join(SOLVERS)}, got {solver!r}")
+            changes["solver"] = solver
+        if controller is not None:
+            if controller not in CONTROLLERS:
+                raise ScenarioError(
+                    f"controller: expected one of {', '.join(CONTROLLERS)}, got {controller!r}"
+                )
+            changes["controller_kind"] = controller
+        out = dataclasses.replace(self, **changes)
+        if horizon is not None or step is not None:
+            key = "step" if horizon is None else "horizon"
+            try:
+                time_grid(out.horizon, out.step)
+            except DqlqrError as exc:
+                raise ScenarioError(f"{key}: {_strip_key(str(exc))}") from None
+            duration = out.trajectory.duration
+            if duration is not None and out.horizon > duration * (1 + 1e-9) + 1e-12:
+                source = getattr(out.trajectory, "source", out.trajectory.describe().get("kind"))
+                raise ScenarioError(
+                    f"{key}: the reference {source} covers [0, {duration:g}] s, shorter than the "
+                    f"horizon {out.horizon:g} s"
+                )
+        return out
+
+    def plan(self) -> Schedule:
+        """Solve Eq. (13) for this scenario's reference, weights, grid, solver (and drift)."""
+        return plan(
+            self.trajectory,
+            self.weights,
+            horizon=self.horizon,
+            step=self.step,
+            solver=self.solver,
+            disturbance=self.modelled_disturbance,
+        )
+
+    def check_schedule(self, schedule: Schedule) -> None:
+        """Raise :class:`ScheduleError` unless ``schedule`` was planned for this scenario.
+
+        The message says which part differs: step, horizon, reference, weights, disturbance.
+        """
+        schedule.check_matches(
+            self.trajectory,
+            self.weights,
+            step=self.step,
+            horizon=self.horizon,
+            disturbance=self.modelled_disturbance,
+        )
+
+    def controller(self, schedule: Schedule | None = None) -> Controller:
+        """The scenario's controller; an LQR one plans its schedule unless one is given.
+
+        A given schedule is checked against the scenario (:meth:`check_schedule`).
+        """
+        if self.controller_kind == "lqr":
+            if schedule is None:
+                schedule = self.plan()
+            else:
+                self.check_schedule(schedule)
+            return LQRController(schedule)
+        if schedule is not None:
+            raise ScheduleError(
+                f"schedule: only the lqr controller plays a schedule, this scenario's "
+                f"controller is {self.controller_kind!r}"
+            )
+        if self.controller_kind == "k":
+            return ProportionalController(self.k)
+        return FeedforwardController(self.k, feedforward=self.feedforward)
+
+    def simulate(self, controller: Controller | None = None, *, progress: Any = None) -> Trace:
+        """Run the closed loop with ``controller`` (default :meth:`controller`), as a Trace.
+
+        ``progress(k, N)`` is called every 100 steps. The trace's ``meta["scenario"]`` is
+        :attr:`name`.
+
+        Raises
+        ------
+        RunError
+            If the closed loop diverges or a metric is not finite (the commands overflowed).
+        """
+        ctrl = self.controller() if controller is None else controller
+        # overflow is reported below, as a failed run, not as numpy warnings on the way
+        with np.errstate(over="ignore", invalid="ignore"):
+            trace = simulate(
+                self.robot,
+                self.q0,
+                self.trajectory,
+                ctrl,
+                horizon=self.horizon,
+                step=self.step,
+                disturbance=self.disturbance,
+                progress=progress,
+            )
+        bad = {k: v for k, v in trace.meta["metrics"].items() if not math.isfinite(v)}
+        if bad:
+            which = ", ".join(f"{k} = {v}" for k, v in bad.items())
+            raise RunError(
+                f"the run's metrics are not finite ({which}): the commands overflowed; "
+                "check the gains and the weights"
+            )
+        trace.meta["scenario"] = self.name
+        return trace
+
+    def start_alignment(self) -> float:
+        """``h(q0) . h_d(0)`` on the rotation parts: < 0 means the controller turns the long way."""
+        h0 = self.robot.pose(self.q0)
+        if self.disturbance is not None:
+            h0 = dq.mul(self.disturbance.pose(0.0), h0)
+        hd0, _ = self.trajectory.sample(0.0)
+        return float(np.dot(h0[:4], hd0[:4]))
+
+    def gain(self) -> float | list[Any]:
+        """The controller's gain as written: ``r`` (its spec) for LQR, ``k`` for K and K+FF."""
+        return self.weights.r.describe() if self.controller_kind == "lqr" else self.k
+
+    def describe(self) -> dict[str, Any]:
+        """A JSON-able summary (for ``--json`` outputs and metadata)."""
+        return {
+            "name": self.name,
+            "path": str(self.path) if self.path is not None else None,
+            "robot": self.robot.spec(),
+            "q0": [float(x) for x in self.q0],
+            "trajectory": self.trajectory.describe(),
+            "weights": self.weights.describe(),
+            "horizon": self.horizon,
+            "step": self.step,
+            "controller": self.controller_kind,
+            "k": self.k,
+            "solver": self.solver,
+            "disturbance": None if self.disturbance is None else self.disturbance.describe(),
+            "disturbance_modelled": self.disturbance_modelled,
+        }
+
+
+# ----------------------------------------------------------------------------- loading
+
+
+def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
+    """A scenario from a TOML file, or the built-in ``"paper"``.
+
+    A string with no folder separator and no ``.toml`` suffix is a built-in name; anything
+    else is a file path.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the file, the table, the key and what was expected (or a subclass:
+        :class:`~dqlqr.errors.RobotError`, :class:`~dqlqr.errors.TrajectoryError`, ... with
+        the same form).
+    """
+    text = os.fspath(name_or_path)
+    looks_like_path = (
+        isinstance(name_or_path, os.PathLike) or os.sep in text or text.endswith(".toml")
+    )
+    if not looks_like_path and not Path(text).is_file():
+        if text in BUILTIN_SCENARIOS:
+            return paper_scenario()
+        close = difflib.get_close_matches(text, BUILTIN_SCENARIOS, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ScenarioError(
+            f"{text}: no such scenario file, and not a built-in scenario{hint}; built-in "
+            f"scenarios: {', '.join(BUILTIN_SCENARIOS)}"
+        )
+    return _Reader(Path(text)).scenario()
+
+
+def paper_scenario() -> Scenario:
+    """The paper's Section IV: COMAU at theta0, paper reference, LQR r = 0.001, 3 s at 1 ms."""
+    robot = load_robot("comau_smart_six")
+    assert robot.home is not None
+    return Scenario(
+        robot=robot,
+        q0=np.array(robot.home, dtype=np.float64),
+        trajectory=PaperTrajectory(),
+        weights=Weights(s=0.0, q=_PAPER_Q, r=_PAPER_R),
+        horizon=_PAPER_HORIZON,
+        step=_PAPER_STEP,
+        name="paper",
+    )
+
+
+def _is_number(x: object) -> bool:
+    return isinstance(x, int | float | np.integer | np.floating) and not isinstance(
+        x, bool | np.bool_
+    )
+
+
+def _show(value: Any) -> str:
+    """A value as TOML would write it (strings in double quotes, lists in brackets)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, dict):
+        return "a table {" + ", ".join(value) + "}"
+    try:
+        text = json.dumps(value)
+    except (TypeError, ValueError):
+        text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _strip_key(message: str) -> str:
+    """A library message without its leading ``"name: "`` (the caller names the key itself)."""
+    head, sep, tail = message.partition(": ")
+    return tail if sep and " " not in head and len(head) < 40 else message
+
+
+def _suggest(key: str, valid: tuple[str, ...] | list[str]) -> str:
+    close = difflib.get_close_matches(key, list(valid), n=1, cutoff=0.5)
+    return f'; did you mean "{close[0]}"?' if close else ""
+
+
+class _Reader:
+    """Reads and checks one scenario file; every error names the file, table and key."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.label = str(path)
+        self.base = path.parent
+        self.data = self._load()
+
+    def error(self, where: str, message: str) -> ScenarioError:
+        return ScenarioError(f"{self.label}: {where}: {message}")
+
+    def _load(self) -> dict[str, Any]:
+        p = self.path
+        if not p.exists():
+            raise ScenarioError(f"{self.label}: scenario file not found")
+        if p.is_dir():
+            raise ScenarioError(f"{self.label}: is a folder, expected a scenario .toml file")
+        try:
+            raw = p.read_bytes()
+        except OSError as exc:
+            raise ScenarioError(
+                f"{self.label}: cannot read the scenario file ({exc.strerror or exc})"
+            ) from None
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ScenarioError(
+                f"{self.label}: not a TOML text file (not UTF-8 at byte {exc.start})"
+            ) from None
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ScenarioError(f"{self.label}: not valid TOML: {exc}") from None
+        tables = ", ".join(f"[{t}]" for t in SCHEMA)
+        for key, value in data.items():
+            if key not in SCHEMA:
+                owner = [t for t, keys in SCHEMA.items() if key in keys]
+                if not isinstance(value, dict):
+                    hint = f"; did you mean [{owner[0]}] {key}?" if owner else ""
+                    raise ScenarioError(
+                        f"{self.label}: {key}: unknown top-level key, expected only the tables "
+                        f"{tables}{hint}"
+                    )
+                close = difflib.get_close_matches(key, list(SCHEMA), n=1, cutoff=0.5)
+                hint = f"; did you mean [{close[0]}]?" if close else ""
+                raise ScenarioError(
+                    f"{self.label}: [{key}]: unknown table, expected one of {tables}{hint}"
+                )
+            if not isinstance(value, dict):
+                raise ScenarioError(
+                    f"{self.label}: {key}: expected the table [{key}] (on its own line, then "
+                    f"key = value lines), got {key} = {_show(value)}"
+                )
+            for sub in value:
+                if sub not in SCHEMA[key]:
+                    owner = [t for t, keys in SCHEMA.items() if sub in keys and t != key]
+                    hint = f"; did you mean [{owner[0]}] {sub}?" if owner else ""
+                    raise ScenarioError(
+                        f"{self.label}: [{key}] {sub}: unknown key, expected one of "
+                        f"{', '.join(SCHEMA[key])}{hint or _suggest(sub, SCHEMA[key])}"
+                    )
+        return data
+
+    def table(self, name: str) -> dict[str, Any]:
+        return dict(self.data.get(name, {}))
+
+    # ---------------------------------------------------------------- typed values
+
+    def number(
+        self,
+        table: str,
+        key: str,
+        value: Any,
+        what: str,
+        *,
+        minimum: float = 0.0,
+        strict: bool = True,
+    ) -> float:
+        ok = _is_number(value) and math.isfinite(float(value))
+        if ok:
+            v = float(value)
+            ok = v > minimum if strict else v >= minimum
+        if not ok:
+            raise self.error(f"[{table}] {key}", f"expected {what}, got {_show(value)}")
+        return float(value)
+
+    def string(self, table: str, key: str, value: Any, choices: tuple[str, ...] = ()) -> str:
+        if not isinstance(value, str):
+            want = "one of " + ", ".join(f'"{c}"' for c in choices) if choices else "a string"
+            raise self.error(f"[{table}] {key}", f"expected {want}, got {_show(value)}")
+        if choices and value not in choices:
+            raise self.error(
+                f"[{table}] {key}",
+                f"expected one of {', '.join(repr(c).replace(chr(39), chr(34)) for c in choices)}"
+                f", got {_show(value)}{_suggest(value, choices)}",
+            )
+        return value
+
+    def vector(self, table: str, key: str, value: Any, n: int | None, what: str) -> Array:
+        if (
+            not isinstance(value, list)
+            or not all(_is_number(x) for x in value)
+            or (n is not None and len(value) != n)
+        ):
+            got = _show(value)
+            if isinstance(value, list) and all(_is_number(x) for x in value):
+                got = f"{len(value)} number{'s' if len(value) != 1 else ''}"
+            raise self.error(f"[{table}] {key}", f"expected {what}, got {got}")
+        arr = np.array(value, dtype=np.float64)
+        if not np.all(np.isfinite(arr)):
+            bad = [i for i, x in enumerate(arr) if not math.isfinite(x)]
+            raise self.error(
+                f"[{table}] {key}",
+                f"expected {what}, but entr{'ies' if len(bad) > 1 else 'y'} "
+                f"{', '.join(map(str, bad))} {'are' if len(bad) > 1 else 'is'} NaN or infinity",
+            )
+        return arr
+
+    def strings(self, table: str, key: str, value: Any) -> list[str]:
+        if not isinstance(value, list) or not all(isinstance(x, str) for x in value):
+            raise self.error(f"[{table}] {key}", f"expected a list of strings, got {_show(value)}")
+        return list(value)
+
+    def resolve(self, p: str) -> Path:
+        path = Path(p).expanduser()
+        return path if path.is_absolute() else self.base / path
+
+    # ------------------------------------------------------------------ the tables
+
+    def scenario(self) -> Scenario:
+        if "robot" not in self.data:
+            raise ScenarioError(
+                f"{self.label}: [robot]: missing; expected a [robot] table with "
+                f'name = "comau_smart_six" (built-ins: {", ".join(BUILTINS)}) or '
+                'urdf = "arm.urdf" and frame = "tool0"'
+            )
+        robot = self.robot()
+        q0 = self.q0(robot)
+        horizon, step = self.time()
+        trajectory = self.trajectory(robot, q0, horizon)
+        weights = self.weights()
+        ctl = self.table("controller")
+        kind = self.string("controller", "kind", ctl.get("kind", "lqr"), CONTROLLERS)
+        k = self.number("controller", "k", ctl.get("k", _PAPER_K), "a gain > 0")
+        solver = self.string("controller", "solver", ctl.get("solver", "euler"), SOLVERS)
+        feedforward = self.string(
+            "controller", "feedforward", ctl.get("feedforward", "current"), ("current", "desired")
+        )
+        disturbance, modelled = self.disturbance()
+        return Scenario(
+            robot=robot,
+            q0=q0,
+            trajectory=trajectory,
+            weights=weights,
+            horizon=horizon,
+            step=step,
+            controller_kind=kind,
+            k=k,
+            solver=solver,
+            disturbance=disturbance,
+            disturbance_modelled=modelled,
+            path=self.path,
+            name=self.label,
+            feedforward=feedforward,
+        )
+
+    def robot(self) -> Robot:
+        t = self.table("robot")
+        name, urdf = t.get("name"), t.get("urdf")
+        if (name is None) == (urdf is None):
+            got = "both" if name is not None else "neither"
+            raise self.error(
+                "[robot]",
+                f'expected either name = "..." (a built-in: {", ".join(BUILTINS)}) or '
+                f'urdf = "arm.urdf" with frame = "...", got {got}',
+            )
+        frame = t.get("frame")
+        if frame is not None:
+            frame = self.string("robot", "frame", frame)
+        if name is not None:
+            name = self.string("robot", "name", name)
+            for key in ("package_dirs", "locked_joints"):
+                if key in t:
+                    raise self.error(
+                        f"[robot] {key}", "only used with urdf = ..., not with a built-in name"
+                    )
+            try:
+                return load_robot(name, frame=frame)
+            except FrameNotFound as exc:
+                raise self.error("[robot] frame", str(exc)) from None
+            except RobotError as exc:
+                raise self.error("[robot] name", str(exc)) from None
+        path = self.resolve(self.string("robot", "urdf", urdf))
+        dirs = [
+            self.resolve(d)
+            for d in self.strings("robot", "package_dirs", t.get("package_dirs", []))
+        ]
+        locked = self.strings("robot", "locked_joints", t.get("locked_joints", []))
+        try:
+            return load_robot(urdf=path, frame=frame or "", package_dirs=dirs, locked_joints=locked)
+        except FrameNotFound as exc:
+            if frame is None:
+                exist = str(exc).partition("Frames that exist: ")[2]
+                raise self.error(
+                    "[robot] frame",
+                    f"missing; a URDF robot needs its tool frame, one of: {exist}",
+                ) from None
+            raise self.error("[robot] frame", str(exc)) from None
+        except RobotError as exc:
+            where = "[robot] locked_joints" if "cannot lock" in str(exc) else "[robot] urdf"
+            raise self.error(where, str(exc)) from None
+
+    def q0(self, robot: Robot) -> Array:
+        t = self.table("robot")
+        n = robot.nq
+        what = f"{n} joint values (rad) for robot {robot.name!r}"
+        if "q0" not in t:
+            if robot.home is not None:
+                return np.array(robot.home, dtype=np.float64)
+            example = "[" + ", ".join(f"{x:g}" for x in robot.neutral()) + "]"
+            raise self.error(
+                "[robot] q0",
+                f"missing; robot {robot.name!r} has no home configuration, expected {what}, "
+                f"e.g. q0 = {example}",
+            )
+        return self.vector("robot", "q0", t["q0"], n, what)
+
+    def time(self) -> tuple[float, float]:
+        t = self.table("time")
+        horizon = self.number(
+            "time", "horizon", t.get("horizon", _PAPER_HORIZON), "a number of seconds > 0"
+        )
+        step = self.number("time", "step", t.get("step", _PAPER_STEP), "a number of seconds > 0")
+        try:
+            time_grid(horizon, step)
+        except DqlqrError as exc:
+            raise self.error("[time] step", _strip_key(str(exc))) from None
+        return horizon, step
+
+    def trajectory(self, robot: Robot, q0: Array, horizon: float) -> Trajectory:
+        t = self.table("trajectory")
+        kind = self.string("trajectory", "kind", t.get("kind", "paper"), TRAJECTORIES)
+        if kind == "paper":
+            for key in ("path", "sign"):
+                if key in t:
+                    raise self.error(
+                        f"[trajectory] {key}",
+                        f'only used with kind = "csv" or "npz", this is kind = "{kind}"',
+                    )
+            args: dict[str, Any] = {}
+            if "center" in t:
+                args["center"] = self.vector(
+                    "trajectory", "center", t["center"], 3, "3 coordinates in metres"
+                )
+            if "amplitude" in t:
+                args["amplitude"] = self.number(
+                    "trajectory",
+                    "amplitude",
+                    t["amplitude"],
+                    "a length in metres >= 0",
+                    strict=False,
+                )
+            if "orientation_offset" in t:
+                args["orientation_offset"] = self.vector(
+                    "trajectory",
+                    "orientation_offset",
+                    t["orientation_offset"],
+                    4,
+                    "a unit quaternion [w, x, y, z]",
+                )
+            try:
+                return PaperTrajectory(**args)
+            except TrajectoryError as exc:
+                key = str(exc).partition(":")[0]
+                raise self.error(f"[trajectory] {key}", _strip_key(str(exc))) from None
+        for key in _PAPER_KEYS:
+            if key in t:
+                raise self.error(
+                    f"[trajectory] {key}", f'only used with kind = "paper", this is kind = "{kind}"'
+                )
+        if "path" not in t:
+            raise self.error(
+                "[trajectory] path",
+                f'missing; kind = "{kind}" needs path = "ref.{kind}" (columns t,x,y,z,qw,qx,qy,qz)',
+            )
+        path = self.resolve(self.string("trajectory", "path", t["path"]))
+        suffix_kind = "npz" if path.suffix.lower() == ".npz" else "csv"
+        if suffix_kind != kind:
+            raise self.error(
+                "[trajectory] path",
+                f'{t["path"]} looks like a .{suffix_kind} file but kind = "{kind}"; '
+                f'expected kind = "{suffix_kind}" or a .{kind} file',
+            )
+        sign = self.string("trajectory", "sign", t.get("sign", "start"), ("start", "data"))
+        ref = robot.pose(q0) if sign == "start" else None
+        try:
+            traj = SampledTrajectory.from_file(path, sign_reference=ref)
+        except TrajectoryError as exc:
+            raise self.error("[trajectory] path", str(exc)) from None
+        duration = float(traj.duration or 0.0)
+        if horizon > duration * (1 + 1e-9) + 1e-12:
+            raise self.error(
+                "[trajectory] path",
+                f"{path} covers [0, {duration:g}] s, shorter than the horizon "
+                f"{horizon:g} s ([time] horizon); expected rows up to t >= {horizon:g}",
+            )
+        return traj
+
+    def weights(self) -> Weights:
+        t = self.table("weights")
+        specs = {"s": t.get("s", 0.0), "q": t.get("q", _PAPER_Q), "r": t.get("r", _PAPER_R)}
+        for key, spec in specs.items():
+            form = _WEIGHT_FORMS[key]
+            if _is_number(spec):
+                ok = math.isfinite(spec) and (spec > 0 if key == "r" else spec >= 0)
+            else:
+                ok = isinstance(spec, list) and len(spec) > 0
+            if not ok:
+                raise self.error(f"[weights] {key}", f"expected {form}, got {_show(spec)}")
+        try:
+            return Weights(**specs)
+        except DqlqrError as exc:
+            raise ScenarioError(f"{self.label}: [weights] {exc}") from None
+
+    def disturbance(self) -> tuple[BaseDrift | None, bool]:
+        if "disturbance" not in self.data:
+            return None, False
+        t = self.table("disturbance")
+        linear = self.vector(
+            "disturbance", "linear", t.get("linear", [0.0, 0.0, 0.0]), 3, "3 numbers in m/s"
+        )
+        angular = self.vector(
+            "disturbance", "angular", t.get("angular", [0.0, 0.0, 0.0]), 3, "3 numbers in rad/s"
+        )
+        modelled = t.get("modelled", True)
+        if not isinstance(modelled, bool):
+            raise self.error(
+                "[disturbance] modelled", f"expected true or false, got {_show(modelled)}"
+            )
+        return BaseDrift(linear, angular), modelled

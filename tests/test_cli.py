@@ -1,0 +1,560 @@
+"""The command line: plan, simulate, view (and the contract of robots/reproduce's siblings).
+
+Every bad input runs twice: in-process through ``typer.testing.CliRunner`` and through the
+installed ``dqlqr`` script in a subprocess. Each must exit 2 with one line on stderr naming
+the file, the field and what was expected, print nothing on stdout, and leave no file behind.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import pty
+import re
+import select
+import shutil
+import signal
+import subprocess
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from dqlqr.scenario import load_scenario
+from dqlqr.simulate import Trace
+from dqlqr.trajectory import PaperTrajectory
+from dqlqr_cli.app import app
+from reference_motion import (
+    UR5_HORIZON,
+    samples,
+    ur5_motion,
+    ur5_scenario,
+    write_csv,
+    write_npz,
+)
+
+DQLQR = shutil.which("dqlqr")
+README = Path(__file__).resolve().parents[1] / "README.md"
+COMAU = '[robot]\nname = "comau_smart_six"\n[time]\nhorizon = 0.2\n'
+
+
+def run_runner(args: list[str], cwd: Path) -> tuple[int, str, str]:
+    old = os.getcwd()
+    os.chdir(cwd)
+    try:
+        result = CliRunner().invoke(app, args)
+    finally:
+        os.chdir(old)
+    if result.exception is not None and not isinstance(result.exception, SystemExit):
+        raise result.exception
+    return result.exit_code, result.stdout, result.stderr
+
+
+def run_script(args: list[str], cwd: Path, timeout: float = 120) -> tuple[int, str, str]:
+    assert DQLQR is not None, "the dqlqr script is not installed (pip install -e .)"
+    out = subprocess.run(
+        [DQLQR, *args], cwd=cwd, capture_output=True, text=True, timeout=timeout, check=False
+    )
+    return out.returncode, out.stdout, out.stderr
+
+
+RUN: dict[str, Callable[[list[str], Path], tuple[int, str, str]]] = {
+    "runner": run_runner,
+    "script": run_script,
+}
+
+
+def listing(folder: Path) -> list[str]:
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
+
+
+# ------------------------------------------------------------------------- the cases
+
+
+def text(name: str, content: str | bytes) -> Callable[[Path], None]:
+    def make(folder: Path) -> None:
+        path = folder / name
+        if isinstance(content, bytes):
+            path.write_bytes(content)
+        else:
+            path.write_text(content)
+
+    return make
+
+
+def steps(*makers: Callable[[Path], None]) -> Callable[[Path], None]:
+    def make(folder: Path) -> None:
+        for m in makers:
+            m(folder)
+
+    return make
+
+
+def reference(
+    edit: str = "", horizon: float = 0.2, name: str = "ref.csv"
+) -> Callable[[Path], None]:
+    """A CSV (or npz) of the paper's reference, with one defect."""
+
+    def make(folder: Path) -> None:
+        cols = {k: v.copy() for k, v in samples(PaperTrajectory(), horizon).items()}
+        if edit == "nonincreasing":
+            cols["t"][5] = cols["t"][4]
+        elif edit == "short":
+            cols = {k: v[:3] for k, v in cols.items()}
+        elif edit == "nonunit":
+            cols["qw"][9] += 0.01
+        elif edit == "nan":
+            cols["z"][2] = np.inf
+        path = folder / name
+        if name.endswith(".npz"):
+            write_npz(path, cols)
+            if edit == "truncated":
+                data = path.read_bytes()
+                path.write_bytes(data[: len(data) // 2])
+            return
+        write_csv(path, cols)
+        if edit == "missing":
+            lines = path.read_text().splitlines()
+            path.write_text("\n".join(",".join(x.split(",")[:7]) for x in lines) + "\n")
+
+    return make
+
+
+def csv_scenario(path: str = "ref.csv", kind: str = "csv") -> Callable[[Path], None]:
+    return text("scenario.toml", COMAU + f'[trajectory]\nkind = "{kind}"\npath = "{path}"\n')
+
+
+def schedule(name: str = "s.npz", edit: str = "", **overrides: float) -> Callable[[Path], None]:
+    """A schedule of the paper for 0.2 s (with overrides), possibly damaged."""
+
+    def make(folder: Path) -> None:
+        scn = load_scenario("paper").with_overrides(horizon=0.2, **overrides)
+        path = folder / name
+        scn.plan().save(path)
+        data = path.read_bytes()
+        if edit == "truncated":
+            path.write_bytes(data[: len(data) // 2])
+        elif edit == "corrupted":
+            path.write_bytes(data[:200] + b"\x00" * 4096 + data[4296:])
+
+    return make
+
+
+def trace(name: str = "t.npz", edit: str = "") -> Callable[[Path], None]:
+    def make(folder: Path) -> None:
+        path = folder / name
+        load_scenario("paper").with_overrides(horizon=0.05).simulate().save(path)
+        if edit == "truncated":
+            data = path.read_bytes()
+            path.write_bytes(data[: len(data) // 2])
+
+    return make
+
+
+def nothing(folder: Path) -> None:
+    return None
+
+
+@dataclass
+class Case:
+    id: str
+    args: list[str]
+    expect: list[str]
+    setup: Callable[[Path], None] = nothing
+    listed: bool = True  # one of the issue's listed cases: also run through the script
+    tags: list[str] = field(default_factory=list)
+
+
+SIM = ["simulate", "scenario.toml"]
+SHORT = ["--horizon", "0.2"]
+CASES = [
+    Case("missing file", ["simulate", "nope.toml"], ["nope.toml: scenario file not found"]),
+    Case("unreadable file (a folder)", SIM, ["scenario.toml: is a folder, expected a scenario"],
+         lambda f: (f / "scenario.toml").mkdir()),
+    Case("unreadable file (not UTF-8)", SIM,
+         ["scenario.toml: not a TOML text file (not UTF-8 at byte 0)"],
+         text("scenario.toml", b"\xff\xfe[robot]\n")),
+    Case("malformed TOML", SIM,
+         ["scenario.toml: not valid TOML: Expected ']' at the end of a table declaration "
+          "(at line 1, column 7)"], text("scenario.toml", "[robot\nname = 1\n")),
+    Case("unknown key", SIM,
+         ['scenario.toml: [weights] rr: unknown key, expected one of s, q, r; did you mean "r"?'],
+         text("scenario.toml", COMAU + "[weights]\nrr = 0.1\n")),
+    Case("unknown table", SIM,
+         ["scenario.toml: [weight]: unknown table", "did you mean [weights]?"],
+         text("scenario.toml", COMAU + "[weight]\nr = 0.1\n"), listed=False),
+    Case("wrong type", SIM,
+         ['scenario.toml: [weights] r: expected a number > 0, an 8-vector or (t, value) knots, '
+          'got "abc"'], text("scenario.toml", COMAU + '[weights]\nr = "abc"\n')),
+    Case("wrong type (time)", SIM,
+         ['scenario.toml: [time] step: expected a number of seconds > 0, got "1ms"'],
+         text("scenario.toml", COMAU + 'step = "1ms"\n'), listed=False),
+    Case("unknown robot", SIM,
+         ["scenario.toml: [robot] name: unknown robot 'ur6'. Did you mean 'ur5'? Built-in "
+          "robots: comau_smart_six, ur3, ur5, ur10, panda, xarm7"],
+         text("scenario.toml", '[robot]\nname = "ur6"\n')),
+    Case("unknown frame", SIM,
+         ["scenario.toml: [robot] frame: frame 'tol' is not in robot 'comau_smart_six'. Did you "
+          "mean 'tool'? Frames that exist: base_link, joint_1, link_1,", "tool_joint, tool"],
+         text("scenario.toml", COMAU.replace("[time]", 'frame = "tol"\n[time]'))),
+    Case("q0 of wrong length", SIM,
+         ["scenario.toml: [robot] q0: expected 6 joint values (rad) for robot 'comau_smart_six', "
+          "got 5 numbers"],
+         text("scenario.toml", COMAU.replace("[time]", "q0 = [0, 0, 0, 0, 0]\n[time]"))),
+    Case("q0 with NaN", SIM,
+         ["scenario.toml: [robot] q0: expected 6 joint values (rad) for robot 'comau_smart_six', "
+          "but entry 3 is NaN or infinity"],
+         text("scenario.toml", COMAU.replace("[time]", "q0 = [0, 0, 0, nan, 0, 0]\n[time]"))),
+    Case("q0 missing (no home)", SIM,
+         ["scenario.toml: [robot] q0: missing; robot 'ur5' has no home configuration"],
+         text("scenario.toml", '[robot]\nname = "ur5"\n'), listed=False),
+    Case("non-SPD R", SIM,
+         ["scenario.toml: [weights] r: expected a symmetric positive definite matrix (R(t) > 0 "
+          "in Eq. (6), e.g. r = 0.001), but its smallest eigenvalue is 0"],
+         text("scenario.toml", COMAU + "[weights]\nr = [1, 1, 1, 1, 1, 1, 1, 0]\n")),
+    Case("r = 0", SIM, ["scenario.toml: [weights] r: expected a number > 0, an 8-vector or "
+                        "(t, value) knots, got 0"],
+         text("scenario.toml", COMAU + "[weights]\nr = 0\n"), listed=False),
+    Case("CSV with non-increasing t", SIM,
+         ["scenario.toml: [trajectory] path: ref.csv: row 6, line 7: t = 0.004 s is not greater "
+          "than the previous row's t = 0.004 s; expected strictly increasing times"],
+         steps(reference("nonincreasing"), csv_scenario())),
+    Case("CSV too short", SIM,
+         ["scenario.toml: [trajectory] path: ref.csv: 3 rows, expected at least 4"],
+         steps(reference("short"), csv_scenario())),
+    Case("CSV with a non-unit quaternion", SIM,
+         ["scenario.toml: [trajectory] path: ref.csv: row 10, line 11: quaternion [qw, qx, qy, "
+          "qz] = [", "has norm 1.00", "expected a unit quaternion (norm within 1e-06 of 1)"],
+         steps(reference("nonunit"), csv_scenario())),
+    Case("CSV with inf", SIM, ["ref.csv: row 3, line 4: x, y, z must be finite numbers"],
+         steps(reference("nan"), csv_scenario()), listed=False),
+    Case("CSV missing a column", SIM,
+         ["ref.csv: missing column qz; expected the header t,x,y,z,qw,qx,qy,qz"],
+         steps(reference("missing"), csv_scenario()), listed=False),
+    Case("CSV shorter than the horizon", SIM,
+         ["scenario.toml: [trajectory] path: ref.csv covers [0, 0.1] s, shorter than the horizon "
+          "0.2 s ([time] horizon)"], steps(reference(horizon=0.1), csv_scenario()), listed=False),
+    Case("truncated .npz reference", SIM,
+         ["scenario.toml: [trajectory] path: ref.npz: not a valid .npz reference (corrupted or "
+          "truncated?)"],
+         steps(reference("truncated", name="ref.npz"), csv_scenario("ref.npz", "npz"))),
+    Case("truncated schedule", ["simulate", *SHORT, "--schedule", "s.npz"],
+         ["schedule file 's.npz' is not a valid .npz schedule (corrupted or truncated?)"],
+         schedule(edit="truncated")),
+    Case("corrupted schedule", ["simulate", *SHORT, "--schedule", "s.npz"],
+         ["schedule file 's.npz' is not a valid .npz schedule (corrupted or truncated?)"],
+         schedule(edit="corrupted")),
+    Case("missing schedule", ["simulate", *SHORT, "--schedule", "s.npz"],
+         ["schedule file 's.npz' does not exist"], listed=False),
+    Case("schedule from another scenario (weights)",
+         ["simulate", *SHORT, "--schedule", "s.npz"],
+         ["--schedule s.npz: not planned for paper: weights hash differs: the schedule was "
+          "planned with other weights (schedule: {'q': [[0.0, 0.001], [0.5, 0.001], [1.0, 1.0]], "
+          "'r': 0.1, 's': 0.0}, given: {'s': 0.0, 'q': [[0.0, 0.001], [0.5, 0.001], [1.0, 1.0]], "
+          "'r': 0.001})"], schedule(r=0.1)),
+    Case("schedule from another scenario (reference)", [*SIM, "--schedule", "s.npz"],
+         ["--schedule s.npz: not planned for scenario.toml: reference hash differs: the schedule "
+          "was planned for another trajectory"],
+         steps(schedule(), text("scenario.toml", COMAU + "[trajectory]\namplitude = 0.2\n"))),
+    Case("schedule from another scenario (horizon)", ["simulate", "--schedule", "s.npz"],
+         ["--schedule s.npz: not planned for paper: horizon differs: the schedule has 0.2 s, "
+          "asked for 3 s"], schedule(), listed=False),
+    Case("schedule with the K controller",
+         ["simulate", *SHORT, "--schedule", "s.npz", "--controller", "k"],
+         ["--schedule s.npz: only the lqr controller plays a schedule, this run's controller is "
+          "'k'"], schedule(), listed=False),
+    Case("output folder does not exist (--out)", ["simulate", *SHORT, "--out", "nodir/t.npz"],
+         ["--out nodir/t.npz: the output folder nodir does not exist"]),
+    Case("output folder does not exist (one of several)",
+         ["simulate", *SHORT, "--out", "t.npz", "--csv", "t.csv", "--plot", "nodir/f.png"],
+         ["--plot nodir/f.png: the output folder nodir does not exist"]),
+    Case("output folder does not exist (plan -o)", ["plan", *SHORT, "-o", "nodir/s.npz"],
+         ["--out nodir/s.npz: the output folder nodir does not exist"]),
+    Case("output folder does not exist (view --html)",
+         ["view", "t.npz", "--html", "nodir/p.html"],
+         ["--html nodir/p.html: the output folder nodir does not exist"], trace(), listed=False),
+    Case("output is a folder", ["simulate", *SHORT, "--csv", "."],
+         ["--csv .: is a folder, expected a file name"], listed=False),
+    Case("two outputs, one file", ["simulate", *SHORT, "--out", "t.npz", "--csv", "t.npz"],
+         ["--csv t.npz: --out writes the same file"], listed=False),
+    Case("figure of unknown type", ["simulate", *SHORT, "--plot", "f.txt"],
+         ["--plot f.txt: expected a file name ending in .png or .pdf or .svg, got .txt"],
+         listed=False),
+    Case("override --r", ["simulate", "--r", "-1"],
+         ["--r: expected a number > 0 (R = r I8 > 0), got -1.0"], listed=False),
+    Case("override --step", ["simulate", "--step", "0.0007"],
+         ["--step: 0.0007 s does not divide the horizon 3 s"], listed=False),
+    Case("override --controller", ["simulate", "--controller", "pid"],
+         ["--controller: expected one of lqr, k, kff, got 'pid'"], listed=False),
+    Case("override --solver", ["plan", "-o", "s.npz", "--solver", "rk45"],
+         ["--solver: expected one of euler, rk4, lsoda, got 'rk45'"], listed=False),
+    Case("override --horizon beyond the CSV", [*SIM, "--horizon", "0.5"],
+         ["--horizon: the reference ref.csv covers [0, 0.2] s, shorter than the horizon 0.5 s"],
+         steps(reference(), csv_scenario()), listed=False),
+    Case("missing trace", ["view", "t.npz"], ["t.npz: trace file not found"], listed=False),
+    Case("truncated trace", ["view", "t.npz", "--html", "p.html"],
+         ["t.npz: not a readable .npz trace file"],
+         trace(edit="truncated")),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+def test_bad_input_in_process(tmp_path: Path, case: Case) -> None:
+    check_bad_input(tmp_path, case, "runner")
+
+
+SCRIPT_CASES = [c for c in CASES if c.listed]
+
+
+@pytest.mark.parametrize("case", SCRIPT_CASES, ids=[c.id for c in SCRIPT_CASES])
+def test_bad_input_through_the_script(tmp_path: Path, case: Case) -> None:
+    check_bad_input(tmp_path, case, "script")
+
+
+def check_bad_input(folder: Path, case: Case, via: str) -> None:
+    case.setup(folder)
+    before = listing(folder)
+    code, out, err = RUN[via](case.args, folder)
+    assert code == 2, (code, out, err)
+    assert out == ""
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("dqlqr: error: ")
+    for want in case.expect:
+        assert want in lines[0], lines[0]
+    assert listing(folder) == before
+
+
+def test_readme_catalogues_every_case(tmp_path: Path) -> None:
+    """The README's error table shows the real message of each case (regenerate: see below)."""
+    readme = README.read_text()
+    block = readme.split("<!-- errors -->")[1].split("<!-- /errors -->")[0]
+    missing = []
+    for i, case in enumerate(CASES):
+        folder = tmp_path / str(i)
+        folder.mkdir()
+        case.setup(folder)
+        _, _, err = run_runner(case.args, folder)
+        message = err.strip().removeprefix("dqlqr: error: ")
+        if markdown_cell(message) not in block:
+            missing.append(
+                f"| {case.id} | `dqlqr {' '.join(case.args)}` | {markdown_cell(message)} |"
+            )
+    assert not missing, "README <!-- errors --> lacks these rows:\n" + "\n".join(missing)
+
+
+def markdown_cell(message: str) -> str:
+    return message.replace("|", "\\|")
+
+
+# ------------------------------------------------------------------- acceptance points
+
+
+def test_simulate_alone_runs_the_papers_lqr_case(tmp_path: Path) -> None:
+    code, out, err = run_script(["simulate"], tmp_path)
+    assert code == 0, err
+    assert err == ""  # no progress bar: stderr is not a terminal
+    assert out.splitlines()[0] == (
+        "paper: comau_smart_six, lqr (r = 0.001, solver euler), 3000 steps of 0.001 s"
+    )
+    values = dict(re.findall(r"^\s+(\w+)\s+([-\d.]+)", out, flags=re.M))
+    assert abs(float(values["error"]) - 0.450) < 0.01  # Table I: Err. 0.450
+    assert abs(float(values["velocity"]) - 4.857) < 0.05  # Table I: Vel. 4.857
+    assert listing(tmp_path) == []
+
+
+def test_planned_schedule_gives_the_same_metrics(tmp_path: Path) -> None:
+    code, out, _ = run_runner(["plan", "paper", "-o", "s.npz", "--json"], tmp_path)
+    assert code == 0
+    planned = json.loads(out)
+    assert planned["steps"] == 3000 and planned["schedule"] == "s.npz"
+    code, out, _ = run_runner(["simulate", "paper", "--schedule", "s.npz", "--json"], tmp_path)
+    assert code == 0
+    with_schedule = json.loads(out)
+    code, out, _ = run_runner(["simulate", "paper", "--json"], tmp_path)
+    direct = json.loads(out)
+    assert with_schedule["schedule"] == "s.npz" and direct["schedule"] is None
+    for key, value in direct["metrics"].items():
+        assert abs(with_schedule["metrics"][key] - value) <= 1e-12 * max(1.0, abs(value)), key
+    assert direct["controller"] == "lqr" and direct["gain"] == 0.001 and direct["steps"] == 3000
+    assert direct["final_error"] == direct["metrics"]["final_error"]
+    assert listing(tmp_path) == ["s.npz"]
+
+
+def test_ur5_csv_reference_gives_the_analytic_error_and_ignores_row_signs(tmp_path: Path) -> None:
+    motion = ur5_motion()
+    write_csv(tmp_path / "ref.csv", samples(motion, UR5_HORIZON))
+    write_csv(tmp_path / "flipped.csv", samples(motion, UR5_HORIZON, flip_seed=11))
+    write_npz(tmp_path / "flipped.npz", samples(motion, UR5_HORIZON, flip_seed=12))
+    results = {}
+    for ref in ("ref.csv", "flipped.csv", "flipped.npz"):
+        folder = tmp_path / ref.replace(".", "_")
+        folder.mkdir()
+        shutil.copy(tmp_path / ref, folder / ref)
+        ur5_scenario(folder, ref)
+        code, out, err = run_runner(["simulate", "ur5.toml", "--json"], folder)
+        assert code == 0, err
+        results[ref] = json.loads(out)["metrics"]
+    analytic = dataclasses.replace(
+        load_scenario(tmp_path / "ref_csv" / "ur5.toml"), trajectory=motion
+    ).simulate()
+    exact = analytic.meta["metrics"]["error"]
+    assert abs(results["ref.csv"]["error"] - exact) <= 0.005 * exact
+    assert results["flipped.csv"] == results["ref.csv"]  # bit-identical
+    assert results["flipped.npz"] == results["ref.csv"]
+
+
+def test_far_side_reference_warns(tmp_path: Path) -> None:
+    write_csv(tmp_path / "ref.csv", samples(ur5_motion(), UR5_HORIZON))
+    ur5_scenario(tmp_path, "ref.csv", 'sign = "data"\n')
+    code, out, err = run_runner(["simulate", "ur5.toml", "--horizon", "0.1", "--json"], tmp_path)
+    assert code == 0
+    json.loads(out)
+    assert err.startswith("dqlqr: warning: ur5.toml: the reference starts on the far side")
+
+
+# ---------------------------------------------------------------------------- outputs
+
+
+def test_outputs_are_written_and_readable(tmp_path: Path) -> None:
+    args = ["simulate", *SHORT, "--controller", "kff", "--out", "t.npz", "--csv", "t.csv"]
+    code, out, _ = run_runner([*args, "--plot", "f.png", "--json"], tmp_path)
+    assert code == 0
+    result = json.loads(out)
+    assert result["controller"] == "kff" and result["gain"] == 10.0
+    assert result["outputs"] == {"out": "t.npz", "csv": "t.csv", "plot": "f.png"}
+    assert listing(tmp_path) == ["f.png", "t.csv", "t.npz"]
+    trace = Trace.load(tmp_path / "t.npz")
+    assert trace.t.size == 201 and trace.meta["metrics"] == result["metrics"]
+    assert trace.meta["scenario"] == "paper"
+    table = np.loadtxt(tmp_path / "t.csv", delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(table[:, 0], trace.t)
+    header = (tmp_path / "t.csv").read_text().splitlines()[0].split(",")
+    assert header[:2] == ["t", "q_0"] and header[-1] == "sigma_min"
+    assert (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (tmp_path / "t.npz").stat().st_mode & 0o777 == 0o666 & ~current_umask()
+
+
+def current_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def test_html_outputs(tmp_path: Path) -> None:
+    code, _, err = run_runner(["simulate", "--horizon", "0.05", "--html", "p.html", "-q"], tmp_path)
+    assert code == 0, err
+    code, out, _ = run_runner(["simulate", "--horizon", "0.05", "--out", "t.npz"], tmp_path)
+    assert code == 0
+    code, out, err = run_runner(["view", "t.npz", "--html", "v.html"], tmp_path)
+    assert code == 0, err
+    assert out == "wrote v.html\n"
+    for name in ("p.html", "v.html"):
+        assert (tmp_path / name).read_text().lstrip().lower().startswith("<!doctype html")
+    assert listing(tmp_path) == ["p.html", "t.npz", "v.html"]
+
+
+FAILED_RUNS = [
+    (["--k", "1e308"], "the closed loop diverged at t = 0.001 s (non-finite joint velocity); "
+     "check the weights, the step, and the start configuration"),
+    (["--k", "1e200"], "the run's metrics are not finite (velocity = inf, acceleration = inf): "
+     "the commands overflowed; check the gains and the weights"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("via", ["runner", "script"])
+@pytest.mark.parametrize(("gain", "message"), FAILED_RUNS)
+def test_failed_run_exits_1_and_writes_nothing(
+    tmp_path: Path, via: str, gain: list[str], message: str
+) -> None:
+    args = ["simulate", "--controller", "k", *gain, "--horizon", "0.1", "--out", "t.npz"]
+    code, out, err = RUN[via]([*args, "--csv", "t.csv", "--plot", "f.png"], tmp_path)
+    assert code == 1
+    assert out == ""
+    assert err.splitlines() == [f"dqlqr: error: {message}"]
+    assert listing(tmp_path) == []
+    assert message in README.read_text().split("<!-- errors -->")[1]
+
+
+def test_ctrl_c_exits_130_and_writes_nothing(tmp_path: Path) -> None:
+    assert DQLQR is not None
+    proc = subprocess.Popen(
+        [DQLQR, "simulate", "--horizon", "60", "--out", "t.npz", "--csv", "t.csv"],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(3.0)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert out == ""
+    assert err.strip().endswith("dqlqr: interrupted")
+    assert listing(tmp_path) == []
+
+
+# ---------------------------------------------------------------- stdout, stderr, help
+
+
+def test_json_is_one_object_and_progress_needs_a_terminal(tmp_path: Path) -> None:
+    code, out, err = run_script(["simulate", *SHORT, "--json"], tmp_path)
+    assert code == 0 and err == ""
+    assert json.loads(out)["steps"] == 200  # exactly one JSON document, nothing else
+
+    def on_terminal(args: list[str]) -> tuple[str, bytes]:
+        assert DQLQR is not None
+        master, slave = pty.openpty()
+        proc = subprocess.Popen([DQLQR, *args], cwd=tmp_path, stdout=subprocess.PIPE, stderr=slave)
+        os.close(slave)
+        seen = b""
+        while True:
+            ready, _, _ = select.select([master], [], [], 60)
+            if not ready:
+                break
+            try:
+                chunk = os.read(master, 4096)
+            except OSError:  # the child closed the terminal
+                break
+            if not chunk:
+                break
+            seen += chunk
+        os.close(master)
+        stdout = proc.communicate(timeout=60)[0]
+        assert proc.returncode == 0
+        return stdout.decode(), seen
+
+    out, seen = on_terminal(["simulate", *SHORT, "--json"])
+    assert json.loads(out)["steps"] == 200
+    assert b"simulate" in seen and b"100%" in seen and b"plan" in seen
+    out, seen = on_terminal(["simulate", *SHORT, "--json", "--quiet"])
+    assert json.loads(out)["steps"] == 200
+    assert seen == b""
+
+
+@pytest.mark.parametrize("command", ["robots", "reproduce", "plan", "simulate", "view"])
+def test_every_command_has_help_with_an_example(command: str) -> None:
+    result = CliRunner().invoke(app, [command, "--help"])
+    assert result.exit_code == 0
+    assert "Example" in result.stdout
+    assert "dqlqr " + command in result.stdout.split("Example")[1]
+
+
+def test_simulate_help_lists_every_option() -> None:
+    result = CliRunner().invoke(app, ["simulate", "--help"])
+    options = re.findall(r"--[a-z]+", result.stdout)
+    for opt in ("--schedule", "--controller", "--json", "--out", "--csv", "--plot", "--html",
+                "--view", "--quiet", "--r", "--k", "--horizon", "--step", "--solver"):  # fmt: skip
+        assert opt in options
+    assert "\\[" not in result.stdout  # plain help (no rich markup): no escapes shown
+
+
+def test_plan_text_output(tmp_path: Path) -> None:
+    code, out, _ = run_runner(["plan", *SHORT, "-o", "s.npz", "--r", "0.05"], tmp_path)
+    assert code == 0
+    assert out == "planned paper: 200 steps of 0.001 s (solver euler, r = 0.05) -> s.npz\n"

@@ -558,3 +558,45 @@ def test_plan_text_output(tmp_path: Path) -> None:
     code, out, _ = run_runner(["plan", *SHORT, "-o", "s.npz", "--r", "0.05"], tmp_path)
     assert code == 0
     assert out == "planned paper: 200 steps of 0.001 s (solver euler, r = 0.05) -> s.npz\n"
+
+
+def serve_until_ctrl_c(args: list[str], cwd: Path, url_on: str) -> tuple[int, str, str]:
+    """Start a live view, wait for its URL, fetch the page, press Ctrl-C: (code, url line, rest).
+
+    ``rest`` is what followed on the stream that did not carry the URL (stdout or stderr).
+    """
+    import urllib.request
+
+    assert DQLQR is not None
+    proc = subprocess.Popen(
+        [DQLQR, *args], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    stream = proc.stderr if url_on == "stderr" else proc.stdout
+    assert stream is not None
+    try:
+        line = ""
+        deadline = time.monotonic() + 90
+        while "meshcat: http" not in line and time.monotonic() < deadline:
+            line = stream.readline()
+            if not line and proc.poll() is not None:
+                break
+        url = re.search(r"http://127\.0\.0\.1:\d+/static/", line)
+        assert url is not None, line
+        with urllib.request.urlopen(url.group(0), timeout=30) as page:
+            assert page.status == 200
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    return proc.returncode, line, out if url_on == "stderr" else err
+
+
+def test_view_serves_until_ctrl_c(tmp_path: Path) -> None:
+    args = ["simulate", "--horizon", "0.05", "--json", "--out", "t.npz", "--view"]
+    code, url, stdout = serve_until_ctrl_c(args, tmp_path, "stderr")
+    assert code == 0
+    assert url.startswith("meshcat: http://127.0.0.1:")  # on stderr: stdout carries the JSON
+    assert json.loads(stdout)["outputs"] == {"out": "t.npz"}
+    code, url, _ = serve_until_ctrl_c(["view", "t.npz"], tmp_path, "stdout")
+    assert code == 0
+    assert url.startswith("meshcat: http://127.0.0.1:")
+    assert listing(tmp_path) == ["t.npz"]

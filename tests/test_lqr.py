@@ -13,7 +13,7 @@ import pytest
 import scipy.linalg
 
 from dqlqr import dualquat as dq
-from dqlqr.errors import InputError, RunError, ScheduleError, TrajectoryError
+from dqlqr.errors import InputError, ScheduleError, TrajectoryError
 from dqlqr.lqr import (
     SOLVERS,
     Schedule,
@@ -192,10 +192,10 @@ def test_disturbance_enters_the_plan_as_c_plus_dc() -> None:
     np.testing.assert_allclose(a.xi, b.xi, atol=1e-13)
 
 
-def test_euler_diverges_for_tiny_r_and_lsoda_does_not() -> None:
+def test_euler_refuses_tiny_r_and_lsoda_does_not() -> None:
     # explicit euler needs step * 2 sqrt(q / r) < 2: at r = 1e-7 that is 6.3 > 2
     w = Weights.paper(r=1e-7)
-    with pytest.raises(RunError, match=r"solver 'euler' diverged.*'lsoda' or a smaller step"):
+    with pytest.raises(InputError, match=r"too large for solver 'euler'.*\"lsoda\".*0\.0002 s"):
         plan(PAPER, w, 3.0, 0.001)
     sch = plan(PAPER, w, 3.0, 0.001, solver="lsoda")
     # P tends to sqrt(q r) I = 3.2e-4 I where q = 1

@@ -33,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from dqlqr import dualquat as dq
 from dqlqr.errors import InputError, RunError, ScheduleError
+from dqlqr.stiffness import check_step
 from dqlqr.trajectory import Trajectory
 from dqlqr.weights import Weights
 
@@ -567,7 +568,9 @@ def plan(
     Raises
     ------
     InputError
-        For a bad horizon, step or solver name.
+        For a bad horizon, step or solver name, or a step too large for the weights with a
+        fixed-step solver (``step * 2 sqrt(lambda_max(Q R^-1)) >= 2`` for ``"euler"``,
+        ``2.785`` for ``"rk4"``; see :mod:`dqlqr.stiffness`), before any work.
     TrajectoryError
         If the trajectory does not cover the horizon.
     RunError
@@ -578,6 +581,7 @@ def plan(
         raise InputError(f"solver: expected one of {', '.join(SOLVERS)}, got {solver!r}")
     n, t = _grid(horizon, step)
     trajectory.check_covers(float(t[-1]))
+    check_step(solver, weights, float(t[-1]), float(step))
     if solver == "lsoda":
         # load scipy (and its own BLAS) before pinning, so the pin covers it
         import scipy.integrate

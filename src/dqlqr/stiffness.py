@@ -1,0 +1,101 @@
+r"""How stiff the Riccati equation is for given weights, and whether a fixed step can solve it.
+
+Linearised about its solution, the Riccati equation of Eq. (13) relaxes a perturbation
+``dP`` as ``d(dP)/ds = -(dP M + M^T dP)`` (``s = t_f - t``, ``M = R^-1 P - A``): its modes decay
+at the rates ``mu_i + mu_j`` of pairs of eigenvalues of ``M``. Near the steady state
+``P R^-1 P = Q`` (the reference's own ``A`` is small beside it) the eigenvalues of ``R^-1 P``
+are ``sqrt(lambda(Q R^-1))``, and at ``t_f`` they are those of ``S R^-1``. So the fastest rate is
+
+    ``rate = 2 max( sqrt(max_t lambda_max(Q(t) R(t)^-1)),  lambda_max(S R(t_f)^-1) )``  (1/s).
+
+An explicit fixed-step method is stable on a mode ``-rate`` only while ``step * rate`` stays
+inside its stability interval: ``2`` for forward Euler (the paper's finite difference:
+``P_k = P_{k+1} - step Pdot`` multiplies the mode by ``1 - step rate``), ``2.785`` for the
+classic fourth-order Runge-Kutta. Past that the solution oscillates with growing amplitude
+into garbage, then to NaN (with the paper's ``Q`` ramp, ``step = 1 ms``, ``euler`` returns
+``P`` 50% off at ``step rate = 2.2`` and NaN at ``r = 1e-7``, ``step rate = 6.3``). The paper's
+``r = 0.001`` gives ``step rate = 0.001 * 2 sqrt(1000) = 0.063``.
+
+``lambda_max(Q R^-1)`` is the largest ``v^T Q v / v^T R v``. Between two knots of ``Q`` and ``R``
+both are linear in ``t``, and for each ``v`` that ratio is a linear-fractional function of ``t``,
+monotone on the segment, so its maximum over ``t`` is at a knot or an end of the horizon:
+checking those points is exact.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dqlqr.errors import InputError
+from dqlqr.weights import Weights
+
+Array = NDArray[np.float64]
+
+#: ``step * rate`` at which each fixed-step solver stops being stable (the real-axis end of
+#: its stability region). ``"lsoda"`` adapts its method and step, so it has none.
+STABILITY_LIMITS: dict[str, float] = {"euler": 2.0, "rk4": 2.785}
+
+
+def riccati_rate(weights: Weights, horizon: float) -> tuple[float, float, str]:
+    """``(rate, t, term)``: the fastest relaxation rate of the module docstring (1/s), and where.
+
+    ``t`` is the time in ``[0, horizon]`` where ``lambda_max(Q R^-1)`` peaks and ``term`` is
+    ``"2 sqrt(lambda_max(Q R^-1))"``, or ``t = horizon`` and ``"2 lambda_max(S R^-1)"`` when
+    the terminal weight sets the rate.
+    """
+    tf = float(horizon)
+    knots = np.union1d(weights.q.times, weights.r.times)
+    times = np.union1d(knots[(knots > 0.0) & (knots < tf)], [0.0, tf])
+    Q = weights.q.at(times)
+    L = np.linalg.cholesky(weights.r.at(times))
+    # L^-1 Q L^-T has the eigenvalues of Q R^-1 and is symmetric
+    Li = np.linalg.inv(L)
+    lam = np.linalg.eigvalsh(Li @ Q @ np.swapaxes(Li, -1, -2))[:, -1]
+    i = int(np.argmax(lam))
+    rate_q = 2.0 * float(np.sqrt(max(lam[i], 0.0)))
+    Lf = Li[-1]
+    lam_s = float(np.linalg.eigvalsh(Lf @ weights.S @ Lf.T)[-1])
+    rate_s = 2.0 * max(lam_s, 0.0)
+    if rate_s > rate_q:
+        return rate_s, tf, "2 lambda_max(S R^-1)"
+    return rate_q, float(times[i]), "2 sqrt(lambda_max(Q R^-1))"
+
+
+def check_step(solver: str, weights: Weights, horizon: float, step: float) -> None:
+    """Refuse a fixed step too large for the weights (module docstring).
+
+    Raises
+    ------
+    InputError
+        If ``step * rate >= STABILITY_LIMITS[solver]``; the message gives the rate, where it
+        peaks, and suggests ``solver = "lsoda"`` or the largest step that is stable and
+        divides the horizon.
+    """
+    limit = STABILITY_LIMITS.get(solver)
+    if limit is None:
+        return
+    rate, where, term = riccati_rate(weights, horizon)
+    if step * rate < limit:
+        return
+    suggested = _suggest_step(horizon, limit / rate)
+    raise InputError(
+        f"step: {step:g} s is too large for solver {solver!r} with these weights: the Riccati "
+        f"equation relaxes at up to {rate:.4g} 1/s ({term} at t = {where:g} s), and "
+        f"{solver!r} is stable only for step * rate < {limit:g}, got "
+        f'{step * rate:.3g}. Use solver "lsoda" (stiff-stable, any r), or a step of '
+        f"{suggested:.6g} s (stable, and it divides the horizon {horizon:g} s), or a larger r"
+    )
+
+
+def _suggest_step(horizon: float, bound: float) -> float:
+    """A step below ``bound`` that divides ``horizon``: a round one (1, 2 or 5 times a power of
+    ten) if there is one within a factor of 10 of ``bound``, else ``horizon / n``."""
+    k = int(np.floor(np.log10(bound)))
+    for e in (k, k - 1):
+        for m in (5.0, 2.0, 1.0):
+            s = m * 10.0**e
+            n = round(horizon / s)
+            if s < bound and n >= 1 and abs(n * s - horizon) <= 1e-9 * max(1.0, horizon):
+                return s
+    return horizon / (int(np.floor(horizon / bound)) + 1)

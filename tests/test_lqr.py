@@ -15,10 +15,12 @@ import scipy.linalg
 from dqlqr import dualquat as dq
 from dqlqr.errors import InputError, ScheduleError, TrajectoryError
 from dqlqr.lqr import (
+    CHUNK,
     SOLVERS,
     Schedule,
     error_dynamics,
     plan,
+    plan_many,
     riccati_rhs,
 )
 from dqlqr.trajectory import ConstantTrajectory, FunctionTrajectory, PaperTrajectory, Trajectory
@@ -399,3 +401,58 @@ def test_loaded_schedule_with_another_hash_is_refused(small: tuple[Schedule, Pat
     _rewrite(path, meta=np.array(json.dumps({**sch.meta, "reference_hash": "0" * 64})))
     with pytest.raises(ScheduleError, match="reference hash differs"):
         Schedule.load(path).check_matches(PAPER, Weights.paper(), 0.01, 0.5)
+
+
+# ------------------------------------------------------------------- speed and memory (#6)
+
+
+def _plain_euler(
+    trajectory: Trajectory, weights: Weights, horizon: float, step: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (13) by the paper's finite difference, as it reads: the reference for ``plan``."""
+    n = round(horizon / step)
+    t = np.arange(n + 1) * step
+    A, c = error_dynamics(*trajectory.sample(t))
+    Q, Rinv = weights.q.at(t), np.linalg.inv(weights.r.at(t))
+    P, xi = np.empty((n + 1, 8, 8)), np.empty((n + 1, 8))
+    P[n], xi[n] = weights.S, 0.0
+    for k in range(n, 0, -1):
+        p, x, a = P[k], xi[k], A[k]
+        P[k - 1] = p + step * (p @ a + a.T @ p - p @ Rinv[k] @ p + Q[k])
+        xi[k - 1] = x + step * (a.T @ x - p @ Rinv[k] @ x + p @ c[k])
+    return P, xi
+
+
+def test_euler_plan_equals_the_plain_recursion_across_chunks() -> None:
+    """The chunked, batched 9x9 recursion is Eq. (13) by euler; 5000 steps span two chunks."""
+    weights = Weights(s=0.2, q=[[0.0, 0.01], [3.0, 2.0]], r=[[0.0, 0.05], [5.0, 0.02]])
+    P, xi = _plain_euler(PAPER, weights, 5.0, 0.001)
+    sch = plan(PAPER, weights, 5.0, 0.001)
+    assert sch.n_steps > CHUNK
+    np.testing.assert_allclose(sch.P, P, rtol=0, atol=1e-12 * np.abs(P).max())
+    np.testing.assert_allclose(sch.xi, xi, rtol=0, atol=1e-12 * np.abs(xi).max())
+    us = sch.commands(np.ones((sch.t.size, 8)))
+    got = np.stack([sch.command(k, np.ones(8)) for k in range(sch.t.size)])
+    np.testing.assert_allclose(got, us, rtol=1e-13, atol=1e-15)
+
+
+def test_plan_many_equals_plan_one_by_one() -> None:
+    ws = [Weights.paper(r=r) for r in (0.1, 0.05, 0.001)]
+    for solver in ("euler", "rk4"):
+        many = plan_many(PAPER, ws, 1.0, 0.001, solver=solver)
+        for w, sch in zip(ws, many, strict=True):
+            one = plan(PAPER, w, 1.0, 0.001, solver=solver)
+            np.testing.assert_allclose(sch.P, one.P, rtol=1e-13, atol=1e-15)
+            np.testing.assert_allclose(sch.xi, one.xi, rtol=1e-13, atol=1e-15)
+            assert sch.meta == one.meta
+
+
+def test_schedule_stores_the_upper_triangle_and_a_constant_rinv_once() -> None:
+    sch = plan(PAPER, Weights.paper(), 1.0, 0.001)
+    assert sch.P_upper.shape == (1001, 36)
+    np.testing.assert_array_equal(
+        sch.P[:, np.triu_indices(8)[0], np.triu_indices(8)[1]], sch.P_upper
+    )
+    np.testing.assert_array_equal(sch.P, np.swapaxes(sch.P, 1, 2))
+    assert sch.Rinv.base is not None and sch.Rinv.strides[0] == 0  # a view of one matrix
+    np.testing.assert_allclose(sch.gain, sch.Rinv @ sch.P, rtol=0, atol=0)

@@ -23,8 +23,7 @@ import os
 import tempfile
 import zipfile
 import zlib
-from collections.abc import Iterator
-from dataclasses import dataclass, field
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
@@ -48,6 +47,10 @@ HASH_DECIMALS = 12
 _ARRAYS = ("t", "P", "xi", "Rinv", "meta")
 
 _IU = np.triu_indices(8)
+_IU0, _IU1 = _IU
+#: Grid points handled at once by the chunked loops (planning, hashing, gains): memory stays
+#: bounded by this, not by the horizon.
+CHUNK = 4096
 # _PACK[i, j] is the index of P[i, j] in the 36 packed upper-triangle entries
 _PACK = np.zeros((8, 8), dtype=np.intp)
 _PACK[_IU] = np.arange(36)
@@ -152,9 +155,19 @@ def riccati_rhs(
 def _hash(*arrays: Array) -> str:
     h = hashlib.sha256()
     for a in arrays:
-        r = np.round(np.asarray(a, dtype=np.float64), HASH_DECIMALS) + 0.0  # + 0.0: no -0.0
-        h.update(np.ascontiguousarray(r, dtype="<f8").tobytes())
+        _hash_update(h, a)
     return h.hexdigest()
+
+
+def _hash_update(h: Any, a: ArrayLike) -> None:
+    r = np.round(np.asarray(a, dtype=np.float64), HASH_DECIMALS) + 0.0  # + 0.0: no -0.0
+    h.update(np.ascontiguousarray(r, dtype="<f8").tobytes())
+
+
+def _chunks(n: int) -> Iterator[slice]:
+    """Consecutive slices of ``CHUNK`` items covering ``range(n)``."""
+    for lo in range(0, n, CHUNK):
+        yield slice(lo, min(lo + CHUNK, n))
 
 
 def reference_hash(trajectory: Trajectory, t: ArrayLike) -> str:
@@ -164,8 +177,17 @@ def reference_hash(trajectory: Trajectory, t: ArrayLike) -> str:
 
 
 def weights_hash(weights: Weights, t: ArrayLike) -> str:
-    """sha256 of ``S``, ``Q(t_k)`` and ``R(t_k)`` on the grid, rounded to 12 decimals."""
-    return _hash(weights.S, weights.q.at(t), weights.r.at(t))
+    """sha256 of ``S``, ``Q(t_k)`` and ``R(t_k)`` on the grid, rounded to 12 decimals.
+
+    Hashed a chunk of the grid at a time (the digest of the whole arrays, in less memory).
+    """
+    t = np.asarray(t, dtype=np.float64)
+    h = hashlib.sha256()
+    _hash_update(h, weights.S)
+    for weight in (weights.q, weights.r):
+        for sl in _chunks(t.size):
+            _hash_update(h, weight.at(t[sl]))
+    return h.hexdigest()
 
 
 def disturbance_hash(
@@ -175,8 +197,11 @@ def disturbance_hash(
     if disturbance is None:
         return None
     h_d, _ = trajectory.sample(t)
-    da, dc = disturbance.error_terms(t, h_d)
-    return _hash(da, dc)
+    h = hashlib.sha256()
+    for part in (0, 1):
+        for sl in _chunks(t.size):
+            _hash_update(h, disturbance.error_terms(t[sl], h_d[sl])[part])
+    return h.hexdigest()
 
 
 def _describe(obj: object) -> Any:
@@ -186,12 +211,11 @@ def _describe(obj: object) -> Any:
     return None if obj is None else {"kind": type(obj).__name__}
 
 
-@dataclass(eq=False)
 class Schedule:
     r"""The solution of Eq. (13) on the grid ``t_k = k \tau``, ready for the controller.
 
-    Attributes
-    ----------
+    Parameters and attributes
+    -------------------------
     t
         Grid times ``(N + 1,)``, ``t_k = k * step``.
     P
@@ -205,25 +229,109 @@ class Schedule:
         ``solver``, ``step``, ``horizon``, ``n_steps``, ``reference_hash``, ``weights_hash``,
         ``disturbance_hash``.
 
-    The arrays are made read-only. The optimal command of Eqs. (8) and (10) is
+    The arrays are read-only. The optimal command of Eqs. (8) and (10) is
     ``u_k = -R_k^{-1} (P_k e + xi_k)`` (:meth:`command`).
+
+    **Storage.** ``P`` is kept as its 36 upper-triangle entries per step (:attr:`P_upper`) and
+    a constant ``R^{-1}`` once, so a ten-minute plan at 1 kHz takes 0.2 GB, not 1.2 GB;
+    :attr:`P`, :attr:`Rinv` and :attr:`gain` build the full ``(N + 1, 8, 8)`` arrays when
+    asked for, and :meth:`command` computes the gains ``R_k^{-1} P_k`` a chunk of
+    :data:`CHUNK` steps at a time. (A given ``P`` loses its lower triangle, which the checks
+    hold equal to the upper one within 1e-9.)
     """
 
-    t: Array
-    P: Array
-    xi: Array
-    Rinv: Array
-    meta: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        self.t, self.P, self.xi, self.Rinv = _validated(
-            self.t, self.P, self.xi, self.Rinv, "schedule"
+    def __init__(
+        self,
+        t: ArrayLike,
+        P: ArrayLike,
+        xi: ArrayLike,
+        Rinv: ArrayLike,
+        meta: dict[str, Any] | None = None,
+    ) -> None:
+        t_, P_, xi_, R_ = _validated(t, P, xi, Rinv, "schedule")
+        rinv_const = R_[0] if np.all(R_ == R_[0]) else None
+        self._setup(
+            t_,
+            P_[:, _IU0, _IU1],
+            xi_,
+            rinv_const,
+            None if rinv_const is not None else R_[:, _IU0, _IU1],
+            {} if meta is None else meta,
         )
-        # K_k = R_k^-1 P_k and k_k = R_k^-1 xi_k, so that a command is one matvec and one add
-        self._gain = self.Rinv @ self.P
-        self._ff = (self.Rinv @ self.xi[..., None])[..., 0]
-        for a in (self.t, self.P, self.xi, self.Rinv, self._gain, self._ff):
-            a.setflags(write=False)
+
+    @classmethod
+    def _from_upper(
+        cls,
+        t: Array,
+        P_upper: Array,
+        xi: Array,
+        rinv_const: Array | None,
+        rinv_upper: Array | None,
+        meta: dict[str, Any],
+    ) -> Schedule:
+        """A schedule from the planner's packed arrays (checked there)."""
+        self = cls.__new__(cls)
+        self._setup(t, P_upper, xi, rinv_const, rinv_upper, meta)
+        return self
+
+    def _setup(
+        self,
+        t: Array,
+        P_upper: Array,
+        xi: Array,
+        rinv_const: Array | None,
+        rinv_upper: Array | None,
+        meta: dict[str, Any],
+    ) -> None:
+        self.t = np.ascontiguousarray(t, dtype=np.float64)
+        self._P_upper = np.ascontiguousarray(P_upper, dtype=np.float64)
+        self.xi = np.ascontiguousarray(xi, dtype=np.float64)
+        self._rinv_const = None if rinv_const is None else np.array(rinv_const, dtype=np.float64)
+        self._rinv_upper = rinv_upper
+        self.meta = meta
+        # k_k = R_k^-1 xi_k, so that a command is one matvec and one add
+        self._ff = np.empty_like(self.xi)
+        for sl in _chunks(self.t.size):
+            self._ff[sl] = (self._rinv(sl) @ self.xi[sl, :, None])[..., 0]
+        for a in (self.t, self._P_upper, self.xi, self._ff, self._rinv_const, self._rinv_upper):
+            if a is not None:
+                a.setflags(write=False)
+        self._block = -1
+        self._block_gain = np.empty((0, 8, 8))
+
+    def __repr__(self) -> str:
+        return (
+            f"Schedule({self.n_steps} steps of {self.step:g} s, solver "
+            f"{self.meta.get('solver')!r}, weights {self.meta.get('weights')})"
+        )
+
+    def _rinv(self, sl: slice | NDArray[Any]) -> Array:
+        """``R_k^{-1}`` for the grid indices ``sl``: ``(8, 8)`` when constant, else stacked."""
+        if self._rinv_const is not None:
+            return self._rinv_const
+        assert self._rinv_upper is not None
+        return self._rinv_upper[sl][:, _PACK]
+
+    @property
+    def P(self) -> Array:
+        """``P(t_k)`` ``(N + 1, 8, 8)``, built from :attr:`P_upper` (read-only)."""
+        out = self._P_upper[:, _PACK]
+        out.setflags(write=False)
+        return out
+
+    @property
+    def P_upper(self) -> Array:
+        """The upper triangle of ``P(t_k)``, ``(N + 1, 36)`` in ``numpy.triu_indices(8)`` order."""
+        return self._P_upper
+
+    @property
+    def Rinv(self) -> Array:
+        """``R(t_k)^{-1}`` ``(N + 1, 8, 8)`` (read-only; a broadcast view when constant)."""
+        if self._rinv_const is not None:
+            return np.broadcast_to(self._rinv_const, (self.t.size, 8, 8))
+        out = self._rinv(slice(None))
+        out.setflags(write=False)
+        return out
 
     @property
     def step(self) -> float:
@@ -242,13 +350,20 @@ class Schedule:
 
     @property
     def gain(self) -> Array:
-        """The feedback gains ``R_k^{-1} P_k``, ``(N + 1, 8, 8)`` (read-only)."""
-        return self._gain
+        """The feedback gains ``R_k^{-1} P_k``, ``(N + 1, 8, 8)`` (read-only, built on demand)."""
+        out = np.empty((self.t.size, 8, 8))
+        for sl in _chunks(self.t.size):
+            out[sl] = self._gains(sl)
+        out.setflags(write=False)
+        return out
 
     @property
     def feedforward(self) -> Array:
         """The feed-forward terms ``R_k^{-1} xi_k``, ``(N + 1, 8)`` (read-only)."""
         return self._ff
+
+    def _gains(self, sl: slice | NDArray[Any]) -> Array:
+        return self._rinv(sl) @ self._P_upper[sl][:, _PACK]
 
     def index(self, t: float) -> int:
         """The grid index ``k`` nearest to time ``t``; InputError outside ``[0, t_f]``."""
@@ -265,17 +380,26 @@ class Schedule:
         Parameters
         ----------
         k
-            Grid index, ``0 <= k <= N``.
+            Grid index, ``0 <= k <= N`` (negative counts from the end, as in numpy).
         e
             The error ``vec(1 - h* h_d)`` (8,).
 
         Returns
         -------
         u
-            (8,); computed as ``-(K_k e + k_k)`` with the precomputed ``K_k = R_k^{-1} P_k``
-            and ``k_k = R_k^{-1} xi_k`` (equal up to rounding), allocating only the result.
+            (8,); computed as ``-(K_k e + k_k)`` with ``K_k = R_k^{-1} P_k`` (computed for
+            :data:`CHUNK` steps at a time) and ``k_k = R_k^{-1} xi_k`` (equal up to rounding).
         """
-        u = self._gain[k] @ e
+        size = self.t.size
+        if k < 0:
+            k += size
+        if not 0 <= k < size:
+            raise IndexError(f"k: index {k} is out of the grid 0..{size - 1}")
+        block, i = divmod(k, CHUNK)
+        if block != self._block:
+            self._block_gain = self._gains(slice(block * CHUNK, (block + 1) * CHUNK))
+            self._block = block
+        u = self._block_gain[i] @ e
         u += self._ff[k]
         np.negative(u, out=u)
         return u
@@ -294,7 +418,7 @@ class Schedule:
         ee = np.asarray(e, dtype=np.float64)
         if ee.shape != idx.shape + (8,):
             raise InputError(f"e: expected shape {idx.shape + (8,)}, got {ee.shape}")
-        return -((self._gain[idx] @ ee[..., None])[..., 0] + self._ff[idx])
+        return -((self._gains(idx) @ ee[..., None])[..., 0] + self._ff[idx])
 
     # ------------------------------------------------------------------------ files
 
@@ -587,14 +711,56 @@ def plan(
         import scipy.integrate
         import scipy.interpolate  # noqa: F401
     with single_blas_thread():
-        return _plan(
+        return _plan_many(
+            trajectory,
+            [weights],
+            disturbance,
+            n,
+            t,
+            float(step),
+            float(horizon),
+            solver,
+            rtol,
+            atol,
+        )[0]
+
+
+def plan_many(
+    trajectory: Trajectory,
+    weights: Sequence[Weights],
+    horizon: float,
+    step: float,
+    solver: str = "euler",
+    disturbance: ModelledDisturbance | None = None,
+    *,
+    rtol: float = 1e-10,
+    atol: float = 1e-12,
+) -> list[Schedule]:
+    """:func:`plan` for several weights on one trajectory: ``[plan(trajectory, w, ...) ...]``.
+
+    The reference is sampled once and, with ``"euler"``, the recursions run side by side in one
+    loop (each product a batch), which costs little more than one plan. Each schedule equals
+    the one :func:`plan` gives (to rounding: the batched products may round differently).
+    """
+    if solver not in SOLVERS:
+        raise InputError(f"solver: expected one of {', '.join(SOLVERS)}, got {solver!r}")
+    weights = list(weights)
+    if not weights:
+        raise InputError("weights: expected at least one Weights")
+    n, t = _grid(horizon, step)
+    trajectory.check_covers(float(t[-1]))
+    if solver == "lsoda":
+        import scipy.integrate
+        import scipy.interpolate  # noqa: F401
+    with single_blas_thread():
+        return _plan_many(
             trajectory, weights, disturbance, n, t, float(step), float(horizon), solver, rtol, atol
         )
 
 
-def _plan(
+def _plan_many(
     trajectory: Trajectory,
-    weights: Weights,
+    weights: list[Weights],
     disturbance: ModelledDisturbance | None,
     n: int,
     t: Array,
@@ -603,36 +769,31 @@ def _plan(
     solver: str,
     rtol: float,
     atol: float,
-) -> Schedule:
-    """The body of :func:`plan`, on a checked grid, BLAS pinned to one thread."""
-    h_d, dh_d, A, c = _dynamics_on(trajectory, disturbance, t)
-    Q = weights.q.at(t)
-    Rinv = _inverse(weights.r.at(t))
-    S = weights.S
-
+) -> list[Schedule]:
+    """The body of :func:`plan` and :func:`plan_many`: checked grid, BLAS pinned."""
+    h_d, dh_d = trajectory.sample(t)
+    results: list[tuple[Array, Array]] = []
     with np.errstate(over="ignore", invalid="ignore"):
         if solver == "euler":
-            P, xi = _euler(A, c, Q, Rinv, S, step)
-        elif solver == "rk4":
-            tm = t[:-1] + 0.5 * step
-            _, _, Am, cm = _dynamics_on(trajectory, disturbance, tm)
-            Qm, Rinvm = weights.q.at(tm), _inverse(weights.r.at(tm))
-            P, xi = _rk4(A, c, Q, Rinv, Am, cm, Qm, Rinvm, S, step)
+            P_up, xis = _euler(h_d, dh_d, t, disturbance, weights, step)
+            results = [(P_up[i], xis[i]) for i in range(len(weights))]
         else:
-            P, xi = _lsoda(trajectory, weights, disturbance, t, S, rtol, atol)
+            A, c = _error_dynamics_on(t, h_d, dh_d, disturbance)
+            for w in weights:
+                Q = w.q.at(t)
+                Rinv = _inverse(w.r.at(t))
+                if solver == "rk4":
+                    tm = t[:-1] + 0.5 * step
+                    _, _, Am, cm = _dynamics_on(trajectory, disturbance, tm)
+                    Qm, Rinvm = w.q.at(tm), _inverse(w.r.at(tm))
+                    P, xi = _rk4(A, c, Q, Rinv, Am, cm, Qm, Rinvm, w.S, step)
+                else:
+                    P, xi = _lsoda(trajectory, w, disturbance, t, w.S, rtol, atol)
+                results.append((P[:, _IU0, _IU1], xi))
 
-    bad = ~(np.isfinite(P).all(axis=(1, 2)) & np.isfinite(xi).all(axis=1))
-    if bad.any():
-        k = int(np.flatnonzero(bad)[-1])
-        raise RunError(
-            f"solver {solver!r} diverged: P or xi is not finite at t = {t[k]:g} s (integrating "
-            f"backwards from {t[-1]:g} s); the Riccati equation is too stiff for this step "
-            f"({step:g} s): use solver 'lsoda' or a smaller step"
-        )
-    meta: dict[str, Any] = {
+    common: dict[str, Any] = {
         "format_version": FORMAT_VERSION,
         "trajectory": trajectory.describe(),
-        "weights": weights.describe(),
         "disturbance": _describe(disturbance),
         "solver": solver,
         "solver_options": {"rtol": rtol, "atol": atol} if solver == "lsoda" else {},
@@ -640,35 +801,107 @@ def _plan(
         "horizon": horizon,
         "n_steps": n,
         "reference_hash": _hash(h_d, dh_d),
-        "weights_hash": weights_hash(weights, t),
         "disturbance_hash": disturbance_hash(disturbance, trajectory, t),
     }
-    return Schedule(t=t, P=P, xi=xi, Rinv=Rinv, meta=meta)
+    schedules = []
+    for w, (P_up, xi) in zip(weights, results, strict=True):
+        bad = ~(np.isfinite(P_up).all(axis=1) & np.isfinite(xi).all(axis=1))
+        if bad.any():
+            k = int(np.flatnonzero(bad)[-1])
+            raise RunError(
+                f"solver {solver!r} diverged: P or xi is not finite at t = {t[k]:g} s "
+                f"(integrating backwards from {t[-1]:g} s); the Riccati equation is too stiff "
+                f"for this step ({step:g} s): use solver 'lsoda' or a smaller step"
+            )
+        meta = {**common, "weights": w.describe(), "weights_hash": weights_hash(w, t)}
+        rinv_const, rinv_up = _rinv_parts(w, t)
+        schedules.append(Schedule._from_upper(t, P_up, xi, rinv_const, rinv_up, meta))
+    return schedules
 
 
-def _euler(A: Array, c: Array, Q: Array, Rinv: Array, S: Array, step: float) -> tuple[Array, Array]:
+def _error_dynamics_on(
+    t: Array, h_d: Array, dh_d: Array, disturbance: ModelledDisturbance | None
+) -> tuple[Array, Array]:
+    """``A, c`` of Eq. (5) on the samples ``h_d, dh_d`` at ``t`` (plus the disturbance)."""
+    terms = None if disturbance is None else disturbance.error_terms(t, h_d)
+    return error_dynamics(h_d, dh_d, terms)
+
+
+def _rinv_parts(w: Weights, t: Array) -> tuple[Array | None, Array | None]:
+    """``R^{-1}`` on the grid: ``(constant (8, 8), None)`` or ``(None, upper triangles)``."""
+    if w.r.is_constant:
+        return _inverse(w.r.values[0]), None
+    out = np.empty((t.size, 36))
+    for sl in _chunks(t.size):
+        out[sl] = _inverse(w.r.at(t[sl]))[:, _IU0, _IU1]
+    return None, out
+
+
+def _euler(
+    h_d: Array,
+    dh_d: Array,
+    t: Array,
+    disturbance: ModelledDisturbance | None,
+    weights: list[Weights],
+    step: float,
+) -> tuple[Array, Array]:
     r"""The paper's finite difference backwards: ``Y_k = Y_{k+1} - tau Ydot(t_{k+1}, Y_{k+1})``.
 
     One step, with ``P = P_{k+1}`` and everything evaluated at ``k + 1``:
     ``P_k = P + tau (P A + A^T P - P R^{-1} P + Q)``,
-    ``xi_k = xi + tau (A^T xi - P R^{-1} xi + P c)``; ``P_k`` is then symmetrised.
+    ``xi_k = xi + tau (A^T xi - P R^{-1} xi + P c)``.
+
+    Both are one 9x9 recursion: with ``Pa = [[P, xi], [xi^T, b]]``,
+    ``Aa = [[A, c], [0, 0]]``, ``Qa = [[Q, 0], [0, 0]]`` and ``R^{-1}`` acting on the first
+    eight rows, ``Pa_k = Pa + tau (Pa Aa + Aa^T Pa - Pa R^{-1} Pa + Qa)`` has ``P_k`` and
+    ``xi_k`` as its blocks (``b`` never feeds back). It is computed as ``W + W^T`` with
+    ``W = Pa (tau Aa + I/2) - Pa (tau R^{-1}/2) Pa + tau Qa/2``, exactly symmetric. The
+    reference and weights enter a chunk of :data:`CHUNK` steps at a time, and several weights
+    run side by side (a leading batch axis), so memory is what the result takes.
+
+    Returns ``P`` upper triangles ``(B, N + 1, 36)`` and ``xi`` ``(B, N + 1, 8)``.
     """
-    n = A.shape[0] - 1
-    P = np.empty((n + 1, 8, 8))
-    xi = np.empty((n + 1, 8))
-    P[n] = S
-    xi[n] = 0.0
-    # everything pre-multiplied by tau, so the loop does only products and sums
-    tA, tQ, tRinv, tc = step * A, step * Q, step * Rinv, step * c
-    tAT = np.ascontiguousarray(np.swapaxes(tA, -1, -2))
-    for k in range(n, 0, -1):
-        p, x = P[k], xi[k]
-        pa = p @ tA[k]
-        m = p @ tRinv[k]
-        pn = p + pa + pa.T - m @ p + tQ[k]
-        P[k - 1] = 0.5 * (pn + pn.T)
-        xi[k - 1] = x + tAT[k] @ x - m @ x + p @ tc[k]
-    return P, xi
+    n = t.size - 1
+    nb = len(weights)
+    P_up = np.empty((nb, n + 1, 36))
+    xis = np.empty((nb, n + 1, 8))
+    p = np.zeros((nb, 9, 9))
+    for i, w in enumerate(weights):
+        p[i, :8, :8] = w.S
+    P_up[:, n] = p[:, _IU0, _IU1]
+    xis[:, n] = 0.0
+    r_const = all(w.r.is_constant for w in weights)
+    if r_const:
+        half_rinv = np.stack([0.5 * step * _inverse(w.r.values[0]) for w in weights])
+    half_eye = 0.5 * np.eye(9)
+    buf = np.empty((nb, min(CHUNK, n), 9, 9))
+    hi = n
+    while hi > 0:
+        lo = max(hi - CHUNK, 0)
+        m = hi - lo
+        data = slice(lo + 1, hi + 1)  # the data at k + 1 for P_k, k = lo .. hi - 1
+        tc = t[data]
+        A, c = _error_dynamics_on(tc, h_d[data], dh_d[data], disturbance)
+        aa = np.zeros((m, 9, 9))
+        aa[:, :8, :8] = step * A
+        aa[:, :8, 8] = step * c
+        aa += half_eye
+        qa = np.zeros((nb, m, 9, 9))
+        for i, w in enumerate(weights):
+            qa[i, :, :8, :8] = 0.5 * step * w.q.at(tc)
+        if not r_const:
+            half_rinv_c = np.stack([0.5 * step * _inverse(w.r.at(tc)) for w in weights])
+        for j in range(m - 1, -1, -1):
+            hr = half_rinv if r_const else half_rinv_c[:, j]
+            w_ = p @ aa[j]
+            w_ -= (p[:, :, :8] @ hr) @ p[:, :8, :]
+            w_ += qa[:, j]
+            p = w_ + w_.transpose(0, 2, 1)
+            buf[:, j] = p
+        P_up[:, lo:hi] = buf[:, :m, _IU0, _IU1]
+        xis[:, lo:hi] = buf[:, :m, :8, 8]
+        hi = lo
+    return P_up, xis
 
 
 def _rk4(

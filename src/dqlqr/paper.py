@@ -15,9 +15,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from dqlqr.control import Controller, FeedforwardController, LQRController, ProportionalController
-from dqlqr.lqr import plan
+from dqlqr.lockstep import simulate_lockstep
+from dqlqr.lqr import plan, plan_many
 from dqlqr.robot import load_robot
-from dqlqr.simulate import Trace, simulate
+from dqlqr.simulate import Trace
 from dqlqr.trajectory import PaperTrajectory
 from dqlqr.weights import Weights
 
@@ -80,29 +81,52 @@ def controller_for(case: Case, solver: str = "euler") -> Controller:
     return FeedforwardController(case.gain, feedforward="current")
 
 
+def controllers_for(cases: tuple[Case, ...], solver: str = "euler") -> list[Controller]:
+    """:func:`controller_for` of each case, the LQR schedules planned together (``plan_many``)."""
+    lqr = [case for case in cases if case.controller == "lqr"]
+    schedules = (
+        plan_many(
+            PaperTrajectory(),
+            [Weights.paper(r=case.gain) for case in lqr],
+            horizon=HORIZON,
+            step=STEP,
+            solver=solver,
+        )
+        if lqr
+        else []
+    )
+    planned = dict(zip(lqr, schedules, strict=True))
+    return [
+        LQRController(planned[case]) if case in planned else controller_for(case, solver)
+        for case in cases
+    ]
+
+
 def run(
     cases: tuple[Case, ...] = CASES,
     *,
     solver: str = "euler",
     progress: Callable[[str, int, int], None] | None = None,
 ) -> dict[Case, Trace]:
-    """Simulate each case of Section IV; ``progress(label, k, N)`` reports the closed loops."""
+    """Simulate each case of Section IV; ``progress(label, k, N)`` reports the closed loops.
+
+    The closed loops run side by side (:func:`dqlqr.lockstep.simulate_lockstep`), which gives
+    what one ``simulate`` per case gives (within 1e-12) several times faster.
+    """
     robot = load_robot("comau_smart_six")
-    trajectory = PaperTrajectory()
-    traces = {}
-    for case in cases:
-        controller = controller_for(case, solver)
-        report = None
-        if progress is not None:
-            report = _bind(progress, case.label)
-        traces[case] = simulate(
-            robot, THETA0, trajectory, controller, HORIZON, STEP, progress=report
-        )
-    return traces
+    controllers = controllers_for(cases, solver)
+    report = None
+    if progress is not None:
+        labels = [case.label for case in cases]
 
+        def report(k: int, n: int) -> None:
+            for label in labels:
+                progress(label, k, n)
 
-def _bind(progress: Callable[[str, int, int], None], label: str) -> Callable[[int, int], None]:
-    return lambda k, n: progress(label, k, n)
+    traces = simulate_lockstep(
+        robot, THETA0, PaperTrajectory(), controllers, HORIZON, STEP, progress=report
+    )
+    return dict(zip(cases, traces, strict=True))
 
 
 def rows(traces: dict[Case, Trace]) -> list[dict[str, Any]]:

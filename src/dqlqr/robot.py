@@ -426,6 +426,7 @@ class _FastPath:
         self.links = tuple(links)
         self.tool = tool
         self.shape = (nq,)
+        self.sign_step = _SIGN_STEP / math.sqrt(nq)
         self.world = pin.ReferenceFrame.WORLD
         # K(h) = (1/2) H8-(h)[:, (5, 6, 7, 1, 2, 3)] is linear in h: K.ravel() = h @ jk
         cols = [5, 6, 7, 1, 2, 3]
@@ -469,9 +470,16 @@ class _FastPath:
 
     def pose(self, ql: list[float], xyzquat: list[float]) -> Array:
         """``h = r + eps (1/2) t r`` from ``SE3ToXYZQUAT`` (``x y z qx qy qz qw``), signed."""
+        return np.array(self.pose_floats(ql, xyzquat))
+
+    def pose_floats(
+        self, ql: list[float], xyzquat: list[float]
+    ) -> tuple[float, float, float, float, float, float, float, float]:
+        """:meth:`pose` as a tuple of floats."""
         x, y, z, b, c, d, a = xyzquat
         last = self._last
-        if last is not None and sum(map(abs, map(float.__sub__, ql, last[0]))) <= _SIGN_STEP:
+        # sum |dq_i| <= sqrt(nq) |dq|: the Euclidean distance is one C call
+        if last is not None and math.dist(ql, last[0]) <= self.sign_step:
             dot = a * last[1] + b * last[2] + c * last[3] + d * last[4]
         else:
             s0, s1, s2, s3 = self.chain(ql)
@@ -479,17 +487,15 @@ class _FastPath:
         if dot < 0.0:
             a, b, c, d = -a, -b, -c, -d
         self._last = (ql, a, b, c, d)
-        return np.array(
-            (
-                a,
-                b,
-                c,
-                d,
-                0.5 * (-x * b - y * c - z * d),
-                0.5 * (x * a + y * d - z * c),
-                0.5 * (-x * d + y * a + z * b),
-                0.5 * (x * c - y * b + z * a),
-            )
+        return (
+            a,
+            b,
+            c,
+            d,
+            0.5 * (-x * b - y * c - z * d),
+            0.5 * (x * a + y * d - z * c),
+            0.5 * (-x * d + y * a + z * b),
+            0.5 * (x * c - y * b + z * a),
         )
 
 

@@ -1,137 +1,103 @@
-"""Cost of the pose and pose Jacobian, and where it goes.
+"""Target 1 of issue 6: ``pose`` + ``pose_jacobian`` against DQ Robotics' ``fkm`` + ``pose_jacobian``.
 
-Run: ``python benchmarks/bench_kinematics.py [--robot NAME] [--calls 2000] [--repeats 7]``
+Run: ``python benchmarks/bench_kinematics.py [--calls 2000] [--repeats 9]``
 
-Prints the cost per call in microseconds (the median and the best over the repeats of the mean
-over the calls; on a busy machine the best is the steadier number) of
-``robot.pose(q) + robot.pose_jacobian(q)`` and of ``robot.pose_and_jacobian(q)`` at random
-configurations, the raw Pinocchio calls from Python as the floor, and a breakdown of
-``pose_and_jacobian`` into its steps. BLAS is pinned to one thread (see notes/ecosystem.md:
-threaded OpenBLAS makes small-matrix numpy much slower on this machine).
+Both sides evaluate the COMAU Smart Six at the same random configurations (a far jump each
+call, so our pose takes its sign from the chain product every time), BLAS pinned to one
+thread, the two taking turns over ``repeats`` rounds; the cost per call is the median over the
+rounds. Target: ratio ours / DQ Robotics <= 1.0. Also printed: ``pose_and_jacobian`` (one
+call), the same along a closed-loop-like path (small steps: the sign from the previous pose),
+and the floor of the Pinocchio calls and array creation alone that the pose path cannot avoid.
 """
 
 from __future__ import annotations
 
 import argparse
-import platform
-import statistics
-import time
-from collections.abc import Callable
 
 import numpy as np
 import pinocchio as pin
-from threadpoolctl import threadpool_limits
+from common import (
+    check_peer_model,
+    comau_dqrobotics,
+    interleaved,
+    machine,
+    med,
+    pin_blas,
+    verdict,
+)
 
-import dqlqr
-from dqlqr import dualquat as dq
-from dqlqr.robot import Robot, load_robot
-
-
-def timings_us(
-    fn: Callable[[np.ndarray], object], qs: np.ndarray, repeats: int
-) -> tuple[float, float]:
-    """Median and minimum over ``repeats`` of the mean time (us) of ``fn(q)`` over ``qs``."""
-    for q in qs[:50]:  # warm up caches and lazy imports
-        fn(q)
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        for q in qs:
-            fn(q)
-        times.append((time.perf_counter() - start) / len(qs) * 1e6)
-    return statistics.median(times), min(times)
-
-
-def breakdown(robot: Robot) -> dict[str, Callable[[np.ndarray], object]]:
-    """The steps of ``Robot.pose_and_jacobian``, each on its own (inputs prepared outside)."""
-    model, data, fid = robot.model, robot.data, robot.frame_id
-    rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-    M = data.oMf[fid]
-    R = np.asarray(M.rotation)
-    p = np.asarray(M.translation)
-    r = dq.quat_from_matrix(R)
-    h = dq.from_pose(r, p)
-    J6 = np.asarray(pin.computeFrameJacobian(model, data, robot.neutral(), fid, rf))
-    H = dq.hminus(h)
-
-    def assemble(_: np.ndarray) -> object:
-        xi = np.zeros((8, robot.nv))
-        xi[1:4] = J6[3:]
-        xi[5:8] = J6[:3] + np.cross(p, J6[3:], axis=0)
-        return xi
-
-    xi = assemble(J6)
-    return {
-        "validation (check_q)": robot.check_q,
-        "pin.computeFrameJacobian": lambda q: pin.computeFrameJacobian(model, data, q, fid, rf),
-        "read oMf rotation/translation": lambda q: (
-            np.asarray(data.oMf[fid].rotation),
-            np.asarray(data.oMf[fid].translation),
-        ),
-        "quat_from_matrix (Shepperd)": lambda q: dq.quat_from_matrix(R),
-        "sign chain (_sign_quaternion)": robot._sign_quaternion,
-        "from_pose": lambda q: dq.from_pose(r, p),
-        "hminus (8x8)": lambda q: dq.hminus(h),
-        "twist matrix [0; Jw; 0; Jv + p x Jw]": assemble,
-        "0.5 * H8- @ xi": lambda q: 0.5 * H @ xi,
-    }
+from dqlqr.robot import load_robot
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--robot", default="comau_smart_six")
     parser.add_argument("--calls", type=int, default=2000)
-    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--repeats", type=int, default=9)
     args = parser.parse_args()
 
-    robot = load_robot(args.robot)
-    rng = np.random.default_rng(0)
-    qs = np.array([robot.random_configuration(rng) for _ in range(args.calls)])
-    model, data, fid = robot.model, robot.data, robot.frame_id
-    rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    with pin_blas():
+        robot = load_robot("comau_smart_six")
+        peer = comau_dqrobotics()
+        check_peer_model(peer, robot)
+        rng = np.random.default_rng(0)
+        qs = [robot.random_configuration(rng) for _ in range(args.calls)]
+        path = [robot.home + 0.001 * k * np.ones(6) for k in range(args.calls)]
+        model, data, fid = robot.model, robot.data, robot.frame_id
+        world = pin.ReferenceFrame.WORLD
+        jk = np.zeros((8, 48))
+        J6 = np.zeros((6, 6))
 
-    def pin_reference(q: np.ndarray) -> None:
-        pin.framesForwardKinematics(model, data, q)
-        pin.computeFrameJacobian(model, data, q, fid, rf)
+        def ours() -> None:
+            for q in qs:
+                robot.pose(q)
+                robot.pose_jacobian(q)
 
-    def pose_then_jacobian(q: np.ndarray) -> None:
-        robot.pose(q)
-        robot.pose_jacobian(q)
+        def ours_one_call() -> None:
+            for q in qs:
+                robot.pose_and_jacobian(q)
 
-    print(
-        f"dqlqr {dqlqr.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}, "
-        f"Python {platform.python_version()}"
-    )
-    print(
-        f"robot {robot.name} (nq={robot.nq}, nv={robot.nv}, frame {robot.frame!r}); "
-        f"{args.calls} random configurations x {args.repeats} repeats; BLAS on 1 thread"
-    )
-    with threadpool_limits(1):
-        rows = {
-            "robot.pose(q) + robot.pose_jacobian(q)": timings_us(
-                pose_then_jacobian, qs, args.repeats
-            ),
-            "robot.pose_and_jacobian(q)": timings_us(robot.pose_and_jacobian, qs, args.repeats),
-            "robot.pose(q)": timings_us(robot.pose, qs, args.repeats),
-            "robot.pose_jacobian(q)": timings_us(robot.pose_jacobian, qs, args.repeats),
-            "reference: pin.framesForwardKinematics + pin.computeFrameJacobian": timings_us(
-                pin_reference, qs, args.repeats
-            ),
-        }
-        steps = {name: timings_us(fn, qs, args.repeats) for name, fn in breakdown(robot).items()}
+        def ours_path() -> None:
+            for q in path:
+                robot.pose(q)
+                robot.pose_jacobian(q)
 
-    width = max(len(k) for k in [*rows, *steps]) + 2
-    print(f"\n{'call':<{width}}{'median us':>10}{'best us':>10}")
-    for name, (med, best) in rows.items():
-        print(f"{name:<{width}}{med:>10.1f}{best:>10.1f}")
-    total_best = rows["robot.pose_and_jacobian(q)"][1]
-    print("\nbreakdown of robot.pose_and_jacobian(q), each step timed on its own")
-    print(f"{'step':<{width}}{'median us':>10}{'best us':>10}{'share':>8}")
-    for name, (med, best) in steps.items():
-        print(f"{name:<{width}}{med:>10.1f}{best:>10.1f}{best / total_best:>8.0%}")
-    rest = total_best - sum(best for _, best in steps.values())
-    label = "(the rest: glue, and steps run in sequence, not each in a warm loop)"
-    print(f"{label:<{width}}{'':>10}{rest:>10.1f}{rest / total_best:>8.0%}")
+        def peer_calls() -> None:
+            for q in qs:
+                peer.fkm(q)
+                peer.pose_jacobian(q)
+
+        def floor() -> None:
+            # what pose + pose_jacobian must call whatever the Python around it
+            for q in qs:
+                pin.framesForwardKinematics(model, data, q)
+                pin.SE3ToXYZQUAT(data.oMf[fid]).tolist()
+                np.array((1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+                pin.computeFrameJacobian(model, data, q, fid, world)
+                pin.SE3ToXYZQUAT(pin.updateFramePlacement(model, data, fid)).tolist()
+                h = np.array((1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+                (h @ jk).reshape(8, 6) @ J6
+
+        times = interleaved(
+            {
+                "ours": ours,
+                "peer": peer_calls,
+                "ours_one_call": ours_one_call,
+                "ours_path": ours_path,
+                "floor": floor,
+            },
+            args.repeats,
+        )
+
+    per_call = {name: med(ts) / args.calls * 1e6 for name, ts in times.items()}
+    ratio = med([a / b for a, b in zip(times["ours"], times["peer"], strict=True)])
+    print(machine())
+    print(f"COMAU Smart Six, {args.calls} random configurations x {args.repeats} rounds, BLAS 1 thread")
+    print(f"{'dqlqr robot.pose(q) + robot.pose_jacobian(q)':58s}{per_call['ours']:8.2f} us")
+    print(f"{'DQ Robotics fkm(q) + pose_jacobian(q)':58s}{per_call['peer']:8.2f} us")
+    print(f"{'dqlqr robot.pose_and_jacobian(q)':58s}{per_call['ours_one_call']:8.2f} us")
+    print(f"{'dqlqr pose + pose_jacobian along a path (small steps)':58s}{per_call['ours_path']:8.2f} us")
+    print(f"{'floor: the Pinocchio calls and arrays alone':58s}{per_call['floor']:8.2f} us")
+    print(verdict(ratio, 1.0, "target 1, pose + pose_jacobian vs fkm + pose_jacobian"))
 
 
 if __name__ == "__main__":

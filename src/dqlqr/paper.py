@@ -17,7 +17,7 @@ from typing import Any
 from dqlqr.control import Controller, FeedforwardController, LQRController, ProportionalController
 from dqlqr.lockstep import simulate_lockstep
 from dqlqr.lqr import plan, plan_many
-from dqlqr.robot import load_robot
+from dqlqr.robot import Robot, load_robot
 from dqlqr.simulate import Trace
 from dqlqr.trajectory import PaperTrajectory
 from dqlqr.weights import Weights
@@ -107,13 +107,16 @@ def run(
     *,
     solver: str = "euler",
     progress: Callable[[str, int, int], None] | None = None,
+    robot: Robot | None = None,
 ) -> dict[Case, Trace]:
     """Simulate each case of Section IV; ``progress(label, k, N)`` reports the closed loops.
 
     The closed loops run side by side (:func:`dqlqr.lockstep.simulate_lockstep`), which gives
-    what one ``simulate`` per case gives (within 1e-12) several times faster.
+    what one ``simulate`` per case gives (within 1e-12) several times faster. ``robot`` is
+    the COMAU Smart Six, loaded here when not given.
     """
-    robot = load_robot("comau_smart_six")
+    if robot is None:
+        robot = load_robot("comau_smart_six")
     controllers = controllers_for(cases, solver)
     report = None
     if progress is not None:

@@ -1,0 +1,73 @@
+"""Target 3 of issue 6: all of ``dqlqr reproduce``'s computation against five DQ Robotics loops.
+
+Run: ``python benchmarks/bench_reproduce.py [--repeats 5]``
+
+Ours: ``paper.rows(paper.run(robot=robot))``, the computation behind ``dqlqr reproduce`` with no
+plotting: three DQ-LQR plans (r = 0.1, 0.05, 0.001) and five closed loops of 3000 steps
+(the three LQR, K and K+FF), then Table I's metrics; the robot model is loaded once, outside
+the timing, as the peer's is built once. The peer: five DQ Robotics K+FF loops of 3000 steps as
+a user writes them (reference from DQ objects each step, ``numpy.linalg.pinv``). BLAS on one
+thread, the two taking turns over ``repeats`` rounds, medians. Target: ratio <= 0.1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from common import (
+    THETA0,
+    check_peer_model,
+    comau_dqrobotics,
+    interleaved,
+    machine,
+    med,
+    peer_kff_loop_dq_reference,
+    pin_blas,
+    verdict,
+)
+
+from dqlqr import paper
+from dqlqr.robot import load_robot
+
+GOLDEN = Path(__file__).resolve().parents[1] / "tests" / "data" / "reproduce_golden.json"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+
+    with pin_blas():
+        robot = load_robot("comau_smart_six")
+        peer = comau_dqrobotics()
+        check_peer_model(peer, robot)
+        rows: list = []
+
+        def ours() -> None:
+            rows[:] = paper.rows(paper.run(robot=robot))
+
+        def five_peer_loops() -> None:
+            for _ in range(5):
+                peer_kff_loop_dq_reference(peer, THETA0, 3000, 0.001)
+
+        times = interleaved({"ours": ours, "peer": five_peer_loops}, args.repeats)
+
+    golden = json.loads(GOLDEN.read_text())["rows"]
+    worst = max(
+        abs(r[key] - g[key]) / abs(g[key])
+        for r, g in zip(rows, golden, strict=True)
+        for key in ("error", "velocity", "acceleration", "final_error", "peak_joint_speed")
+    )
+    ratio = med([a / b for a, b in zip(times["ours"], times["peer"], strict=True)])
+    print(machine())
+    print(f"Section IV, {args.repeats} rounds, BLAS 1 thread")
+    print(f"{'dqlqr: 3 plans + 5 closed loops of 3000 steps + Table I':58s}{med(times['ours']):8.3f} s")
+    print(f"{'DQ Robotics: 5 K+FF loops of 3000 steps':58s}{med(times['peer']):8.3f} s")
+    print(f"Table I against the golden numbers: largest relative difference {worst:.1e}")
+    print(verdict(ratio, 0.1, "target 3, reproduce vs five DQ Robotics loops"))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,240 @@
+"""Shared pieces of the side-by-side benchmarks: timing, the machine, and the DQ Robotics peer.
+
+The peer is DQ Robotics (``pip install -e ".[bench]"`` installs it; it is never a run-time
+dependency of dqlqr). Its COMAU Smart Six is the modified DH table of
+``shared/notes/reading-the-paper.md`` with the tool ``Rx(pi) Rz(pi)`` as effector; every
+benchmark checks that its ``fkm`` equals our pose before timing anything.
+
+In the DQ Robotics 26.4 wheel ``1 - x`` returns ``x - 1`` for a DQ ``x``, so the peer code
+writes ``DQ([1.0]) - x``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import platform
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+#: The paper's start configuration (rad).
+THETA0 = np.array([0.0, 0.0, -math.pi / 2, 0.0, math.pi / 2, 0.0])
+#: Our pose at THETA0, from the reading notes.
+POSE_THETA0 = np.array([0.0, 0.0, 1.0, 0.0, 0.0, -0.5375, 0.0, 0.398535])
+
+
+def pin_blas() -> Any:
+    """A context manager that pins every BLAS loaded so far to one thread (threadpoolctl)."""
+    import scipy.linalg  # noqa: F401 -- load scipy's own OpenBLAS so that the pin covers it
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1)
+
+
+def median_seconds(fn: Callable[[], object], repeats: int, warmup: int = 1) -> float:
+    """The median over ``repeats`` of the wall time of ``fn()`` in seconds (after warm-up)."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def interleaved(fns: dict[str, Callable[[], object]], repeats: int) -> dict[str, list[float]]:
+    """Wall times (s) of each ``fn()``, ``repeats`` rounds, the functions taking turns.
+
+    Taking turns puts the same machine load on each side (other jobs come and go on a shared
+    2-core machine), so the ratio of medians is steadier than either median.
+    """
+    for fn in fns.values():
+        fn()  # warm up: lazy imports, caches
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            start = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - start)
+    return times
+
+
+def med(xs: list[float]) -> float:
+    """The median."""
+    return statistics.median(xs)
+
+
+def machine() -> str:
+    """One line: cores, CPU model, Python, numpy, Pinocchio and DQ Robotics versions."""
+    cpu = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    versions = [f"Python {platform.python_version()}", f"numpy {np.__version__}"]
+    try:
+        import pinocchio
+
+        versions.append(f"pin {pinocchio.__version__}")
+    except ImportError:
+        pass
+    try:
+        from importlib.metadata import version
+
+        versions.append(f"dqrobotics {version('dqrobotics')}")
+    except Exception:
+        pass
+    return f"{os.cpu_count()} cores, {cpu}; " + ", ".join(versions)
+
+
+def verdict(ratio: float, target: float, what: str) -> str:
+    """``ratio = ours / peer``; PASS when it is at most ``target``."""
+    ok = ratio <= target
+    return f"{what}: ratio {ratio:.3f} (target <= {target:g}) {'PASS' if ok else 'FAIL'}"
+
+
+# ------------------------------------------------------------------------ DQ Robotics
+
+
+def comau_dqrobotics() -> Any:
+    """The COMAU Smart Six in DQ Robotics: modified DH table plus the tool ``Rx(pi) Rz(pi)``."""
+    from dqrobotics import i_, k_
+    from dqrobotics.robot_modeling import DQ_SerialManipulatorMDH
+
+    pi = math.pi
+    table = np.array(
+        [
+            [0.0, -pi / 2, pi / 2, 0.0, 0.0, 0.0],  # theta offset
+            [-0.45, 0.0, 0.0, -0.64707, 0.0, -0.095],  # d
+            [0.0, 0.150, 0.590, 0.13, 0.0, 0.0],  # a
+            [pi, pi / 2, pi, -pi / 2, -pi / 2, pi / 2],  # alpha
+            [0.0] * 6,  # joint types: all revolute
+        ]
+    )
+    robot = DQ_SerialManipulatorMDH(table)
+    rx = math.cos(pi / 2) + i_ * math.sin(pi / 2)
+    rz = math.cos(pi / 2) + k_ * math.sin(pi / 2)
+    robot.set_effector(rx * rz)
+    return robot
+
+
+def check_peer_model(peer: Any, robot: Any, samples: int = 50) -> None:
+    """Raise unless the peer's fkm at theta0 is our documented pose and both models agree."""
+    from dqrobotics import vec8
+
+    h0 = vec8(peer.fkm(THETA0))
+    if np.abs(h0 - POSE_THETA0).max() > 1e-12:
+        raise SystemExit(f"DQ Robotics COMAU: fkm(theta0) = {h0}, expected {POSE_THETA0}")
+    rng = np.random.default_rng(1)
+    for _ in range(samples):
+        q = rng.uniform(-math.pi, math.pi, 6)
+        h, J = robot.pose_and_jacobian(q)
+        if (
+            np.abs(vec8(peer.fkm(q)) - h).max() > 1e-12
+            or np.abs(peer.pose_jacobian(q) - J).max() > 1e-12
+        ):
+            raise SystemExit(f"DQ Robotics and dqlqr disagree at q = {q.tolist()}")
+
+
+def peer_kff_loop(
+    peer: Any,
+    theta0: np.ndarray,
+    h_d: np.ndarray,
+    dh_d: np.ndarray,
+    step: float,
+    k: float = 10.0,
+    record: bool = False,
+) -> Any:
+    """The K+FF closed loop as a DQ Robotics user writes it, ``len(h_d)`` steps.
+
+    ``qdot = pinv(N) (K e - vec(x* dh_d))`` with ``e = 1 - x* h_d``, ``N = H8-(h_d) C8 J``; the
+    reference arrives as samples, wrapped in DQ objects each step. With ``record`` it returns
+    the errors and task commands (to check it computes what ours does), else the final joints.
+    """
+    from dqrobotics import C8, DQ, conj, haminus8, vec8
+
+    theta = np.array(theta0, dtype=float)
+    one = DQ([1.0])
+    c8 = C8()
+    es, us = [], []
+    for i in range(len(h_d)):
+        hd = DQ(h_d[i])
+        dhd = DQ(dh_d[i])
+        x = peer.fkm(theta)
+        J = peer.pose_jacobian(theta)
+        e = vec8(one - conj(x) * hd)
+        N = haminus8(hd) @ c8 @ J
+        b = k * e - vec8(conj(x) * dhd)
+        qdot = np.linalg.pinv(N) @ b
+        if record:
+            es.append(e)
+            us.append(-b)
+        theta = theta + step * qdot
+    if record:
+        return np.array(es), np.array(us)
+    return theta
+
+
+def peer_reference(t: float) -> tuple[Any, Any]:
+    """The paper's reference ``h_d(t)`` and ``dh_d/dt`` as DQ objects, from its formulas.
+
+    What a DQ Robotics user writes: ``r_d = cos(phi/2) + sin(phi/2) n``, ``h_d = r_d + eps
+    (1/2) t_d r_d`` and the derivative by the product rule (as :class:`PaperTrajectory`).
+    """
+    from dqrobotics import DQ, E_, i_, j_, k_
+
+    w = math.pi
+    ct, st = math.cos(w * t), math.sin(w * t)
+    a = 0.1
+    td = (0.99707 + a * ct) * i_ + (0.1 + a * ct) * j_ + (1.075 + a * st) * k_
+    dtd = (-a * w * st) * i_ + (-a * w * st) * j_ + (a * w * ct) * k_
+    half = 0.5 * (0.25 * st + math.pi)
+    dhalf = 0.5 * 0.25 * w * ct
+    v = np.array([ct, st, st - 2.0])
+    dv = w * np.array([-st, ct, ct])
+    nv = float(np.linalg.norm(v))
+    n_ = v / nv
+    dn_ = (dv - n_ * float(n_ @ dv)) / nv
+    n = n_[0] * i_ + n_[1] * j_ + n_[2] * k_
+    dn = dn_[0] * i_ + dn_[1] * j_ + dn_[2] * k_
+    r = DQ([math.cos(half)]) + math.sin(half) * n
+    dr = DQ([-math.sin(half) * dhalf]) + (math.cos(half) * dhalf) * n + math.sin(half) * dn
+    h_d = r + E_ * 0.5 * td * r
+    dh_d = dr + E_ * 0.5 * (dtd * r + td * dr)
+    return h_d, dh_d
+
+
+def peer_kff_loop_dq_reference(
+    peer: Any, theta0: np.ndarray, n_steps: int, step: float, k: float = 10.0
+) -> np.ndarray:
+    """:func:`peer_kff_loop` with the reference built from DQ objects each step (the issue's peer).
+
+    Returns the final joints.
+    """
+    from dqrobotics import C8, DQ, conj, haminus8, vec8
+
+    theta = np.array(theta0, dtype=float)
+    one = DQ([1.0])
+    c8 = C8()
+    for i in range(n_steps + 1):
+        hd, dhd = peer_reference(i * step)
+        x = peer.fkm(theta)
+        J = peer.pose_jacobian(theta)
+        e = vec8(one - conj(x) * hd)
+        N = haminus8(hd) @ c8 @ J
+        b = k * e - vec8(conj(x) * dhd)
+        qdot = np.linalg.pinv(N) @ b
+        theta = theta + step * qdot
+    return theta

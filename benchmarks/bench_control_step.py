@@ -23,6 +23,7 @@ import argparse
 
 import numpy as np
 import pinocchio as pin
+
 from common import (
     THETA0,
     check_peer_model,
@@ -33,9 +34,9 @@ from common import (
     peer_kff_loop,
     peer_kff_loop_dq_reference,
     pin_blas,
+    row,
     verdict,
 )
-
 from dqlqr.control import LQRController
 from dqlqr.lqr import plan
 from dqlqr.robot import load_robot
@@ -80,10 +81,16 @@ def main() -> None:
     ratio = med([a / b for a, b in zip(times["ours"], times["peer"], strict=True)])
     ratio_samples = med([a / b for a, b in zip(times["ours"], times["peer_samples"], strict=True)])
     print(machine())
-    print(f"COMAU Smart Six, paper's reference, {n + 1} steps x {args.repeats} rounds, BLAS 1 thread")
-    print(f"{'dqlqr LQR step (pose, J, e, N, pinv + s_min, law, integrate)':64s}{per_step['ours']:8.1f} us")
-    print(f"{'DQ Robotics K+FF step (reference from DQ objects each step)':64s}{per_step['peer']:8.1f} us")
-    print(f"{'DQ Robotics K+FF step (reference samples precomputed)':64s}{per_step['peer_samples']:8.1f} us")
+    print(f"COMAU, paper's reference, {n + 1} steps x {args.repeats} rounds, BLAS 1 thread")
+    print(
+        row("dqlqr LQR step (pose, J, e, N, pinv + s_min, law, integrate)", per_step["ours"], "us")
+    )
+    print(
+        row("DQ Robotics K+FF step (reference from DQ objects each step)", per_step["peer"], "us")
+    )
+    print(
+        row("DQ Robotics K+FF step (reference samples precomputed)", per_step["peer_samples"], "us")
+    )
     print(f"ratio against the precomputed-samples peer: {ratio_samples:.3f}")
     print(verdict(ratio, 0.2, "target 2, LQR step vs the DQ Robotics K+FF step"))
 

@@ -1,4 +1,4 @@
-"""Target 1 of issue 6: ``pose`` + ``pose_jacobian`` against DQ Robotics' ``fkm`` + ``pose_jacobian``.
+"""Target 1 of issue 6: ``pose`` + ``pose_jacobian`` vs DQ Robotics' fkm + pose_jacobian.
 
 Run: ``python benchmarks/bench_kinematics.py [--calls 2000] [--repeats 9]``
 
@@ -16,6 +16,7 @@ import argparse
 
 import numpy as np
 import pinocchio as pin
+
 from common import (
     check_peer_model,
     comau_dqrobotics,
@@ -23,9 +24,9 @@ from common import (
     machine,
     med,
     pin_blas,
+    row,
     verdict,
 )
-
 from dqlqr.robot import load_robot
 
 
@@ -91,12 +92,12 @@ def main() -> None:
     per_call = {name: med(ts) / args.calls * 1e6 for name, ts in times.items()}
     ratio = med([a / b for a, b in zip(times["ours"], times["peer"], strict=True)])
     print(machine())
-    print(f"COMAU Smart Six, {args.calls} random configurations x {args.repeats} rounds, BLAS 1 thread")
-    print(f"{'dqlqr robot.pose(q) + robot.pose_jacobian(q)':58s}{per_call['ours']:8.2f} us")
-    print(f"{'DQ Robotics fkm(q) + pose_jacobian(q)':58s}{per_call['peer']:8.2f} us")
-    print(f"{'dqlqr robot.pose_and_jacobian(q)':58s}{per_call['ours_one_call']:8.2f} us")
-    print(f"{'dqlqr pose + pose_jacobian along a path (small steps)':58s}{per_call['ours_path']:8.2f} us")
-    print(f"{'floor: the Pinocchio calls and arrays alone':58s}{per_call['floor']:8.2f} us")
+    print(f"COMAU, {args.calls} random configurations x {args.repeats} rounds, BLAS 1 thread")
+    print(row("dqlqr robot.pose(q) + robot.pose_jacobian(q)", per_call["ours"], "us"))
+    print(row("DQ Robotics fkm(q) + pose_jacobian(q)", per_call["peer"], "us"))
+    print(row("dqlqr robot.pose_and_jacobian(q)", per_call["ours_one_call"], "us"))
+    print(row("dqlqr pose + pose_jacobian along a path (small steps)", per_call["ours_path"], "us"))
+    print(row("floor: the Pinocchio calls and arrays alone", per_call["floor"], "us"))
     print(verdict(ratio, 1.0, "target 1, pose + pose_jacobian vs fkm + pose_jacobian"))
 
 

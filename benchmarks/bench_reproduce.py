@@ -25,9 +25,9 @@ from common import (
     med,
     peer_kff_loop_dq_reference,
     pin_blas,
+    row,
     verdict,
 )
-
 from dqlqr import paper
 from dqlqr.robot import load_robot
 
@@ -63,8 +63,8 @@ def main() -> None:
     ratio = med([a / b for a, b in zip(times["ours"], times["peer"], strict=True)])
     print(machine())
     print(f"Section IV, {args.repeats} rounds, BLAS 1 thread")
-    print(f"{'dqlqr: 3 plans + 5 closed loops of 3000 steps + Table I':58s}{med(times['ours']):8.3f} s")
-    print(f"{'DQ Robotics: 5 K+FF loops of 3000 steps':58s}{med(times['peer']):8.3f} s")
+    print(row("dqlqr: 3 plans + 5 closed loops of 3000 steps + Table I", med(times["ours"]), "s"))
+    print(row("DQ Robotics: 5 K+FF loops of 3000 steps", med(times["peer"]), "s"))
     print(f"Table I against the golden numbers: largest relative difference {worst:.1e}")
     print(verdict(ratio, 0.1, "target 3, reproduce vs five DQ Robotics loops"))
 

@@ -238,3 +238,8 @@ def peer_kff_loop_dq_reference(
         qdot = np.linalg.pinv(N) @ b
         theta = theta + step * qdot
     return theta
+
+
+def row(label: str, value: float, unit: str, width: int = 60) -> str:
+    """One aligned line of a benchmark's report: ``label ... value unit``."""
+    return f"{label:{width}s}{value:10.3f} {unit}"

@@ -14,12 +14,23 @@ import pytest
 
 import dqlqr
 from dqlqr import dualquat as dq
-from dqlqr.control import FeedforwardController, Pseudoinverse
+from dqlqr.control import (
+    FeedforwardController,
+    LQRController,
+    ProportionalController,
+    Pseudoinverse,
+)
 from dqlqr.errors import InputError
 from dqlqr.lqr import error_dynamics, plan, riccati_rhs
+from dqlqr.posture import NullspacePosture
 from dqlqr.simulate import simulate
 from dqlqr.stiffness import riccati_rate
-from dqlqr.trajectory import PaperTrajectory, SampledTrajectory
+from dqlqr.trajectory import (
+    ConstantTrajectory,
+    FunctionTrajectory,
+    PaperTrajectory,
+    SampledTrajectory,
+)
 from dqlqr.weights import Weights
 
 STEP = 0.001
@@ -224,3 +235,214 @@ def test_the_rate_peaks_at_a_knot_when_r_varies_too():
     dense = np.linspace(0.0, 2.0, 20001)
     lam = weights.q.at(dense)[:, 0, 0] / weights.r.at(dense)[:, 0, 0]
     assert where == 1.0 and rate == pytest.approx(2 * np.sqrt(lam.max()), rel=1e-12)
+
+
+# ----------------------------------------------------------------- far starts and signs
+
+THETA0 = np.array(dqlqr.paper.THETA0)
+
+
+def negated(trajectory):
+    """The same poses with the other quaternion sign: h_d -> -h_d."""
+    return FunctionTrajectory(
+        lambda t: -trajectory.sample(t)[0], lambda t: -trajectory.sample(t)[1], name="negated"
+    )
+
+
+@pytest.fixture(scope="module")
+def paper_lqr_schedule():
+    return plan(PaperTrajectory(), Weights.paper(r=0.001), 3.0, STEP)
+
+
+@pytest.fixture(scope="module")
+def paper_start_runs(comau, paper_lqr_schedule):
+    controllers = {"lqr": LQRController(paper_lqr_schedule), "k": ProportionalController(10.0)}
+    return {
+        kind: simulate(comau, THETA0, PaperTrajectory(), c, 3.0, STEP)
+        for kind, c in controllers.items()
+    }
+
+
+# joint offsets from theta0: starts 1 to 1.4 m from t_d(0), 87 to 180 degrees from r_d(0)
+FAR_STARTS = {
+    "1.0 m, 180 deg": [-1.2, 0.3, 0.0, 0.5, 0.0, 0.0],
+    "1.1 m, 155 deg": [1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    "1.4 m, 145 deg": [1.3, 0.3, 0.4, 0.0, 0.0, 0.0],
+}
+
+
+@pytest.mark.parametrize("kind", ["lqr", "k"])
+@pytest.mark.parametrize("start", list(FAR_STARTS))
+def test_far_starts_converge_onto_the_papers_motion(
+    comau, paper_lqr_schedule, paper_start_runs, kind, start
+):
+    q0 = THETA0 + FAR_STARTS[start]
+    h0, hd0 = comau.pose(q0), PaperTrajectory().sample(0.0)[0]
+    distance = np.linalg.norm(dq.translation(h0) - dq.translation(hd0))
+    angle = np.degrees(2 * np.arccos(min(1.0, abs(float(np.dot(h0[:4], hd0[:4]))))))
+    assert distance >= 0.99 and angle >= 140
+    c = LQRController(paper_lqr_schedule) if kind == "lqr" else ProportionalController(10.0)
+    trace = simulate(comau, q0, PaperTrajectory(), c, 3.0, STEP)
+    late = trace.t >= 2.0
+    e, e_paper = error_norm(trace), error_norm(paper_start_runs[kind])
+    assert e[0] > 1.0
+    np.testing.assert_allclose(e[late], e_paper[late], atol=1e-6)
+    # the pose sign never jumps: consecutive poses 1 ms apart are nearly equal, never opposite
+    assert np.sum(trace.h[1:] * trace.h[:-1], axis=1).min() > 0.99
+
+
+def test_the_paper_start_is_a_tie_that_keeps_the_papers_sign(comau, paper_start_runs):
+    # h(theta0) . h_d(0) = 0: exactly 180 degrees; the reference moves onto h(theta0)'s side
+    h0, (hd0, dhd0) = comau.pose(THETA0), PaperTrajectory().sample(0.0)
+    assert abs(np.dot(h0[:4], hd0[:4])) < 1e-15 and np.dot(h0[:4], dhd0[:4]) > 1.0
+    assert paper_start_runs["lqr"].meta["reference_sign"] == 1.0
+    flipped = simulate(
+        comau, THETA0, negated(PaperTrajectory()), ProportionalController(), 3.0, STEP
+    )
+    assert flipped.meta["reference_sign"] == -1.0
+    for name in ("q", "qdot", "h", "h_d", "e", "u"):
+        np.testing.assert_array_equal(getattr(flipped, name), getattr(paper_start_runs["k"], name))
+
+
+@pytest.mark.parametrize("offset", [[0, 0, 0, 0, 0, 0.3], [0.8, -0.4, 0.3, 1.0, 0.5, -1.0]])
+def test_a_reference_and_its_negation_give_the_same_motion(comau, paper_lqr_schedule, offset):
+    q0 = THETA0 + offset
+    runs = [
+        simulate(comau, q0, ref, LQRController(paper_lqr_schedule), 3.0, STEP, **opts)
+        for ref in (PaperTrajectory(), negated(PaperTrajectory()))
+        for opts in ({}, {"align_reference": False})
+    ]
+    aligned, literal, aligned_neg, literal_neg = runs
+    for name in ("q", "qdot", "h", "e", "u"):
+        np.testing.assert_array_equal(getattr(aligned, name), getattr(aligned_neg, name))
+    assert aligned.meta["reference_sign"] == -aligned_neg.meta["reference_sign"]
+    # taken literally, one of the two signs turns the long way round: another motion
+    far, near = (
+        (literal, literal_neg) if aligned.meta["reference_sign"] < 0 else (literal_neg, literal)
+    )
+    np.testing.assert_array_equal(near.q, aligned.q)
+    assert abs(far.meta["metrics"]["error"] - aligned.meta["metrics"]["error"]) > 0.2
+    assert np.abs(far.q[-1] - aligned.q[-1]).max() > 6.0  # a joint one turn further
+
+
+# ---------------------------------------------------------------------------- any arm
+
+HOMES = {
+    "comau_smart_six": tuple(THETA0),
+    "ur3": (0.0, -1.2, 1.6, -1.9, -1.57, 0.3),
+    "ur5": (0.0, -1.2, 1.6, -1.9, -1.57, 0.3),
+    "ur10": (0.0, -1.2, 1.6, -1.9, -1.57, 0.3),
+    "panda": (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785),
+    "xarm7": (0.0, -0.3, 0.0, 0.8, 0.0, 1.1, 0.0),
+}
+
+
+def paper_reference_at(h, amplitude):
+    """The paper's reference moved and turned so that it starts at the pose ``h``."""
+    r0 = PaperTrajectory().sample(0.0)[0][:4]
+    offset = dq.qmul(h[:4], dq.qconj(r0))
+    center = dq.translation(h) - amplitude * np.array([1.0, 1.0, 0.0])
+    return PaperTrajectory(center, amplitude, offset / np.linalg.norm(offset))
+
+
+def test_every_builtin_robot_has_a_comfortable_home_here():
+    assert set(HOMES) == set(dqlqr.robot.BUILTINS)
+
+
+@pytest.mark.parametrize("name", list(HOMES))
+def test_every_builtin_robot_tracks_the_paper_style_reference_in_its_workspace(name):
+    robot = dqlqr.load_robot(name)
+    home = np.array(HOMES[name])
+    ref = paper_reference_at(robot.pose(home), 0.05 if name == "ur3" else 0.1)
+    np.testing.assert_allclose(ref.sample(0.0)[0], robot.pose(home), atol=1e-12)
+    q0 = home + 0.1 * np.where(np.arange(robot.nq) % 2 == 0, 1.0, -1.0)
+    horizon = 1.5
+    lqr = LQRController(plan(ref, Weights(q=1.0, r=0.001), horizon, STEP))
+    runs = [simulate(robot, q0, ref, c, horizon, STEP) for c in (lqr, kff())]
+    e_lqr, e_kff = (error_norm(tr) for tr in runs)
+    assert e_lqr[0] > 0.05
+    # LQR settles on the same tracking error for every arm (the plan knows no robot) ...
+    window = (runs[0].t >= 0.6) & (runs[0].t <= 1.2)
+    assert e_lqr[window].max() < 0.011
+    # ... and K+FF with the exact feed-forward converges onto the reference (what remains is
+    # the feed-forward held over each 1 ms step, and for the UR3 a brush with a singularity)
+    assert e_kff[-1] < 2.5e-3 and e_kff[-1] < e_kff[0] / 50
+    if robot.nv > 6:  # sigma_min of a 7-joint arm is the 6th singular value, not the zero 7th
+        assert runs[0].sigma_min.min() > 0.05
+
+
+def test_a_redundant_arm_is_not_damped_for_its_null_space():
+    # N of a 7-joint arm is 8 x 7 of rank 6: its 7th singular value is zero by construction
+    panda = dqlqr.load_robot("panda")
+    h, J = panda.pose_and_jacobian(np.array(HOMES["panda"]))
+    N = dq.hminus(h) @ dq.C8 @ J
+    s = np.linalg.svd(N, compute_uv=False)
+    assert s[5] > 0.1 and s[6] < 1e-12
+    b = N @ np.random.default_rng(0).normal(size=7)
+    x, s_min = Pseudoinverse().solve(N, b)
+    assert s_min == pytest.approx(s[5])
+    np.testing.assert_allclose(x, np.linalg.pinv(N, rcond=1e-10) @ b, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["panda", "xarm7"])
+def test_the_posture_term_moves_a_redundant_arm_home_without_moving_the_tool(name):
+    robot = dqlqr.load_robot(name)
+    home = np.array(HOMES[name])
+    # walk 0.4 rad along the self-motion (null space) from home: the tool barely moves
+    q0 = home.copy()
+    for _ in range(40):
+        _, J = robot.pose_and_jacobian(q0)
+        v = np.linalg.svd(J)[2][-1]
+        q0 = q0 + 0.01 * v * (1.0 if v @ (q0 - home) >= 0 else -1.0)
+    assert np.abs(q0 - home).max() > 0.1
+    hold = ConstantTrajectory(robot.pose(home))
+    free = simulate(robot, q0, hold, kff(), 2.0, STEP)
+    posture = NullspacePosture(home, gain=5.0)
+    pulled = simulate(robot, q0, hold, kff(), 2.0, STEP, posture=posture)
+    assert np.abs(free.q[-1] - home).max() > 0.1  # the task alone leaves the self-motion alone
+    assert np.abs(pulled.q[-1] - home).max() < 1e-3
+    assert error_norm(pulled)[-1] < 1e-6 and error_norm(pulled).max() < 2 * error_norm(free)[0]
+    assert pulled.meta["posture"] == {"q_home": list(home), "gain": 5.0}
+
+
+def test_the_posture_term_does_not_disturb_tracking():
+    panda = dqlqr.load_robot("panda")
+    home = np.array(HOMES["panda"])
+    ref = paper_reference_at(panda.pose(home), 0.1)
+    q0 = home + 0.05
+    runs = [
+        simulate(panda, q0, ref, kff(), 1.0, STEP, posture=p)
+        for p in (None, NullspacePosture(home, gain=2.0))
+    ]
+    # exact in continuous time; the 1 ms steps along the curved self-motion leave a trace
+    assert np.abs(runs[1].e - runs[0].e).max() < 2e-4 < 0.02 * error_norm(runs[0]).max()
+    assert np.linalg.norm(runs[1].q[-1] - home) < np.linalg.norm(runs[0].q[-1] - home)
+
+
+def test_a_continuous_joint_works_through_integrate_and_its_pose_sign_never_jumps(
+    comau, paper_lqr_schedule, tmp_path
+):
+    # the COMAU with joint 4 continuous: q holds (cos, sin) for it, nq = 7, nv = 6
+    text = (dqlqr.robot.urdf_dir() / "comau_smart_six.urdf").read_text()
+    urdf = tmp_path / "comau_continuous.urdf"
+    urdf.write_text(
+        text.replace('name="joint_4" type="revolute"', 'name="joint_4" type="continuous"')
+    )
+    arm = dqlqr.load_robot(urdf=urdf, frame="tool")
+    assert (arm.nq, arm.nv) == (7, 6)
+
+    def as_continuous(q):
+        return np.concatenate([q[:3], [np.cos(q[3]), np.sin(q[3])], q[4:]])
+
+    q0 = THETA0 + [0, 0, 0, 0, 0, 0.3]
+    c = LQRController(paper_lqr_schedule)
+    revolute = simulate(comau, q0, PaperTrajectory(), c, 3.0, STEP)
+    continuous = simulate(arm, as_continuous(q0), PaperTrajectory(), c, 3.0, STEP)
+    # joint 4 turns past -pi, where its (cos, sin) angle wraps and the adapter's sign flips ...
+    assert revolute.q[:, 3].min() < -np.pi
+    h_end = arm.pose(continuous.q[-1])
+    np.testing.assert_allclose(h_end, -continuous.h[-1], atol=1e-12)
+    # ... but the run keeps h continuous, so it is the revolute arm's run
+    for name in ("h", "e", "u", "qdot"):
+        np.testing.assert_allclose(getattr(continuous, name), getattr(revolute, name), atol=1e-9)
+    np.testing.assert_allclose(continuous.q[:, 3] ** 2 + continuous.q[:, 4] ** 2, 1.0, atol=1e-12)

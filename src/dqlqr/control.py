@@ -44,6 +44,10 @@ if TYPE_CHECKING:
 
 Array = NDArray[np.float64]
 
+#: The largest rank of ``N`` (and of the pose Jacobian): unit dual quaternions form a
+#: 6-dimensional space, so a 7-joint arm's ``N`` has a 7th singular value that is always zero.
+TASK_RANK = 6
+
 _C8 = np.diag(dq.C8).copy()
 # H8-(x) C8 is linear in x: (x @ _HMC).reshape(8, 8); entries 0 and +-1, so exact
 _HMC = np.stack([(dq.hminus(np.eye(8)[j]) * _C8).ravel() for j in range(8)])
@@ -88,6 +92,8 @@ class Pseudoinverse:
     ----------
     threshold
         Smallest singular value of ``N`` below which damping starts (``0`` never damps).
+        For an arm with more than 6 joints that is the 6th: ``N`` then has rank <= 6 by
+        construction (the poses form a 6-dimensional space), and the rest is its null space.
     damping
         The damping factor ``lambda`` reached at an exact singularity.
     """
@@ -107,6 +113,8 @@ class Pseudoinverse:
         Far from singular (``s_min >= 1.01 threshold`` and ``cond(N) <= 100``) by the normal
         equations (module docstring), else by the SVD; the two agree to ``1e-12``.
         """
+        if N.shape[1] > TASK_RANK:  # redundant: N^T N is singular by construction
+            return self.solve_svd(N, b)
         lapack = _lapack()
         G = N.T @ N
         w = lapack.dsyevd(G, compute_v=0)[0]
@@ -120,6 +128,8 @@ class Pseudoinverse:
     def solve_svd(self, N: Array, b: Array) -> tuple[Array, float]:
         """:meth:`solve` always by the SVD: ``N^+ = V diag(inv(s)) U^T``."""
         U, s, Vt = np.linalg.svd(N, full_matrices=False)
+        if s.size > TASK_RANK:  # beyond the 6th, zero by construction: the null space
+            U, s, Vt = U[:, :TASK_RANK], s[:TASK_RANK], Vt[:TASK_RANK]
         s_min = float(s[-1])
         if s_min < self.threshold:
             lam2 = (1.0 - (s_min / self.threshold) ** 2) * self.damping**2

@@ -45,7 +45,7 @@ from dqlqr.control import (
 from dqlqr.errors import RunError
 from dqlqr.lqr import CHUNK
 from dqlqr.robot import Robot
-from dqlqr.simulate import Trace, simulate, time_grid
+from dqlqr.simulate import Trace, limits_report, reference_sign, simulate, time_grid
 from dqlqr.trajectory import Trajectory
 
 Array = NDArray[np.float64]
@@ -92,8 +92,9 @@ def simulate_lockstep(
         c.check_grid(n, step)
     q_start = robot.check_q(q0, "q0")
     h_d, dh_d = trajectory.sample(t)
-    # as simulate: a reference starting on the far side of h(q0) is negated (a tie is kept)
-    if float(np.dot(robot.pose(q_start)[:4], h_d[0, :4])) < -1e-9:
+    # as simulate: a reference starting on the far side of h(q0) is negated
+    sign = reference_sign(robot.pose(q_start), h_d[0], dh_d[0])
+    if sign < 0:
         h_d, dh_d = -h_d, -dh_d
     loop = _Loop(robot, controllers, q_start, h_d, dh_d, float(step))
     for k in range(n + 1):
@@ -103,7 +104,7 @@ def simulate_lockstep(
     loop.finish()
     if progress is not None:
         progress(n, n)
-    return loop.traces(t, h_d, trajectory, horizon)
+    return loop.traces(t, h_d, trajectory, horizon, sign)
 
 
 class _Loop:
@@ -268,7 +269,9 @@ class _Loop:
             setattr(self, name, getattr(self, name)[back])
         self.controllers = [self.controllers[i] for i in back]
 
-    def traces(self, t: Array, h_d: Array, trajectory: Trajectory, horizon: float) -> list[Trace]:
+    def traces(
+        self, t: Array, h_d: Array, trajectory: Trajectory, horizon: float, sign: float
+    ) -> list[Trace]:
         from dqlqr.metrics import metrics
 
         out = []
@@ -280,6 +283,11 @@ class _Loop:
                 "disturbance": None,
                 "step": self.step_s,
                 "horizon": float(horizon),
+                "reference_sign": sign,
+                "posture": None,
+                "limits": limits_report(
+                    self.robot, None, np.zeros(t.size, dtype=np.int8), self.qdots[i]
+                ),
             }
             trace = Trace(
                 t,

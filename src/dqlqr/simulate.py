@@ -9,6 +9,25 @@ On the grid ``t_k = k step``, ``k = 0..N``:
 Euler for arms with ``nq == nv``). ``h_b`` is the base pose of a drifting base
 (:class:`dqlqr.disturbance.BaseDrift`), the identity without one; the Jacobian is then
 ``H8+(h_b) J``. The row ``k = N`` records the state reached and the command computed there.
+
+Options, all off in the paper's experiment:
+
+- a null-space posture term is added to ``qdot`` (:class:`dqlqr.posture.NullspacePosture`),
+  then joint limits cut it (:class:`dqlqr.limits.JointLimits`); the trace records the
+  ``qdot`` the joints really followed, ``u`` stays the controller's task-space command.
+
+Two sign rules, because ``e = 1 - h* h_d`` differs for ``h`` and ``-h`` (and ``h_d``, ``-h_d``):
+
+- **The reference's sign is fixed against the start pose.** If ``h(q_0) . h_d(0) < 0``
+  (rotation parts, beyond ``1e-9``) the whole reference is negated, ``h_d, dh_d -> -h_d,
+  -dh_d``: the same poses, and the schedule's ``A`` and ``c`` do not change (they depend on
+  ``h_d* dh_d``), but the controller now turns the short way. At a tie (``|h(q_0) . h_d(0)|
+  <= 1e-9``: the start exactly 180 degrees away, as in the paper) both ways are equally long
+  and the side the reference moves onto decides (``h(q_0) . dh_d(0)``; the paper's reference
+  passes that test as given). So a reference and its negation give the same motion.
+  ``align_reference=False`` keeps the reference as given.
+- **The pose stays sign-continuous.** Should ``h_k . h_{k-1} < 0`` (a continuous joint whose
+  ``(cos, sin)`` angle wraps at pi flips the adapter's sign), ``h_k`` and ``J_k`` are negated.
 """
 
 from __future__ import annotations
@@ -29,6 +48,8 @@ from dqlqr import dualquat as dq
 from dqlqr.control import Controller
 from dqlqr.disturbance import BaseDrift
 from dqlqr.errors import InputError, RunError
+from dqlqr.limits import JointLimits, count_flags
+from dqlqr.posture import NullspacePosture
 from dqlqr.robot import Robot
 from dqlqr.trajectory import Trajectory
 
@@ -60,8 +81,10 @@ class Trace:
     """A closed-loop run, one row per grid step ``k = 0..N``.
 
     Attributes: ``t`` (K,), ``q`` (K, nq), ``qdot`` (K, nv), ``h``, ``h_d``, ``e``, ``u`` (K, 8),
-    ``sigma_min`` (K,) (smallest singular value of ``N``), and ``meta`` (robot, controller,
-    trajectory, step, horizon, metrics).
+    ``sigma_min`` (K,) (smallest singular value of ``N``), ``meta`` (robot, controller,
+    trajectory, step, horizon, metrics, limits), and ``limit_flags`` (K,): per step, bit 1
+    (:data:`dqlqr.limits.VELOCITY`) when a velocity limit scaled ``qdot``, bit 2
+    (:data:`dqlqr.limits.POSITION`) when a joint was stopped at a position limit.
     """
 
     t: Array
@@ -73,6 +96,11 @@ class Trace:
     u: Array
     sigma_min: Array
     meta: dict[str, Any] = field(default_factory=dict)
+    limit_flags: NDArray[np.int8] | None = None
+
+    def __post_init__(self) -> None:
+        if self.limit_flags is None:
+            self.limit_flags = np.zeros(self.t.shape[0], dtype=np.int8)
 
     @property
     def step(self) -> float:
@@ -92,6 +120,7 @@ class Trace:
     def save(self, path: str | Path) -> None:
         """Write ``.npz`` (arrays plus ``meta`` as JSON) atomically."""
         arrays = {name: getattr(self, name) for name in _FIELDS}
+        arrays["limit_flags"] = np.asarray(self.limit_flags, dtype=np.int8)
         meta = {"format": TRACE_FORMAT, **self.meta}
         _atomic_write(Path(path), lambda f: np.savez(f, meta=json.dumps(meta), **arrays))
 
@@ -121,6 +150,7 @@ class Trace:
             with np.load(path, allow_pickle=False) as z:
                 data = {name: np.asarray(z[name], dtype=float) for name in _FIELDS}
                 meta = json.loads(str(z["meta"]))
+                flags = np.asarray(z["limit_flags"]) if "limit_flags" in z.files else None
         except KeyError as exc:
             raise InputError(f"{path}: not a dqlqr trace (missing array {exc.args[0]!r})") from exc
         except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
@@ -130,8 +160,10 @@ class Trace:
             arr = data[name]
             if arr.shape[0] != n or not np.all(np.isfinite(arr)):
                 raise InputError(f"{path}: field {name!r} has the wrong length or is not finite")
+        if flags is not None and (flags.shape != (n,) or flags.dtype.kind not in "iu"):
+            raise InputError(f"{path}: field 'limit_flags' has the wrong length or type")
         meta.pop("format", None)
-        return cls(meta=meta, **data)
+        return cls(meta=meta, limit_flags=None if flags is None else flags.astype(np.int8), **data)
 
 
 def simulate(
@@ -144,6 +176,9 @@ def simulate(
     *,
     disturbance: BaseDrift | None = None,
     progress: Callable[[int, int], None] | None = None,
+    limits: JointLimits | None = None,
+    posture: NullspacePosture | None = None,
+    align_reference: bool = True,
 ) -> Trace:
     """Run the closed loop of the module docstring and record it.
 
@@ -162,9 +197,19 @@ def simulate(
         business).
     progress
         Called as ``progress(k, N)`` every 100 steps.
+    limits
+        Joint limits to enforce (:meth:`dqlqr.limits.JointLimits.from_robot`), or None (the
+        paper's simulation has none). How often each engaged goes to ``meta["limits"]`` and
+        :attr:`Trace.limit_flags`.
+    posture
+        A null-space posture term for redundant arms, or None.
+    align_reference
+        Negate the reference if it starts on the far side of ``h(q0)`` (module docstring).
 
     Raises
     ------
+    InputError
+        If ``q0`` is outside the position limits being enforced.
     RunError
         If the run produces a non-finite state (diverged).
     """
@@ -173,8 +218,15 @@ def simulate(
     trajectory.check_covers(horizon)
     controller.check_grid(n, step)
     q = robot.check_q(q0, "q0")
+    if limits is not None:
+        limits.check_start(q)
     h_d, dh_d = trajectory.sample(t)
     h_base = disturbance.pose(t) if disturbance is not None and not disturbance.is_zero else None
+    h_prev = robot.pose(q) if h_base is None else dq.mul(h_base[0], robot.pose(q))
+    sign = reference_sign(h_prev, h_d[0], dh_d[0]) if align_reference else 1.0
+    if sign < 0:
+        h_d, dh_d = -h_d, -dh_d
+    flags = np.zeros(n + 1, dtype=np.int8)
 
     qs = np.empty((n + 1, robot.nq))
     qdots = np.empty((n + 1, robot.nv))
@@ -185,15 +237,23 @@ def simulate(
         if h_base is not None:
             h = dq.mul(h_base[k], h)
             J = dq.hplus(h_base[k]) @ J
+        if h[0] * h_prev[0] + h[1] * h_prev[1] + h[2] * h_prev[2] + h[3] * h_prev[3] < 0.0:
+            h, J = -h, -J
+        h_prev = h
         cmd = controller.command(k, h, J, h_d[k], dh_d[k])
         if not np.all(np.isfinite(cmd.qdot)):
             raise RunError(
                 f"the closed loop diverged at t = {t[k]:g} s (non-finite joint velocity); "
                 "check the weights, the step, and the start configuration"
             )
-        qs[k], qdots[k], hs[k], es[k], us[k], smin[k] = q, cmd.qdot, h, cmd.e, cmd.u, cmd.sigma_min
+        qdot = cmd.qdot
+        if posture is not None:
+            qdot = qdot + posture.velocity(robot, q, J)
+        if limits is not None:
+            qdot, flags[k] = limits.apply(q, qdot, step)
+        qs[k], qdots[k], hs[k], es[k], us[k], smin[k] = q, qdot, h, cmd.e, cmd.u, cmd.sigma_min
         if k < n:
-            q = robot._pin.integrate(robot.model, q, cmd.qdot * step)
+            q = robot._pin.integrate(robot.model, q, qdot * step)
         if progress is not None and k % 100 == 0:
             progress(k, n)
     if progress is not None:
@@ -205,12 +265,49 @@ def simulate(
         "disturbance": disturbance.describe() if disturbance is not None else None,
         "step": float(step),
         "horizon": float(horizon),
+        "reference_sign": sign,
+        "posture": posture.describe() if posture is not None else None,
+        "limits": limits_report(robot, limits, flags, qdots),
     }
-    trace = Trace(t, qs, qdots, hs, h_d, es, us, smin, meta)
+    trace = Trace(t, qs, qdots, hs, h_d, es, us, smin, meta, limit_flags=flags)
     from dqlqr.metrics import metrics
 
     trace.meta["metrics"] = metrics(trace)
     return trace
+
+
+def reference_sign(
+    h0: ArrayLike, h_d0: ArrayLike, dh_d0: ArrayLike | None = None, tol: float = 1e-9
+) -> float:
+    """``-1.0`` if the reference must be negated to start on the side of ``h0``, else ``1.0``.
+
+    Rotation parts only: the reference is on the far side when ``h0 . h_d(0) < -tol``. At a
+    tie (``|h0 . h_d(0)| <= tol``: the start is exactly 180 degrees away, as the paper's) the
+    side the reference is moving onto decides, ``h0 . dh_d(0)``; when that is within ``tol`` of
+    zero too, the reference is kept. Negating ``h_d`` negates both tests, so a reference and
+    its negation always end up the same.
+    """
+    a = np.asarray(h0, dtype=np.float64)[:4]
+    d = float(np.dot(a, np.asarray(h_d0, dtype=np.float64)[:4]))
+    if abs(d) <= tol and dh_d0 is not None:
+        d = float(np.dot(a, np.asarray(dh_d0, dtype=np.float64)[:4]))
+    return -1.0 if d < -tol else 1.0
+
+
+def limits_report(
+    robot: Robot, limits: JointLimits | None, flags: NDArray[np.int8], qdot: Array
+) -> dict[str, Any]:
+    """``meta["limits"]``: what was enforced, how often it engaged, and how often the joint
+    speeds were above the URDF's velocity limits (of interest when nothing was enforced)."""
+    vmax = robot.velocity_limits
+    vmax = np.where(np.isfinite(vmax) & (vmax > 0), vmax, np.inf)
+    over = np.any(np.abs(qdot[:-1]) > vmax * (1.0 + 1e-9), axis=1)
+    return {
+        "enforced": limits is not None,
+        **(limits.describe() if limits is not None else {}),
+        **count_flags(flags[:-1]),
+        "steps_over_urdf_velocity_limits": int(np.count_nonzero(over)),
+    }
 
 
 def _atomic_write(path: Path, write: Callable[[Any], None], binary: bool = True) -> None:

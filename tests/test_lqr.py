@@ -456,3 +456,8 @@ def test_schedule_stores_the_upper_triangle_and_a_constant_rinv_once() -> None:
     np.testing.assert_array_equal(sch.P, np.swapaxes(sch.P, 1, 2))
     assert sch.Rinv.base is not None and sch.Rinv.strides[0] == 0  # a view of one matrix
     np.testing.assert_allclose(sch.gain, sch.Rinv @ sch.P, rtol=0, atol=0)
+
+
+def test_plan_many_refuses_a_step_too_large_for_any_of_the_weights() -> None:
+    with pytest.raises(InputError, match="too large for solver 'euler'"):
+        plan_many(PAPER, [Weights.paper(r=0.1), Weights.paper(r=1e-7)], 3.0, 0.001)

@@ -749,6 +749,8 @@ def plan_many(
         raise InputError("weights: expected at least one Weights")
     n, t = _grid(horizon, step)
     trajectory.check_covers(float(t[-1]))
+    for w in weights:
+        check_step(solver, w, float(t[-1]), float(step))
     if solver == "lsoda":
         import scipy.integrate
         import scipy.interpolate  # noqa: F401

@@ -409,13 +409,19 @@ def test_ur5_csv_reference_gives_the_analytic_error_and_ignores_row_signs(tmp_pa
     assert results["flipped.npz"] == results["ref.csv"]
 
 
-def test_far_side_reference_warns(tmp_path: Path) -> None:
+def test_far_side_reference_is_turned_round_by_the_run(tmp_path: Path) -> None:
+    # sign = "data" starts this reference on the far side of h(q0); the closed loop negates
+    # it (issue 7), so the run is the one of sign = "start", with nothing to warn about
     write_csv(tmp_path / "ref.csv", samples(ur5_motion(), UR5_HORIZON))
-    ur5_scenario(tmp_path, "ref.csv", 'sign = "data"\n')
-    code, out, err = run_runner(["simulate", "ur5.toml", "--horizon", "0.1", "--json"], tmp_path)
-    assert code == 0
-    json.loads(out)
-    assert err.startswith("dqlqr: warning: ur5.toml: the reference starts on the far side")
+    results = []
+    for extra in ("", 'sign = "data"\n'):
+        ur5_scenario(tmp_path, "ref.csv", extra)
+        code, out, err = run_runner(
+            ["simulate", "ur5.toml", "--horizon", "0.1", "--json"], tmp_path
+        )
+        assert code == 0 and err == ""
+        results.append(json.loads(out)["metrics"])
+    assert results[0] == results[1]
 
 
 # ---------------------------------------------------------------------------- outputs

@@ -158,6 +158,7 @@ def _scenario(
     step: float | None = None,
     solver: str | None = None,
     controller: str | None = None,
+    limits: bool | None = None,
 ) -> Scenario:
     """Load the scenario and apply the command line's overrides (errors name the option)."""
     from dqlqr.errors import DqlqrError
@@ -166,7 +167,13 @@ def _scenario(
     scn = load_scenario(name)
     try:
         return scn.with_overrides(
-            r=r, k=k, horizon=horizon, step=step, solver=solver, controller=controller
+            r=r,
+            k=k,
+            horizon=horizon,
+            step=step,
+            solver=solver,
+            controller=controller,
+            limits=limits,
         )
     except DqlqrError as exc:
         raise fail(f"--{exc}") from None
@@ -288,6 +295,14 @@ def simulate(
         bool,
         typer.Option("--view", help="Play the run in meshcat in the browser until Ctrl-C."),
     ] = False,
+    limits: Annotated[
+        bool | None,
+        typer.Option(
+            "--limits/--no-limits",
+            help="Enforce the joint limits ([limits], else the URDF's), or none. The paper's "
+            "experiment has none.",
+        ),
+    ] = None,
     quiet: QuietOpt = False,
 ) -> None:
     """Simulate the closed loop of a scenario and print its Table I metrics.
@@ -315,15 +330,9 @@ def simulate(
             step=step,
             solver=solver,
             controller=controller,
+            limits=limits,
         )
         schedule = _load_schedule(schedule_path, scn) if schedule_path is not None else None
-        if scn.start_alignment() < -1e-9:
-            typer.echo(
-                f"dqlqr: warning: {scn.name}: the reference starts on the far side of the "
-                "robot's start pose (h(q0) . h_d(0) < 0), so the controller turns the long way "
-                'round; for a sampled reference set [trajectory] sign = "start"',
-                err=True,
-            )
         with Progress(quiet) as bar:
             if scn.controller_kind == "lqr" and schedule is None:
                 schedule = _plan(scn, bar)
@@ -385,6 +394,7 @@ def _result(
         "horizon": scn.horizon,
         "step": scn.step,
         "schedule": str(schedule_path) if schedule_path is not None else None,
+        "limits": trace.meta["limits"],
         "outputs": {option.lstrip("-"): str(path) for option, path in outputs.items()},
     }
 
@@ -412,8 +422,19 @@ def _print_result(result: dict[str, Any]) -> None:
     )
     for key, value in result["metrics"].items():
         typer.echo(f"  {key:18s} {value:12.6f}  {_METRIC_NOTES.get(key, '')}".rstrip())
+    typer.echo(f"  {_limits_text(result['limits'], result['steps'])}")
     for option, path in result["outputs"].items():
         typer.echo(f"wrote {path} (--{option})")
+
+
+def _limits_text(limits: dict[str, Any], steps: int) -> str:
+    if limits["enforced"]:
+        return (
+            f"joint limits: velocity scaled on {limits['velocity_limited_steps']} of {steps} "
+            f"steps, a joint stopped at a position limit on {limits['position_limited_steps']}"
+        )
+    over = limits["steps_over_urdf_velocity_limits"]
+    return f"joint limits: not enforced (--limits); above the URDF's speeds on {over} steps"
 
 
 @app.command()

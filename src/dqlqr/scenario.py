@@ -27,10 +27,21 @@ defaults to the paper's value::
     k = 10.0
     solver = "euler"              # "euler" | "rk4" | "lsoda"
     feedforward = "current"       # kff: vec(h* dh_d) ("current", the paper's) or h_d ("desired")
+    threshold = 0.01              # damped least squares below this smallest singular value of N
+    damping = 0.01                #   (0: never), reaching this damping at a singularity
     [disturbance]                 # optional: the base drifts with a known twist (world axes)
     linear = [0.0, 0.0, 0.0]      # m/s
     angular = [0.0, 0.0, 0.0]     # rad/s
     modelled = true               # include it in the plan or not
+    [limits]                      # optional (the paper has none): enforce joint limits
+    enforce = true                # false: the table is ignored
+    velocity = true               # the URDF's velocity limits, false, or nv numbers (rad/s)
+    velocity_scale = 1.0          # a factor > 0 on them
+    position = true               # the URDF's position limits; lower, upper (nq numbers)
+                                  #   replace them
+    [posture]                     # optional, for redundant arms: a null-space posture term
+    gain = 1.0                    # 1/s, qdot += (I - N^+ N) gain (q_home - q)
+    q_home = [...]                # default: the built-in's home, else q0
 
 Relative paths (``urdf``, ``package_dirs``, ``path``) resolve against the scenario file's
 folder. An unknown table or key is an error (with the nearest valid key suggested), never
@@ -66,6 +77,7 @@ from dqlqr.control import (
     FeedforwardController,
     LQRController,
     ProportionalController,
+    Pseudoinverse,
 )
 from dqlqr.disturbance import BaseDrift
 from dqlqr.errors import (
@@ -77,7 +89,9 @@ from dqlqr.errors import (
     ScheduleError,
     TrajectoryError,
 )
+from dqlqr.limits import JointLimits
 from dqlqr.lqr import SOLVERS, Schedule, plan
+from dqlqr.posture import NullspacePosture
 from dqlqr.robot import BUILTINS, Robot, load_robot
 from dqlqr.simulate import Trace, simulate, time_grid
 from dqlqr.trajectory import PaperTrajectory, SampledTrajectory, Trajectory
@@ -98,8 +112,10 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     "time": ("horizon", "step"),
     "trajectory": ("kind", "path", "sign", "center", "amplitude", "orientation_offset"),
     "weights": ("s", "q", "r"),
-    "controller": ("kind", "k", "solver", "feedforward"),
+    "controller": ("kind", "k", "solver", "feedforward", "threshold", "damping"),
     "disturbance": ("linear", "angular", "modelled"),
+    "limits": ("enforce", "velocity", "velocity_scale", "position", "lower", "upper"),
+    "posture": ("gain", "q_home"),
 }
 
 _PAPER_Q = [[0.0, 0.001], [0.5, 0.001], [1.0, 1.0]]
@@ -138,6 +154,10 @@ class Scenario:
         The scenario file, or None for a built-in.
     name
         The file as given, or the built-in's name (used in messages).
+    threshold, damping
+        The pseudo-inverse's damped least squares (:class:`~dqlqr.control.Pseudoinverse`).
+    limits, posture
+        Joint limits to enforce and a null-space posture term, or None (the paper's).
     """
 
     robot: Robot
@@ -154,6 +174,10 @@ class Scenario:
     path: Path | None = None
     name: str = "paper"
     feedforward: str = "current"
+    threshold: float = 1e-2
+    damping: float = 1e-2
+    limits: JointLimits | None = None
+    posture: NullspacePosture | None = None
 
     @property
     def modelled_disturbance(self) -> BaseDrift | None:
@@ -174,11 +198,13 @@ class Scenario:
         step: float | None = None,
         solver: str | None = None,
         controller: str | None = None,
+        limits: bool | None = None,
     ) -> Scenario:
         """A copy with some scalars replaced (the command line's ``--r``, ``--k``, ...).
 
         Each argument left ``None`` keeps the scenario's value; ``r`` replaces ``R(t)`` (any
-        spec of :func:`dqlqr.weights.as_weight`), keeping ``S`` and ``Q(t)``.
+        spec of :func:`dqlqr.weights.as_weight`), keeping ``S`` and ``Q(t)``. ``limits=True``
+        enforces joint limits (the scenario's ``[limits]``, else the URDF's), ``False`` none.
 
         Raises
         ------
@@ -212,6 +238,15 @@ class Scenario:
                     f"controller: expected one of {', '.join(CONTROLLERS)}, got {controller!r}"
                 )
             changes["controller_kind"] = controller
+        if limits is False:
+            changes["limits"] = None
+        elif limits and self.limits is None:
+            urdf = JointLimits.from_robot(self.robot)
+            try:
+                urdf.check_start(self.q0, "q0")
+            except DqlqrError as exc:
+                raise ScenarioError(f"limits: {exc}") from None
+            changes["limits"] = urdf
         out = dataclasses.replace(self, **changes)
         if horizon is not None or step is not None:
             key = "step" if horizon is None else "horizon"
@@ -262,15 +297,21 @@ class Scenario:
                 schedule = self.plan()
             else:
                 self.check_schedule(schedule)
-            return LQRController(schedule)
+            return LQRController(schedule, pinv=self.pseudoinverse())
         if schedule is not None:
             raise ScheduleError(
                 f"schedule: only the lqr controller plays a schedule, this scenario's "
                 f"controller is {self.controller_kind!r}"
             )
         if self.controller_kind == "k":
-            return ProportionalController(self.k)
-        return FeedforwardController(self.k, feedforward=self.feedforward)
+            return ProportionalController(self.k, pinv=self.pseudoinverse())
+        return FeedforwardController(
+            self.k, feedforward=self.feedforward, pinv=self.pseudoinverse()
+        )
+
+    def pseudoinverse(self) -> Pseudoinverse:
+        """The pseudo-inverse of ``N`` with this scenario's threshold and damping."""
+        return Pseudoinverse(threshold=self.threshold, damping=self.damping)
 
     def simulate(self, controller: Controller | None = None, *, progress: Any = None) -> Trace:
         """Run the closed loop with ``controller`` (default :meth:`controller`), as a Trace.
@@ -295,6 +336,8 @@ class Scenario:
                 step=self.step,
                 disturbance=self.disturbance,
                 progress=progress,
+                limits=self.limits,
+                posture=self.posture,
             )
         bad = {k: v for k, v in trace.meta["metrics"].items() if not math.isfinite(v)}
         if bad:
@@ -334,6 +377,10 @@ class Scenario:
             "solver": self.solver,
             "disturbance": None if self.disturbance is None else self.disturbance.describe(),
             "disturbance_modelled": self.disturbance_modelled,
+            "threshold": self.threshold,
+            "damping": self.damping,
+            "limits": None if self.limits is None else self.limits.describe(),
+            "posture": None if self.posture is None else self.posture.describe(),
         }
 
 
@@ -563,7 +610,13 @@ class _Reader:
         feedforward = self.string(
             "controller", "feedforward", ctl.get("feedforward", "current"), ("current", "desired")
         )
+        pinv = {
+            key: self.number("controller", key, ctl.get(key, 1e-2), "a number >= 0", strict=False)
+            for key in ("threshold", "damping")
+        }
         disturbance, modelled = self.disturbance()
+        limits = self.limits(robot, q0)
+        posture = self.posture(robot, q0)
         return Scenario(
             robot=robot,
             q0=q0,
@@ -579,6 +632,9 @@ class _Reader:
             path=self.path,
             name=self.label,
             feedforward=feedforward,
+            limits=limits,
+            posture=posture,
+            **pinv,
         )
 
     def robot(self) -> Robot:
@@ -755,3 +811,61 @@ class _Reader:
                 "[disturbance] modelled", f"expected true or false, got {_show(modelled)}"
             )
         return BaseDrift(linear, angular), modelled
+
+    def limits(self, robot: Robot, q0: Array) -> JointLimits | None:
+        if "limits" not in self.data:
+            return None
+        t = self.table("limits")
+        enforce = t.get("enforce", True)
+        if not isinstance(enforce, bool):
+            raise self.error("[limits] enforce", f"expected true or false, got {_show(enforce)}")
+        if not enforce:
+            return None
+        velocity: Any = t.get("velocity", True)
+        if not isinstance(velocity, bool):
+            velocity = self.vector(
+                "limits",
+                "velocity",
+                velocity,
+                robot.nv,
+                f"true, false or {robot.nv} numbers (rad/s)",
+            )
+            if np.any(velocity <= 0):
+                raise self.error(
+                    "[limits] velocity", f"expected numbers > 0 (rad/s), got {_show(t['velocity'])}"
+                )
+        position = t.get("position", True)
+        if not isinstance(position, bool):
+            raise self.error("[limits] position", f"expected true or false, got {_show(position)}")
+        scale = self.number(
+            "limits", "velocity_scale", t.get("velocity_scale", 1.0), "a number > 0"
+        )
+        bounds = {
+            key: self.vector("limits", key, t[key], robot.nq, f"{robot.nq} joint values")
+            for key in ("lower", "upper")
+            if key in t
+        }
+        try:
+            limits = JointLimits.from_robot(
+                robot, velocity=velocity, position=position, velocity_scale=scale, **bounds
+            )
+            limits.check_start(q0, "q0")
+        except DqlqrError as exc:
+            where = "[robot] q0" if str(exc).startswith("q0:") else "[limits]"
+            raise self.error(where, _strip_key(str(exc))) from None
+        return limits
+
+    def posture(self, robot: Robot, q0: Array) -> NullspacePosture | None:
+        if "posture" not in self.data:
+            return None
+        t = self.table("posture")
+        gain = self.number(
+            "posture", "gain", t.get("gain", 1.0), "a number >= 0 (1/s)", strict=False
+        )
+        if "q_home" in t:
+            home = self.vector(
+                "posture", "q_home", t["q_home"], robot.nq, f"{robot.nq} joint values"
+            )
+        else:
+            home = np.array(robot.home if robot.home is not None else q0, dtype=np.float64)
+        return NullspacePosture(home, gain)

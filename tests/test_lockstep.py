@@ -9,7 +9,7 @@ from dqlqr import paper
 from dqlqr.control import FeedforwardController, ProportionalController, Pseudoinverse
 from dqlqr.lockstep import runs_in_lockstep, simulate_lockstep
 from dqlqr.simulate import Trace, simulate
-from dqlqr.trajectory import PaperTrajectory
+from dqlqr.trajectory import FunctionTrajectory, PaperTrajectory
 
 FIELDS = ("q", "qdot", "h", "h_d", "e", "u", "sigma_min")
 
@@ -20,8 +20,10 @@ def _assert_same(a: Trace, b: Trace) -> None:
         np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * max(1.0, np.abs(y).max()))
     for key, value in b.meta["metrics"].items():
         assert a.meta["metrics"][key] == pytest.approx(value, rel=1e-12, abs=1e-12), key
-    for key in ("robot", "controller", "trajectory", "step", "horizon"):
-        assert a.meta[key] == b.meta[key]
+    assert {k: v for k, v in a.meta.items() if k != "metrics"} == {
+        k: v for k, v in b.meta.items() if k != "metrics"
+    }
+    np.testing.assert_array_equal(a.limit_flags, b.limit_flags)
 
 
 def test_paper_runs_in_lockstep_equal_the_sequential_ones(comau, paper_traces):
@@ -48,6 +50,18 @@ def test_mixed_and_reordered_controllers_near_a_singularity(comau):
         one = simulate(comau, q0, PaperTrajectory(), controller, 0.5, 0.001)
         assert np.min(one.sigma_min) < 0.2 * 1.01  # the SVD path ran
         _assert_same(trace, one)
+
+
+def test_reference_on_the_far_side_is_negated_as_simulate_does(comau):
+    paper_ref = PaperTrajectory()
+    far = FunctionTrajectory(lambda t: -paper_ref.sample(t)[0], lambda t: -paper_ref.sample(t)[1])
+    q0 = np.array([0.1, 0.2, -1.4, 0.1, 1.3, 0.2])
+    controllers = [ProportionalController(10.0), FeedforwardController(10.0)]
+    lock = simulate_lockstep(comau, q0, far, controllers, 0.2, 0.001)
+    near = simulate_lockstep(comau, q0, paper_ref, controllers, 0.2, 0.001)
+    assert lock[0].meta["reference_sign"] == -near[0].meta["reference_sign"]
+    for controller, trace in zip(controllers, lock, strict=True):
+        _assert_same(trace, simulate(comau, q0, far, controller, 0.2, 0.001))
 
 
 def test_other_controllers_run_one_after_the_other(comau):

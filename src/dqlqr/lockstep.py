@@ -19,8 +19,9 @@ the pseudo-inverse, the control law and the joint update. What is shared or batc
   would.
 
 It runs the plain closed loop: revolute chains (``nq == nv``, the robot's lean pose path on),
-the library's three controllers with the default pseudo-inverse class, no base drift. Anything
-else goes to :func:`dqlqr.simulate.simulate` one loop after the other.
+the library's three controllers with the default pseudo-inverse class, no base drift, no joint
+limits or posture term, the reference's sign fixed against the start pose (``simulate``'s
+default). Anything else goes to :func:`dqlqr.simulate.simulate` one loop after the other.
 """
 
 from __future__ import annotations

@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -62,6 +62,16 @@ def hminus_c8(x: Array) -> Array:
     return (x @ _HMC).reshape(8, 8)
 
 
+def _floats(x: ArrayLike) -> Array:
+    """``x`` as a float array (itself when it is one already: the common case, made cheap)."""
+    if x.__class__ is np.ndarray and x.dtype == _F8:
+        return x
+    return np.asarray(x, dtype=np.float64)
+
+
+_F8 = np.dtype(np.float64)
+
+
 def _lapack() -> Any:
     global _LAPACK
     if _LAPACK is None:
@@ -74,9 +84,12 @@ def _lapack() -> Any:
 _LAPACK: Any = None
 
 
-@dataclass(frozen=True)
-class Command:
-    """One control step's output: joint velocity, task-space command and diagnostics."""
+class Command(NamedTuple):
+    """One control step's output: joint velocity, task-space command and diagnostics.
+
+    A named tuple (immutable, and cheaper to make than a frozen dataclass: it is made once per
+    control step).
+    """
 
     qdot: Array
     u: Array
@@ -116,11 +129,12 @@ class Pseudoinverse:
         if N.shape[1] > TASK_RANK:  # redundant: N^T N is singular by construction
             return self.solve_svd(N, b)
         lapack = _lapack()
-        G = N.T @ N
-        w = lapack.dsyevd(G, compute_v=0)[0]
-        lo = float(w[0])
-        if lo >= (1.01 * self.threshold) ** 2 and lo * _NORMAL_COND2 >= float(w[-1]):
-            _, x, info = lapack.dposv(G, N.T @ b)
+        Nt = N.T
+        G = Nt @ N
+        w = lapack.dsyevd(G, compute_v=0)[0].tolist()
+        lo = w[0]
+        if lo >= (1.01 * self.threshold) ** 2 and lo * _NORMAL_COND2 >= w[-1]:
+            _, x, info = lapack.dposv(G, Nt @ b, overwrite_a=1, overwrite_b=1)
             if info == 0:
                 return x, math.sqrt(lo)
         return self.solve_svd(N, b)
@@ -165,10 +179,7 @@ class Controller(ABC):
         self, k: int, h: ArrayLike, J: ArrayLike, h_d: ArrayLike, dh_d: ArrayLike
     ) -> Command:
         """``qdot = -N^+ u`` with ``N = H8-(h_d) C8 J`` and ``u`` from :meth:`task_command`."""
-        h = np.asarray(h, dtype=float)
-        J = np.asarray(J, dtype=float)
-        h_d = np.asarray(h_d, dtype=float)
-        dh_d = np.asarray(dh_d, dtype=float)
+        h, J, h_d, dh_d = _floats(h), _floats(J), _floats(h_d), _floats(dh_d)
         hc = hminus_c8(h_d)
         e = _ONE - hc @ h  # Eq. (4): e = 1 - h* h_d
         u = self.task_command(k, e, h, h_d, dh_d)

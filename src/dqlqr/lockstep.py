@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dqlqr.control import (
+    _HMC,
     _NORMAL_COND2,
     _ONE,
     Controller,
@@ -41,7 +42,6 @@ from dqlqr.control import (
     ProportionalController,
     Pseudoinverse,
     _lapack,
-    hminus_c8,
 )
 from dqlqr.errors import RunError
 from dqlqr.lqr import CHUNK
@@ -111,8 +111,12 @@ def simulate_lockstep(
 class _Loop:
     """The state of the side-by-side loops and one step of them.
 
-    The loops are kept in the order LQR, K, K+FF (``order``), so that each controller kind
-    is a slice of the batch.
+    Per chunk of :data:`CHUNK` steps, everything that depends only on the step is made at once:
+    ``H8-(h_d) C8`` (for the error), ``T_k`` with ``N = reshape(h @ T_k) J6`` (``N`` straight
+    from the pose and Pinocchio's ``WORLD`` Jacobian ``J6``, as ``H8-(h_d) C8 K(h) J6``), and
+    every controller's law written as ``-u = [G_k F_k] [e; h] + f_k``: LQR ``G = R^-1 P``,
+    ``f = R^-1 xi``; K ``G = k I``; K+FF ``G = k I`` and ``F = -H8-(dh_d) C8`` (the paper's
+    ``h* dh_d``) or ``f = -vec(h_d* dh_d)``.
     """
 
     def __init__(
@@ -124,65 +128,66 @@ class _Loop:
         dh_d: Array,
         step: float,
     ) -> None:
-        kinds = [_KINDS.index(type(c)) for c in controllers]
-        self.order = sorted(range(len(controllers)), key=lambda i: kinds[i])
-        ctrls = [controllers[i] for i in self.order]
         self.robot = robot
-        self.controllers = ctrls
+        self.controllers = controllers
         self.step_s = step
         self.h_d, self.dh_d = h_d, dh_d
         n1 = h_d.shape[0]
-        m = len(ctrls)
-        nv = robot.nv
+        m = len(controllers)
+        nq, nv = robot.nq, robot.nv
         self.q = np.tile(q0, (m, 1))
-        self.qs = np.empty((m, n1, robot.nq))
-        self.qdots = np.empty((m, n1, nv))
-        self.hs = np.empty((m, n1, 8))
-        self.es = np.empty((m, n1, 8))
-        self.us = np.empty((m, n1, 8))
+        # one record per step: q, qdot, h, e, u
+        self.cols = np.cumsum([0, nq, nv, 8, 8, 8])
+        self.rec = np.empty((m, n1, int(self.cols[-1])))
         self.smin = np.empty((m, n1))
         self.h = np.empty((m, 8))
         self.J6 = np.empty((m, 6, nv))
-        n_lqr = sum(type(c) is LQRController for c in ctrls)
-        n_prop = sum(type(c) is ProportionalController for c in ctrls)
-        self.lqr = slice(0, n_lqr)
-        self.prop = slice(n_lqr, n_lqr + n_prop)
-        self.kff = slice(n_lqr + n_prop, m)
-        self.n_lqr, self.n_prop, self.n_kff = n_lqr, n_prop, m - n_lqr - n_prop
-        self.k_prop = np.array([[c.k] for c in ctrls[self.prop]])  # type: ignore[attr-defined]
-        self.k_kff = np.array([[c.k] for c in ctrls[self.kff]])  # type: ignore[attr-defined]
-        self.kff_desired = [
-            i
-            for i, c in enumerate(ctrls[self.kff])
-            if c.feedforward != "current"  # type: ignore[attr-defined]
-        ]
-        self.schedules = [c.schedule for c in ctrls[self.lqr]]  # type: ignore[attr-defined]
-        self.block = -1
-        self.gains = np.empty((n_lqr, 0, 8, 8))
-        self.ffs = np.empty((n_lqr, 0, 8))
         chunk = min(CHUNK, n1)
         self.G = np.empty((m, chunk, nv, nv))  # N^T N of the chunk, for s_min
         self.exact = np.zeros((m, chunk), dtype=bool)  # s_min known already (SVD steps)
+        self.block = -1
         fast = robot._fast
         assert fast is not None
         self.fast = fast
+        self.jk_blocks = fast.jk.reshape(8, 8, 6)  # K(h) = sum_j h_j jk_blocks[j]
         self.lasts: list[Any] = []
         self.h_prev: list[Any] = []
         for i in range(m):
             fast.forget()
             self.h_prev.append(robot.pose(self.q[i]))
             self.lasts.append(fast._last)
-        self.thr2 = np.array([(1.01 * c.pinv.threshold) ** 2 for c in ctrls])
+        self.thr2 = np.array([(1.01 * c.pinv.threshold) ** 2 for c in controllers])
         self.eye = np.eye(nv)
         self.lapack = _lapack()
 
-    def _gain_block(self, k: int) -> None:
+    def _chunk(self, k: int) -> None:
+        """The per-step matrices of the chunk holding step ``k`` (class docstring)."""
         block = k // CHUNK
-        if block != self.block:
-            sl = slice(block * CHUNK, (block + 1) * CHUNK)
-            self.gains = np.stack([s._gains(sl) for s in self.schedules])
-            self.ffs = np.stack([s._ff[sl] for s in self.schedules])
-            self.block = block
+        if block == self.block:
+            return
+        self.block = block
+        sl = slice(block * CHUNK, (block + 1) * CHUNK)
+        h_d, dh_d = self.h_d[sl], self.dh_d[sl]
+        c = h_d.shape[0]
+        hc = (h_d @ _HMC).reshape(c, 8, 8)
+        self.hcT = np.ascontiguousarray(hc.transpose(0, 2, 1))
+        self.T = (hc[:, None] @ self.jk_blocks).reshape(c, 8, 48)  # T[k, j] = hc_k jk_j
+        hf = (dh_d @ _HMC).reshape(c, 8, 8)
+        m = len(self.controllers)
+        GF = np.zeros((m, c, 8, 16))
+        f = np.zeros((m, c, 8))
+        for i, ctrl in enumerate(self.controllers):
+            if type(ctrl) is LQRController:
+                GF[i, :, :, :8] = ctrl.schedule._gains(sl)
+                f[i] = ctrl.schedule._ff[sl]
+                continue
+            GF[i, :, :, :8] = ctrl.k * np.eye(8)  # type: ignore[attr-defined]
+            if type(ctrl) is FeedforwardController:
+                if ctrl.feedforward == "current":
+                    GF[i, :, :, 8:] = -hf
+                else:
+                    f[i] = -(hf @ h_d[..., None])[..., 0]
+        self.GF, self.f = GF, f
 
     def step(self, k: int, t: Array) -> None:
         robot, fast = self.robot, self.fast
@@ -200,44 +205,32 @@ class _Loop:
             lasts[i] = fast._last
             hp = h_prev[i]
             if hi[0] * hp[0] + hi[1] * hp[1] + hi[2] * hp[2] + hi[3] * hp[3] < 0.0:
-                hi = tuple(-x for x in hi)  # as simulate: keep h sign-continuous; J = K(h) J6
+                hi = tuple(-x for x in hi)  # as simulate: keep h sign-continuous; N follows
             h_prev[i] = hi
             h[i] = hi
-        J = (h @ fast.jk).reshape(m, 8, 6) @ J6
-        h_dk = self.h_d[k]
-        hc = hminus_c8(h_dk)
-        e = _ONE - h @ hc.T
-        u = np.empty((m, 8))
+        self._chunk(k)
         j = k % CHUNK
-        if self.n_lqr:
-            self._gain_block(k)
-            u[self.lqr] = -((self.gains[:, j] @ e[self.lqr, :, None])[..., 0] + self.ffs[:, j])
-        if self.n_prop:
-            u[self.prop] = -self.k_prop * e[self.prop]
-        if self.n_kff:
-            x = h[self.kff].copy()
-            if self.kff_desired:
-                x[self.kff_desired] = h_dk
-            u[self.kff] = x @ hminus_c8(self.dh_d[k]).T - self.k_kff * e[self.kff]
-        N = hc @ J
+        e = _ONE - h @ self.hcT[j]  # Eq. (4)
+        N = (h @ self.T[j]).reshape(m, 8, 6) @ J6
+        b = (self.GF[:, j] @ np.concatenate((e, h), axis=1)[..., None])[..., 0] + self.f[:, j]
         Nt = N.transpose(0, 2, 1)
         G = Nt @ N
         self.G[:, j] = G
-        rhs = (Nt @ -u[..., None])[..., 0]
+        rhs = (Nt @ b[..., None])[..., 0]
         mu = np.maximum(self.thr2, G.trace(axis1=1, axis2=2) * (1.0 / _NORMAL_COND2))
         shifted = G - mu[:, None, None] * self.eye
         qdot = np.empty((m, G.shape[1]))
         potrf, posv = self.lapack.dpotrf, self.lapack.dposv
         exact = self.exact
         for i in range(m):
-            info = potrf(shifted[i])[1]
+            info = potrf(shifted[i], overwrite_a=1)[1]
             if info == 0:
                 x_i, info = posv(G[i], rhs[i])[1:]
             if info == 0:
                 qdot[i] = x_i
                 exact[i, j] = False
             else:
-                qdot[i], self.smin[i, k] = self.controllers[i].pinv.solve_svd(N[i], -u[i])
+                qdot[i], self.smin[i, k] = self.controllers[i].pinv.solve_svd(N[i], b[i])
                 exact[i, j] = True
         if not np.isfinite(qdot).all():
             i = int(np.flatnonzero(~np.isfinite(qdot).all(axis=1))[0])
@@ -246,12 +239,8 @@ class _Loop:
                 f"t = {t[k]:g} s (non-finite joint velocity); check the weights, the step, and "
                 "the start configuration"
             )
-        self.qs[:, k] = q
-        self.qdots[:, k] = qdot
-        self.hs[:, k] = h
-        self.es[:, k] = e
-        self.us[:, k] = u
-        if j == self.G.shape[1] - 1 or k == self.qs.shape[1] - 1:
+        self.rec[:, k] = np.concatenate((q, qdot, h, e, -b), axis=1)
+        if j == self.G.shape[1] - 1 or k == self.rec.shape[1] - 1:
             self._smin_chunk(k)
         self.q = q + qdot * self.step_s  # pin.integrate on a revolute chain: plain addition
 
@@ -264,11 +253,12 @@ class _Loop:
         self.smin[:, lo : k + 1] = np.where(self.exact[:, : j + 1], self.smin[:, lo : k + 1], s)
 
     def finish(self) -> None:
-        """Put the loops back in the order of the controllers given."""
-        back = np.argsort(self.order)
-        for name in ("qs", "qdots", "hs", "es", "us", "smin"):
-            setattr(self, name, getattr(self, name)[back])
-        self.controllers = [self.controllers[i] for i in back]
+        """Split the records into the trace's fields."""
+        c = self.cols
+        self.qs, self.qdots, self.hs, self.es, self.us = (
+            np.ascontiguousarray(self.rec[..., c[i] : c[i + 1]]) for i in range(5)
+        )
+        del self.rec
 
     def traces(
         self, t: Array, h_d: Array, trajectory: Trajectory, horizon: float, sign: float

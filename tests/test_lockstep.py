@@ -75,3 +75,15 @@ def test_other_controllers_run_one_after_the_other(comau):
     _assert_same(a, simulate(comau, paper.THETA0, PaperTrajectory(), controllers[0], 0.2, 0.001))
     np.testing.assert_allclose(a.u, 0.5 * -10.0 * a.e, atol=1e-15)
     assert b.meta["controller"]["k"] == 10.0
+
+
+def test_a_seven_joint_arm_in_lockstep():
+    """N^T N is singular by construction for 7 joints: every step takes the SVD path."""
+    from dqlqr.robot import load_robot
+
+    panda = load_robot("panda")
+    q0 = panda.random_configuration(3)
+    controllers = [ProportionalController(2.0), FeedforwardController(2.0)]
+    lock = simulate_lockstep(panda, q0, PaperTrajectory(), controllers, 0.1, 0.001)
+    for controller, trace in zip(controllers, lock, strict=True):
+        _assert_same(trace, simulate(panda, q0, PaperTrajectory(), controller, 0.1, 0.001))

@@ -3,7 +3,8 @@
 Run: ``python benchmarks/bench_kinematics.py [--calls 2000] [--repeats 9]``
 
 Both sides evaluate the COMAU Smart Six at the same random configurations (a far jump each
-call, so our pose takes its sign from the chain product every time), BLAS pinned to one
+time, so ``pose`` takes its sign from the chain product; ``pose_jacobian`` at the same ``q``
+then takes it from that pose), BLAS pinned to one
 thread, the two taking turns over ``repeats`` rounds; the cost per call is the median over the
 rounds. Target: ratio ours / DQ Robotics <= 1.0. Also printed: ``pose_and_jacobian`` (one
 call), the same along a closed-loop-like path (small steps: the sign from the previous pose),

@@ -70,6 +70,8 @@ def test_threshold_and_damping_reach_the_controller(tmp_path: Path) -> None:
         ("[limits]\nspeed = 1\n", "[limits] speed: unknown key, expected one of enforce"),
         ("[posture]\ngain = -1\n", "[posture] gain: expected a number >= 0 (1/s), got -1"),
         ("[posture]\nq_home = [0.0]\n", "[posture] q_home: expected 6 joint values, got 1"),
+        # found by the fuzzing: a key with a line break, still one line (escaped)
+        ('[limits]\n"a\\r\\nb" = 1\n', "[limits] a\\r\\nb: unknown key, expected one of"),
     ],
 )  # fmt: skip
 def test_bad_limit_and_damping_keys_exit_2_naming_the_key(

@@ -13,9 +13,17 @@ import typer
 
 
 def fail(message: str, code: int = 2) -> typer.Exit:
-    """Print ``dqlqr: error: message`` on stderr and return the Exit to raise."""
-    typer.echo(f"dqlqr: error: {message}", err=True)
+    """Print ``dqlqr: error: message`` on stderr and return the Exit to raise.
+
+    The message stays one line: control characters (a newline in a scenario key, say) are
+    written escaped, ``\\n``.
+    """
+    typer.echo(f"dqlqr: error: {_one_line(message)}", err=True)
     return typer.Exit(code=code)
+
+
+def _one_line(text: str) -> str:
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 @contextlib.contextmanager

@@ -466,10 +466,10 @@ def test_html_outputs(tmp_path: Path) -> None:
 
 
 FAILED_RUNS = [
-    (["--k", "1e308"], "the closed loop diverged at t = 0.001 s (non-finite joint velocity); "
-     "check the weights, the step, and the start configuration"),
-    (["--k", "1e200"], "the run's metrics are not finite (velocity = inf, acceleration = inf): "
-     "the commands overflowed; check the gains and the weights"),
+    # refused before the loop: at 1 ms the joints cannot follow a gain of 3000 1/s (issue 7)
+    (["--k", "3000"], "the closed loop would diverge: the joints follow each command for "
+     "0.001 s, and the feedback gain k = 3000 1/s needs step * gain < 2, got 3; use a step "
+     "below 0.000667 s or a smaller gain"),
 ]  # fmt: skip
 
 

@@ -20,7 +20,7 @@ from dqlqr.control import (
     ProportionalController,
     Pseudoinverse,
 )
-from dqlqr.errors import InputError
+from dqlqr.errors import InputError, RunError
 from dqlqr.lqr import error_dynamics, plan, riccati_rhs
 from dqlqr.posture import NullspacePosture
 from dqlqr.simulate import simulate
@@ -446,3 +446,27 @@ def test_a_continuous_joint_works_through_integrate_and_its_pose_sign_never_jump
     for name in ("h", "e", "u", "qdot"):
         np.testing.assert_allclose(getattr(continuous, name), getattr(revolute, name), atol=1e-9)
     np.testing.assert_allclose(continuous.q[:, 3] ** 2 + continuous.q[:, 4] ** 2, 1.0, atol=1e-12)
+
+
+# --------------------------------------------------------- gains the sampled loop can follow
+
+
+def test_an_accurate_stiff_plan_is_refused_where_the_1_ms_loop_cannot_follow_it(comau):
+    # r = 1e-8: lsoda plans it accurately, but the gain R^-1 P reaches sqrt(q / r) = 1e4 1/s,
+    # and joints that follow each command for 1 ms multiply the error by 1 - 10 = -9 a step
+    horizon = 1.5
+    weights = Weights.paper(r=1e-8)
+    coarse = LQRController(plan(PaperTrajectory(), weights, horizon, STEP, solver="lsoda"))
+    with pytest.raises(RunError, match=r"lambda_max\(R\^-1 P\) .* = 1e\+04 1/s .* got 10; use "
+                       r"a step below 0\.0002 s"):  # fmt: skip
+        simulate(comau, THETA0, PaperTrajectory(), coarse, horizon, STEP)
+    fine = LQRController(plan(PaperTrajectory(), weights, horizon, 1e-4, solver="lsoda"))
+    trace = simulate(comau, THETA0, PaperTrajectory(), fine, horizon, 1e-4)
+    assert error_norm(trace)[trace.t >= 1.0].max() < 1e-4  # the stiff LQR tracks tightly
+
+
+def test_a_proportional_gain_the_loop_cannot_follow_is_refused(comau):
+    with pytest.raises(RunError, match=r"k = 2000 1/s needs step \* gain < 2, got 2"):
+        simulate(comau, THETA0, PaperTrajectory(), ProportionalController(2000.0), 0.01, STEP)
+    trace = simulate(comau, THETA0, PaperTrajectory(), ProportionalController(1500.0), 0.01, STEP)
+    assert np.all(np.isfinite(trace.qdot))

@@ -206,6 +206,12 @@ class ProportionalController(Controller):
     def task_command(self, k: int, e: Array, h: Array, h_d: Array, dh_d: Array) -> Array:
         return -self.k * e
 
+    def check_grid(self, n_steps: int, step: float) -> None:
+        """Raise :class:`~dqlqr.errors.RunError` if ``step * k >= 2`` (the loop would diverge)."""
+        from dqlqr.stiffness import check_closed_loop
+
+        check_closed_loop(self.k, step, "k")
+
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "k": self.k}
 
@@ -253,6 +259,10 @@ class LQRController(Controller):
                 f"not match the simulation ({n_steps} steps of {step:g} s, horizon "
                 f"{n_steps * step:g} s); plan again with the same horizon and step"
             )
+        from dqlqr.stiffness import check_closed_loop, max_feedback_gain
+
+        gain, where = max_feedback_gain(s)
+        check_closed_loop(gain, step, f"lambda_max(R^-1 P) at t = {where:g} s")
 
     def describe(self) -> dict[str, Any]:
         meta = self.schedule.meta

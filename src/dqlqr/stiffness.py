@@ -24,10 +24,12 @@ checking those points is exact.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
-from dqlqr.errors import InputError
+from dqlqr.errors import InputError, RunError
 from dqlqr.weights import Weights
 
 Array = NDArray[np.float64]
@@ -99,3 +101,56 @@ def _suggest_step(horizon: float, bound: float) -> float:
             if s < bound and n >= 1 and abs(n * s - horizon) <= 1e-9 * max(1.0, horizon):
                 return s
     return horizon / (int(np.floor(horizon / bound)) + 1)
+
+
+# ------------------------------------------------------------------ the sampled closed loop
+
+#: ``step * gain`` at which the sampled closed loop stops being stable. The joints follow
+#: ``qdot_k`` for one step (forward Euler), so the error obeys ``e_{k+1} = (I - step G) e_k``
+#: (``G = R^-1 P`` for LQR, ``k I`` for K and K+FF, plus the reference's small ``A``): each mode
+#: is multiplied by ``1 - step g``, which grows in size once ``step g >= 2``.
+CLOSED_LOOP_LIMIT = 2.0
+
+
+def max_feedback_gain(schedule: Any) -> tuple[float, float]:
+    """``(g, t)``: the largest eigenvalue of ``R_k^-1 P_k`` over a schedule's grid, and where.
+
+    ``R^-1 P`` is similar to the symmetric ``R^-1/2 P R^-1/2 >= 0``, so its eigenvalues are
+    real and non-negative, and its largest row sum of magnitudes bounds them from above; the
+    eigenvalues are computed only where that bound is not already small enough to settle it.
+    """
+    from dqlqr.lqr import _chunks
+
+    best, where = 0.0, 0.0
+    limit = CLOSED_LOOP_LIMIT / schedule.step
+    for sl in _chunks(schedule.n_steps + 1):
+        G = schedule._gains(sl)
+        bound = np.abs(G).sum(axis=2).max(axis=1)
+        k = int(np.argmax(bound))
+        if bound[k] < min(limit, best) or bound[k] <= best:
+            continue
+        near = np.flatnonzero(bound >= min(limit, best))
+        lam = np.abs(np.linalg.eigvals(G[near])).max(axis=1)
+        i = int(np.argmax(lam))
+        if lam[i] > best:
+            best, where = float(lam[i]), float(schedule.t[sl][near[i]])
+    return best, where
+
+
+def check_closed_loop(gain: float, step: float, what: str) -> None:
+    """Refuse a feedback gain the sampled closed loop cannot follow at this step.
+
+    Raises
+    ------
+    RunError
+        If ``step * gain >= CLOSED_LOOP_LIMIT``: the run would diverge (or, in the joint
+        speeds' and the pseudo-inverse's saturation, chatter into garbage). The message says
+        which gain and suggests a step.
+    """
+    if not step * gain >= CLOSED_LOOP_LIMIT:
+        return
+    raise RunError(
+        f"the closed loop would diverge: the joints follow each command for {step:g} s, and the "
+        f"feedback gain {what} = {gain:.4g} 1/s needs step * gain < {CLOSED_LOOP_LIMIT:g}, got "
+        f"{step * gain:.3g}; use a step below {CLOSED_LOOP_LIMIT / gain:.3g} s or a smaller gain"
+    )

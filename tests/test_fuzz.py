@@ -69,7 +69,7 @@ TABLES: dict[str, dict[str, st.SearchStrategy[Any]]] = {
     },
     "time": {
         "horizon": pick(0.01, 0.02, 0.03, 0.05, 0.1),
-        "step": pick(0.001, 0.002, 0.005, 0.01, 0.003, 0.0007),
+        "step": pick(0.001, 0.002, 0.005, 0.01, 0.003, 0.0007, 1e-12),
     },
     "trajectory": {
         "kind": pick("paper", "csv", "csv", "npz"),

@@ -70,6 +70,9 @@ def test_threshold_and_damping_reach_the_controller(tmp_path: Path) -> None:
         ("[limits]\nspeed = 1\n", "[limits] speed: unknown key, expected one of enforce"),
         ("[posture]\ngain = -1\n", "[posture] gain: expected a number >= 0 (1/s), got -1"),
         ("[posture]\nq_home = [0.0]\n", "[posture] q_home: expected 6 joint values, got 1"),
+        # found by the fuzzing: 1e10 steps ran out of memory with a traceback
+        ("[time]\nhorizon = 0.01\nstep = 1e-12\n",
+         "[time] step: 1e-12 s makes 1e+10 steps of the horizon 0.01 s, more than the 10,000,000"),
         # found by the fuzzing: a key with a line break, still one line (escaped)
         ('[limits]\n"a\\r\\nb" = 1\n', "[limits] a\\r\\nb: unknown key, expected one of"),
     ],

@@ -51,6 +51,9 @@ _IU0, _IU1 = _IU
 #: Grid points handled at once by the chunked loops (planning, hashing, gains): memory stays
 #: bounded by this, not by the horizon.
 CHUNK = 4096
+#: The most grid steps a plan or a run takes: the trace keeps every step (about 1 kB each with
+#: the schedule), so 10 million steps (2.8 hours at 1 kHz) is already about 10 GB.
+MAX_STEPS = 10_000_000
 # _PACK[i, j] is the index of P[i, j] in the 36 packed upper-triangle entries
 _PACK = np.zeros((8, 8), dtype=np.intp)
 _PACK[_IU] = np.arange(36)
@@ -614,12 +617,23 @@ def _grid(horizon: float, step: float) -> tuple[int, Array]:
     if not np.isfinite(s) or s <= 0:
         raise InputError(f"step: expected a finite time > 0 s, got {step!r}")
     n = round(h / s)
+    check_steps(h / s, h, s)
     if n < 1 or abs(n * s - h) > 1e-9 * max(1.0, h):
         raise InputError(
             f"step: {s:g} s does not divide the horizon {h:g} s into whole steps "
             f"({h / s:.6g} steps); choose a step such as {h / max(n, 1):g} s"
         )
     return n, _times(n, s)
+
+
+def check_steps(n: float, horizon: float, step: float) -> None:
+    """Refuse a grid of more than :data:`MAX_STEPS` steps (``n = horizon / step``)."""
+    if n > MAX_STEPS:
+        raise InputError(
+            f"step: {step:g} s makes {n:.3g} steps of the horizon {horizon:g} s, more than the "
+            f"{MAX_STEPS:,} dqlqr runs (every step is kept, about 1 kB each); use a larger step "
+            "or a shorter horizon"
+        )
 
 
 def _times(n: int, step: float) -> Array:

@@ -49,6 +49,7 @@ from dqlqr.control import Controller
 from dqlqr.disturbance import BaseDrift
 from dqlqr.errors import InputError, RunError
 from dqlqr.limits import JointLimits, count_flags
+from dqlqr.lqr import check_steps
 from dqlqr.posture import NullspacePosture
 from dqlqr.robot import Robot
 from dqlqr.trajectory import Trajectory
@@ -62,11 +63,13 @@ _FIELDS = ("t", "q", "qdot", "h", "h_d", "e", "u", "sigma_min")
 def time_grid(horizon: float, step: float) -> Array:
     """The grid ``t_k = k step``, ``k = 0..N``, ``N = round(horizon / step)``.
 
-    ``step`` must divide ``horizon`` (to 1e-9 relative), both finite and positive.
+    ``step`` must divide ``horizon`` (to 1e-9 relative), both finite and positive, in at most
+    :data:`dqlqr.lqr.MAX_STEPS` steps.
     """
     for name, v in (("horizon", horizon), ("step", step)):
         if not (isinstance(v, int | float) and np.isfinite(v) and v > 0):
             raise InputError(f"{name}: expected a finite number of seconds > 0, got {v!r}")
+    check_steps(horizon / step, horizon, step)
     n = round(horizon / step)
     if n < 1 or abs(n * step - horizon) > 1e-9 * max(1.0, horizon):
         raise InputError(

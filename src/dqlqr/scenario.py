@@ -51,9 +51,10 @@ message starts ``<file>: [<table>] <key>:`` and says what was expected.
 **Why ``sign = "start"``.** The error ``e = 1 - h* h_d`` differs for ``h_d`` and ``-h_d``, and
 a sampled file does not fix the sign of its quaternions. Putting the reference on the side of
 the robot's start pose ``h(q0)`` (``h(q0) . h_d(0) >= 0``) makes the controller turn the short
-way; with the other sign it would turn a full extra revolution. The sign depends on the robot
-only through ``h(q0)``, and a schedule's reference hash records the samples it was planned
-for.
+way; with the other sign it would turn a full extra revolution. (The closed loop,
+:func:`dqlqr.simulate.simulate`, also negates a reference that starts on the far side, so the
+two give the same run; the sign still decides the samples, and so the reference hash a
+schedule records.)
 """
 
 from __future__ import annotations

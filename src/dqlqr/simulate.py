@@ -84,7 +84,8 @@ class Trace:
     """A closed-loop run, one row per grid step ``k = 0..N``.
 
     Attributes: ``t`` (K,), ``q`` (K, nq), ``qdot`` (K, nv), ``h``, ``h_d``, ``e``, ``u`` (K, 8),
-    ``sigma_min`` (K,) (smallest singular value of ``N``), ``meta`` (robot, controller,
+    ``sigma_min`` (K,) (smallest singular value of ``N``; the 6th for arms with more joints),
+    ``meta`` (robot, controller,
     trajectory, step, horizon, metrics, limits), and ``limit_flags`` (K,): per step, bit 1
     (:data:`dqlqr.limits.VELOCITY`) when a velocity limit scaled ``qdot``, bit 2
     (:data:`dqlqr.limits.POSITION`) when a joint was stopped at a position limit.

@@ -130,7 +130,9 @@ def test_a_failed_write_keeps_the_old_file(tmp_path: Path, monkeypatch: pytest.M
     def fail(src: str, dst: str) -> None:
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(figures.os, "replace", fail)
+    import dqlqr.files
+
+    monkeypatch.setattr(dqlqr.files.os, "replace", fail)
     with pytest.raises(OSError, match="No space"):
         figures.plot_trace(helix_trace(), out, figsize=(6, 4), dpi=50)
     assert out.read_bytes() == b"old"

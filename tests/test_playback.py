@@ -319,7 +319,9 @@ def test_write_html_keeps_the_old_file_when_writing_fails(
     def fail(src: str, dst: str) -> None:
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(playback.os, "replace", fail)
+    import dqlqr.files
+
+    monkeypatch.setattr(dqlqr.files.os, "replace", fail)
     with pytest.raises(OSError, match="No space"):
         playback.write_html(out, comau, trace)
     assert out.read_text() == "old"

@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from dqlqr.errors import InputError
+from dqlqr.files import file_mode
 
 
 class Outputs:
@@ -88,7 +89,7 @@ class Outputs:
 
         try:
             yield stage
-            mode = _file_mode()
+            mode = file_mode()
             for option, tmp in list(staged.items()):
                 os.chmod(tmp, mode)  # temporary files are private (0600); outputs are not
                 os.replace(tmp, self._paths[option])
@@ -97,10 +98,3 @@ class Outputs:
             for tmp in staged.values():
                 with contextlib.suppress(OSError):
                     tmp.unlink()
-
-
-def _file_mode() -> int:
-    """``0o666`` less the umask: the mode ``open()`` would have given a new file."""
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask

@@ -20,7 +20,6 @@ import hashlib
 import itertools
 import json
 import os
-import tempfile
 import zipfile
 import zlib
 from collections.abc import Iterator, Sequence
@@ -32,6 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from dqlqr import dualquat as dq
 from dqlqr.errors import InputError, RunError, ScheduleError
+from dqlqr.files import atomic_write
 from dqlqr.stiffness import check_step
 from dqlqr.trajectory import Trajectory
 from dqlqr.weights import Weights
@@ -437,23 +437,13 @@ class Schedule:
         InputError
             If the folder does not exist.
         """
-        path = Path(path)
-        folder = path.parent
-        if not folder.is_dir():
-            raise InputError(f"schedule: the folder {str(folder)!r} does not exist")
         meta = json.dumps(self.meta, sort_keys=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, t=self.t, P=self.P, xi=self.xi, Rinv=self.Rinv, meta=np.array(meta))
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-            raise
-        return path
+        return atomic_write(
+            path,
+            lambda f: np.savez(
+                f, t=self.t, P=self.P, xi=self.xi, Rinv=self.Rinv, meta=np.array(meta)
+            ),
+        )
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Schedule:

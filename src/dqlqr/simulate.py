@@ -32,14 +32,13 @@ Two sign rules, because ``e = 1 - h* h_d`` differs for ``h`` and ``-h`` (and ``h
 
 from __future__ import annotations
 
+import io
 import json
-import os
-import tempfile
 import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -48,6 +47,7 @@ from dqlqr import dualquat as dq
 from dqlqr.control import Controller
 from dqlqr.disturbance import BaseDrift
 from dqlqr.errors import InputError, RunError
+from dqlqr.files import atomic_write
 from dqlqr.limits import JointLimits, count_flags
 from dqlqr.lqr import check_steps
 from dqlqr.posture import NullspacePosture
@@ -126,7 +126,7 @@ class Trace:
         arrays = {name: getattr(self, name) for name in _FIELDS}
         arrays["limit_flags"] = np.asarray(self.limit_flags, dtype=np.int8)
         meta = {"format": TRACE_FORMAT, **self.meta}
-        _atomic_write(Path(path), lambda f: np.savez(f, meta=json.dumps(meta), **arrays))
+        atomic_write(path, lambda f: np.savez(f, meta=json.dumps(meta), **arrays))
 
     def save_csv(self, path: str | Path) -> None:
         """Write one CSV row per step: ``t, q_i, qdot_i, h_i, h_d_i, e_i, u_i, sigma_min``."""
@@ -139,10 +139,13 @@ class Trace:
         blocks.append(self.sigma_min[:, None])
         table = np.hstack(blocks)
 
-        def write(f: Any) -> None:
-            np.savetxt(f, table, delimiter=",", header=",".join(cols), comments="", fmt="%.17g")
+        def write(f: IO[bytes]) -> None:
+            text = io.TextIOWrapper(f, encoding="utf-8", newline="\n")
+            np.savetxt(text, table, delimiter=",", header=",".join(cols), comments="", fmt="%.17g")
+            text.flush()
+            text.detach()  # leave ``f`` open for atomic_write to sync and close
 
-        _atomic_write(Path(path), write, binary=False)
+        atomic_write(path, write)
 
     @classmethod
     def load(cls, path: str | Path) -> Trace:
@@ -312,19 +315,3 @@ def limits_report(
         **count_flags(flags[:-1]),
         "steps_over_urdf_velocity_limits": int(np.count_nonzero(over)),
     }
-
-
-def _atomic_write(path: Path, write: Callable[[Any], None], binary: bool = True) -> None:
-    """Write through a temporary file in the same folder, then rename: never a partial file."""
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise InputError(f"{path}: the output folder {folder} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "wb" if binary else "w") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise

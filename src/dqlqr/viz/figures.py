@@ -16,10 +16,7 @@ matplotlib is imported inside the functions, so ``import dqlqr`` stays light.
 
 from __future__ import annotations
 
-import contextlib
 import io
-import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -29,6 +26,7 @@ from numpy.typing import NDArray
 
 from dqlqr import dualquat as dq
 from dqlqr.errors import InputError
+from dqlqr.files import atomic_write_bytes
 
 Array = NDArray[np.float64]
 
@@ -73,7 +71,7 @@ def plot_trace(
     fig = _figure(data, title, figsize, dpi)
     buf = io.BytesIO()
     fig.savefig(buf, format=fmt, dpi=dpi)
-    _write_atomically(path, buf.getvalue())
+    atomic_write_bytes(path, buf.getvalue())
     return path
 
 
@@ -261,18 +259,3 @@ def _check_output(path: Path) -> str:
     if path.is_dir():
         raise InputError(f"{path}: is a folder; expected an image file name such as fig.png")
     return fmt
-
-
-def _write_atomically(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise

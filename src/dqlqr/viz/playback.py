@@ -24,12 +24,10 @@ from __future__ import annotations
 import contextlib
 import errno
 import math
-import os
 import queue
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 import warnings
@@ -46,6 +44,7 @@ from numpy.typing import NDArray
 
 from dqlqr import dualquat as dq
 from dqlqr.errors import InputError, RunError
+from dqlqr.files import atomic_write_bytes
 
 Array = NDArray[np.float64]
 
@@ -571,20 +570,5 @@ def write_html(path: str | Path, robot: Any, trace: Any, *, fps: float = DEFAULT
     if path.is_dir():
         raise InputError(f"{path}: is a folder; expected an HTML file name such as play.html")
     html = render_html(robot, trace, fps=fps)
-    _write_atomically(path, html.encode("utf-8"))
+    atomic_write_bytes(path, html.encode("utf-8"))
     return path
-
-
-def _write_atomically(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise

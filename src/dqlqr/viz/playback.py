@@ -514,11 +514,13 @@ def serve(
     _check_trace(robot, trace)
     stream = sys.stdout if out is None else out
     with _interrupt_on_term(), LiveViewer(port=port) as live:
-        build_scene(live.vis, robot, trace, fps=fps)
-        print(f"meshcat: {live.url}  (Ctrl-C to stop)", file=stream, flush=True)
-        if open_browser:
-            webbrowser.open(live.url, new=2)
+        # Ctrl-C from here on is the normal way to stop, wherever it lands (a loaded machine
+        # can deschedule this thread between printing the URL and the wait loop)
         try:
+            build_scene(live.vis, robot, trace, fps=fps)
+            print(f"meshcat: {live.url}  (Ctrl-C to stop)", file=stream, flush=True)
+            if open_browser:
+                webbrowser.open(live.url, new=2)
             while live.alive:
                 time.sleep(0.2)
         except KeyboardInterrupt:

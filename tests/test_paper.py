@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
 
@@ -79,14 +78,25 @@ def test_format_table_shows_every_column(table):
     assert "1.134" in text and "5.954" in text  # the paper's values
 
 
-@pytest.mark.skipif(shutil.which("dqlqr") is None, reason="dqlqr script not installed")
-def test_cli_reproduce_json(table):
+def test_cli_reproduce_json_plots_and_pages(table, tmp_path):
+    """One `dqlqr reproduce --json --plot DIR --html DIR`: the rows, Fig. 1-2, a page per column."""
     out = subprocess.run(
-        [sys.executable, "-m", "dqlqr_cli.app", "reproduce", "--json", "--quiet"],
+        [
+            sys.executable,
+            "-m",
+            "dqlqr_cli.app",
+            "reproduce",
+            "--json",
+            "--quiet",
+            "--plot",
+            str(tmp_path),
+            "--html",
+            str(tmp_path),
+        ],
         capture_output=True,
         text=True,
         check=True,
-        timeout=300,
+        timeout=600,
     )
     doc = json.loads(out.stdout)
     assert [r["controller"] for r in doc["rows"]] == ["lqr", "lqr", "lqr", "k", "kff"]
@@ -95,3 +105,29 @@ def test_cli_reproduce_json(table):
         assert row["error"] == pytest.approx(ours["error"], rel=1e-9)
         assert set(row["paper"]) == {"error", "velocity", "acceleration"}
     assert "scale" in doc["acceleration_note"]
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == sorted(["fig1.png", "fig2.png"] + [f"{case.slug}.html" for case in paper.CASES])
+    assert (tmp_path / "fig1.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    page = (tmp_path / "lqr_r0.001.html").read_text()
+    assert "<html" in page.lower() and len(page) > 100_000
+
+
+def test_cli_reproduce_into_a_missing_folder_exits_2_and_writes_nothing(tmp_path):
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dqlqr_cli.app",
+            "reproduce",
+            "--quiet",
+            "--plot",
+            str(tmp_path / "missing"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 2
+    assert "missing" in out.stderr and "does not exist" in out.stderr
+    assert "Traceback" not in out.stderr
+    assert list(tmp_path.iterdir()) == []

@@ -606,3 +606,19 @@ def test_view_serves_until_ctrl_c(tmp_path: Path) -> None:
     assert code == 0
     assert url.startswith("meshcat: http://127.0.0.1:")
     assert listing(tmp_path) == ["t.npz"]
+
+
+def test_horizon_override_fits_a_reference_shorter_than_the_default_horizon(tmp_path: Path) -> None:
+    """A 0.3 s CSV with no [time] table (default horizon 3 s) runs with --horizon 0.2; without
+    the override it is refused naming [time] horizon, with a longer one naming --horizon."""
+    reference(horizon=0.3)(tmp_path)
+    (tmp_path / "scn.toml").write_text(
+        '[robot]\nname = "comau_smart_six"\n[trajectory]\nkind = "csv"\npath = "ref.csv"\n'
+    )
+    code, out, err = run_runner(["simulate", "scn.toml", "--horizon", "0.2", "--json"], tmp_path)
+    assert code == 0, err
+    assert json.loads(out)["steps"] == 200
+    code, _, err = run_runner(["simulate", "scn.toml"], tmp_path)
+    assert code == 2 and "[time] horizon" in err and "covers [0, 0.3] s" in err
+    code, _, err = run_runner(["simulate", "scn.toml", "--horizon", "0.5"], tmp_path)
+    assert code == 2 and err.startswith("dqlqr: error: --horizon:"), err

@@ -164,7 +164,7 @@ def _scenario(
     from dqlqr.errors import DqlqrError
     from dqlqr.scenario import load_scenario
 
-    scn = load_scenario(name)
+    scn = load_scenario(name, run_horizon=horizon)
     try:
         return scn.with_overrides(
             r=r,

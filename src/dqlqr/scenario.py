@@ -388,11 +388,15 @@ class Scenario:
 # ----------------------------------------------------------------------------- loading
 
 
-def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
+def load_scenario(
+    name_or_path: str | os.PathLike[str], *, run_horizon: float | None = None
+) -> Scenario:
     """A scenario from a TOML file, or the built-in ``"paper"``.
 
     A string with no folder separator and no ``.toml`` suffix is a built-in name; anything
-    else is a file path.
+    else is a file path. ``run_horizon``: the horizon the scenario will run with when the
+    caller overrides ``[time] horizon`` (``--horizon``); a sampled reference must cover that
+    one rather than the file's (apply it with :meth:`Scenario.with_overrides`).
 
     Raises
     ------
@@ -414,7 +418,7 @@ def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
             f"{text}: no such scenario file, and not a built-in scenario{hint}; built-in "
             f"scenarios: {', '.join(BUILTIN_SCENARIOS)}"
         )
-    return _Reader(Path(text)).scenario()
+    return _Reader(Path(text)).scenario(run_horizon)
 
 
 def paper_scenario() -> Scenario:
@@ -592,7 +596,7 @@ class _Reader:
 
     # ------------------------------------------------------------------ the tables
 
-    def scenario(self) -> Scenario:
+    def scenario(self, run_horizon: float | None = None) -> Scenario:
         if "robot" not in self.data:
             raise ScenarioError(
                 f"{self.label}: [robot]: missing; expected a [robot] table with "
@@ -602,7 +606,8 @@ class _Reader:
         robot = self.robot()
         q0 = self.q0(robot)
         horizon, step = self.time()
-        trajectory = self.trajectory(robot, q0, horizon)
+        # with --horizon, Scenario.with_overrides checks the reference against that horizon
+        trajectory = self.trajectory(robot, q0, horizon if run_horizon is None else None)
         weights = self.weights()
         ctl = self.table("controller")
         kind = self.string("controller", "kind", ctl.get("kind", "lqr"), CONTROLLERS)
@@ -711,7 +716,7 @@ class _Reader:
             raise self.error("[time] step", _strip_key(str(exc))) from None
         return horizon, step
 
-    def trajectory(self, robot: Robot, q0: Array, horizon: float) -> Trajectory:
+    def trajectory(self, robot: Robot, q0: Array, horizon: float | None) -> Trajectory:
         t = self.table("trajectory")
         kind = self.string("trajectory", "kind", t.get("kind", "paper"), TRAJECTORIES)
         if kind == "paper":
@@ -772,7 +777,7 @@ class _Reader:
         except TrajectoryError as exc:
             raise self.error("[trajectory] path", str(exc)) from None
         duration = float(traj.duration or 0.0)
-        if horizon > duration * (1 + 1e-9) + 1e-12:
+        if horizon is not None and horizon > duration * (1 + 1e-9) + 1e-12:
             raise self.error(
                 "[trajectory] path",
                 f"{path} covers [0, {duration:g}] s, shorter than the horizon "

@@ -17,8 +17,9 @@
   Joint zero here is the DH zero, not the manufacturer's controller zero, so the manufacturer's
   axis ranges cannot be transcribed without the (unpublished) offset between the two; the
   position limits are therefore one full turn either way (no constraint beyond the cabling of
-  a real arm). Velocity limits are the COMAU Smart SiX 6-1.4 data sheet's axis speeds
-  (140, 160, 170, 450, 375, 550 deg/s), converted to rad/s.
+  a real arm). Velocity limits are the axis speeds of the COMAU Smart SiX 6-1.4 data sheet
+  as we recall them (140, 160, 170, 450, 375, 550 deg/s, converted to rad/s); they could not be
+  checked against the data sheet when this file was written: verify before relying on them.
 
   Visual geometry is schematic: cylinders for the motors (along each joint axis) and for the
   link offsets, enough to recognise the arm in meshcat. Inertias are nominal (kinematics only).

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from dqlqr import dualquat as dq
 from dqlqr.errors import InputError
-from dqlqr.files import atomic_write_bytes
+from dqlqr.files import atomic_write_bytes, check_output_path
 
 Array = NDArray[np.float64]
 
@@ -254,8 +254,5 @@ def _check_output(path: Path) -> str:
             f"{path}: cannot write a {path.suffix!r} figure; use one of "
             + ", ".join(f".{f}" for f in FORMATS)
         )
-    if not path.parent.is_dir():
-        raise InputError(f"{path}: the output folder {path.parent} does not exist")
-    if path.is_dir():
-        raise InputError(f"{path}: is a folder; expected an image file name such as fig.png")
+    check_output_path(path, example="fig.png")
     return fmt

@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 
 from dqlqr import dualquat as dq
 from dqlqr.errors import InputError, RunError
-from dqlqr.files import atomic_write_bytes
+from dqlqr.files import atomic_write_bytes, check_output_path
 
 Array = NDArray[np.float64]
 
@@ -565,12 +565,7 @@ def write_html(path: str | Path, robot: Any, trace: Any, *, fps: float = DEFAULT
     The file is written atomically (a temporary file in the same folder, then renamed). A
     missing output folder raises :class:`InputError`.
     """
-    path = Path(path)
-    folder = path.parent
-    if not folder.is_dir():
-        raise InputError(f"{path}: the output folder {folder} does not exist")
-    if path.is_dir():
-        raise InputError(f"{path}: is a folder; expected an HTML file name such as play.html")
+    path = check_output_path(path, example="play.html")
     html = render_html(robot, trace, fps=fps)
     atomic_write_bytes(path, html.encode("utf-8"))
     return path

@@ -59,7 +59,7 @@ class NullspacePosture:
             )
         if self.gain == 0.0:
             return np.zeros(robot.nv)
-        pull = self.gain * np.asarray(robot._pin.difference(robot.model, q, self.q_home))
+        pull = self.gain * robot.difference(q, self.q_home)
         _, s, Vt = np.linalg.svd(J, full_matrices=True)
         rank = int(np.count_nonzero(s > self.rank_tolerance * s[0])) if s.size else 0
         V_range = Vt[:rank]

@@ -216,6 +216,18 @@ class Robot:
         vv = _check_vector(v, self.nv, "v")
         return np.asarray(self._pin.integrate(self.model, qv, vv), dtype=float)
 
+    def advance(self, q: Array, v: Array) -> Array:
+        """:meth:`integrate` without the checks, for loops whose ``q`` and ``v`` are known good
+        (float arrays of shape (nq,) and (nv,), finite)."""
+        return np.asarray(self._pin.integrate(self.model, q, v), dtype=float)
+
+    def difference(self, q0: ArrayLike, q1: ArrayLike) -> Array:
+        """The tangent vector ``v`` (nv,) with ``integrate(q0, v) = q1`` (``pin.difference``)."""
+        return np.asarray(
+            self._pin.difference(self.model, self.check_q(q0, "q0"), self.check_q(q1, "q1")),
+            dtype=float,
+        )
+
     def check_q(self, q: ArrayLike, name: str = "q") -> Array:
         """``q`` as a float array of shape (nq,), or an :class:`InputError` saying what is wrong."""
         return _check_vector(q, self.nq, name, robot=self.name)

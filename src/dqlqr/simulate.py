@@ -260,7 +260,7 @@ def simulate(
             qdot, flags[k] = limits.apply(q, qdot, step)
         qs[k], qdots[k], hs[k], es[k], us[k], smin[k] = q, qdot, h, cmd.e, cmd.u, cmd.sigma_min
         if k < n:
-            q = robot._pin.integrate(robot.model, q, qdot * step)
+            q = robot.advance(q, qdot * step)
         if progress is not None and k % 100 == 0:
             progress(k, n)
     if progress is not None:

@@ -34,6 +34,7 @@ from reference_motion import (
     samples,
     ur5_motion,
     ur5_scenario,
+    with_row_defect,
     write_csv,
     write_npz,
 )
@@ -101,14 +102,8 @@ def reference(
     """A CSV (or npz) of the paper's reference, with one defect."""
 
     def make(folder: Path) -> None:
-        cols = {k: v.copy() for k, v in samples(PaperTrajectory(), horizon).items()}
-        if edit == "nonincreasing":
-            cols["t"][5] = cols["t"][4]
-        elif edit == "short":
-            cols = {k: v[:3] for k, v in cols.items()}
-        elif edit == "nonunit":
-            cols["qw"][9] += 0.01
-        elif edit == "nan":
+        cols = with_row_defect(samples(PaperTrajectory(), horizon), edit)
+        if edit == "nan":
             cols["z"][2] = np.inf
         path = folder / name
         if name.endswith(".npz"):

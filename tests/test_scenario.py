@@ -25,6 +25,7 @@ from reference_motion import (
     samples,
     ur5_motion,
     ur5_scenario,
+    with_row_defect,
     write_csv,
     write_npz,
 )
@@ -385,15 +386,9 @@ def test_columns_in_any_order_and_norms_near_one_are_normalised(tmp_path: Path) 
 
 
 def bad_csv(tmp_path: Path, edit: str) -> Path:
-    cols = {k: v.copy() for k, v in paper_columns(0.1).items()}
+    cols = with_row_defect(paper_columns(0.1), edit)
     path = tmp_path / "ref.csv"
-    if edit == "nonincreasing":
-        cols["t"][5] = cols["t"][4]
-    elif edit == "short":
-        cols = {k: v[:3] for k, v in cols.items()}
-    elif edit == "nonunit":
-        cols["qw"][9] += 0.01
-    elif edit == "nan":
+    if edit == "nan":
         cols["y"][2] = np.nan
     elif edit == "late":
         cols["t"] = cols["t"] + 0.01

@@ -42,6 +42,8 @@ _LAZY = {
     "Pseudoinverse": "dqlqr.control",
     "BaseDrift": "dqlqr.disturbance",
     "Trace": "dqlqr.simulate",
+    "simulate_many": "dqlqr.simulate",
+    "plan_many": "dqlqr.lqr",
     "load_scenario": "dqlqr.scenario",
     "Scenario": "dqlqr.scenario",
 }
@@ -72,9 +74,11 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports
     from dqlqr.disturbance import BaseDrift as BaseDrift
     from dqlqr.lqr import Schedule as Schedule
     from dqlqr.lqr import plan as plan
+    from dqlqr.lqr import plan_many as plan_many
     from dqlqr.robot import Robot as Robot
     from dqlqr.robot import load_robot as load_robot
     from dqlqr.simulate import Trace as Trace
+    from dqlqr.simulate import simulate_many as simulate_many
     from dqlqr.trajectory import PaperTrajectory as PaperTrajectory
     from dqlqr.trajectory import Trajectory as Trajectory
     from dqlqr.weights import Weights as Weights

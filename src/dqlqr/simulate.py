@@ -35,7 +35,7 @@ from __future__ import annotations
 import io
 import json
 import zipfile
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -281,6 +281,60 @@ def simulate(
 
     trace.meta["metrics"] = metrics(trace)
     return trace
+
+
+def simulate_many(
+    robot: Robot,
+    q0: ArrayLike,
+    trajectory: Trajectory,
+    controllers: Sequence[Controller],
+    horizon: float,
+    step: float,
+    *,
+    disturbance: BaseDrift | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    limits: JointLimits | None = None,
+    posture: NullspacePosture | None = None,
+    align_reference: bool = True,
+    errors: str = "raise",
+) -> list[Any]:
+    """``m`` closed loops of one robot on one grid: ``[simulate(robot, q0[i], trajectory,
+    controllers[i], ...) for i in range(m)]``.
+
+    ``q0`` is one start (nq,) shared by every run or one per run (m, nq). With
+    ``errors="raise"`` (the default) the first run that fails raises its
+    :class:`~dqlqr.errors.RunError`; with ``errors="return"`` a failed run's place in the list
+    holds its ``RunError`` and the other runs complete.
+    """
+    if errors not in ("raise", "return"):
+        raise InputError(f"errors: expected 'raise' or 'return', got {errors!r}")
+    controllers = list(controllers)
+    starts = np.asarray(q0, dtype=np.float64)
+    if starts.ndim == 1:
+        starts = np.broadcast_to(starts, (len(controllers), starts.shape[0]))
+    out: list[Any] = []
+    for qi, c in zip(starts, controllers, strict=True):
+        try:
+            out.append(
+                simulate(
+                    robot,
+                    qi,
+                    trajectory,
+                    c,
+                    horizon,
+                    step,
+                    disturbance=disturbance,
+                    progress=progress,
+                    limits=limits,
+                    posture=posture,
+                    align_reference=align_reference,
+                )
+            )
+        except RunError as exc:
+            if errors == "raise":
+                raise
+            out.append(exc)
+    return out
 
 
 def reference_sign(

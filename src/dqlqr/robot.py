@@ -221,6 +221,18 @@ class Robot:
         (float arrays of shape (nq,) and (nv,), finite)."""
         return np.asarray(self._pin.integrate(self.model, q, v), dtype=float)
 
+    def advance_many(self, q: Array, v: Array) -> Array:
+        """:meth:`advance` for ``m`` configurations at once: ``q (m, nq)``, ``v (m, nv)``.
+
+        On an arm whose joints all have one coordinate (``nq == nv``: revolute, prismatic),
+        ``pin.integrate`` is plain addition, and so is this; otherwise one Pinocchio call per row.
+        """
+        if self.nq == self.nv:
+            return q + v
+        return np.array(
+            [self._pin.integrate(self.model, qi, vi) for qi, vi in zip(q, v, strict=True)]
+        )
+
     def difference(self, q0: ArrayLike, q1: ArrayLike) -> Array:
         """The tangent vector ``v`` (nv,) with ``integrate(q0, v) = q1`` (``pin.difference``)."""
         return np.asarray(

@@ -22,7 +22,8 @@
   checked against the data sheet when this file was written: verify before relying on them.
 
   Visual geometry is schematic: cylinders for the motors (along each joint axis) and for the
-  link offsets, enough to recognise the arm in meshcat. Inertias are nominal (kinematics only).
+  link offsets, enough to recognise the arm in meshcat. No <inertial>: the paper gives no masses
+  or inertias and none are invented here, so the dynamic plant refuses this arm (kinematics only).
 -->
 <robot name="comau_smart_six">
   <material name="base"><color rgba="0.25 0.25 0.25 1"/></material>
@@ -35,10 +36,6 @@
       <geometry><cylinder length="0.4" radius="0.12"/></geometry>
       <material name="base"/>
     </visual>
-    <inertial>
-      <mass value="1.0"/>
-      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/>
-    </inertial>
   </link>
   <link name="link_1">
     <visual>
@@ -51,10 +48,6 @@
       <geometry><cylinder length="0.15" radius="0.06"/></geometry>
       <material name="link"/>
     </visual>
-    <inertial>
-      <mass value="1.0"/>
-      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/>
-    </inertial>
   </link>
   <link name="link_2">
     <visual>
@@ -67,10 +60,6 @@
       <geometry><cylinder length="0.59" radius="0.06"/></geometry>
       <material name="link"/>
     </visual>
-    <inertial>
-      <mass value="1.0"/>
-      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/>
-    </inertial>
   </link>
   <link name="link_3">
     <visual>
@@ -88,10 +77,6 @@
       <geometry><cylinder length="0.64707" radius="0.06"/></geometry>
       <material name="link"/>
     </visual>
-    <inertial>
-      <mass value="1.0"/>
-      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/>
-    </inertial>
   </link>
   <link name="link_4">
     <visual>
@@ -99,10 +84,6 @@
       <geometry><cylinder length="0.1" radius="0.06"/></geometry>
       <material name="joint"/>
     </visual>
-    <inertial>
-      <mass value="1.0"/>
-      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/>
-    </inertial>
   </link>
   <link name="link_5">
     <visual>
@@ -115,10 +96,6 @@
       <geometry><cylinder length="0.095" radius="0.04"/></geometry>
       <material name="link"/>
     </visual>
-    <inertial>
-      <mass value="1.0"/>
-      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/>
-    </inertial>
   </link>
   <link name="link_6">
     <visual>
@@ -131,10 +108,6 @@
       <geometry><cylinder length="0.03" radius="0.05"/></geometry>
       <material name="tool"/>
     </visual>
-    <inertial>
-      <mass value="1.0"/>
-      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/>
-    </inertial>
   </link>
   <link name="tool">
     <visual>

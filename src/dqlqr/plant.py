@@ -13,11 +13,15 @@ exactly, ``q_{k+1} = integrate(q_k, qdot_k step)`` (forward Euler for arms with 
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from dqlqr.errors import InputError
 
 Array = NDArray[np.float64]
 
@@ -58,3 +62,313 @@ class KinematicPlant(Plant):
 
     def apply(self, qdot: Array, step: float) -> None:
         self.q = self.robot.advance_many(self.q, qdot * step)
+
+
+#: Inner joint-velocity loops of :class:`DynamicPlant`.
+INNER_LOOPS: tuple[str, ...] = ("computed_torque", "pd")
+
+_DEFAULT_PLANT_STEP = 1e-4
+
+
+def missing_inertia_links(robot: Any) -> list[str]:
+    """The links moved by a joint of ``robot`` whose body has no inertia (zero mass).
+
+    Pinocchio gives a URDF link without ``<inertial>`` a zero inertia (fixed children are
+    merged into their parent body first). The articulated-body algorithm needs every moving
+    body's inertia, and dqlqr does not invent one: a non-empty answer means no dynamic plant.
+    """
+    model = robot.model
+    names = []
+    for j in range(1, model.njoints):
+        inertia = model.inertias[j]
+        if float(inertia.mass) > 0.0 or np.any(np.asarray(inertia.inertia) != 0.0):
+            continue
+        links = [
+            str(f.name)
+            for f in model.frames
+            if int(f.parentJoint) == j and str(f.type).endswith("BODY")
+        ]
+        names.append(links[0] if links else str(model.names[j]))
+    return names
+
+
+def _per_run(value: Any, name: str, what: str) -> Array:
+    """A scalar or a 1-D sequence (one value per run) as a float array; ``name: ...`` if not."""
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected {what} (or one per run), got {value!r}") from None
+    if arr.ndim > 1 or arr.size == 0 or not np.all(np.isfinite(arr)):
+        raise InputError(f"{name}: expected {what} (or one per run), got {value!r}")
+    return arr
+
+
+class DynamicPlant(Plant):
+    r"""A rigid-body arm (Pinocchio) behind a joint-velocity interface, for ``m`` runs at once.
+
+    Per control step ``k`` the command computed from the measurement at ``t_k`` reaches the
+    arm ``latency`` control periods later (a FIFO, zeros before the first one arrives) and is
+    held over the period (zero-order hold). The period is cut into ``n = step_control / step``
+    sub-steps of ``dt = step``; each sub-step, with ``c`` the held command and ``(q, v)`` the
+    arm's state:
+
+    - ``inner = "computed_torque"``: ``tau = M(q) Kv (c - v) + nle(q, v)`` with
+      ``Kv = bandwidth I`` (``pin.rnea(q, v, Kv (c - v))``, which is exactly that);
+    - ``inner = "pd"``: ``tau = Kv' (c - v) + g(q)``, no inertia model at run time, with the
+      diagonal gain ``Kv' = bandwidth diag(M(q_0))`` fixed once from the start configuration
+      (so each joint's loop has about the bandwidth there);
+    - ``torque_limits``: ``tau_i`` is clipped to ``[-effort_i, effort_i]`` (the URDF's
+      ``effort``), and the period counted as saturated when any joint clipped;
+    - forward dynamics ``qddot = M(q)^-1 (tau - nle(q, v))`` by ``pin.aba``, integrated by
+      semi-implicit (symplectic) Euler: ``v <- v + qddot dt``, ``q <- integrate(q, v dt)``.
+
+    Without saturation the computed-torque loop makes every joint a first-order lag,
+    ``d v / dt = bandwidth (c - v)``: the kinematic plant is its limit ``bandwidth -> inf``.
+
+    ``measured()`` is the true ``q(t_k)`` plus Gaussian noise of standard deviation ``noise``
+    rad on every coordinate (drawn in the tangent space, ``integrate(q, n)``), from
+    ``numpy.random.default_rng(seed)``: one generator per run, so equal seeds give equal
+    noise (the default: every run of a batch sees the same noise, a paired comparison), and a
+    run gets the same noise alone as in a batch. ``bandwidth``, ``latency``, ``noise`` and
+    ``seed`` take one value or one per run.
+
+    :meth:`records` gives per-step arrays ``(m, K, ...)`` (``K = n_steps + 1``), row ``k`` at
+    the first sub-step of period ``k`` (row ``N`` from the state reached, with the last command
+    held): ``tau``, ``qddot``, ``q_true``, ``qdot_true`` (the arm's state; ``q`` of the trace
+    is what the controller measured), ``tau_peak`` (``max |tau_i|`` over the period's
+    sub-steps) and ``saturated``.
+    """
+
+    kind = "dynamic"
+
+    def __init__(
+        self,
+        *,
+        step: float = _DEFAULT_PLANT_STEP,
+        inner: str = "computed_torque",
+        bandwidth: float | Sequence[float] = 200.0,
+        torque_limits: bool = True,
+        latency: int | Sequence[int] = 0,
+        noise: float | Sequence[float] = 0.0,
+        seed: int | Sequence[int] = 0,
+    ) -> None:
+        if not (isinstance(step, int | float) and not isinstance(step, bool)) or not (
+            math.isfinite(step) and step > 0
+        ):
+            raise InputError(f"step: expected a plant step in seconds > 0, got {step!r}")
+        if inner not in INNER_LOOPS:
+            raise InputError(f"inner: expected one of {', '.join(INNER_LOOPS)}, got {inner!r}")
+        if not isinstance(torque_limits, bool | np.bool_):
+            raise InputError(f"torque_limits: expected true or false, got {torque_limits!r}")
+        bw = _per_run(bandwidth, "bandwidth", "a bandwidth >= 0 in rad/s")
+        if np.any(bw < 0):
+            raise InputError(f"bandwidth: expected a bandwidth >= 0 in rad/s, got {bandwidth!r}")
+        if np.any(bw * step >= 1.0):
+            raise InputError(
+                f"bandwidth: {float(np.max(bw)):g} rad/s is too fast for the plant step "
+                f"{step:g} s (expected bandwidth * step < 1, or the inner loop overshoots; "
+                f"use step <= {0.5 / float(np.max(bw)):.3g} s)"
+            )
+        lat = _per_run(latency, "latency", "a whole number of control periods >= 0")
+        if np.any(lat < 0) or np.any(lat != np.round(lat)) or isinstance(latency, bool):
+            raise InputError(
+                f"latency: expected a whole number of control periods >= 0, got {latency!r}"
+            )
+        sd = _per_run(noise, "noise", "a standard deviation >= 0 in rad")
+        if np.any(sd < 0):
+            raise InputError(f"noise: expected a standard deviation >= 0 in rad, got {noise!r}")
+        seeds = np.atleast_1d(np.asarray(seed))
+        if seeds.ndim != 1 or seeds.dtype.kind not in "iu" or isinstance(seed, bool):
+            raise InputError(f"seed: expected a whole number (or one per run), got {seed!r}")
+        self.step = float(step)
+        self.inner = inner
+        self.bandwidth = bw
+        self.torque_limits = bool(torque_limits)
+        self.latency = lat.astype(np.int64)
+        self.noise = sd
+        self.seed = seeds.astype(np.int64)
+
+    # ------------------------------------------------------------------ the loop's calls
+
+    def check_robot(self, robot: Any) -> None:
+        """Raise :class:`InputError` if ``robot`` has no dynamics data or no torque limits."""
+        missing = missing_inertia_links(robot)
+        if missing:
+            raise InputError(
+                f"robot {robot.name!r}: the dynamic plant needs the inertia of every moving "
+                f"link, and {', '.join(missing)} "
+                f"{'have' if len(missing) > 1 else 'has'} none (no <inertial> in the URDF); "
+                "add measured inertias to the URDF or use the kinematic plant"
+            )
+        if self.torque_limits:
+            effort = np.asarray(robot.model.effortLimit, dtype=np.float64)
+            bad = [
+                name
+                for name, e in zip(robot.joint_names, effort, strict=False)
+                if not (math.isfinite(e) and e > 0)
+            ]
+            if bad or len(effort) != robot.nv:
+                raise InputError(
+                    f"torque_limits: robot {robot.name!r} has no positive effort limit for "
+                    f"joint(s) {', '.join(bad)} in its URDF; expected effort > 0 on every "
+                    "joint, or torque_limits = false"
+                )
+
+    def start(self, robot: Any, q0: Array, step: float, n_steps: int) -> None:
+        import pinocchio as pin
+
+        self.check_robot(robot)
+        q0 = np.array(q0, dtype=np.float64, ndmin=2)
+        m, nv = q0.shape[0], robot.nv
+        n_sub = round(step / self.step)
+        if n_sub < 1 or abs(n_sub * self.step - step) > 1e-9 * step:
+            raise InputError(
+                f"step: the plant step {self.step:g} s does not divide the control step "
+                f"{step:g} s (expected step_control / step to be a whole number, got "
+                f"{step / self.step:.6g})"
+            )
+        self.robot, self.m, self.n_sub, self.n_steps = robot, m, n_sub, int(n_steps)
+        self.k = 0
+        per_run = {}
+        for name in ("bandwidth", "latency", "noise", "seed"):
+            value = getattr(self, name)
+            if value.size not in (1, m):
+                raise InputError(
+                    f"{name}: {value.size} values for {m} runs (expected one, or one per run)"
+                )
+            per_run[name] = np.broadcast_to(value, (m,)).copy()
+        self._kv = per_run["bandwidth"][:, None]
+        self._lat = per_run["latency"]
+        self._sd = per_run["noise"]
+        self._rngs = [np.random.default_rng(int(s)) for s in per_run["seed"]]
+        self._pool = pin.ModelPool(robot.model, 1)
+        self._aba, self._rnea = pin.abaInParallel, pin.rneaInParallel
+        self.effort = (
+            np.asarray(robot.model.effortLimit, dtype=np.float64).copy()
+            if self.torque_limits
+            else np.full(nv, np.inf)
+        )
+        self.q = q0.copy()
+        self.v = np.zeros((m, nv))
+        if self.inner == "pd":
+            data = robot.model.createData()
+            diag = np.array([np.diag(pin.crba(robot.model, data, qi)) for qi in q0])
+            self._kv_pd = self._kv * diag
+        size = int(self._lat.max()) + 1
+        self._fifo = np.zeros((size, m, nv))
+        self._cmd = np.zeros((m, nv))
+        self._zeros = np.zeros((m, nv))
+        self._tau = np.zeros((m, nv))
+        self._acc = np.zeros((m, nv))
+        K = self.n_steps + 1
+        self._rec = {
+            "tau": np.zeros((m, K, nv)),
+            "qddot": np.zeros((m, K, nv)),
+            "q_true": np.zeros((m, K, robot.nq)),
+            "qdot_true": np.zeros((m, K, nv)),
+            "tau_peak": np.zeros((m, K, nv)),
+            "saturated": np.zeros((m, K), dtype=bool),
+        }
+        self._measure()
+
+    def measured(self) -> Array:
+        return self._meas
+
+    def apply(self, qdot: Array, step: float) -> None:
+        k, fifo = self.k, self._fifo
+        fifo[k % fifo.shape[0]] = qdot
+        cmd = fifo[(k - self._lat) % fifo.shape[0], np.arange(self.m)]
+        cmd[k < self._lat] = 0.0
+        self._cmd = cmd
+        rec = self._rec
+        rec["q_true"][:, k] = self.q
+        rec["qdot_true"][:, k] = self.v
+        peak = np.zeros((self.m, self.robot.nv))
+        sat = np.zeros(self.m, dtype=bool)
+        dt = self.step
+        for i in range(self.n_sub):
+            clipped = self._torque(cmd)
+            self._aba(1, self._pool, self.q.T, self.v.T, self._tau.T, self._acc.T)
+            if i == 0:
+                rec["tau"][:, k] = self._tau
+                rec["qddot"][:, k] = self._acc
+            np.maximum(peak, np.abs(self._tau), out=peak)
+            if clipped is not None:
+                sat |= clipped
+            self.v += self._acc * dt
+            self.q = self.robot.advance_many(self.q, self.v * dt)
+        rec["tau_peak"][:, k] = peak
+        rec["saturated"][:, k] = sat
+        self.k = k + 1
+        self._measure()
+
+    def records(self) -> dict[str, Array]:
+        """The per-step records of the class docstring, ``(m, K, ...)``; row ``N`` filled now."""
+        k = min(self.k, self.n_steps)
+        rec = self._rec
+        clipped = self._torque(self._cmd)
+        self._aba(1, self._pool, self.q.T, self.v.T, self._tau.T, self._acc.T)
+        rec["q_true"][:, k] = self.q
+        rec["qdot_true"][:, k] = self.v
+        rec["tau"][:, k] = self._tau
+        rec["qddot"][:, k] = self._acc
+        rec["tau_peak"][:, k] = np.abs(self._tau)
+        rec["saturated"][:, k] = False if clipped is None else clipped
+        return {name: a.copy() for name, a in rec.items()}
+
+    def describe(self) -> dict[str, Any]:
+        def one(a: NDArray[Any]) -> Any:
+            return a.tolist()[0] if a.size == 1 else a.tolist()
+
+        return {
+            "kind": self.kind,
+            "step": self.step,
+            "integrator": "semi-implicit Euler on pin.aba",
+            "inner": self.inner,
+            "bandwidth": one(self.bandwidth),
+            "torque_limits": self.torque_limits,
+            "latency": one(self.latency),
+            "noise": one(self.noise),
+            "seed": one(self.seed),
+            **({"effort": self.effort.tolist()} if hasattr(self, "effort") else {}),
+        }
+
+    # ------------------------------------------------------------------ the arm
+
+    def true_state(self) -> tuple[Array, Array]:
+        """The arm's joint positions ``(m, nq)`` and velocities ``(m, nv)`` now (copies)."""
+        return self.q.copy(), self.v.copy()
+
+    def advance_with_torque(self, tau: Array, n_substeps: int) -> None:
+        """Integrate the arm under the joint torques ``tau (m, nv)`` (no inner loop, no
+        limits) for ``n_substeps`` plant steps: the integrator alone, as the loop uses it."""
+        t = np.array(np.broadcast_to(tau, self.v.shape), dtype=np.float64)
+        for _ in range(n_substeps):
+            self._aba(1, self._pool, self.q.T, self.v.T, t.T, self._acc.T)
+            self.v += self._acc * self.step
+            self.q = self.robot.advance_many(self.q, self.v * self.step)
+
+    def _torque(self, cmd: Array) -> NDArray[np.bool_] | None:
+        """The inner loop's torque into ``self._tau`` for the held command ``cmd (m, nv)``;
+        returns which runs clipped (None without torque limits)."""
+        err = cmd - self.v
+        if self.inner == "computed_torque":
+            self._rnea(1, self._pool, self.q.T, self.v.T, (self._kv * err).T, self._tau.T)
+        else:
+            self._rnea(1, self._pool, self.q.T, self._zeros.T, self._zeros.T, self._tau.T)
+            self._tau += self._kv_pd * err
+        if not self.torque_limits:
+            return None
+        over = np.abs(self._tau) > self.effort
+        np.clip(self._tau, -self.effort, self.effort, out=self._tau)
+        return np.any(over, axis=1)
+
+    def _measure(self) -> None:
+        if np.any(self._sd > 0):
+            nv = self.robot.nv
+            noise = np.array(
+                [rng.normal(0.0, sd, nv) for rng, sd in zip(self._rngs, self._sd, strict=True)]
+            )
+            self._meas = self.robot.advance_many(self.q, noise)
+        else:
+            self._meas = self.q.copy()

@@ -50,6 +50,7 @@ from dqlqr.errors import InputError, RunError
 from dqlqr.files import atomic_write
 from dqlqr.limits import JointLimits, count_flags
 from dqlqr.lqr import check_steps
+from dqlqr.plant import Plant
 from dqlqr.posture import NullspacePosture
 from dqlqr.robot import Robot
 from dqlqr.trajectory import Trajectory
@@ -89,6 +90,9 @@ class Trace:
     trajectory, step, horizon, metrics, limits), and ``limit_flags`` (K,): per step, bit 1
     (:data:`dqlqr.limits.VELOCITY`) when a velocity limit scaled ``qdot``, bit 2
     (:data:`dqlqr.limits.POSITION`) when a joint was stopped at a position limit.
+    ``records``: the plant's per-step records (:meth:`dqlqr.plant.Plant.records`, one run's
+    ``(K, ...)`` arrays; the dynamic plant's ``tau``, ``qddot``, ``q_true``, ...), empty for
+    the kinematic plant; saved in the ``.npz`` under their names.
     """
 
     t: Array
@@ -101,6 +105,7 @@ class Trace:
     sigma_min: Array
     meta: dict[str, Any] = field(default_factory=dict)
     limit_flags: NDArray[np.int8] | None = None
+    records: dict[str, NDArray[Any]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.limit_flags is None:
@@ -125,11 +130,13 @@ class Trace:
         """Write ``.npz`` (arrays plus ``meta`` as JSON) atomically."""
         arrays = {name: getattr(self, name) for name in _FIELDS}
         arrays["limit_flags"] = np.asarray(self.limit_flags, dtype=np.int8)
+        arrays.update(self.records)
         meta = {"format": TRACE_FORMAT, **self.meta}
         atomic_write(path, lambda f: np.savez(f, meta=json.dumps(meta), **arrays))
 
     def save_csv(self, path: str | Path) -> None:
-        """Write one CSV row per step: ``t, q_i, qdot_i, h_i, h_d_i, e_i, u_i, sigma_min``."""
+        """Write one CSV row per step: ``t, q_i, qdot_i, h_i, h_d_i, e_i, u_i, sigma_min``
+        (then ``tau_i`` for a run on the dynamic plant)."""
         cols, blocks = ["t"], [self.t[:, None]]
         for name in ("q", "qdot", "h", "h_d", "e", "u"):
             arr = getattr(self, name)
@@ -137,6 +144,9 @@ class Trace:
             blocks.append(arr)
         cols.append("sigma_min")
         blocks.append(self.sigma_min[:, None])
+        if "tau" in self.records:
+            cols += [f"tau_{i}" for i in range(self.records["tau"].shape[1])]
+            blocks.append(self.records["tau"])
         table = np.hstack(blocks)
 
         def write(f: IO[bytes]) -> None:
@@ -158,6 +168,8 @@ class Trace:
                 data = {name: np.asarray(z[name], dtype=float) for name in _FIELDS}
                 meta = json.loads(str(z["meta"]))
                 flags = np.asarray(z["limit_flags"]) if "limit_flags" in z.files else None
+                other = set(z.files) - {*_FIELDS, "meta", "limit_flags"}
+                records = {name: np.asarray(z[name]) for name in sorted(other)}
         except KeyError as exc:
             raise InputError(f"{path}: not a dqlqr trace (missing array {exc.args[0]!r})") from exc
         except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
@@ -169,8 +181,18 @@ class Trace:
                 raise InputError(f"{path}: field {name!r} has the wrong length or is not finite")
         if flags is not None and (flags.shape != (n,) or flags.dtype.kind not in "iu"):
             raise InputError(f"{path}: field 'limit_flags' has the wrong length or type")
+        for name, arr in records.items():
+            if arr.ndim < 1 or arr.shape[0] != n or arr.dtype.kind not in "biuf":
+                raise InputError(f"{path}: record {name!r} has the wrong length or type")
+            if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+                raise InputError(f"{path}: record {name!r} is not finite")
         meta.pop("format", None)
-        return cls(meta=meta, limit_flags=None if flags is None else flags.astype(np.int8), **data)
+        return cls(
+            meta=meta,
+            limit_flags=None if flags is None else flags.astype(np.int8),
+            records=records,
+            **data,
+        )
 
 
 def simulate(
@@ -186,6 +208,7 @@ def simulate(
     limits: JointLimits | None = None,
     posture: NullspacePosture | None = None,
     align_reference: bool = True,
+    plant: Plant | None = None,
 ) -> Trace:
     """Run the closed loop of the module docstring and record it.
 
@@ -212,6 +235,10 @@ def simulate(
         A null-space posture term for redundant arms, or None.
     align_reference
         Negate the reference if it starts on the far side of ``h(q0)`` (module docstring).
+    plant
+        What the commands drive (:mod:`dqlqr.plant`): None is the kinematic plant of the
+        module docstring; a :class:`~dqlqr.plant.DynamicPlant` puts its records (``tau``, ...)
+        in :attr:`Trace.records` and its description in ``meta["plant"]``.
 
     Raises
     ------
@@ -234,12 +261,16 @@ def simulate(
     if sign < 0:
         h_d, dh_d = -h_d, -dh_d
     flags = np.zeros(n + 1, dtype=np.int8)
+    if plant is not None:
+        plant.start(robot, q[None], step, n)
 
     qs = np.empty((n + 1, robot.nq))
     qdots = np.empty((n + 1, robot.nv))
     hs, es, us = (np.empty((n + 1, 8)) for _ in range(3))
     smin = np.empty(n + 1)
     for k in range(n + 1):
+        if plant is not None:
+            q = plant.measured()[0]
         h, J = robot.pose_and_jacobian(q)
         if h_base is not None:
             h = dq.mul(h_base[k], h)
@@ -260,7 +291,10 @@ def simulate(
             qdot, flags[k] = limits.apply(q, qdot, step)
         qs[k], qdots[k], hs[k], es[k], us[k], smin[k] = q, qdot, h, cmd.e, cmd.u, cmd.sigma_min
         if k < n:
-            q = robot.advance(q, qdot * step)
+            if plant is None:
+                q = robot.advance(q, qdot * step)
+            else:
+                plant.apply(qdot[None], step)
         if progress is not None and k % 100 == 0:
             progress(k, n)
     if progress is not None:
@@ -275,8 +309,10 @@ def simulate(
         "reference_sign": sign,
         "posture": posture.describe() if posture is not None else None,
         "limits": limits_report(robot, limits, flags, qdots),
+        "plant": plant.describe() if plant is not None else {"kind": "kinematic"},
     }
-    trace = Trace(t, qs, qdots, hs, h_d, es, us, smin, meta, limit_flags=flags)
+    records = {} if plant is None else {name: a[0] for name, a in plant.records().items()}
+    trace = Trace(t, qs, qdots, hs, h_d, es, us, smin, meta, limit_flags=flags, records=records)
     from dqlqr.metrics import metrics
 
     trace.meta["metrics"] = metrics(trace)
@@ -297,6 +333,7 @@ def simulate_many(
     posture: NullspacePosture | None = None,
     align_reference: bool = True,
     errors: str = "raise",
+    plant: Plant | None = None,
 ) -> list[Any]:
     """``m`` closed loops of one robot on one grid: ``[simulate(robot, q0[i], trajectory,
     controllers[i], ...) for i in range(m)]``.
@@ -328,6 +365,7 @@ def simulate_many(
                     limits=limits,
                     posture=posture,
                     align_reference=align_reference,
+                    plant=plant,
                 )
             )
         except RunError as exc:

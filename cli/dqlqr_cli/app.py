@@ -60,6 +60,43 @@ ControllerOpt = Annotated[
 
 _PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 
+PlantOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--plant",
+        help="Override [plant] kind: kinematic (the paper's: the joints follow the command "
+        "exactly) or dynamic (a rigid-body arm behind a joint-velocity loop; needs inertias).",
+    ),
+]
+PlantStepOpt = Annotated[
+    float | None,
+    typer.Option("--plant-step", help="Override [plant] step (s): divides the control step."),
+]
+InnerOpt = Annotated[
+    str | None,
+    typer.Option("--inner", help="Override [plant] inner: computed_torque or pd."),
+]
+BandwidthOpt = Annotated[
+    float | None,
+    typer.Option("--bandwidth", help="Override [plant] bandwidth (rad/s) of the velocity loop."),
+]
+LatencyOpt = Annotated[
+    int | None,
+    typer.Option("--latency", help="Override [plant] latency (whole control periods)."),
+]
+NoiseOpt = Annotated[
+    float | None,
+    typer.Option("--noise", help="Override [plant] noise (rad, std of the measured joints)."),
+]
+SeedOpt = Annotated[int | None, typer.Option("--seed", help="Override [plant] seed (noise).")]
+TorqueLimitsOpt = Annotated[
+    bool | None,
+    typer.Option(
+        "--torque-limits/--no-torque-limits",
+        help="Override [plant] torque_limits: clip the torques to the URDF's effort, or not.",
+    ),
+]
+
 
 @app.command()
 def robots(json_out: JsonOpt = False) -> None:
@@ -159,6 +196,8 @@ def _scenario(
     solver: str | None = None,
     controller: str | None = None,
     limits: bool | None = None,
+    plant: str | None = None,
+    plant_options: dict[str, Any] | None = None,
 ) -> Scenario:
     """Load the scenario and apply the command line's overrides (errors name the option)."""
     from dqlqr.errors import DqlqrError
@@ -174,6 +213,8 @@ def _scenario(
             solver=solver,
             controller=controller,
             limits=limits,
+            plant=plant,
+            plant_options=plant_options,
         )
     except DqlqrError as exc:
         raise fail(f"--{exc}") from None
@@ -303,6 +344,14 @@ def simulate(
             "experiment has none.",
         ),
     ] = None,
+    plant: PlantOpt = None,
+    plant_step: PlantStepOpt = None,
+    inner: InnerOpt = None,
+    bandwidth: BandwidthOpt = None,
+    latency: LatencyOpt = None,
+    noise: NoiseOpt = None,
+    seed: SeedOpt = None,
+    torque_limits: TorqueLimitsOpt = None,
     quiet: QuietOpt = False,
 ) -> None:
     """Simulate the closed loop of a scenario and print its Table I metrics.
@@ -315,6 +364,7 @@ def simulate(
       dqlqr simulate
       dqlqr simulate paper --schedule schedule.npz --json
       dqlqr simulate scenario.toml --controller kff --out trace.npz --plot fig.png
+      dqlqr simulate ur5.toml --plant dynamic --latency 2 --json
     """
     with guarded():
         outputs = Outputs()
@@ -331,6 +381,16 @@ def simulate(
             solver=solver,
             controller=controller,
             limits=limits,
+            plant=plant,
+            plant_options={
+                "step": plant_step,
+                "inner": inner,
+                "bandwidth": bandwidth,
+                "latency": latency,
+                "noise": noise,
+                "seed": seed,
+                "torque_limits": torque_limits,
+            },
         )
         schedule = _load_schedule(schedule_path, scn) if schedule_path is not None else None
         with Progress(quiet) as bar:
@@ -395,6 +455,7 @@ def _result(
         "step": scn.step,
         "schedule": str(schedule_path) if schedule_path is not None else None,
         "limits": trace.meta["limits"],
+        "plant": trace.meta.get("plant", {"kind": "kinematic"}),
         "outputs": {option.lstrip("-"): str(path) for option, path in outputs.items()},
     }
 
@@ -407,6 +468,12 @@ _METRIC_NOTES = {
     "peak_joint_speed": "max |qdot_i| (rad/s)",
     "min_sigma": "smallest singular value of N seen",
     "error_after_1_5s": "max ||e(t)|| for t >= 1.5 s",
+    "torque": "integral of ||tau|| dt (N m s)",
+    "peak_torque_ratio": "max |tau_i| / effort_i",
+    "saturated_fraction": "fraction of control periods a torque limit clipped",
+    "torque_variation": "integral of ||d tau/dt|| dt (N m)",
+    "joint_acceleration": "integral of ||qddot|| dt (rad/s)",
+    "peak_joint_acceleration": "max |qddot_i| (rad/s^2)",
 }
 
 

@@ -11,6 +11,19 @@ On the grid ``t_k = k tau`` (Riemann sums over ``[0, t_f)``, ``k = 0..N-1``):
 - ``final_error`` = ``||e(t_f)||``; ``peak_joint_speed`` = ``max_k max_i |qdot_i|`` (rad/s);
   ``error_after_1_5s`` = ``max ||e(t)||`` for ``t >= 1.5 s`` (when the run is that long);
   ``min_sigma`` = smallest singular value of ``N`` seen.
+
+For a run on the dynamic plant (:class:`dqlqr.plant.DynamicPlant`; the trace has its records,
+``tau`` among them), :func:`dynamic_metrics` adds, on the same grid:
+
+- ``torque``               = integral of ``||tau(t)|| dt`` (N m s), ``tau`` at each period's start
+- ``peak_torque_ratio``    = ``max_t max_i |tau_i(t)| / effort_i`` over every plant sub-step
+  (1 at a torque limit; above 1 only when limits are off)
+- ``saturated_fraction``   = the fraction of control periods in which a torque limit clipped
+- ``torque_variation``     = integral of ``||d tau / dt|| dt`` (N m), summed over the plant
+  sub-steps, from the holding torque ``g(q_0)`` of the arm at rest before ``t = 0``
+- ``joint_acceleration``   = integral of ``||qddot(t)|| dt`` (rad/s), and
+  ``peak_joint_acceleration`` = ``max_t max_i |qddot_i(t)|`` (rad/s^2), both sampled at each
+  period's start
 """
 
 from __future__ import annotations
@@ -37,4 +50,32 @@ def metrics(trace: Any) -> dict[str, float]:
     }
     if np.any(late):
         out["error_after_1_5s"] = float(np.max(e[late]))
+    records = getattr(trace, "records", None) or {}
+    if "tau" in records:
+        effort = (trace.meta.get("plant") or {}).get("effort")
+        out.update(dynamic_metrics(trace.t, records, effort))
+    return out
+
+
+def dynamic_metrics(t: Any, records: dict[str, Any], effort: Any = None) -> dict[str, float]:
+    """The dynamic plant's metrics of the module docstring from one run's records (``(K, ...)``
+    arrays ``tau``, ``qddot``, ``tau_peak``, ``tau_variation``, ``saturated``) and the URDF's
+    ``effort`` (nv,) (no ``peak_torque_ratio`` without a positive effort for every joint)."""
+    import numpy as np
+
+    tau_step = float(t[1] - t[0])
+    tau = np.asarray(records["tau"])[:-1]
+    qddot = np.asarray(records["qddot"])[:-1]
+    out = {
+        "torque": float(np.sum(np.linalg.norm(tau, axis=1)) * tau_step),
+        "saturated_fraction": float(np.mean(np.asarray(records["saturated"])[:-1])),
+        "torque_variation": float(np.sum(np.asarray(records["tau_variation"])[:-1])),
+        "joint_acceleration": float(np.sum(np.linalg.norm(qddot, axis=1)) * tau_step),
+        "peak_joint_acceleration": float(np.max(np.abs(qddot))),
+    }
+    if effort is not None:
+        eff = np.asarray(effort, dtype=np.float64)
+        if np.all(np.isfinite(eff) & (eff > 0)):
+            peak = np.asarray(records["tau_peak"])[:-1]
+            out["peak_torque_ratio"] = float(np.max(peak / eff))
     return out

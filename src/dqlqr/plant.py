@@ -1,14 +1,23 @@
 r"""What the closed loop drives: the arm, batched over the ``m`` runs of one loop.
 
-The loop (:func:`dqlqr.simulate.simulate_many`) talks to a plant through three calls per
-control step ``k`` (all arrays batched over the runs, first axis ``m``):
+The loop (:func:`dqlqr.simulate.simulate_many`) talks to a plant through these calls (all
+arrays batched over the runs, first axis ``m``):
 
-1. ``plant.measured()`` -> ``Q (m, nq)``: the joint positions the controller sees at ``t_k``;
+0. ``plant.start(robot, q0 (m, nq), step, n_steps)`` once, before the first step (a plant
+   that cannot drive ``robot`` or run on this grid raises :class:`~dqlqr.errors.InputError`
+   here, before any step);
+1. per control step ``k = 0..N``: ``plant.measured()`` -> ``Q (m, nq)``, the joint positions
+   the controller sees at ``t_k``;
 2. the loop computes the joint-velocity command ``Qdot (m, nv)`` from them;
-3. ``plant.apply(Qdot, step)``: the arm follows the command over ``[t_k, t_{k+1})``.
+3. for ``k < N``: ``plant.apply(Qdot, step)``, the arm follows the command over
+   ``[t_k, t_{k+1})``;
+4. after the last step, ``plant.records()`` -> ``{name: (m, N + 1, ...)}``: per-step records
+   of what the arm did, for the trace (row ``k`` of run ``i`` belongs to the trace row ``k``);
+   and ``plant.describe()`` for its metadata.
 
 :class:`KinematicPlant` is the paper's simulation: the joints follow their velocity command
-exactly, ``q_{k+1} = integrate(q_k, qdot_k step)`` (forward Euler for arms with ``nq == nv``).
+exactly, ``q_{k+1} = integrate(q_k, qdot_k step)`` (forward Euler for arms with ``nq == nv``);
+it has no records. :class:`DynamicPlant` is a rigid-body arm behind a joint-velocity loop.
 """
 
 from __future__ import annotations
@@ -42,6 +51,10 @@ class Plant(ABC):
     @abstractmethod
     def apply(self, qdot: Array, step: float) -> None:
         """Follow the joint-velocity command ``qdot (m, nv)`` for one control step."""
+
+    def records(self) -> dict[str, Array]:
+        """Per-step records ``{name: (m, n_steps + 1, ...)}`` of the run just done (none here)."""
+        return {}
 
     def describe(self) -> dict[str, Any]:
         """JSON-able description for metadata."""
@@ -118,7 +131,8 @@ class DynamicPlant(Plant):
       diagonal gain ``Kv' = bandwidth diag(M(q_0))`` fixed once from the start configuration
       (so each joint's loop has about the bandwidth there);
     - ``torque_limits``: ``tau_i`` is clipped to ``[-effort_i, effort_i]`` (the URDF's
-      ``effort``), and the period counted as saturated when any joint clipped;
+      ``effort``), and the period counted as saturated when any joint clipped (without
+      limits the effort is still reported, for the ratio ``|tau_i| / effort_i``);
     - forward dynamics ``qddot = M(q)^-1 (tau - nle(q, v))`` by ``pin.aba``, integrated by
       semi-implicit (symplectic) Euler: ``v <- v + qddot dt``, ``q <- integrate(q, v dt)``.
 
@@ -136,7 +150,9 @@ class DynamicPlant(Plant):
     the first sub-step of period ``k`` (row ``N`` from the state reached, with the last command
     held): ``tau``, ``qddot``, ``q_true``, ``qdot_true`` (the arm's state; ``q`` of the trace
     is what the controller measured), ``tau_peak`` (``max |tau_i|`` over the period's
-    sub-steps) and ``saturated``.
+    sub-steps), ``tau_variation`` (``sum_j ||tau_j - tau_{j-1}||`` over the period's sub-steps,
+    from the last one before; before ``t = 0`` the arm rests, ``tau_{-1} = g(q_0)``: so its sum
+    is ``integral ||d tau / dt|| dt`` of the applied torque) and ``saturated`` (bool).
     """
 
     kind = "dynamic"
@@ -180,6 +196,15 @@ class DynamicPlant(Plant):
         seeds = np.atleast_1d(np.asarray(seed))
         if seeds.ndim != 1 or seeds.dtype.kind not in "iu" or isinstance(seed, bool):
             raise InputError(f"seed: expected a whole number (or one per run), got {seed!r}")
+        self.settings: dict[str, Any] = {
+            "step": step,
+            "inner": inner,
+            "bandwidth": bandwidth,
+            "torque_limits": torque_limits,
+            "latency": latency,
+            "noise": noise,
+            "seed": seed,
+        }
         self.step = float(step)
         self.inner = inner
         self.bandwidth = bw
@@ -214,19 +239,25 @@ class DynamicPlant(Plant):
                     "joint, or torque_limits = false"
                 )
 
+    def substeps(self, step: float) -> int:
+        """The number of plant steps in the control step ``step``; ``step: ...`` if it is not
+        a whole number (to 1e-9 relative)."""
+        n_sub = round(step / self.step)
+        if n_sub < 1 or abs(n_sub * self.step - step) > 1e-9 * step:
+            raise InputError(
+                f"step: the plant step {self.step:g} s does not divide the control step "
+                f"{step:g} s (expected control step / plant step to be a whole number, got "
+                f"{step / self.step:.6g})"
+            )
+        return n_sub
+
     def start(self, robot: Any, q0: Array, step: float, n_steps: int) -> None:
         import pinocchio as pin
 
         self.check_robot(robot)
         q0 = np.array(q0, dtype=np.float64, ndmin=2)
         m, nv = q0.shape[0], robot.nv
-        n_sub = round(step / self.step)
-        if n_sub < 1 or abs(n_sub * self.step - step) > 1e-9 * step:
-            raise InputError(
-                f"step: the plant step {self.step:g} s does not divide the control step "
-                f"{step:g} s (expected step_control / step to be a whole number, got "
-                f"{step / self.step:.6g})"
-            )
+        n_sub = self.substeps(step)
         self.robot, self.m, self.n_sub, self.n_steps = robot, m, n_sub, int(n_steps)
         self.k = 0
         per_run = {}
@@ -243,11 +274,8 @@ class DynamicPlant(Plant):
         self._rngs = [np.random.default_rng(int(s)) for s in per_run["seed"]]
         self._pool = pin.ModelPool(robot.model, 1)
         self._aba, self._rnea = pin.abaInParallel, pin.rneaInParallel
-        self.effort = (
-            np.asarray(robot.model.effortLimit, dtype=np.float64).copy()
-            if self.torque_limits
-            else np.full(nv, np.inf)
-        )
+        self.effort = np.asarray(robot.model.effortLimit, dtype=np.float64).copy()
+        self._limit = self.effort if self.torque_limits else None
         self.q = q0.copy()
         self.v = np.zeros((m, nv))
         if self.inner == "pd":
@@ -267,8 +295,11 @@ class DynamicPlant(Plant):
             "q_true": np.zeros((m, K, robot.nq)),
             "qdot_true": np.zeros((m, K, nv)),
             "tau_peak": np.zeros((m, K, nv)),
+            "tau_variation": np.zeros((m, K)),
             "saturated": np.zeros((m, K), dtype=bool),
         }
+        self._prev = np.zeros((m, nv))  # the last applied torque; at rest, g(q0)
+        self._rnea(1, self._pool, self.q.T, self._zeros.T, self._zeros.T, self._prev.T)
         self._measure()
 
     def measured(self) -> Array:
@@ -285,19 +316,24 @@ class DynamicPlant(Plant):
         rec["qdot_true"][:, k] = self.v
         peak = np.zeros((self.m, self.robot.nv))
         sat = np.zeros(self.m, dtype=bool)
-        dt = self.step
+        var = np.zeros(self.m)
+        dt, tau, prev = self.step, self._tau, self._prev
         for i in range(self.n_sub):
             clipped = self._torque(cmd)
-            self._aba(1, self._pool, self.q.T, self.v.T, self._tau.T, self._acc.T)
+            self._aba(1, self._pool, self.q.T, self.v.T, tau.T, self._acc.T)
             if i == 0:
-                rec["tau"][:, k] = self._tau
+                rec["tau"][:, k] = tau
                 rec["qddot"][:, k] = self._acc
-            np.maximum(peak, np.abs(self._tau), out=peak)
+            np.maximum(peak, np.abs(tau), out=peak)
             if clipped is not None:
                 sat |= clipped
+            prev -= tau
+            var += np.sqrt(np.einsum("ij,ij->i", prev, prev))
+            prev[:] = tau
             self.v += self._acc * dt
             self.q = self.robot.advance_many(self.q, self.v * dt)
         rec["tau_peak"][:, k] = peak
+        rec["tau_variation"][:, k] = var
         rec["saturated"][:, k] = sat
         self.k = k + 1
         self._measure()
@@ -313,12 +349,13 @@ class DynamicPlant(Plant):
         rec["tau"][:, k] = self._tau
         rec["qddot"][:, k] = self._acc
         rec["tau_peak"][:, k] = np.abs(self._tau)
+        rec["tau_variation"][:, k] = np.linalg.norm(self._tau - self._prev, axis=1)
         rec["saturated"][:, k] = False if clipped is None else clipped
         return {name: a.copy() for name, a in rec.items()}
 
     def describe(self) -> dict[str, Any]:
         def one(a: NDArray[Any]) -> Any:
-            return a.tolist()[0] if a.size == 1 else a.tolist()
+            return a.reshape(-1).tolist()[0] if a.size == 1 else a.reshape(-1).tolist()
 
         return {
             "kind": self.kind,
@@ -357,10 +394,11 @@ class DynamicPlant(Plant):
         else:
             self._rnea(1, self._pool, self.q.T, self._zeros.T, self._zeros.T, self._tau.T)
             self._tau += self._kv_pd * err
-        if not self.torque_limits:
+        limit = self._limit
+        if limit is None:
             return None
-        over = np.abs(self._tau) > self.effort
-        np.clip(self._tau, -self.effort, self.effort, out=self._tau)
+        over = np.abs(self._tau) > limit
+        np.clip(self._tau, -limit, limit, out=self._tau)
         return np.any(over, axis=1)
 
     def _measure(self) -> None:

@@ -42,6 +42,16 @@ defaults to the paper's value::
     [posture]                     # optional, for redundant arms: a null-space posture term
     gain = 1.0                    # 1/s, qdot += (I - N^+ N) gain (q_home - q)
     q_home = [...]                # default: the built-in's home, else q0
+    [plant]                       # optional: what the commands drive (dqlqr.plant)
+    kind = "kinematic"            # the paper's: joints follow the command exactly; or "dynamic":
+                                  #   a rigid-body arm (Pinocchio) behind a joint-velocity loop
+    step = 0.0001                 # s, dynamic: the plant's integration step, divides [time] step
+    inner = "computed_torque"     # or "pd": the joint-velocity loop
+    bandwidth = 200.0             # rad/s, the velocity loop's gain (bandwidth * step < 1)
+    torque_limits = true          # clip to the URDF's effort
+    latency = 0                   # whole control periods between measuring and applying
+    noise = 0.0                   # rad, standard deviation of the measured joint positions
+    seed = 0                      # of the noise
 
 Relative paths (``urdf``, ``package_dirs``, ``path``) resolve against the scenario file's
 folder. An unknown table or key is an error (with the nearest valid key suggested), never
@@ -92,6 +102,7 @@ from dqlqr.errors import (
 )
 from dqlqr.limits import JointLimits
 from dqlqr.lqr import SOLVERS, Schedule, plan
+from dqlqr.plant import INNER_LOOPS, DynamicPlant
 from dqlqr.posture import NullspacePosture
 from dqlqr.robot import BUILTINS, Robot, load_robot
 from dqlqr.simulate import Trace, simulate, time_grid
@@ -106,6 +117,8 @@ BUILTIN_SCENARIOS: tuple[str, ...] = ("paper",)
 CONTROLLERS: tuple[str, ...] = ("lqr", "k", "kff")
 #: Trajectory kinds.
 TRAJECTORIES: tuple[str, ...] = ("paper", "csv", "npz")
+#: Plant kinds.
+PLANTS: tuple[str, ...] = ("kinematic", "dynamic")
 
 #: Every table of a scenario file and its keys.
 SCHEMA: dict[str, tuple[str, ...]] = {
@@ -117,6 +130,7 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     "disturbance": ("linear", "angular", "modelled"),
     "limits": ("enforce", "velocity", "velocity_scale", "position", "lower", "upper"),
     "posture": ("gain", "q_home"),
+    "plant": ("kind", "step", "inner", "bandwidth", "torque_limits", "latency", "noise", "seed"),
 }
 
 _PAPER_Q = [[0.0, 0.001], [0.5, 0.001], [1.0, 1.0]]
@@ -159,6 +173,9 @@ class Scenario:
         The pseudo-inverse's damped least squares (:class:`~dqlqr.control.Pseudoinverse`).
     limits, posture
         Joint limits to enforce and a null-space posture term, or None (the paper's).
+    plant
+        The dynamic plant the commands drive (:class:`~dqlqr.plant.DynamicPlant`), or None
+        for the paper's kinematic one.
     """
 
     robot: Robot
@@ -179,6 +196,7 @@ class Scenario:
     damping: float = 1e-2
     limits: JointLimits | None = None
     posture: NullspacePosture | None = None
+    plant: DynamicPlant | None = None
 
     @property
     def modelled_disturbance(self) -> BaseDrift | None:
@@ -200,12 +218,17 @@ class Scenario:
         solver: str | None = None,
         controller: str | None = None,
         limits: bool | None = None,
+        plant: str | None = None,
+        plant_options: dict[str, Any] | None = None,
     ) -> Scenario:
         """A copy with some scalars replaced (the command line's ``--r``, ``--k``, ...).
 
         Each argument left ``None`` keeps the scenario's value; ``r`` replaces ``R(t)`` (any
         spec of :func:`dqlqr.weights.as_weight`), keeping ``S`` and ``Q(t)``. ``limits=True``
         enforces joint limits (the scenario's ``[limits]``, else the URDF's), ``False`` none.
+        ``plant`` (``"kinematic"`` or ``"dynamic"``) and ``plant_options`` (keys of
+        ``[plant]`` but ``kind``, over the scenario's) replace the plant; an error about a
+        plant option starts with its command-line name (``plant-step``, ``bandwidth``, ...).
 
         Raises
         ------
@@ -248,6 +271,24 @@ class Scenario:
             except DqlqrError as exc:
                 raise ScenarioError(f"limits: {exc}") from None
             changes["limits"] = urdf
+        options = {k: v for k, v in (plant_options or {}).items() if v is not None}
+        if plant is not None and plant not in PLANTS:
+            raise ScenarioError(f"plant: expected one of {', '.join(PLANTS)}, got {plant!r}")
+        kind = plant or ("dynamic" if self.plant is not None else "kinematic")
+        if options and kind == "kinematic":
+            names = ", ".join(_PLANT_OPTIONS.get(k, k) for k in options)
+            raise ScenarioError(f"{names}: only used with the dynamic plant (--plant dynamic)")
+        if kind == "kinematic":
+            changes["plant"] = None
+        elif options or step is not None or plant is not None:
+            base = self.plant.settings if self.plant is not None else {}
+            try:
+                changes["plant"] = build_plant(
+                    {**base, **options}, self.robot, self.step if step is None else float(step)
+                )
+            except DqlqrError as exc:
+                key, _, rest = str(exc).partition(": ")
+                raise ScenarioError(f"{_PLANT_OPTIONS.get(key, 'plant')}: {rest}") from None
         out = dataclasses.replace(self, **changes)
         if horizon is not None or step is not None:
             key = "step" if horizon is None else "horizon"
@@ -339,6 +380,7 @@ class Scenario:
                 progress=progress,
                 limits=self.limits,
                 posture=self.posture,
+                plant=self.plant,
             )
         bad = {k: v for k, v in trace.meta["metrics"].items() if not math.isfinite(v)}
         if bad:
@@ -382,6 +424,7 @@ class Scenario:
             "damping": self.damping,
             "limits": None if self.limits is None else self.limits.describe(),
             "posture": None if self.posture is None else self.posture.describe(),
+            "plant": {"kind": "kinematic"} if self.plant is None else self.plant.describe(),
         }
 
 
@@ -434,6 +477,40 @@ def paper_scenario() -> Scenario:
         step=_PAPER_STEP,
         name="paper",
     )
+
+
+#: ``[plant]`` keys as the command line names them (``[time] step`` is ``--step`` there).
+_PLANT_OPTIONS = {
+    "step": "plant-step",
+    "inner": "inner",
+    "bandwidth": "bandwidth",
+    "torque_limits": "torque-limits",
+    "latency": "latency",
+    "noise": "noise",
+    "seed": "seed",
+}
+
+
+def build_plant(settings: dict[str, Any], robot: Robot, step: float) -> DynamicPlant:
+    """The dynamic plant of ``settings`` (``[plant]``'s keys but ``kind``), checked against
+    ``robot`` (inertias, effort limits) and the control step ``step``, before any run.
+
+    Raises
+    ------
+    InputError
+        Whose message starts with the key, e.g. ``"latency: expected ..."``; ``"kind: ..."``
+        for a robot without the inertias a dynamic plant needs.
+    """
+    from dqlqr.errors import InputError
+
+    plant = DynamicPlant(**settings)
+    plant.substeps(step)
+    try:
+        plant.check_robot(robot)
+    except InputError as exc:
+        text = str(exc)
+        raise InputError(text if text.startswith("torque_limits:") else f"kind: {text}") from None
+    return plant
 
 
 def _is_number(x: object) -> bool:
@@ -623,6 +700,7 @@ class _Reader:
         disturbance, modelled = self.disturbance()
         limits = self.limits(robot, q0)
         posture = self.posture(robot, q0)
+        plant = self.plant(robot, step)
         return Scenario(
             robot=robot,
             q0=q0,
@@ -640,6 +718,7 @@ class _Reader:
             feedforward=feedforward,
             limits=limits,
             posture=posture,
+            plant=plant,
             **pinv,
         )
 
@@ -875,3 +954,45 @@ class _Reader:
         else:
             home = np.array(robot.home if robot.home is not None else q0, dtype=np.float64)
         return NullspacePosture(home, gain)
+
+    def plant(self, robot: Robot, step: float) -> DynamicPlant | None:
+        t = self.table("plant")
+        kind = self.string("plant", "kind", t.pop("kind", "kinematic"), PLANTS)
+        if kind == "kinematic":
+            if t:
+                key = next(iter(t))
+                raise self.error(
+                    f"[plant] {key}", 'only used with kind = "dynamic", this is kind = "kinematic"'
+                )
+            return None
+        settings: dict[str, Any] = {}
+        for key, value in t.items():
+            if key == "inner":
+                settings[key] = self.string("plant", key, value, INNER_LOOPS)
+            elif key == "torque_limits":
+                if not isinstance(value, bool):
+                    raise self.error(
+                        f"[plant] {key}", f"expected true or false, got {_show(value)}"
+                    )
+                settings[key] = value
+            elif key in ("latency", "seed"):
+                if not (isinstance(value, int) and not isinstance(value, bool)) or (
+                    key == "latency" and value < 0
+                ):
+                    what = "control periods >= 0" if key == "latency" else "seed"
+                    raise self.error(
+                        f"[plant] {key}", f"expected a whole number ({what}), got {_show(value)}"
+                    )
+                settings[key] = value
+            else:
+                what = {
+                    "step": "a plant step in seconds > 0",
+                    "bandwidth": "a bandwidth >= 0 in rad/s",
+                    "noise": "a standard deviation >= 0 in rad",
+                }[key]
+                settings[key] = self.number("plant", key, value, what, strict=key == "step")
+        try:
+            return build_plant(settings, robot, step)
+        except DqlqrError as exc:
+            key, _, rest = str(exc).partition(": ")
+            raise self.error(f"[plant] {key}", rest) from None

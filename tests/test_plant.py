@@ -3,13 +3,22 @@ limit, torque limits, latency, noise seeds, and what it refuses."""
 
 from __future__ import annotations
 
+import json
+import os
+import re
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
+from typer.testing import CliRunner
 
 import dqlqr
-from dqlqr.errors import InputError
+from dqlqr.errors import InputError, ScenarioError
 from dqlqr.plant import DynamicPlant, KinematicPlant, missing_inertia_links
+from dqlqr.scenario import load_scenario
+from dqlqr.simulate import Trace
+from dqlqr_cli.app import app
 from plant_loop import run_plant, table_metrics
 from reference_motion import UR5_Q0, UR5_TARGET, ur5_motion
 
@@ -176,3 +185,130 @@ def test_plant_step_must_divide_the_control_step(ur5) -> None:
         DynamicPlant(step=3e-4).start(ur5, np.zeros((1, 6)), STEP, 10)
     with pytest.raises(InputError, match=r"^latency: 3 values for 2 runs"):
         DynamicPlant(latency=[0, 1, 2]).start(ur5, np.zeros((2, 6)), STEP, 10)
+
+
+# ------------------------------------------------------------ [plant], the command line
+
+UR5_TOML = (
+    '[robot]\nname = "ur5"\nq0 = [{q0}]\n[time]\nhorizon = 0.2\nstep = 0.001\n'
+    '[trajectory]\nkind = "paper"\ncenter = [0.0, 0.3, 0.5]\n[controller]\nkind = "k"\n'
+).format(q0=", ".join(repr(x) for x in UR5_Q0))
+
+
+def cli(args: list[str], cwd: Path) -> tuple[int, str, str]:
+    old = os.getcwd()
+    os.chdir(cwd)
+    try:
+        result = CliRunner().invoke(app, args)
+    finally:
+        os.chdir(old)
+    if result.exception is not None and not isinstance(result.exception, SystemExit):
+        raise result.exception
+    return result.exit_code, result.stdout, result.stderr
+
+
+def test_plant_table_builds_the_dynamic_plant(tmp_path: Path) -> None:
+    text = UR5_TOML + (
+        '[plant]\nkind = "dynamic"\nstep = 0.0002\ninner = "pd"\nbandwidth = 150.0\n'
+        "torque_limits = false\nlatency = 2\nnoise = 0.001\nseed = 5\n"
+    )
+    (tmp_path / "s.toml").write_text(text)
+    scn = load_scenario(tmp_path / "s.toml")
+    assert isinstance(scn.plant, DynamicPlant)
+    d = scn.plant.describe()
+    assert (d["step"], d["inner"], d["bandwidth"], d["torque_limits"]) == (2e-4, "pd", 150.0, False)
+    assert (d["latency"], d["noise"], d["seed"]) == (2, 0.001, 5)
+    assert load_scenario("paper").plant is None
+    over = scn.with_overrides(plant_options={"latency": 0, "bandwidth": 300.0})
+    assert over.plant is not None and over.plant.describe()["latency"] == 0
+    assert over.plant.describe()["bandwidth"] == 300.0 and over.plant.describe()["seed"] == 5
+    assert scn.with_overrides(plant="kinematic").plant is None
+
+
+@pytest.mark.parametrize(
+    ("table", "message"),
+    [
+        ("step = 0.0003", r"\[plant\] step: the plant step 0.0003 s does not divide the control"),
+        ("step = 0", r"\[plant\] step: expected a plant step in seconds > 0, got 0"),
+        ("bandwidth = -5.0", r"\[plant\] bandwidth: expected a bandwidth >= 0 in rad/s, got -5.0"),
+        ("bandwidth = 50000.0", r"\[plant\] bandwidth: 50000 rad/s is too fast for the plant step"),
+        ("latency = 1.5", r"\[plant\] latency: expected a whole number \(control periods >= 0\)"),
+        ("latency = -1", r"\[plant\] latency: expected a whole number"),
+        ("noise = -0.1", r"\[plant\] noise: expected a standard deviation >= 0 in rad, got -0.1"),
+        ('seed = "a"', r"\[plant\] seed: expected a whole number \(seed\)"),
+        ('inner = "pid"', r'\[plant\] inner: expected one of "computed_torque", "pd", got "pid"'),
+        ("torque_limits = 1", r"\[plant\] torque_limits: expected true or false, got 1"),
+        ("bandwith = 100.0", r'\[plant\] bandwith: unknown key, .*did you mean "bandwidth"\?'),
+        ('kind = "dynamc"', r'\[plant\] kind: expected one of "kinematic", "dynamic"'),
+    ],
+)
+def test_bad_plant_values_exit_2_naming_the_key_before_any_run(
+    tmp_path: Path, table: str, message: str
+) -> None:
+    kind = "" if table.startswith("kind") else 'kind = "dynamic"\n'
+    (tmp_path / "s.toml").write_text(UR5_TOML + f"[plant]\n{kind}{table}\n")
+    with pytest.raises(ScenarioError, match=rf"^{tmp_path / 's.toml'}: {message}"):
+        load_scenario(tmp_path / "s.toml")
+    if table.split()[0] not in ("step", "bandwidth", "latency", "bandwith"):
+        return  # the command line goes through load_scenario: run it for the issue's four
+    code, out, err = cli(["simulate", "s.toml", "--out", "t.npz"], tmp_path)
+    assert code == 2 and out == "" and re.search(message, err) and len(err.splitlines()) == 1
+    assert not (tmp_path / "t.npz").exists()
+
+
+def test_kinematic_plant_takes_no_dynamic_keys_and_comau_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "s.toml").write_text(UR5_TOML + "[plant]\nlatency = 1\n")
+    with pytest.raises(ScenarioError, match=r'\[plant\] latency: only used with kind = "dynamic"'):
+        load_scenario(tmp_path / "s.toml")
+    code, _, err = cli(["simulate", "--plant", "dynamic"], tmp_path)
+    assert code == 2 and "--plant: robot 'comau_smart_six'" in err and "link_6 have none" in err
+    (tmp_path / "c.toml").write_text('[robot]\nname = "comau_smart_six"\n[plant]\nkind = "dynamic"')
+    with pytest.raises(ScenarioError, match=r"\[plant\] kind: robot 'comau_smart_six'.*link_1"):
+        load_scenario(tmp_path / "c.toml")
+    (tmp_path / "s.toml").write_text(UR5_TOML)
+    code, _, err = cli(["simulate", "s.toml", "--noise", "0.01"], tmp_path)
+    assert code == 2 and err.startswith("dqlqr: error: --noise: only used with the dynamic plant")
+    for args, message in [
+        (["--plant", "dynamic", "--plant-step", "0.0003"], "--plant-step: the plant step 0.0003"),
+        (["--plant", "dynamic", "--step", "0.00025"], "--plant-step: the plant step 0.0001 s"),
+        (["--plant", "dynamic", "--bandwidth", "-1"], "--bandwidth: expected a bandwidth >= 0"),
+        (["--plant", "dynamic", "--latency", "-2"], "--latency: expected a whole number"),
+        (["--plant", "dynamo"], "--plant: expected one of kinematic, dynamic"),
+    ]:
+        code, out, err = cli(["simulate", "s.toml", "--horizon", "0.1", *args], tmp_path)
+        assert code == 2 and out == "" and message in err, (args, err)
+
+
+def test_simulate_json_trace_and_csv_of_a_dynamic_run(tmp_path: Path) -> None:
+    """The CLI's dynamic run: its metrics from its own records (recomputed here), ``tau`` kept
+    in the saved trace and CSV, and the same run as the plant driven directly."""
+    (tmp_path / "s.toml").write_text(UR5_TOML)
+    args = ["simulate", "s.toml", "--plant", "dynamic", "--latency", "1", "--json"]
+    code, out, err = cli([*args, "--out", "t.npz", "--csv", "t.csv"], tmp_path)
+    assert code == 0, err
+    result = json.loads(out)
+    m, plant = result["metrics"], result["plant"]
+    assert plant["kind"] == "dynamic" and plant["latency"] == 1 and plant["effort"][0] == 150.0
+    trace = Trace.load(tmp_path / "t.npz")
+    tau, effort = trace.records["tau"], np.array(plant["effort"])
+    assert tau.shape == (201, 6) and trace.records["saturated"].dtype == bool
+    assert m["torque"] == pytest.approx(np.sum(np.linalg.norm(tau[:-1], axis=1)) * 1e-3)
+    assert m["peak_torque_ratio"] == pytest.approx(np.max(trace.records["tau_peak"][:-1] / effort))
+    assert m["peak_torque_ratio"] <= 1.0
+    assert m["saturated_fraction"] == pytest.approx(np.mean(trace.records["saturated"][:-1]))
+    # the variation over sub-steps bounds the one sampled at the control rate (and g(q0) first)
+    g0 = pin.computeGeneralizedGravity(
+        dqlqr.load_robot("ur5").model, dqlqr.load_robot("ur5").model.createData(), np.array(UR5_Q0)
+    )
+    sampled = np.vstack([g0, tau[:-1]])
+    assert m["torque_variation"] >= np.sum(np.linalg.norm(np.diff(sampled, axis=0), axis=1))
+    csv = np.loadtxt(tmp_path / "t.csv", delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(csv[:, -6:], tau)
+    assert Trace.load(tmp_path / "t.npz").meta["metrics"] == m
+    # the same run, straight through the plant
+    scn = load_scenario(tmp_path / "s.toml")
+    direct = run_plant(
+        scn.robot, scn.q0, scn.trajectory, [scn.controller()], 0.2, 1e-3, DynamicPlant(latency=1)
+    )
+    np.testing.assert_array_equal(direct["tau"][0], tau)
+    assert m["error"] == pytest.approx(table_metrics(direct)[0], rel=1e-12)

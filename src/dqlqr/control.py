@@ -29,7 +29,7 @@ eigenvalues of ``N^T N`` (both within ``cond(N)^2 eps = 1e-12`` of the SVD's).
 from __future__ import annotations
 
 import math
-from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NamedTuple
 
@@ -49,17 +49,20 @@ Array = NDArray[np.float64]
 TASK_RANK = 6
 
 _C8 = np.diag(dq.C8).copy()
-# H8-(x) C8 is linear in x: (x @ _HMC).reshape(8, 8); entries 0 and +-1, so exact
-_HMC = np.stack([(dq.hminus(np.eye(8)[j]) * _C8).ravel() for j in range(8)])
-_HMC.setflags(write=False)
-_ONE = dq.ONE
+#: ``H8-(x) C8`` is linear in ``x``: ``(x @ HMC).reshape(8, 8)``; entries 0 and +-1, so exact.
+HMC = np.stack([(dq.hminus(np.eye(8)[j]) * _C8).ravel() for j in range(8)])
+HMC.setflags(write=False)
+#: The unit dual quaternion ``1``.
+ONE = dq.ONE
+_EYE8 = np.eye(8)
+_EYE8.setflags(write=False)
 #: ``cond(N)^2`` up to which the normal equations replace the SVD (error ``<= 1e4 eps``).
 _NORMAL_COND2 = 1e4
 
 
 def hminus_c8(x: Array) -> Array:
     """``H8-(x) C8`` (8, 8) of one dual quaternion ``x`` (8,): ``vec(y* x) = H8-(x) C8 vec y``."""
-    return (x @ _HMC).reshape(8, 8)
+    return (x @ HMC).reshape(8, 8)
 
 
 def _floats(x: ArrayLike) -> Array:
@@ -97,6 +100,18 @@ class Command(NamedTuple):
     sigma_min: float
 
 
+class AffineLaw(NamedTuple):
+    """A control law over a chunk of ``c`` steps as plain data: ``-u_k = G_k e_k + F_k h_k + f_k``.
+
+    ``G`` (c, 8, 8) feeds back the error, ``F`` (c, 8, 8) the pose (``None`` when zero) and ``f``
+    (c, 8) is the feed-forward. The closed loop combines these for any number of runs at once.
+    """
+
+    G: Array
+    F: Array | None
+    f: Array
+
+
 @dataclass(frozen=True)
 class Pseudoinverse:
     """The SVD pseudo-inverse with damping that switches on near singularity.
@@ -126,50 +141,124 @@ class Pseudoinverse:
         Far from singular (``s_min >= 1.01 threshold`` and ``cond(N) <= 100``) by the normal
         equations (module docstring), else by the SVD; the two agree to ``1e-12``.
         """
-        if N.shape[1] > TASK_RANK:  # redundant: N^T N is singular by construction
-            return self.solve_svd(N, b)
-        lapack = _lapack()
-        Nt = N.T
-        G = Nt @ N
-        w = lapack.dsyevd(G, compute_v=0)[0].tolist()
-        lo = w[0]
-        if lo >= (1.01 * self.threshold) ** 2 and lo * _NORMAL_COND2 >= w[-1]:
-            _, x, info = lapack.dposv(G, Nt @ b, overwrite_a=1, overwrite_b=1)
-            if info == 0:
-                return x, math.sqrt(lo)
-        return self.solve_svd(N, b)
+        x, s_min = solve_many(N[None], b[None], (self,))
+        return x[0], float(s_min[0])
 
     def solve_svd(self, N: Array, b: Array) -> tuple[Array, float]:
         """:meth:`solve` always by the SVD: ``N^+ = V diag(inv(s)) U^T``."""
-        U, s, Vt = np.linalg.svd(N, full_matrices=False)
-        if s.size > TASK_RANK:  # beyond the 6th, zero by construction: the null space
-            U, s, Vt = U[:, :TASK_RANK], s[:TASK_RANK], Vt[:TASK_RANK]
-        s_min = float(s[-1])
-        if s_min < self.threshold:
-            lam2 = (1.0 - (s_min / self.threshold) ** 2) * self.damping**2
-            inv = s / (s * s + lam2)
-        else:
-            inv = np.where(s > 1e-12 * s[0], 1.0 / np.where(s > 0, s, 1.0), 0.0)
-        return Vt.T @ (inv * (U.T @ b)), s_min
+        x, s_min = _solve_svd(
+            N[None], b[None], np.array([self.threshold]), np.array([self.damping])
+        )
+        return x[0], float(s_min[0])
 
 
-class Controller(ABC):
-    """A task-space controller. Subclasses implement :meth:`task_command`."""
+#: Batches up to this size go row by row through LAPACK (numpy's batched calls cost more there).
+_SMALL_BATCH = 4
+
+
+def solve_many(N: Array, b: Array, pinvs: Sequence[Pseudoinverse]) -> tuple[Array, Array]:
+    """:meth:`Pseudoinverse.solve` for ``m`` systems at once: ``N (m, 8, nv)``, ``b (m, 8)``,
+    one pseudo-inverse each; returns ``(x (m, nv), s_min (m,))``.
+
+    A pseudo-inverse class of the user's (a subclass overriding ``solve``) is called row by row.
+    """
+    m, _, nv = N.shape
+    own = [type(p) is Pseudoinverse for p in pinvs]
+    if not all(own):
+        x, s_min = np.empty((m, nv)), np.empty(m)
+        mine = np.flatnonzero(own)
+        if mine.size:
+            x[mine], s_min[mine] = solve_many(N[mine], b[mine], [pinvs[i] for i in mine])
+        for i in np.flatnonzero(~np.asarray(own)):
+            x[i], s_min[i] = pinvs[i].solve(N[i], b[i])
+        return x, s_min
+    thr = np.array([p.threshold for p in pinvs])
+    damp = np.array([p.damping for p in pinvs])
+    if nv > TASK_RANK:  # redundant: N^T N is singular by construction
+        return _solve_svd(N, b, thr, damp)
+    Nt = N.transpose(0, 2, 1)
+    G = Nt @ N
+    rhs = Nt @ b[..., None]
+    x = np.empty((m, nv))
+    s_min = np.empty(m)
+    if m <= _SMALL_BATCH:
+        lapack = _lapack()
+        ok = np.zeros(m, dtype=bool)
+        for i in range(m):
+            w = lapack.dsyevd(G[i], compute_v=0)[0]
+            lo = float(w[0])
+            if lo >= (1.01 * thr[i]) ** 2 and lo * _NORMAL_COND2 >= w[-1]:
+                _, xi, info = lapack.dposv(G[i], rhs[i], overwrite_a=1, overwrite_b=1)
+                if info == 0:
+                    x[i], s_min[i], ok[i] = xi[:, 0], math.sqrt(lo), True
+    else:
+        w = np.linalg.eigvalsh(G)
+        lo = w[:, 0]
+        ok = (lo >= (1.01 * thr) ** 2) & (lo * _NORMAL_COND2 >= w[:, -1])
+        if ok.all():
+            return np.linalg.solve(G, rhs)[..., 0], np.sqrt(lo)
+        x[ok] = np.linalg.solve(G[ok], rhs[ok])[..., 0]
+        s_min[ok] = np.sqrt(lo[ok])
+    if not ok.all():
+        bad = ~ok
+        x[bad], s_min[bad] = _solve_svd(N[bad], b[bad], thr[bad], damp[bad])
+    return x, s_min
+
+
+def _solve_svd(N: Array, b: Array, thr: Array, damp: Array) -> tuple[Array, Array]:
+    """``N^+ b`` by the SVD for ``m`` systems, damped below ``thr`` (module docstring)."""
+    U, s, Vt = np.linalg.svd(N, full_matrices=False)
+    if s.shape[1] > TASK_RANK:  # beyond the 6th, zero by construction: the null space
+        U, s, Vt = U[..., :TASK_RANK], s[:, :TASK_RANK], Vt[:, :TASK_RANK]
+    s_min = s[:, -1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        damped = s_min < thr
+        lam2 = np.where(damped, (1.0 - (s_min / np.where(thr > 0, thr, 1.0)) ** 2) * damp**2, 0.0)
+        plain = np.where(s > 1e-12 * s[:, :1], 1.0 / np.where(s > 0, s, 1.0), 0.0)
+        inv = np.where(damped[:, None], s / (s * s + lam2[:, None]), plain)
+    x = Vt.transpose(0, 2, 1) @ (inv * (U.transpose(0, 2, 1) @ b[..., None])[..., 0])[..., None]
+    return x[..., 0], s_min
+
+
+class Controller:
+    """A task-space controller: a law ``u = -(G e + F h + f)`` or any ``u(e, h, h_d, dh_d)``.
+
+    Subclasses implement :meth:`law` (an affine law as plain data: the closed loop then runs any
+    number of them at once) or, for a law that is not affine, :meth:`task_command` (called once
+    per step and run).
+    """
 
     kind: str = "controller"
 
     def __init__(self, pinv: Pseudoinverse | None = None) -> None:
         self.pinv = pinv if pinv is not None else Pseudoinverse()
 
-    @abstractmethod
+    def law(self, steps: slice, h_d: Array, dh_d: Array) -> AffineLaw | None:
+        """The law over the grid steps ``steps`` (``c`` of them) as an :class:`AffineLaw`, given
+        the reference ``h_d``, ``dh_d`` (c, 8) on them; ``None`` (the default) when the law is not
+        affine, and :meth:`task_command` gives ``u`` step by step."""
+        return None
+
     def task_command(self, k: int, e: Array, h: Array, h_d: Array, dh_d: Array) -> Array:
-        """The task-space command ``u`` (8,) at grid step ``k`` for the error ``e``."""
+        """The task-space command ``u`` (8,) at grid step ``k`` for the error ``e``.
+
+        By default from :meth:`law` at that one step: ``u = -(G e + F h + f)``.
+        """
+        law = self.law(slice(k, k + 1), h_d[None], dh_d[None])
+        if law is None:
+            raise NotImplementedError(
+                f"{type(self).__name__}: implement law() (an affine law) or task_command()"
+            )
+        b = law.G[0] @ e + law.f[0]
+        if law.F is not None:
+            b += law.F[0] @ h
+        return -b
 
     def describe(self) -> dict[str, Any]:
         """JSON-able description for metadata."""
         return {"kind": self.kind, "threshold": self.pinv.threshold, "damping": self.pinv.damping}
 
-    def check_grid(self, n_steps: int, step: float) -> None:  # noqa: B027 -- optional hook
+    def check_grid(self, n_steps: int, step: float) -> None:
         """Raise if the controller cannot run on the grid ``t_k = k step``, ``k = 0..n_steps``.
 
         Stateless controllers run on any grid; the LQR controller checks its schedule's.
@@ -178,10 +267,11 @@ class Controller(ABC):
     def command(
         self, k: int, h: ArrayLike, J: ArrayLike, h_d: ArrayLike, dh_d: ArrayLike
     ) -> Command:
-        """``qdot = -N^+ u`` with ``N = H8-(h_d) C8 J`` and ``u`` from :meth:`task_command`."""
+        """One control step, as a robot's real-time loop calls it: ``qdot = -N^+ u`` with
+        ``N = H8-(h_d) C8 J`` and ``u`` from the law (:meth:`task_command`)."""
         h, J, h_d, dh_d = _floats(h), _floats(J), _floats(h_d), _floats(dh_d)
         hc = hminus_c8(h_d)
-        e = _ONE - hc @ h  # Eq. (4): e = 1 - h* h_d
+        e = ONE - hc @ h  # Eq. (4): e = 1 - h* h_d
         u = self.task_command(k, e, h, h_d, dh_d)
         qdot, s_min = self.pinv.solve(hc @ J, -u)
         return Command(qdot, u, e, s_min)
@@ -203,8 +293,9 @@ class ProportionalController(Controller):
             raise InputError(f"k: expected a finite gain > 0, got {k!r}")
         self.k = float(k)
 
-    def task_command(self, k: int, e: Array, h: Array, h_d: Array, dh_d: Array) -> Array:
-        return -self.k * e
+    def law(self, steps: slice, h_d: Array, dh_d: Array) -> AffineLaw:
+        c = h_d.shape[0]
+        return AffineLaw(np.broadcast_to(self.k * _EYE8, (c, 8, 8)), None, np.zeros((c, 8)))
 
     def check_grid(self, n_steps: int, step: float) -> None:
         """Raise :class:`~dqlqr.errors.RunError` if ``step * k >= 2`` (the loop would diverge)."""
@@ -231,9 +322,14 @@ class FeedforwardController(ProportionalController):
             )
         self.feedforward = feedforward
 
-    def task_command(self, k: int, e: Array, h: Array, h_d: Array, dh_d: Array) -> Array:
-        x = h if self.feedforward == "current" else h_d
-        return hminus_c8(dh_d) @ x - self.k * e  # -(K e - vec(x* dh_d))
+    def law(self, steps: slice, h_d: Array, dh_d: Array) -> AffineLaw:
+        # -u = K e - vec(x* dh_d) = K e - H8-(dh_d) C8 x, with x = h or h_d
+        c = h_d.shape[0]
+        G = np.broadcast_to(self.k * _EYE8, (c, 8, 8))
+        hf = (dh_d @ HMC).reshape(c, 8, 8)
+        if self.feedforward == "current":
+            return AffineLaw(G, -hf, np.zeros((c, 8)))
+        return AffineLaw(G, None, -(hf @ h_d[..., None])[..., 0])
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "feedforward": self.feedforward}
@@ -248,8 +344,9 @@ class LQRController(Controller):
         super().__init__(pinv)
         self.schedule = schedule
 
-    def task_command(self, k: int, e: Array, h: Array, h_d: Array, dh_d: Array) -> Array:
-        return self.schedule.command(k, e)
+    def law(self, steps: slice, h_d: Array, dh_d: Array) -> AffineLaw:
+        s = self.schedule
+        return AffineLaw(s.gains(steps), None, s.feedforward[steps])
 
     def check_grid(self, n_steps: int, step: float) -> None:
         s = self.schedule

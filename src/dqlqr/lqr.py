@@ -356,7 +356,7 @@ class Schedule:
         """The feedback gains ``R_k^{-1} P_k``, ``(N + 1, 8, 8)`` (read-only, built on demand)."""
         out = np.empty((self.t.size, 8, 8))
         for sl in _chunks(self.t.size):
-            out[sl] = self._gains(sl)
+            out[sl] = self.gains(sl)
         out.setflags(write=False)
         return out
 
@@ -365,8 +365,9 @@ class Schedule:
         """The feed-forward terms ``R_k^{-1} xi_k``, ``(N + 1, 8)`` (read-only)."""
         return self._ff
 
-    def _gains(self, sl: slice | NDArray[Any]) -> Array:
-        return self._rinv(sl) @ self._P_upper[sl][:, _PACK]
+    def gains(self, steps: slice | NDArray[Any]) -> Array:
+        """The feedback gains ``R_k^{-1} P_k`` (c, 8, 8) of the grid steps ``steps``."""
+        return self._rinv(steps) @ self._P_upper[steps][:, _PACK]
 
     def index(self, t: float) -> int:
         """The grid index ``k`` nearest to time ``t``; InputError outside ``[0, t_f]``."""
@@ -400,7 +401,7 @@ class Schedule:
             raise IndexError(f"k: index {k} is out of the grid 0..{size - 1}")
         block, i = divmod(k, CHUNK)
         if block != self._block:
-            self._block_gain = self._gains(slice(block * CHUNK, (block + 1) * CHUNK))
+            self._block_gain = self.gains(slice(block * CHUNK, (block + 1) * CHUNK))
             self._block = block
         u = self._block_gain[i] @ e
         u += self._ff[k]
@@ -421,7 +422,7 @@ class Schedule:
         ee = np.asarray(e, dtype=np.float64)
         if ee.shape != idx.shape + (8,):
             raise InputError(f"e: expected shape {idx.shape + (8,)}, got {ee.shape}")
-        return -((self._gains(idx) @ ee[..., None])[..., 0] + self._ff[idx])
+        return -((self.gains(idx) @ ee[..., None])[..., 0] + self._ff[idx])
 
     # ------------------------------------------------------------------------ files
 

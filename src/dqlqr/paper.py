@@ -15,10 +15,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from dqlqr.control import Controller, FeedforwardController, LQRController, ProportionalController
-from dqlqr.lockstep import simulate_lockstep
 from dqlqr.lqr import plan, plan_many
 from dqlqr.robot import Robot, load_robot
-from dqlqr.simulate import Trace
+from dqlqr.simulate import Trace, simulate_many
 from dqlqr.trajectory import PaperTrajectory
 from dqlqr.weights import Weights
 
@@ -111,9 +110,9 @@ def run(
 ) -> dict[Case, Trace]:
     """Simulate each case of Section IV; ``progress(label, k, N)`` reports the closed loops.
 
-    The closed loops run side by side (:func:`dqlqr.lockstep.simulate_lockstep`), which gives
-    what one ``simulate`` per case gives (within 1e-12) several times faster. ``robot`` is
-    the COMAU Smart Six, loaded here when not given.
+    The closed loops run as one batch (:func:`dqlqr.simulate.simulate_many`), which gives what
+    one ``simulate`` per case gives (within 1e-12). ``robot`` is the COMAU Smart Six, loaded
+    here when not given.
     """
     if robot is None:
         robot = load_robot("comau_smart_six")
@@ -126,7 +125,7 @@ def run(
             for label in labels:
                 progress(label, k, n)
 
-    traces = simulate_lockstep(
+    traces = simulate_many(
         robot, THETA0, PaperTrajectory(), controllers, HORIZON, STEP, progress=report
     )
     return dict(zip(cases, traces, strict=True))

@@ -39,6 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dqlqr import dualquat as dq
+from dqlqr import sign
 from dqlqr.errors import FrameNotFound, InputError, RobotError
 
 Array = NDArray[np.float64]
@@ -138,7 +139,8 @@ class Robot:
     frame_id: int = field(init=False)
     _chain: list[_ChainLink] = field(init=False, repr=False)
     _tool_quat: tuple[float, float, float, float] = field(init=False, repr=False)
-    _fast: _FastPath | None = field(init=False, repr=False, default=None)
+    _links: tuple[_Link, ...] = field(init=False, repr=False)
+    _chain_vectorised: bool = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         import pinocchio as pin
@@ -154,9 +156,8 @@ class Robot:
         self.data = self.model.createData()
         self.frame_id = int(self.model.getFrameId(self.frame))
         self._pin = pin
-        self._rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        self._world = pin.ReferenceFrame.WORLD
         self._build_chain()
-        self._build_fast_path()
 
     # ----------------------------------------------------------------- description
 
@@ -267,71 +268,98 @@ class Robot:
         return self.data.oMf[self.frame_id].copy()
 
     def pose(self, q: ArrayLike) -> Array:
-        """The tool pose ``h = r + eps (1/2) t r`` (8,), sign as in the module docstring."""
-        fast = self._fast
-        if fast is None:
-            return self._pose_reference(q)
-        qv, ql = fast.checked(q, self)
-        self._pin.framesForwardKinematics(self.model, self.data, qv)
-        return fast.pose(ql, self._pin.SE3ToXYZQUAT(self.data.oMf[self.frame_id]).tolist())
+        """The tool pose ``h = r + eps (1/2) t r`` (8,), the chain product's sign
+        (:mod:`dqlqr.sign`); a pure function of ``q``."""
+        qv = self.check_q(q)
+        pin = self._pin
+        pin.forwardKinematics(self.model, self.data, qv)
+        xyzquat = pin.SE3ToXYZQUAT(pin.updateFramePlacement(self.model, self.data, self.frame_id))
+        return np.array(_signed_pose(xyzquat.tolist(), self._chain_floats(qv)))
 
     def pose_jacobian(self, q: ArrayLike) -> Array:
         """The pose Jacobian ``J`` (8, nv) with ``vec(dh/dt) = J qdot``."""
         return self.pose_and_jacobian(q)[1]
 
     def pose_and_jacobian(self, q: ArrayLike) -> tuple[Array, Array]:
-        r"""``(h, J)`` in one forward kinematics pass.
+        r"""``(h, J)`` in one forward kinematics pass; a pure function of ``q``.
 
         ``J = (1/2) H8-(h) [0; Jw; 0; Jv + p x Jw]`` (the twist ``xi = w + eps (pdot + p x w)``
-        mapped through ``vec(dh/dt) = (1/2) H8-(h) vec xi``).
-
-        For chains of revolute joints (every built-in robot) this runs a lean path: one
-        Pinocchio call for the ``WORLD`` Jacobian, whose linear rows are already
-        ``Jv + p x Jw``, the pose from plain floats, and ``J = K(h) [Jv + p x Jw; Jw]`` with
-        the 8x6 matrix ``K(h) = (1/2) H8-(h)[:, (5, 6, 7, 1, 2, 3)]`` (linear in ``h``, so one
-        product with a constant). It equals :meth:`_pose_and_jacobian_reference` to rounding.
+        mapped through ``vec(dh/dt) = (1/2) H8-(h) vec xi``). Pinocchio's ``WORLD`` Jacobian has
+        the linear rows ``Jv + p x Jw`` already (the velocity of the point at the world origin),
+        so ``J = K(h) [Jv + p x Jw; Jw]`` with the 8x6 matrix
+        ``K(h) = (1/2) H8-(h)[:, (5, 6, 7, 1, 2, 3)]``, linear in ``h`` (one product with a
+        constant).
         """
-        fast = self._fast
-        if fast is None:
-            return self._pose_and_jacobian_reference(q)
-        qv, ql = fast.checked(q, self)
+        qv = self.check_q(q)
         pin = self._pin
-        J6 = pin.computeFrameJacobian(self.model, self.data, qv, self.frame_id, fast.world)
+        J6 = pin.computeFrameJacobian(self.model, self.data, qv, self.frame_id, self._world)
         # a WORLD Jacobian runs forward kinematics but leaves data.oMf as it was
-        M = pin.updateFramePlacement(self.model, self.data, self.frame_id)
-        h = fast.pose(ql, pin.SE3ToXYZQUAT(M).tolist())
-        if J6.ndim == 1:  # eigenpy hands a 6x1 Jacobian over as a vector (6,)
-            J6 = J6.reshape(6, 1)
-        return h, (h @ fast.jk).reshape(8, 6) @ J6
+        xyzquat = pin.SE3ToXYZQUAT(pin.updateFramePlacement(self.model, self.data, self.frame_id))
+        h = np.array(_signed_pose(xyzquat.tolist(), self._chain_floats(qv)))
+        return h, (h @ JK).reshape(8, 6) @ J6.reshape(6, self.nv)
 
-    def _pose_reference(self, q: ArrayLike) -> Array:
-        """:meth:`pose` computed the plain way (Shepperd on Pinocchio's rotation, numpy)."""
-        qv = self.check_q(q)
-        self._pin.framesForwardKinematics(self.model, self.data, qv)
-        return self._pose_from_data(qv)
+    def pose_and_jacobian_many(
+        self, q: ArrayLike, side_of: ArrayLike | None = None
+    ) -> tuple[Array, Array]:
+        """``(h, J)`` of ``m`` configurations ``q (m, nq)``: ``(m, 8)`` and ``(m, 8, nv)``.
 
-    def _pose_and_jacobian_reference(self, q: ArrayLike) -> tuple[Array, Array]:
-        """:meth:`pose_and_jacobian` computed the plain way, as the formula reads."""
-        qv = self.check_q(q)
-        J6 = self._pin.computeFrameJacobian(self.model, self.data, qv, self.frame_id, self._rf)
-        J6 = J6.reshape(6, self.nv)  # eigenpy hands a 6x1 Jacobian over as a vector (6,)
-        h = self._pose_from_data(qv)
-        p = self.data.oMf[self.frame_id].translation
-        Jv, Jw = J6[:3], J6[3:]
-        xi = np.zeros((8, self.nv))
-        xi[1:4] = Jw
-        xi[5:8] = Jv + np.cross(p, Jw, axis=0)
-        return h, 0.5 * dq.hminus(h) @ xi
+        One Pinocchio call per configuration, the rest vectorised. Signs: each pose is taken on
+        the side of the row of ``side_of (m, 8)`` (:func:`dqlqr.sign.continuous`: what a
+        closed loop wants from one step to the next, and the cheapest), or, without
+        ``side_of``, the chain product's (as :meth:`pose`).
+        """
+        Q = np.asarray(q, dtype=np.float64)
+        if Q.ndim != 2 or Q.shape[1] != self.nq:
+            raise InputError(
+                f"q: expected configurations of shape (m, {self.nq}) for robot {self.name!r}, "
+                f"got shape {Q.shape}"
+            )
+        if not np.isfinite(Q).all():
+            raise InputError(f"q: not finite (NaN or infinity) for robot {self.name!r}")
+        pin, model, data, fid, world = self._pin, self.model, self.data, self.frame_id, self._world
+        m = Q.shape[0]
+        J6 = np.empty((m, 6, self.nv))
+        X = np.empty((m, 7))
+        slow = side_of is None and not self._chain_vectorised
+        chain: list[Any] = []
+        for i in range(m):
+            J6[i] = pin.computeFrameJacobian(model, data, Q[i], fid, world)
+            X[i] = pin.SE3ToXYZQUAT(pin.updateFramePlacement(model, data, fid))
+            if slow:
+                chain.append(self._sign_quaternion(Q[i]))
+        r = X[:, (6, 3, 4, 5)]  # (w, x, y, z)
+        if side_of is not None:
+            r *= sign.continuous(r, np.asarray(side_of, dtype=np.float64))[:, None]
+        else:
+            s = np.array(chain) if slow else self._chain_many(Q)
+            r *= np.where(np.einsum("ij,ij->i", r, s) < 0.0, -1.0, 1.0)[:, None]
+        h = dq.from_pose(r, X[:, :3])
+        return h, (h @ JK).reshape(m, 8, 6) @ J6
 
-    def _pose_from_data(self, q: Array) -> Array:
-        M = self.data.oMf[self.frame_id]
-        R = np.asarray(M.rotation)
-        r = dq.quat_from_matrix(R)
-        if _qdot(r, self._sign_quaternion(q)) < 0.0:
-            r = -r
-        return dq.from_pose(r, np.asarray(M.translation))
+    def chain_quaternion(self, q: ArrayLike) -> Array:
+        """The rotation part (4,) of the product of the joints' dual quaternions along the
+        chain: what fixes the sign of :meth:`pose` (module docstring)."""
+        return np.array(self._chain_floats(self.check_q(q)))
 
     # ------------------------------------------------------------- sign of h
+
+    def _chain_floats(self, q: Array) -> tuple[float, float, float, float]:
+        if not self._chain_vectorised:
+            self._pin.forwardKinematics(self.model, self.data, q)  # liMi for the other joints
+            return self._sign_quaternion(q)
+        return _chain_product(self._links, self._tool_quat, q.tolist())
+
+    def _chain_many(self, Q: Array) -> Array:
+        """The chain quaternions (m, 4) of revolute chains, vectorised over the rows of ``Q``."""
+        m = Q.shape[0]
+        r = np.zeros((m, 4))
+        r[:, 0] = 1.0
+        for f0, f1, f2, f3, a0, a1, a2, a3, i, unbounded in self._links:
+            half = 0.5 * (np.arctan2(Q[:, i + 1], Q[:, i]) if unbounded else Q[:, i])
+            c, s = np.cos(half), np.sin(half)
+            g = np.stack((c * f0 + s * a0, c * f1 + s * a1, c * f2 + s * a2, c * f3 + s * a3), 1)
+            r = dq.qmul(r, g)
+        return dq.qmul(r, np.asarray(self._tool_quat))
 
     def _build_chain(self) -> None:
         """The chain of joint rotations from the root to the tool frame, for the sign of ``h``.
@@ -355,29 +383,16 @@ class Robot:
             pending = (1.0, 0.0, 0.0, 0.0)
         self._chain = folded
         self._tool_quat = pending
-
-    def _build_fast_path(self) -> None:
-        """Turn on the lean pose path for chains of revolute joints, after checking it.
-
-        It needs ``nq == nv`` and every moving joint of the chain revolute about a fixed axis;
-        it must then equal the reference path at a few random configurations (to 1e-12), or
-        it stays off and :meth:`pose` uses the reference path.
-        """
-        if self.nq != self.nv or self.nv == 0:
-            return
-        if any(link.kind != _REVOLUTE for link in self._chain):
-            return
-        fast = _FastPath(self._chain, self._tool_quat, self.nq, self._pin)
-        self._fast = fast
-        rng = np.random.default_rng(12345)
-        for _ in range(4):
-            q = self.random_configuration(rng)
-            h, J = self.pose_and_jacobian(q)
-            fast.forget()
-            h_ref, J_ref = self._pose_and_jacobian_reference(q)
-            if np.abs(h - h_ref).max() > 1e-12 or np.abs(J - J_ref).max() > 1e-12:
-                self._fast = None
-                return
+        self._chain_vectorised = all(lk.kind in (_REVOLUTE, _UNBOUNDED) for lk in folded)
+        self._links = tuple(
+            (
+                *lk.placement,
+                *_qmul_t(lk.placement, (0.0, *lk.axis)),
+                lk.idx_q,
+                lk.kind == _UNBOUNDED,
+            )
+            for lk in folded
+        )
 
     def _pinocchio_chain(self) -> list[_ChainLink]:
         model = self.model
@@ -417,110 +432,53 @@ class Robot:
         return _qmul_t(r, self._tool_quat)
 
 
-_F8 = np.dtype(np.float64)
-# Joints may move this much in total (sum of |dq_i|, rad) between two poses for the sign of the
-# previous one to decide the next one's: the chain quaternion then turns by at most 0.5 rad on
-# the unit sphere, so its dot product with the previous one stays above cos(0.5) = 0.88.
-_SIGN_STEP = 1.0
+#: ``K(h) = (1/2) H8-(h)[:, (5, 6, 7, 1, 2, 3)]`` is linear in ``h``: ``K.ravel() = h @ JK``.
+JK = np.stack([0.5 * dq.hminus(np.eye(8)[j])[:, [5, 6, 7, 1, 2, 3]].ravel() for j in range(8)])
+JK.setflags(write=False)
+
+_Link = tuple[float, float, float, float, float, float, float, float, int, bool]
 
 
-class _FastPath:
-    """The lean single-pose path of a revolute chain: plain floats, one numpy product.
+def _chain_product(
+    links: tuple[_Link, ...], tool: tuple[float, float, float, float], ql: list[float]
+) -> tuple[float, float, float, float]:
+    """The chain quaternion ``prod_i F_i (cos(q_i/2) + sin(q_i/2) a_i) T`` of a revolute chain.
 
-    **Sign.** The chain quaternion ``s(q) = prod_i F_i (cos(q_i/2) + sin(q_i/2) a_i) T``
-    (module docstring) moves on the unit sphere by at most ``(1/2) sum_i |dq_i|`` when ``q``
-    changes by ``dq``. So when the joints moved less than ``_SIGN_STEP`` in total since the
-    last pose this path computed, the sign of Pinocchio's rotation quaternion is the one on the
-    side of that pose's: the very sign the chain product gives (no approximation), for the
-    cost of a dot product instead of the chain. A closed loop always takes that shortcut.
+    In plain floats, with each quaternion ``w + x i + y j + z k`` held as the complex pair
+    ``(w + x i, y + z i)``: the product is then ``(a1 b1 - a2 conj(b2), a1 b2 + a2 conj(b1))``
+    (Cayley-Dickson), four complex products instead of sixteen real ones.
     """
+    cos, sin, atan2 = math.cos, math.sin, math.atan2
+    r1, r2 = 1.0 + 0.0j, 0.0j
+    for f0, f1, f2, f3, a0, a1, a2, a3, i, unbounded in links:
+        half = 0.5 * (atan2(ql[i + 1], ql[i]) if unbounded else ql[i])
+        c, s = cos(half), sin(half)
+        g1 = complex(c * f0 + s * a0, c * f1 + s * a1)
+        g2 = complex(c * f2 + s * a2, c * f3 + s * a3)
+        r1, r2 = r1 * g1 - r2 * g2.conjugate(), r1 * g2 + r2 * g1.conjugate()
+    t1, t2 = complex(tool[0], tool[1]), complex(tool[2], tool[3])
+    r1, r2 = r1 * t1 - r2 * t2.conjugate(), r1 * t2 + r2 * t1.conjugate()
+    return (r1.real, r1.imag, r2.real, r2.imag)
 
-    def __init__(
-        self,
-        chain: list[_ChainLink],
-        tool: tuple[float, float, float, float],
-        nq: int,
-        pin: Any,
-    ) -> None:
-        links = []
-        for link in chain:
-            f = link.placement
-            fa = _qmul_t(f, (0.0, *link.axis))
-            links.append((*f, *fa, link.idx_q))
-        self.links = tuple(links)
-        self.tool = tool
-        self.shape = (nq,)
-        self.sign_step = _SIGN_STEP / math.sqrt(nq)
-        self.world = pin.ReferenceFrame.WORLD
-        # K(h) = (1/2) H8-(h)[:, (5, 6, 7, 1, 2, 3)] is linear in h: K.ravel() = h @ jk
-        cols = [5, 6, 7, 1, 2, 3]
-        self.jk = np.stack([0.5 * dq.hminus(np.eye(8)[j])[:, cols].ravel() for j in range(8)])
-        self.jk.setflags(write=False)
-        self._last: tuple[list[float], float, float, float, float] | None = None
 
-    def forget(self) -> None:
-        """Drop the last pose, so the next sign comes from the chain product."""
-        self._last = None
-
-    def checked(self, q: Any, robot: Robot) -> tuple[Array, list[float]]:
-        """``q`` as a float array and a list, with one cheap finiteness test on the fast way."""
-        if q.__class__ is np.ndarray and q.dtype == _F8 and q.shape == self.shape:
-            ql = q.tolist()
-            s = sum(ql)
-            if s - s == 0.0:  # NaN or infinity in q make it NaN
-                return q, ql
-        qv = robot.check_q(q)
-        return qv, qv.tolist()
-
-    def chain(self, ql: list[float]) -> tuple[float, float, float, float]:
-        """The chain quaternion ``s(q)`` (see the class docstring), unrolled in floats."""
-        cos, sin = math.cos, math.sin
-        r0, r1, r2, r3 = 1.0, 0.0, 0.0, 0.0
-        for f0, f1, f2, f3, a0, a1, a2, a3, i in self.links:
-            half = 0.5 * ql[i]
-            c = cos(half)
-            s = sin(half)
-            g0 = c * f0 + s * a0
-            g1 = c * f1 + s * a1
-            g2 = c * f2 + s * a2
-            g3 = c * f3 + s * a3
-            r0, r1, r2, r3 = (
-                r0 * g0 - r1 * g1 - r2 * g2 - r3 * g3,
-                r0 * g1 + r1 * g0 + r2 * g3 - r3 * g2,
-                r0 * g2 - r1 * g3 + r2 * g0 + r3 * g1,
-                r0 * g3 + r1 * g2 - r2 * g1 + r3 * g0,
-            )
-        return _qmul_t((r0, r1, r2, r3), self.tool)
-
-    def pose(self, ql: list[float], xyzquat: list[float]) -> Array:
-        """``h = r + eps (1/2) t r`` from ``SE3ToXYZQUAT`` (``x y z qx qy qz qw``), signed."""
-        return np.array(self.pose_floats(ql, xyzquat))
-
-    def pose_floats(
-        self, ql: list[float], xyzquat: list[float]
-    ) -> tuple[float, float, float, float, float, float, float, float]:
-        """:meth:`pose` as a tuple of floats."""
-        x, y, z, b, c, d, a = xyzquat
-        last = self._last
-        # sum |dq_i| <= sqrt(nq) |dq|: the Euclidean distance is one C call
-        if last is not None and math.dist(ql, last[0]) <= self.sign_step:
-            dot = a * last[1] + b * last[2] + c * last[3] + d * last[4]
-        else:
-            s0, s1, s2, s3 = self.chain(ql)
-            dot = a * s0 + b * s1 + c * s2 + d * s3
-        if dot < 0.0:
-            a, b, c, d = -a, -b, -c, -d
-        self._last = (ql, a, b, c, d)
-        return (
-            a,
-            b,
-            c,
-            d,
-            0.5 * (-x * b - y * c - z * d),
-            0.5 * (x * a + y * d - z * c),
-            0.5 * (-x * d + y * a + z * b),
-            0.5 * (x * c - y * b + z * a),
-        )
+def _signed_pose(
+    xyzquat: list[float], s: tuple[float, float, float, float]
+) -> tuple[float, float, float, float, float, float, float, float]:
+    """``h = r + eps (1/2) t r`` from ``SE3ToXYZQUAT`` (``x y z qx qy qz qw``), with the
+    rotation quaternion ``r`` on the side of ``s``."""
+    x, y, z, b, c, d, a = xyzquat
+    if a * s[0] + b * s[1] + c * s[2] + d * s[3] < 0.0:
+        a, b, c, d = -a, -b, -c, -d
+    return (
+        a,
+        b,
+        c,
+        d,
+        0.5 * (-x * b - y * c - z * d),
+        0.5 * (x * a + y * d - z * c),
+        0.5 * (-x * d + y * a + z * b),
+        0.5 * (x * c - y * b + z * a),
+    )
 
 
 def _joint_kind(short: str, axis: Array) -> tuple[int, tuple[float, float, float]]:
@@ -614,10 +572,6 @@ def _qmul_t(
         a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
         a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
     )
-
-
-def _qdot(a: Array, b: tuple[float, float, float, float]) -> float:
-    return float(a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3])
 
 
 def _check_vector(v: ArrayLike, n: int, name: str, robot: str | None = None) -> Array:

@@ -44,12 +44,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dqlqr import dualquat as dq
-from dqlqr.control import Controller
+from dqlqr import sign
+from dqlqr.control import HMC, ONE, Controller, solve_many
 from dqlqr.disturbance import BaseDrift
 from dqlqr.errors import InputError, RunError
 from dqlqr.files import atomic_write
 from dqlqr.limits import JointLimits, count_flags
 from dqlqr.lqr import check_steps
+from dqlqr.plant import KinematicPlant, Plant
 from dqlqr.posture import NullspacePosture
 from dqlqr.robot import Robot
 from dqlqr.trajectory import Trajectory
@@ -180,38 +182,12 @@ def simulate(
     controller: Controller,
     horizon: float,
     step: float,
-    *,
-    disturbance: BaseDrift | None = None,
-    progress: Callable[[int, int], None] | None = None,
-    limits: JointLimits | None = None,
-    posture: NullspacePosture | None = None,
-    align_reference: bool = True,
+    **options: Any,
 ) -> Trace:
-    """Run the closed loop of the module docstring and record it.
+    """One closed-loop run: :func:`simulate_many` with a batch of one.
 
-    Parameters
-    ----------
-    robot, q0
-        The arm and its start configuration (nq,).
-    trajectory
-        The reference ``h_d(t)``; must cover ``[0, horizon]``.
-    controller
-        An :class:`dqlqr.control.Controller` (an LQR controller's schedule must be on this grid).
-    horizon, step
-        Seconds; ``step`` must divide ``horizon``.
-    disturbance
-        The base drift the robot really undergoes (planned for or not, that is the schedule's
-        business).
-    progress
-        Called as ``progress(k, N)`` every 100 steps.
-    limits
-        Joint limits to enforce (:meth:`dqlqr.limits.JointLimits.from_robot`), or None (the
-        paper's simulation has none). How often each engaged goes to ``meta["limits"]`` and
-        :attr:`Trace.limit_flags`.
-    posture
-        A null-space posture term for redundant arms, or None.
-    align_reference
-        Negate the reference if it starts on the far side of ``h(q0)`` (module docstring).
+    ``options`` are :func:`simulate_many`'s (``disturbance``, ``progress``, ``limits``,
+    ``posture``, ``align_reference``, ``plant``).
 
     Raises
     ------
@@ -220,67 +196,9 @@ def simulate(
     RunError
         If the run produces a non-finite state (diverged).
     """
-    t = time_grid(horizon, step)
-    n = len(t) - 1
-    trajectory.check_covers(horizon)
-    controller.check_grid(n, step)
-    q = robot.check_q(q0, "q0")
-    if limits is not None:
-        limits.check_start(q)
-    h_d, dh_d = trajectory.sample(t)
-    h_base = disturbance.pose(t) if disturbance is not None and not disturbance.is_zero else None
-    h_prev = robot.pose(q) if h_base is None else dq.mul(h_base[0], robot.pose(q))
-    sign = reference_sign(h_prev, h_d[0], dh_d[0]) if align_reference else 1.0
-    if sign < 0:
-        h_d, dh_d = -h_d, -dh_d
-    flags = np.zeros(n + 1, dtype=np.int8)
-
-    qs = np.empty((n + 1, robot.nq))
-    qdots = np.empty((n + 1, robot.nv))
-    hs, es, us = (np.empty((n + 1, 8)) for _ in range(3))
-    smin = np.empty(n + 1)
-    for k in range(n + 1):
-        h, J = robot.pose_and_jacobian(q)
-        if h_base is not None:
-            h = dq.mul(h_base[k], h)
-            J = dq.hplus(h_base[k]) @ J
-        if h[0] * h_prev[0] + h[1] * h_prev[1] + h[2] * h_prev[2] + h[3] * h_prev[3] < 0.0:
-            h, J = -h, -J
-        h_prev = h
-        cmd = controller.command(k, h, J, h_d[k], dh_d[k])
-        if not np.all(np.isfinite(cmd.qdot)):
-            raise RunError(
-                f"the closed loop diverged at t = {t[k]:g} s (non-finite joint velocity); "
-                "check the weights, the step, and the start configuration"
-            )
-        qdot = cmd.qdot
-        if posture is not None:
-            qdot = qdot + posture.velocity(robot, q, J)
-        if limits is not None:
-            qdot, flags[k] = limits.apply(q, qdot, step)
-        qs[k], qdots[k], hs[k], es[k], us[k], smin[k] = q, qdot, h, cmd.e, cmd.u, cmd.sigma_min
-        if k < n:
-            q = robot.advance(q, qdot * step)
-        if progress is not None and k % 100 == 0:
-            progress(k, n)
-    if progress is not None:
-        progress(n, n)
-    meta = {
-        "robot": robot.spec(),
-        "controller": controller.describe(),
-        "trajectory": trajectory.describe(),
-        "disturbance": disturbance.describe() if disturbance is not None else None,
-        "step": float(step),
-        "horizon": float(horizon),
-        "reference_sign": sign,
-        "posture": posture.describe() if posture is not None else None,
-        "limits": limits_report(robot, limits, flags, qdots),
-    }
-    trace = Trace(t, qs, qdots, hs, h_d, es, us, smin, meta, limit_flags=flags)
-    from dqlqr.metrics import metrics
-
-    trace.meta["metrics"] = metrics(trace)
-    return trace
+    result = simulate_many(robot, q0, trajectory, [controller], horizon, step, **options)[0]
+    assert isinstance(result, Trace)  # errors="raise": a failed run raised
+    return result
 
 
 def simulate_many(
@@ -296,63 +214,290 @@ def simulate_many(
     limits: JointLimits | None = None,
     posture: NullspacePosture | None = None,
     align_reference: bool = True,
+    plant: Plant | None = None,
     errors: str = "raise",
 ) -> list[Any]:
-    """``m`` closed loops of one robot on one grid: ``[simulate(robot, q0[i], trajectory,
-    controllers[i], ...) for i in range(m)]``.
+    """``m`` closed-loop runs of one robot on one grid, run side by side (module docstring).
 
-    ``q0`` is one start (nq,) shared by every run or one per run (m, nq). With
-    ``errors="raise"`` (the default) the first run that fails raises its
-    :class:`~dqlqr.errors.RunError`; with ``errors="return"`` a failed run's place in the list
-    holds its ``RunError`` and the other runs complete.
+    Run ``i`` is ``controllers[i]`` from ``q0[i]``; every result equals the same run done alone
+    (to rounding: a batched product may round differently, within 1e-12).
+
+    Parameters
+    ----------
+    robot, q0
+        The arm, and one start configuration (nq,) for every run or one per run (m, nq).
+    trajectory
+        The reference ``h_d(t)``; must cover ``[0, horizon]``.
+    controllers
+        One :class:`dqlqr.control.Controller` per run, any mix of kinds and gains (an LQR
+        controller's schedule must be on this grid).
+    horizon, step
+        Seconds; ``step`` must divide ``horizon``.
+    disturbance
+        The base drift the robot really undergoes (planned for or not, that is the schedule's
+        business).
+    progress
+        Called as ``progress(k, N)`` every 100 steps.
+    limits
+        Joint limits to enforce (:meth:`dqlqr.limits.JointLimits.from_robot`), or None (the
+        paper's simulation has none). How often each engaged goes to ``meta["limits"]`` and
+        :attr:`Trace.limit_flags`.
+    posture
+        A null-space posture term for redundant arms, or None.
+    align_reference
+        Negate the reference of a run that starts on the far side of its ``h(q0)``
+        (:func:`dqlqr.sign.reference_sign`).
+    plant
+        What the loop drives (:mod:`dqlqr.plant`); the paper's kinematic arm by default.
+    errors
+        ``"raise"``: the first run that fails raises its :class:`~dqlqr.errors.RunError`;
+        ``"return"``: a failed run's place in the result holds its ``RunError``, the other runs
+        complete.
+
+    Returns
+    -------
+    list
+        One :class:`Trace` (or ``RunError``) per run, in the order of ``controllers``.
+
+    Raises
+    ------
+    InputError
+        If an input is malformed or a start is outside the position limits being enforced.
     """
     if errors not in ("raise", "return"):
         raise InputError(f"errors: expected 'raise' or 'return', got {errors!r}")
     controllers = list(controllers)
-    starts = np.asarray(q0, dtype=np.float64)
-    if starts.ndim == 1:
-        starts = np.broadcast_to(starts, (len(controllers), starts.shape[0]))
-    out: list[Any] = []
-    for qi, c in zip(starts, controllers, strict=True):
+    if not controllers:
+        raise InputError("controllers: expected at least one controller")
+    t = time_grid(horizon, step)
+    trajectory.check_covers(horizon)
+    starts = _starts(robot, q0, len(controllers))
+    if limits is not None:
+        for i, q in enumerate(starts):
+            limits.check_start(q, "q0" if len(starts) == 1 else f"q0[{i}]")
+    failed: list[RunError | None] = [None] * len(controllers)
+    for i, c in enumerate(controllers):
         try:
-            out.append(
-                simulate(
-                    robot,
-                    qi,
-                    trajectory,
-                    c,
-                    horizon,
-                    step,
-                    disturbance=disturbance,
-                    progress=progress,
-                    limits=limits,
-                    posture=posture,
-                    align_reference=align_reference,
-                )
-            )
+            c.check_grid(len(t) - 1, step)
         except RunError as exc:
             if errors == "raise":
                 raise
-            out.append(exc)
-    return out
+            failed[i] = exc
+    h_base = disturbance.pose(t) if disturbance is not None and not disturbance.is_zero else None
+    loop = _Loop(robot, controllers, trajectory, t, h_base, limits, posture, plant, failed)
+    loop.start(starts, align_reference)
+    n = len(t) - 1
+    for k in range(n + 1):
+        loop.step(k)
+        if errors == "raise" and loop.first_failure is not None:
+            raise loop.first_failure
+        if progress is not None and k % 100 == 0:
+            progress(k, n)
+    if progress is not None:
+        progress(n, n)
+    extra = {
+        "trajectory": trajectory.describe(),
+        "disturbance": disturbance.describe() if disturbance is not None else None,
+        "step": float(step),
+        "horizon": float(horizon),
+        "posture": posture.describe() if posture is not None else None,
+    }
+    return loop.results(extra)
 
 
-def reference_sign(
-    h0: ArrayLike, h_d0: ArrayLike, dh_d0: ArrayLike | None = None, tol: float = 1e-9
-) -> float:
-    """``-1.0`` if the reference must be negated to start on the side of ``h0``, else ``1.0``.
+def _starts(robot: Robot, q0: ArrayLike, m: int) -> Array:
+    """The start configurations (m, nq): one for every run, or one per run."""
+    arr = np.asarray(q0, dtype=np.float64) if not isinstance(q0, np.ndarray) else q0
+    if arr.ndim == 2:
+        if arr.shape[0] != m:
+            raise InputError(
+                f"q0: expected one start per run ({m}, {robot.nq}) or one for all "
+                f"({robot.nq},), got shape {arr.shape}"
+            )
+        return np.array([robot.check_q(q, f"q0[{i}]") for i, q in enumerate(arr)])
+    return np.tile(robot.check_q(q0, "q0"), (m, 1))
 
-    Rotation parts only: the reference is on the far side when ``h0 . h_d(0) < -tol``. At a
-    tie (``|h0 . h_d(0)| <= tol``: the start is exactly 180 degrees away, as the paper's) the
-    side the reference is moving onto decides, ``h0 . dh_d(0)``; when that is within ``tol`` of
-    zero too, the reference is kept. Negating ``h_d`` negates both tests, so a reference and
-    its negation always end up the same.
+
+#: The loop builds the per-step matrices of this many run-steps at a time (bounds its memory).
+_CHUNK_RUN_STEPS = 1 << 16
+
+
+class _Loop:
+    """The state of ``m`` runs of the closed loop and one step of all of them.
+
+    Per chunk of steps, everything that depends on the step only is made at once, for every run:
+    ``H8-(h_d) C8`` (for the error and ``N``) and each run's law as ``-u = [G F] [e; h] + f``.
+    A run that fails (diverges) is marked and frozen (its joints stop); the others go on.
     """
-    a = np.asarray(h0, dtype=np.float64)[:4]
-    d = float(np.dot(a, np.asarray(h_d0, dtype=np.float64)[:4]))
-    if abs(d) <= tol and dh_d0 is not None:
-        d = float(np.dot(a, np.asarray(dh_d0, dtype=np.float64)[:4]))
-    return -1.0 if d < -tol else 1.0
+
+    def __init__(
+        self,
+        robot: Robot,
+        controllers: list[Controller],
+        trajectory: Trajectory,
+        t: Array,
+        h_base: Array | None,
+        limits: JointLimits | None,
+        posture: NullspacePosture | None,
+        plant: Plant | None,
+        failed: list[RunError | None],
+    ) -> None:
+        self.robot, self.controllers, self.t = robot, controllers, t
+        self.step_s = float(t[1] - t[0])
+        self.h_base, self.limits, self.posture = h_base, limits, posture
+        self.plant = plant if plant is not None else KinematicPlant()
+        self.failed = failed
+        self.first_failure: RunError | None = next((f for f in failed if f is not None), None)
+        self.h_d, self.dh_d = trajectory.sample(t)
+        m, n1 = len(controllers), t.size
+        self.pinvs = [c.pinv for c in controllers]
+        self.laws = [
+            c.law(slice(0, 1), self.h_d[:1], self.dh_d[:1]) is not None for c in controllers
+        ]
+        self.custom = [i for i, affine in enumerate(self.laws) if not affine]
+        self.chunk = max(1, min(n1, _CHUNK_RUN_STEPS // m))
+        self.block = -1
+        nq, nv = robot.nq, robot.nv
+        self.q_rec = np.empty((m, n1, nq))
+        self.qdot_rec = np.empty((m, n1, nv))
+        self.h_rec, self.e_rec, self.u_rec = (np.empty((m, n1, 8)) for _ in range(3))
+        self.smin_rec = np.empty((m, n1))
+        self.flags = np.zeros((m, n1), dtype=np.int8)
+        self.alive = np.array([f is None for f in failed])
+
+    def start(self, q0: Array, align_reference: bool) -> None:
+        """Start poses by the chain product's sign, and each run's reference sign."""
+        self.plant.start(self.robot, q0, self.step_s, self.t.size - 1)
+        h0 = self.robot.pose_and_jacobian_many(q0)[0]
+        if self.h_base is not None:
+            h0 = dq.mul(self.h_base[0], h0)
+        self.h_prev = h0
+        m = q0.shape[0]
+        self.sign = (
+            sign.reference_sign(h0, self.h_d[0], self.dh_d[0]) if align_reference else np.ones(m)
+        )
+
+    def _chunk(self, k: int) -> None:
+        """The per-step matrices of the chunk holding step ``k`` (class docstring)."""
+        block = k // self.chunk
+        if block == self.block:
+            return
+        self.block = block
+        sl = slice(block * self.chunk, (block + 1) * self.chunk)
+        h_d, dh_d = self.h_d[sl], self.dh_d[sl]
+        c = h_d.shape[0]
+        self.hc = (h_d @ HMC).reshape(c, 8, 8)
+        self.hcT = np.ascontiguousarray(self.hc.transpose(0, 2, 1))
+        m = len(self.controllers)
+        laws = []
+        for i, ctrl in enumerate(self.controllers):
+            if self.laws[i]:
+                s = self.sign[i]
+                laws.append(ctrl.law(sl, s * h_d, s * dh_d))
+        with_f = any(law is not None and law.F is not None for law in laws)
+        GF = np.zeros((m, c, 8, 16 if with_f else 8))
+        f = np.zeros((m, c, 8))
+        for i, law in zip((i for i in range(m) if self.laws[i]), laws, strict=True):
+            assert law is not None
+            GF[i, :, :, :8] = law.G
+            if law.F is not None:
+                GF[i, :, :, 8:] = law.F
+            f[i] = law.f
+        self.GF, self.f, self.with_f = GF, f, with_f
+
+    def step(self, k: int) -> None:
+        robot, s = self.robot, self.sign
+        q = self.plant.measured()
+        h, J = robot.pose_and_jacobian_many(q, side_of=self.h_prev if k else None)
+        if self.h_base is not None:
+            h = dq.mul(self.h_base[k], h)
+            J = dq.hplus(self.h_base[k]) @ J
+            flip = sign.continuous(h, self.h_prev)
+            h, J = h * flip[:, None], J * flip[:, None, None]
+        elif k == 0:
+            flip = sign.continuous(h, self.h_prev)  # the chain product's sign, as h_prev
+            h, J = h * flip[:, None], J * flip[:, None, None]
+        self.h_prev = h
+        self._chunk(k)
+        j = k % self.chunk
+        hc = self.hc[j]
+        e = ONE - s[:, None] * (h @ self.hcT[j])  # Eq. (4): e = 1 - h* (s h_d)
+        N = s[:, None, None] * (hc @ J)  # N = H8-(s h_d) C8 J
+        x = np.concatenate((e, h), axis=1) if self.with_f else e
+        b = (self.GF[:, j] @ x[..., None])[..., 0] + self.f[:, j]  # -u
+        for i in self.custom:
+            si = s[i]
+            u_i = self.controllers[i].task_command(
+                k, e[i], h[i], si * self.h_d[k], si * self.dh_d[k]
+            )
+            b[i] = -np.asarray(u_i, dtype=np.float64)
+        qdot, smin = solve_many(N, b, self.pinvs)
+        self._check_finite(k, qdot)
+        if self.posture is not None:
+            qdot = qdot + np.array(
+                [self.posture.velocity(robot, q[i], J[i]) for i in range(q.shape[0])]
+            )
+        if self.limits is not None:
+            for i in range(q.shape[0]):
+                qdot[i], self.flags[i, k] = self.limits.apply(q[i], qdot[i], self.step_s)
+        if not self.alive.all():
+            qdot[~self.alive] = 0.0
+        self.q_rec[:, k] = q
+        self.qdot_rec[:, k] = qdot
+        self.h_rec[:, k] = h
+        self.e_rec[:, k] = e
+        self.u_rec[:, k] = -b
+        self.smin_rec[:, k] = smin
+        if k < self.t.size - 1:
+            self.plant.apply(qdot, self.step_s)
+
+    def _check_finite(self, k: int, qdot: Array) -> None:
+        bad = ~np.isfinite(qdot).all(axis=1) & self.alive
+        for i in np.flatnonzero(bad):
+            exc = RunError(
+                f"the closed loop diverged at t = {self.t[k]:g} s (non-finite joint velocity); "
+                "check the weights, the step, and the start configuration"
+            )
+            self.failed[i] = exc
+            self.alive[i] = False
+            if self.first_failure is None:
+                self.first_failure = exc
+            qdot[i] = 0.0
+
+    def results(self, extra: dict[str, Any]) -> list[Any]:
+        """One :class:`Trace` per run, or its ``RunError``."""
+        from dqlqr.metrics import metrics
+
+        out: list[Any] = []
+        for i, c in enumerate(self.controllers):
+            failure = self.failed[i]
+            if failure is not None:
+                out.append(failure)
+                continue
+            s = float(self.sign[i])
+            meta = {
+                "robot": self.robot.spec(),
+                "controller": c.describe(),
+                **extra,
+                "reference_sign": s,
+                "plant": self.plant.describe(),
+                "limits": limits_report(self.robot, self.limits, self.flags[i], self.qdot_rec[i]),
+            }
+            trace = Trace(
+                self.t,
+                self.q_rec[i],
+                self.qdot_rec[i],
+                self.h_rec[i],
+                self.h_d * s,
+                self.e_rec[i],
+                self.u_rec[i],
+                self.smin_rec[i],
+                meta,
+                limit_flags=self.flags[i],
+            )
+            trace.meta["metrics"] = metrics(trace)
+            out.append(trace)
+        return out
 
 
 def limits_report(

@@ -124,7 +124,7 @@ def max_feedback_gain(schedule: Any) -> tuple[float, float]:
     best, where = 0.0, 0.0
     limit = CLOSED_LOOP_LIMIT / schedule.step
     for sl in _chunks(schedule.n_steps + 1):
-        G = schedule._gains(sl)
+        G = schedule.gains(sl)
         bound = np.abs(G).sum(axis=2).max(axis=1)
         k = int(np.argmax(bound))
         if bound[k] < min(limit, best) or bound[k] <= best:

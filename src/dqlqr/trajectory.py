@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dqlqr import dualquat as dq
+from dqlqr import sign
 from dqlqr.errors import TrajectoryError
 
 Array = NDArray[np.float64]
@@ -281,8 +282,6 @@ NORM_TOLERANCE = 1e-6
 #: The fewest rows: a not-a-knot cubic spline is a genuine cubic only from four points on (with
 #: three it degenerates to one parabola, with two to a line), and ``dh_d/dt`` must be smooth.
 MIN_ROWS = 4
-# |dot| below this does not decide a sign (a reference 180 degrees away, or a zero component)
-_SIGN_TOL = 1e-9
 
 
 class SampledTrajectory(Trajectory):
@@ -391,7 +390,7 @@ class SampledTrajectory(Trajectory):
                 f"{norms[i]:.9g}, expected a unit quaternion (norm within {NORM_TOLERANCE:g} of 1)"
             )
         q = q / norms[:, None]
-        q = _sign_continuous(q, sign_reference)
+        q = sign.continuous_rows(q, sign_reference)
 
         self.times: Array = tt
         self.positions: Array = p
@@ -489,33 +488,6 @@ class SampledTrajectory(Trajectory):
 
 def _fmt_row(a: Array) -> str:
     return "[" + ", ".join(f"{float(x):.9g}" for x in a) + "]"
-
-
-def _first_sign(q: Array) -> float:
-    """+1 or -1 so that the first component of ``q`` with magnitude > 1e-9 becomes positive."""
-    for c in q:
-        if abs(c) > _SIGN_TOL:
-            return 1.0 if c > 0 else -1.0
-    return 1.0
-
-
-def _sign_continuous(q: Array, reference: ArrayLike | None) -> Array:
-    """Flip rows so consecutive dot products are >= 0, then fix the first row's sign."""
-    dots = np.sum(q[1:] * q[:-1], axis=1)
-    signs = np.cumprod(np.concatenate([[1.0], np.where(dots < 0.0, -1.0, 1.0)]))
-    q = q * signs[:, None]
-    first = q[0]
-    sign = _first_sign(first)
-    if reference is not None:
-        ref = np.asarray(reference, dtype=np.float64).reshape(-1)
-        if ref.shape not in ((4,), (8,)) or not np.all(np.isfinite(ref)):
-            raise TrajectoryError(
-                f"sign_reference: expected a quaternion (4,) or a pose (8,), got shape {ref.shape}"
-            )
-        d = float(np.dot(first, ref[:4]))
-        if abs(d) > _SIGN_TOL:
-            sign = 1.0 if d > 0 else -1.0
-    return np.asarray(q * sign, dtype=np.float64)
 
 
 def _read_csv_columns(path: Path) -> dict[str, Array]:

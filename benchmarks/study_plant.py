@@ -11,7 +11,8 @@ Run: ``python benchmarks/study_plant.py [--out docs] [--json study.json]``
 - The plant: the default dynamic plant (computed torque, 200 rad/s, 0.1 ms plant step, the
   URDF's torque limits), no noise.
 - Table: Err., Vel. (the kinematic plant's beside them), peak ``|tau_i| / effort_i``, the
-  fraction of periods saturated, and the torque variation ``integral ||d tau / dt|| dt``.
+  fraction of periods saturated, the torque variation ``integral ||d tau / dt|| dt`` (over
+  the run, and from ``t = 0.1 s`` on, past the start from rest) and the peak joint acceleration.
 - ``plant_torques.png``: ``tau_i / effort_i`` over time, per robot and controller.
 - ``plant_latency.png``: Err. against the latency, 0 to 10 control periods (left) and on to
   200 (right), where each controller stops tracking. All 3 x 20 runs of a robot are one batch
@@ -108,6 +109,9 @@ def run(robot_name: str) -> dict[str, Any]:
                 "error_kinematic": kin["error"],
                 "velocity_kinematic": kin["velocity"],
                 **{k: m[k] for k in keys},
+                "torque_variation_after_0_1s": float(
+                    np.sum(traces[kind].records["tau_variation"][round(0.1 / STEP) : -1])
+                ),
                 "error_vs_latency": [
                     r.meta["metrics"]["error"] if isinstance(r, dqlqr.Trace) else None for r in runs
                 ],
@@ -185,15 +189,18 @@ def main() -> None:
     rows = [row for res in results.values() for row in res["rows"]]
     if args.json is not None:
         args.json.write_text(json.dumps({"rows": rows}, indent=1))
-    print("| robot | controller | Err. (kin.) | Err. | Vel. (kin.) | Vel. | peak tau/effort |"
-          " saturated | torque variation (N m) |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|")
+    print(
+        "| robot | controller | Err. (kin.) | Err. | Vel. (kin.) | Vel. | peak tau/effort | "
+        "saturated | torque variation (N m) | from 0.1 s | peak qddot (rad/s^2) |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
             f"| {r['robot']} | {LABELS[r['controller']]} | {r['error_kinematic']:.4f} | "
-            f"{r['error']:.4f} | {r['velocity_kinematic']:.4f} | {r['velocity']:.4f} | "
+            f"{r['error']:.4f} | {r['velocity_kinematic']:.3f} | {r['velocity']:.3f} | "
             f"{r['peak_torque_ratio']:.2f} | {100 * r['saturated_fraction']:.1f}% | "
-            f"{r['torque_variation']:.0f} |"
+            f"{r['torque_variation']:.0f} | {r['torque_variation_after_0_1s']:.0f} | "
+            f"{r['peak_joint_acceleration']:.0f} |"
         )
     print("Err. against latency (control periods; None: the run diverged):")
     for r in rows:

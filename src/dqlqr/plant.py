@@ -278,6 +278,7 @@ class DynamicPlant(Plant):
         self._limit = self.effort if self.torque_limits else None
         self.q = q0.copy()
         self.v = np.zeros((m, nv))
+        self._euler = robot.nq == nv  # integrate(q, v dt) is q + v dt
         if self.inner == "pd":
             data = robot.model.createData()
             diag = np.array([np.diag(pin.crba(robot.model, data, qi)) for qi in q0])
@@ -286,8 +287,12 @@ class DynamicPlant(Plant):
         self._fifo = np.zeros((size, m, nv))
         self._cmd = np.zeros((m, nv))
         self._zeros = np.zeros((m, nv))
+        self._tmp = np.zeros((m, nv))
+        self._dq = np.zeros((m, nv))
         self._tau = np.zeros((m, nv))
         self._acc = np.zeros((m, nv))
+        # the inner loop's torques of one period, before clipping (one row per sub-step)
+        self._raw = np.zeros((n_sub, m, nv))
         K = self.n_steps + 1
         self._rec = {
             "tau": np.zeros((m, K, nv)),
@@ -314,27 +319,21 @@ class DynamicPlant(Plant):
         rec = self._rec
         rec["q_true"][:, k] = self.q
         rec["qdot_true"][:, k] = self.v
-        peak = np.zeros((self.m, self.robot.nv))
-        sat = np.zeros(self.m, dtype=bool)
-        var = np.zeros(self.m)
-        dt, tau, prev = self.step, self._tau, self._prev
+        raw = self._raw
         for i in range(self.n_sub):
-            clipped = self._torque(cmd)
-            self._aba(1, self._pool, self.q.T, self.v.T, tau.T, self._acc.T)
+            self._substep(cmd, raw[i])
             if i == 0:
-                rec["tau"][:, k] = tau
                 rec["qddot"][:, k] = self._acc
-            np.maximum(peak, np.abs(tau), out=peak)
-            if clipped is not None:
-                sat |= clipped
-            prev -= tau
-            var += np.sqrt(np.einsum("ij,ij->i", prev, prev))
-            prev[:] = tau
-            self.v += self._acc * dt
-            self.q = self.robot.advance_many(self.q, self.v * dt)
-        rec["tau_peak"][:, k] = peak
-        rec["tau_variation"][:, k] = var
-        rec["saturated"][:, k] = sat
+        # the period's records from its sub-steps' torques, all at once
+        limit = self._limit
+        applied = raw if limit is None else np.clip(raw, -limit, limit)
+        steps = np.diff(applied, axis=0, prepend=self._prev[None])
+        rec["tau"][:, k] = applied[0]
+        rec["tau_peak"][:, k] = np.max(np.abs(applied), axis=0)
+        rec["tau_variation"][:, k] = np.sum(np.sqrt(np.sum(steps * steps, axis=2)), axis=0)
+        if limit is not None:
+            rec["saturated"][:, k] = np.any(np.abs(raw) > limit, axis=(0, 2))
+        self._prev = applied[-1].copy()
         self.k = k + 1
         self._measure()
 
@@ -342,15 +341,17 @@ class DynamicPlant(Plant):
         """The per-step records of the class docstring, ``(m, K, ...)``; row ``N`` filled now."""
         k = min(self.k, self.n_steps)
         rec = self._rec
-        clipped = self._torque(self._cmd)
-        self._aba(1, self._pool, self.q.T, self.v.T, self._tau.T, self._acc.T)
+        raw = np.zeros_like(self._tau)
+        self._inner_loop(self._cmd, raw)
+        tau = raw if self._limit is None else np.clip(raw, -self._limit, self._limit)
+        self._aba(1, self._pool, self.q.T, self.v.T, tau.T, self._acc.T)
         rec["q_true"][:, k] = self.q
         rec["qdot_true"][:, k] = self.v
-        rec["tau"][:, k] = self._tau
+        rec["tau"][:, k] = tau
         rec["qddot"][:, k] = self._acc
-        rec["tau_peak"][:, k] = np.abs(self._tau)
-        rec["tau_variation"][:, k] = np.linalg.norm(self._tau - self._prev, axis=1)
-        rec["saturated"][:, k] = False if clipped is None else clipped
+        rec["tau_peak"][:, k] = np.abs(tau)
+        rec["tau_variation"][:, k] = np.linalg.norm(tau - self._prev, axis=1)
+        rec["saturated"][:, k] = self._limit is not None and np.any(raw != tau, axis=1)
         return {name: a.copy() for name, a in rec.items()}
 
     def describe(self) -> dict[str, Any]:
@@ -382,24 +383,42 @@ class DynamicPlant(Plant):
         t = np.array(np.broadcast_to(tau, self.v.shape), dtype=np.float64)
         for _ in range(n_substeps):
             self._aba(1, self._pool, self.q.T, self.v.T, t.T, self._acc.T)
-            self.v += self._acc * self.step
-            self.q = self.robot.advance_many(self.q, self.v * self.step)
+            self._integrate()
 
-    def _torque(self, cmd: Array) -> NDArray[np.bool_] | None:
-        """The inner loop's torque into ``self._tau`` for the held command ``cmd (m, nv)``;
-        returns which runs clipped (None without torque limits)."""
-        err = cmd - self.v
-        if self.inner == "computed_torque":
-            self._rnea(1, self._pool, self.q.T, self.v.T, (self._kv * err).T, self._tau.T)
-        else:
-            self._rnea(1, self._pool, self.q.T, self._zeros.T, self._zeros.T, self._tau.T)
-            self._tau += self._kv_pd * err
-        limit = self._limit
+    def _substep(self, cmd: Array, raw: Array) -> None:
+        """One plant step under the held command: the inner loop's torque into ``raw``, the
+        torque limits, ``pin.aba`` and semi-implicit Euler."""
+        self._inner_loop(cmd, raw)
+        limit, tau = self._limit, self._tau
         if limit is None:
-            return None
-        over = np.abs(self._tau) > limit
-        np.clip(self._tau, -limit, limit, out=self._tau)
-        return np.any(over, axis=1)
+            tau = raw
+        else:
+            np.minimum(raw, limit, out=tau)
+            np.maximum(tau, -limit, out=tau)
+        self._aba(1, self._pool, self.q.T, self.v.T, tau.T, self._acc.T)
+        self._integrate()
+
+    def _inner_loop(self, cmd: Array, out: Array) -> None:
+        """The inner loop's torque ``(m, nv)`` for the held command ``cmd``, into ``out``:
+        ``rnea(q, v, Kv (c - v))`` (computed torque) or ``Kv' (c - v) + rnea(q, 0, 0)`` (PD)."""
+        err = np.subtract(cmd, self.v, out=self._tmp)
+        if self.inner == "computed_torque":
+            err *= self._kv
+            self._rnea(1, self._pool, self.q.T, self.v.T, err.T, out.T)
+        else:
+            self._rnea(1, self._pool, self.q.T, self._zeros.T, self._zeros.T, out.T)
+            err *= self._kv_pd
+            out += err
+
+    def _integrate(self) -> None:
+        """``v <- v + qddot dt``, then ``q <- integrate(q, v dt)``, in place."""
+        dt, dq = self.step, self._dq
+        self.v += np.multiply(self._acc, dt, out=dq)
+        np.multiply(self.v, dt, out=dq)
+        if self._euler:
+            self.q += dq
+        else:
+            self.q[:] = self.robot.advance_many(self.q, dq)
 
     def _measure(self) -> None:
         if np.any(self._sd > 0):

@@ -101,7 +101,7 @@ def run(robot_name: str) -> dict[str, Any]:
         traces[kind] = runs[LATENCIES.index(0)]
         m = traces[kind].meta["metrics"]
         keys = ("error", "velocity", "peak_torque_ratio", "saturated_fraction")
-        keys += ("torque_variation", "torque", "peak_joint_acceleration")
+        keys += ("torque_variation", "torque", "peak_joint_acceleration", "acceleration")
         rows.append(
             {
                 "robot": robot_name,
@@ -191,16 +191,16 @@ def main() -> None:
         args.json.write_text(json.dumps({"rows": rows}, indent=1))
     print(
         "| robot | controller | Err. (kin.) | Err. | Vel. (kin.) | Vel. | peak tau/effort | "
-        "saturated | torque variation (N m) | from 0.1 s | peak qddot (rad/s^2) |"
+        "saturated | torque variation (N m) | from 0.1 s | peak qddot (rad/s^2) | Acc. |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
             f"| {r['robot']} | {LABELS[r['controller']]} | {r['error_kinematic']:.4f} | "
             f"{r['error']:.4f} | {r['velocity_kinematic']:.3f} | {r['velocity']:.3f} | "
             f"{r['peak_torque_ratio']:.2f} | {100 * r['saturated_fraction']:.1f}% | "
             f"{r['torque_variation']:.0f} | {r['torque_variation_after_0_1s']:.0f} | "
-            f"{r['peak_joint_acceleration']:.0f} |"
+            f"{r['peak_joint_acceleration']:.0f} | {r['acceleration']:.2f} |"
         )
     print("Err. against latency (control periods; None: the run diverged):")
     for r in rows:

@@ -158,7 +158,7 @@ def test_sign_chain_is_the_rotation(robot: Robot) -> None:
     for _ in range(20):
         q = robot.random_configuration(rng)
         h = robot.pose(q)
-        chain = np.array(robot._sign_quaternion(q))
+        chain = robot.chain_quaternion(q)
         assert float(np.dot(h[:4], chain)) == pytest.approx(1.0, abs=1e-12)
 
 
@@ -447,38 +447,81 @@ def test_bad_configuration_with_nq_not_nv(two_link_urdf: Path) -> None:
     _raises(lambda: robot.integrate(robot.neutral(), np.zeros(3)), InputError, "v:", "length 2")
 
 
-def test_lean_path_equals_the_reference(robot: Robot) -> None:
-    """The lean pose path (#6) equals the plain numpy one, for far jumps and small steps.
+def _pose_and_jacobian_as_the_formula_reads(robot: Robot, q: np.ndarray):
+    """``h`` from Pinocchio's rotation matrix (Shepperd) on the chain product's side, and
+    ``J = (1/2) H8-(h) [0; Jw; 0; Jv + p x Jw]`` from the LOCAL_WORLD_ALIGNED Jacobian."""
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    J6 = pin.computeFrameJacobian(robot.model, robot.data, q, robot.frame_id, lwa)
+    pin.updateFramePlacement(robot.model, robot.data, robot.frame_id)
+    M = robot.data.oMf[robot.frame_id]
+    r = dq.quat_from_matrix(np.asarray(M.rotation))
+    if np.dot(r, robot.chain_quaternion(q)) < 0:
+        r = -r
+    h = dq.from_pose(r, np.asarray(M.translation))
+    Jv, Jw = J6[:3], J6[3:]
+    xi = np.zeros((8, robot.nv))
+    xi[1:4] = Jw
+    xi[5:8] = Jv + np.cross(np.asarray(M.translation), Jw, axis=0)
+    return h, 0.5 * dq.hminus(h) @ xi
 
-    Far jumps take the sign from the chain product, small steps from the previous pose; the
-    rotation comes from Eigen's quaternion instead of our Shepperd, so a few ulps differ.
-    """
-    assert robot._fast is not None
+
+def test_pose_and_jacobian_equal_the_formula(robot: Robot) -> None:
+    """``pose``, ``pose_jacobian`` and the batched call equal the formulas as they read (another
+    route through Pinocchio: LOCAL_WORLD_ALIGNED, the frame placement, Shepperd's quaternion),
+    for random configurations and small steps from them; a pure function of ``q``."""
     rng = np.random.default_rng(16)
-    for _ in range(100):
+    Q = []
+    for _ in range(50):
         q = robot.random_configuration(rng)
-        for qq in (q, q + rng.normal(0.0, 0.02, robot.nq)):
-            h, J = robot.pose_and_jacobian(qq)
-            h_ref, J_ref = robot._pose_and_jacobian_reference(qq)
-            np.testing.assert_allclose(h, h_ref, rtol=0, atol=2e-15)
-            np.testing.assert_allclose(J, J_ref, rtol=0, atol=1e-15)
-            np.testing.assert_allclose(robot.pose(qq), h_ref, rtol=0, atol=2e-15)
-            np.testing.assert_array_equal(robot.pose_jacobian(qq), J)
+        Q += [q, q + rng.normal(0.0, 0.02, robot.nq)]
+    H, JJ = robot.pose_and_jacobian_many(np.array(Q))
+    for i, qq in enumerate(Q):
+        h_ref, J_ref = _pose_and_jacobian_as_the_formula_reads(robot, qq)
+        h, J = robot.pose_and_jacobian(qq)
+        np.testing.assert_allclose(h, h_ref, rtol=0, atol=2e-15)
+        np.testing.assert_allclose(J, J_ref, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(H[i], h_ref, rtol=0, atol=2e-15)
+        np.testing.assert_allclose(JJ[i], J_ref, rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(robot.pose(qq), h)
+        np.testing.assert_array_equal(robot.pose_jacobian(qq), J)
+    # pure: the same configuration gives the same pose, whatever came before
+    np.testing.assert_array_equal(robot.pose(Q[0]), robot.pose_and_jacobian(Q[0])[0])
 
 
-def test_lean_path_sign_along_a_slow_full_turn(comau: Robot) -> None:
-    """Stepping slowly through a full turn (the sign from the previous pose each step) ends on
-    ``-h``, as the chain product does."""
+def test_batched_pose_takes_the_side_it_is_given(robot: Robot) -> None:
+    """``side_of``: each pose on the side of the given row, its Jacobian following."""
+    rng = np.random.default_rng(17)
+    Q = np.array([robot.random_configuration(rng) for _ in range(8)])
+    H, J = robot.pose_and_jacobian_many(Q)
+    flip = np.where(rng.random(8) < 0.5, -1.0, 1.0)
+    H2, J2 = robot.pose_and_jacobian_many(Q, side_of=H * flip[:, None])
+    np.testing.assert_array_equal(H2, H * flip[:, None])
+    np.testing.assert_array_equal(J2, J * flip[:, None, None])
+
+
+def test_sign_along_a_slow_full_turn(comau: Robot) -> None:
+    """Stepping slowly through a full turn, each pose on the side of the previous one (as the
+    closed loop does) stays on the chain product's side and ends on ``-h``, as the chain
+    product does."""
     q = THETA0.copy()
     h = comau.pose(q)
+    prev = h[None]
     for k in range(1, 2001):
         qk = q.copy()
         qk[0] += 2 * math.pi * k / 2000
-        hk = comau.pose(qk)
-        assert float(np.dot(hk[:4], comau._sign_quaternion(qk))) > 0.99
-    np.testing.assert_allclose(hk, -h, atol=1e-12)
+        prev = comau.pose_and_jacobian_many(qk[None], side_of=prev)[0]
+        assert float(np.dot(prev[0, :4], comau.chain_quaternion(qk))) > 0.99
+    np.testing.assert_allclose(prev[0], -h, atol=1e-12)
+    np.testing.assert_allclose(comau.pose(qk), -h, atol=1e-12)
 
 
-def test_lean_path_is_off_for_continuous_joints(two_link_urdf: Path) -> None:
+def test_batched_pose_with_continuous_joints(two_link_urdf: Path) -> None:
+    """Continuous joints (``(cos, sin)`` coordinates): the batched call equals the single ones."""
     robot = load_robot(urdf=two_link_urdf, frame="tip")
-    assert robot._fast is None
+    rng = np.random.default_rng(18)
+    Q = np.array([robot.random_configuration(rng) for _ in range(10)])
+    H, J = robot.pose_and_jacobian_many(Q)
+    for i, q in enumerate(Q):
+        h, Jq = robot.pose_and_jacobian(q)
+        np.testing.assert_allclose(H[i], h, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(J[i], Jq, rtol=0, atol=1e-15)

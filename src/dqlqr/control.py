@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
@@ -141,7 +142,7 @@ class Pseudoinverse:
         Far from singular (``s_min >= 1.01 threshold`` and ``cond(N) <= 100``) by the normal
         equations (module docstring), else by the SVD; the two agree to ``1e-12``.
         """
-        x, s_min = solve_many(N[None], b[None], (self,))
+        x, s_min = self._batch.solve(N[None], b[None])
         return x[0], float(s_min[0])
 
     def solve_svd(self, N: Array, b: Array) -> tuple[Array, float]:
@@ -151,58 +152,77 @@ class Pseudoinverse:
         )
         return x[0], float(s_min[0])
 
+    @cached_property
+    def _batch(self) -> BatchPseudoinverse:
+        return BatchPseudoinverse([self])
+
 
 #: Batches up to this size go row by row through LAPACK (numpy's batched calls cost more there).
 _SMALL_BATCH = 4
 
 
-def solve_many(N: Array, b: Array, pinvs: Sequence[Pseudoinverse]) -> tuple[Array, Array]:
-    """:meth:`Pseudoinverse.solve` for ``m`` systems at once: ``N (m, 8, nv)``, ``b (m, 8)``,
-    one pseudo-inverse each; returns ``(x (m, nv), s_min (m,))``.
+class BatchPseudoinverse:
+    """:meth:`Pseudoinverse.solve` for ``m`` systems at once, one pseudo-inverse each.
 
     A pseudo-inverse class of the user's (a subclass overriding ``solve``) is called row by row.
     """
-    m, _, nv = N.shape
-    own = [type(p) is Pseudoinverse for p in pinvs]
-    if not all(own):
+
+    def __init__(self, pinvs: Sequence[Pseudoinverse]) -> None:
+        own = np.array([type(p) is Pseudoinverse for p in pinvs], dtype=bool)
+        self.pinvs = list(pinvs)
+        self.all_own = bool(own.all())
+        self.own = np.flatnonzero(own)
+        self.foreign = np.flatnonzero(~own)
+        self.threshold = np.array([p.threshold for p in pinvs])
+        self.damping = np.array([p.damping for p in pinvs])
+        self.min2 = (1.01 * self.threshold) ** 2
+
+    def solve(self, N: Array, b: Array) -> tuple[Array, Array]:
+        """``(x (m, nv), s_min (m,))`` for ``N (m, 8, nv)``, ``b (m, 8)``."""
+        if self.all_own:
+            return self._solve(N, b, slice(None))
+        m, _, nv = N.shape
         x, s_min = np.empty((m, nv)), np.empty(m)
-        mine = np.flatnonzero(own)
-        if mine.size:
-            x[mine], s_min[mine] = solve_many(N[mine], b[mine], [pinvs[i] for i in mine])
-        for i in np.flatnonzero(~np.asarray(own)):
-            x[i], s_min[i] = pinvs[i].solve(N[i], b[i])
+        own = self.own
+        if own.size:
+            x[own], s_min[own] = self._solve(N[own], b[own], own)
+        for i in self.foreign:
+            x[i], s_min[i] = self.pinvs[i].solve(N[i], b[i])
         return x, s_min
-    thr = np.array([p.threshold for p in pinvs])
-    damp = np.array([p.damping for p in pinvs])
-    if nv > TASK_RANK:  # redundant: N^T N is singular by construction
-        return _solve_svd(N, b, thr, damp)
-    Nt = N.transpose(0, 2, 1)
-    G = Nt @ N
-    rhs = Nt @ b[..., None]
-    x = np.empty((m, nv))
-    s_min = np.empty(m)
-    if m <= _SMALL_BATCH:
-        lapack = _lapack()
-        ok = np.zeros(m, dtype=bool)
-        for i in range(m):
-            w = lapack.dsyevd(G[i], compute_v=0)[0]
-            lo = float(w[0])
-            if lo >= (1.01 * thr[i]) ** 2 and lo * _NORMAL_COND2 >= w[-1]:
-                _, xi, info = lapack.dposv(G[i], rhs[i], overwrite_a=1, overwrite_b=1)
-                if info == 0:
-                    x[i], s_min[i], ok[i] = xi[:, 0], math.sqrt(lo), True
-    else:
-        w = np.linalg.eigvalsh(G)
-        lo = w[:, 0]
-        ok = (lo >= (1.01 * thr) ** 2) & (lo * _NORMAL_COND2 >= w[:, -1])
-        if ok.all():
-            return np.linalg.solve(G, rhs)[..., 0], np.sqrt(lo)
-        x[ok] = np.linalg.solve(G[ok], rhs[ok])[..., 0]
-        s_min[ok] = np.sqrt(lo[ok])
-    if not ok.all():
+
+    def _solve(self, N: Array, b: Array, rows: Any) -> tuple[Array, Array]:
+        thr, min2 = self.threshold[rows], self.min2[rows]
+        m, _, nv = N.shape
+        if nv > TASK_RANK:  # redundant: N^T N is singular by construction
+            return _solve_svd(N, b, thr, self.damping[rows])
+        Nt = N.transpose(0, 2, 1)
+        G = Nt @ N
+        rhs = Nt @ b[..., None]
+        if m <= _SMALL_BATCH:
+            x, s_min = np.empty((m, nv)), np.empty(m)
+            ok = np.zeros(m, dtype=bool)
+            lapack = _lapack()
+            for i in range(m):
+                w = lapack.dsyevd(G[i], compute_v=0)[0]
+                lo = float(w[0])
+                if lo >= min2[i] and lo * _NORMAL_COND2 >= w[-1]:
+                    _, xi, info = lapack.dposv(G[i], rhs[i], overwrite_a=1, overwrite_b=1)
+                    if info == 0:
+                        x[i], s_min[i], ok[i] = xi[:, 0], math.sqrt(lo), True
+            if ok.all():
+                return x, s_min
+        else:
+            w = np.linalg.eigvalsh(G)
+            lo = w[:, 0]
+            ok = (lo >= min2) & (lo * _NORMAL_COND2 >= w[:, -1])
+            if ok.all():
+                return np.linalg.solve(G, rhs)[..., 0], np.sqrt(lo)
+            x, s_min = np.empty((m, nv)), np.empty(m)
+            x[ok] = np.linalg.solve(G[ok], rhs[ok])[..., 0]
+            s_min[ok] = np.sqrt(lo[ok])
         bad = ~ok
-        x[bad], s_min[bad] = _solve_svd(N[bad], b[bad], thr[bad], damp[bad])
-    return x, s_min
+        x[bad], s_min[bad] = _solve_svd(N[bad], b[bad], thr[bad], self.damping[rows][bad])
+        return x, s_min
 
 
 def _solve_svd(N: Array, b: Array, thr: Array, damp: Array) -> tuple[Array, Array]:

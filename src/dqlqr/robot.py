@@ -327,13 +327,14 @@ class Robot:
             X[i] = pin.SE3ToXYZQUAT(pin.updateFramePlacement(model, data, fid))
             if slow:
                 chain.append(self._sign_quaternion(Q[i]))
-        r = X[:, (6, 3, 4, 5)]  # (w, x, y, z)
+        r = X[:, _WXYZ]
         if side_of is not None:
-            r *= sign.continuous(r, np.asarray(side_of, dtype=np.float64))[:, None]
+            side = np.asarray(side_of, dtype=np.float64)[:, :4]
         else:
-            s = np.array(chain) if slow else self._chain_many(Q)
-            r *= np.where(np.einsum("ij,ij->i", r, s) < 0.0, -1.0, 1.0)[:, None]
-        h = dq.from_pose(r, X[:, :3])
+            side = np.array(chain) if slow else self._chain_many(Q)
+        r *= sign.continuous(r, side)[:, None]
+        # h = r + eps (1/2) t r: the dual part is bilinear in (t, r)
+        h = np.concatenate((r, (X[:, :3, None] * r[:, None, :]).reshape(m, 12) @ _TR), axis=1)
         return h, (h @ JK).reshape(m, 8, 6) @ J6
 
     def chain_quaternion(self, q: ArrayLike) -> Array:
@@ -435,6 +436,18 @@ class Robot:
 #: ``K(h) = (1/2) H8-(h)[:, (5, 6, 7, 1, 2, 3)]`` is linear in ``h``: ``K.ravel() = h @ JK``.
 JK = np.stack([0.5 * dq.hminus(np.eye(8)[j])[:, [5, 6, 7, 1, 2, 3]].ravel() for j in range(8)])
 JK.setflags(write=False)
+
+#: ``SE3ToXYZQUAT`` gives ``x y z qx qy qz qw``: the quaternion's columns in ``w x y z`` order.
+_WXYZ = (6, 3, 4, 5)
+#: ``(1/2) t r = (t_a r_b) @ _TR`` with ``t_a r_b`` flattened (12,): the dual part of a pose.
+_TR = np.stack(
+    [
+        0.5 * dq.qmul(np.concatenate([[0.0], np.eye(3)[a]]), np.eye(4)[b])
+        for a in range(3)
+        for b in range(4)
+    ]
+)
+_TR.setflags(write=False)
 
 _Link = tuple[float, float, float, float, float, float, float, float, int, bool]
 

@@ -45,7 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from dqlqr import dualquat as dq
 from dqlqr import sign
-from dqlqr.control import HMC, ONE, Controller, solve_many
+from dqlqr.control import HMC, ONE, BatchPseudoinverse, Controller
 from dqlqr.disturbance import BaseDrift
 from dqlqr.errors import InputError, RunError
 from dqlqr.files import atomic_write
@@ -318,6 +318,17 @@ def _starts(robot: Robot, q0: ArrayLike, m: int) -> Array:
     return np.tile(robot.check_q(q0, "q0"), (m, 1))
 
 
+def _is_affine(controller: Controller) -> bool:
+    """Whether the loop may run ``controller`` through its :meth:`~Controller.law`: it has one,
+    and no subclass overrides :meth:`~Controller.task_command` below it (the override wins)."""
+    cls = type(controller)
+    if cls.law is Controller.law:
+        return False
+    law_at = next(k for k in cls.__mro__ if "law" in k.__dict__)
+    task_at = next(k for k in cls.__mro__ if "task_command" in k.__dict__)
+    return task_at is Controller or issubclass(law_at, task_at)
+
+
 #: The loop builds the per-step matrices of this many run-steps at a time (bounds its memory).
 _CHUNK_RUN_STEPS = 1 << 16
 
@@ -350,10 +361,8 @@ class _Loop:
         self.first_failure: RunError | None = next((f for f in failed if f is not None), None)
         self.h_d, self.dh_d = trajectory.sample(t)
         m, n1 = len(controllers), t.size
-        self.pinvs = [c.pinv for c in controllers]
-        self.laws = [
-            c.law(slice(0, 1), self.h_d[:1], self.dh_d[:1]) is not None for c in controllers
-        ]
+        self.pinv = BatchPseudoinverse([c.pinv for c in controllers])
+        self.laws = [_is_affine(c) for c in controllers]
         self.custom = [i for i, affine in enumerate(self.laws) if not affine]
         self.chunk = max(1, min(n1, _CHUNK_RUN_STEPS // m))
         self.block = -1
@@ -364,18 +373,19 @@ class _Loop:
         self.smin_rec = np.empty((m, n1))
         self.flags = np.zeros((m, n1), dtype=np.int8)
         self.alive = np.array([f is None for f in failed])
+        self.any_failed = not self.alive.all()
 
     def start(self, q0: Array, align_reference: bool) -> None:
         """Start poses by the chain product's sign, and each run's reference sign."""
         self.plant.start(self.robot, q0, self.step_s, self.t.size - 1)
-        h0 = self.robot.pose_and_jacobian_many(q0)[0]
-        if self.h_base is not None:
-            h0 = dq.mul(self.h_base[0], h0)
-        self.h_prev = h0
+        self.fk_prev = self.robot.pose_and_jacobian_many(q0)[0]  # the chain product's sign
+        h0 = self.fk_prev if self.h_base is None else dq.mul(self.h_base[0], self.fk_prev)
         m = q0.shape[0]
         self.sign = (
             sign.reference_sign(h0, self.h_d[0], self.dh_d[0]) if align_reference else np.ones(m)
         )
+        self.sign_e = self.sign[:, None]
+        self.sign_N = self.sign[:, None, None]
 
     def _chunk(self, k: int) -> None:
         """The per-step matrices of the chunk holding step ``k`` (class docstring)."""
@@ -408,21 +418,16 @@ class _Loop:
     def step(self, k: int) -> None:
         robot, s = self.robot, self.sign
         q = self.plant.measured()
-        h, J = robot.pose_and_jacobian_many(q, side_of=self.h_prev if k else None)
+        # each pose on the side of the previous one; the chain product decided the first
+        h, J = robot.pose_and_jacobian_many(q, side_of=self.fk_prev)
+        self.fk_prev = h
         if self.h_base is not None:
             h = dq.mul(self.h_base[k], h)
             J = dq.hplus(self.h_base[k]) @ J
-            flip = sign.continuous(h, self.h_prev)
-            h, J = h * flip[:, None], J * flip[:, None, None]
-        elif k == 0:
-            flip = sign.continuous(h, self.h_prev)  # the chain product's sign, as h_prev
-            h, J = h * flip[:, None], J * flip[:, None, None]
-        self.h_prev = h
         self._chunk(k)
         j = k % self.chunk
-        hc = self.hc[j]
-        e = ONE - s[:, None] * (h @ self.hcT[j])  # Eq. (4): e = 1 - h* (s h_d)
-        N = s[:, None, None] * (hc @ J)  # N = H8-(s h_d) C8 J
+        e = ONE - self.sign_e * (h @ self.hcT[j])  # Eq. (4): e = 1 - h* (s h_d)
+        N = self.sign_N * (self.hc[j] @ J)  # N = H8-(s h_d) C8 J
         x = np.concatenate((e, h), axis=1) if self.with_f else e
         b = (self.GF[:, j] @ x[..., None])[..., 0] + self.f[:, j]  # -u
         for i in self.custom:
@@ -431,8 +436,9 @@ class _Loop:
                 k, e[i], h[i], si * self.h_d[k], si * self.dh_d[k]
             )
             b[i] = -np.asarray(u_i, dtype=np.float64)
-        qdot, smin = solve_many(N, b, self.pinvs)
-        self._check_finite(k, qdot)
+        qdot, smin = self.pinv.solve(N, b)
+        if not np.isfinite(qdot.sum()):
+            self._fail(k, qdot)
         if self.posture is not None:
             qdot = qdot + np.array(
                 [self.posture.velocity(robot, q[i], J[i]) for i in range(q.shape[0])]
@@ -440,8 +446,8 @@ class _Loop:
         if self.limits is not None:
             for i in range(q.shape[0]):
                 qdot[i], self.flags[i, k] = self.limits.apply(q[i], qdot[i], self.step_s)
-        if not self.alive.all():
-            qdot[~self.alive] = 0.0
+        if self.any_failed:
+            qdot[~self.alive] = 0.0  # a failed run stays where it stopped
         self.q_rec[:, k] = q
         self.qdot_rec[:, k] = qdot
         self.h_rec[:, k] = h
@@ -451,8 +457,10 @@ class _Loop:
         if k < self.t.size - 1:
             self.plant.apply(qdot, self.step_s)
 
-    def _check_finite(self, k: int, qdot: Array) -> None:
+    def _fail(self, k: int, qdot: Array) -> None:
+        """Mark the runs whose joint velocity is not finite as failed (diverged)."""
         bad = ~np.isfinite(qdot).all(axis=1) & self.alive
+        self.any_failed = True
         for i in np.flatnonzero(bad):
             exc = RunError(
                 f"the closed loop diverged at t = {self.t[k]:g} s (non-finite joint velocity); "

@@ -178,7 +178,7 @@ def test_a_run_that_fails_is_its_error_and_the_others_complete(comau):
     assert isinstance(batch[2], RunError)
     for i in (0, 3):
         assert_same_run(batch[i], simulate(comau, THETA0, traj, controllers[i], horizon, step))
-    with pytest.raises(RunError, match="t = 0.05 s"):
+    with pytest.raises(RunError, match=r"t = 0\.05 s"):
         simulate_many(comau, THETA0, traj, controllers[:2], horizon, step)
 
 

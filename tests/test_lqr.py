@@ -14,8 +14,8 @@ import scipy.linalg
 
 from dqlqr import dualquat as dq
 from dqlqr.errors import InputError, ScheduleError, TrajectoryError
+from dqlqr.grid import CHUNK
 from dqlqr.lqr import (
-    CHUNK,
     SOLVERS,
     Schedule,
     error_dynamics,

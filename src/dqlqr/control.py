@@ -203,12 +203,12 @@ class BatchPseudoinverse:
             ok = np.zeros(m, dtype=bool)
             lapack = _lapack()
             for i in range(m):
-                w = lapack.dsyevd(G[i], compute_v=0)[0]
-                lo = float(w[0])
-                if lo >= min2[i] and lo * _NORMAL_COND2 >= w[-1]:
+                eig = lapack.dsyevd(G[i], compute_v=0)[0]
+                low = float(eig[0])
+                if low >= min2[i] and low * _NORMAL_COND2 >= eig[-1]:
                     _, xi, info = lapack.dposv(G[i], rhs[i], overwrite_a=1, overwrite_b=1)
                     if info == 0:
-                        x[i], s_min[i], ok[i] = xi[:, 0], math.sqrt(lo), True
+                        x[i], s_min[i], ok[i] = xi[:, 0], math.sqrt(low), True
             if ok.all():
                 return x, s_min
         else:
@@ -216,7 +216,7 @@ class BatchPseudoinverse:
             lo = w[:, 0]
             ok = (lo >= min2) & (lo * _NORMAL_COND2 >= w[:, -1])
             if ok.all():
-                return np.linalg.solve(G, rhs)[..., 0], np.sqrt(lo)
+                return np.asarray(np.linalg.solve(G, rhs)[..., 0]), np.sqrt(lo)
             x, s_min = np.empty((m, nv)), np.empty(m)
             x[ok] = np.linalg.solve(G[ok], rhs[ok])[..., 0]
             s_min[ok] = np.sqrt(lo[ok])

@@ -7,11 +7,44 @@ with the message and no traceback.
 
 from __future__ import annotations
 
+from typing import Any
+
 
 class DqlqrError(Exception):
-    """Base class of every error dqlqr raises on purpose."""
+    """Base class of every error dqlqr raises on purpose.
+
+    Besides its one-line message, an error carries what a caller needs to act on it without
+    reading the text: ``key`` (the argument, field or file key that was wrong, e.g. ``"step"``),
+    ``value`` (what it was), ``expected`` (what would be right) and ``reason`` (the message
+    without its leading ``"key: "``). Build one from the fields with :meth:`about`.
+    """
 
     exit_code = 2
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        key: str | None = None,
+        value: Any = None,
+        expected: str | None = None,
+        reason: str | None = None,
+    ) -> None:
+        super().__init__(message)
+        self.key = key
+        self.value = value
+        self.expected = expected
+        self.reason = reason if reason is not None else message
+
+    @classmethod
+    def about(
+        cls, key: str, reason: str, *, value: Any = None, expected: str | None = None, **extra: Any
+    ) -> Any:
+        """The error ``"key: reason"`` with its fields (and any ``extra`` attributes set)."""
+        err = cls(f"{key}: {reason}", key=key, value=value, expected=expected, reason=reason)
+        for name, v in extra.items():
+            setattr(err, name, v)
+        return err
 
 
 class InputError(DqlqrError, ValueError):
@@ -23,7 +56,10 @@ class RobotError(InputError):
 
 
 class FrameNotFound(RobotError):
-    """The requested frame is not in the model; the message lists the frames that exist."""
+    """The requested frame is not in the model; the message lists the frames that exist, and
+    so does the field ``frames``."""
+
+    frames: list[str]
 
 
 class ScenarioError(InputError):

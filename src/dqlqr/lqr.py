@@ -32,6 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 from dqlqr import dualquat as dq
 from dqlqr.errors import InputError, RunError, ScheduleError
 from dqlqr.files import atomic_write
+from dqlqr.grid import CHUNK, Grid, chunks, times
 from dqlqr.stiffness import check_step
 from dqlqr.trajectory import Trajectory
 from dqlqr.weights import Weights
@@ -48,12 +49,6 @@ _ARRAYS = ("t", "P", "xi", "Rinv", "meta")
 
 _IU = np.triu_indices(8)
 _IU0, _IU1 = _IU
-#: Grid points handled at once by the chunked loops (planning, hashing, gains): memory stays
-#: bounded by this, not by the horizon.
-CHUNK = 4096
-#: The most grid steps a plan or a run takes: the trace keeps every step (about 1 kB each with
-#: the schedule), so 10 million steps (2.8 hours at 1 kHz) is already about 10 GB.
-MAX_STEPS = 10_000_000
 # _PACK[i, j] is the index of P[i, j] in the 36 packed upper-triangle entries
 _PACK = np.zeros((8, 8), dtype=np.intp)
 _PACK[_IU] = np.arange(36)
@@ -167,12 +162,6 @@ def _hash_update(h: Any, a: ArrayLike) -> None:
     h.update(np.ascontiguousarray(r, dtype="<f8").tobytes())
 
 
-def _chunks(n: int) -> Iterator[slice]:
-    """Consecutive slices of ``CHUNK`` items covering ``range(n)``."""
-    for lo in range(0, n, CHUNK):
-        yield slice(lo, min(lo + CHUNK, n))
-
-
 def reference_hash(trajectory: Trajectory, t: ArrayLike) -> str:
     """sha256 of the samples ``h_d(t_k)`` and ``dh_d/dt(t_k)``, rounded to 12 decimals."""
     h_d, dh_d = trajectory.sample(t)
@@ -188,7 +177,7 @@ def weights_hash(weights: Weights, t: ArrayLike) -> str:
     h = hashlib.sha256()
     _hash_update(h, weights.S)
     for weight in (weights.q, weights.r):
-        for sl in _chunks(t.size):
+        for sl in chunks(t.size):
             _hash_update(h, weight.at(t[sl]))
     return h.hexdigest()
 
@@ -202,7 +191,7 @@ def disturbance_hash(
     h_d, _ = trajectory.sample(t)
     h = hashlib.sha256()
     for part in (0, 1):
-        for sl in _chunks(t.size):
+        for sl in chunks(t.size):
             _hash_update(h, disturbance.error_terms(t[sl], h_d[sl])[part])
     return h.hexdigest()
 
@@ -294,7 +283,7 @@ class Schedule:
         self.meta = meta
         # k_k = R_k^-1 xi_k, so that a command is one matvec and one add
         self._ff = np.empty_like(self.xi)
-        for sl in _chunks(self.t.size):
+        for sl in chunks(self.t.size):
             self._ff[sl] = (self._rinv(sl) @ self.xi[sl, :, None])[..., 0]
         for a in (self.t, self._P_upper, self.xi, self._ff, self._rinv_const, self._rinv_upper):
             if a is not None:
@@ -355,7 +344,7 @@ class Schedule:
     def gain(self) -> Array:
         """The feedback gains ``R_k^{-1} P_k``, ``(N + 1, 8, 8)`` (read-only, built on demand)."""
         out = np.empty((self.t.size, 8, 8))
-        for sl in _chunks(self.t.size):
+        for sl in chunks(self.t.size):
             out[sl] = self.gains(sl)
         out.setflags(write=False)
         return out
@@ -535,7 +524,7 @@ class Schedule:
                 f"horizon differs: the schedule has {self.horizon:g} s, asked for {horizon:g} s"
             )
         t = self.t
-        if np.abs(_times(self.n_steps, step) - t).max() > tol:
+        if np.abs(times(self.n_steps, step) - t).max() > tol:
             raise ScheduleError("grid differs: the schedule's times are not k * step")
         got = reference_hash(trajectory, t)
         if got != self.meta.get("reference_hash"):
@@ -596,40 +585,6 @@ def _validated(t: Any, P: Any, xi: Any, Rinv: Any, name: str) -> tuple[Array, Ar
 
 
 # -------------------------------------------------------------------------------- plan
-
-
-def _grid(horizon: float, step: float) -> tuple[int, Array]:
-    try:
-        h, s = float(horizon), float(step)
-    except (TypeError, ValueError):
-        raise InputError(f"horizon, step: expected numbers, got {horizon!r}, {step!r}") from None
-    if not np.isfinite(h) or h <= 0:
-        raise InputError(f"horizon: expected a finite time > 0 s, got {horizon!r}")
-    if not np.isfinite(s) or s <= 0:
-        raise InputError(f"step: expected a finite time > 0 s, got {step!r}")
-    n = round(h / s)
-    check_steps(h / s, h, s)
-    if n < 1 or abs(n * s - h) > 1e-9 * max(1.0, h):
-        raise InputError(
-            f"step: {s:g} s does not divide the horizon {h:g} s into whole steps "
-            f"({h / s:.6g} steps); choose a step such as {h / max(n, 1):g} s"
-        )
-    return n, _times(n, s)
-
-
-def check_steps(n: float, horizon: float, step: float) -> None:
-    """Refuse a grid of more than :data:`MAX_STEPS` steps (``n = horizon / step``)."""
-    if n > MAX_STEPS:
-        raise InputError(
-            f"step: {step:g} s makes {n:.3g} steps of the horizon {horizon:g} s, more than the "
-            f"{MAX_STEPS:,} dqlqr runs (every step is kept, about 1 kB each); use a larger step "
-            "or a shorter horizon"
-        )
-
-
-def _times(n: int, step: float) -> Array:
-    """The grid ``t_k = k * step``, ``k = 0..n``."""
-    return np.asarray(np.arange(n + 1) * step, dtype=np.float64)
 
 
 def _dynamics_on(
@@ -708,7 +663,8 @@ def plan(
     """
     if solver not in SOLVERS:
         raise InputError(f"solver: expected one of {', '.join(SOLVERS)}, got {solver!r}")
-    n, t = _grid(horizon, step)
+    grid = Grid.of(horizon, step)
+    n, t = grid.n, grid.t
     trajectory.check_covers(float(t[-1]))
     check_step(solver, weights, float(t[-1]), float(step))
     if solver == "lsoda":
@@ -752,7 +708,8 @@ def plan_many(
     weights = list(weights)
     if not weights:
         raise InputError("weights: expected at least one Weights")
-    n, t = _grid(horizon, step)
+    grid = Grid.of(horizon, step)
+    n, t = grid.n, grid.t
     trajectory.check_covers(float(t[-1]))
     for w in weights:
         check_step(solver, w, float(t[-1]), float(step))
@@ -839,7 +796,7 @@ def _rinv_parts(w: Weights, t: Array) -> tuple[Array | None, Array | None]:
     if w.r.is_constant:
         return _inverse(w.r.values[0]), None
     out = np.empty((t.size, 36))
-    for sl in _chunks(t.size):
+    for sl in chunks(t.size):
         out[sl] = _inverse(w.r.at(t[sl]))[:, _IU0, _IU1]
     return None, out
 

@@ -155,7 +155,6 @@ class Robot:
             )
         self.data = self.model.createData()
         self.frame_id = int(self.model.getFrameId(self.frame))
-        self._pin = pin
         self._world = pin.ReferenceFrame.WORLD
         self._build_chain()
 
@@ -193,7 +192,7 @@ class Robot:
 
     def neutral(self) -> Array:
         """Pinocchio's neutral configuration (all zeros for revolute arms)."""
-        return np.asarray(self._pin.neutral(self.model), dtype=float)
+        return np.asarray(_pinocchio().neutral(self.model), dtype=float)
 
     def random_configuration(self, seed: int | np.random.Generator | None = None) -> Array:
         """A configuration drawn uniformly within the joint limits (bounded to +-pi if infinite)."""
@@ -215,12 +214,12 @@ class Robot:
         """
         qv = self.check_q(q)
         vv = _check_vector(v, self.nv, "v")
-        return np.asarray(self._pin.integrate(self.model, qv, vv), dtype=float)
+        return np.asarray(_pinocchio().integrate(self.model, qv, vv), dtype=float)
 
     def advance(self, q: Array, v: Array) -> Array:
         """:meth:`integrate` without the checks, for loops whose ``q`` and ``v`` are known good
         (float arrays of shape (nq,) and (nv,), finite)."""
-        return np.asarray(self._pin.integrate(self.model, q, v), dtype=float)
+        return np.asarray(_pinocchio().integrate(self.model, q, v), dtype=float)
 
     def advance_many(self, q: Array, v: Array) -> Array:
         """:meth:`advance` for ``m`` configurations at once: ``q (m, nq)``, ``v (m, nv)``.
@@ -231,13 +230,13 @@ class Robot:
         if self.nq == self.nv:
             return q + v
         return np.array(
-            [self._pin.integrate(self.model, qi, vi) for qi, vi in zip(q, v, strict=True)]
+            [_pinocchio().integrate(self.model, qi, vi) for qi, vi in zip(q, v, strict=True)]
         )
 
     def difference(self, q0: ArrayLike, q1: ArrayLike) -> Array:
         """The tangent vector ``v`` (nv,) with ``integrate(q0, v) = q1`` (``pin.difference``)."""
         return np.asarray(
-            self._pin.difference(self.model, self.check_q(q0, "q0"), self.check_q(q1, "q1")),
+            _pinocchio().difference(self.model, self.check_q(q0, "q0"), self.check_q(q1, "q1")),
             dtype=float,
         )
 
@@ -264,14 +263,15 @@ class Robot:
     def placement(self, q: ArrayLike) -> Any:
         """The tool frame's placement in the world, a :class:`pinocchio.SE3` (a copy)."""
         qv = self.check_q(q)
-        self._pin.framesForwardKinematics(self.model, self.data, qv)
+        _pinocchio().framesForwardKinematics(self.model, self.data, qv)
         return self.data.oMf[self.frame_id].copy()
 
     def pose(self, q: ArrayLike) -> Array:
         """The tool pose ``h = r + eps (1/2) t r`` (8,), the chain product's sign
         (:mod:`dqlqr.sign`); a pure function of ``q``."""
         qv = self.check_q(q)
-        pin = self._pin
+        import pinocchio as pin
+
         pin.forwardKinematics(self.model, self.data, qv)
         xyzquat = pin.SE3ToXYZQUAT(pin.updateFramePlacement(self.model, self.data, self.frame_id))
         return np.array(_signed_pose(xyzquat.tolist(), self._chain_floats(qv)))
@@ -291,7 +291,8 @@ class Robot:
         constant).
         """
         qv = self.check_q(q)
-        pin = self._pin
+        import pinocchio as pin
+
         J6 = pin.computeFrameJacobian(self.model, self.data, qv, self.frame_id, self._world)
         # a WORLD Jacobian runs forward kinematics but leaves data.oMf as it was
         xyzquat = pin.SE3ToXYZQUAT(pin.updateFramePlacement(self.model, self.data, self.frame_id))
@@ -316,7 +317,9 @@ class Robot:
             )
         if not np.isfinite(Q).all():
             raise InputError(f"q: not finite (NaN or infinity) for robot {self.name!r}")
-        pin, model, data, fid, world = self._pin, self.model, self.data, self.frame_id, self._world
+        import pinocchio as pin
+
+        model, data, fid, world = self.model, self.data, self.frame_id, self._world
         m = Q.shape[0]
         J6 = np.empty((m, 6, self.nv))
         X = np.empty((m, 7))
@@ -346,7 +349,7 @@ class Robot:
 
     def _chain_floats(self, q: Array) -> tuple[float, float, float, float]:
         if not self._chain_vectorised:
-            self._pin.forwardKinematics(self.model, self.data, q)  # liMi for the other joints
+            _pinocchio().forwardKinematics(self.model, self.data, q)  # liMi for the other joints
             return self._sign_quaternion(q)
         return _chain_product(self._links, self._tool_quat, q.tolist())
 
@@ -436,6 +439,14 @@ class Robot:
 #: ``K(h) = (1/2) H8-(h)[:, (5, 6, 7, 1, 2, 3)]`` is linear in ``h``: ``K.ravel() = h @ JK``.
 JK = np.stack([0.5 * dq.hminus(np.eye(8)[j])[:, [5, 6, 7, 1, 2, 3]].ravel() for j in range(8)])
 JK.setflags(write=False)
+
+
+def _pinocchio() -> Any:
+    """The ``pinocchio`` module, imported when first needed (``import dqlqr`` stays light)."""
+    import pinocchio
+
+    return pinocchio
+
 
 #: ``SE3ToXYZQUAT`` gives ``x y z qx qy qz qw``: the quaternion's columns in ``w x y z`` order.
 _WXYZ = (6, 3, 4, 5)

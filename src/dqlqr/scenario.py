@@ -90,11 +90,12 @@ from dqlqr.errors import (
     ScheduleError,
     TrajectoryError,
 )
+from dqlqr.grid import time_grid
 from dqlqr.limits import JointLimits
 from dqlqr.lqr import SOLVERS, Schedule, plan
 from dqlqr.posture import NullspacePosture
 from dqlqr.robot import BUILTINS, Robot, load_robot
-from dqlqr.simulate import Trace, simulate, time_grid
+from dqlqr.simulate import Trace, simulate
 from dqlqr.trajectory import PaperTrajectory, SampledTrajectory, Trajectory
 from dqlqr.weights import Weights, WeightSpec
 

@@ -49,8 +49,8 @@ from dqlqr.control import HMC, ONE, BatchPseudoinverse, Controller
 from dqlqr.disturbance import BaseDrift
 from dqlqr.errors import InputError, RunError
 from dqlqr.files import atomic_write
+from dqlqr.grid import time_grid
 from dqlqr.limits import JointLimits, count_flags
-from dqlqr.lqr import check_steps
 from dqlqr.plant import KinematicPlant, Plant
 from dqlqr.posture import NullspacePosture
 from dqlqr.robot import Robot
@@ -60,25 +60,6 @@ Array = NDArray[np.float64]
 
 TRACE_FORMAT = 1
 _FIELDS = ("t", "q", "qdot", "h", "h_d", "e", "u", "sigma_min")
-
-
-def time_grid(horizon: float, step: float) -> Array:
-    """The grid ``t_k = k step``, ``k = 0..N``, ``N = round(horizon / step)``.
-
-    ``step`` must divide ``horizon`` (to 1e-9 relative), both finite and positive, in at most
-    :data:`dqlqr.lqr.MAX_STEPS` steps.
-    """
-    for name, v in (("horizon", horizon), ("step", step)):
-        if not (isinstance(v, int | float) and np.isfinite(v) and v > 0):
-            raise InputError(f"{name}: expected a finite number of seconds > 0, got {v!r}")
-    check_steps(horizon / step, horizon, step)
-    n = round(horizon / step)
-    if n < 1 or abs(n * step - horizon) > 1e-9 * max(1.0, horizon):
-        raise InputError(
-            f"step: {step:g} s does not divide the horizon {horizon:g} s "
-            f"(expected horizon / step to be a whole number, got {horizon / step:.6g})"
-        )
-    return np.arange(n + 1, dtype=np.float64) * float(step)
 
 
 @dataclass

@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dqlqr.errors import InputError, RunError
+from dqlqr.grid import chunks
 from dqlqr.weights import Weights
 
 Array = NDArray[np.float64]
@@ -119,11 +120,9 @@ def max_feedback_gain(schedule: Any) -> tuple[float, float]:
     real and non-negative, and its largest row sum of magnitudes bounds them from above; the
     eigenvalues are computed only where that bound is not already small enough to settle it.
     """
-    from dqlqr.lqr import _chunks
-
     best, where = 0.0, 0.0
     limit = CLOSED_LOOP_LIMIT / schedule.step
-    for sl in _chunks(schedule.n_steps + 1):
+    for sl in chunks(schedule.n_steps + 1):
         G = schedule.gains(sl)
         bound = np.abs(G).sum(axis=2).max(axis=1)
         k = int(np.argmax(bound))

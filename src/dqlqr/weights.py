@@ -94,35 +94,42 @@ class TimeMatrix:
             t = np.asarray(times, dtype=np.float64)
             v = np.asarray(values, dtype=np.float64)
         except (TypeError, ValueError) as exc:
-            raise WeightsError(f"{name}: knot times and values must be numbers ({exc})") from None
+            raise WeightsError.about(
+                name, f"knot times and values must be numbers ({exc})"
+            ) from None
         if t.ndim != 1 or t.size == 0:
-            raise WeightsError(f"{name}: expected a 1-d array of knot times, got shape {t.shape}")
+            raise WeightsError.about(
+                name, f"expected a 1-d array of knot times, got shape {t.shape}"
+            )
         if v.shape != (t.size, 8, 8):
-            raise WeightsError(
-                f"{name}: expected knot values of shape ({t.size}, 8, 8), got {v.shape}"
+            raise WeightsError.about(
+                name, f"expected knot values of shape ({t.size}, 8, 8), got {v.shape}"
             )
         if not np.all(np.isfinite(t)):
-            raise WeightsError(f"{name}: knot times must be finite, got {t.tolist()}")
+            raise WeightsError.about(name, f"knot times must be finite, got {t.tolist()}")
         if t.size > 1 and not np.all(np.diff(t) > 0):
-            raise WeightsError(f"{name}: knot times must be strictly increasing, got {t.tolist()}")
+            raise WeightsError.about(
+                name, f"knot times must be strictly increasing, got {t.tolist()}"
+            )
         for ti, m in zip(t, v, strict=True):
             where = "" if t.size == 1 else f" at the knot t = {ti:g} s"
             if not np.all(np.isfinite(m)):
-                raise WeightsError(f"{name}: expected finite values{where}, got NaN or inf")
+                raise WeightsError.about(name, f"expected finite values{where}, got NaN or inf")
             asym = float(np.abs(m - m.T).max())
             if asym > _SYM_RTOL * _scale(m):
-                raise WeightsError(
-                    f"{name}: expected a symmetric 8x8 matrix{where}, "
-                    f"but |M - M^T| reaches {asym:.3g}"
+                raise WeightsError.about(
+                    name,
+                    f"expected a symmetric 8x8 matrix{where}, but |M - M^T| reaches {asym:.3g}",
                 )
         v = 0.5 * (v + np.swapaxes(v, -1, -2))
         eig = np.linalg.eigvalsh(v)
         for ti, e in zip(t, eig, strict=True):
             if e[0] < -_EIG_RTOL * max(1.0, float(np.abs(e).max())):
                 where = "" if t.size == 1 else f" at the knot t = {ti:g} s"
-                raise WeightsError(
-                    f"{name}: expected a positive semi-definite matrix (a weight >= 0){where}, "
-                    f"but its smallest eigenvalue is {e[0]:.6g}"
+                raise WeightsError.about(
+                    name,
+                    f"expected a positive semi-definite matrix (a weight >= 0){where}, "
+                    f"but its smallest eigenvalue is {e[0]:.6g}",
                 )
         t.setflags(write=False)
         v.setflags(write=False)
@@ -151,16 +158,17 @@ class TimeMatrix:
         for ti, lo, hi in zip(self.times, self._eig_min, self._eig_max, strict=True):
             if not lo > _EIG_RTOL * hi or not lo > 0:
                 where = "" if self.times.size == 1 else f" at the knot t = {ti:g} s"
-                raise WeightsError(
-                    f"{name}: expected a symmetric positive definite matrix (R(t) > 0 in "
-                    f"Eq. (6), e.g. r = 0.001){where}, but its smallest eigenvalue is {lo:.6g}"
+                raise WeightsError.about(
+                    name,
+                    f"expected a symmetric positive definite matrix (R(t) > 0 in "
+                    f"Eq. (6), e.g. r = 0.001){where}, but its smallest eigenvalue is {lo:.6g}",
                 )
 
     def at(self, t: ArrayLike) -> Array:
         """The weight at times ``t`` (scalar or shape ``S``), as ``S + (8, 8)``."""
         tt = np.asarray(t, dtype=np.float64)
         if not np.all(np.isfinite(tt)):
-            raise InputError(f"{self.name}: times must be finite, got NaN or inf")
+            raise InputError.about(self.name, "times must be finite, got NaN or inf")
         k = self.times.size
         if k == 1:
             return np.broadcast_to(self.values[0], tt.shape + (8, 8)).copy()
@@ -196,14 +204,14 @@ def _is_number(x: object) -> bool:
 def _matrix(value: Any, name: str) -> Array:
     """An 8x8 matrix from a scalar, an 8-vector or an 8x8 nested list."""
     if isinstance(value, bool | np.bool_ | str | bytes):
-        raise WeightsError(
-            f"{name}: expected a number, 8 numbers (diagonal) or 8x8 numbers, got {value!r}"
+        raise WeightsError.about(
+            name, f"expected a number, 8 numbers (diagonal) or 8x8 numbers, got {value!r}"
         )
     try:
         m = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise WeightsError(
-            f"{name}: expected a number, 8 numbers (diagonal) or 8x8 numbers, got {value!r}"
+        raise WeightsError.about(
+            name, f"expected a number, 8 numbers (diagonal) or 8x8 numbers, got {value!r}"
         ) from None
     if m.ndim == 0:
         return np.diag(np.full(8, float(m)))
@@ -212,8 +220,8 @@ def _matrix(value: Any, name: str) -> Array:
     if m.shape == (8, 8):
         return m
     hint = "" if "knot" in name else "; time knots are written [[t, value], ...]"
-    raise WeightsError(
-        f"{name}: expected a number, 8 numbers (diagonal) or 8x8 numbers, got shape {m.shape}{hint}"
+    raise WeightsError.about(
+        name, f"expected a number, 8 numbers (diagonal) or 8x8 numbers, got shape {m.shape}{hint}"
     )
 
 
@@ -262,9 +270,10 @@ def as_weight(spec: WeightSpec, name: str) -> TimeMatrix:
         except (TypeError, ValueError):
             arr_ok = False
         if not arr_ok:
-            raise WeightsError(
-                f"{name}: expected a number, 8 numbers (diagonal), 8x8 numbers, or a list of "
-                f"[t, value] knots with increasing t, got {spec!r}"
+            raise WeightsError.about(
+                name,
+                f"expected a number, 8 numbers (diagonal), 8x8 numbers, or a list of "
+                f"[t, value] knots with increasing t, got {spec!r}",
             )
     return TimeMatrix.constant(spec, name=name)
 
@@ -295,9 +304,10 @@ class Weights:
     def __init__(self, s: WeightSpec = 0.0, q: WeightSpec = 1.0, r: WeightSpec = 0.001) -> None:
         s_ = as_weight(s, "s")
         if not s_.is_constant:
-            raise WeightsError(
-                "s: the terminal weight S must be constant (a number, 8 numbers or 8x8), "
-                "got time knots"
+            raise WeightsError.about(
+                "s",
+                "the terminal weight S must be constant (a number, 8 numbers or 8x8), "
+                "got time knots",
             )
         q_ = as_weight(q, "q")
         r_ = as_weight(r, "r")

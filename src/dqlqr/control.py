@@ -376,9 +376,9 @@ class LQRController(Controller):
                 f"not match the simulation ({n_steps} steps of {step:g} s, horizon "
                 f"{n_steps * step:g} s); plan again with the same horizon and step"
             )
-        from dqlqr.stiffness import check_closed_loop, max_feedback_gain
+        from dqlqr.stiffness import CLOSED_LOOP_LIMIT, check_closed_loop, max_feedback_gain
 
-        gain, where = max_feedback_gain(s)
+        gain, where = max_feedback_gain(s, at_least=CLOSED_LOOP_LIMIT / step)
         check_closed_loop(gain, step, f"lambda_max(R^-1 P) at t = {where:g} s")
 
     def describe(self) -> dict[str, Any]:

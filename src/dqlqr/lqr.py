@@ -326,6 +326,11 @@ class Schedule:
         return out
 
     @property
+    def Rinv_constant(self) -> Array | None:
+        """``R^{-1}`` (8, 8) when it is the same at every step, else ``None``."""
+        return self._rinv_const
+
+    @property
     def step(self) -> float:
         """The grid step ``tau`` in seconds."""
         return float(self.t[1] - self.t[0])

@@ -113,26 +113,50 @@ def _suggest_step(horizon: float, bound: float) -> float:
 CLOSED_LOOP_LIMIT = 2.0
 
 
-def max_feedback_gain(schedule: Any) -> tuple[float, float]:
+#: ``|P_upper| @ _ROW_OF_PACKED`` are the row sums of ``|P|`` from its packed upper triangle.
+_ROW_OF_PACKED = np.zeros((36, 8))
+for _n, (_i, _j) in enumerate(zip(*np.triu_indices(8), strict=True)):
+    _ROW_OF_PACKED[_n, _i] = 1.0
+    if _i != _j:
+        _ROW_OF_PACKED[_n, _j] = 1.0
+
+#: Eigenvalue problems solved at once while searching for the largest gain.
+_EIG_BATCH = 32
+
+
+def max_feedback_gain(schedule: Any, at_least: float = 0.0) -> tuple[float, float]:
     """``(g, t)``: the largest eigenvalue of ``R_k^-1 P_k`` over a schedule's grid, and where.
+
+    With ``at_least``, only gains of at least that much are looked for: ``(0.0, 0.0)`` says
+    that none is (cheaply, when the bound below settles it everywhere).
 
     ``R^-1 P`` is similar to the symmetric ``R^-1/2 P R^-1/2 >= 0``, so its eigenvalues are
     real and non-negative, and its largest row sum of magnitudes bounds them from above; the
     eigenvalues are computed only where that bound is not already small enough to settle it.
     """
     best, where = 0.0, 0.0
-    limit = CLOSED_LOOP_LIMIT / schedule.step
+    floor = float(at_least)
+    rinv = schedule.Rinv_constant
+    scale = None if rinv is None else float(np.abs(rinv).sum(axis=1).max())
     for sl in chunks(schedule.n_steps + 1):
-        G = schedule.gains(sl)
-        bound = np.abs(G).sum(axis=2).max(axis=1)
-        k = int(np.argmax(bound))
-        if bound[k] < min(limit, best) or bound[k] <= best:
-            continue
-        near = np.flatnonzero(bound >= min(limit, best))
-        lam = np.abs(np.linalg.eigvals(G[near])).max(axis=1)
-        i = int(np.argmax(lam))
-        if lam[i] > best:
-            best, where = float(lam[i]), float(schedule.t[sl][near[i]])
+        if scale is not None:  # ||R^-1 P|| <= ||R^-1|| ||P|| (max row sums), from packed P
+            bound = scale * (np.abs(schedule.P_upper[sl]) @ _ROW_OF_PACKED).max(axis=1)
+            G = None
+        else:
+            G = schedule.gains(sl)
+            bound = np.abs(G).sum(axis=2).max(axis=1)
+        # the steps by decreasing bound, in batches, until no bound can beat the best
+        order = np.argsort(-bound)
+        for lo in range(0, order.size, _EIG_BATCH):
+            idx = order[lo : lo + _EIG_BATCH]
+            idx = idx[(bound[idx] > best) & (bound[idx] >= floor)]
+            if not idx.size:
+                break
+            Gi = G[idx] if G is not None else schedule.gains(np.arange(sl.start, sl.stop)[idx])
+            lam = np.abs(np.linalg.eigvals(Gi)).max(axis=1)
+            i = int(np.argmax(lam))
+            if lam[i] > best and lam[i] >= floor:
+                best, where = float(lam[i]), float(schedule.t[sl][idx[i]])
     return best, where
 
 

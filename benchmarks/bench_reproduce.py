@@ -2,7 +2,8 @@
 
 Run: ``python benchmarks/bench_reproduce.py [--repeats 5]``
 
-Ours: ``paper.rows(paper.run(robot=robot))``, the computation behind ``dqlqr reproduce`` with no
+Ours: ``paper.rows(paper.run(robot=robot, step=0.001, feedforward="current"))``, the computation
+behind ``dqlqr reproduce --step 0.001 --feedforward current`` (the first, 1 ms reading) with no
 plotting: three DQ-LQR plans (r = 0.1, 0.05, 0.001) and five closed loops of 3000 steps
 (the three LQR, K and K+FF), then Table I's metrics; the robot model is loaded once, outside
 the timing, as the peer's is built once. The peer: five DQ Robotics K+FF loops of 3000 steps as
@@ -46,7 +47,7 @@ def main() -> None:
         rows: list = []
 
         def ours() -> None:
-            rows[:] = paper.rows(paper.run(robot=robot))
+            rows[:] = paper.rows(paper.run(robot=robot, step=paper.STEP_1MS, feedforward="current"))
 
         def five_peer_loops() -> None:
             for _ in range(5):
@@ -58,7 +59,7 @@ def main() -> None:
     worst = max(
         abs(r[key] - g[key]) / abs(g[key])
         for r, g in zip(rows, golden, strict=True)
-        for key in ("error", "velocity", "acceleration", "final_error", "peak_joint_speed")
+        for key in ("error", "velocity", "command_variation", "final_error", "peak_joint_speed")
     )
     ratio = med([a / b for a, b in zip(times["ours"], times["peer"], strict=True)])
     print(machine())

@@ -26,7 +26,15 @@ def comau():
 
 @pytest.fixture(scope="session")
 def paper_traces():
-    """The five Section IV runs (about 6 s), shared by the tests that read them."""
+    """The five Section IV runs of the 10 ms reading (300 steps each), shared by the tests."""
     from dqlqr import paper
 
     return paper.run()
+
+
+@pytest.fixture(scope="session")
+def paper_traces_1ms():
+    """The five Section IV runs of the first reading: 1 ms (3000 steps), K+FF from ``h``."""
+    from dqlqr import paper
+
+    return paper.run(step=paper.STEP_1MS, feedforward="current")

@@ -134,18 +134,18 @@ def test_schedule_grid_must_match_the_simulation(comau):
         simulate(comau, THETA0, PaperTrajectory(), LQRController(schedule), 0.2, 0.002)
 
 
-def test_kff_desired_variant_is_smaller_than_the_papers(paper_traces, comau):
-    """Reading notes: with h_d* in the feed-forward the error is about 5% below the table's."""
+def test_kff_desired_variant_is_smaller_than_the_papers(paper_traces_1ms, comau):
+    """Reading notes: at 1 ms, with h_d* in the feed-forward the error is about 5% below h*'s."""
     from dqlqr import paper
 
-    current = next(tr for c, tr in paper_traces.items() if c.controller == "kff")
+    current = next(tr for c, tr in paper_traces_1ms.items() if c.controller == "kff")
     desired = simulate(
         comau,
         THETA0,
         PaperTrajectory(),
         FeedforwardController(10.0, "desired"),
         paper.HORIZON,
-        paper.STEP,
+        paper.STEP_1MS,
     )
     ratio = desired.meta["metrics"]["error"] / current.meta["metrics"]["error"]
     assert 0.9 < ratio < 0.97

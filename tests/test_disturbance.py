@@ -15,10 +15,13 @@ from dqlqr.control import LQRController
 from dqlqr.disturbance import BaseDrift
 from dqlqr.errors import InputError
 from dqlqr.lqr import plan
-from dqlqr.paper import HORIZON, STEP, THETA0
+from dqlqr.paper import HORIZON, STEP_1MS, THETA0
 from dqlqr.simulate import simulate
 from dqlqr.trajectory import PaperTrajectory
 from dqlqr.weights import Weights
+
+#: The drift study (README) runs on the first reading's 1 ms grid.
+STEP = STEP_1MS
 
 DRIFT = BaseDrift(linear=[0.04, -0.03, 0.0], angular=[0.0, 0.0, 0.2])
 

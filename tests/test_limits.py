@@ -151,6 +151,8 @@ def test_limit_flags_survive_the_trace_file(comau, k_runs, tmp_path):
 
 def test_the_papers_reproduction_runs_without_limits():
     # the paper's MATLAB simulation had none: Table I is reproduced with the arm unconstrained
-    (trace,) = dqlqr.paper.run((dqlqr.paper.Case("k", 10.0),)).values()
+    # the README's count (152 of 3000 steps) is the 1 ms reading's (16 of 300 at 10 ms)
+    case = dqlqr.paper.Case("k", 10.0)
+    (trace,) = dqlqr.paper.run((case,), step=dqlqr.paper.STEP_1MS).values()
     assert trace.meta["limits"]["enforced"] is False
     assert trace.meta["limits"]["steps_over_urdf_velocity_limits"] > 100

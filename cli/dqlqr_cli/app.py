@@ -103,17 +103,39 @@ def reproduce(
     html: Annotated[
         Path | None, typer.Option("--html", help="Folder for one offline HTML per controller.")
     ] = None,
+    step: Annotated[
+        float,
+        typer.Option(
+            "--step",
+            help="The grid step (s): 0.01, the reading that reproduces all of Table I; 0.001, "
+            "the first reading (with --feedforward current).",
+        ),
+    ] = 0.01,
+    feedforward: Annotated[
+        str,
+        typer.Option(
+            "--feedforward",
+            help="K+FF's feed-forward vec(x* dh_d): desired (x = h_d) or current (x = h, the "
+            "literal formula).",
+        ),
+    ] = "desired",
     solver: Annotated[
-        str, typer.Option(help="Riccati integration: euler (the paper's), rk4 or lsoda.")
-    ] = "euler",
+        str | None,
+        typer.Option(
+            help="Riccati integration: euler, rk4 or lsoda; default rk4 above 1 ms, euler "
+            "(the paper's finite difference) at 1 ms and finer."
+        ),
+    ] = None,
     quiet: QuietOpt = False,
 ) -> None:
     """Regenerate the paper's Section IV: Table I beside the paper's values.
 
-    Runs the COMAU Smart Six from theta0 on the paper's reference for 3 s at 1 ms with
-    DQ-LQR (r = 0.1, 0.05, 0.001) and the K and K+FF controllers (k = 10).
+    Runs the COMAU Smart Six from theta0 on the paper's reference for 3 s at 10 ms with
+    DQ-LQR (r = 0.1, 0.05, 0.001) and the K and K+FF controllers (k = 10). Err., Vel. and
+    Acc. are the metrics error, velocity and speed_variation.
 
-    Example: dqlqr reproduce --plot figs --html figs
+    Example: dqlqr reproduce --plot figs --html figs; the first reading: dqlqr reproduce
+    --step 0.001 --feedforward current
     """
     with guarded():
         for folder, flag in ((plot, "--plot"), (html, "--html")):
@@ -122,7 +144,12 @@ def reproduce(
         from dqlqr import paper
 
         with Progress(quiet) as bar:
-            traces = paper.run(solver=solver, progress=bar.update if bar.enabled else None)
+            traces = paper.run(
+                step=step,
+                feedforward=feedforward,
+                solver=solver,
+                progress=bar.update if bar.enabled else None,
+            )
         table = paper.rows(traces)
         if plot is not None:
             from dqlqr.viz import figures
@@ -140,10 +167,26 @@ def reproduce(
 
             for case, trace in traces.items():
                 playback.write_html(html / f"{case.slug}.html", None, trace)
+        used = paper.default_solver(step) if solver is None else solver
         if json_out:
-            emit_json({"rows": table, "acceleration_note": paper.ACCELERATION_NOTE})
+            emit_json(
+                {
+                    "rows": table,
+                    "step": step,
+                    "feedforward": feedforward,
+                    "solver": used,
+                    "row_metrics": {
+                        key: {"metric": name, "definition": paper.ROW_DEFINITIONS[key]}
+                        for key, name in paper.ROW_METRICS.items()
+                    },
+                    "acceleration_note": paper.ACCELERATION_NOTE,
+                }
+            )
             return
-        typer.echo("Table I: integral norms over [0, 3] s (ours, the paper's, difference)")
+        typer.echo(
+            f"Table I over [0, 3] s, step {step:g} s, K+FF feed-forward {feedforward}, solver "
+            f"{used} (ours, the paper's, difference)"
+        )
         typer.echo(paper.format_table(table))
         typer.echo("")
         typer.echo(paper.ACCELERATION_NOTE)
@@ -402,7 +445,8 @@ def _result(
 _METRIC_NOTES = {
     "error": 'integral of ||e|| dt (Table I "Err.")',
     "velocity": 'integral of ||u|| dt (Table I "Vel.")',
-    "acceleration": 'sum of ||u_k - u_(k-1)|| (see README on Table I\'s "Acc.")',
+    "speed_variation": 'tau sum | ||u_k|| - ||u_(k-1)|| | (Table I "Acc.")',
+    "command_variation": "sum ||u_k - u_(k-1)||, u_(-1) = 0: integral of ||du/dt|| dt",
     "final_error": "||e(t_f)||",
     "peak_joint_speed": "max |qdot_i| (rad/s)",
     "min_sigma": "smallest singular value of N seen",

@@ -1,13 +1,19 @@
 r"""Table I's integral norms of a closed-loop run, and a few more.
 
-On the grid ``t_k = k tau`` (Riemann sums over ``[0, t_f)``, ``k = 0..N-1``):
+On the grid ``t_k = k tau``, ``k = 0..N`` (Riemann sums over ``[0, t_f)``, the samples
+``k = 0..N-1``), with ``u_k`` the controller's task-space command before the pseudo-inverse:
 
-- ``error``        = integral of ``||e(t)|| dt``            (Table I "Err.")
-- ``velocity``     = integral of ``||u(t)|| dt``            (Table I "Vel."): ``u`` is the
-  controller's task-space command before the pseudo-inverse
-- ``acceleration`` = integral of ``||du/dt|| dt`` = ``sum_k ||u_k - u_{k-1}||`` with
-  ``u_{-1} = 0`` (the jump from rest at ``t = 0`` counts). The paper does not define its
-  "Acc." row and no natural reading reproduces its scale; this one keeps its order.
+- ``error``             = ``tau sum_{k=0}^{N-1} ||e_k||``, the integral of ``||e(t)|| dt``
+  (Table I "Err.")
+- ``velocity``          = ``tau sum_{k=0}^{N-1} ||u_k||``, the integral of ``||u(t)|| dt``
+  (Table I "Vel.")
+- ``speed_variation``   = ``tau sum_{k=1}^{N-1} | ||u_k|| - ||u_{k-1}|| |``: the step times the
+  total variation of the speed ``||u||`` that ``velocity`` sums, with no jump from rest at
+  ``t = 0`` (Table I "Acc.": MATLAB's ``sum(abs(diff(norm_u))) * tau``, a derivative whose
+  ``/ tau`` was left out, so it scales with the step; it reproduces the paper's at 10 ms)
+- ``command_variation`` = ``sum_{k=0}^{N-1} ||u_k - u_{k-1}||`` with ``u_{-1} = 0``, the
+  integral of ``||du/dt|| dt`` including the jump from rest at ``t = 0`` (a step-independent
+  measure of how much the command moves; not a row of Table I)
 - ``final_error`` = ``||e(t_f)||``; ``peak_joint_speed`` = ``max_k max_i |qdot_i|`` (rad/s);
   ``error_after_1_5s`` = ``max ||e(t)||`` for ``t >= 1.5 s`` (when the run is that long);
   ``min_sigma`` = smallest singular value of ``N`` seen.
@@ -30,7 +36,8 @@ def metrics(trace: Any) -> dict[str, float]:
     out = {
         "error": float(np.sum(e[:-1]) * tau),
         "velocity": float(np.sum(u[:-1]) * tau),
-        "acceleration": float(np.sum(np.linalg.norm(du, axis=1))),
+        "speed_variation": float(np.sum(np.abs(np.diff(u[:-1]))) * tau),
+        "command_variation": float(np.sum(np.linalg.norm(du, axis=1))),
         "final_error": float(e[-1]),
         "peak_joint_speed": float(np.max(np.abs(trace.qdot[:-1]))),
         "min_sigma": float(np.min(trace.sigma_min)),

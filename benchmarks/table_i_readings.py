@@ -1,0 +1,166 @@
+"""Issue 13's numbers: Table I under each reading, and the 10 ms grid's stability margins.
+
+Run: ``python benchmarks/table_i_readings.py`` (about 10 s; ``--no-peer`` skips DQ Robotics).
+
+1. ``dqlqr.paper.rows`` under the default 10 ms reading (K+FF from ``h_d``, ``rk4``) and its
+   variations: ``lsoda``, the Euler finite difference, the literal ``h*`` feed-forward, steps of
+   8 and 12 ms, and the first (1 ms) reading; the largest difference from Table I of each.
+2. The text's remark: K+FF's Vel. and Acc. against the LQR r = 0.001's ("25% and 250%").
+3. The stability limits the code checks, on the 10 ms grid: ``step * 2 sqrt(lambda_max(Q R^-1))``
+   (Euler < 2, rk4 < 2.785, :mod:`dqlqr.stiffness`), ``step * k`` and
+   ``step * max_t lambda_max(R^-1 P)`` (< 2, the sampled closed loop).
+4. A second method: the five closed loops written against DQ Robotics' kinematics (its COMAU,
+   its reference from DQ objects, ``numpy.linalg.pinv``, forward Euler), the LQR columns playing
+   dqlqr's ``rk4`` schedules, and the three rows computed here from the recorded ``e`` and
+   ``u`` with the formulas of the issue, not with :func:`dqlqr.metrics.metrics`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from common import THETA0, check_peer_model, comau_dqrobotics, machine, peer_reference, pin_blas
+from dqlqr import paper
+from dqlqr.robot import load_robot
+from dqlqr.stiffness import max_feedback_gain, riccati_rate
+from dqlqr.weights import Weights
+
+KEYS = ("error", "velocity", "acceleration")
+NAMES = {"error": "Err.", "velocity": "Vel.", "acceleration": "Acc."}
+
+
+def worst(rows: list[dict]) -> dict[str, float]:
+    """The largest |relative difference| from Table I of each row."""
+    return {k: max(abs(r["relative_difference"][k]) for r in rows) for k in KEYS}
+
+
+def readings(robot) -> dict[str, list[dict]]:
+    out = {}
+    variants = {
+        "10 ms, h_d FF, rk4 (default)": {},
+        "10 ms, h_d FF, lsoda": {"solver": "lsoda"},
+        "10 ms, h_d FF, euler": {"solver": "euler"},
+        "10 ms, h* FF (literal), rk4": {"feedforward": "current"},
+        "8 ms, h_d FF, rk4": {"step": 0.008},
+        "12 ms, h_d FF, rk4": {"step": 0.012},
+        "1 ms, h* FF, euler (first reading)": {"step": 0.001, "feedforward": "current"},
+        "1 ms, h_d FF, euler": {"step": 0.001},
+    }
+    for name, kw in variants.items():
+        out[name] = paper.rows(paper.run(robot=robot, **kw))
+    return out
+
+
+def peer_rows(robot, step: float = paper.STEP) -> list[dict]:
+    """Section IV on DQ Robotics' kinematics (item 4 of the module docstring)."""
+    from dqrobotics import C8, DQ, conj, haminus8, vec8
+
+    peer = comau_dqrobotics()
+    check_peer_model(peer, robot)
+    controllers = paper.controllers_for(paper.CASES, step=step)
+    n = round(paper.HORIZON / step)
+    refs = [peer_reference(i * step) for i in range(n)]
+    one, c8 = DQ([1.0]), C8()
+    rows = []
+    for case, ctrl in zip(paper.CASES, controllers, strict=True):
+        theta = np.array(THETA0, dtype=float)
+        es, us = [], []
+        for i, (hd, dhd) in enumerate(refs):
+            x = peer.fkm(theta)
+            e = vec8(one - conj(x) * hd)
+            if case.controller == "lqr":
+                s = ctrl.schedule
+                u = -(s.Rinv[i] @ (s.P[i] @ e + s.xi[i]))
+            elif case.controller == "k":
+                u = -case.gain * e
+            else:
+                u = -(case.gain * e - vec8(conj(hd) * dhd))
+            N = haminus8(hd) @ c8 @ peer.pose_jacobian(theta)
+            qdot = np.linalg.pinv(N) @ (-u)
+            es.append(e)
+            us.append(u)
+            theta = theta + step * qdot
+        e_norm = np.linalg.norm(es, axis=1)
+        u_norm = np.linalg.norm(us, axis=1)
+        vals = {
+            "error": step * e_norm.sum(),
+            "velocity": step * u_norm.sum(),
+            "acceleration": step * np.abs(np.diff(u_norm)).sum(),
+        }
+        pub = paper.TABLE_I[(case.controller, case.gain)]
+        rows.append(
+            {
+                "label": case.label,
+                **vals,
+                "relative_difference": {k: vals[k] / pub[k] - 1 for k in KEYS},
+            }
+        )
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--no-peer", action="store_true", help="Skip the DQ Robotics loops.")
+    args = parser.parse_args()
+    with pin_blas():
+        robot = load_robot("comau_smart_six")
+        start = time.perf_counter()
+        paper.rows(paper.run(robot=robot))
+        wall = time.perf_counter() - start
+        table = readings(robot)
+        peer = None if args.no_peer else peer_rows(robot)
+
+    print(machine())
+    print(f"dqlqr.paper.rows(paper.run()) (the 10 ms reading): {wall:.3f} s wall, one run\n")
+    print("1. Largest |difference| from Table I, by reading")
+    print(f"{'reading':40s}{'Err.':>8s}{'Vel.':>8s}{'Acc.':>8s}")
+    for name, rows in table.items():
+        w = worst(rows)
+        print(f"{name:40s}" + "".join(f"{100 * w[k]:7.1f}%" for k in KEYS))
+    default = table["10 ms, h_d FF, rk4 (default)"]
+    print("\n   the default reading, ours / paper (difference)")
+    for k in KEYS:
+        cells = [
+            f"{r[k]:.4f} / {r['paper'][k]:.3f} ({100 * r['relative_difference'][k]:+.1f}%)"
+            for r in default
+        ]
+        print(f"   {NAMES[k]} " + " | ".join(cells))
+
+    by = {r["label"]: r for r in default}
+    lqr, kff = by["LQR r=0.001"], by["K+FF k=10"]
+    pub_lqr, pub_kff = lqr["paper"], kff["paper"]
+    print("\n2. K+FF against LQR r = 0.001 (the text: 25% and 250% larger)")
+    for k in ("velocity", "acceleration"):
+        ours = kff[k] / lqr[k] - 1
+        theirs = pub_kff[k] / pub_lqr[k] - 1
+        print(f"   {NAMES[k]} ours {100 * ours:+.0f}%, Table I's {100 * theirs:+.0f}%")
+
+    step = paper.STEP
+    print(f"\n3. Stability limits on the {1000 * step:g} ms grid (the code refuses >= the limit)")
+    for r, ctrl in zip(
+        paper.R_VALUES, paper.controllers_for(paper.CASES[:3], step=step), strict=True
+    ):
+        rate, _, _ = riccati_rate(Weights.paper(r=r), paper.HORIZON)
+        gain, where = max_feedback_gain(ctrl.schedule)
+        print(
+            f"   LQR r={r:g}: Riccati step*rate = {step * rate:.3f} (euler < 2, rk4 < 2.785); "
+            f"step*lambda_max(R^-1 P) = {step * gain:.3f} at t = {where:g} s (< 2)"
+        )
+    print(f"   K, K+FF k={paper.K_GAIN:g}: step*k = {step * paper.K_GAIN:.3f} (< 2)")
+
+    if peer is not None:
+        print("\n4. Second method (DQ Robotics kinematics, rows computed here), 10 ms reading")
+        for row_peer, row_ours in zip(peer, default, strict=True):
+            cells = " ".join(
+                f"{NAMES[k]} {row_peer[k]:.4f} ({100 * row_peer['relative_difference'][k]:+.1f}%,"
+                f" ours {row_peer[k] / row_ours[k] - 1:+.1e})"
+                for k in KEYS
+            )
+            print(f"   {row_peer['label']:12s} {cells}")
+
+
+if __name__ == "__main__":
+    main()

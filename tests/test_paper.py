@@ -212,3 +212,12 @@ def test_cli_reproduce_bad_feedforward_exits_2():
     assert out.stderr.strip() == (
         "dqlqr: error: feedforward: expected 'current' (the paper's) or 'desired', got 'h'"
     )
+
+
+def test_readme_table_is_the_commands_output():
+    """The README's Table I block is `dqlqr reproduce`'s output today, not typed."""
+    script = Path(__file__).resolve().parents[1] / "scripts" / "readme_reproduce_table.py"
+    out = subprocess.run(
+        [sys.executable, str(script), "--check"], capture_output=True, text=True, timeout=600
+    )
+    assert out.returncode == 0, out.stdout + out.stderr

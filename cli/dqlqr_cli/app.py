@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import textwrap
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -183,13 +184,11 @@ def reproduce(
                 }
             )
             return
-        typer.echo(
-            f"Table I over [0, 3] s, step {step:g} s, K+FF feed-forward {feedforward}, solver "
-            f"{used} (ours, the paper's, difference)"
-        )
+        typer.echo("Table I: integral norms over [0, 3] s (ours, the paper's, difference)")
+        typer.echo(f"step {step:g} s, K+FF feed-forward {feedforward}, Riccati solver {used}")
         typer.echo(paper.format_table(table))
         typer.echo("")
-        typer.echo(paper.ACCELERATION_NOTE)
+        typer.echo(textwrap.fill(paper.ACCELERATION_NOTE, width=96))
 
 
 def _scenario(

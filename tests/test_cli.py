@@ -432,6 +432,15 @@ def test_outputs_are_written_and_readable(tmp_path: Path) -> None:
     assert listing(tmp_path) == ["f.png", "t.csv", "t.npz"]
     trace = Trace.load(tmp_path / "t.npz")
     assert trace.t.size == 201 and trace.meta["metrics"] == result["metrics"]
+    # both variations of the command, from the file's u (Table I's "Acc." and the du/dt integral)
+    speed = np.linalg.norm(trace.u[:-1], axis=1)
+    jumps = np.diff(np.vstack([np.zeros(8), trace.u[:-1]]), axis=0)
+    want = {
+        "speed_variation": trace.step * np.abs(np.diff(speed)).sum(),
+        "command_variation": np.linalg.norm(jumps, axis=1).sum(),
+    }
+    for key, value in want.items():
+        assert result["metrics"][key] == pytest.approx(value, rel=1e-12), key
     assert trace.meta["scenario"] == "paper"
     table = np.loadtxt(tmp_path / "t.csv", delimiter=",", skiprows=1)
     np.testing.assert_array_equal(table[:, 0], trace.t)

@@ -28,12 +28,19 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from dqlqr.control import Controller, FeedforwardController, LQRController, ProportionalController
-from dqlqr.lqr import plan_many
-from dqlqr.robot import Robot, load_robot
-from dqlqr.simulate import Trace, simulate_many
-from dqlqr.trajectory import PaperTrajectory
-from dqlqr.weights import Weights
+from dqlqr import (
+    Controller,
+    FeedforwardController,
+    LQRController,
+    PaperTrajectory,
+    ProportionalController,
+    Robot,
+    Trace,
+    Weights,
+    load_robot,
+    plan_many,
+    simulate_many,
+)
 
 #: The start configuration of Section IV (rad).
 THETA0 = (0.0, 0.0, -math.pi / 2, 0.0, math.pi / 2, 0.0)

@@ -168,8 +168,8 @@ def run(
 
     The defaults are the 10 ms reading of the module docstring; ``step=0.001,
     feedforward="current"`` is the first (1 ms) reading. ``progress(label, k, N)`` reports the
-    closed loops, which run as one batch (:func:`dqlqr.simulate_many`). ``robot`` is the COMAU
-    Smart Six, loaded here when not given.
+    closed loops, which run as one batch (:func:`dqlqr.simulate_many`, what one ``simulate``
+    per case gives within 1e-12). ``robot`` is the COMAU Smart Six, loaded here when not given.
     """
     if robot is None:
         robot = load_robot("comau_smart_six")

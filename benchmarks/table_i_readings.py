@@ -13,6 +13,8 @@ Run: ``python benchmarks/table_i_readings.py`` (about 10 s; ``--no-peer`` skips 
    its reference from DQ objects, ``numpy.linalg.pinv``, forward Euler), the LQR columns playing
    dqlqr's ``rk4`` schedules, and the three rows computed here from the recorded ``e`` and
    ``u`` with the formulas of the issue, not with :func:`dqlqr.metrics.metrics`.
+5. Neighbours of the Acc. definition on the default run, none as close: with the final sample
+   ``u_N``, with the jump from rest at ``t = 0``, the vector ``tau sum ||u_k - u_{k-1}||``.
 """
 
 from __future__ import annotations
@@ -52,6 +54,31 @@ def readings(robot) -> dict[str, list[dict]]:
     for name, kw in variants.items():
         out[name] = paper.rows(paper.run(robot=robot, **kw))
     return out
+
+
+def acc_neighbours(traces) -> dict[str, list[float]]:
+    """Item 5: relative differences from Table I's Acc. of definitions next to the issue's."""
+
+    def variation(tr, *, final: bool = False, rest: bool = False, vector: bool = False):
+        u = tr.u if final else tr.u[:-1]
+        if vector:
+            return tr.step * np.linalg.norm(np.diff(u, axis=0), axis=1).sum()
+        speed = np.linalg.norm(u, axis=1)
+        return tr.step * np.abs(np.diff(speed, prepend=0.0 if rest else speed[0])).sum()
+
+    variants = {
+        "tau sum_{k=1}^{N-1} | ||u_k|| - ||u_{k-1}|| |": {},
+        "  the same up to k = N": {"final": True},
+        "  the same with the jump from rest": {"rest": True},
+        "tau sum_{k=1}^{N-1} ||u_k - u_{k-1}||": {"vector": True},
+    }
+    return {
+        name: [
+            variation(tr, **kw) / paper.TABLE_I[(c.controller, c.gain)]["acceleration"] - 1
+            for c, tr in traces.items()
+        ]
+        for name, kw in variants.items()
+    }
 
 
 def peer_rows(robot, step: float = paper.STEP) -> list[dict]:
@@ -111,6 +138,7 @@ def main() -> None:
         paper.rows(paper.run(robot=robot))
         wall = time.perf_counter() - start
         table = readings(robot)
+        neighbours = acc_neighbours(paper.run(robot=robot))
         peer = None if args.no_peer else peer_rows(robot)
 
     print(machine())
@@ -160,6 +188,10 @@ def main() -> None:
                 for k in KEYS
             )
             print(f"   {row_peer['label']:12s} {cells}")
+
+    print("\n5. Acc. definitions next to the issue's, difference from Table I by column")
+    for name, diffs in neighbours.items():
+        print(f"   {name:48s}" + "".join(f"{100 * d:+8.1f}%" for d in diffs))
 
 
 if __name__ == "__main__":

@@ -40,7 +40,7 @@ def test_the_1ms_reading_is_unchanged(paper_traces_1ms):
     check(paper.rows(paper_traces_1ms), GOLDEN_1MS, keys)
 
 
-def test_the_1ms_reading_is_the_library_call_and_the_cli_options(paper_traces_1ms):
+def test_the_1ms_reading_is_3000_euler_steps_with_the_literal_feedforward(paper_traces_1ms):
     """``reproduce(step=0.001, feedforward="current")`` is that run: 3000 steps, Euler, h*."""
     for case, trace in paper_traces_1ms.items():
         assert trace.t.size == 3001 and trace.step == pytest.approx(0.001)

@@ -31,7 +31,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import cached_property
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
@@ -57,6 +56,8 @@ HMC.setflags(write=False)
 ONE = dq.ONE
 _EYE8 = np.eye(8)
 _EYE8.setflags(write=False)
+_ZERO8 = np.zeros(8)
+_ZERO8.setflags(write=False)
 #: ``cond(N)^2`` up to which the normal equations replace the SVD (error ``<= 1e4 eps``).
 _NORMAL_COND2 = 1e4
 
@@ -105,7 +106,8 @@ class AffineLaw(NamedTuple):
     """A control law over a chunk of ``c`` steps as plain data: ``-u_k = G_k e_k + F_k h_k + f_k``.
 
     ``G`` (c, 8, 8) feeds back the error, ``F`` (c, 8, 8) the pose (``None`` when zero) and ``f``
-    (c, 8) is the feed-forward. The closed loop combines these for any number of runs at once.
+    (c, 8) is the feed-forward; ``G`` may be one (8, 8) and ``f`` one (8,) for every step. The
+    closed loop combines these for any number of runs at once.
     """
 
     G: Array
@@ -142,8 +144,9 @@ class Pseudoinverse:
         Far from singular (``s_min >= 1.01 threshold`` and ``cond(N) <= 100``) by the normal
         equations (module docstring), else by the SVD; the two agree to ``1e-12``.
         """
-        x, s_min = self._batch.solve(N[None], b[None])
-        return x[0], float(s_min[0])
+        if N.shape[1] > TASK_RANK:
+            return self.solve_svd(N, b)
+        return _solve_one(N, b, self.threshold, self.damping)
 
     def solve_svd(self, N: Array, b: Array) -> tuple[Array, float]:
         """:meth:`solve` always by the SVD: ``N^+ = V diag(inv(s)) U^T``."""
@@ -151,10 +154,6 @@ class Pseudoinverse:
             N[None], b[None], np.array([self.threshold]), np.array([self.damping])
         )
         return x[0], float(s_min[0])
-
-    @cached_property
-    def _batch(self) -> BatchPseudoinverse:
-        return BatchPseudoinverse([self])
 
 
 #: Batches up to this size go row by row through LAPACK (numpy's batched calls cost more there).
@@ -195,34 +194,41 @@ class BatchPseudoinverse:
         m, _, nv = N.shape
         if nv > TASK_RANK:  # redundant: N^T N is singular by construction
             return _solve_svd(N, b, thr, self.damping[rows])
+        if m <= _SMALL_BATCH:
+            x, s_min = np.empty((m, nv)), np.empty(m)
+            for i in range(m):
+                x[i], s_min[i] = _solve_one(N[i], b[i], thr[i], self.damping[rows][i])
+            return x, s_min
         Nt = N.transpose(0, 2, 1)
         G = Nt @ N
         rhs = Nt @ b[..., None]
-        if m <= _SMALL_BATCH:
-            x, s_min = np.empty((m, nv)), np.empty(m)
-            ok = np.zeros(m, dtype=bool)
-            lapack = _lapack()
-            for i in range(m):
-                eig = lapack.dsyevd(G[i], compute_v=0)[0]
-                low = float(eig[0])
-                if low >= min2[i] and low * _NORMAL_COND2 >= eig[-1]:
-                    _, xi, info = lapack.dposv(G[i], rhs[i], overwrite_a=1, overwrite_b=1)
-                    if info == 0:
-                        x[i], s_min[i], ok[i] = xi[:, 0], math.sqrt(low), True
-            if ok.all():
-                return x, s_min
-        else:
-            w = np.linalg.eigvalsh(G)
-            lo = w[:, 0]
-            ok = (lo >= min2) & (lo * _NORMAL_COND2 >= w[:, -1])
-            if ok.all():
-                return np.asarray(np.linalg.solve(G, rhs)[..., 0]), np.sqrt(lo)
-            x, s_min = np.empty((m, nv)), np.empty(m)
-            x[ok] = np.linalg.solve(G[ok], rhs[ok])[..., 0]
-            s_min[ok] = np.sqrt(lo[ok])
+        w = np.linalg.eigvalsh(G)
+        lo = w[:, 0]
+        ok = (lo >= min2) & (lo * _NORMAL_COND2 >= w[:, -1])
+        if ok.all():
+            return np.asarray(np.linalg.solve(G, rhs)[..., 0]), np.sqrt(lo)
+        x, s_min = np.empty((m, nv)), np.empty(m)
+        x[ok] = np.linalg.solve(G[ok], rhs[ok])[..., 0]
+        s_min[ok] = np.sqrt(lo[ok])
         bad = ~ok
         x[bad], s_min[bad] = _solve_svd(N[bad], b[bad], thr[bad], self.damping[rows][bad])
         return x, s_min
+
+
+def _solve_one(N: Array, b: Array, threshold: float, damping: float) -> tuple[Array, float]:
+    """One system ``N (8, nv <= 6)``, ``b (8,)``: the normal equations by LAPACK when far from
+    singular (module docstring), else the SVD."""
+    lapack = _lapack()
+    Nt = N.T
+    G = Nt @ N
+    eig = lapack.dsyevd(G, compute_v=0)[0]
+    low = float(eig[0])
+    if low >= (1.01 * threshold) ** 2 and low * _NORMAL_COND2 >= eig[-1]:
+        _, x, info = lapack.dposv(G, Nt @ b, overwrite_a=1, overwrite_b=1)
+        if info == 0:
+            return x, math.sqrt(low)
+    xs, s_min = _solve_svd(N[None], b[None], np.array([threshold]), np.array([damping]))
+    return xs[0], float(s_min[0])
 
 
 def _solve_svd(N: Array, b: Array, thr: Array, damp: Array) -> tuple[Array, Array]:
@@ -269,7 +275,8 @@ class Controller:
             raise NotImplementedError(
                 f"{type(self).__name__}: implement law() (an affine law) or task_command()"
             )
-        b = law.G[0] @ e + law.f[0]
+        G, f = law.G, law.f
+        b = (G if G.ndim == 2 else G[0]) @ e + (f if f.ndim == 1 else f[0])
         if law.F is not None:
             b += law.F[0] @ h
         return -b
@@ -314,8 +321,7 @@ class ProportionalController(Controller):
         self.k = float(k)
 
     def law(self, steps: slice, h_d: Array, dh_d: Array) -> AffineLaw:
-        c = h_d.shape[0]
-        return AffineLaw(np.broadcast_to(self.k * _EYE8, (c, 8, 8)), None, np.zeros((c, 8)))
+        return AffineLaw(self.k * _EYE8, None, _ZERO8)
 
     def check_grid(self, n_steps: int, step: float) -> None:
         """Raise :class:`~dqlqr.errors.RunError` if ``step * k >= 2`` (the loop would diverge)."""
@@ -345,10 +351,10 @@ class FeedforwardController(ProportionalController):
     def law(self, steps: slice, h_d: Array, dh_d: Array) -> AffineLaw:
         # -u = K e - vec(x* dh_d) = K e - H8-(dh_d) C8 x, with x = h or h_d
         c = h_d.shape[0]
-        G = np.broadcast_to(self.k * _EYE8, (c, 8, 8))
+        G = self.k * _EYE8
         hf = (dh_d @ HMC).reshape(c, 8, 8)
         if self.feedforward == "current":
-            return AffineLaw(G, -hf, np.zeros((c, 8)))
+            return AffineLaw(G, -hf, _ZERO8)
         return AffineLaw(G, None, -(hf @ h_d[..., None])[..., 0])
 
     def describe(self) -> dict[str, Any]:
@@ -367,6 +373,11 @@ class LQRController(Controller):
     def law(self, steps: slice, h_d: Array, dh_d: Array) -> AffineLaw:
         s = self.schedule
         return AffineLaw(s.gains(steps), None, s.feedforward[steps])
+
+    def task_command(self, k: int, e: Array, h: Array, h_d: Array, dh_d: Array) -> Array:
+        """The law at one step, from the schedule's gains cached a chunk at a time
+        (:meth:`dqlqr.lqr.Schedule.command`): what a real-time loop calls."""
+        return self.schedule.command(k, e)
 
     def check_grid(self, n_steps: int, step: float) -> None:
         s = self.schedule

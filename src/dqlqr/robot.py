@@ -266,22 +266,29 @@ class Robot:
         _pinocchio().framesForwardKinematics(self.model, self.data, qv)
         return self.data.oMf[self.frame_id].copy()
 
-    def pose(self, q: ArrayLike) -> Array:
-        """The tool pose ``h = r + eps (1/2) t r`` (8,), the chain product's sign
-        (:mod:`dqlqr.sign`); a pure function of ``q``."""
-        qv = self.check_q(q)
-        import pinocchio as pin
+    def pose(self, q: ArrayLike, side_of: ArrayLike | None = None) -> Array:
+        """The tool pose ``h = r + eps (1/2) t r`` (8,): a pure function of ``q`` (and
+        ``side_of``).
 
+        Its sign (:mod:`dqlqr.sign`) is the chain product's, or, given the pose ``side_of``
+        (8,) (the previous one, in a loop), the one on its side: the same along a motion of
+        small steps, and cheaper.
+        """
+        qv, ql = self._checked(q)
+        pin = _pinocchio()
         pin.forwardKinematics(self.model, self.data, qv)
         xyzquat = pin.SE3ToXYZQUAT(pin.updateFramePlacement(self.model, self.data, self.frame_id))
-        return np.array(_signed_pose(xyzquat.tolist(), self._chain_floats(qv)))
+        return np.array(_signed_pose(xyzquat.tolist(), self._side(qv, ql, side_of)))
 
     def pose_jacobian(self, q: ArrayLike) -> Array:
         """The pose Jacobian ``J`` (8, nv) with ``vec(dh/dt) = J qdot``."""
         return self.pose_and_jacobian(q)[1]
 
-    def pose_and_jacobian(self, q: ArrayLike) -> tuple[Array, Array]:
-        r"""``(h, J)`` in one forward kinematics pass; a pure function of ``q``.
+    def pose_and_jacobian(
+        self, q: ArrayLike, side_of: ArrayLike | None = None
+    ) -> tuple[Array, Array]:
+        r"""``(h, J)`` in one forward kinematics pass; a pure function of ``q`` (and ``side_of``,
+        as :meth:`pose`).
 
         ``J = (1/2) H8-(h) [0; Jw; 0; Jv + p x Jw]`` (the twist ``xi = w + eps (pdot + p x w)``
         mapped through ``vec(dh/dt) = (1/2) H8-(h) vec xi``). Pinocchio's ``WORLD`` Jacobian has
@@ -290,14 +297,33 @@ class Robot:
         ``K(h) = (1/2) H8-(h)[:, (5, 6, 7, 1, 2, 3)]``, linear in ``h`` (one product with a
         constant).
         """
-        qv = self.check_q(q)
-        import pinocchio as pin
-
+        qv, ql = self._checked(q)
+        pin = _pinocchio()
         J6 = pin.computeFrameJacobian(self.model, self.data, qv, self.frame_id, self._world)
         # a WORLD Jacobian runs forward kinematics but leaves data.oMf as it was
         xyzquat = pin.SE3ToXYZQUAT(pin.updateFramePlacement(self.model, self.data, self.frame_id))
-        h = np.array(_signed_pose(xyzquat.tolist(), self._chain_floats(qv)))
+        h = np.array(_signed_pose(xyzquat.tolist(), self._side(qv, ql, side_of)))
         return h, (h @ JK).reshape(8, 6) @ J6.reshape(6, self.nv)
+
+    def _checked(self, q: ArrayLike) -> tuple[Array, list[float]]:
+        """``q`` checked (:meth:`check_q`) and as a list; one cheap test on the common way."""
+        if isinstance(q, np.ndarray) and q.dtype == _F8 and q.shape == (self.nq,):
+            ql = q.tolist()
+            s = sum(ql)
+            if s - s == 0.0:  # NaN or infinity in q make it NaN
+                return q, ql
+        qv = self.check_q(q)
+        return qv, qv.tolist()
+
+    def _side(
+        self, q: Array, ql: list[float], side_of: ArrayLike | None
+    ) -> tuple[float, float, float, float] | list[float]:
+        if side_of is None:
+            return self._chain_floats(q, ql)
+        side = np.asarray(side_of, dtype=np.float64)
+        if side.shape != (8,):
+            raise InputError(f"side_of: expected a pose of shape (8,), got shape {side.shape}")
+        return side[:4].tolist()
 
     def pose_and_jacobian_many(
         self, q: ArrayLike, side_of: ArrayLike | None = None
@@ -347,11 +373,13 @@ class Robot:
 
     # ------------------------------------------------------------- sign of h
 
-    def _chain_floats(self, q: Array) -> tuple[float, float, float, float]:
+    def _chain_floats(
+        self, q: Array, ql: list[float] | None = None
+    ) -> tuple[float, float, float, float]:
         if not self._chain_vectorised:
             _pinocchio().forwardKinematics(self.model, self.data, q)  # liMi for the other joints
             return self._sign_quaternion(q)
-        return _chain_product(self._links, self._tool_quat, q.tolist())
+        return _chain_product(self._links, self._tool_quat, q.tolist() if ql is None else ql)
 
     def _chain_many(self, Q: Array) -> Array:
         """The chain quaternions (m, 4) of revolute chains, vectorised over the rows of ``Q``."""
@@ -448,6 +476,8 @@ def _pinocchio() -> Any:
     return pinocchio
 
 
+_F8 = np.dtype(np.float64)
+
 #: ``SE3ToXYZQUAT`` gives ``x y z qx qy qz qw``: the quaternion's columns in ``w x y z`` order.
 _WXYZ = (6, 3, 4, 5)
 #: ``(1/2) t r = (t_a r_b) @ _TR`` with ``t_a r_b`` flattened (12,): the dual part of a pose.
@@ -486,7 +516,7 @@ def _chain_product(
 
 
 def _signed_pose(
-    xyzquat: list[float], s: tuple[float, float, float, float]
+    xyzquat: list[float], s: tuple[float, float, float, float] | list[float]
 ) -> tuple[float, float, float, float, float, float, float, float]:
     """``h = r + eps (1/2) t r`` from ``SE3ToXYZQUAT`` (``x y z qx qy qz qw``), with the
     rotation quaternion ``r`` on the side of ``s``."""

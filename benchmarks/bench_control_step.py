@@ -1,4 +1,4 @@
-"""Target 2 of issue 6: one DQ-LQR control step against the DQ Robotics K+FF step.
+"""Issue 10, point 5, target 4: one DQ-LQR control step against the DQ Robotics K+FF step.
 
 Run: ``python benchmarks/bench_control_step.py [--steps 3000] [--repeats 7]``
 
@@ -6,7 +6,8 @@ Both run the paper's closed loop on the COMAU Smart Six for ``steps`` steps of 1
 thread, taking turns over ``repeats`` rounds; the cost of a step is the median round over the
 steps.
 
-- ours, a real controller's step: ``robot.pose_and_jacobian(q)`` (pose, Jacobian),
+- ours, a real controller's step: ``robot.pose_and_jacobian(q, side_of=h)`` (pose and
+  Jacobian, the pose on the side of the previous one),
   ``controller.command(k, h, J, h_d, dh_d)`` (error, ``N``, pseudo-inverse with its ``s_min``,
   the LQR law from the schedule), ``pin.integrate`` (the joint update). The reference arrives as
   samples on the grid (``trajectory.sample`` once), as the library does.
@@ -63,8 +64,9 @@ def main() -> None:
 
         def ours() -> None:
             q = THETA0.copy()
+            h = robot.pose(q)
             for k in range(n + 1):
-                h, J = robot.pose_and_jacobian(q)
+                h, J = robot.pose_and_jacobian(q, side_of=h)  # continuity, as a real loop
                 cmd = controller.command(k, h, J, h_d[k], dh_d[k])
                 q = pin.integrate(model, q, cmd.qdot * step)
 
@@ -92,7 +94,7 @@ def main() -> None:
         row("DQ Robotics K+FF step (reference samples precomputed)", per_step["peer_samples"], "us")
     )
     print(f"ratio against the precomputed-samples peer: {ratio_samples:.3f}")
-    print(verdict(ratio, 0.2, "target 2, LQR step vs the DQ Robotics K+FF step"))
+    print(verdict(ratio, 0.2, "LQR step vs the DQ Robotics K+FF step"))
 
 
 if __name__ == "__main__":

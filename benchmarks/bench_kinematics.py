@@ -1,14 +1,20 @@
-"""Target 1 of issue 6: ``pose`` + ``pose_jacobian`` vs DQ Robotics' fkm + pose_jacobian.
+"""Issue 10, point 5, target 3: ``pose`` + ``pose_jacobian`` vs DQ Robotics' fkm + pose_jacobian.
 
 Run: ``python benchmarks/bench_kinematics.py [--calls 2000] [--repeats 9]``
 
-Both sides evaluate the COMAU Smart Six at the same random configurations (a far jump each
-time, so ``pose`` takes its sign from the chain product; ``pose_jacobian`` at the same ``q``
-then takes it from that pose), BLAS pinned to one
-thread, the two taking turns over ``repeats`` rounds; the cost per call is the median over the
-rounds. Target: ratio ours / DQ Robotics <= 1.0. Also printed: ``pose_and_jacobian`` (one
-call), the same along a closed-loop-like path (small steps: the sign from the previous pose),
-and the floor of the Pinocchio calls and array creation alone that the pose path cannot avoid.
+Both sides evaluate the COMAU Smart Six at the same random configurations, BLAS pinned to one
+thread, taking turns over ``repeats`` rounds; the cost per call is the median over the rounds.
+Ours are pure functions of ``q``: each call takes its sign from the chain product. Targets:
+
+- ``robot.pose(q)`` + ``robot.pose_jacobian(q)`` (single calls) / DQ Robotics' ``fkm`` +
+  ``pose_jacobian`` <= 1.0;
+- ``robot.pose_and_jacobian_many(Q)`` per configuration (one call for all of them, the
+  batched kinematics the closed loop uses, each pose on the side of the row of ``side_of``)
+  / the same peer <= 0.3.
+
+Also printed: ``pose_and_jacobian`` (one call), the same with ``side_of`` (a real-time loop's
+continuity), the batched call without ``side_of`` (the chain product vectorised), and the floor
+of the Pinocchio calls and array creation alone.
 """
 
 from __future__ import annotations
@@ -43,7 +49,7 @@ def main() -> None:
         check_peer_model(peer, robot)
         rng = np.random.default_rng(0)
         qs = [robot.random_configuration(rng) for _ in range(args.calls)]
-        path = [robot.home + 0.001 * k * np.ones(6) for k in range(args.calls)]
+        path = [np.asarray(robot.home) + 0.001 * k * np.ones(6) for k in range(args.calls)]
         model, data, fid = robot.model, robot.data, robot.frame_id
         world = pin.ReferenceFrame.WORLD
         jk = np.zeros((8, 48))
@@ -59,9 +65,18 @@ def main() -> None:
                 robot.pose_and_jacobian(q)
 
         def ours_path() -> None:
+            h = robot.pose(path[0])
             for q in path:
-                robot.pose(q)
-                robot.pose_jacobian(q)
+                h, _ = robot.pose_and_jacobian(q, side_of=h)
+
+        Q = np.array(qs)
+        H = robot.pose_and_jacobian_many(Q)[0]
+
+        def ours_many() -> None:
+            robot.pose_and_jacobian_many(Q, side_of=H)
+
+        def ours_many_chain() -> None:
+            robot.pose_and_jacobian_many(Q)
 
         def peer_calls() -> None:
             for q in qs:
@@ -85,6 +100,8 @@ def main() -> None:
                 "peer": peer_calls,
                 "ours_one_call": ours_one_call,
                 "ours_path": ours_path,
+                "ours_many": ours_many,
+                "ours_many_chain": ours_many_chain,
                 "floor": floor,
             },
             args.repeats,
@@ -97,9 +114,19 @@ def main() -> None:
     print(row("dqlqr robot.pose(q) + robot.pose_jacobian(q)", per_call["ours"], "us"))
     print(row("DQ Robotics fkm(q) + pose_jacobian(q)", per_call["peer"], "us"))
     print(row("dqlqr robot.pose_and_jacobian(q)", per_call["ours_one_call"], "us"))
-    print(row("dqlqr pose + pose_jacobian along a path (small steps)", per_call["ours_path"], "us"))
+    print(row("dqlqr pose_and_jacobian(q, side_of=h) along a path", per_call["ours_path"], "us"))
+    print(row("dqlqr pose_and_jacobian_many(Q, side_of=H), per row", per_call["ours_many"], "us"))
+    print(
+        row(
+            "dqlqr pose_and_jacobian_many(Q), chain sign, per row",
+            per_call["ours_many_chain"],
+            "us",
+        )
+    )
     print(row("floor: the Pinocchio calls and arrays alone", per_call["floor"], "us"))
-    print(verdict(ratio, 1.0, "target 1, pose + pose_jacobian vs fkm + pose_jacobian"))
+    print(verdict(ratio, 1.0, "pose + pose_jacobian vs fkm + pose_jacobian"))
+    many = med([a / b for a, b in zip(times["ours_many"], times["peer"], strict=True)])
+    print(verdict(many, 0.3, "batched call per configuration vs fkm + pose_jacobian"))
 
 
 if __name__ == "__main__":

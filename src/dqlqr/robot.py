@@ -341,6 +341,9 @@ class Robot:
                 f"q: expected configurations of shape (m, {self.nq}) for robot {self.name!r}, "
                 f"got shape {Q.shape}"
             )
+        if Q.shape[0] == 1 and side_of is not None:  # one row: the single call costs less
+            h, J = self.pose_and_jacobian(Q[0], side_of=np.asarray(side_of)[0])
+            return h[None], J[None]
         if not np.isfinite(Q).all():
             raise InputError(f"q: not finite (NaN or infinity) for robot {self.name!r}")
         import pinocchio as pin

@@ -386,14 +386,15 @@ class _Loop:
                 s = self.sign[i]
                 laws.append(ctrl.law(sl, s * h_d, s * dh_d))
         with_f = any(law is not None and law.F is not None for law in laws)
-        GF = np.zeros((m, c, 8, 16 if with_f else 8))
-        f = np.zeros((m, c, 8))
+        # step-major, so that one step's laws of all runs are contiguous
+        GF = np.zeros((c, m, 8, 16 if with_f else 8))
+        f = np.zeros((c, m, 8))
         for i, law in zip((i for i in range(m) if self.laws[i]), laws, strict=True):
             assert law is not None
-            GF[i, :, :, :8] = law.G
+            GF[:, i, :, :8] = law.G
             if law.F is not None:
-                GF[i, :, :, 8:] = law.F
-            f[i] = law.f
+                GF[:, i, :, 8:] = law.F
+            f[:, i] = law.f
         self.GF, self.f, self.with_f = GF, f, with_f
 
     def step(self, k: int) -> None:
@@ -410,7 +411,7 @@ class _Loop:
         e = ONE - self.sign_e * (h @ self.hcT[j])  # Eq. (4): e = 1 - h* (s h_d)
         N = self.sign_N * (self.hc[j] @ J)  # N = H8-(s h_d) C8 J
         x = np.concatenate((e, h), axis=1) if self.with_f else e
-        b = (self.GF[:, j] @ x[..., None])[..., 0] + self.f[:, j]  # -u
+        b = (self.GF[j] @ x[..., None])[..., 0] + self.f[j]  # -u
         for i in self.custom:
             si = s[i]
             u_i = self.controllers[i].task_command(
@@ -433,7 +434,7 @@ class _Loop:
         self.qdot_rec[:, k] = qdot
         self.h_rec[:, k] = h
         self.e_rec[:, k] = e
-        self.u_rec[:, k] = -b
+        np.negative(b, out=self.u_rec[:, k])
         self.smin_rec[:, k] = smin
         if k < self.t.size - 1:
             self.plant.apply(qdot, self.step_s)

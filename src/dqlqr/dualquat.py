@@ -343,3 +343,14 @@ def exp(g: ArrayLike) -> Array:
 def error(h: ArrayLike, h_d: ArrayLike) -> Array:
     r"""The invariant error of Eq. (4): ``e = 1 - h* h_d``; ``e = 0`` iff ``h = h_d``."""
     return ONE - mul(conj(h), h_d)
+
+
+#: ``H8-(x) C8`` is linear in ``x``: ``H8-(x) C8 = (x @ HMC).reshape(..., 8, 8)`` (entries 0 and
+#: +-1, so exact). ``vec(y* x) = H8-(x) C8 vec y``: the error ``1 - h* h_d`` and ``N`` both use it.
+HMC: Array = np.stack([(hminus(np.eye(8)[j]) * np.diag(C8)).ravel() for j in range(8)])
+HMC.setflags(write=False)
+
+
+def hminus_c8(x: Array) -> Array:
+    """``H8-(x) C8`` (8, 8) of one dual quaternion ``x`` (8,): ``vec(y* x) = H8-(x) C8 vec y``."""
+    return (x @ HMC).reshape(8, 8)

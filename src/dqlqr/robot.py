@@ -349,16 +349,22 @@ class Robot:
         import pinocchio as pin
 
         model, data, fid, world = self.model, self.data, self.frame_id, self._world
+        jacobian, placement, xyzquat = (
+            pin.computeFrameJacobian,
+            pin.updateFramePlacement,
+            pin.SE3ToXYZQUAT,
+        )
         m = Q.shape[0]
-        J6 = np.empty((m, 6, self.nv))
-        X = np.empty((m, 7))
         slow = side_of is None and not self._chain_vectorised
         chain: list[Any] = []
-        for i in range(m):
-            J6[i] = pin.computeFrameJacobian(model, data, Q[i], fid, world)
-            X[i] = pin.SE3ToXYZQUAT(pin.updateFramePlacement(model, data, fid))
+        J6s, Xs = [], []
+        for qi in Q:
+            J6s.append(jacobian(model, data, qi, fid, world))
+            Xs.append(xyzquat(placement(model, data, fid)))
             if slow:
-                chain.append(self._sign_quaternion(Q[i]))
+                chain.append(self._sign_quaternion(qi))
+        J6 = np.array(J6s).reshape(m, 6, self.nv)
+        X = np.array(Xs)
         r = X[:, _WXYZ]
         if side_of is not None:
             side = np.asarray(side_of, dtype=np.float64)[:, :4]

@@ -45,8 +45,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from dqlqr import dualquat as dq
 from dqlqr import sign
-from dqlqr.control import HMC, ONE, BatchPseudoinverse, Controller
+from dqlqr.control import BatchPseudoinverse, Controller
 from dqlqr.disturbance import BaseDrift
+from dqlqr.dualquat import HMC, ONE
 from dqlqr.errors import InputError, RunError
 from dqlqr.files import atomic_write
 from dqlqr.grid import time_grid

@@ -1,4 +1,4 @@
-r"""Task-space controllers: DQ-LQR (Eq. (14)), proportional (K) and proportional + feed-forward.
+r"""Task-space control laws: DQ-LQR (Eq. (14)), proportional (K) and proportional + feed-forward.
 
 Every controller maps the current pose ``h`` and pose Jacobian ``J`` (8 x nv) at grid step
 ``k`` to the joint velocity ``qdot`` and the task-space command ``u`` of the error dynamics
@@ -12,31 +12,22 @@ Every controller maps the current pose ``h`` and pose Jacobian ``J`` (8 x nv) at
   with ``feedforward="desired"``: ``qdot = N^+ (K e - vec(h_d* dh_d))`` (the term then cancels
   ``c`` exactly). Both coincide on the trajectory.
 
-``N^+`` is the SVD pseudo-inverse. Near a singularity, damped least squares switch on
-smoothly: with the smallest singular value ``s_min`` below ``threshold``,
-``lambda^2 = (1 - (s_min/threshold)^2) damping^2`` and ``N^+ = V diag(s / (s^2 + lambda^2)) U^T``
-(Nakamura & Hanafusa's singularity-robust inverse). Far from singularities it is the exact
-pseudo-inverse, so the paper's numbers are unchanged.
-
-**Speed** (#6). A control step must fit a robot's control period, so the arithmetic avoids
-numpy's per-call overhead where it can: ``vec(h* h_d) = H8-(h_d) C8 vec h``, so one matrix
-``H8-(h_d) C8`` (built by one product with a constant) gives both the error and ``N``; and
-far from singular (``s_min`` above the threshold, ``cond(N) <= 100``) the pseudo-inverse of a
-full-column-rank ``N`` is ``(N^T N)^-1 N^T``, solved by Cholesky, with ``s_min`` from the
-eigenvalues of ``N^T N`` (both within ``cond(N)^2 eps = 1e-12`` of the SVD's).
+Each law is written once, as plain data: an :class:`AffineLaw` ``-u = G e + F h + f`` over a
+chunk of steps, which the closed loop (:mod:`dqlqr.simulate`) combines for any number of runs,
+and :meth:`Controller.command` evaluates at one step for a real-time loop. ``vec(h* h_d) =
+H8-(h_d) C8 vec h`` (:func:`dqlqr.dualquat.hminus_c8`), so one matrix gives both the error and
+``N``.
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dqlqr import dualquat as dq
+from dqlqr.control.pinv import Pseudoinverse
+from dqlqr.dualquat import HMC, ONE, hminus_c8
 from dqlqr.errors import InputError, ScheduleError
 
 if TYPE_CHECKING:
@@ -44,27 +35,11 @@ if TYPE_CHECKING:
 
 Array = NDArray[np.float64]
 
-#: The largest rank of ``N`` (and of the pose Jacobian): unit dual quaternions form a
-#: 6-dimensional space, so a 7-joint arm's ``N`` has a 7th singular value that is always zero.
-TASK_RANK = 6
-
-_C8 = np.diag(dq.C8).copy()
-#: ``H8-(x) C8`` is linear in ``x``: ``(x @ HMC).reshape(8, 8)``; entries 0 and +-1, so exact.
-HMC = np.stack([(dq.hminus(np.eye(8)[j]) * _C8).ravel() for j in range(8)])
-HMC.setflags(write=False)
-#: The unit dual quaternion ``1``.
-ONE = dq.ONE
 _EYE8 = np.eye(8)
 _EYE8.setflags(write=False)
 _ZERO8 = np.zeros(8)
 _ZERO8.setflags(write=False)
-#: ``cond(N)^2`` up to which the normal equations replace the SVD (error ``<= 1e4 eps``).
-_NORMAL_COND2 = 1e4
-
-
-def hminus_c8(x: Array) -> Array:
-    """``H8-(x) C8`` (8, 8) of one dual quaternion ``x`` (8,): ``vec(y* x) = H8-(x) C8 vec y``."""
-    return (x @ HMC).reshape(8, 8)
+_F8 = np.dtype(np.float64)
 
 
 def _floats(x: ArrayLike) -> Array:
@@ -75,18 +50,6 @@ def _floats(x: ArrayLike) -> Array:
 
 
 _F8 = np.dtype(np.float64)
-
-
-def _lapack() -> Any:
-    global _LAPACK
-    if _LAPACK is None:
-        from scipy.linalg import lapack
-
-        _LAPACK = lapack
-    return _LAPACK
-
-
-_LAPACK: Any = None
 
 
 class Command(NamedTuple):
@@ -113,137 +76,6 @@ class AffineLaw(NamedTuple):
     G: Array
     F: Array | None
     f: Array
-
-
-@dataclass(frozen=True)
-class Pseudoinverse:
-    """The SVD pseudo-inverse with damping that switches on near singularity.
-
-    Parameters
-    ----------
-    threshold
-        Smallest singular value of ``N`` below which damping starts (``0`` never damps).
-        For an arm with more than 6 joints that is the 6th: ``N`` then has rank <= 6 by
-        construction (the poses form a 6-dimensional space), and the rest is its null space.
-    damping
-        The damping factor ``lambda`` reached at an exact singularity.
-    """
-
-    threshold: float = 1e-2
-    damping: float = 1e-2
-
-    def __post_init__(self) -> None:
-        for name in ("threshold", "damping"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise InputError(f"{name}: expected a finite number >= 0, got {v!r}")
-
-    def solve(self, N: Array, b: Array) -> tuple[Array, float]:
-        """``(N^+ b, s_min)``: the (damped) least-squares joint velocity and ``N``'s s_min.
-
-        Far from singular (``s_min >= 1.01 threshold`` and ``cond(N) <= 100``) by the normal
-        equations (module docstring), else by the SVD; the two agree to ``1e-12``.
-        """
-        if N.shape[1] > TASK_RANK:
-            return self.solve_svd(N, b)
-        return _solve_one(N, b, self.threshold, self.damping)
-
-    def solve_svd(self, N: Array, b: Array) -> tuple[Array, float]:
-        """:meth:`solve` always by the SVD: ``N^+ = V diag(inv(s)) U^T``."""
-        x, s_min = _solve_svd(
-            N[None], b[None], np.array([self.threshold]), np.array([self.damping])
-        )
-        return x[0], float(s_min[0])
-
-
-#: Batches up to this size go row by row through LAPACK (numpy's batched calls cost more there).
-_SMALL_BATCH = 4
-
-
-class BatchPseudoinverse:
-    """:meth:`Pseudoinverse.solve` for ``m`` systems at once, one pseudo-inverse each.
-
-    A pseudo-inverse class of the user's (a subclass overriding ``solve``) is called row by row.
-    """
-
-    def __init__(self, pinvs: Sequence[Pseudoinverse]) -> None:
-        own = np.array([type(p) is Pseudoinverse for p in pinvs], dtype=bool)
-        self.pinvs = list(pinvs)
-        self.all_own = bool(own.all())
-        self.own = np.flatnonzero(own)
-        self.foreign = np.flatnonzero(~own)
-        self.threshold = np.array([p.threshold for p in pinvs])
-        self.damping = np.array([p.damping for p in pinvs])
-        self.min2 = (1.01 * self.threshold) ** 2
-
-    def solve(self, N: Array, b: Array) -> tuple[Array, Array]:
-        """``(x (m, nv), s_min (m,))`` for ``N (m, 8, nv)``, ``b (m, 8)``."""
-        if self.all_own:
-            return self._solve(N, b, slice(None))
-        m, _, nv = N.shape
-        x, s_min = np.empty((m, nv)), np.empty(m)
-        own = self.own
-        if own.size:
-            x[own], s_min[own] = self._solve(N[own], b[own], own)
-        for i in self.foreign:
-            x[i], s_min[i] = self.pinvs[i].solve(N[i], b[i])
-        return x, s_min
-
-    def _solve(self, N: Array, b: Array, rows: Any) -> tuple[Array, Array]:
-        thr, min2 = self.threshold[rows], self.min2[rows]
-        m, _, nv = N.shape
-        if nv > TASK_RANK:  # redundant: N^T N is singular by construction
-            return _solve_svd(N, b, thr, self.damping[rows])
-        if m <= _SMALL_BATCH:
-            x, s_min = np.empty((m, nv)), np.empty(m)
-            for i in range(m):
-                x[i], s_min[i] = _solve_one(N[i], b[i], thr[i], self.damping[rows][i])
-            return x, s_min
-        Nt = N.transpose(0, 2, 1)
-        G = Nt @ N
-        rhs = Nt @ b[..., None]
-        w = np.linalg.eigvalsh(G)
-        lo = w[:, 0]
-        ok = (lo >= min2) & (lo * _NORMAL_COND2 >= w[:, -1])
-        if ok.all():
-            return np.asarray(np.linalg.solve(G, rhs)[..., 0]), np.sqrt(lo)
-        x, s_min = np.empty((m, nv)), np.empty(m)
-        x[ok] = np.linalg.solve(G[ok], rhs[ok])[..., 0]
-        s_min[ok] = np.sqrt(lo[ok])
-        bad = ~ok
-        x[bad], s_min[bad] = _solve_svd(N[bad], b[bad], thr[bad], self.damping[rows][bad])
-        return x, s_min
-
-
-def _solve_one(N: Array, b: Array, threshold: float, damping: float) -> tuple[Array, float]:
-    """One system ``N (8, nv <= 6)``, ``b (8,)``: the normal equations by LAPACK when far from
-    singular (module docstring), else the SVD."""
-    lapack = _lapack()
-    Nt = N.T
-    G = Nt @ N
-    eig = lapack.dsyevd(G, compute_v=0)[0]
-    low = float(eig[0])
-    if low >= (1.01 * threshold) ** 2 and low * _NORMAL_COND2 >= eig[-1]:
-        _, x, info = lapack.dposv(G, Nt @ b, overwrite_a=1, overwrite_b=1)
-        if info == 0:
-            return x, math.sqrt(low)
-    xs, s_min = _solve_svd(N[None], b[None], np.array([threshold]), np.array([damping]))
-    return xs[0], float(s_min[0])
-
-
-def _solve_svd(N: Array, b: Array, thr: Array, damp: Array) -> tuple[Array, Array]:
-    """``N^+ b`` by the SVD for ``m`` systems, damped below ``thr`` (module docstring)."""
-    U, s, Vt = np.linalg.svd(N, full_matrices=False)
-    if s.shape[1] > TASK_RANK:  # beyond the 6th, zero by construction: the null space
-        U, s, Vt = U[..., :TASK_RANK], s[:, :TASK_RANK], Vt[:, :TASK_RANK]
-    s_min = s[:, -1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        damped = s_min < thr
-        lam2 = np.where(damped, (1.0 - (s_min / np.where(thr > 0, thr, 1.0)) ** 2) * damp**2, 0.0)
-        plain = np.where(s > 1e-12 * s[:, :1], 1.0 / np.where(s > 0, s, 1.0), 0.0)
-        inv = np.where(damped[:, None], s / (s * s + lam2[:, None]), plain)
-    x = Vt.transpose(0, 2, 1) @ (inv * (U.transpose(0, 2, 1) @ b[..., None])[..., 0])[..., None]
-    return x[..., 0], s_min
 
 
 class Controller:

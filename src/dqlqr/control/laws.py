@@ -1,4 +1,4 @@
-r"""Task-space controllers: DQ-LQR (Eq. (14)), proportional (K) and proportional + feed-forward.
+r"""Task-space control laws: DQ-LQR (Eq. (14)), proportional (K) and proportional + feed-forward.
 
 Every controller maps the current pose ``h`` and pose Jacobian ``J`` (8 x nv) at grid step
 ``k`` to the joint velocity ``qdot`` and the task-space command ``u`` of the error dynamics
@@ -12,31 +12,22 @@ Every controller maps the current pose ``h`` and pose Jacobian ``J`` (8 x nv) at
   with ``feedforward="desired"``: ``qdot = N^+ (K e - vec(h_d* dh_d))`` (the term then cancels
   ``c`` exactly). Both coincide on the trajectory.
 
-``N^+`` is the SVD pseudo-inverse. Near a singularity, damped least squares switch on
-smoothly: with the smallest singular value ``s_min`` below ``threshold``,
-``lambda^2 = (1 - (s_min/threshold)^2) damping^2`` and ``N^+ = V diag(s / (s^2 + lambda^2)) U^T``
-(Nakamura & Hanafusa's singularity-robust inverse). Far from singularities it is the exact
-pseudo-inverse, so the paper's numbers are unchanged.
-
-**Speed** (#6). A control step must fit a robot's control period, so the arithmetic avoids
-numpy's per-call overhead where it can: ``vec(h* h_d) = H8-(h_d) C8 vec h``, so one matrix
-``H8-(h_d) C8`` (built by one product with a constant) gives both the error and ``N``; and
-far from singular (``s_min`` above the threshold, ``cond(N) <= 100``) the pseudo-inverse of a
-full-column-rank ``N`` is ``(N^T N)^-1 N^T``, solved by Cholesky, with ``s_min`` from the
-eigenvalues of ``N^T N`` (both within ``cond(N)^2 eps = 1e-12`` of the SVD's).
+Each law is written once, as plain data: an :class:`AffineLaw` ``-u = G e + F h + f`` over a
+chunk of steps, which the closed loop (:mod:`dqlqr.simulate`) combines for any number of runs,
+and :meth:`Controller.command` evaluates at one step for a real-time loop. ``vec(h* h_d) =
+H8-(h_d) C8 vec h`` (:func:`dqlqr.dualquat.hminus_c8`), so one matrix gives both the error and
+``N``.
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dqlqr import dualquat as dq
+from dqlqr.control.pinv import Pseudoinverse
+from dqlqr.dualquat import HMC, ONE, hminus_c8
 from dqlqr.errors import InputError, ScheduleError
 
 if TYPE_CHECKING:
@@ -44,25 +35,11 @@ if TYPE_CHECKING:
 
 Array = NDArray[np.float64]
 
-#: The largest rank of ``N`` (and of the pose Jacobian): unit dual quaternions form a
-#: 6-dimensional space, so a 7-joint arm's ``N`` has a 7th singular value that is always zero.
-TASK_RANK = 6
-
-_C8 = np.diag(dq.C8).copy()
-#: ``H8-(x) C8`` is linear in ``x``: ``(x @ HMC).reshape(8, 8)``; entries 0 and +-1, so exact.
-HMC = np.stack([(dq.hminus(np.eye(8)[j]) * _C8).ravel() for j in range(8)])
-HMC.setflags(write=False)
-#: The unit dual quaternion ``1``.
-ONE = dq.ONE
 _EYE8 = np.eye(8)
 _EYE8.setflags(write=False)
-#: ``cond(N)^2`` up to which the normal equations replace the SVD (error ``<= 1e4 eps``).
-_NORMAL_COND2 = 1e4
-
-
-def hminus_c8(x: Array) -> Array:
-    """``H8-(x) C8`` (8, 8) of one dual quaternion ``x`` (8,): ``vec(y* x) = H8-(x) C8 vec y``."""
-    return (x @ HMC).reshape(8, 8)
+_ZERO8 = np.zeros(8)
+_ZERO8.setflags(write=False)
+_F8 = np.dtype(np.float64)
 
 
 def _floats(x: ArrayLike) -> Array:
@@ -73,18 +50,6 @@ def _floats(x: ArrayLike) -> Array:
 
 
 _F8 = np.dtype(np.float64)
-
-
-def _lapack() -> Any:
-    global _LAPACK
-    if _LAPACK is None:
-        from scipy.linalg import lapack
-
-        _LAPACK = lapack
-    return _LAPACK
-
-
-_LAPACK: Any = None
 
 
 class Command(NamedTuple):
@@ -104,120 +69,13 @@ class AffineLaw(NamedTuple):
     """A control law over a chunk of ``c`` steps as plain data: ``-u_k = G_k e_k + F_k h_k + f_k``.
 
     ``G`` (c, 8, 8) feeds back the error, ``F`` (c, 8, 8) the pose (``None`` when zero) and ``f``
-    (c, 8) is the feed-forward. The closed loop combines these for any number of runs at once.
+    (c, 8) is the feed-forward; ``G`` may be one (8, 8) and ``f`` one (8,) for every step. The
+    closed loop combines these for any number of runs at once.
     """
 
     G: Array
     F: Array | None
     f: Array
-
-
-@dataclass(frozen=True)
-class Pseudoinverse:
-    """The SVD pseudo-inverse with damping that switches on near singularity.
-
-    Parameters
-    ----------
-    threshold
-        Smallest singular value of ``N`` below which damping starts (``0`` never damps).
-        For an arm with more than 6 joints that is the 6th: ``N`` then has rank <= 6 by
-        construction (the poses form a 6-dimensional space), and the rest is its null space.
-    damping
-        The damping factor ``lambda`` reached at an exact singularity.
-    """
-
-    threshold: float = 1e-2
-    damping: float = 1e-2
-
-    def __post_init__(self) -> None:
-        for name in ("threshold", "damping"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise InputError(f"{name}: expected a finite number >= 0, got {v!r}")
-
-    def solve(self, N: Array, b: Array) -> tuple[Array, float]:
-        """``(N^+ b, s_min)``: the (damped) least-squares joint velocity and ``N``'s s_min.
-
-        Far from singular (``s_min >= 1.01 threshold`` and ``cond(N) <= 100``) by the normal
-        equations (module docstring), else by the SVD; the two agree to ``1e-12``.
-        """
-        x, s_min = solve_many(N[None], b[None], (self,))
-        return x[0], float(s_min[0])
-
-    def solve_svd(self, N: Array, b: Array) -> tuple[Array, float]:
-        """:meth:`solve` always by the SVD: ``N^+ = V diag(inv(s)) U^T``."""
-        x, s_min = _solve_svd(
-            N[None], b[None], np.array([self.threshold]), np.array([self.damping])
-        )
-        return x[0], float(s_min[0])
-
-
-#: Batches up to this size go row by row through LAPACK (numpy's batched calls cost more there).
-_SMALL_BATCH = 4
-
-
-def solve_many(N: Array, b: Array, pinvs: Sequence[Pseudoinverse]) -> tuple[Array, Array]:
-    """:meth:`Pseudoinverse.solve` for ``m`` systems at once: ``N (m, 8, nv)``, ``b (m, 8)``,
-    one pseudo-inverse each; returns ``(x (m, nv), s_min (m,))``.
-
-    A pseudo-inverse class of the user's (a subclass overriding ``solve``) is called row by row.
-    """
-    m, _, nv = N.shape
-    own = [type(p) is Pseudoinverse for p in pinvs]
-    if not all(own):
-        x, s_min = np.empty((m, nv)), np.empty(m)
-        mine = np.flatnonzero(own)
-        if mine.size:
-            x[mine], s_min[mine] = solve_many(N[mine], b[mine], [pinvs[i] for i in mine])
-        for i in np.flatnonzero(~np.asarray(own)):
-            x[i], s_min[i] = pinvs[i].solve(N[i], b[i])
-        return x, s_min
-    thr = np.array([p.threshold for p in pinvs])
-    damp = np.array([p.damping for p in pinvs])
-    if nv > TASK_RANK:  # redundant: N^T N is singular by construction
-        return _solve_svd(N, b, thr, damp)
-    Nt = N.transpose(0, 2, 1)
-    G = Nt @ N
-    rhs = Nt @ b[..., None]
-    x = np.empty((m, nv))
-    s_min = np.empty(m)
-    if m <= _SMALL_BATCH:
-        lapack = _lapack()
-        ok = np.zeros(m, dtype=bool)
-        for i in range(m):
-            w = lapack.dsyevd(G[i], compute_v=0)[0]
-            lo = float(w[0])
-            if lo >= (1.01 * thr[i]) ** 2 and lo * _NORMAL_COND2 >= w[-1]:
-                _, xi, info = lapack.dposv(G[i], rhs[i], overwrite_a=1, overwrite_b=1)
-                if info == 0:
-                    x[i], s_min[i], ok[i] = xi[:, 0], math.sqrt(lo), True
-    else:
-        w = np.linalg.eigvalsh(G)
-        lo = w[:, 0]
-        ok = (lo >= (1.01 * thr) ** 2) & (lo * _NORMAL_COND2 >= w[:, -1])
-        if ok.all():
-            return np.linalg.solve(G, rhs)[..., 0], np.sqrt(lo)
-        x[ok] = np.linalg.solve(G[ok], rhs[ok])[..., 0]
-        s_min[ok] = np.sqrt(lo[ok])
-    if not ok.all():
-        bad = ~ok
-        x[bad], s_min[bad] = _solve_svd(N[bad], b[bad], thr[bad], damp[bad])
-    return x, s_min
-
-
-def _solve_svd(N: Array, b: Array, thr: Array, damp: Array) -> tuple[Array, Array]:
-    """``N^+ b`` by the SVD for ``m`` systems, damped below ``thr`` (module docstring)."""
-    U, s, Vt = np.linalg.svd(N, full_matrices=False)
-    if s.shape[1] > TASK_RANK:  # beyond the 6th, zero by construction: the null space
-        U, s, Vt = U[..., :TASK_RANK], s[:, :TASK_RANK], Vt[:, :TASK_RANK]
-    s_min = s[:, -1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        damped = s_min < thr
-        lam2 = np.where(damped, (1.0 - (s_min / np.where(thr > 0, thr, 1.0)) ** 2) * damp**2, 0.0)
-        plain = np.where(s > 1e-12 * s[:, :1], 1.0 / np.where(s > 0, s, 1.0), 0.0)
-        inv = np.where(damped[:, None], s / (s * s + lam2[:, None]), plain)
-    x = Vt.transpose(0, 2, 1) @ (inv * (U.transpose(0, 2, 1) @ b[..., None])[..., 0])[..., None]
-    return x[..., 0], s_min
 
 
 class Controller:
@@ -249,7 +107,8 @@ class Controller:
             raise NotImplementedError(
                 f"{type(self).__name__}: implement law() (an affine law) or task_command()"
             )
-        b = law.G[0] @ e + law.f[0]
+        G, f = law.G, law.f
+        b = (G if G.ndim == 2 else G[0]) @ e + (f if f.ndim == 1 else f[0])
         if law.F is not None:
             b += law.F[0] @ h
         return -b
@@ -294,8 +153,7 @@ class ProportionalController(Controller):
         self.k = float(k)
 
     def law(self, steps: slice, h_d: Array, dh_d: Array) -> AffineLaw:
-        c = h_d.shape[0]
-        return AffineLaw(np.broadcast_to(self.k * _EYE8, (c, 8, 8)), None, np.zeros((c, 8)))
+        return AffineLaw(self.k * _EYE8, None, _ZERO8)
 
     def check_grid(self, n_steps: int, step: float) -> None:
         """Raise :class:`~dqlqr.errors.RunError` if ``step * k >= 2`` (the loop would diverge)."""
@@ -325,10 +183,10 @@ class FeedforwardController(ProportionalController):
     def law(self, steps: slice, h_d: Array, dh_d: Array) -> AffineLaw:
         # -u = K e - vec(x* dh_d) = K e - H8-(dh_d) C8 x, with x = h or h_d
         c = h_d.shape[0]
-        G = np.broadcast_to(self.k * _EYE8, (c, 8, 8))
+        G = self.k * _EYE8
         hf = (dh_d @ HMC).reshape(c, 8, 8)
         if self.feedforward == "current":
-            return AffineLaw(G, -hf, np.zeros((c, 8)))
+            return AffineLaw(G, -hf, _ZERO8)
         return AffineLaw(G, None, -(hf @ h_d[..., None])[..., 0])
 
     def describe(self) -> dict[str, Any]:
@@ -348,6 +206,11 @@ class LQRController(Controller):
         s = self.schedule
         return AffineLaw(s.gains(steps), None, s.feedforward[steps])
 
+    def task_command(self, k: int, e: Array, h: Array, h_d: Array, dh_d: Array) -> Array:
+        """The law at one step, from the schedule's gains cached a chunk at a time
+        (:meth:`dqlqr.lqr.Schedule.command`): what a real-time loop calls."""
+        return self.schedule.command(k, e)
+
     def check_grid(self, n_steps: int, step: float) -> None:
         s = self.schedule
         if s.n_steps != n_steps or abs(s.step - step) > 1e-12 * max(1.0, step):
@@ -356,9 +219,9 @@ class LQRController(Controller):
                 f"not match the simulation ({n_steps} steps of {step:g} s, horizon "
                 f"{n_steps * step:g} s); plan again with the same horizon and step"
             )
-        from dqlqr.stiffness import check_closed_loop, max_feedback_gain
+        from dqlqr.stiffness import CLOSED_LOOP_LIMIT, check_closed_loop, max_feedback_gain
 
-        gain, where = max_feedback_gain(s)
+        gain, where = max_feedback_gain(s, at_least=CLOSED_LOOP_LIMIT / step)
         check_closed_loop(gain, step, f"lambda_max(R^-1 P) at t = {where:g} s")
 
     def describe(self) -> dict[str, Any]:

@@ -141,8 +141,8 @@ ERRORS = [
     (COMAU + "[weights]\nrr = 1\n",
      '[weights] rr: unknown key, expected one of s, q, r; did you mean "r"?'),
     (COMAU + "[weight]\nr = 1\n", "[weight]: unknown table, expected one of [robot], [time], "
-     "[trajectory], [weights], [controller], [disturbance], [limits], [posture], [plant]; did you mean "
-     "[weights]?"),
+     "[trajectory], [weights], [controller], [disturbance], [limits], [posture], [plant]; "
+     "did you mean [weights]?"),
     (COMAU + "horizon = 1\n", "did you mean [time] horizon?"),
     ("horizon = 1\n" + COMAU, "horizon: unknown top-level key"),
     (COMAU + '[weights]\nr = "abc"\n',

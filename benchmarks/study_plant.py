@@ -119,6 +119,18 @@ def run(robot_name: str) -> dict[str, Any]:
             }
         )
         print(json.dumps(rows[-1]), flush=True)
+    # where K's torque variation comes from: within the periods (the held command's staircase)
+    k0 = round(0.1 / STEP)
+    tau = traces["k"].records["tau"]
+    slow = dqlqr.simulate(
+        robot, q0, traj, ctrls["k"], HORIZON, STEP, plant=DynamicPlant(bandwidth=50.0)
+    )
+    rows[1]["torque_variation_sampled_after_0_1s"] = float(
+        np.sum(np.linalg.norm(np.diff(tau[k0:-1], axis=0), axis=1))
+    )
+    rows[1]["torque_variation_after_0_1s_at_50_rad_s"] = float(
+        np.sum(slow.records["tau_variation"][k0:-1])
+    )
     return {"rows": rows, "traces": traces, "effort": np.asarray(robot.model.effortLimit)}
 
 
@@ -205,6 +217,14 @@ def main() -> None:
             f"{r['peak_joint_acceleration']:.0f} | {r['speed_variation']:.4f} | "
             f"{r['command_variation']:.2f} |"
         )
+    for r in rows:
+        if "torque_variation_sampled_after_0_1s" in r:
+            print(
+                f"{r['robot']} K: torque variation from 0.1 s "
+                f"{r['torque_variation_after_0_1s']:.0f} "
+                f"N m; sampled once a period {r['torque_variation_sampled_after_0_1s']:.0f}; at a "
+                f"50 rad/s bandwidth {r['torque_variation_after_0_1s_at_50_rad_s']:.0f}"
+            )
     print("Err. against latency (control periods; None: the run diverged):")
     for r in rows:
         pairs = ", ".join(

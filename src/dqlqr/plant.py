@@ -134,7 +134,7 @@ class DynamicPlant(Plant):
       ``effort``), and the period counted as saturated when any joint clipped (without
       limits the effort is still reported, for the ratio ``|tau_i| / effort_i``);
     - forward dynamics ``qddot = M(q)^-1 (tau - nle(q, v))`` by ``pin.aba``, integrated by
-      semi-implicit (symplectic) Euler: ``v <- v + qddot dt``, ``q <- integrate(q, v dt)``.
+      semi-implicit Euler, first order: ``v <- v + qddot dt``, ``q <- integrate(q, v dt)``.
 
     Without saturation the computed-torque loop makes every joint a first-order lag,
     ``d v / dt = bandwidth (c - v)``: the kinematic plant is its limit ``bandwidth -> inf``.

@@ -162,6 +162,21 @@ def test_latency_applies_the_command_of_l_periods_ago(ur5) -> None:
     assert np.all(out["q_true"][0, : lat + 1] == out["q_true"][0, 0])  # at rest until then
 
 
+def test_per_run_settings_in_a_batch_are_each_run_alone(ur5) -> None:
+    """One batch sweeps the plant's settings: run ``i`` is the run alone with its values."""
+    args = (ur5, np.array(UR5_Q0), ur5_motion())
+    ks = [dqlqr.ProportionalController(10.0) for _ in range(3)]
+    plant = DynamicPlant(latency=[0, 3, 1], bandwidth=[150.0, 300.0, 200.0], noise=[0, 1e-3, 0])
+    batch = dqlqr.simulate_many(*args, ks, 0.1, STEP, plant=plant)
+    assert [tr.meta["plant"]["latency"] for tr in batch] == [0, 3, 1]
+    alone = dqlqr.simulate(
+        *args, ks[1], 0.1, STEP, plant=DynamicPlant(latency=3, bandwidth=300.0, noise=1e-3)
+    )
+    assert alone.meta["plant"]["bandwidth"] == batch[1].meta["plant"]["bandwidth"] == 300.0
+    np.testing.assert_allclose(batch[1].records["tau"], alone.records["tau"], rtol=0, atol=1e-6)
+    assert not np.allclose(batch[0].records["tau"], batch[1].records["tau"])
+
+
 def test_noise_seed_is_bit_for_bit(ur5) -> None:
     def run(seed: int, m: int = 1) -> dict:
         plant = DynamicPlant(noise=1e-3, seed=seed)

@@ -13,7 +13,7 @@ arrays batched over the runs, first axis ``m``):
    ``[t_k, t_{k+1})``;
 4. after the last step, ``plant.records()`` -> ``{name: (m, N + 1, ...)}``: per-step records
    of what the arm did, for the trace (row ``k`` of run ``i`` belongs to the trace row ``k``);
-   and ``plant.describe()`` for its metadata.
+   and ``plant.describe(run=i)`` for run ``i``'s metadata.
 
 :class:`KinematicPlant` is the paper's simulation: the joints follow their velocity command
 exactly, ``q_{k+1} = integrate(q_k, qdot_k step)`` (forward Euler for arms with ``nq == nv``);
@@ -56,8 +56,8 @@ class Plant(ABC):
         """Per-step records ``{name: (m, n_steps + 1, ...)}`` of the run just done (none here)."""
         return {}
 
-    def describe(self) -> dict[str, Any]:
-        """JSON-able description for metadata."""
+    def describe(self, run: int | None = None) -> dict[str, Any]:
+        """JSON-able description for metadata: of run ``run`` of the batch, or of the plant."""
         return {"kind": self.kind}
 
 
@@ -354,9 +354,15 @@ class DynamicPlant(Plant):
         rec["saturated"][:, k] = self._limit is not None and np.any(raw != tau, axis=1)
         return {name: a.copy() for name, a in rec.items()}
 
-    def describe(self) -> dict[str, Any]:
+    def describe(self, run: int | None = None) -> dict[str, Any]:
+        """The settings (per-run ones as given, or run ``run``'s value), and after
+        :meth:`start` the URDF's ``effort``."""
+
         def one(a: NDArray[Any]) -> Any:
-            return a.reshape(-1).tolist()[0] if a.size == 1 else a.reshape(-1).tolist()
+            flat = a.reshape(-1).tolist()
+            if run is not None and len(flat) > 1:
+                return flat[run]
+            return flat[0] if len(flat) == 1 else flat
 
         return {
             "kind": self.kind,

@@ -493,7 +493,7 @@ class _Loop:
                 "controller": c.describe(),
                 **extra,
                 "reference_sign": s,
-                "plant": self.plant.describe(),
+                "plant": self.plant.describe(run=i),
                 "limits": limits_report(self.robot, self.limits, self.flags[i], self.qdot_rec[i]),
             }
             trace = Trace(

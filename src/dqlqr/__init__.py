@@ -17,12 +17,13 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
+# Eager, because the submodules ``dqlqr.metrics``, ``dqlqr.simulate``, ``dqlqr.cost`` and
+# ``dqlqr.optimality`` would otherwise shadow the functions of the same names as soon as anything
+# imports them (this loads numpy, not Pinocchio, scipy, matplotlib or Crocoddyl).
+from dqlqr.cost import cost
 from dqlqr.errors import DqlqrError
-
-# Eager, because the submodules ``dqlqr.metrics`` and ``dqlqr.simulate`` would otherwise shadow
-# the functions of the same names as soon as anything imports them (this loads numpy, not
-# Pinocchio, scipy or matplotlib).
 from dqlqr.metrics import metrics
+from dqlqr.optimality import optimality
 from dqlqr.simulate import simulate
 
 __version__ = "0.1.0"
@@ -46,6 +47,8 @@ _LAZY = {
     "plan_many": "dqlqr.lqr",
     "load_scenario": "dqlqr.scenario",
     "Scenario": "dqlqr.scenario",
+    "TrackingCost": "dqlqr.cost",
+    "Optimality": "dqlqr.optimality",
 }
 _SUBMODULES = {
     "dualquat",
@@ -57,13 +60,14 @@ _SUBMODULES = {
     "disturbance",
     "simulate",
     "metrics",
+    "ocp",
     "paper",
     "scenario",
     "errors",
     "viz",
 }
 
-__all__ = ["DqlqrError", "__version__", "metrics", "simulate", *_LAZY]
+__all__ = ["DqlqrError", "__version__", "cost", "metrics", "optimality", "simulate", *_LAZY]
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports lazily
     from dqlqr.control import Controller as Controller
@@ -71,10 +75,12 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports
     from dqlqr.control import LQRController as LQRController
     from dqlqr.control import ProportionalController as ProportionalController
     from dqlqr.control import Pseudoinverse as Pseudoinverse
+    from dqlqr.cost import TrackingCost as TrackingCost
     from dqlqr.disturbance import BaseDrift as BaseDrift
     from dqlqr.lqr import Schedule as Schedule
     from dqlqr.lqr import plan as plan
     from dqlqr.lqr import plan_many as plan_many
+    from dqlqr.optimality import Optimality as Optimality
     from dqlqr.robot import Robot as Robot
     from dqlqr.robot import load_robot as load_robot
     from dqlqr.simulate import Trace as Trace

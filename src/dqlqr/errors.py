@@ -46,3 +46,8 @@ class RunError(DqlqrError, RuntimeError):
     """A computation that started from valid input failed (diverged, produced NaN, ...)."""
 
     exit_code = 1
+
+
+class MissingExtra(DqlqrError):
+    """An optional dependency (an extra such as ``dqlqr[optimal]``) is not installed; the
+    message says what to install."""

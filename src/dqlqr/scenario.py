@@ -80,6 +80,7 @@ from dqlqr.control import (
     ProportionalController,
     Pseudoinverse,
 )
+from dqlqr.cost import cost
 from dqlqr.disturbance import BaseDrift
 from dqlqr.errors import (
     DqlqrError,
@@ -318,7 +319,8 @@ class Scenario:
         """Run the closed loop with ``controller`` (default :meth:`controller`), as a Trace.
 
         ``progress(k, N)`` is called every 100 steps. The trace's ``meta["scenario"]`` is
-        :attr:`name`.
+        :attr:`name`, and ``meta["cost"]`` the run's cost ``J`` under this scenario's weights
+        (:func:`dqlqr.cost.cost`).
 
         Raises
         ------
@@ -348,6 +350,7 @@ class Scenario:
                 "check the gains and the weights"
             )
         trace.meta["scenario"] = self.name
+        trace.meta["cost"] = cost(trace, self.weights, self.robot, self.disturbance)
         return trace
 
     def start_alignment(self) -> float:

@@ -89,6 +89,59 @@ def figure2(trace_lqr: Any, trace_k: Any, trace_kff: Any, path: str | Path, **kw
     return plot_trace(traces, path, title=kwargs.pop("title", FIG2_TITLE), **kwargs)
 
 
+def plot_error_effort(
+    traces: Traces | Any,
+    path: str | Path,
+    *,
+    title: str | None = None,
+    figsize: tuple[float, float] = (10.0, 6.5),
+    dpi: int = DPI,
+) -> Path:
+    """Two panels over time, one curve per trace: the error ``||e(t)||`` (log scale) and the
+    effort ``||u(t)||`` (``dqlqr optimality --plot``: the run against the optimum).
+
+    ``traces`` as for :func:`plot_trace`; each needs ``t`` (K,), ``e`` and ``u`` (K, 8). The last
+    row (``t_N``, where no command acts) is left out of the effort.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    path = Path(path)
+    fmt = _check_output(path)
+    labelled = _labelled(traces)
+    fig = Figure(figsize=figsize, dpi=dpi, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax_e = fig.add_subplot(2, 1, 1)
+    ax_u = fig.add_subplot(2, 1, 2, sharex=ax_e)
+    for i, (label, tr) in enumerate(labelled.items()):
+        t = np.asarray(tr.t, dtype=np.float64)
+        e = np.linalg.norm(np.asarray(tr.e, dtype=np.float64), axis=1)
+        u = np.linalg.norm(np.asarray(tr.u, dtype=np.float64), axis=1)
+        style: dict[str, Any] = {
+            "color": f"C{i}",
+            "linewidth": 1.4,
+            "linestyle": "--" if i else "-",
+        }
+        ax_e.plot(t, np.maximum(e, 1e-16), label=label, **style)
+        ax_u.plot(t[:-1], u[:-1], label=label, **style)
+    ax_e.set_yscale("log")
+    ax_e.set_ylabel(r"$\|e(t)\|$")
+    ax_e.set_title("tracking error")
+    ax_e.tick_params(labelbottom=False)
+    ax_u.set_ylabel(r"$\|u(t)\|$ (1/s)")
+    ax_u.set_xlabel("$t$ (s)")
+    ax_u.set_title("effort (the velocity the arm realises, $u = -N\\dot q$)")
+    for ax in (ax_e, ax_u):
+        ax.grid(True, alpha=0.3)
+    ax_e.legend(frameon=False)
+    if title:
+        fig.suptitle(title, fontsize=11, wrap=True)
+    buf = io.BytesIO()
+    fig.savefig(buf, format=fmt, dpi=dpi)
+    atomic_write_bytes(path, buf.getvalue())
+    return path
+
+
 # ------------------------------------------------------------------------------ drawing
 
 

@@ -1,0 +1,217 @@
+r"""The nonlinear optimal control problem of the cost ``J``, as Crocoddyl action models.
+
+The closed-form DQ-LQR is optimal for the *linearised* error dynamics ``de/dt = A e + u + c``.
+On the real kinematics the same cost (:mod:`dqlqr.cost`) is the discrete-time problem
+
+    ``min_{qdot_0..qdot_{N-1}} sum_{k=0}^{N-1} l_k(q_k, qdot_k) + l_N(q_N)``
+    ``s.t.  q_{k+1} = integrate(q_k, qdot_k tau)``,  ``q_0`` given,
+
+    ``l_k = tau (e_k' Q_k e_k + u_k' R_k u_k + eps ||qdot_k||^2)``,   ``l_N = e_N' S e_N``,
+
+with ``e_k = 1 - M_k vec FK(q_k)`` and ``u_k = -N_k qdot_k = -M_k J(q_k) qdot_k`` (state ``q``,
+control ``qdot``). With ``eps = 0`` its cost is exactly ``J``; the regulariser
+``tau eps ||qdot||^2`` is there because the task-space cost does not see every joint motion:
+``u' R u = qdot' N' R N qdot`` and at a wrist singularity (``theta5 = 0``: joints 4 and 6 turn
+about one axis) ``N`` loses rank, so the counter-rotation of the two is free and a solver started
+far away drifts into it. :data:`DEFAULT_EPS` (``1e-6``) is a thousandth of the paper's smallest
+``r`` (``1e-3``; ``||N qdot|| ~ ||qdot||`` on the COMAU), so it costs a few parts per million of
+``J`` on the paper's runs while it makes ``l_k`` strictly convex in ``qdot``.
+
+Each node is a residual ``r_k`` with ``l_k = (1/2) ||r_k||^2``,
+
+    ``r_k = sqrt(2 tau) [Q_k^(1/2) e_k;  R_k^(1/2) u_k;  sqrt(eps) qdot_k]``,
+    ``r_N = sqrt(2) S^(1/2) e_N``,
+
+and the derivatives are analytic:
+
+- ``de/dq = -M J = -N`` exactly (``J`` the pose Jacobian, ``vec(dh/dt) = J qdot``);
+- ``du/dqdot = -N``; ``du/dq = -M dJ/dt``: for a chain of one-coordinate joints ``J qdot`` is the
+  derivative of ``FK`` along ``qdot``, so its derivative in ``q`` is the symmetric second
+  derivative, ``d(J qdot)/dq = dJ/dt`` (the Jacobian's time variation at velocity ``qdot``), from
+  Pinocchio's ``WORLD`` Jacobian and its time variation: with ``X = [0; J_w; 0; J_v + p x J_w]``,
+  ``J = (1/2) H8-(h) X`` and ``dJ/dt = (1/2) (H8-(J qdot) X + H8-(h) dX/dt)``;
+- the gradient is exact, ``l_x = r_x' r``, ``l_u = r_u' r``; the Hessians are Gauss-Newton,
+  ``l_xx = r_x' r_x``, ``l_xu = r_x' r_u``, ``l_uu = r_u' r_u`` (what Crocoddyl's own residual
+  costs use; the terms with the second derivatives of ``e`` and ``u``, weighted by the residual,
+  are left out: they vanish where the residual does);
+- the dynamics: ``F_x = I``, ``F_u = tau I`` (arms whose joints each have one coordinate,
+  ``nq == nv``: revolute and prismatic; ``integrate`` is then ``q + tau qdot``).
+
+This module imports :mod:`crocoddyl` (the ``dqlqr[optimal]`` extra); :mod:`dqlqr.optimality`
+imports it only when it is used.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import crocoddyl
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from dqlqr import dualquat as dq
+from dqlqr.cost import TrackingCost
+from dqlqr.errors import InputError
+from dqlqr.robot import Robot
+
+Array = NDArray[np.float64]
+
+#: The default joint-speed regulariser ``eps`` (module docstring): ``1e-6``, a thousandth of the
+#: paper's smallest ``r``.
+DEFAULT_EPS = 1e-6
+
+
+#: ``H8-(x)`` is linear in ``x``: ``H8-(x) = (x @ _HMINUS).reshape(8, 8)`` (one product with a
+#: constant, much cheaper per node than building the matrix).
+_HMINUS = np.stack([dq.hminus(np.eye(8)[j]).ravel() for j in range(8)])
+_HMINUS.setflags(write=False)
+
+
+def _sqrtm_psd(A: Array) -> Array:
+    """The symmetric square roots of positive semi-definite matrices ``A`` (..., n, n)."""
+    w, V = np.linalg.eigh(A)
+    return np.asarray((V * np.sqrt(np.clip(w, 0.0, None))[..., None, :]) @ np.swapaxes(V, -1, -2))
+
+
+class Kinematics:
+    """The pose ``h``, pose Jacobian ``J`` and its time variation ``dJ/dt`` of one arm.
+
+    ``h`` and ``J`` are :meth:`dqlqr.robot.Robot.pose_and_jacobian`'s; ``dJ/dt`` comes from
+    Pinocchio's ``WORLD`` Jacobian ``[J_v + p x J_w; J_w]`` and its time variation, on a
+    Pinocchio data of its own.
+    """
+
+    def __init__(self, robot: Robot) -> None:
+        self.robot = robot
+        self.model = robot.model
+        self.data = robot.model.createData()
+        self.fid = robot.frame_id
+        self.world = pin.ReferenceFrame.WORLD
+        self.X = np.zeros((8, robot.nv))
+        self.dX = np.zeros((8, robot.nv))
+
+    def pose_jacobian_rate(self, q: Array, v: Array) -> tuple[Array, Array, Array]:
+        """``(h, J, dJ/dt)`` at ``q`` and joint velocity ``v``: (8,), (8, nv), (8, nv).
+
+        ``dJ/dt = (1/2) (H8-(J v) X + H8-(h) dX/dt)`` with ``X = [0; J_w; 0; J_v + p x J_w]``.
+        """
+        h, J = self.robot.pose_and_jacobian(q)
+        model, data, fid, world = self.model, self.data, self.fid, self.world
+        pin.computeJointJacobiansTimeVariation(model, data, q, v)
+        J6 = pin.getFrameJacobian(model, data, fid, world)
+        dJ6 = pin.getFrameJacobianTimeVariation(model, data, fid, world)
+        X, dX = self.X, self.dX
+        X[1:4], X[5:8] = J6[3:], J6[:3]
+        dX[1:4], dX[5:8] = dJ6[3:], dJ6[:3]
+        Hv = ((J @ v) @ _HMINUS).reshape(8, 8)
+        Hh = (h @ _HMINUS).reshape(8, 8)
+        return h, J, 0.5 * (Hv @ X + Hh @ dX)
+
+
+class RunningModel(crocoddyl.ActionModelAbstract):
+    r"""A running node ``k``: state ``q``, control ``qdot``, ``q_{k+1} = q_k + tau qdot_k``,
+    cost ``l_k = (1/2) ||r_k||^2`` (module docstring).
+
+    Parameters
+    ----------
+    kinematics
+        The arm's kinematics (shared by the nodes).
+    M
+        ``M_k`` (8, 8) of :class:`dqlqr.cost.TrackingCost`.
+    Wq, Wr
+        ``sqrt(2 tau) Q_k^(1/2)`` and ``sqrt(2 tau) R_k^(1/2)`` (8, 8).
+    step, eps
+        ``tau`` (s) and the regulariser ``eps >= 0``.
+    """
+
+    def __init__(
+        self, kinematics: Kinematics, M: Array, Wq: Array, Wr: Array, step: float, eps: float
+    ) -> None:
+        nv = kinematics.robot.nv
+        crocoddyl.ActionModelAbstract.__init__(self, crocoddyl.StateVector(nv), nv, 16 + nv)
+        self.kin = kinematics
+        self.step = float(step)
+        self.A = Wq @ M  # r_e = Wq e = Wq (1 - M FK) = a - A FK
+        self.a = Wq[:, 0].copy()
+        self.B = Wr @ M  # r_u = Wr u = -B J qdot
+        self.w = float(np.sqrt(2.0 * step * eps))
+        self.Fx = np.eye(nv)
+        self.Fu = self.step * np.eye(nv)
+        self.Ieps = self.w**2 * np.eye(nv)
+
+    def calc(self, data: Any, x: Array, u: Array) -> None:
+        h, J = self.kin.robot.pose_and_jacobian(x)
+        r = np.concatenate((self.a - self.A @ h, -self.B @ (J @ u), self.w * u))
+        data.xnext = x + self.step * u
+        data.r = r
+        data.cost = 0.5 * float(r @ r)
+
+    def calcDiff(self, data: Any, x: Array, u: Array) -> None:
+        h, J, dJ = self.kin.pose_jacobian_rate(x, u)
+        re = self.a - self.A @ h
+        BJ = self.B @ J
+        ru = -BJ @ u
+        Rex = -self.A @ J  # d r_e / dq = -Wq N
+        Rux = -self.B @ dJ  # d r_u / dq = -Wr M dJ/dt
+        # r_x = [Rex; Rux; 0], r_u = [0; -BJ; w I]
+        data.Lx = Rex.T @ re + Rux.T @ ru
+        data.Lu = (self.w**2) * u - BJ.T @ ru
+        data.Lxx = Rex.T @ Rex + Rux.T @ Rux
+        data.Lxu = -Rux.T @ BJ
+        data.Luu = BJ.T @ BJ + self.Ieps
+        data.Fx = self.Fx
+        data.Fu = self.Fu
+
+
+class TerminalModel(crocoddyl.ActionModelAbstract):
+    r"""The terminal node: ``l_N = e_N' S e_N = (1/2) ||r_N||^2``, ``r_N = Ws e_N``, no control.
+
+    ``Ws = sqrt(2) S^(1/2)``; the other parameters as for :class:`RunningModel`.
+    """
+
+    def __init__(self, kinematics: Kinematics, M: Array, Ws: Array) -> None:
+        nv = kinematics.robot.nv
+        crocoddyl.ActionModelAbstract.__init__(self, crocoddyl.StateVector(nv), 0, 8)
+        self.kin = kinematics
+        self.A = Ws @ M
+        self.a = Ws[:, 0].copy()
+
+    def calc(self, data: Any, x: Array, u: Array | None = None) -> None:
+        r = self.a - self.A @ self.kin.robot.pose(x)
+        data.r = r
+        data.cost = 0.5 * float(r @ r)
+
+    def calcDiff(self, data: Any, x: Array, u: Array | None = None) -> None:
+        h, J = self.kin.robot.pose_and_jacobian(x)
+        r = self.a - self.A @ h
+        Rx = -self.A @ J
+        data.Lx = Rx.T @ r
+        data.Lxx = Rx.T @ Rx
+
+
+def problem(
+    robot: Robot, tracking: TrackingCost, q0: ArrayLike, eps: float = DEFAULT_EPS
+) -> crocoddyl.ShootingProblem:
+    """The shooting problem of the module docstring from ``q0`` on the grid of ``tracking``.
+
+    Raises
+    ------
+    InputError
+        If the arm has joints with more than one coordinate (``nq != nv``), or ``eps < 0``.
+    """
+    if robot.nq != robot.nv:
+        raise InputError(
+            f"robot {robot.name!r}: the optimal control problem needs joints of one coordinate "
+            f"each (nq == nv), this arm has nq = {robot.nq}, nv = {robot.nv}"
+        )
+    if not (isinstance(eps, int | float) and np.isfinite(eps) and eps >= 0.0):
+        raise InputError(f"eps: expected a number >= 0, got {eps!r}")
+    tau = tracking.step
+    n = tracking.n_steps
+    kin = Kinematics(robot)
+    Wq = np.sqrt(2.0 * tau) * _sqrtm_psd(tracking.Q)
+    Wr = np.sqrt(2.0 * tau) * _sqrtm_psd(tracking.R)
+    running = [RunningModel(kin, tracking.M[k], Wq[k], Wr[k], tau, eps) for k in range(n)]
+    terminal = TerminalModel(kin, tracking.M[n], np.sqrt(2.0) * _sqrtm_psd(tracking.S))
+    return crocoddyl.ShootingProblem(robot.check_q(q0, "q0"), running, terminal)

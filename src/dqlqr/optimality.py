@@ -65,6 +65,41 @@ def require_crocoddyl() -> Any:
         ) from None
 
 
+def check_options(
+    *,
+    eps: Any = DEFAULT_EPS,
+    max_iterations: Any = MAX_ITERATIONS_WARM,
+    tolerance: Any = TOLERANCE,
+    names: dict[str, str] | None = None,
+) -> None:
+    """Raise :class:`InputError` unless ``eps >= 0``, ``max_iterations >= 1`` (whole) and
+    ``tolerance > 0``, all finite; the message starts with the option's name (``names`` maps
+    ``"eps"``, ``"max_iterations"``, ``"tolerance"`` to the caller's spelling, e.g. ``"--eps"``).
+    """
+    names = names or {}
+    checks = (
+        ("eps", eps, "a finite number >= 0", _is_real(eps) and eps >= 0),
+        (
+            "max_iterations",
+            max_iterations,
+            "a whole number >= 1",
+            isinstance(max_iterations, int | np.integer) and max_iterations >= 1,
+        ),
+        ("tolerance", tolerance, "a finite number > 0", _is_real(tolerance) and tolerance > 0),
+    )
+    for key, value, expected, ok in checks:
+        if not ok:
+            raise InputError(f"{names.get(key, key)}: expected {expected}, got {value!r}")
+
+
+def _is_real(x: Any) -> bool:
+    return (
+        isinstance(x, int | float | np.integer | np.floating)
+        and not isinstance(x, bool)
+        and bool(np.isfinite(x))
+    )
+
+
 @dataclass
 class Optimality:
     """A run and the nonlinear optimum of its cost.
@@ -186,10 +221,7 @@ def optimality(
 
     if max_iterations is None:
         max_iterations = MAX_ITERATIONS_COLD if cold else MAX_ITERATIONS_WARM
-    if not (isinstance(max_iterations, int) and max_iterations >= 1):
-        raise InputError(f"max_iterations: expected a whole number >= 1, got {max_iterations!r}")
-    if not (isinstance(tolerance, int | float) and np.isfinite(tolerance) and tolerance > 0):
-        raise InputError(f"tolerance: expected a number > 0, got {tolerance!r}")
+    check_options(eps=eps, max_iterations=max_iterations, tolerance=tolerance)
     robot = scenario.robot
     sim_progress = None if progress is None else (lambda k, n: progress("simulate", k, n))
     trace = scenario.simulate(controller, progress=sim_progress)

@@ -132,9 +132,9 @@ class Optimality:
 
     @property
     def gap(self) -> float:
-        """``(J_run - J_opt) / J_run`` (0 when both are 0)."""
-        if self.run_cost == 0.0:
-            return 0.0 if self.optimum_cost == 0.0 else -float("inf")
+        """``(J_run - J_opt) / J_run``; 0 when ``J_run = 0`` (``J >= 0``: such a run is optimal)."""
+        if self.run_cost <= 0.0:
+            return 0.0
         return (self.run_cost - self.optimum_cost) / self.run_cost
 
     def to_json(self) -> dict[str, Any]:

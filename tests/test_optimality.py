@@ -240,18 +240,14 @@ def test_paper_lqr_gap_is_the_issues_figure(paper):
     q, qdot = res.optimum.q, res.optimum.qdot
     np.testing.assert_allclose(q[1:], q[:-1] + paper.step * qdot[:-1], rtol=0, atol=1e-12)
     assert res.optimum_cost == pytest.approx(
-        TrackingCost.from_trace(res.run, paper.weights, paper.robot).rollout(
-            paper.robot, q, qdot
-        ),
+        TrackingCost.from_trace(res.run, paper.weights, paper.robot).rollout(paper.robot, q, qdot),
         rel=1e-12,
     )
     report = res.to_json()
     assert report["run"]["error"] == pytest.approx(dqlqr.metrics(paper.simulate())["error"])
 
 
-@pytest.mark.parametrize(
-    "controller, r", [("lqr", 0.1), ("lqr", 0.05), ("k", None), ("kff", None)]
-)
+@pytest.mark.parametrize("controller, r", [("lqr", 0.1), ("lqr", 0.05), ("k", None), ("kff", None)])
 def test_optimum_never_above_the_warm_start(paper, controller, r):
     res = dqlqr.optimality(coarse(paper, controller=controller, r=r))
     assert res.converged

@@ -149,19 +149,22 @@ class RunningModel(crocoddyl.ActionModelAbstract):
 
     def calcDiff(self, data: Any, x: Array, u: Array) -> None:
         h, J, dJ = self.kin.pose_jacobian_rate(x, u)
-        re = self.a - self.A @ h
         BJ = self.B @ J
         ru = -BJ @ u
-        Rex = -self.A @ J  # d r_e / dq = -Wq N
-        Rux = -self.B @ dJ  # d r_u / dq = -Wr M dJ/dt
-        # r_x = [Rex; Rux; 0], r_u = [0; -BJ; w I]
-        data.Lx = Rex.T @ re + Rux.T @ ru
-        data.Lu = (self.w**2) * u - BJ.T @ ru
-        data.Lxx = Rex.T @ Rex + Rux.T @ Rux
-        data.Lxu = -Rux.T @ BJ
+        # r_x = [-A J; -B dJ/dt; 0] (de/dq = -N), r_u = [0; -B J; w I]
+        Rx = -np.vstack((self.A @ J, self.B @ dJ))
+        data.Lx = Rx.T @ np.concatenate((self.a - self.A @ h, ru))
+        data.Lu = self.Ieps @ u - BJ.T @ ru
+        data.Lxx = Rx.T @ Rx
+        data.Lxu = -Rx[8:].T @ BJ
         data.Luu = BJ.T @ BJ + self.Ieps
+
+    def createData(self) -> Any:
+        """Crocoddyl's data, with the constant dynamics derivatives ``F_x = I``, ``F_u = tau I``."""
+        data = crocoddyl.ActionModelAbstract.createData(self)
         data.Fx = self.Fx
         data.Fu = self.Fu
+        return data
 
 
 class TerminalModel(crocoddyl.ActionModelAbstract):

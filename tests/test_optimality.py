@@ -214,7 +214,7 @@ def test_reference_held_at_the_start_pose_has_zero_optimum(paper):
     )
     res = dqlqr.optimality(scn)
     assert res.converged
-    assert res.run_cost == 0.0 and res.optimum_cost < 1e-30 and res.gap == 0.0
+    assert res.run_cost < 1e-30 and res.optimum_cost < 1e-30 and res.gap == 0.0
     tc = TrackingCost.from_trace(res.run, scn.weights, robot)
     solver = crocoddyl.SolverFDDP(ocp.problem(robot, tc, q0))
     us = list(np.random.default_rng(3).normal(0.0, 1.0, (tc.n_steps, 6)))

@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dqlqr import dualquat as dq
+from dqlqr import sign
 from dqlqr.errors import InputError
 
 if TYPE_CHECKING:
@@ -95,8 +96,9 @@ class TrackingCost:
         """The cost of the grid, reference and weights ``trace`` ran on.
 
         The reference is the trace's ``h_d`` (the one the run tracked, sign-aligned with the
-        start), and the pose sign ``s_k`` is the run's: ``s_k = sign(h_k . h_b,k FK(q_k))``, so
-        a pose the loop negated for continuity is negated here too.
+        start), and the pose sign ``s_k`` is the run's: ``h_b,k FK(q_k)`` taken on the side of
+        the trace's ``h_k`` (:func:`dqlqr.sign.continuous`), so a pose the loop negated for
+        continuity is negated here too.
         """
         fk, _ = kinematics(robot, trace.q)
         return cls.for_run(trace, weights, fk, disturbance)
@@ -112,7 +114,7 @@ class TrackingCost:
         h_base = _base_poses(disturbance, t)
         M = task_maps(trace.h_d, h_base)
         h = np.asarray(fk) if h_base is None else dq.mul(h_base, fk)
-        signs = np.where(np.einsum("ki,ki->k", trace.h, h) < 0.0, -1.0, 1.0)
+        signs = sign.continuous(h, np.asarray(trace.h, dtype=np.float64))
         return cls.build(t, weights, M * signs[:, None, None])
 
     @classmethod
@@ -161,8 +163,7 @@ class TrackingCost:
 
 def kinematics(robot: Robot, q: ArrayLike) -> tuple[Array, Array]:
     """``FK(q_k)`` (K, 8) and the pose Jacobians ``J_FK(q_k)`` (K, 8, nv) of the rows of ``q``."""
-    poses = [robot.pose_and_jacobian(qk) for qk in np.asarray(q, dtype=np.float64)]
-    return np.array([p[0] for p in poses]), np.array([p[1] for p in poses])
+    return robot.pose_and_jacobian_many(np.asarray(q, dtype=np.float64))
 
 
 def _base_poses(disturbance: BaseDrift | None, t: Array) -> Array | None:

@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dqlqr import dualquat as dq
+from dqlqr import sign
 from dqlqr.cost import TrackingCost, kinematics
 from dqlqr.errors import InputError, MissingExtra
 
@@ -50,6 +51,10 @@ MAX_ITERATIONS_WARM = 100
 MAX_ITERATIONS_COLD = 1000
 #: FDDP's stopping threshold on its ``stoppingCriteria()`` (Crocoddyl's default).
 TOLERANCE = 1e-9
+
+#: A cost at or below this is zero up to rounding (errors of ``1e-12``, squared): the gap of such
+#: a run is 0.
+ZERO_COST = 1e-24
 
 INSTALL_HINT = 'pip install "dqlqr[optimal]" (or: pip install crocoddyl)'
 
@@ -132,8 +137,9 @@ class Optimality:
 
     @property
     def gap(self) -> float:
-        """``(J_run - J_opt) / J_run``; 0 when ``J_run = 0`` (``J >= 0``: such a run is optimal)."""
-        if self.run_cost <= 0.0:
+        """``(J_run - J_opt) / J_run``; 0 when ``J_run <= ZERO_COST`` (``J >= 0``, so such a
+        run is optimal up to rounding, and a ratio of rounding errors would mean nothing)."""
+        if self.run_cost <= ZERO_COST:
             return 0.0
         return (self.run_cost - self.optimum_cost) / self.run_cost
 
@@ -286,7 +292,7 @@ def _as_trace(
     pose = fk
     if scenario.disturbance is not None and not scenario.disturbance.is_zero:
         pose = dq.mul(scenario.disturbance.pose(run.t), fk)
-    signs = np.where(np.einsum("ki,ki->k", run.h, pose) < 0.0, -1.0, 1.0)
+    signs = sign.continuous(pose, run.h)
     keep = ("robot", "trajectory", "disturbance", "step", "horizon", "reference_sign", "scenario")
     meta = {k: run.meta[k] for k in keep if k in run.meta}
     return Trace(

@@ -1,7 +1,8 @@
 r"""The nonlinear optimal control problem of the cost ``J``, as Crocoddyl action models.
 
-The closed-form DQ-LQR is optimal for the *linearised* error dynamics ``de/dt = A e + u + c``.
-On the real kinematics the same cost (:mod:`dqlqr.cost`) is the discrete-time problem
+The closed-form DQ-LQR is optimal for the error dynamics ``de/dt = A e + u + c`` in continuous
+time with a free 8-vector ``u``; the arm realises only ``u = -N qdot`` at its control step. On the
+real kinematics the same cost (:mod:`dqlqr.cost`) is the discrete-time problem
 
     ``min_{qdot_0..qdot_{N-1}} sum_{k=0}^{N-1} l_k(q_k, qdot_k) + l_N(q_N)``
     ``s.t.  q_{k+1} = integrate(q_k, qdot_k tau)``,  ``q_0`` given,
@@ -9,13 +10,17 @@ On the real kinematics the same cost (:mod:`dqlqr.cost`) is the discrete-time pr
     ``l_k = tau (e_k' Q_k e_k + u_k' R_k u_k + eps ||qdot_k||^2)``,   ``l_N = e_N' S e_N``,
 
 with ``e_k = 1 - M_k vec FK(q_k)`` and ``u_k = -N_k qdot_k = -M_k J(q_k) qdot_k`` (state ``q``,
-control ``qdot``). With ``eps = 0`` its cost is exactly ``J``; the regulariser
-``tau eps ||qdot||^2`` is there because the task-space cost does not see every joint motion:
-``u' R u = qdot' N' R N qdot`` and at a wrist singularity (``theta5 = 0``: joints 4 and 6 turn
-about one axis) ``N`` loses rank, so the counter-rotation of the two is free and a solver started
-far away drifts into it. :data:`DEFAULT_EPS` (``1e-6``) is a thousandth of the paper's smallest
-``r`` (``1e-3``; ``||N qdot|| ~ ||qdot||`` on the COMAU), so it costs a few parts per million of
-``J`` on the paper's runs while it makes ``l_k`` strictly convex in ``qdot``.
+control ``qdot``). With ``eps = 0`` its cost is exactly ``J``. The regulariser
+``tau eps ||qdot||^2`` (inside the ``tau``, so that one ``eps`` means the same on any grid) is
+there because the task-space cost does not see every joint motion: ``u' R u = qdot' N' R N qdot``,
+and where ``N`` loses rank (a singularity; at the wrist's, ``theta5 = 0``, the counter-rotation
+of joints 4 and 6) a joint motion costs nothing, so a solver started far from the run can drift
+into a minimum through a near-singular configuration. On the paper scenario at 10 ms a cold
+start with ``eps = 0`` converges to such a minimum, 1.45% *above* the LQR run (the smallest
+singular value of ``N`` 0.005 against the run's 0.053); with the default
+:data:`dqlqr.optimality.DEFAULT_EPS` (``1e-6``, a thousandth of the paper's smallest ``r``) it
+finds the warm start's optimum, and the warm-started gap of the paper's 1 ms run moves by 0.001
+points (0.0814% to 0.0805%).
 
 Each node is a residual ``r_k`` with ``l_k = (1/2) ||r_k||^2``,
 
@@ -53,13 +58,10 @@ from numpy.typing import ArrayLike, NDArray
 from dqlqr import dualquat as dq
 from dqlqr.cost import TrackingCost
 from dqlqr.errors import InputError
+from dqlqr.optimality import DEFAULT_EPS
 from dqlqr.robot import Robot
 
 Array = NDArray[np.float64]
-
-#: The default joint-speed regulariser ``eps`` (module docstring): ``1e-6``, a thousandth of the
-#: paper's smallest ``r``.
-DEFAULT_EPS = 1e-6
 
 
 #: ``H8-(x)`` is linear in ``x``: ``H8-(x) = (x @ _HMINUS).reshape(8, 8)`` (one product with a

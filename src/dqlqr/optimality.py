@@ -42,8 +42,8 @@ if TYPE_CHECKING:
 
 Array = NDArray[np.float64]
 
-#: The joint-speed regulariser ``eps`` of :mod:`dqlqr.ocp` (kept here so that reading it needs
-#: no Crocoddyl).
+#: The joint-speed regulariser ``eps`` of :mod:`dqlqr.ocp` (why ``1e-6``: its docstring). Here,
+#: so that reading it needs no Crocoddyl.
 DEFAULT_EPS = 1e-6
 #: FDDP's iteration budgets: a warm start from a tracking run needs a handful, a cold one
 #: hundreds.

@@ -268,6 +268,28 @@ def test_bad_options_are_refused_before_any_work(paper):
             dqlqr.optimality(paper, **kw)
 
 
+def test_a_cold_start_finds_the_warm_starts_optimum(paper):
+    scn = coarse(paper, horizon=1.0)
+    warm, cold = dqlqr.optimality(scn), dqlqr.optimality(scn, cold=True)
+    assert warm.converged and cold.converged
+    assert cold.iterations > warm.iterations
+    assert cold.optimum_cost == pytest.approx(warm.optimum_cost, rel=1e-6)
+    np.testing.assert_allclose(cold.optimum.q, warm.optimum.q, atol=1e-3)
+
+
+def test_an_arm_with_a_continuous_joint_is_refused_before_any_work(paper, tmp_path):
+    text = (dqlqr.robot.urdf_dir() / "comau_smart_six.urdf").read_text()
+    urdf = tmp_path / "comau_continuous.urdf"
+    urdf.write_text(
+        text.replace('name="joint_4" type="revolute"', 'name="joint_4" type="continuous"')
+    )
+    arm = dqlqr.load_robot(urdf=urdf, frame="tool")
+    q0 = np.concatenate([paper.q0[:3], [1.0, 0.0], paper.q0[4:]])
+    scn = dataclasses.replace(paper, robot=arm, q0=q0)
+    with pytest.raises(InputError, match=r"nq == nv.*nq = 7, nv = 6"):
+        dqlqr.optimality(scn)
+
+
 # -------------------------------------------------------------------- command line
 
 

@@ -58,7 +58,7 @@ from numpy.typing import ArrayLike, NDArray
 from dqlqr import dualquat as dq
 from dqlqr.cost import TrackingCost
 from dqlqr.errors import InputError
-from dqlqr.optimality import DEFAULT_EPS
+from dqlqr.optimality import DEFAULT_EPS, check_robot
 from dqlqr.robot import Robot
 
 Array = NDArray[np.float64]
@@ -205,11 +205,7 @@ def problem(
     InputError
         If the arm has joints with more than one coordinate (``nq != nv``), or ``eps < 0``.
     """
-    if robot.nq != robot.nv:
-        raise InputError(
-            f"robot {robot.name!r}: the optimal control problem needs joints of one coordinate "
-            f"each (nq == nv), this arm has nq = {robot.nq}, nv = {robot.nv}"
-        )
+    check_robot(robot)
     if not (isinstance(eps, int | float) and np.isfinite(eps) and eps >= 0.0):
         raise InputError(f"eps: expected a number >= 0, got {eps!r}")
     tau = tracking.step

@@ -37,6 +37,7 @@ from dqlqr.errors import InputError, MissingExtra
 
 if TYPE_CHECKING:
     from dqlqr.control import Controller
+    from dqlqr.robot import Robot
     from dqlqr.scenario import Scenario
     from dqlqr.simulate import Trace
 
@@ -95,6 +96,17 @@ def check_options(
     for key, value, expected, ok in checks:
         if not ok:
             raise InputError(f"{names.get(key, key)}: expected {expected}, got {value!r}")
+
+
+def check_robot(robot: Robot) -> None:
+    """Raise :class:`InputError` unless every joint of ``robot`` has one coordinate
+    (``nq == nv``: revolute, prismatic), as :mod:`dqlqr.ocp`'s state ``q`` with
+    ``q_{k+1} = q_k + tau qdot_k`` needs."""
+    if robot.nq != robot.nv:
+        raise InputError(
+            f"robot {robot.name!r}: the optimality study needs joints of one coordinate each "
+            f"(nq == nv: revolute, prismatic), this arm has nq = {robot.nq}, nv = {robot.nv}"
+        )
 
 
 def _is_real(x: Any) -> bool:
@@ -229,6 +241,7 @@ def optimality(
         max_iterations = MAX_ITERATIONS_COLD if cold else MAX_ITERATIONS_WARM
     check_options(eps=eps, max_iterations=max_iterations, tolerance=tolerance)
     robot = scenario.robot
+    check_robot(robot)
     sim_progress = None if progress is None else (lambda k, n: progress("simulate", k, n))
     trace = scenario.simulate(controller, progress=sim_progress)
     fk, J = kinematics(robot, trace.q)

@@ -47,7 +47,8 @@ def task_maps(h_d: ArrayLike, h_base: ArrayLike | None = None) -> Array:
 
     ``h_base`` (K, 8) is the base pose of a drifting base, or None (the identity).
     """
-    M = dq.hminus(h_d) @ dq.C8
+    M = np.asarray(h_d, dtype=np.float64) @ dq.HMC  # vec(H8-(h_d,k) C8), exact
+    M = M.reshape(M.shape[:-1] + (8, 8))
     if h_base is not None:
         M = M @ dq.hplus(h_base)
     return np.asarray(M, dtype=np.float64)

@@ -64,10 +64,9 @@ from dqlqr.robot import Robot
 Array = NDArray[np.float64]
 
 
-#: ``H8-(x)`` is linear in ``x``: ``H8-(x) = (x @ _HMINUS).reshape(8, 8)`` (one product with a
-#: constant, much cheaper per node than building the matrix).
-_HMINUS = np.stack([dq.hminus(np.eye(8)[j]).ravel() for j in range(8)])
-_HMINUS.setflags(write=False)
+#: ``C8``'s diagonal: ``H8-(x) = (H8-(x) C8) C8`` scales the columns of :func:`dq.hminus_c8` by it
+#: (one product with a constant tensor per node, much cheaper than building ``H8-(x)``).
+_C8 = np.diag(dq.C8).copy()
 
 
 def _sqrtm_psd(A: Array) -> Array:
@@ -106,8 +105,8 @@ class Kinematics:
         X, dX = self.X, self.dX
         X[1:4], X[5:8] = J6[3:], J6[:3]
         dX[1:4], dX[5:8] = dJ6[3:], dJ6[:3]
-        Hv = ((J @ v) @ _HMINUS).reshape(8, 8)
-        Hh = (h @ _HMINUS).reshape(8, 8)
+        Hv = dq.hminus_c8(J @ v) * _C8
+        Hh = dq.hminus_c8(h) * _C8
         return h, J, 0.5 * (Hv @ X + Hh @ dX)
 
 

@@ -257,6 +257,17 @@ def test_optimum_never_above_the_warm_start(paper, controller, r):
     assert res.optimum_cost <= res.objective <= 1.01 * res.optimum_cost
 
 
+def test_progress_reports_the_run_and_the_iterations(paper):
+    calls = []
+    res = dqlqr.optimality(
+        coarse(paper, horizon=1.0), progress=lambda *a: calls.append(a), max_iterations=50
+    )
+    assert ("simulate", 100, 100) in calls
+    solver = [c for c in calls if c[0] == "optimise"]
+    assert solver[-1] == ("optimise", res.iterations, 50)
+    assert [c[1] for c in solver] == sorted(c[1] for c in solver)
+
+
 def test_bad_options_are_refused_before_any_work(paper):
     for kw, key in (
         ({"eps": -1.0}, "eps"),

@@ -322,13 +322,14 @@ def _as_trace(
 
 
 def _ProgressCallback(crocoddyl: Any, progress: Callable[[str, int, int], None], total: int) -> Any:
-    """A Crocoddyl callback: each FDDP iteration as ``progress("optimise", i, total)``."""
+    """A Crocoddyl callback: after each FDDP iteration, ``progress("optimise", iterations, total)``
+    (Crocoddyl calls it once more after the last step, with the final count)."""
 
     class Callback(crocoddyl.CallbackAbstract):
         def __init__(self) -> None:
             crocoddyl.CallbackAbstract.__init__(self)
 
         def __call__(self, solver: Any) -> None:
-            progress("optimise", int(solver.iter) + 1, total)
+            progress("optimise", int(solver.iter), total)
 
     return Callback()

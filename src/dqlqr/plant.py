@@ -305,6 +305,11 @@ class DynamicPlant(Plant):
         }
         self._prev = np.zeros((m, nv))  # the last applied torque; at rest, g(q0)
         self._rnea(1, self._pool, self.q.T, self._zeros.T, self._zeros.T, self._prev.T)
+        # Pinocchio's batched calls take (n, m) columns: transposed views, made once (the
+        # arrays are updated in place from here on)
+        self._qT, self._vT, self._tmpT = self.q.T, self.v.T, self._tmp.T
+        self._tauT, self._accT, self._zerosT = self._tau.T, self._acc.T, self._zeros.T
+        self._rawT = [row.T for row in self._raw]
         self._measure()
 
     def measured(self) -> Array:
@@ -321,7 +326,7 @@ class DynamicPlant(Plant):
         rec["qdot_true"][:, k] = self.v
         raw = self._raw
         for i in range(self.n_sub):
-            self._substep(cmd, raw[i])
+            self._substep(cmd, i)
             if i == 0:
                 rec["qddot"][:, k] = self._acc
         # the period's records from its sub-steps' torques, all at once
@@ -341,8 +346,8 @@ class DynamicPlant(Plant):
         """The per-step records of the class docstring, ``(m, K, ...)``; row ``N`` filled now."""
         k = min(self.k, self.n_steps)
         rec = self._rec
-        raw = np.zeros_like(self._tau)
-        self._inner_loop(self._cmd, raw)
+        self._inner_loop(self._cmd, 0)
+        raw = self._raw[0].copy()
         tau = raw if self._limit is None else np.clip(raw, -self._limit, self._limit)
         self._aba(1, self._pool, self.q.T, self.v.T, tau.T, self._acc.T)
         rec["q_true"][:, k] = self.q
@@ -388,33 +393,35 @@ class DynamicPlant(Plant):
         limits) for ``n_substeps`` plant steps: the integrator alone, as the loop uses it."""
         t = np.array(np.broadcast_to(tau, self.v.shape), dtype=np.float64)
         for _ in range(n_substeps):
-            self._aba(1, self._pool, self.q.T, self.v.T, t.T, self._acc.T)
+            self._aba(1, self._pool, self._qT, self._vT, t.T, self._accT)
             self._integrate()
 
-    def _substep(self, cmd: Array, raw: Array) -> None:
-        """One plant step under the held command: the inner loop's torque into ``raw``, the
-        torque limits, ``pin.aba`` and semi-implicit Euler."""
-        self._inner_loop(cmd, raw)
-        limit, tau = self._limit, self._tau
+    def _substep(self, cmd: Array, i: int) -> None:
+        """Plant step ``i`` of the period under the held command: the inner loop's torque into
+        the period's row ``i``, the torque limits, ``pin.aba`` and semi-implicit Euler."""
+        self._inner_loop(cmd, i)
+        limit = self._limit
         if limit is None:
-            tau = raw
+            tauT = self._rawT[i]
         else:
-            np.minimum(raw, limit, out=tau)
+            tau, tauT = self._tau, self._tauT
+            np.minimum(self._raw[i], limit, out=tau)
             np.maximum(tau, -limit, out=tau)
-        self._aba(1, self._pool, self.q.T, self.v.T, tau.T, self._acc.T)
+        self._aba(1, self._pool, self._qT, self._vT, tauT, self._accT)
         self._integrate()
 
-    def _inner_loop(self, cmd: Array, out: Array) -> None:
-        """The inner loop's torque ``(m, nv)`` for the held command ``cmd``, into ``out``:
-        ``rnea(q, v, Kv (c - v))`` (computed torque) or ``Kv' (c - v) + rnea(q, 0, 0)`` (PD)."""
+    def _inner_loop(self, cmd: Array, i: int) -> None:
+        """The inner loop's torque ``(m, nv)`` for the held command ``cmd``, into the period's
+        row ``i``: ``rnea(q, v, Kv (c - v))`` (computed torque) or ``Kv' (c - v) + rnea(q, 0, 0)``
+        (PD)."""
         err = np.subtract(cmd, self.v, out=self._tmp)
         if self.inner == "computed_torque":
             err *= self._kv
-            self._rnea(1, self._pool, self.q.T, self.v.T, err.T, out.T)
+            self._rnea(1, self._pool, self._qT, self._vT, self._tmpT, self._rawT[i])
         else:
-            self._rnea(1, self._pool, self.q.T, self._zeros.T, self._zeros.T, out.T)
+            self._rnea(1, self._pool, self._qT, self._zerosT, self._zerosT, self._rawT[i])
             err *= self._kv_pd
-            out += err
+            self._raw[i] += err
 
     def _integrate(self) -> None:
         """``v <- v + qddot dt``, then ``q <- integrate(q, v dt)``, in place."""

@@ -36,18 +36,24 @@ HORIZON, STEP = 3.0, 1e-3
 
 
 def median_time(fn, repeats: int) -> float:
+    """The median wall time of ``fn()`` over ``repeats`` (after one warm-up); the minimum too
+    goes to ``FASTEST`` (on a shared machine the median moves with the load, the minimum less)."""
     fn()
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
+    FASTEST.append(min(times))
     return float(np.median(times))
+
+
+FASTEST: list[float] = []
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     print(machine())
     robot = dqlqr.load_robot("ur5")
@@ -64,8 +70,8 @@ def main() -> None:
         t_kin = median_time(lambda: dqlqr.simulate(robot, q0, traj, ctrl, HORIZON, STEP), 1)
         t_one = median_time(one, args.repeats)
         verdict = "PASS" if t_one <= 1.0 else "FAIL"
-        print(f"1. one 3 s UR5 run, 30,000 plant steps: {t_one:.3f} s (target <= 1 s) "
-              f"{verdict}; the kinematic run: {t_kin:.3f} s")  # fmt: skip
+        print(f"1. one 3 s UR5 run, 30,000 plant steps: {t_one:.3f} s (fastest {FASTEST[-1]:.3f}; "
+              f"target <= 1 s) {verdict}; the kinematic run: {t_kin:.3f} s")  # fmt: skip
 
         commands = one().qdot[:-1]
 

@@ -19,10 +19,12 @@ import contextlib
 import hashlib
 import itertools
 import json
+import math
 import os
+import warnings
 import zipfile
 import zlib
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
@@ -54,6 +56,13 @@ CHUNK = 4096
 #: The most grid steps a plan or a run takes: the trace keeps every step (about 1 kB each with
 #: the schedule), so 10 million steps (2.8 hours at 1 kHz) is already about 10 GB.
 MAX_STEPS = 10_000_000
+#: LSODA's step limit between two output times (odeint's ``mxstep``): in effect none, as in
+#: :func:`scipy.integrate.solve_ivp`; a failing solve ends on its step-size test instead.
+_LSODA_MAX_STEPS = 1_000_000_000
+#: The lsoda solver's interpolation error of ``A, c``, as a fraction of ``rtol``, and the most
+#: spline intervals it refines to for that (about 32 MB of coefficients without a disturbance).
+_SPLINE_RTOL = 1e-3
+_SPLINE_MAX = 2**20
 # _PACK[i, j] is the index of P[i, j] in the 36 packed upper-triangle entries
 _PACK = np.zeros((8, 8), dtype=np.intp)
 _PACK[_IU] = np.arange(36)
@@ -685,20 +694,22 @@ def plan(
         ``tau * 2 sqrt(q / r) < 2`` to be stable.
         ``"rk4"``: classic fourth-order Runge-Kutta backwards on the same grid (the reference
         is sampled at the midpoints too).
-        ``"lsoda"``: :func:`scipy.integrate.solve_ivp` with LSODA (switches to a stiff method
-        when needed), on the 36 upper-triangle entries of ``P`` plus ``xi``, restarted at
-        every knot of ``Q`` and ``R``; accurate also for small ``r``.
+        ``"lsoda"``: LSODA (:func:`scipy.integrate.odeint`, the ODEPACK code that
+        :func:`scipy.integrate.solve_ivp` also runs; it switches to a stiff method when
+        needed, with the analytic Jacobian), on the 36 upper-triangle entries of ``P`` plus
+        ``xi``, restarted at every knot of ``Q`` and ``R``, ``A`` and ``c`` interpolated to
+        ``rtol / 1000``; accurate also for small ``r``.
     disturbance
         A modelled disturbance adding ``(dA, dc)`` to the error dynamics, or None.
     rtol, atol
-        Tolerances of ``"lsoda"`` (ignored by the others).
+        Tolerances of ``"lsoda"``, both finite and ``> 0`` (ignored by the others).
 
     Raises
     ------
     InputError
-        For a bad horizon, step or solver name, or a step too large for the weights with a
-        fixed-step solver (``step * 2 sqrt(lambda_max(Q R^-1)) >= 2`` for ``"euler"``,
-        ``2.785`` for ``"rk4"``; see :mod:`dqlqr.stiffness`), before any work.
+        For a bad horizon, step, solver name or tolerance, or a step too large for the
+        weights with a fixed-step solver (``step * 2 sqrt(lambda_max(Q R^-1)) >= 2`` for
+        ``"euler"``, ``2.785`` for ``"rk4"``; see :mod:`dqlqr.stiffness`), before any work.
     TrajectoryError
         If the trajectory does not cover the horizon.
     RunError
@@ -711,6 +722,7 @@ def plan(
     trajectory.check_covers(float(t[-1]))
     check_step(solver, weights, float(t[-1]), float(step))
     if solver == "lsoda":
+        _check_tolerances(rtol, atol)
         # load scipy (and its own BLAS) before pinning, so the pin covers it
         import scipy.integrate
         import scipy.interpolate  # noqa: F401
@@ -756,12 +768,26 @@ def plan_many(
     for w in weights:
         check_step(solver, w, float(t[-1]), float(step))
     if solver == "lsoda":
+        _check_tolerances(rtol, atol)
         import scipy.integrate
         import scipy.interpolate  # noqa: F401
     with single_blas_thread():
         return _plan_many(
             trajectory, weights, disturbance, n, t, float(step), float(horizon), solver, rtol, atol
         )
+
+
+def _check_tolerances(rtol: float, atol: float) -> None:
+    """Refuse an ``rtol`` or ``atol`` of ``"lsoda"`` that is not a finite number > 0."""
+    for name, tol in (("rtol", rtol), ("atol", atol)):
+        try:
+            ok = math.isfinite(float(tol)) and float(tol) > 0
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise InputError(
+                f"{name}: expected a finite tolerance > 0 for solver 'lsoda', got {tol!r}"
+            )
 
 
 def _plan_many(
@@ -783,19 +809,18 @@ def _plan_many(
         if solver == "euler":
             P_up, xis = _euler(h_d, dh_d, t, disturbance, weights, step)
             results = [(P_up[i], xis[i]) for i in range(len(weights))]
-        else:
+        elif solver == "rk4":
             A, c = _error_dynamics_on(t, h_d, dh_d, disturbance)
             for w in weights:
                 Q = w.q.at(t)
                 Rinv = _inverse(w.r.at(t))
-                if solver == "rk4":
-                    tm = t[:-1] + 0.5 * step
-                    _, _, Am, cm = _dynamics_on(trajectory, disturbance, tm)
-                    Qm, Rinvm = w.q.at(tm), _inverse(w.r.at(tm))
-                    P, xi = _rk4(A, c, Q, Rinv, Am, cm, Qm, Rinvm, w.S, step)
-                else:
-                    P, xi = _lsoda(trajectory, w, disturbance, t, w.S, rtol, atol)
+                tm = t[:-1] + 0.5 * step
+                _, _, Am, cm = _dynamics_on(trajectory, disturbance, tm)
+                Qm, Rinvm = w.q.at(tm), _inverse(w.r.at(tm))
+                P, xi = _rk4(A, c, Q, Rinv, Am, cm, Qm, Rinvm, w.S, step)
                 results.append((P[:, _IU0, _IU1], xi))
+        else:
+            results = _lsoda(trajectory, weights, disturbance, t, rtol, atol)
 
     common: dict[str, Any] = {
         "format_version": FORMAT_VERSION,
@@ -942,69 +967,221 @@ def _rk4(
     return P, xi
 
 
+# The lsoda solver's unknowns are y = [P upper triangle (36, the order of _IU), xi (8)]; its
+# right-hand side works on the 9x9 augmented matrix Pa = [[P, xi], [xi^T, b]] (see _euler).
+# _AUG_OF[i, j] is the index in y of Pa[i, j]. The corner b is not an unknown: it reads y[0],
+# harmlessly, as it never enters the other entries (M and A_a have a zero last row).
+_AUG_OF = np.zeros((9, 9), dtype=np.intp)
+_AUG_OF[:8, :8] = _PACK
+_AUG_OF[:8, 8] = _AUG_OF[8, :8] = 36 + np.arange(8)
+# _AUG_AT[k]: the flat 9x9 index of the entry of Pa that y[k] is
+_AUG_AT = np.concatenate([_IU0 * 9 + _IU1, np.arange(8) * 9 + 8])
+_AUG_ROW, _AUG_COL = np.divmod(_AUG_AT, 9)
+# _AUG_DY[f, k] = d vec(Pa)[f] / d y[k] (0 or 1): an off-diagonal P entry fills two places
+_AUG_DY = np.zeros((81, 44))
+_AUG_DY[_AUG_AT, np.arange(44)] = 1.0
+_AUG_DY[_AUG_COL * 9 + _AUG_ROW, np.arange(44)] = 1.0
+_EYE9 = np.eye(9)
+
+
+class _AugmentedDynamics:
+    r"""``A_a(t) = [[A, c], [0, 0]]`` of Eq. (5) between samples: a cubic spline, cheap to call.
+
+    ``A`` and ``c`` are linear in a few numbers ``z(t)``: without a disturbance ``z = g =
+    \underline h_d^* \dot{\underline h}_d`` (8), ``A = H_8^-(g)``, ``c = -g``; with one,
+    ``z = (A, c)`` (72); ``vec A_a = T z`` with a constant ``T`` (81, len z). ``z`` is sampled
+    on a uniform grid over ``[0, t_f]`` (one batched call), at least twice per step, and
+    interpolated by a not-a-knot cubic spline. Its error, estimated from the fourth differences
+    of the samples as ``(5/384) max |Delta^4 z|`` (relative to ``max |z|``), is kept below
+    ``rtol / 1000``: when the half-step grid misses that (a coarse step), the samples are taken
+    again on a grid refined by ``(estimate / target)^(1/4)``, up to :data:`_SPLINE_MAX`
+    intervals. A call costs one ``(4,) @ (4, len z)`` and one ``T @ z`` product.
+    """
+
+    def __init__(
+        self,
+        trajectory: Trajectory,
+        disturbance: ModelledDisturbance | None,
+        t: Array,
+        rtol: float,
+    ) -> None:
+        from scipy.interpolate import CubicSpline
+
+        tf = float(t[-1])
+        m = 2 * (t.size - 1)
+        fine, z = self._samples(trajectory, disturbance, tf, m)
+        target = _SPLINE_RTOL * rtol
+        estimate = self.error_estimate(z)
+        if estimate > target and m < _SPLINE_MAX:
+            m = min(_SPLINE_MAX, math.ceil(m * (estimate / target) ** 0.25))
+            fine, z = self._samples(trajectory, disturbance, tf, m)
+        T = np.zeros((9, 9, z.shape[1]))
+        if disturbance is None:
+            T[:8, :8] = np.moveaxis(dq.hminus(np.eye(8)), 0, -1)  # H8-(e_k), column k
+            T[:8, 8] = -np.eye(8)
+        else:
+            T[:8, :8, :64] = np.eye(64).reshape(8, 8, 64)
+            T[:8, 8, 64:] = np.eye(8)
+        self._T = T.reshape(81, -1)
+        # coefficients of (s^3, s^2, s, 1) on [fine_i, fine_i+1], s = time - fine_i
+        self._coef = np.ascontiguousarray(CubicSpline(fine, z, axis=0).c.transpose(1, 0, 2))
+        self._knots = fine
+        self._last = m - 1
+        self._per_second = m / tf
+
+    @staticmethod
+    def _samples(
+        trajectory: Trajectory, disturbance: ModelledDisturbance | None, tf: float, m: int
+    ) -> tuple[Array, Array]:
+        """The uniform grid of ``m`` intervals over ``[0, t_f]`` and ``z`` on it."""
+        fine = np.linspace(0.0, tf, m + 1)
+        h_d, dh_d = trajectory.sample(fine)
+        if disturbance is None:
+            return fine, dq.mul(dq.conj(h_d), dh_d)
+        A, c = error_dynamics(h_d, dh_d, disturbance.error_terms(fine, h_d))
+        return fine, np.concatenate([A.reshape(-1, 64), c], axis=1)
+
+    @staticmethod
+    def error_estimate(z: Array) -> float:
+        """``(5/384) max |Delta^4 z| / max |z|``: the spline's error, relative to ``z``."""
+        if z.shape[0] < 5:
+            return math.inf
+        scale = float(np.abs(z).max())
+        if scale == 0.0:
+            return 0.0
+        return 5.0 / 384.0 * float(np.abs(np.diff(z, 4, axis=0)).max()) / scale
+
+    def __call__(self, time: float) -> Array:
+        """``A_a(time)`` (9, 9)."""
+        i = min(max(int(time * self._per_second), 0), self._last)
+        s = time - self._knots[i]
+        z = np.array((s * s * s, s * s, s, 1.0)) @ self._coef[i]
+        return np.asarray((self._T @ z).reshape(9, 9), dtype=np.float64)
+
+
 def _lsoda(
     trajectory: Trajectory,
-    weights: Weights,
+    weights: list[Weights],
     disturbance: ModelledDisturbance | None,
     t: Array,
-    S: Array,
     rtol: float,
     atol: float,
-) -> tuple[Array, Array]:
-    """LSODA on ``[P upper triangle (36), xi (8)]``, backwards, one segment per weight knot.
+) -> list[tuple[Array, Array]]:
+    """LSODA on ``[P upper triangle (36), xi (8)]`` for each weight; one interpolant of ``A, c``.
 
-    ``A`` and ``c`` enter through a cubic spline through samples at half-step spacing
-    (computed in one batched call), so the right-hand side costs a spline evaluation and a
-    few 8x8 products; its interpolation error is ``O((step / 2)^4)``, far below the
-    tolerances. ``Q`` is piecewise linear, so it is exact between knots; ``R^{-1}`` is
-    precomputed when ``R`` is constant.
+    Returns, per weight, ``P`` upper triangles ``(N + 1, 36)`` and ``xi`` ``(N + 1, 8)``.
     """
-    from scipy.integrate import solve_ivp
-    from scipy.interpolate import CubicSpline
+    dynamics = _AugmentedDynamics(trajectory, disturbance, t, rtol)
+    return [_lsoda_one(dynamics, w, t, rtol, atol) for w in weights]
+
+
+def _lsoda_one(
+    dynamics: _AugmentedDynamics, weights: Weights, t: Array, rtol: float, atol: float
+) -> tuple[Array, Array]:
+    """Eq. (13) by LSODA (:func:`scipy.integrate.odeint`), backwards, one segment per knot.
+
+    Between two knots of ``Q`` and ``R`` both are affine in time, so each segment is smooth;
+    LSODA restarts at every knot and never steps past a segment's end (``tcrit``). Output on
+    the grid points of the segment, by LSODA's interpolation; the segment's first value is
+    the previous one's last, exactly.
+    """
+    from scipy.integrate import ODEintWarning, odeint
 
     n = t.size - 1
     tf = float(t[-1])
-    fine = np.linspace(0.0, tf, 2 * n + 1)
-    _, _, Af, cf = _dynamics_on(trajectory, disturbance, fine)
-    spline = CubicSpline(fine, np.concatenate([Af.reshape(-1, 64), cf], axis=1), axis=0)
-    r_const = weights.r.is_constant
-    rinv0 = _inverse(weights.r.values[0])
-    q, r = weights.q, weights.r
-
-    def rhs(time: float, y: Array) -> Array:
-        ac = spline(time)
-        a = ac[:64].reshape(8, 8)
-        cc = ac[64:]
-        p = y[:36][_PACK]
-        x = y[36:]
-        rinv = rinv0 if r_const else _inverse(r.at(time))
-        pa = p @ a
-        m = p @ rinv
-        dp = m @ p - pa - pa.T - q.at(time)
-        dx = m @ x - a.T @ x - p @ cc
-        return np.concatenate([dp[_IU], dx])
-
-    knots = np.union1d(q.times, r.times)
+    knots = np.union1d(weights.q.times, weights.r.times)
     breaks = np.concatenate([[tf], knots[(knots > 0) & (knots < tf)][::-1], [0.0]])
-    P = np.empty((n + 1, 8, 8))
+    P_up = np.empty((n + 1, 36))
     xi = np.empty((n + 1, 8))
-    y = np.concatenate([S[_IU], np.zeros(8)])
+    y = np.concatenate([weights.S[_IU], np.zeros(8)])
     for t0, t1 in itertools.pairwise(breaks):
-        # grid points in [t1, t0], then t1 itself, where the next segment starts
+        # grid points in [t1, t0] (t0 first: odeint starts at its first time), then t1 itself
         sel = np.flatnonzero((t <= t0) & (t >= t1))[::-1]
-        t_eval = t[sel]
-        if not sel.size or t_eval[-1] != t1:
-            t_eval = np.append(t_eval, t1)
-        sol = solve_ivp(rhs, (t0, t1), y, method="LSODA", t_eval=t_eval, rtol=rtol, atol=atol)
-        if sol.status != 0 or sol.y.shape[1] != t_eval.size:
+        start = 0 if sel.size and t[sel[0]] == t0 else 1
+        t_out = np.concatenate([[t0][:start], t[sel]])
+        if t_out[-1] != t1:
+            t_out = np.append(t_out, t1)
+        rhs, jac = _segment_equations(dynamics, weights, float(t0), float(t1))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ODEintWarning)
+            ys, info = odeint(
+                rhs,
+                y,
+                t_out,
+                Dfun=jac,
+                tfirst=True,
+                rtol=rtol,
+                atol=atol,
+                tcrit=[t1],
+                mxstep=_LSODA_MAX_STEPS,
+                full_output=True,
+            )
+        if any(issubclass(w.category, ODEintWarning) for w in caught):
             raise RunError(
-                f"solver 'lsoda' failed between t = {t1:g} and {t0:g} s: {sol.message}; "
+                f"solver 'lsoda' failed between t = {t1:g} and {t0:g} s: {info['message']}; "
                 "try a looser rtol/atol"
             )
-        ys = sol.y.T
-        if sel.size and t_eval[0] == t0:
-            ys[0] = y  # the start value exactly (LSODA interpolates even there)
-        P[sel] = ys[: sel.size, :36][:, _PACK]
-        xi[sel] = ys[: sel.size, 36:]
+        P_up[sel] = ys[start : start + sel.size, :36]
+        xi[sel] = ys[start : start + sel.size, 36:]
         y = ys[-1]
-    return P, xi
+    return P_up, xi
+
+
+def _segment_equations(
+    dynamics: _AugmentedDynamics, weights: Weights, t0: float, t1: float
+) -> tuple[Callable[[float, Array], Array], Callable[[float, Array], Array]]:
+    r"""The right-hand side of Eq. (13) on ``y`` and its Jacobian, between the knots ``t1 < t0``.
+
+    In the augmented form of :func:`_euler` both equations are one 9x9 Riccati equation,
+
+    .. math::
+
+        \dot P_a = P_a M P_a - P_a A_a - A_a^T P_a - Q_a = W + W^T - Q_a, \qquad
+        W = P_a (\tfrac12 M P_a - A_a),
+
+    with ``M = [[R^{-1}, 0], [0, 0]]``, ``Q_a = [[Q, 0], [0, 0]]``: ``P`` and ``xi`` are its
+    blocks. Its Jacobian is the Lyapunov operator ``dP_a -> dP_a K^T + K dP_a``,
+    ``K = P_a M - A_a^T``, on the 44 unknowns, so LSODA's stiff phase never estimates it by
+    differences. ``Q`` and ``R`` are affine on the segment: ``Q(t) = Q(t_0) + (t - t_0) Q'``.
+    """
+    q_0 = np.zeros((9, 9))
+    q_0[:8, :8] = weights.q.at(t0)
+    q_slope = np.zeros((9, 9))
+    q_slope[:8, :8] = (weights.q.at(t1) - q_0[:8, :8]) / (t1 - t0)
+    q_sloped = bool(np.any(q_slope))
+    r_0 = weights.r.at(t0)
+    r_slope = (weights.r.at(t1) - r_0) / (t1 - t0)
+    m_0 = np.zeros((9, 9))
+    m_0[:8, :8] = _inverse(r_0)
+    r_sloped = bool(np.any(r_slope))
+
+    def m_at(time: float) -> Array:
+        if not r_sloped:
+            return m_0
+        m = np.zeros((9, 9))
+        m[:8, :8] = _inverse(r_0 + (time - t0) * r_slope)
+        return m
+
+    half_m_0 = 0.5 * m_0
+
+    def rhs(time: float, y: Array) -> Array:
+        pa = y[_AUG_OF]
+        half_m = 0.5 * m_at(time) if r_sloped else half_m_0
+        w = pa @ (half_m @ pa - dynamics(time))
+        d = w + w.T
+        d -= (q_0 + (time - t0) * q_slope) if q_sloped else q_0
+        out: Array = d.ravel()[_AUG_AT]
+        return out
+
+    def jac(time: float, y: Array) -> Array:
+        pa = y[_AUG_OF]
+        k = pa @ m_at(time) - dynamics(time).T
+        # rows (i, j) of the Lyapunov operator: d(dPa)_ij / d(Pa)_kl = K_ik d_jl + d_ik K_jl
+        lyap = (
+            k[_AUG_ROW][:, :, None] * _EYE9[_AUG_COL][:, None, :]
+            + _EYE9[_AUG_ROW][:, :, None] * k[_AUG_COL][:, None, :]
+        ).reshape(44, 81)
+        out: Array = lyap @ _AUG_DY
+        return out
+
+    return rhs, jac

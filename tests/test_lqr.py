@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import zipfile
@@ -13,7 +14,7 @@ import pytest
 import scipy.linalg
 
 from dqlqr import dualquat as dq
-from dqlqr.errors import InputError, ScheduleError, TrajectoryError
+from dqlqr.errors import InputError, RunError, ScheduleError, TrajectoryError
 from dqlqr.lqr import (
     CHUNK,
     SOLVERS,
@@ -202,6 +203,150 @@ def test_euler_refuses_tiny_r_and_lsoda_does_not() -> None:
     sch = plan(PAPER, w, 3.0, 0.001, solver="lsoda")
     # P tends to sqrt(q r) I = 3.2e-4 I where q = 1
     np.testing.assert_allclose(np.diag(sch.P[1500]), np.sqrt(1e-7), rtol=0.05)
+
+
+# ------------------------------------------------------- lsoda against independent solves
+
+TIGHT_HORIZON, TIGHT_STEP = 1.5, 0.01  # past the q ramp (0.5 to 1 s), on a 10 ms grid
+
+
+def full_solve(
+    weights: Weights, horizon: float, step: float, rtol: float, atol: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (13) on all 64 + 8 entries of ``P``, ``xi`` with scipy's ``solve_ivp`` LSODA, as a
+    user writes it: the paper's reference and ``A, c`` evaluated inside the right-hand side;
+    restarted at the knots of ``Q`` (constant ``R``). Independent of dqlqr's solver code."""
+    from scipy.integrate import solve_ivp
+
+    rinv = np.linalg.inv(weights.r.at(0.0))
+
+    def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        h_d, dh_d = PAPER.sample(t)
+        g = dq.mul(dq.conj(h_d), dh_d)
+        A, c = dq.hminus(g), -g
+        P, xi = y[:64].reshape(8, 8), y[64:]
+        dP = -P @ A - A.T @ P + P @ rinv @ P - weights.q.at(t)
+        return np.concatenate([dP.ravel(), -A.T @ xi + P @ rinv @ xi - P @ c])
+
+    n = round(horizon / step)
+    t = np.arange(n + 1) * step
+    ys = np.empty((n + 1, 72))
+    y = np.concatenate([weights.S.ravel(), np.zeros(8)])
+    knots = weights.q.times[(weights.q.times > 0) & (weights.q.times < horizon)]
+    breaks = [horizon, *sorted(knots, reverse=True), 0.0]
+    for t0, t1 in itertools.pairwise(breaks):
+        sel = np.flatnonzero((t <= t0 + 1e-12) & (t >= t1 - 1e-12))[::-1]
+        sol = solve_ivp(rhs, (t0, t1), y, method="LSODA", t_eval=t[sel], rtol=rtol, atol=atol)
+        assert sol.success
+        ys[sel] = sol.y.T
+        y = sol.y[:, -1]
+    return ys[:, :64].reshape(-1, 8, 8), ys[:, 64:]
+
+
+@pytest.fixture(scope="module")
+def tight_paper_solve() -> tuple[np.ndarray, np.ndarray]:
+    """The paper's plan (r = 0.001) over 1.5 s on the 10 ms grid, at rtol 1e-13, atol 1e-16."""
+    return full_solve(Weights.paper(r=0.001), TIGHT_HORIZON, TIGHT_STEP, 1e-13, 1e-16)
+
+
+@pytest.mark.parametrize(("rtol", "atol"), [(1e-8, 1e-10), (1e-10, 1e-12)])
+def test_lsoda_is_as_accurate_as_the_plain_solve_at_the_same_tolerances(
+    tight_paper_solve: tuple[np.ndarray, np.ndarray], rtol: float, atol: float
+) -> None:
+    P_ref, xi_ref = tight_paper_solve
+    w = Weights.paper(r=0.001)
+    ours = plan(PAPER, w, TIGHT_HORIZON, TIGHT_STEP, solver="lsoda", rtol=rtol, atol=atol)
+    P_plain, xi_plain = full_solve(w, TIGHT_HORIZON, TIGHT_STEP, rtol, atol)
+    for got, plain, ref in ((ours.P, P_plain, P_ref), (ours.xi, xi_plain, xi_ref)):
+        err = np.abs(got - ref).max()
+        # the global error is a few local tolerances (measured: 0.3 to 2 of them)...
+        assert err <= 5 * (rtol * np.abs(ref).max() + atol)
+        # ... and the plain solve's, to within how the step sequences differ (measured 1.00 to
+        # 1.06: the same LSODA, on 44 unknowns instead of 72, with the interpolated A, c)
+        assert err <= 1.2 * np.abs(plain - ref).max()
+
+
+def test_lsoda_refines_the_interpolation_of_a_c_on_a_coarse_grid(
+    tight_paper_solve: tuple[np.ndarray, np.ndarray],
+) -> None:
+    # a 50 ms grid: A and c sampled only at the half step (25 ms) would be off by about 1e-5
+    # of their size (the spline's error ~ (5/384) (omega h)^4); refined, the plan is as
+    # accurate as on a fine grid
+    P_ref, xi_ref = (a[::5] for a in tight_paper_solve)
+    sch = plan(PAPER, Weights.paper(r=0.001), TIGHT_HORIZON, 0.05, solver="lsoda")
+    assert np.abs(sch.P - P_ref).max() <= 5 * (1e-10 * np.abs(P_ref).max() + 1e-12)
+    assert np.abs(sch.xi - xi_ref).max() <= 5 * (1e-10 * np.abs(xi_ref).max() + 1e-12)
+
+
+def test_lsoda_jacobian_is_the_derivative_of_its_right_hand_side() -> None:
+    # LSODA's stiff phase uses the analytic Jacobian: central differences of the right-hand
+    # side, on a segment where Q and R both vary
+    from dqlqr import lqr
+
+    w = Weights(s=0.0, q=[[0.0, 0.5], [1.0, 2.0]], r=[[0.0, 0.01], [1.0, 0.03]])
+    t = np.arange(101) * 0.01
+    rhs, jac = lqr._segment_equations(lqr._AugmentedDynamics(PAPER, None, t, 1e-10), w, 1.0, 0.0)
+    y = np.random.default_rng(3).normal(size=44)
+    J = jac(0.37, y)
+    h = 1e-6
+    fd = np.stack([(rhs(0.37, y + h * e) - rhs(0.37, y - h * e)) / (2 * h) for e in np.eye(44)], 1)
+    assert J.shape == (44, 44)
+    np.testing.assert_allclose(J, fd, rtol=0, atol=1e-7 * np.abs(J).max())
+    # and the right-hand side is Eq. (13) (riccati_rhs) on the packed unknowns
+    P = np.zeros((8, 8))
+    P[np.triu_indices(8)] = y[:36]
+    P = P + np.triu(P, 1).T
+    A, c = error_dynamics(*PAPER.sample(0.37))
+    dP, dxi = riccati_rhs(P, y[36:], A, c, w.q.at(0.37), np.linalg.inv(w.r.at(0.37)))
+    np.testing.assert_allclose(
+        rhs(0.37, y),
+        np.concatenate([dP[np.triu_indices(8)], dxi]),
+        rtol=1e-9,
+        atol=1e-9 * np.abs(dP).max(),
+    )
+
+
+def test_plan_many_lsoda_equals_plan_one_by_one() -> None:
+    ws = [Weights.paper(r=r) for r in (0.1, 0.05, 0.001)]
+    many = plan_many(PAPER, ws, 1.0, 0.01, solver="lsoda", rtol=1e-9, atol=1e-11)
+    for w, sch in zip(ws, many, strict=True):
+        one = plan(PAPER, w, 1.0, 0.01, solver="lsoda", rtol=1e-9, atol=1e-11)
+        np.testing.assert_array_equal(sch.P, one.P)
+        np.testing.assert_array_equal(sch.xi, one.xi)
+        assert sch.meta == one.meta
+
+
+def test_lsoda_disturbance_enters_as_c_plus_dc() -> None:
+    # the held pose with a drift giving A = H8-(G), c = -G is the screw, planned without one
+    hold = ConstantTrajectory(SCREW.sample(0.0)[0])
+    w = Weights(q=1.0, r=0.1)
+    a = plan(hold, w, 1.0, 0.01, "lsoda", disturbance=ConstantDrift(dq.hminus(G), -G))
+    b = plan(SCREW, w, 1.0, 0.01, "lsoda")
+    np.testing.assert_allclose(a.P, b.P, rtol=0, atol=1e-10 * np.abs(b.P).max())
+    np.testing.assert_allclose(a.xi, b.xi, rtol=0, atol=1e-10 * np.abs(b.xi).max())
+
+
+@pytest.mark.parametrize(
+    ("rtol", "atol", "pattern"),
+    [
+        (0.0, 1e-12, "rtol: expected a finite tolerance > 0 for solver 'lsoda', got 0.0"),
+        (-1e-8, 1e-12, "rtol: expected a finite tolerance > 0"),
+        (np.nan, 1e-12, "rtol: expected a finite tolerance > 0"),
+        ("tight", 1e-12, "rtol: expected a finite tolerance > 0 for solver 'lsoda', got 'tight'"),
+        (1e-8, np.inf, "atol: expected a finite tolerance > 0"),
+        (1e-8, 0.0, "atol: expected a finite tolerance > 0"),
+    ],
+)
+def test_lsoda_refuses_bad_tolerances(rtol: Any, atol: Any, pattern: str) -> None:
+    with pytest.raises(InputError, match=pattern):
+        plan(PAPER, Weights.paper(), 1.0, 0.01, solver="lsoda", rtol=rtol, atol=atol)
+    with pytest.raises(InputError, match=pattern):
+        plan_many(PAPER, [Weights.paper()], 1.0, 0.01, solver="lsoda", rtol=rtol, atol=atol)
+
+
+def test_lsoda_failure_is_a_run_error_naming_the_segment() -> None:
+    with pytest.raises(RunError, match=r"solver 'lsoda' failed between t = 0 and 0\.1 s: .+; try"):
+        plan(PAPER, Weights.paper(), 0.1, 0.01, solver="lsoda", rtol=1e-300, atol=1e-300)
 
 
 # ------------------------------------------------------------------------------ inputs

@@ -63,6 +63,8 @@ _LSODA_MAX_STEPS = 1_000_000_000
 #: spline intervals it refines to for that (about 32 MB of coefficients without a disturbance).
 _SPLINE_RTOL = 1e-3
 _SPLINE_MAX = 2**20
+#: Below this relative interpolation error rounding dominates: no refinement for it.
+_SPLINE_FLOOR = 1e-14
 # _PACK[i, j] is the index of P[i, j] in the 36 packed upper-triangle entries
 _PACK = np.zeros((8, 8), dtype=np.intp)
 _PACK[_IU] = np.arange(36)
@@ -993,9 +995,10 @@ class _AugmentedDynamics:
     on a uniform grid over ``[0, t_f]`` (one batched call), at least twice per step, and
     interpolated by a not-a-knot cubic spline. Its error, estimated from the fourth differences
     of the samples as ``(5/384) max |Delta^4 z|`` (relative to ``max |z|``), is kept below
-    ``rtol / 1000``: when the half-step grid misses that (a coarse step), the samples are taken
-    again on a grid refined by ``(estimate / target)^(1/4)``, up to :data:`_SPLINE_MAX`
-    intervals. A call costs one ``(4,) @ (4, len z)`` and one ``T @ z`` product.
+    ``rtol / 1000`` (but not below ``1e-14``, where rounding dominates): when the half-step
+    grid misses that (a coarse step), the samples are taken again on a grid refined by
+    ``(estimate / target)^(1/4)``, up to :data:`_SPLINE_MAX` intervals. A call costs one
+    ``(4,) @ (4, len z)`` and one ``T @ z`` product.
     """
 
     def __init__(
@@ -1010,7 +1013,7 @@ class _AugmentedDynamics:
         tf = float(t[-1])
         m = 2 * (t.size - 1)
         fine, z = self._samples(trajectory, disturbance, tf, m)
-        target = _SPLINE_RTOL * rtol
+        target = max(_SPLINE_RTOL * rtol, _SPLINE_FLOOR)
         estimate = self.error_estimate(z)
         if estimate > target and m < _SPLINE_MAX:
             m = min(_SPLINE_MAX, math.ceil(m * (estimate / target) ** 0.25))

@@ -285,7 +285,8 @@ def test_lsoda_jacobian_is_the_derivative_of_its_right_hand_side() -> None:
 
     w = Weights(s=0.0, q=[[0.0, 0.5], [1.0, 2.0]], r=[[0.0, 0.01], [1.0, 0.03]])
     t = np.arange(101) * 0.01
-    rhs, jac = lqr._segment_equations(lqr._AugmentedDynamics(PAPER, None, t, 1e-10), w, 1.0, 0.0)
+    dynamics = lqr._AugmentedDynamics(PAPER, None, t, *PAPER.sample(t), 1e-10)
+    rhs, jac = lqr._segment_equations(dynamics, w, 1.0, 0.0)
     y = np.random.default_rng(3).normal(size=44)
     J = jac(0.37, y)
     h = 1e-6

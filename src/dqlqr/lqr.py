@@ -54,10 +54,12 @@ _IU0, _IU1 = _IU
 #: LSODA's step limit between two output times (odeint's ``mxstep``): in effect none, as in
 #: :func:`scipy.integrate.solve_ivp`; a failing solve ends on its step-size test instead.
 _LSODA_MAX_STEPS = 1_000_000_000
-#: The lsoda solver's interpolation error of ``A, c``, as a fraction of ``rtol``, and the most
-#: spline intervals it refines to for that (about 32 MB of coefficients without a disturbance).
+#: The lsoda solver's interpolation error of ``A, c``, as a fraction of ``rtol``, the most
+#: intervals it refines to for that (about 32 MB of coefficients without a disturbance), and
+#: the fewest it uses.
 _SPLINE_RTOL = 1e-3
 _SPLINE_MAX = 2**20
+_SPLINE_MIN = 16
 #: Below this relative interpolation error rounding dominates: no refinement for it.
 _SPLINE_FLOOR = 1e-14
 # _PACK[i, j] is the index of P[i, j] in the 36 packed upper-triangle entries
@@ -661,7 +663,7 @@ def plan(
         :func:`scipy.integrate.solve_ivp` also runs; it switches to a stiff method when
         needed, with the analytic Jacobian), on the 36 upper-triangle entries of ``P`` plus
         ``xi``, restarted at every knot of ``Q`` and ``R``, ``A`` and ``c`` interpolated to
-        ``rtol / 1000``; accurate also for small ``r``.
+        ``rtol / 1000`` of their size; accurate also for small ``r``.
     disturbance
         A modelled disturbance adding ``(dA, dc)`` to the error dynamics, or None.
     rtol, atol
@@ -688,8 +690,7 @@ def plan(
     if solver == "lsoda":
         _check_tolerances(rtol, atol)
         # load scipy (and its own BLAS) before pinning, so the pin covers it
-        import scipy.integrate
-        import scipy.interpolate  # noqa: F401
+        import scipy.integrate  # noqa: F401
     with single_blas_thread():
         return _plan_many(
             trajectory,
@@ -734,8 +735,7 @@ def plan_many(
         check_step(solver, w, float(t[-1]), float(step))
     if solver == "lsoda":
         _check_tolerances(rtol, atol)
-        import scipy.integrate
-        import scipy.interpolate  # noqa: F401
+        import scipy.integrate  # noqa: F401
     with single_blas_thread():
         return _plan_many(
             trajectory, weights, disturbance, n, t, float(step), float(horizon), solver, rtol, atol
@@ -785,7 +785,7 @@ def _plan_many(
                 P, xi = _rk4(A, c, Q, Rinv, Am, cm, Qm, Rinvm, w.S, step)
                 results.append((P[:, _IU0, _IU1], xi))
         else:
-            results = _lsoda(trajectory, weights, disturbance, t, rtol, atol)
+            results = _lsoda(trajectory, weights, disturbance, t, h_d, dh_d, rtol, atol)
 
     common: dict[str, Any] = {
         "format_version": FORMAT_VERSION,
@@ -950,16 +950,17 @@ _EYE9 = np.eye(9)
 
 
 class _AugmentedDynamics:
-    r"""``A_a(t) = [[A, c], [0, 0]]`` of Eq. (5) between samples: a cubic spline, cheap to call.
+    r"""``A_a(t) = [[A, c], [0, 0]]`` of Eq. (5) between samples: a cubic, cheap to call.
 
     ``A`` and ``c`` are linear in a few numbers ``z(t)``: without a disturbance ``z = g =
     \underline h_d^* \dot{\underline h}_d`` (8), ``A = H_8^-(g)``, ``c = -g``; with one,
-    ``z = (A, c)`` (72); ``vec A_a = T z`` with a constant ``T`` (81, len z). ``z`` is sampled
-    on a uniform grid over ``[0, t_f]`` (one batched call), at least twice per step, and
-    interpolated by a not-a-knot cubic spline. Its error, estimated from the fourth differences
-    of the samples as ``(5/384) max |Delta^4 z|`` (relative to ``max |z|``), is kept below
-    ``rtol / 1000`` (but not below ``1e-14``, where rounding dominates): when the half-step
-    grid misses that (a coarse step), the samples are taken again on a grid refined by
+    ``z = (A, c)`` (72); ``vec A_a = T z`` with a constant ``T`` (81, len z). ``z`` is taken
+    on a uniform grid over ``[0, t_f]`` and interpolated by cubic Hermite pieces whose slopes
+    are fourth-order central differences of the samples (one-sided at the ends): ``C^1``, and
+    built without a linear solve. Its error is ``(1/384) h^4 max |z^{(4)}|``, estimated from
+    the samples' fourth differences as ``(1/384) max |Delta^4 z|`` (relative to ``max |z|``)
+    and kept below ``rtol / 1000`` (but not below ``1e-14``, where rounding dominates): the
+    plan's grid is used when it meets that, else the samples are taken on a grid finer by
     ``(estimate / target)^(1/4)``, up to :data:`_SPLINE_MAX` intervals. A call costs one
     ``(4,) @ (4, len z)`` and one ``T @ z`` product.
     """
@@ -969,18 +970,21 @@ class _AugmentedDynamics:
         trajectory: Trajectory,
         disturbance: ModelledDisturbance | None,
         t: Array,
+        h_d: Array,
+        dh_d: Array,
         rtol: float,
     ) -> None:
-        from scipy.interpolate import CubicSpline
-
         tf = float(t[-1])
-        m = 2 * (t.size - 1)
-        fine, z = self._samples(trajectory, disturbance, tf, m)
-        target = max(_SPLINE_RTOL * rtol, _SPLINE_FLOOR)
+        m = t.size - 1
+        z = self._z(disturbance, t, h_d, dh_d)
+        if m < _SPLINE_MIN:
+            m = _SPLINE_MIN
+            t, z = self._samples(trajectory, disturbance, tf, m)
         estimate = self.error_estimate(z)
+        target = max(_SPLINE_RTOL * rtol, _SPLINE_FLOOR)
         if estimate > target and m < _SPLINE_MAX:
             m = min(_SPLINE_MAX, math.ceil(m * (estimate / target) ** 0.25))
-            fine, z = self._samples(trajectory, disturbance, tf, m)
+            t, z = self._samples(trajectory, disturbance, tf, m)
         T = np.zeros((9, 9, z.shape[1]))
         if disturbance is None:
             T[:8, :8] = np.moveaxis(dq.hminus(np.eye(8)), 0, -1)  # H8-(e_k), column k
@@ -989,33 +993,57 @@ class _AugmentedDynamics:
             T[:8, :8, :64] = np.eye(64).reshape(8, 8, 64)
             T[:8, 8, 64:] = np.eye(8)
         self._T = T.reshape(81, -1)
-        # coefficients of (s^3, s^2, s, 1) on [fine_i, fine_i+1], s = time - fine_i
-        self._coef = np.ascontiguousarray(CubicSpline(fine, z, axis=0).c.transpose(1, 0, 2))
-        self._knots = fine
+        self._coef = self.hermite(z, tf / m)
+        self._knots = t
         self._last = m - 1
         self._per_second = m / tf
 
     @staticmethod
+    def _z(disturbance: ModelledDisturbance | None, t: Array, h_d: Array, dh_d: Array) -> Array:
+        """``z`` at the times ``t`` from the reference samples there."""
+        if disturbance is None:
+            return np.asarray(dq.mul(dq.conj(h_d), dh_d), dtype=np.float64)
+        A, c = error_dynamics(h_d, dh_d, disturbance.error_terms(t, h_d))
+        return np.concatenate([A.reshape(-1, 64), c], axis=1)
+
+    @classmethod
     def _samples(
-        trajectory: Trajectory, disturbance: ModelledDisturbance | None, tf: float, m: int
+        cls, trajectory: Trajectory, disturbance: ModelledDisturbance | None, tf: float, m: int
     ) -> tuple[Array, Array]:
         """The uniform grid of ``m`` intervals over ``[0, t_f]`` and ``z`` on it."""
         fine = np.linspace(0.0, tf, m + 1)
-        h_d, dh_d = trajectory.sample(fine)
-        if disturbance is None:
-            return fine, dq.mul(dq.conj(h_d), dh_d)
-        A, c = error_dynamics(h_d, dh_d, disturbance.error_terms(fine, h_d))
-        return fine, np.concatenate([A.reshape(-1, 64), c], axis=1)
+        return fine, cls._z(disturbance, fine, *trajectory.sample(fine))
 
     @staticmethod
     def error_estimate(z: Array) -> float:
-        """``(5/384) max |Delta^4 z| / max |z|``: the spline's error, relative to ``z``."""
-        if z.shape[0] < 5:
-            return math.inf
+        """``(1/384) max |Delta^4 z| / max |z|``: the interpolation error, relative to ``z``."""
         scale = float(np.abs(z).max())
         if scale == 0.0:
             return 0.0
-        return 5.0 / 384.0 * float(np.abs(np.diff(z, 4, axis=0)).max()) / scale
+        return float(np.abs(np.diff(z, 4, axis=0)).max()) / (384.0 * scale)
+
+    @staticmethod
+    def hermite(z: Array, h: float) -> Array:
+        """Coefficients ``(m, 4, len z)`` of ``(s^3, s^2, s, 1)`` on each interval, ``s = t - t_i``.
+
+        Slopes ``d_i = (z_{i-2} - 8 z_{i-1} + 8 z_{i+1} - z_{i+2}) / (12 h)`` (and the
+        one-sided fourth-order differences at the two ends); on ``[t_i, t_i + h]`` the cubic
+        with values ``z_i, z_{i+1}`` and slopes ``d_i, d_{i+1}``.
+        """
+        hd = np.empty_like(z)  # h times the slopes
+        hd[2:-2] = z[:-4] - 8.0 * z[1:-3] + 8.0 * z[3:-1] - z[4:]
+        hd[0] = -25.0 * z[0] + 48.0 * z[1] - 36.0 * z[2] + 16.0 * z[3] - 3.0 * z[4]
+        hd[1] = -3.0 * z[0] - 10.0 * z[1] + 18.0 * z[2] - 6.0 * z[3] + z[4]
+        hd[-2] = 3.0 * z[-1] + 10.0 * z[-2] - 18.0 * z[-3] + 6.0 * z[-4] - z[-5]
+        hd[-1] = 25.0 * z[-1] - 48.0 * z[-2] + 36.0 * z[-3] - 16.0 * z[-4] + 3.0 * z[-5]
+        hd /= 12.0
+        dz = z[1:] - z[:-1]
+        coef = np.empty((z.shape[0] - 1, 4, z.shape[1]))
+        coef[:, 0] = (hd[:-1] + hd[1:] - 2.0 * dz) / h**3
+        coef[:, 1] = (3.0 * dz - 2.0 * hd[:-1] - hd[1:]) / h**2
+        coef[:, 2] = hd[:-1] / h
+        coef[:, 3] = z[:-1]
+        return coef
 
     def __call__(self, time: float) -> Array:
         """``A_a(time)`` (9, 9)."""
@@ -1030,14 +1058,18 @@ def _lsoda(
     weights: list[Weights],
     disturbance: ModelledDisturbance | None,
     t: Array,
+    h_d: Array,
+    dh_d: Array,
     rtol: float,
     atol: float,
 ) -> list[tuple[Array, Array]]:
     """LSODA on ``[P upper triangle (36), xi (8)]`` for each weight; one interpolant of ``A, c``.
 
+    ``h_d``, ``dh_d`` are the reference samples on the grid ``t``.
+
     Returns, per weight, ``P`` upper triangles ``(N + 1, 36)`` and ``xi`` ``(N + 1, 8)``.
     """
-    dynamics = _AugmentedDynamics(trajectory, disturbance, t, rtol)
+    dynamics = _AugmentedDynamics(trajectory, disturbance, t, h_d, dh_d, rtol)
     return [_lsoda_one(dynamics, w, t, rtol, atol) for w in weights]
 
 

@@ -15,7 +15,10 @@ pair (issue 6, target 4a). BLAS on one thread, taking turns, medians. Targets: l
 Accuracy: ``P`` and ``xi`` of ours and of the plain solve against a tight reference solve
 (``solve_ivp`` LSODA at ``rtol = 1e-13``, ``atol = 1e-16`` on the full 72 unknowns, the exact
 derivative of the reference, restarted at the knots of ``Q``), as the largest error relative to
-``max |P|`` and ``max |xi|``.
+``max |P|`` and ``max |xi|``; "exact" is that solve at the pair's tolerances (the plain solve
+with the exact ``dh_d``, not timed). The central difference moves the plain solve's error by up
+to a factor 2 either way as ``DELTA`` changes (the step sequence changes): compare ours with
+"exact" to see what the tolerances alone give.
 """
 
 from __future__ import annotations
@@ -106,8 +109,10 @@ def plain_lsoda(rtol: float, atol: float) -> tuple[np.ndarray, np.ndarray]:
     return ys[:, :64].reshape(-1, 8, 8), ys[:, 64:]
 
 
-def tight_reference(trajectory: PaperTrajectory) -> tuple[np.ndarray, np.ndarray]:
-    """Eq. (13) on the full 72 unknowns with the exact ``dh_d``, at rtol 1e-13, per q segment."""
+def exact_solve(
+    trajectory: PaperTrajectory, rtol: float = 1e-13, atol: float = 1e-16
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (13) on the full 72 unknowns with the exact ``dh_d``, restarted at the knots of q."""
     from scipy.integrate import solve_ivp
 
     weights = Weights.paper(r=R)
@@ -126,7 +131,7 @@ def tight_reference(trajectory: PaperTrajectory) -> tuple[np.ndarray, np.ndarray
     y = np.zeros(72)
     for t0, t1 in itertools.pairwise([HORIZON, 1.0, 0.5, 0.0]):
         sel = np.flatnonzero((t <= t0) & (t >= t1))[::-1]
-        sol = solve_ivp(rhs, (t0, t1), y, method="LSODA", t_eval=t[sel], rtol=1e-13, atol=1e-16)
+        sol = solve_ivp(rhs, (t0, t1), y, method="LSODA", t_eval=t[sel], rtol=rtol, atol=atol)
         ys[sel] = sol.y.T
         ys[sel[0]] = y
         y = sol.y[:, -1]
@@ -153,7 +158,7 @@ def errors(P: np.ndarray, xi: np.ndarray, ref: tuple[np.ndarray, np.ndarray]) ->
     """``P`` and ``xi`` errors relative to the reference's largest entries."""
     e_p = np.abs(P - ref[0]).max() / np.abs(ref[0]).max()
     e_x = np.abs(xi - ref[1]).max() / np.abs(ref[1]).max()
-    return f"P {e_p:.1e}, xi {e_x:.1e}"
+    return f"P {e_p:.2e}, xi {e_x:.2e}"
 
 
 def main() -> None:
@@ -182,7 +187,9 @@ def main() -> None:
     fns["euler"] = euler
     with pin_blas():
         times = interleaved(fns, args.repeats)
-        ref = tight_reference(trajectory)
+        ref = exact_solve(trajectory)
+        for rtol, atol in TOLERANCES:
+            out[f"exact {rtol:g}"] = exact_solve(trajectory, rtol, atol)
 
     def ratio(a: str, b: str) -> float:
         return med([x / y for x, y in zip(times[a], times[b], strict=True)])
@@ -200,7 +207,7 @@ def main() -> None:
     line = f"{'ratio lsoda / plain (median of rounds)':44s}"
     line += "".join(f"{ratio(f'lsoda {r:g}', f'plain {r:g}'):28.3f}" for r, _ in TOLERANCES)
     print(line)
-    for who in ("lsoda", "plain"):
+    for who in ("lsoda", "plain", "exact"):
         line = f"{f'error of {who} vs rtol 1e-13 reference':44s}"
         line += "".join(f"{errors(*out[f'{who} {r:g}'], ref):>28s}" for r, _ in TOLERANCES)
         print(line)

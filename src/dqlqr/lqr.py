@@ -960,8 +960,12 @@ class _AugmentedDynamics:
     built without a linear solve. Its error is ``(1/384) h^4 max |z^{(4)}|``, estimated from
     the samples' fourth differences as ``(1/384) max |Delta^4 z|`` (relative to ``max |z|``)
     and kept below ``rtol / 1000`` (but not below ``1e-14``, where rounding dominates): the
-    plan's grid is used when it meets that, else the samples are taken on a grid finer by
-    ``(estimate / target)^(1/4)``, up to :data:`_SPLINE_MAX` intervals. A call costs one
+    plan's grid is used when it meets that. Else, when the estimate on every other sample is
+    at least 8 times larger (fourth order: ``z`` is smooth at this scale), the samples are
+    taken on a grid finer by ``(estimate / target)^(1/4)``, up to :data:`_SPLINE_MAX`
+    intervals; when it is not (a reference that is only piecewise smooth, such as a spline
+    through recorded samples, or a grid too coarse to tell), twice per step, and then once
+    more by the fourth-order rule if that shows ``z`` smooth. A call costs one
     ``(4,) @ (4, len z)`` and one ``T @ z`` product.
     """
 
@@ -980,10 +984,18 @@ class _AugmentedDynamics:
         if m < _SPLINE_MIN:
             m = _SPLINE_MIN
             t, z = self._samples(trajectory, disturbance, tf, m)
-        estimate = self.error_estimate(z)
         target = max(_SPLINE_RTOL * rtol, _SPLINE_FLOOR)
-        if estimate > target and m < _SPLINE_MAX:
-            m = min(_SPLINE_MAX, math.ceil(m * (estimate / target) ** 0.25))
+        for _ in range(2):
+            estimate = self.error_estimate(z)
+            if estimate <= target or m >= _SPLINE_MAX:
+                break
+            if self.error_estimate(z[::2]) >= 8.0 * estimate:  # fourth order: z is smooth here
+                finer = math.ceil(m * (estimate / target) ** 0.25)
+            elif m < 2 * (t.size - 1):
+                finer = 2 * (t.size - 1)
+            else:
+                break
+            m = min(_SPLINE_MAX, finer)
             t, z = self._samples(trajectory, disturbance, tf, m)
         T = np.zeros((9, 9, z.shape[1]))
         if disturbance is None:
@@ -1017,6 +1029,8 @@ class _AugmentedDynamics:
     @staticmethod
     def error_estimate(z: Array) -> float:
         """``(1/384) max |Delta^4 z| / max |z|``: the interpolation error, relative to ``z``."""
+        if z.shape[0] < 5:
+            return math.inf
         scale = float(np.abs(z).max())
         if scale == 0.0:
             return 0.0

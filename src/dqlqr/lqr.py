@@ -1064,7 +1064,8 @@ class _AugmentedDynamics:
         i = min(max(int(time * self._per_second), 0), self._last)
         s = time - self._knots[i]
         z = np.array((s * s * s, s * s, s, 1.0)) @ self._coef[i]
-        return np.asarray((self._T @ z).reshape(9, 9), dtype=np.float64)
+        out: Array = (self._T @ z).reshape(9, 9)
+        return out
 
 
 def _lsoda(
@@ -1128,6 +1129,9 @@ def _lsoda_one(
                 mxstep=_LSODA_MAX_STEPS,
                 full_output=True,
             )
+        for w in caught:  # pass on whatever else was warned
+            if not issubclass(w.category, ODEintWarning):
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
         if any(issubclass(w.category, ODEintWarning) for w in caught):
             raise RunError(
                 f"solver 'lsoda' failed between t = {t1:g} and {t0:g} s: {info['message']}; "

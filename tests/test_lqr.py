@@ -24,7 +24,13 @@ from dqlqr.lqr import (
     plan_many,
     riccati_rhs,
 )
-from dqlqr.trajectory import ConstantTrajectory, FunctionTrajectory, PaperTrajectory, Trajectory
+from dqlqr.trajectory import (
+    ConstantTrajectory,
+    FunctionTrajectory,
+    PaperTrajectory,
+    SampledTrajectory,
+    Trajectory,
+)
 from dqlqr.weights import Weights
 
 PAPER = PaperTrajectory()
@@ -211,17 +217,22 @@ TIGHT_HORIZON, TIGHT_STEP = 1.5, 0.01  # past the q ramp (0.5 to 1 s), on a 10 m
 
 
 def full_solve(
-    weights: Weights, horizon: float, step: float, rtol: float, atol: float
+    weights: Weights,
+    horizon: float,
+    step: float,
+    rtol: float,
+    atol: float,
+    trajectory: Trajectory = PAPER,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Eq. (13) on all 64 + 8 entries of ``P``, ``xi`` with scipy's ``solve_ivp`` LSODA, as a
-    user writes it: the paper's reference and ``A, c`` evaluated inside the right-hand side;
-    restarted at the knots of ``Q`` (constant ``R``). Independent of dqlqr's solver code."""
+    user writes it: the reference and ``A, c`` evaluated inside the right-hand side; restarted
+    at the knots of ``Q`` (constant ``R``). Independent of dqlqr's solver code."""
     from scipy.integrate import solve_ivp
 
     rinv = np.linalg.inv(weights.r.at(0.0))
 
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
-        h_d, dh_d = PAPER.sample(t)
+        h_d, dh_d = trajectory.sample(t)
         g = dq.mul(dq.conj(h_d), dh_d)
         A, c = dq.hminus(g), -g
         P, xi = y[:64].reshape(8, 8), y[64:]
@@ -276,6 +287,23 @@ def test_lsoda_refines_the_interpolation_of_a_c_on_a_coarse_grid(
     sch = plan(PAPER, Weights.paper(r=0.001), TIGHT_HORIZON, 0.05, solver="lsoda")
     assert np.abs(sch.P - P_ref).max() <= 5 * (1e-10 * np.abs(P_ref).max() + 1e-12)
     assert np.abs(sch.xi - xi_ref).max() <= 5 * (1e-10 * np.abs(xi_ref).max() + 1e-12)
+
+
+def test_lsoda_follows_a_sampled_reference_as_closely_as_the_plain_solve() -> None:
+    # a spline through 10 ms samples is only piecewise smooth: its A, c are interpolated more
+    # finely than twice per step (measured at rtol 1e-10: P 1.3x, xi 1.9x the plain solve's
+    # error; with two samples per step as before, 5x and 28x)
+    ts = np.arange(61) * 0.01
+    h = PAPER.sample(ts)[0]
+    position = 2 * dq.qmul(h[:, 4:], dq.qconj(h[:, :4]))[:, 1:]
+    sampled = SampledTrajectory(ts, position, h[:, :4])
+    w = Weights.paper(r=0.001)
+    P_ref, xi_ref = full_solve(w, 0.6, 0.01, 1e-12, 1e-15, sampled)
+    for rtol, atol in ((1e-8, 1e-10), (1e-10, 1e-12)):
+        ours = plan(sampled, w, 0.6, 0.01, solver="lsoda", rtol=rtol, atol=atol)
+        P_plain, xi_plain = full_solve(w, 0.6, 0.01, rtol, atol, sampled)
+        for got, plain, ref in ((ours.P, P_plain, P_ref), (ours.xi, xi_plain, xi_ref)):
+            assert np.abs(got - ref).max() <= 2.5 * np.abs(plain - ref).max()
 
 
 def test_lsoda_jacobian_is_the_derivative_of_its_right_hand_side() -> None:

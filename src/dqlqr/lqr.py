@@ -62,6 +62,10 @@ _SPLINE_MAX = 2**20
 _SPLINE_MIN = 16
 #: Below this relative interpolation error rounding dominates: no refinement for it.
 _SPLINE_FLOOR = 1e-14
+#: The most samples a second for a reference that is only piecewise smooth: on a spline through
+#: 10 ms samples the plan's error stops falling at about 1600 a second (the estimate, taken at
+#: the knots, keeps falling without it mattering).
+_ROUGH_PER_SECOND = 4000
 # _PACK[i, j] is the index of P[i, j] in the 36 packed upper-triangle entries
 _PACK = np.zeros((8, 8), dtype=np.intp)
 _PACK[_IU] = np.arange(36)
@@ -963,10 +967,13 @@ class _AugmentedDynamics:
     plan's grid is used when it meets that. Else, when the estimate on every other sample is
     at least 8 times larger (fourth order: ``z`` is smooth at this scale), the samples are
     taken on a grid finer by ``(estimate / target)^(1/4)``, up to :data:`_SPLINE_MAX`
-    intervals; when it is not (a reference that is only piecewise smooth, such as a spline
-    through recorded samples, or a grid too coarse to tell), twice per step, and then once
-    more by the fourth-order rule if that shows ``z`` smooth. A call costs one
-    ``(4,) @ (4, len z)`` and one ``T @ z`` product.
+    intervals. When it is not (a reference that is only piecewise smooth, such as a spline
+    through recorded samples, whose interpolation converges at second order near its knots;
+    or a grid too coarse to tell), finer by ``(estimate / target)^(1/2)``, at least twice per
+    step and at most :data:`_ROUGH_PER_SECOND` samples a second (unless the step is finer).
+    This is done at most twice, so a grid too coarse to tell is refined once more by the
+    rule its finer samples show. A call costs one ``(4,) @ (4, len z)`` and one ``T @ z``
+    product.
     """
 
     def __init__(
@@ -985,17 +992,20 @@ class _AugmentedDynamics:
             m = _SPLINE_MIN
             t, z = self._samples(trajectory, disturbance, tf, m)
         target = max(_SPLINE_RTOL * rtol, _SPLINE_FLOOR)
+        twice = 2 * (t.size - 1)
         for _ in range(2):
             estimate = self.error_estimate(z)
             if estimate <= target or m >= _SPLINE_MAX:
                 break
             if self.error_estimate(z[::2]) >= 8.0 * estimate:  # fourth order: z is smooth here
                 finer = math.ceil(m * (estimate / target) ** 0.25)
-            elif m < 2 * (t.size - 1):
-                finer = 2 * (t.size - 1)
-            else:
+            else:  # second order, as near the knots of a spline through samples
+                finer = math.ceil(m * (estimate / target) ** 0.5)
+                finer = min(max(twice, finer), max(twice, math.ceil(_ROUGH_PER_SECOND * tf)))
+            finer = min(_SPLINE_MAX, finer)
+            if finer <= m:
                 break
-            m = min(_SPLINE_MAX, finer)
+            m = finer
             t, z = self._samples(trajectory, disturbance, tf, m)
         T = np.zeros((9, 9, z.shape[1]))
         if disturbance is None:

@@ -54,11 +54,11 @@ _IU0, _IU1 = _IU
 #: LSODA's step limit between two output times (odeint's ``mxstep``): in effect none, as in
 #: :func:`scipy.integrate.solve_ivp`; a failing solve ends on its step-size test instead.
 _LSODA_MAX_STEPS = 1_000_000_000
-#: The lsoda solver's interpolation error of ``A, c``, as a fraction of ``rtol``, the most
-#: intervals it refines to for that (about 32 MB of coefficients without a disturbance), and
-#: the fewest it uses.
+#: The lsoda solver's interpolation error of ``A, c``, as a fraction of ``rtol``; the most
+#: memory its coefficients take when it refines the grid for that (the plan's own grid may
+#: take more: 256 bytes a step, 2.3 kB with a disturbance); the fewest intervals it uses.
 _SPLINE_RTOL = 1e-3
-_SPLINE_MAX = 2**20
+_SPLINE_BYTES = 2**26
 _SPLINE_MIN = 16
 #: Below this relative interpolation error rounding dominates: no refinement for it.
 _SPLINE_FLOOR = 1e-14
@@ -966,8 +966,8 @@ class _AugmentedDynamics:
     and kept below ``rtol / 1000`` (but not below ``1e-14``, where rounding dominates): the
     plan's grid is used when it meets that. Else, when the estimate on every other sample is
     at least 8 times larger (fourth order: ``z`` is smooth at this scale), the samples are
-    taken on a grid finer by ``(estimate / target)^(1/4)``, up to :data:`_SPLINE_MAX`
-    intervals. When it is not (a reference that is only piecewise smooth, such as a spline
+    taken on a grid finer by ``(estimate / target)^(1/4)``, up to :data:`_SPLINE_BYTES` of
+    coefficients. When it is not (a reference that is only piecewise smooth, such as a spline
     through recorded samples, whose interpolation converges at second order near its knots;
     or a grid too coarse to tell), finer by ``(estimate / target)^(1/2)``, at least twice per
     step and at most :data:`_ROUGH_PER_SECOND` samples a second (unless the step is finer).
@@ -986,23 +986,24 @@ class _AugmentedDynamics:
         rtol: float,
     ) -> None:
         tf = float(t[-1])
-        m = t.size - 1
+        m = n = t.size - 1
         z = self._z(disturbance, t, h_d, dh_d)
         if m < _SPLINE_MIN:
             m = _SPLINE_MIN
             t, z = self._samples(trajectory, disturbance, tf, m)
         target = max(_SPLINE_RTOL * rtol, _SPLINE_FLOOR)
-        twice = 2 * (t.size - 1)
+        twice = 2 * n
+        most = _SPLINE_BYTES // (32 * z.shape[1])  # (m, 4, len z) float64
         for _ in range(2):
             estimate = self.error_estimate(z)
-            if estimate <= target or m >= _SPLINE_MAX:
+            if estimate <= target or m >= most:
                 break
             if self.error_estimate(z[::2]) >= 8.0 * estimate:  # fourth order: z is smooth here
                 finer = math.ceil(m * (estimate / target) ** 0.25)
             else:  # second order, as near the knots of a spline through samples
                 finer = math.ceil(m * (estimate / target) ** 0.5)
                 finer = min(max(twice, finer), max(twice, math.ceil(_ROUGH_PER_SECOND * tf)))
-            finer = min(_SPLINE_MAX, finer)
+            finer = min(most, finer)
             if finer <= m:
                 break
             m = finer

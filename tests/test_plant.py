@@ -120,6 +120,23 @@ def test_recorded_torque_satisfies_inverse_dynamics(ur5, schedule, inner: str) -
     np.testing.assert_allclose(out["tau"][0], tau, rtol=0, atol=1e-8)
 
 
+@pytest.mark.parametrize("inner", ["computed_torque", "pd"])
+def test_a_zero_command_holds_the_arm_against_gravity(ur5, inner: str) -> None:
+    """Both inner loops give ``tau = g(q)`` (Pinocchio's ``computeGeneralizedGravity``) at rest
+    under a zero command, so the arm stays where it is."""
+    plant = DynamicPlant(inner=inner)
+    q0 = np.array([UR5_Q0, UR5_TARGET])
+    plant.start(ur5, q0, STEP, 50)
+    for _ in range(50):
+        plant.apply(np.zeros((2, 6)), STEP)
+    rec = plant.records()
+    data = ur5.model.createData()
+    g = np.array([pin.computeGeneralizedGravity(ur5.model, data, q) for q in q0])
+    np.testing.assert_allclose(rec["tau"], np.broadcast_to(g[:, None], rec["tau"].shape), atol=1e-9)
+    np.testing.assert_allclose(plant.true_state()[0], q0, rtol=0, atol=1e-12)
+    assert np.all(rec["tau_variation"] < 1e-9) and not rec["saturated"].any()
+
+
 def test_stiff_inner_loop_tracks_like_the_kinematic_plant(ur5, schedule) -> None:
     """Bandwidth 2000 rad/s at a 0.05 ms plant step, no latency, no noise: Err. and Vel.
     within 1% of the kinematic plant's, for LQR, K and K+FF. Torque limits off: this loop asks

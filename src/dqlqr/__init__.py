@@ -44,6 +44,8 @@ _LAZY = {
     "BaseDrift": "dqlqr.disturbance",
     "Trace": "dqlqr.simulate",
     "simulate_many": "dqlqr.simulate",
+    "KinematicPlant": "dqlqr.plant",
+    "DynamicPlant": "dqlqr.plant",
     "plan_many": "dqlqr.lqr",
     "load_scenario": "dqlqr.scenario",
     "Scenario": "dqlqr.scenario",
@@ -84,6 +86,8 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports
     from dqlqr.robot import Robot as Robot
     from dqlqr.robot import load_robot as load_robot
     from dqlqr.simulate import Trace as Trace
+    from dqlqr.plant import DynamicPlant as DynamicPlant
+    from dqlqr.plant import KinematicPlant as KinematicPlant
     from dqlqr.simulate import simulate_many as simulate_many
     from dqlqr.trajectory import PaperTrajectory as PaperTrajectory
     from dqlqr.trajectory import Trajectory as Trajectory

@@ -83,11 +83,11 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports
     from dqlqr.lqr import plan as plan
     from dqlqr.lqr import plan_many as plan_many
     from dqlqr.optimality import Optimality as Optimality
+    from dqlqr.plant import DynamicPlant as DynamicPlant
+    from dqlqr.plant import KinematicPlant as KinematicPlant
     from dqlqr.robot import Robot as Robot
     from dqlqr.robot import load_robot as load_robot
     from dqlqr.simulate import Trace as Trace
-    from dqlqr.plant import DynamicPlant as DynamicPlant
-    from dqlqr.plant import KinematicPlant as KinematicPlant
     from dqlqr.simulate import simulate_many as simulate_many
     from dqlqr.trajectory import PaperTrajectory as PaperTrajectory
     from dqlqr.trajectory import Trajectory as Trajectory

@@ -248,13 +248,11 @@ CASES = [
          ["schedule file 's.npz' does not exist"], listed=False),
     Case("schedule from another scenario (weights)",
          ["simulate", *SHORT, "--schedule", "s.npz"],
-         ["--schedule s.npz: not planned for paper: weights hash differs: the schedule was "
-          "planned with other weights (schedule: {'q': [[0.0, 0.001], [0.5, 0.001], [1.0, 1.0]], "
-          "'r': 0.1, 's': 0.0}, given: {'s': 0.0, 'q': [[0.0, 0.001], [0.5, 0.001], [1.0, 1.0]], "
-          "'r': 0.001})"], schedule(r=0.1)),
+         ["--schedule s.npz: not planned for paper: weights differ: the schedule was planned "
+          "with other weights S, Q(t), R(t); r: schedule 0.1, given 0.001"], schedule(r=0.1)),
     Case("schedule from another scenario (reference)", [*SIM, "--schedule", "s.npz"],
-         ["--schedule s.npz: not planned for scenario.toml: reference hash differs: the schedule "
-          "was planned for another trajectory"],
+         ["--schedule s.npz: not planned for scenario.toml: reference differs: a schedule depends "
+          "only on the reference samples", "amplitude: schedule 0.1, given 0.2"],
          steps(schedule(), text("scenario.toml", COMAU + "[trajectory]\namplitude = 0.2\n"))),
     Case("schedule from another scenario (horizon)", ["simulate", "--schedule", "s.npz"],
          ["--schedule s.npz: not planned for paper: horizon differs: the schedule has 0.2 s, "
@@ -275,8 +273,9 @@ CASES = [
          ["--html nodir/p.html: the output folder nodir does not exist"], trace(), listed=False),
     Case("output is a folder", ["simulate", *SHORT, "--csv", "."],
          ["--csv .: is a folder, expected a file name"], listed=False),
-    Case("two outputs, one file", ["simulate", *SHORT, "--out", "t.npz", "--csv", "t.npz"],
-         ["--csv t.npz: --out writes the same file"], listed=False),
+    Case("two outputs, one file", ["simulate", *SHORT, "--out", "t.npz", "--csv", "t.csv"],
+         ["--csv t.csv: --out writes the same file"],
+         lambda f: (f / "t.csv").symlink_to("t.npz"), listed=False),
     Case("figure of unknown type", ["simulate", *SHORT, "--plot", "f.txt"],
          ["--plot f.txt: expected a file name ending in .png or .pdf or .svg, got .txt"],
          listed=False),
@@ -436,7 +435,7 @@ def test_outputs_are_written_and_readable(tmp_path: Path) -> None:
     table = np.loadtxt(tmp_path / "t.csv", delimiter=",", skiprows=1)
     np.testing.assert_array_equal(table[:, 0], trace.t)
     header = (tmp_path / "t.csv").read_text().splitlines()[0].split(",")
-    assert header[:2] == ["t", "q_0"] and header[-1] == "sigma_min"
+    assert header[:2] == ["t", "q_joint_1"] and header[-1] == "sigma_min"
     assert (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (tmp_path / "t.npz").stat().st_mode & 0o777 == 0o666 & ~current_umask()
 

@@ -308,14 +308,14 @@ def test_check_matches_names_the_difference(paper_plans: dict[str, Schedule]) ->
     cases = [
         ((PAPER, w, 0.002, 3.0), "step differs: the schedule has 0.001 s, asked for 0.002 s"),
         ((PAPER, w, 0.001, 2.0), "horizon differs"),
-        ((moved, w, 0.001, 3.0), "reference hash differs"),
-        ((PAPER, Weights.paper(r=0.1), 0.001, 3.0), "weights hash differs"),
+        ((moved, w, 0.001, 3.0), "reference differs"),
+        ((PAPER, Weights.paper(r=0.1), 0.001, 3.0), "weights differ"),
     ]
     for args, pattern in cases:
         with pytest.raises(ScheduleError, match=pattern):
             sch.check_matches(*args)
     drift = ConstantDrift(np.zeros((8, 8)), np.ones(8))
-    with pytest.raises(ScheduleError, match="disturbance hash differs"):
+    with pytest.raises(ScheduleError, match="disturbance differs"):
         sch.check_matches(PAPER, w, 0.001, 3.0, disturbance=drift)
 
 
@@ -399,7 +399,7 @@ def test_load_refuses_bad_contents(small: tuple[Schedule, Path]) -> None:
 def test_loaded_schedule_with_another_hash_is_refused(small: tuple[Schedule, Path]) -> None:
     sch, path = small
     _rewrite(path, meta=np.array(json.dumps({**sch.meta, "reference_hash": "0" * 64})))
-    with pytest.raises(ScheduleError, match="reference hash differs"):
+    with pytest.raises(ScheduleError, match="reference differs"):
         Schedule.load(path).check_matches(PAPER, Weights.paper(), 0.01, 0.5)
 
 

@@ -400,7 +400,8 @@ def test_unknown_robot_lists_the_builtins() -> None:
     message = _raises(lambda: load_robot("ur7"), RobotError, "'ur7'", "Built-in robots")
     for name in BUILTINS:
         assert name in message
-    _raises(lambda: load_robot("Panda"), RobotError, "Did you mean 'panda'?")
+    _raises(lambda: load_robot("pnda"), RobotError, "Did you mean 'panda'?")
+    assert load_robot("UR5").name == "ur5"  # built-in names match case-insensitively
 
 
 def test_load_robot_arguments() -> None:
@@ -443,7 +444,15 @@ def test_bad_tangent_vector(comau: Robot) -> None:
 
 def test_bad_configuration_with_nq_not_nv(two_link_urdf: Path) -> None:
     robot = load_robot(urdf=two_link_urdf, frame="tip")
-    _raises(lambda: robot.pose(np.zeros(2)), InputError, "q:", "length 3", "'two_link'")
+    _raises(
+        lambda: robot.pose(np.zeros(4)),
+        InputError,
+        "q:",
+        "length 3 (or 2 joint angles)",
+        "'two_link'",
+    )
+    # nv = 2 numbers are joint angles: the continuous joint's (cos, sin) = (1, 0)
+    np.testing.assert_array_equal(robot.pose(np.zeros(2)), robot.pose(robot.neutral()))
     _raises(lambda: robot.integrate(robot.neutral(), np.zeros(3)), InputError, "v:", "length 2")
 
 

@@ -289,7 +289,7 @@ def test_controller_factory_and_plan(paper: Scenario) -> None:
     with pytest.raises(ScheduleError, match="only the lqr controller plays a schedule"):
         short.with_overrides(controller="k").controller(schedule)
     for other, part in [
-        (short.with_overrides(r=0.1), "weights hash differs"),
+        (short.with_overrides(r=0.1), "weights differ"),
         (short.with_overrides(horizon=0.3), "horizon differs"),
         (short.with_overrides(step=0.002), "step differs"),
         (dataclasses.replace(short, trajectory=PaperTrajectory(amplitude=0.2)), "reference hash"),
@@ -306,7 +306,7 @@ def test_modelled_disturbance_enters_the_plan(tmp_path: Path) -> None:
     assert scn.disturbance_modelled and scn.modelled_disturbance is scn.disturbance
     assert scn.plan().meta["disturbance_hash"] is not None
     unmodelled = dataclasses.replace(scn, disturbance_modelled=False)
-    with pytest.raises(ScheduleError, match="disturbance hash differs"):
+    with pytest.raises(ScheduleError, match="disturbance differs"):
         unmodelled.controller(scn.plan())
 
 

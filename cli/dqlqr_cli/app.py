@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from dqlqr_cli.common import Progress, emit_json, fail, guarded
+from dqlqr_cli.common import Progress, emit_json, fail, guarded, warn
 from dqlqr_cli.outputs import Outputs
 
 if TYPE_CHECKING:
@@ -29,6 +29,36 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
+
+def _version(value: bool) -> None:
+    if value:
+        from dqlqr import __version__
+
+        typer.echo(f"dqlqr {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_version, is_eager=True, help="Print the version and exit."
+        ),
+    ] = False,
+) -> None:
+    """Dual quaternion LQR trajectory tracking for robot arms."""
+
+
+HostOpt = Annotated[
+    str,
+    typer.Option(
+        "--host",
+        help="The address the live viewer listens on: loopback (127.0.0.1) unless you opt in "
+        "to more (0.0.0.0: every interface; anyone who can reach it can watch and send scene "
+        "commands).",
+    ),
+]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="Hide the progress bar.")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
 ScenarioArg = Annotated[
@@ -58,16 +88,28 @@ ControllerOpt = Annotated[
     typer.Option("--controller", help="Override [controller] kind: lqr, k or kff."),
 ]
 
-_PLOT_SUFFIXES = (".png", ".pdf", ".svg")
-
 
 @app.command()
-def robots(json_out: JsonOpt = False) -> None:
-    """List the built-in robots: name, DOF, tool frame, source.
+def robots(
+    json_out: JsonOpt = False,
+    urdf: Annotated[
+        Path | None,
+        typer.Option(
+            "--urdf", help="Describe this URDF instead: its joints (types, limits) and frames."
+        ),
+    ] = None,
+) -> None:
+    """List the built-in robots: name, DOF, tool frame, source (or describe one URDF).
 
-    Example: dqlqr robots --json
+    \b
+    Examples:
+      dqlqr robots --json
+      dqlqr robots --urdf arm.urdf
     """
     with guarded():
+        if urdf is not None:
+            _describe_urdf(urdf, json_out)
+            return
         from dqlqr.robot import BUILTINS, load_robot
 
         rows = []
@@ -92,6 +134,33 @@ def robots(json_out: JsonOpt = False) -> None:
                 f"{r['name']:16s} {r['dof']:3d}  {r['frame']:16s} {r['source']:20s} "
                 f"{r['description']}"
             )
+
+
+def _describe_urdf(path: Path, json_out: bool) -> None:
+    """``robots --urdf``: what a user needs to write ``[robot] frame`` and ``q0``."""
+    from dqlqr.robot import describe_urdf
+
+    info = describe_urdf(path)
+    if json_out:
+        emit_json(info)
+        return
+    typer.echo(
+        f"{path}: robot {info['robot']!r}, {info['nv']} joints (q0: {info['nv']} joint angles"
+        + (f", or {info['nq']} coordinates" if info["nq"] != info["nv"] else "")
+        + ")"
+    )
+    typer.echo(f"  {'joint':28s} {'type':11s} {'lower':>9s} {'upper':>9s} {'velocity':>9s}")
+    for j in info["joints"]:
+        cells = [_limit_text(j[k]) for k in ("lower", "upper", "velocity")]
+        typer.echo(f"  {j['name']:28s} {j['type']:11s} " + " ".join(f"{c:>9s}" for c in cells))
+    typer.echo(
+        f"tool frame candidates (moved by a joint, last is the chain's end): "
+        f"{', '.join(info['frames'])}"
+    )
+
+
+def _limit_text(x: float | None) -> str:
+    return "-" if x is None else f"{x:.4g}"
 
 
 @app.command()
@@ -189,12 +258,30 @@ def _load_schedule(path: Path, scn: Scenario) -> Schedule:
             f"--schedule {path}: only the lqr controller plays a schedule, this run's controller "
             f"is {scn.controller_kind!r}"
         )
+    _refuse_other_kind(path, "--schedule", "a schedule", "written by `dqlqr plan -o`")
     schedule = Schedule.load(path)
     try:
         scn.check_schedule(schedule)
     except ScheduleError as exc:
         raise fail(f"--schedule {path}: not planned for {scn.name}: {exc}") from None
     return schedule
+
+
+def _refuse_other_kind(path: Path, option: str, kind: str, made_by: str) -> None:
+    """Refuse a file that is clearly another kind than ``kind`` (a trace for a schedule, ...).
+
+    Damaged or unknown files go on to the reader, whose message says what is wrong inside.
+    """
+    from dqlqr.files import what_is
+
+    if not path.is_file():
+        return
+    found = what_is(path)
+    generic = ("a damaged zip", "an unreadable", "a binary file", "an empty file")
+    if found.startswith(kind) or found.startswith(generic):
+        return
+    where = f"{option} {path}" if option else str(path)
+    raise fail(f"{where}: is {found}, not {kind}; expected {kind} {made_by}")
 
 
 def _plan(scn: Scenario, bar: Progress) -> Schedule:
@@ -230,9 +317,10 @@ def plan(
       dqlqr plan scenario.toml -o schedule.npz --r 0.05 --solver lsoda
     """
     with guarded():
-        outputs = Outputs()
-        outputs.add("--out", out)
         scn = _scenario(scenario, r=r, horizon=horizon, step=step, solver=solver)
+        outputs = Outputs(scn.files())
+        outputs.add("--out", out)
+        scn.check_memory(plan_only=True)
         with Progress(quiet) as bar:
             schedule = _plan(scn, bar)
         with outputs.writing() as staged:
@@ -303,6 +391,7 @@ def simulate(
             "experiment has none.",
         ),
     ] = None,
+    host: HostOpt = "127.0.0.1",
     quiet: QuietOpt = False,
 ) -> None:
     """Simulate the closed loop of a scenario and print its Table I metrics.
@@ -317,11 +406,6 @@ def simulate(
       dqlqr simulate scenario.toml --controller kff --out trace.npz --plot fig.png
     """
     with guarded():
-        outputs = Outputs()
-        outputs.add("--out", out)
-        outputs.add("--csv", csv)
-        outputs.add("--plot", plot, _PLOT_SUFFIXES)
-        outputs.add("--html", html)
         scn = _scenario(
             scenario,
             r=r,
@@ -332,14 +416,20 @@ def simulate(
             controller=controller,
             limits=limits,
         )
+        outputs = Outputs({**scn.files(), "the --schedule": schedule_path})
+        outputs.add("--out", out)
+        outputs.add("--csv", csv)
+        outputs.add("--plot", plot)
+        outputs.add("--html", html)
         schedule = _load_schedule(schedule_path, scn) if schedule_path is not None else None
+        scn.check_memory()
         with Progress(quiet) as bar:
             if scn.controller_kind == "lqr" and schedule is None:
                 schedule = _plan(scn, bar)
             ctrl = scn.controller(schedule)
             trace = scn.simulate(ctrl, progress=bar.bind("simulate"))
         _write_trace(outputs, scn, trace)
-        result = _result(scn, trace, schedule_path, outputs)
+        result = _result(scn, trace, schedule_path, schedule, outputs)
         if json_out:
             emit_json(result)
         else:
@@ -347,7 +437,8 @@ def simulate(
         if view:
             from dqlqr.viz import playback
 
-            playback.serve(scn.robot, trace, out=sys.stderr if json_out else None)
+            _warn_host(host)
+            playback.serve(scn.robot, trace, out=sys.stderr if json_out else None, host=host)
 
 
 def _write_trace(outputs: Outputs, scn: Scenario, trace: Trace) -> None:
@@ -357,7 +448,7 @@ def _write_trace(outputs: Outputs, scn: Scenario, trace: Trace) -> None:
         if "--out" in outputs:
             trace.save(staged("--out"))
         if "--csv" in outputs:
-            trace.save_csv(staged("--csv"))
+            trace.save_csv(staged("--csv"), scn.robot)
         if "--plot" in outputs:
             from dqlqr.viz import figures
 
@@ -379,14 +470,19 @@ def _gain_text(gain: Any) -> str:
 
 
 def _result(
-    scn: Scenario, trace: Trace, schedule_path: Path | None, outputs: Outputs
+    scn: Scenario,
+    trace: Trace,
+    schedule_path: Path | None,
+    schedule: Schedule | None,
+    outputs: Outputs,
 ) -> dict[str, Any]:
     m = dict(trace.meta["metrics"])
     return {
         "scenario": scn.name,
         "controller": scn.controller_kind,
         "gain": scn.gain(),
-        "solver": scn.solver if scn.controller_kind == "lqr" else None,
+        # the solver that made the schedule played, not the command line's
+        "solver": schedule.meta.get("solver") if schedule is not None else None,
         "robot": scn.robot.name,
         "metrics": m,
         "final_error": m["final_error"],
@@ -452,6 +548,14 @@ def view(
     port: Annotated[
         int | None, typer.Option("--port", help="The web port of the live meshcat server.")
     ] = None,
+    host: HostOpt = "127.0.0.1",
+    package_dir: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--package-dir",
+            help="Where the trace's URDF and its meshes are now, if they moved (repeatable).",
+        ),
+    ] = None,
 ) -> None:
     """Play a saved trace in meshcat: live in the browser until Ctrl-C, or as one HTML file.
 
@@ -459,19 +563,35 @@ def view(
     Examples:
       dqlqr view trace.npz --open
       dqlqr view trace.npz --html play.html
+      dqlqr view trace.npz --package-dir ~/robots/my_arm_description
     """
     with guarded():
-        outputs = Outputs()
+        outputs = Outputs({"the trace": trace_path})
         outputs.add("--html", html)
         trace = _load_trace(trace_path)
+        from dqlqr.robot import robot_from_spec
         from dqlqr.viz import playback
 
+        spec = trace.meta.get("robot")
+        robot = robot_from_spec(spec, package_dirs=package_dir or None) if spec else None
         if html is not None:
             with outputs.writing() as staged:
-                playback.write_html(staged("--html"), None, trace)
+                playback.write_html(staged("--html"), robot, trace)
             typer.echo(f"wrote {html}")
             return
-        playback.serve(None, trace, open_browser=open_browser, port=port)
+        _warn_host(host)
+        playback.serve(robot, trace, open_browser=open_browser, port=port, host=host)
+
+
+def _warn_host(host: str) -> None:
+    """A warning on stderr when the live viewer listens beyond loopback (``--host``)."""
+    from dqlqr.viz import playback
+
+    if not playback.is_loopback(playback.check_host(host)):
+        warn(
+            f"--host {host}: the viewer listens beyond this machine; anyone who can reach "
+            f"{host} can watch the run and send the scene commands"
+        )
 
 
 def _load_trace(path: Path) -> Trace:
@@ -480,6 +600,7 @@ def _load_trace(path: Path) -> Trace:
 
     from dqlqr.simulate import Trace
 
+    _refuse_other_kind(path, "", "a trace", "written by `dqlqr simulate --out`")
     try:
         return Trace.load(path)
     except (zipfile.BadZipFile, zlib.error) as exc:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import math
 import sys
@@ -22,13 +23,22 @@ def fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code=code)
 
 
+def warn(message: str) -> None:
+    """Print ``dqlqr: warning: message`` on stderr (one line); the command goes on."""
+    typer.echo(f"dqlqr: warning: {_one_line(message)}", err=True)
+
+
 def _one_line(text: str) -> str:
     return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 @contextlib.contextmanager
 def guarded() -> Iterator[None]:
-    """Turn dqlqr errors into one line on stderr and exit 2 (bad input) or 1 (failed run)."""
+    """Turn dqlqr errors into one line on stderr and exit 2 (bad input) or 1 (failed run).
+
+    Errors of the machine, not of dqlqr (a full disk, an allocation that fails), are one line
+    and exit 1 too, never a traceback.
+    """
     from dqlqr.errors import DqlqrError
 
     try:
@@ -38,6 +48,22 @@ def guarded() -> Iterator[None]:
     except KeyboardInterrupt:
         typer.echo("dqlqr: interrupted", err=True)
         raise typer.Exit(code=130) from None
+    except MemoryError:
+        raise fail(
+            "out of memory: the run needs more memory than is available; use a shorter "
+            "horizon or a coarser step",
+            1,
+        ) from None
+    except OSError as exc:  # a full disk, a vanished folder, an I/O error: not a dqlqr bug
+        raise fail(os_error_text(exc), 1) from None
+
+
+def os_error_text(exc: OSError) -> str:
+    """``"<file>: <reason> (errno N)"`` for an operating-system error, on one line."""
+    name = exc.filename if exc.filename is not None else "dqlqr"
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    code = f" (errno {exc.errno}, {errno.errorcode.get(exc.errno, '?')})" if exc.errno else ""
+    return f"{name}: {reason}{code}"
 
 
 def emit_json(obj: Any) -> None:

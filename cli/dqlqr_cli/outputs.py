@@ -10,47 +10,60 @@ leaves no output behind, also when several were asked for.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 
-from dqlqr.errors import InputError
-from dqlqr.files import file_mode
+from dqlqr.errors import InputError, RunError
+from dqlqr.files import check_output_path, file_mode, same_file
+
+#: The suffix each output option's format implies.
+SUFFIXES: dict[str, tuple[str, ...]] = {
+    "--out": (".npz",),
+    "--csv": (".csv",),
+    "--html": (".html",),
+    "--plot": (".png", ".pdf", ".svg"),
+}
 
 
 class Outputs:
-    """The output files of a command, by option name (``"--out"``, ``"--csv"``, ...)."""
+    """The output files of a command, by option name (``"--out"``, ``"--csv"``, ...).
 
-    def __init__(self) -> None:
+    ``inputs`` names the files the command reads (``{"the scenario": path, ...}``): no output
+    may be one of them (:func:`dqlqr.files.check_output_path`).
+    """
+
+    def __init__(self, inputs: Mapping[str, Path | str | None] | None = None) -> None:
         self._paths: dict[str, Path] = {}
+        self._inputs = dict(inputs or {})
 
     def add(self, option: str, path: Path | None, suffixes: tuple[str, ...] = ()) -> None:
         """Register ``path`` for ``option`` (None: not asked for), checking it can be written.
 
+        ``suffixes`` defaults to the one of the option (:data:`SUFFIXES`).
+
         Raises
         ------
         InputError
-            If the folder does not exist or is not writable, the path is a folder, another
-            option names the same file, or the suffix is not one of ``suffixes``.
+            If the folder does not exist, is a file or is not writable, the path is a folder,
+            an input of the command, another option's file, or its suffix is not one of
+            ``suffixes``.
         """
         if path is None:
             return
         where = f"{option} {path}"
-        folder = path.parent
-        if not folder.is_dir():
-            raise InputError(f"{where}: the output folder {folder} does not exist")
-        if path.is_dir():
-            raise InputError(f"{where}: is a folder, expected a file name")
-        if not os.access(folder, os.W_OK):
-            raise InputError(f"{where}: the output folder {folder} is not writable")
-        if suffixes and path.suffix.lower() not in suffixes:
-            raise InputError(
-                f"{where}: expected a file name ending in {' or '.join(suffixes)}, "
-                f"got {path.suffix or 'no suffix'}"
-            )
+        wanted = suffixes or SUFFIXES.get(option, ())
+        check_output_path(
+            path,
+            f"out{wanted[0]}" if wanted else "out.npz",
+            label=where,
+            suffixes=wanted,
+            inputs=self._inputs,
+        )
         for other, p in self._paths.items():
-            if p.resolve() == path.resolve():
+            if same_file(p, path):
                 raise InputError(f"{where}: {other} writes the same file")
         self._paths[option] = path
 
@@ -88,12 +101,24 @@ class Outputs:
             return staged[option]
 
         try:
-            yield stage
-            mode = file_mode()
-            for option, tmp in list(staged.items()):
-                os.chmod(tmp, mode)  # temporary files are private (0600); outputs are not
-                os.replace(tmp, self._paths[option])
-                del staged[option]
+            try:
+                yield stage
+                mode = file_mode()
+                for option, tmp in list(staged.items()):
+                    os.chmod(tmp, mode)  # temporary files are private (0600); outputs are not
+                    os.replace(tmp, self._paths[option])
+                    del staged[option]
+            except OSError as exc:
+                # the file being written when it failed: the last one staged
+                last = next(reversed(staged), None)
+                where = f"{last} {self._paths[last]}" if last else "writing the outputs"
+                reason = exc.strerror or str(exc)
+                code = (
+                    f" (errno {exc.errno}, {errno.errorcode.get(exc.errno, '?')})"
+                    if exc.errno
+                    else ""
+                )
+                raise RunError(f"{where}: cannot write the file: {reason}{code}") from None
         finally:
             for tmp in staged.values():
                 with contextlib.suppress(OSError):

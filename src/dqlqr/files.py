@@ -11,22 +11,64 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import IO
 
 from dqlqr.errors import InputError
 
 
-def check_output_path(path: str | os.PathLike[str], example: str = "out.npz") -> Path:
-    """``path`` as a :class:`Path` whose folder exists and which is not itself a folder."""
+def check_output_path(
+    path: str | os.PathLike[str],
+    example: str = "out.npz",
+    *,
+    label: str | None = None,
+    suffixes: Sequence[str] = (),
+    inputs: Mapping[str, str | os.PathLike[str] | None] | None = None,
+) -> Path:
+    """``path`` as a :class:`Path` that an output may be written to, or an :class:`InputError`.
+
+    Refused: a folder that does not exist, is a file or is not writable; ``path`` itself a
+    folder; a suffix not in ``suffixes`` (when given, compared case-insensitively); and ``path``
+    naming one of ``inputs`` (``{"the scenario": "ur5.toml", ...}``, the files the command
+    reads), compared by real path (symlinks and relative spellings resolved, hard links by
+    inode), so an output never replaces an input. Messages start with ``label`` (default: the
+    path).
+    """
     path = Path(path)
+    where = label or str(path)
     folder = path.parent
     if not folder.is_dir():
-        raise InputError(f"{path}: the output folder {folder} does not exist")
+        if folder.exists():
+            raise InputError(f"{where}: the output folder {folder} is a file, not a folder")
+        raise InputError(f"{where}: the output folder {folder} does not exist")
     if path.is_dir():
-        raise InputError(f"{path}: is a folder; expected a file name such as {example}")
+        raise InputError(f"{where}: is a folder, expected a file name such as {example}")
+    if not os.access(folder, os.W_OK):
+        raise InputError(f"{where}: the output folder {folder} is not writable")
+    wanted = tuple(s.lower() for s in suffixes)
+    if wanted and path.suffix.lower() not in wanted:
+        raise InputError(
+            f"{where}: expected a file name ending in {' or '.join(suffixes)}, "
+            f"got {path.suffix or 'no suffix'}"
+        )
+    for what, source in (inputs or {}).items():
+        if source is not None and same_file(path, source):
+            raise InputError(
+                f"{where}: is {what} this command reads ({source}); an output never replaces "
+                f"an input, expected another file name such as {example}"
+            )
     return path
+
+
+def same_file(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> bool:
+    """Whether ``a`` and ``b`` name one file: equal real paths, or (both existing) one inode."""
+    if os.path.realpath(a) == os.path.realpath(b):
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
 
 
 def file_mode() -> int:
@@ -67,3 +109,81 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
         f.write(data)
 
     return atomic_write(path, write)
+
+
+# ----------------------------------------------------------------- what a file is
+
+#: The arrays that make an ``.npz`` file one of dqlqr's kinds.
+_NPZ_KINDS = (
+    ("a schedule (written by dqlqr plan)", {"P.npy", "xi.npy", "Rinv.npy", "meta.npy"}),
+    ("a trace (written by dqlqr simulate --out)", {"q.npy", "qdot.npy", "h.npy", "meta.npy"}),
+    ("a reference (.npz of t, x, y, z, qw, qx, qy, qz)", {"t.npy", "x.npy", "qw.npy"}),
+)
+
+
+def what_is(path: str | os.PathLike[str]) -> str:
+    """What the file at ``path`` holds, from its content (not its name), for error messages.
+
+    One of dqlqr's kinds (``"a schedule (written by dqlqr plan)"``, ``"a trace ..."``, ``"a
+    reference ..."``, ``"a trace CSV ..."``, ``"a scenario (TOML)"``, ``"a URDF (XML)"``), or
+    a generic description (``"an .npz archive of other arrays"``, ``"a PNG image"``, ``"a text
+    file"``, ``"a binary file"``, ``"a folder"``, ``"an empty file"``).
+    """
+    import zipfile
+
+    p = Path(path)
+    if p.is_dir():
+        return "a folder"
+    try:
+        with open(p, "rb") as f:
+            head = f.read(4096)
+    except OSError as exc:
+        return f"an unreadable file ({exc.strerror or exc})"
+    if not head:
+        return "an empty file"
+    if head.startswith(b"PK\x03\x04"):
+        try:
+            with zipfile.ZipFile(p) as z:
+                names = set(z.namelist())
+        except (zipfile.BadZipFile, OSError):
+            return "a damaged zip archive (a truncated .npz?)"
+        for kind, needs in _NPZ_KINDS:
+            if needs <= names:
+                return kind
+        if names and all(n.endswith(".npy") for n in names):
+            return "an .npz archive of other arrays"
+        return "a zip archive"
+    for magic, kind in (
+        (b"\x93NUMPY", "a single .npy array"),
+        (b"\x89PNG", "a PNG image"),
+        (b"%PDF", "a PDF document"),
+        (b"\x1f\x8b", "a gzip archive"),
+    ):
+        if head.startswith(magic):
+            return kind
+    try:
+        text = head.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        if exc.start < len(head) - 4:  # not just a character cut at the 4 kB mark
+            return "a binary file"
+        text = head[: exc.start].decode("utf-8-sig")
+    return _text_kind(text)
+
+
+def _text_kind(text: str) -> str:
+    stripped = text.lstrip()
+    low = stripped[:512].lower()
+    if low.startswith("<?xml") or low.startswith("<robot"):
+        return "a URDF (XML)" if "<robot" in text else "an XML file"
+    if low.startswith("<!doctype html") or low.startswith("<html"):
+        return "an HTML page"
+    if low.startswith("<svg") or "<svg" in low[:300]:
+        return "an SVG image"
+    first = stripped.splitlines()[0] if stripped else ""
+    if first.startswith("[") and "]" in first and "=" in text:
+        return "a scenario (TOML)"
+    if "sigma_min" in first and "qdot_" in first:
+        return "a trace CSV (written by dqlqr simulate --csv)"
+    if "," in first or ";" in first or "\t" in first:
+        return "a CSV text file"
+    return "a text file"

@@ -521,8 +521,12 @@ class Schedule:
     ) -> None:
         """Raise :class:`ScheduleError` unless this schedule was planned for these inputs.
 
-        Checks, in order: the step, the horizon (so the grid), the reference hash (the
-        trajectory sampled on the grid), the weights hash and the disturbance hash.
+        A schedule depends on the grid, the reference samples ``h_d(t_k), dh_d(t_k)`` and the
+        weights ``S, Q(t_k), R(t_k)`` (and a modelled disturbance), never on the robot or its
+        start. The reference counts up to one sign: ``-h_d, -dh_d`` give the same
+        ``h_d* dh_d``, so the same ``A``, ``c`` (Eq. (5)) and the same ``P``, ``xi``; a start a
+        full joint turn away puts a sampled reference on that other sign. Checks, in order:
+        step, horizon, reference, weights, disturbance; the message says which differs and how.
         """
         tol = 1e-9 * max(1.0, abs(horizon))
         if abs(self.step - step) > 1e-9 * abs(step):
@@ -536,23 +540,46 @@ class Schedule:
         t = self.t
         if np.abs(_times(self.n_steps, step) - t).max() > tol:
             raise ScheduleError("grid differs: the schedule's times are not k * step")
-        got = reference_hash(trajectory, t)
-        if got != self.meta.get("reference_hash"):
+        h_d, dh_d = trajectory.sample(t)
+        want = self.meta.get("reference_hash")
+        if _hash(h_d, dh_d) != want and _hash(-h_d, -dh_d) != want:
             raise ScheduleError(
-                "reference hash differs: the schedule was planned for another trajectory "
-                f"(schedule: {self.meta.get('trajectory')}, given: {_describe(trajectory)})"
+                "reference differs: a schedule depends only on the reference samples "
+                "h_d(t_k), dh_d(t_k) (up to one sign) and the weights, and these samples are "
+                f"not the ones it was planned for; "
+                f"{_differences(self.meta.get('trajectory'), _describe(trajectory), 'samples')}"
             )
         if weights_hash(weights, t) != self.meta.get("weights_hash"):
             raise ScheduleError(
-                "weights hash differs: the schedule was planned with other weights "
-                f"(schedule: {self.meta.get('weights')}, given: {weights.describe()})"
+                "weights differ: the schedule was planned with other weights S, Q(t), R(t); "
+                f"{_differences(self.meta.get('weights'), weights.describe(), 'weights')}"
             )
         if disturbance_hash(disturbance, trajectory, t) != self.meta.get("disturbance_hash"):
             raise ScheduleError(
-                "disturbance hash differs: the schedule was planned with another modelled "
-                f"disturbance (schedule: {self.meta.get('disturbance')}, "
-                f"given: {_describe(disturbance)})"
+                "disturbance differs: the schedule was planned with another modelled "
+                "disturbance; "
+                f"{_differences(self.meta.get('disturbance'), _describe(disturbance), 'terms')}"
             )
+
+
+def _differences(planned: Any, given: Any, what: str) -> str:
+    """``"amplitude: schedule 0.1, given 0.2"``, for the keys of two descriptions that differ."""
+    if isinstance(planned, dict) and isinstance(given, dict):
+        keys = list(dict.fromkeys([*planned, *given]))
+        diff = [
+            f"{k}: schedule {planned.get(k)!r}, given {given.get(k)!r}"
+            for k in keys
+            if planned.get(k) != given.get(k)
+        ]
+        if diff:
+            return "; ".join(diff)
+        return (
+            f"the descriptions are equal ({given}), so the {what} themselves changed "
+            "(a file edited since planning?)"
+        )
+    if planned == given:
+        return f"both are described as {given!r}, so the {what} themselves changed"
+    return f"schedule: {planned!r}, given: {given!r}"
 
 
 def _validated(t: Any, P: Any, xi: Any, Rinv: Any, name: str) -> tuple[Array, Array, Array, Array]:

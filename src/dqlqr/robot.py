@@ -241,8 +241,111 @@ class Robot:
         )
 
     def check_q(self, q: ArrayLike, name: str = "q") -> Array:
-        """``q`` as a float array of shape (nq,), or an :class:`InputError` saying what is wrong."""
-        return _check_vector(q, self.nq, name, robot=self.name)
+        """``q`` as a float array of shape (nq,), or an :class:`InputError` saying what is wrong.
+
+        On an arm with continuous joints (``nq != nv``), ``q`` may also be ``nv`` joint angles,
+        converted by :meth:`configuration`; an ``nq``-long ``q`` must have a unit ``(cos, sin)``
+        pair for each continuous joint (within ``1e-6``; the error names the joint).
+        """
+        if self.nq != self.nv and np.shape(q) == (self.nv,):
+            return self.configuration(q, name)
+        arr = _check_vector(q, self.nq, name, robot=self.name, angles=self.nv)
+        for joint, i in self._unit_pairs():
+            norm = math.hypot(arr[i], arr[i + 1])
+            if abs(norm - 1.0) > UNIT_PAIR_TOLERANCE:
+                raise InputError(
+                    f"{name}: entries {i}, {i + 1} are the (cos, sin) pair of the continuous "
+                    f"joint {joint!r} of robot {self.name!r}, [{arr[i]:.6g}, {arr[i + 1]:.6g}] "
+                    f"has norm {norm:.6g}, expected 1; or give {self.nv} joint angles (rad), one "
+                    "per joint"
+                )
+            arr[i : i + 2] /= norm
+        return arr
+
+    def configuration(self, angles: ArrayLike, name: str = "angles") -> Array:
+        r"""The configuration ``q`` (nq,) of ``nv`` joint angles (rad, or m for prismatic joints).
+
+        A revolute or prismatic joint's coordinate is its angle; a continuous joint (Pinocchio
+        stores it as a point on the unit circle) gets ``(cos theta, sin theta)``. In general
+        ``q = integrate(neutral, angles)``, the configuration reached from Pinocchio's neutral
+        one along the tangent vector ``angles``; :meth:`angles` is the inverse.
+        """
+        v = _check_vector(angles, self.nv, name, robot=self.name)
+        return np.asarray(self._pin.integrate(self.model, self.neutral(), v), dtype=float)
+
+    def angles(self, q: ArrayLike) -> Array:
+        """The ``nv`` joint angles of ``q`` (continuous in ``(-pi, pi]``): ``q (-) neutral``."""
+        qv = self.check_q(q)
+        return np.asarray(self._pin.difference(self.model, self.neutral(), qv), dtype=float)
+
+    def _unit_pairs(self) -> list[tuple[str, int]]:
+        """``(joint name, index in q)`` of each joint stored as a ``(cos, sin)`` pair."""
+        return [
+            (str(self.model.names[j.id]), int(j.idx_q))
+            for j in list(self.model.joints)[1:]
+            if j.nq == 2 and j.nv == 1
+        ]
+
+    def coordinate_names(self) -> tuple[list[str], list[str]]:
+        """Names of the entries of ``q`` (nq) and of ``qdot`` (nv), by joint.
+
+        A one-coordinate joint's entry is its name; a continuous joint's pair is
+        ``<name>.cos``, ``<name>.sin``; other multi-coordinate joints get ``<name>.0``, ...
+        """
+        qn: list[str] = []
+        vn: list[str] = []
+        for j in list(self.model.joints)[1:]:
+            jn = str(self.model.names[j.id])
+            if j.nq == 1:
+                qn.append(jn)
+            elif j.nq == 2 and j.nv == 1:
+                qn += [f"{jn}.cos", f"{jn}.sin"]
+            else:
+                qn += [f"{jn}.{i}" for i in range(j.nq)]
+            vn += [jn] if j.nv == 1 else [f"{jn}.{i}" for i in range(j.nv)]
+        return qn, vn
+
+    def describe_joints(self) -> list[dict[str, Any]]:
+        """Each movable joint: name, Pinocchio type, ``q``/``qdot`` indices and its limits."""
+        out = []
+        lo, hi, vel = self.lower_limits, self.upper_limits, self.velocity_limits
+        for j in list(self.model.joints)[1:]:
+            short = str(j.shortname())
+            continuous = j.nq == 2 and j.nv == 1
+            kind = (
+                "continuous"
+                if continuous
+                else "revolute"
+                if "JointModelR" in short
+                else "prismatic"
+                if "JointModelP" in short
+                else short
+            )
+            iq, iv = int(j.idx_q), int(j.idx_v)
+            out.append(
+                {
+                    "name": str(self.model.names[j.id]),
+                    "type": kind,
+                    "pinocchio": short,
+                    "q_index": iq,
+                    "v_index": iv,
+                    "lower": None if continuous else _finite_or_none(lo[iq]),
+                    "upper": None if continuous else _finite_or_none(hi[iq]),
+                    "velocity": _finite_or_none(vel[iv]),
+                }
+            )
+        return out
+
+    def moving_frames(self) -> list[str]:
+        """The frames some joint moves (candidates for the tool frame)."""
+        return [f.name for f in self.model.frames if int(f.parentJoint) != 0]
+
+    def __repr__(self) -> str:
+        source = self.name if self.builtin else str(self.urdf_path or self.name)
+        return (
+            f"Robot({source!r}, frame={self.frame!r}, nq={self.nq}, nv={self.nv}, "
+            f"joints=[{', '.join(self.joint_names)}])"
+        )
 
     def spec(self) -> dict[str, Any]:
         """A JSON-able description from which :func:`robot_from_spec` loads this robot again."""
@@ -620,14 +723,28 @@ def _qdot(a: Array, b: tuple[float, float, float, float]) -> float:
     return float(a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3])
 
 
-def _check_vector(v: ArrayLike, n: int, name: str, robot: str | None = None) -> Array:
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if math.isfinite(x) and abs(x) < 1e10 else None
+
+
+#: How far from 1 the norm of a continuous joint's ``(cos, sin)`` pair may be (then normalised).
+UNIT_PAIR_TOLERANCE = 1e-6
+
+
+def _check_vector(
+    v: ArrayLike, n: int, name: str, robot: str | None = None, angles: int | None = None
+) -> Array:
     where = f" for robot {robot!r}" if robot else ""
+    # an arm with continuous joints also takes its `angles` joint angles
+    alt = f" (or {angles} joint angles)" if angles is not None and angles != n else ""
     try:
-        arr = np.asarray(v, dtype=np.float64)
+        arr = np.array(v, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise InputError(f"{name}: expected {n} numbers{where}, got {v!r}") from exc
+        raise InputError(f"{name}: expected {n} numbers{alt}{where}, got {v!r}") from exc
     if arr.shape != (n,):
-        raise InputError(f"{name}: expected a vector of length {n}{where}, got shape {arr.shape}")
+        raise InputError(
+            f"{name}: expected a vector of length {n}{alt}{where}, got shape {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         bad = [i for i, x in enumerate(arr) if not math.isfinite(x)]
         raise InputError(f"{name}: entries {bad} are not finite (NaN or infinity){where}")
@@ -665,30 +782,82 @@ def load_robot(
     if (name is None) == (urdf is None):
         raise InputError("load_robot: give either a built-in name or urdf=PATH (with frame=NAME)")
     if name is not None:
-        spec = BUILTINS.get(name)
-        if spec is None:
-            close = difflib.get_close_matches(name, list(BUILTINS), n=1)
-            hint = f" Did you mean {close[0]!r}?" if close else ""
-            raise RobotError(
-                f"unknown robot {name!r}.{hint} Built-in robots: {', '.join(BUILTINS)}"
-            )
-        return _load_builtin(spec, frame)
+        return _checked_frame(_load_builtin(builtin(name), frame))
     assert urdf is not None
     if frame is None:
         raise InputError(f"load_robot: urdf={str(urdf)!r} needs frame=NAME (the tool frame)")
-    return _load_urdf(Path(urdf), frame, package_dirs, locked_joints, name=Path(urdf).stem)
+    for d in package_dirs:
+        if not Path(d).is_dir():
+            raise RobotError(
+                f"package_dirs: {d}: no such folder (expected folders that contain the "
+                "package:// folders the URDF's meshes name)"
+            )
+    robot = _load_urdf(Path(urdf), frame, package_dirs, locked_joints, name=Path(urdf).stem)
+    return _checked_frame(robot)
 
 
-def robot_from_spec(spec: dict[str, Any]) -> Robot:
-    """Load the robot described by :meth:`Robot.spec` (as stored in trace and schedule files)."""
+def builtin(name: str) -> BuiltinRobot:
+    """The built-in robot ``name`` (case-insensitive), or a :class:`RobotError` with the nearest."""
+    spec = BUILTINS.get(name) or BUILTINS.get(name.strip().lower())
+    if spec is None:
+        close = difflib.get_close_matches(name.strip().lower(), list(BUILTINS), n=1)
+        hint = f" Did you mean {close[0]!r}?" if close else ""
+        raise RobotError(f"unknown robot {name!r}.{hint} Built-in robots: {', '.join(BUILTINS)}")
+    return spec
+
+
+def _checked_frame(robot: Robot) -> Robot:
+    """``robot``, unless no joint moves its tool frame (then the pose would never change)."""
+    if int(robot.model.frames[robot.frame_id].parentJoint) == 0:
+        moving = robot.moving_frames()
+        tail = moving[-6:]
+        raise FrameNotFound(
+            f"frame {robot.frame!r} of robot {robot.name!r} is fixed to the base: no joint moves "
+            f"it, so the controller could never move it; expected a frame on the arm, e.g. "
+            f"{', '.join(tail) if tail else '(none: the robot has no movable joint)'}"
+        )
+    return robot
+
+
+def robot_from_spec(
+    spec: dict[str, Any], package_dirs: Sequence[str | Path] | None = None
+) -> Robot:
+    """Load the robot described by :meth:`Robot.spec` (as stored in trace and schedule files).
+
+    ``package_dirs`` replaces the recorded ones (the URDF or its meshes have moved): the meshes
+    are looked up there, and so is the URDF (by its file name, in each folder and below) when
+    it is no longer where the spec says.
+    """
     if spec.get("urdf"):
+        urdf = Path(spec["urdf"])
+        dirs = spec.get("package_dirs", ()) if package_dirs is None else package_dirs
+        if package_dirs is not None and not urdf.is_file():
+            urdf = _find_urdf(urdf.name, package_dirs) or urdf
+        if not urdf.is_file():
+            where = ", ".join(map(str, package_dirs)) if package_dirs else ""
+            raise RobotError(
+                f"{spec['urdf']}: the robot's URDF file is not there any more"
+                + (f" nor under {where}" if where else "")
+                + "; give the folder it moved to with --package-dir"
+            )
         return load_robot(
-            urdf=spec["urdf"],
+            urdf=urdf,
             frame=spec["frame"],
-            package_dirs=spec.get("package_dirs", ()),
+            package_dirs=[d for d in dirs if Path(d).is_dir()] if package_dirs is None else dirs,
             locked_joints=spec.get("locked_joints", ()),
         )
     return load_robot(str(spec.get("name")), frame=spec.get("frame"))
+
+
+def _find_urdf(name: str, folders: Sequence[str | Path]) -> Path | None:
+    for folder in folders:
+        direct = Path(folder) / name
+        if direct.is_file():
+            return direct
+        for found in sorted(Path(folder).rglob(name)):
+            if found.is_file():
+                return found
+    return None
 
 
 def _load_builtin(spec: BuiltinRobot, frame: str | None) -> Robot:
@@ -731,13 +900,36 @@ def _erd_package_dir(urdf: Path) -> str:
     return str(resolved.parent)
 
 
-def _load_urdf(
-    path: Path, frame: str, package_dirs: Sequence[str | Path], locked: Sequence[str], name: str
-) -> Robot:
+def describe_urdf(path: str | Path) -> dict[str, Any]:
+    """What a URDF offers to a scenario: its joints (types, limits) and the frames they move.
+
+    ``{"robot", "urdf", "nq", "nv", "joints": [Robot.describe_joints() rows], "frames": [...]}``;
+    ``frames`` are the candidates for ``[robot] frame`` (in model order, the chain's end last).
+    """
+    p = Path(path)
+    model = _urdf_model(p)
+    moving = [f.name for f in model.frames if int(f.parentJoint) != 0]
+    if not moving:
+        raise RobotError(f"{p}: no joint moves any frame of this URDF (no movable joint)")
+    robot = Robot(model, moving[-1], name=p.stem, urdf_path=p.resolve())
+    return {
+        "robot": p.stem,
+        "urdf": str(p),
+        "nq": robot.nq,
+        "nv": robot.nv,
+        "joints": robot.describe_joints(),
+        "frames": moving,
+    }
+
+
+def _urdf_model(path: Path) -> Any:
+    """Pinocchio's model of the URDF at ``path``; errors say what the file is instead."""
     import xml.etree.ElementTree as ET
 
     import pinocchio as pin
 
+    if path.is_dir():
+        raise RobotError(f"{path}: is a folder, expected a URDF file")
     if not path.is_file():
         raise RobotError(f"{path}: URDF file not found")
     try:
@@ -754,11 +946,19 @@ def _load_urdf(
             f"{path}: not a URDF file (expected an XML document with a <robot> element, "
             f"found <{root.tag}>)"
         )
-    dirs = [str(Path(p)) for p in package_dirs] or [str(p) for p in path.resolve().parents][:5]
     try:
-        model = pin.buildModelFromUrdf(str(path))
+        return pin.buildModelFromUrdf(str(path))
     except (RuntimeError, ValueError) as exc:
         raise RobotError(f"{path}: Pinocchio cannot parse this URDF: {_first_line(exc)}") from exc
+
+
+def _load_urdf(
+    path: Path, frame: str, package_dirs: Sequence[str | Path], locked: Sequence[str], name: str
+) -> Robot:
+    import pinocchio as pin
+
+    model = _urdf_model(path)
+    dirs = [str(Path(p)) for p in package_dirs] or [str(p) for p in path.resolve().parents][:5]
     visual = collision = None
     try:
         visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL, package_dirs=dirs)

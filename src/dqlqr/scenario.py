@@ -180,6 +180,22 @@ class Scenario:
     limits: JointLimits | None = None
     posture: NullspacePosture | None = None
 
+    def __post_init__(self) -> None:
+        # q0 as given: nv joint angles or nq coordinates (Robot.check_q); stored as nq
+        object.__setattr__(self, "q0", self.robot.check_q(self.q0, "q0"))
+
+    def __repr__(self) -> str:
+        ctrl = (
+            f"lqr r={self.weights.r.describe()!r} solver={self.solver}"
+            if self.controller_kind == "lqr"
+            else f"{self.controller_kind} k={self.k:g}"
+        )
+        return (
+            f"Scenario({self.name!r}: robot {self.robot.name!r}, "
+            f"{self.trajectory.describe().get('kind')} reference, {ctrl}, "
+            f"{self.n_steps} steps of {self.step:g} s)"
+        )
+
     @property
     def modelled_disturbance(self) -> BaseDrift | None:
         """The disturbance the plan includes: :attr:`disturbance` if modelled, else None."""
@@ -362,6 +378,43 @@ class Scenario:
         """The controller's gain as written: ``r`` (its spec) for LQR, ``k`` for K and K+FF."""
         return self.weights.r.describe() if self.controller_kind == "lqr" else self.k
 
+    def memory_needed(self, *, plan_only: bool = False) -> int:
+        """An estimate of the peak memory (bytes) of :meth:`simulate` (or :meth:`plan` alone).
+
+        See :mod:`dqlqr.memory`: linear in the number of steps, the trace plus for LQR the
+        schedule.
+        """
+        from dqlqr import memory
+
+        if plan_only:
+            return memory.plan_bytes(self.n_steps)
+        return memory.run_bytes(
+            self.n_steps, self.robot.nq, self.robot.nv, lqr=self.controller_kind == "lqr"
+        )
+
+    def check_memory(self, *, plan_only: bool = False) -> None:
+        """Refuse (:class:`RunError`, with the estimate) a run that cannot fit in memory."""
+        from dqlqr import memory
+
+        what = "planning" if plan_only else "this run"
+        memory.check_fits(self.memory_needed(plan_only=plan_only), f"{what} ({self.n_steps} steps)")
+
+    def files(self) -> dict[str, Path]:
+        """The files this scenario reads, by what they are: the scenario, its reference, its URDF.
+
+        A command refuses to write an output over any of them
+        (:func:`dqlqr.files.check_output_path`).
+        """
+        out: dict[str, Path] = {}
+        if self.path is not None:
+            out["the scenario"] = self.path
+        source = getattr(self.trajectory, "source", None)
+        if isinstance(self.trajectory, SampledTrajectory) and source:
+            out["the scenario's reference"] = Path(source)
+        if self.robot.urdf_path is not None:
+            out["the robot's URDF"] = self.robot.urdf_path
+        return out
+
     def describe(self) -> dict[str, Any]:
         """A JSON-able summary (for ``--json`` outputs and metadata)."""
         return {
@@ -491,14 +544,16 @@ class _Reader:
                 f"{self.label}: cannot read the scenario file ({exc.strerror or exc})"
             ) from None
         try:
-            text = raw.decode("utf-8")
+            text = raw.decode("utf-8-sig")
         except UnicodeDecodeError as exc:
+            self._refuse_other_kind()
             raise ScenarioError(
                 f"{self.label}: not a TOML text file (not UTF-8 at byte {exc.start})"
             ) from None
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
+            self._refuse_other_kind()
             raise ScenarioError(f"{self.label}: not valid TOML: {exc}") from None
         tables = ", ".join(f"[{t}]" for t in SCHEMA)
         for key, value in data.items():
@@ -529,6 +584,17 @@ class _Reader:
                         f"{', '.join(SCHEMA[key])}{hint or _suggest(sub, SCHEMA[key])}"
                     )
         return data
+
+    def _refuse_other_kind(self) -> None:
+        """Say what the file is when it is clearly not a scenario (a trace, a CSV, ...)."""
+        from dqlqr.files import what_is
+
+        kind = what_is(self.path)
+        if kind not in ("a binary file", "a text file", "a scenario (TOML)"):
+            raise ScenarioError(
+                f"{self.label}: is {kind}, not a scenario; expected a scenario .toml file "
+                "(see the README's Scenario files)"
+            )
 
     def table(self, name: str) -> dict[str, Any]:
         return dict(self.data.get(name, {}))
@@ -674,6 +740,13 @@ class _Reader:
             self.resolve(d)
             for d in self.strings("robot", "package_dirs", t.get("package_dirs", []))
         ]
+        for given, d in zip(t.get("package_dirs", []), dirs, strict=True):
+            if not d.is_dir():
+                raise self.error(
+                    "[robot] package_dirs",
+                    f"{given}: no such folder ({d}); expected folders that contain the "
+                    "package:// folders the URDF's meshes name",
+                )
         locked = self.strings("robot", "locked_joints", t.get("locked_joints", []))
         try:
             return load_robot(urdf=path, frame=frame or "", package_dirs=dirs, locked_joints=locked)
@@ -690,19 +763,32 @@ class _Reader:
             raise self.error(where, str(exc)) from None
 
     def q0(self, robot: Robot) -> Array:
+        """``[robot] q0``: ``nv`` joint angles (one per joint), or the raw ``nq`` coordinates."""
         t = self.table("robot")
-        n = robot.nq
+        n = robot.nv
         what = f"{n} joint values (rad) for robot {robot.name!r}"
+        if robot.nq != robot.nv:
+            what = (
+                f"{n} joint angles (rad, one per joint) for robot {robot.name!r}, or its "
+                f"{robot.nq} configuration coordinates with a (cos, sin) pair per continuous joint"
+            )
         if "q0" not in t:
             if robot.home is not None:
                 return np.array(robot.home, dtype=np.float64)
-            example = "[" + ", ".join(f"{x:g}" for x in robot.neutral()) + "]"
+            example = "[" + ", ".join(f"{x:g}" for x in np.zeros(robot.nv)) + "]"
             raise self.error(
                 "[robot] q0",
                 f"missing; robot {robot.name!r} has no home configuration, expected {what}, "
                 f"e.g. q0 = {example}",
             )
-        return self.vector("robot", "q0", t["q0"], n, what)
+        raw = t["q0"]
+        sizes = {robot.nv, robot.nq}
+        size = len(raw) if isinstance(raw, list) and len(raw) in sizes else robot.nv
+        values = self.vector("robot", "q0", raw, size, what)
+        try:
+            return robot.check_q(values, "q0")
+        except DqlqrError as exc:
+            raise self.error("[robot] q0", _strip_key(str(exc))) from None
 
     def time(self) -> tuple[float, float]:
         t = self.table("time")

@@ -128,12 +128,21 @@ class Trace:
         meta = {"format": TRACE_FORMAT, **self.meta}
         atomic_write(path, lambda f: np.savez(f, meta=json.dumps(meta), **arrays))
 
-    def save_csv(self, path: str | Path) -> None:
-        """Write one CSV row per step: ``t, q_i, qdot_i, h_i, h_d_i, e_i, u_i, sigma_min``."""
+    def save_csv(self, path: str | Path, robot: Robot | None = None) -> None:
+        """Write one CSV row per step: ``t, q_i, qdot_i, h_i, h_d_i, e_i, u_i, sigma_min``.
+
+        With the ``robot``, the ``q`` and ``qdot`` columns are named by joint
+        (``q_<joint>``, ``qdot_<joint>``; a continuous joint's pair ``q_<joint>.cos``, ``.sin``,
+        :meth:`Robot.coordinate_names`), else numbered.
+        """
         cols, blocks = ["t"], [self.t[:, None]]
+        names = robot.coordinate_names() if robot is not None else None
         for name in ("q", "qdot", "h", "h_d", "e", "u"):
             arr = getattr(self, name)
-            cols += [f"{name}_{i}" for i in range(arr.shape[1])]
+            if names is not None and name in ("q", "qdot"):
+                cols += [f"{name}_{j}" for j in names[0 if name == "q" else 1]]
+            else:
+                cols += [f"{name}_{i}" for i in range(arr.shape[1])]
             blocks.append(arr)
         cols.append("sigma_min")
         blocks.append(self.sigma_min[:, None])

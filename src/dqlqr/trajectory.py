@@ -519,35 +519,73 @@ def _sign_continuous(q: Array, reference: ArrayLike | None) -> Array:
 
 
 def _read_csv_columns(path: Path) -> dict[str, Array]:
-    import csv
+    """The eight columns of a reference CSV, as spreadsheets, numpy and pandas write them.
 
+    Read: a UTF-8 byte-order mark (spreadsheets), ``np.savetxt``'s header behind ``# `` (and
+    other ``#`` comment lines), a leading index column with an empty name (pandas'
+    ``to_csv``), and ``,``, ``;``, tab or space separators (the header's decides; with ``;``,
+    a decimal comma ``0,5`` is read as ``0.5``). Refused with the actual problem: UTF-16 text,
+    a file of another kind (an ``.npz``, a trace, ...), a header that is not the eight names.
+    """
     try:
-        with open(path, newline="", encoding="utf-8") as f:
-            rows = [
-                (n, r) for n, r in enumerate(csv.reader(f), start=1) if any(c.strip() for c in r)
-            ]
+        raw = path.read_bytes()
     except PermissionError as exc:
         raise TrajectoryError(f"{path}: cannot read the reference file ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise TrajectoryError(
-            f"{path}: not a text CSV file (not UTF-8); expected the header "
-            f"{','.join(SAMPLE_COLUMNS)} and rows of numbers"
-        ) from None
-    except (OSError, csv.Error) as exc:
+    except OSError as exc:
         raise TrajectoryError(f"{path}: cannot read the reference file ({exc})") from None
-    if not rows:
-        raise TrajectoryError(f"{path}: empty file, expected the header {','.join(SAMPLE_COLUMNS)}")
-    header = [c.strip() for c in rows[0][1]]
-    index = _columns(path, header)
-    data = np.empty((len(rows) - 1, len(SAMPLE_COLUMNS)))
-    for k, (line, row) in enumerate(rows[1:]):
+    expected = ",".join(SAMPLE_COLUMNS)
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise TrajectoryError(
+            f"{path}: is UTF-16 text (a spreadsheet's 'Unicode text' export?); expected a CSV in "
+            f"UTF-8 with the header {expected}"
+        )
+    try:
+        text = raw.decode("utf-8-sig")  # drops a byte-order mark
+    except UnicodeDecodeError:
+        from dqlqr.files import what_is
+
+        kind = what_is(path)
+        if kind == "a binary file":
+            kind = "not a text CSV file (not UTF-8)"
+        else:
+            kind = f"is {kind}, not a CSV reference"
+        raise TrajectoryError(
+            f"{path}: {kind}; expected the header {expected} and rows of numbers"
+        ) from None
+    lines = [(n, line) for n, line in enumerate(text.splitlines(), start=1) if line.strip()]
+    if not lines:
+        raise TrajectoryError(f"{path}: empty file, expected the header {expected}")
+    head = lines[0][1]
+    if head.lstrip().startswith("#"):  # np.savetxt's header: "# t,x,y,..."
+        head = head.lstrip().lstrip("#").strip()
+    lines = [(n, line) for n, line in lines[1:] if not line.lstrip().startswith("#")]
+    sep = _separator(head)
+    header = [c.strip().strip('"').strip("'") for c in _split(head, sep)]
+    skip = 0
+    if len(header) == len(SAMPLE_COLUMNS) + 1 and header[0] in ("", "Unnamed: 0", "index"):
+        skip = 1  # pandas' index column
+    if len(header) == 1 and len(header[0].split()) == 1 and header[0] not in SAMPLE_COLUMNS:
+        raise TrajectoryError(
+            f"{path}: the header {header[0]!r} is one field, not eight names; expected the header "
+            f"{expected} separated by commas (or ;, tab)"
+        )
+    index = _columns(path, header[skip:])
+    data = np.empty((len(lines), len(SAMPLE_COLUMNS)))
+    for k, (line, row_text) in enumerate(lines):
+        row = _split(row_text, sep)
         if len(row) != len(header):
+            hint = ""
+            if sep != "," and len(row) == 1 and "," in row_text:
+                hint = f"; the header is separated by {_SEP_NAMES[sep]} but this row by commas"
             raise TrajectoryError(
                 f"{path}: row {k + 1}, line {line}: {len(row)} fields, expected {len(header)} "
-                f"({','.join(header)})"
+                f"({','.join(header)}){hint}"
             )
+        row = row[skip:]
         for j, name in enumerate(SAMPLE_COLUMNS):
-            cell = row[index[name]].strip()
+            cell = row[index[name]].strip().strip('"')
+            if sep == ";" and cell.count(",") == 1 and "." not in cell:
+                cell = cell.replace(",", ".")  # a decimal comma
             try:
                 data[k, j] = float(cell)
             except ValueError:
@@ -555,6 +593,25 @@ def _read_csv_columns(path: Path) -> dict[str, Array]:
                     f"{path}: row {k + 1}, line {line}: {name} = {cell!r} is not a number"
                 ) from None
     return {name: data[:, j] for j, name in enumerate(SAMPLE_COLUMNS)}
+
+
+_SEP_NAMES = {",": "commas", ";": "semicolons", "\t": "tabs", " ": "spaces"}
+
+
+def _separator(header: str) -> str:
+    """The field separator the header line uses: the first of ``, ; tab`` in it, else spaces."""
+    for sep in (",", ";", "\t"):
+        if sep in header:
+            return sep
+    return " "
+
+
+def _split(line: str, sep: str) -> list[str]:
+    if sep == " ":
+        return line.split()
+    import csv
+
+    return next(csv.reader([line], delimiter=sep))
 
 
 def _columns(path: Path, header: list[str]) -> dict[str, int]:

@@ -296,9 +296,16 @@ import os, sys, warnings
 warnings.simplefilter("ignore")
 port = int(sys.argv[1]) if sys.argv[1] else None
 parent = os.getppid()
+host = sys.argv[2]
 try:
+    import tornado.web
+    # meshcat binds its ZeroMQ socket to `host` but the web server to every interface
+    listen = tornado.web.Application.listen
+    def listen_on_host(self, port, address=None, **kwargs):
+        return listen(self, port, address=host, **kwargs)
+    tornado.web.Application.listen = listen_on_host
     from meshcat.servers.zmqserver import ZMQWebSocketBridge
-    bridge = ZMQWebSocketBridge(host=sys.argv[2], port=port)
+    bridge = ZMQWebSocketBridge(host=host, port=port)
 except OSError as exc:
     print(f"error={exc.errno}:{exc.strerror}", flush=True)
     sys.exit(3)
@@ -326,7 +333,10 @@ class LiveViewer:
     """A meshcat server on loopback (a child process) and a ``meshcat.Visualizer`` talking to it.
 
     ``port`` is the web port; ``None`` picks the first free one from 7000 up. A port already
-    in use raises :class:`InputError`. Use it as a context manager (or :func:`viewer`)::
+    in use raises :class:`InputError`. ``host`` is the address both of the server's sockets
+    (the web page and its ZeroMQ command socket) bind to: loopback (:data:`HOST`) unless asked;
+    anyone who can reach another address can watch the scene and send it commands. Use it as
+    a context manager (or :func:`viewer`)::
 
         with LiveViewer() as live:
             build_scene(live.vis, robot, trace)
@@ -336,9 +346,10 @@ class LiveViewer:
     connection and stops the server process: nothing is left running.
     """
 
-    def __init__(self, *, port: int | None = None, timeout: float = 30.0) -> None:
+    def __init__(self, *, port: int | None = None, timeout: float = 30.0, host: str = HOST) -> None:
         if port is not None and not (isinstance(port, int) and 0 < port < 65536):
             raise InputError(f"port: expected a TCP port number 1..65535, got {port!r}")
+        self.host = check_host(host)
         self.requested_port = port
         self.timeout = float(timeout)
         self.vis: Any = None
@@ -370,7 +381,7 @@ class LiveViewer:
             return self
         port = "" if self.requested_port is None else str(self.requested_port)
         proc = subprocess.Popen(
-            [sys.executable, "-u", "-c", _SERVER, port, HOST],
+            [sys.executable, "-u", "-c", _SERVER, port, self.host],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -385,7 +396,7 @@ class LiveViewer:
                 proc.wait(timeout=10)
                 if self.requested_port is not None and int(code) == errno.EADDRINUSE:
                     raise InputError(
-                        f"port {self.requested_port} on {HOST} is already in use: choose "
+                        f"port {self.requested_port} on {self.host} is already in use: choose "
                         "another port, or none to pick a free one"
                     )
                 raise RunError(f"the meshcat server could not start: {reason}")
@@ -417,9 +428,11 @@ class LiveViewer:
 
 
 @contextlib.contextmanager
-def viewer(*, port: int | None = None, timeout: float = 30.0) -> Iterator[LiveViewer]:
+def viewer(
+    *, port: int | None = None, timeout: float = 30.0, host: str = HOST
+) -> Iterator[LiveViewer]:
     """A started :class:`LiveViewer`, stopped on exit: ``with viewer() as live: ...``."""
-    live = LiveViewer(port=port, timeout=timeout).start()
+    live = LiveViewer(port=port, timeout=timeout, host=host).start()
     try:
         yield live
     finally:
@@ -492,6 +505,27 @@ def _stop(proc: subprocess.Popen[bytes], window: Any) -> None:
             pipe.close()
 
 
+def check_host(host: str) -> str:
+    """``host`` if it is an IPv4 address (meshcat's ZeroMQ URL takes no IPv6), else an error."""
+    import ipaddress
+
+    try:
+        ipaddress.IPv4Address(host)
+    except ValueError:
+        raise InputError(
+            f"--host: expected an IPv4 address such as 127.0.0.1 (loopback, the default) or "
+            f"0.0.0.0 (every interface), got {host!r}"
+        ) from None
+    return host
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` is a loopback address (only this machine can connect)."""
+    import ipaddress
+
+    return ipaddress.ip_address(host).is_loopback
+
+
 # ------------------------------------------------------------------------------ entry points
 
 
@@ -503,8 +537,12 @@ def serve(
     port: int | None = None,
     fps: float = DEFAULT_FPS,
     out: TextIO | None = None,
+    host: str = HOST,
 ) -> None:
     """Play ``trace`` in a meshcat server on loopback until Ctrl-C (or SIGTERM), then stop it.
+
+    ``host`` binds the server to another address (``"0.0.0.0"``: every interface); anyone who
+    can reach it can then watch the run and send the scene commands, so it is never the default.
 
     Prints the URL to ``out`` (default stdout; pass ``sys.stderr`` when stdout carries JSON),
     opens it in the default browser if ``open_browser``. ``robot`` may be ``None`` (loaded from
@@ -513,7 +551,7 @@ def serve(
     robot = _resolve_robot(robot, trace)
     _check_trace(robot, trace)
     stream = sys.stdout if out is None else out
-    with _interrupt_on_term(), LiveViewer(port=port) as live:
+    with _interrupt_on_term(), LiveViewer(port=port, host=host) as live:
         # Ctrl-C from here on is the normal way to stop, wherever it lands (a loaded machine
         # can deschedule this thread between printing the URL and the wait loop)
         try:

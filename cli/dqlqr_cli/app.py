@@ -430,6 +430,11 @@ def simulate(
             trace = scn.simulate(ctrl, progress=bar.bind("simulate"))
         _write_trace(outputs, scn, trace)
         result = _result(scn, trace, schedule_path, schedule, outputs)
+        from dqlqr.feasibility import reference_warnings
+
+        result["warnings"] = reference_warnings(trace, scn.robot, sigma_threshold=scn.threshold)
+        for w in result["warnings"]:
+            warn(w["message"])
         if json_out:
             emit_json(result)
         else:

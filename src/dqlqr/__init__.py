@@ -84,6 +84,11 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports
     from dqlqr.weights import Weights as Weights
 
 
+def __dir__() -> list[str]:
+    """The public API (also the lazily imported names and submodules), for ``dir(dqlqr)``."""
+    return sorted({*globals(), *_LAZY, *_SUBMODULES})
+
+
 def __getattr__(name: str) -> Any:
     if name in _LAZY:
         value = getattr(importlib.import_module(_LAZY[name]), name)

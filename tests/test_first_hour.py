@@ -232,7 +232,8 @@ CASES = [
          lambda f: (f / "notes.txt").write_text("x")),
     # 6. silent mistakes
     Case("package_dirs entry that does not exist", KIN,
-         ["kinova.toml: [robot] package_dirs: meshes: no such folder ("],
+         ["kinova.toml: [robot] package_dirs: meshes: no such folder; expected folders that "
+          "contain the package:// folders"],
          lambda f: edit_kinova(f, 'frame = "j2s6s200_end_effector"',
                                'frame = "j2s6s200_end_effector"\npackage_dirs = ["meshes"]')),
     Case("tool frame no joint moves", KIN,
@@ -525,7 +526,7 @@ def test_a_file_too_large_for_the_disk_is_one_line(tmp_path: Path) -> None:
 
 def test_a_run_that_cannot_fit_in_memory_is_refused_with_the_estimate(tmp_path: Path) -> None:
     def little_memory() -> None:
-        resource.setrlimit(resource.RLIMIT_AS, (3 * 2**30, 3 * 2**30))
+        resource.setrlimit(resource.RLIMIT_AS, (2 * 2**30, 2 * 2**30))
 
     assert DQLQR is not None
     out = subprocess.run(

@@ -153,10 +153,7 @@ def _describe_urdf(path: Path, json_out: bool) -> None:
     for j in info["joints"]:
         cells = [_limit_text(j[k]) for k in ("lower", "upper", "velocity")]
         typer.echo(f"  {j['name']:28s} {j['type']:11s} " + " ".join(f"{c:>9s}" for c in cells))
-    typer.echo(
-        f"tool frame candidates (moved by a joint, last is the chain's end): "
-        f"{', '.join(info['frames'])}"
-    )
+    typer.echo(f"frames a joint moves (candidates for [robot] frame): {', '.join(info['frames'])}")
 
 
 def _limit_text(x: float | None) -> str:

@@ -809,14 +809,30 @@ def builtin(name: str) -> BuiltinRobot:
 def _checked_frame(robot: Robot) -> Robot:
     """``robot``, unless no joint moves its tool frame (then the pose would never change)."""
     if int(robot.model.frames[robot.frame_id].parentJoint) == 0:
-        moving = robot.moving_frames()
-        tail = moving[-6:]
         raise FrameNotFound(
             f"frame {robot.frame!r} of robot {robot.name!r} is fixed to the base: no joint moves "
             f"it, so the controller could never move it; expected a frame on the arm, e.g. "
-            f"{', '.join(tail) if tail else '(none: the robot has no movable joint)'}"
+            f"{', '.join(_tool_candidates(robot.model)) or '(none: no joint moves any frame)'} "
+            "(`dqlqr robots --urdf FILE` lists every frame)"
         )
     return robot
+
+
+def _tool_candidates(model: Any) -> list[str]:
+    """Up to three body frames on the chain's last joint, tool-like names first."""
+    import pinocchio as pin
+
+    last = max((int(f.parentJoint) for f in model.frames), default=0)
+    if last == 0:
+        return []
+    names = [
+        f.name
+        for f in model.frames
+        if int(f.parentJoint) == last and f.type in (pin.FrameType.BODY, pin.FrameType.OP_FRAME)
+    ]
+    tool_like = ("tool", "tcp", "end_effector", "eef", "ee", "flange", "hand")
+    names.sort(key=lambda n: not any(k in n.lower() for k in tool_like))
+    return names[:3]
 
 
 def robot_from_spec(

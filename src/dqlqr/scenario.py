@@ -742,9 +742,10 @@ class _Reader:
         ]
         for given, d in zip(t.get("package_dirs", []), dirs, strict=True):
             if not d.is_dir():
+                where = "" if str(d) == given else f" ({d})"
                 raise self.error(
                     "[robot] package_dirs",
-                    f"{given}: no such folder ({d}); expected folders that contain the "
+                    f"{given}: no such folder{where}; expected folders that contain the "
                     "package:// folders the URDF's meshes name",
                 )
         locked = self.strings("robot", "locked_joints", t.get("locked_joints", []))

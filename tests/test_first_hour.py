@@ -729,9 +729,14 @@ def test_the_kinova_example_runs(tmp_path: Path) -> None:
 def test_short_reprs_and_the_public_api() -> None:
     robot = dqlqr.load_robot("ur5")
     scn = dqlqr.load_scenario("paper")
-    for obj in (robot, scn):
+    arm = dqlqr.load_robot(urdf=KINOVA_URDF, frame=KINOVA_FRAME)
+    kinova = dqlqr.load_scenario(EXAMPLES / "kinova" / "kinova.toml")
+    for obj in (robot, scn, arm, kinova):
         text = repr(obj)
-        assert len(text) < 200 and "\n" not in text, text
+        assert len(text) < 160 and "\n" not in text, text
+    assert repr(arm) == (
+        "Robot('kinova', urdf='kinova.urdf', frame='j2s6s200_end_effector', nv=6, nq=9)"
+    )
     assert repr(scn) == (
         "Scenario('paper': robot 'comau_smart_six', paper reference, lqr r=0.001 solver=euler, "
         "3000 steps of 0.001 s)"

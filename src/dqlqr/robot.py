@@ -341,11 +341,8 @@ class Robot:
         return [f.name for f in self.model.frames if int(f.parentJoint) != 0]
 
     def __repr__(self) -> str:
-        source = self.name if self.builtin else str(self.urdf_path or self.name)
-        return (
-            f"Robot({source!r}, frame={self.frame!r}, nq={self.nq}, nv={self.nv}, "
-            f"joints=[{', '.join(self.joint_names)}])"
-        )
+        urdf = "" if self.builtin or self.urdf_path is None else f", urdf={self.urdf_path.name!r}"
+        return f"Robot({self.name!r}{urdf}, frame={self.frame!r}, nv={self.nv}, nq={self.nq})"
 
     def spec(self) -> dict[str, Any]:
         """A JSON-able description from which :func:`robot_from_spec` loads this robot again."""

@@ -292,7 +292,10 @@ def test_controller_factory_and_plan(paper: Scenario) -> None:
         (short.with_overrides(r=0.1), "weights differ"),
         (short.with_overrides(horizon=0.3), "horizon differs"),
         (short.with_overrides(step=0.002), "step differs"),
-        (dataclasses.replace(short, trajectory=PaperTrajectory(amplitude=0.2)), "reference differs"),
+        (
+            dataclasses.replace(short, trajectory=PaperTrajectory(amplitude=0.2)),
+            "reference differs",
+        ),
     ]:
         with pytest.raises(ScheduleError, match=part):
             other.controller(schedule)

@@ -546,8 +546,8 @@ def test_a_run_that_cannot_fit_in_memory_is_refused_with_the_estimate(tmp_path: 
 
 @pytest.mark.parametrize("controller", ["lqr", "k"])
 def test_the_memory_estimate_covers_the_measured_peak(tmp_path: Path, controller: str) -> None:
-    """Peak RSS of a 20 s run (20,000 steps) in a fresh process, against the estimate."""
-    horizon = 20.0
+    """Peak RSS of a 60 s run (60,000 steps) in a fresh process, against the estimate."""
+    horizon = 60.0
     script = (
         "import resource, subprocess, sys; "
         f"subprocess.run([{DQLQR!r}, 'simulate', '--horizon', '{horizon}', '--controller', "

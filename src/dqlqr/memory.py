@@ -8,9 +8,12 @@ linearly with ``N = horizon / step``. Per step, in float64 words:
 - the reference sampled on the grid, ``h_d`` and ``dh_d``: 16 words;
 - LQR's schedule: ``t``, the upper triangle of ``P`` (36) and ``xi`` (8): 45 words.
 
-With :data:`OVERHEAD` for the temporaries beside them and :data:`BASELINE` for the interpreter
-and Pinocchio, this is within 25% of the peak resident memory measured on the paper's arm
-(``tests/test_first_hour.py`` checks it on a 20 s run).
+With :data:`OVERHEAD` for the temporaries and the allocator's slack beside them,
+:data:`LOOP_BYTES` for the closed loop's own per-step bytes and :data:`BASELINE` for the
+interpreter and Pinocchio, this covers the peak resident memory measured on the paper's arm
+(``python benchmarks/bench_memory_estimate.py``: 5 to 120 s horizons, LQR and K, the estimate
+1.07 to 1.36 times the peak, taken under load; ``tests/test_first_hour.py`` checks a 60 s run
+of each).
 
 The memory available is the smallest of: the kernel's ``MemAvailable`` (``/proc/meminfo``),
 the address-space limit (``ulimit -v``) less what the process already maps, and the cgroup's
@@ -25,16 +28,19 @@ from pathlib import Path
 from dqlqr.errors import RunError
 
 #: Bytes of the interpreter, numpy, scipy and Pinocchio before a run starts.
-BASELINE = 200 * 2**20
-#: A factor on the per-step arrays for the temporaries made beside them.
-OVERHEAD = 1.15
+BASELINE = 160 * 2**20
+#: A factor on the per-step arrays for the temporaries made beside them, and the closed loop's
+#: own bytes per step (its records and chunks), both calibrated on the measured peaks
+#: (``benchmarks/bench_memory_estimate.py``; re-measure when the loop changes).
+OVERHEAD = 2.5
+LOOP_BYTES = 1024
 
 
 def run_bytes(n_steps: int, nq: int, nv: int, *, lqr: bool) -> int:
     """An estimate of the peak memory (bytes) of a run of ``n_steps`` steps (see the module)."""
     words = 34 + nq + nv + 16 + (45 if lqr else 0)
-    per_step = 8 * words + 1
-    return int(BASELINE + OVERHEAD * per_step * (n_steps + 1))
+    per_step = OVERHEAD * (8 * words + 1) + LOOP_BYTES
+    return int(BASELINE + per_step * (n_steps + 1))
 
 
 def plan_bytes(n_steps: int) -> int:

@@ -764,6 +764,11 @@ def test_built_in_names_ignore_case(tmp_path: Path) -> None:
     code, out, err = run_script([*SIM, "--json"], tmp_path)
     assert code == 0, err
     assert json.loads(out)["robot"] == "comau_smart_six"
+    code, out, err = run_script(["simulate", "PAPER", "--horizon", "0.05", "--json"], tmp_path)
+    assert code == 0, err
+    assert json.loads(out)["scenario"] == "paper"
+    code, _, err = run_script(["simulate", "papr"], tmp_path)
+    assert code == 2 and "(did you mean 'paper'?)" in err
 
 
 def test_view_finds_a_moved_urdf_with_package_dir(tmp_path: Path) -> None:

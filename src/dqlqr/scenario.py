@@ -464,9 +464,9 @@ def load_scenario(
         isinstance(name_or_path, os.PathLike) or os.sep in text or text.endswith(".toml")
     )
     if not looks_like_path and not Path(text).is_file():
-        if text in BUILTIN_SCENARIOS:
+        if text.lower() in BUILTIN_SCENARIOS:  # built-in names match case-insensitively
             return paper_scenario()
-        close = difflib.get_close_matches(text, BUILTIN_SCENARIOS, n=1)
+        close = difflib.get_close_matches(text.lower(), BUILTIN_SCENARIOS, n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         raise ScenarioError(
             f"{text}: no such scenario file, and not a built-in scenario{hint}; built-in "

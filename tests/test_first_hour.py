@@ -786,3 +786,18 @@ def test_view_finds_a_moved_urdf_with_package_dir(tmp_path: Path) -> None:
     )
     assert code == 0, err
     assert (tmp_path / "p.html").read_text().lstrip().startswith("<!DOCTYPE html>")
+
+
+def test_the_memory_available_is_the_kernels_and_a_run_beyond_it_is_refused() -> None:
+    from dqlqr import memory
+
+    meminfo = Path("/proc/meminfo").read_text()
+    kernel = int(re.search(r"^MemAvailable:\s+(\d+) kB", meminfo, flags=re.M)[1]) * 1024
+    free = memory.available_bytes()
+    assert free is not None and free <= kernel * 1.05  # MemAvailable moves between the reads
+    with pytest.raises(dqlqr.errors.RunError, match=r"needs about .* of memory \(estimated"):
+        memory.check_fits(2 * kernel, "this run")
+    memory.check_fits(2**20, "this run")  # 1 MiB fits
+    # the estimate grows linearly in the steps: twice the steps, twice the per-step part
+    one, two = memory.run_bytes(10_000, 6, 6, lqr=True), memory.run_bytes(20_001, 6, 6, lqr=True)
+    assert two - memory.BASELINE == pytest.approx(2 * (one - memory.BASELINE), abs=2)

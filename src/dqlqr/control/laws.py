@@ -1,0 +1,229 @@
+r"""Task-space control laws: DQ-LQR (Eq. (14)), proportional (K) and proportional + feed-forward.
+
+Every controller maps the current pose ``h`` and pose Jacobian ``J`` (8 x nv) at grid step
+``k`` to the joint velocity ``qdot`` and the task-space command ``u`` of the error dynamics
+``de/dt = A e + u + c`` (Eq. (5)), where ``u = -N qdot`` and
+
+    ``e = 1 - h* h_d``  (Eq. (4)),    ``N = H8-(h_d) C8 J``.
+
+- LQR: ``u = -R^-1 (P e + xi)``, ``qdot = N^+ R^-1 (P e + xi)``      (Eq. (14))
+- K:   ``u = -K e``,                  ``qdot = N^+ K e``
+- K+FF (the paper's, ``feedforward="current"``): ``qdot = N^+ (K e - vec(h* dh_d))``;
+  with ``feedforward="desired"``: ``qdot = N^+ (K e - vec(h_d* dh_d))`` (the term then cancels
+  ``c`` exactly). Both coincide on the trajectory.
+
+Each law is written once, as plain data: an :class:`AffineLaw` ``-u = G e + F h + f`` over a
+chunk of steps, which the closed loop (:mod:`dqlqr.simulate`) combines for any number of runs,
+and :meth:`Controller.command` evaluates at one step for a real-time loop. ``vec(h* h_d) =
+H8-(h_d) C8 vec h`` (:func:`dqlqr.dualquat.hminus_c8`), so one matrix gives both the error and
+``N``.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dqlqr.control.pinv import Pseudoinverse
+from dqlqr.dualquat import HMC, ONE, hminus_c8
+from dqlqr.errors import InputError, ScheduleError
+
+if TYPE_CHECKING:
+    from dqlqr.lqr import Schedule
+
+Array = NDArray[np.float64]
+
+_EYE8 = np.eye(8)
+_EYE8.setflags(write=False)
+_ZERO8 = np.zeros(8)
+_ZERO8.setflags(write=False)
+_F8 = np.dtype(np.float64)
+
+
+def _floats(x: ArrayLike) -> Array:
+    """``x`` as a float array (itself when it is one already: the common case, made cheap)."""
+    if x.__class__ is np.ndarray and x.dtype == _F8:
+        return x
+    return np.asarray(x, dtype=np.float64)
+
+
+_F8 = np.dtype(np.float64)
+
+
+class Command(NamedTuple):
+    """One control step's output: joint velocity, task-space command and diagnostics.
+
+    A named tuple (immutable, and cheaper to make than a frozen dataclass: it is made once per
+    control step).
+    """
+
+    qdot: Array
+    u: Array
+    e: Array
+    sigma_min: float
+
+
+class AffineLaw(NamedTuple):
+    """A control law over a chunk of ``c`` steps as plain data: ``-u_k = G_k e_k + F_k h_k + f_k``.
+
+    ``G`` (c, 8, 8) feeds back the error, ``F`` (c, 8, 8) the pose (``None`` when zero) and ``f``
+    (c, 8) is the feed-forward; ``G`` may be one (8, 8) and ``f`` one (8,) for every step. The
+    closed loop combines these for any number of runs at once.
+    """
+
+    G: Array
+    F: Array | None
+    f: Array
+
+
+class Controller:
+    """A task-space controller: a law ``u = -(G e + F h + f)`` or any ``u(e, h, h_d, dh_d)``.
+
+    Subclasses implement :meth:`law` (an affine law as plain data: the closed loop then runs any
+    number of them at once) or, for a law that is not affine, :meth:`task_command` (called once
+    per step and run).
+    """
+
+    kind: str = "controller"
+
+    def __init__(self, pinv: Pseudoinverse | None = None) -> None:
+        self.pinv = pinv if pinv is not None else Pseudoinverse()
+
+    def law(self, steps: slice, h_d: Array, dh_d: Array) -> AffineLaw | None:
+        """The law over the grid steps ``steps`` (``c`` of them) as an :class:`AffineLaw`, given
+        the reference ``h_d``, ``dh_d`` (c, 8) on them; ``None`` (the default) when the law is not
+        affine, and :meth:`task_command` gives ``u`` step by step."""
+        return None
+
+    def task_command(self, k: int, e: Array, h: Array, h_d: Array, dh_d: Array) -> Array:
+        """The task-space command ``u`` (8,) at grid step ``k`` for the error ``e``.
+
+        By default from :meth:`law` at that one step: ``u = -(G e + F h + f)``.
+        """
+        law = self.law(slice(k, k + 1), h_d[None], dh_d[None])
+        if law is None:
+            raise NotImplementedError(
+                f"{type(self).__name__}: implement law() (an affine law) or task_command()"
+            )
+        G, f = law.G, law.f
+        b = (G if G.ndim == 2 else G[0]) @ e + (f if f.ndim == 1 else f[0])
+        if law.F is not None:
+            b += law.F[0] @ h
+        return -b
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-able description for metadata."""
+        return {"kind": self.kind, "threshold": self.pinv.threshold, "damping": self.pinv.damping}
+
+    def check_grid(self, n_steps: int, step: float) -> None:
+        """Raise if the controller cannot run on the grid ``t_k = k step``, ``k = 0..n_steps``.
+
+        Stateless controllers run on any grid; the LQR controller checks its schedule's.
+        """
+
+    def command(
+        self, k: int, h: ArrayLike, J: ArrayLike, h_d: ArrayLike, dh_d: ArrayLike
+    ) -> Command:
+        """One control step, as a robot's real-time loop calls it: ``qdot = -N^+ u`` with
+        ``N = H8-(h_d) C8 J`` and ``u`` from the law (:meth:`task_command`)."""
+        h, J, h_d, dh_d = _floats(h), _floats(J), _floats(h_d), _floats(dh_d)
+        hc = hminus_c8(h_d)
+        e = ONE - hc @ h  # Eq. (4): e = 1 - h* h_d
+        u = self.task_command(k, e, h, h_d, dh_d)
+        qdot, s_min = self.pinv.solve(hc @ J, -u)
+        return Command(qdot, u, e, s_min)
+
+    def step(self, robot: Any, k: int, q: ArrayLike, h_d: ArrayLike, dh_d: ArrayLike) -> Command:
+        """Convenience for a real robot loop: pose and Jacobian from ``robot`` at ``q``."""
+        h, J = robot.pose_and_jacobian(q)
+        return self.command(k, h, J, h_d, dh_d)
+
+
+class ProportionalController(Controller):
+    """The K controller: ``u = -K e``, ``qdot = N^+ K e``, with ``K = k I8``."""
+
+    kind = "k"
+
+    def __init__(self, k: float = 10.0, pinv: Pseudoinverse | None = None) -> None:
+        super().__init__(pinv)
+        if not (np.isfinite(k) and k > 0):
+            raise InputError(f"k: expected a finite gain > 0, got {k!r}")
+        self.k = float(k)
+
+    def law(self, steps: slice, h_d: Array, dh_d: Array) -> AffineLaw:
+        return AffineLaw(self.k * _EYE8, None, _ZERO8)
+
+    def check_grid(self, n_steps: int, step: float) -> None:
+        """Raise :class:`~dqlqr.errors.RunError` if ``step * k >= 2`` (the loop would diverge)."""
+        from dqlqr.stiffness import check_closed_loop
+
+        check_closed_loop(self.k, step, "k")
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "k": self.k}
+
+
+class FeedforwardController(ProportionalController):
+    """The K+FF controller: ``u = -(K e - vec(x* dh_d))``, ``x = h`` (paper) or ``x = h_d``."""
+
+    kind = "kff"
+
+    def __init__(
+        self, k: float = 10.0, feedforward: str = "current", pinv: Pseudoinverse | None = None
+    ) -> None:
+        super().__init__(k, pinv)
+        if feedforward not in ("current", "desired"):
+            raise InputError(
+                f"feedforward: expected 'current' (the paper's) or 'desired', got {feedforward!r}"
+            )
+        self.feedforward = feedforward
+
+    def law(self, steps: slice, h_d: Array, dh_d: Array) -> AffineLaw:
+        # -u = K e - vec(x* dh_d) = K e - H8-(dh_d) C8 x, with x = h or h_d
+        c = h_d.shape[0]
+        G = self.k * _EYE8
+        hf = (dh_d @ HMC).reshape(c, 8, 8)
+        if self.feedforward == "current":
+            return AffineLaw(G, -hf, _ZERO8)
+        return AffineLaw(G, None, -(hf @ h_d[..., None])[..., 0])
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "feedforward": self.feedforward}
+
+
+class LQRController(Controller):
+    """DQ-LQR from a schedule: ``u_k = -R_k^-1 (P_k e + xi_k)`` (Eqs. (8), (10), (14))."""
+
+    kind = "lqr"
+
+    def __init__(self, schedule: Schedule, pinv: Pseudoinverse | None = None) -> None:
+        super().__init__(pinv)
+        self.schedule = schedule
+
+    def law(self, steps: slice, h_d: Array, dh_d: Array) -> AffineLaw:
+        s = self.schedule
+        return AffineLaw(s.gains(steps), None, s.feedforward[steps])
+
+    def task_command(self, k: int, e: Array, h: Array, h_d: Array, dh_d: Array) -> Array:
+        """The law at one step, from the schedule's gains cached a chunk at a time
+        (:meth:`dqlqr.lqr.Schedule.command`): what a real-time loop calls."""
+        return self.schedule.command(k, e)
+
+    def check_grid(self, n_steps: int, step: float) -> None:
+        s = self.schedule
+        if s.n_steps != n_steps or abs(s.step - step) > 1e-12 * max(1.0, step):
+            raise ScheduleError(
+                f"schedule grid ({s.n_steps} steps of {s.step:g} s, horizon {s.horizon:g} s) does "
+                f"not match the simulation ({n_steps} steps of {step:g} s, horizon "
+                f"{n_steps * step:g} s); plan again with the same horizon and step"
+            )
+        from dqlqr.stiffness import CLOSED_LOOP_LIMIT, check_closed_loop, max_feedback_gain
+
+        gain, where = max_feedback_gain(s, at_least=CLOSED_LOOP_LIMIT / step)
+        check_closed_loop(gain, step, f"lambda_max(R^-1 P) at t = {where:g} s")
+
+    def describe(self) -> dict[str, Any]:
+        meta = self.schedule.meta
+        return {**super().describe(), "weights": meta.get("weights"), "solver": meta.get("solver")}

@@ -701,6 +701,7 @@ def test_the_readme_ur5_example_runs_as_shown(tmp_path: Path) -> None:
     shutil.copy(EXAMPLES / "make_references.py", tmp_path)
     script = tmp_path / "make_references.py"
     subprocess.run([sys.executable, str(script), "ur5"], check=True, capture_output=True)
+    assert (folder / "ref.csv").read_bytes() == (EXAMPLES / "ur5" / "ref.csv").read_bytes()
     code, out, err = run_script(["simulate", "ur5.toml"], folder)
     assert code == 0, err
     readme = README.read_text()

@@ -33,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 from dqlqr import dualquat as dq
 from dqlqr import sign
 from dqlqr.errors import InputError
+from dqlqr.grid import chunks
 
 if TYPE_CHECKING:
     from dqlqr.disturbance import BaseDrift
@@ -193,7 +194,22 @@ def cost(trace: Any, weights: Weights, robot: Robot, disturbance: BaseDrift | No
     disturbance
         The base drift the run underwent (:attr:`dqlqr.scenario.Scenario.disturbance`), or None.
     """
-    fk, J = kinematics(robot, trace.q)
-    tc = TrackingCost.for_run(trace, weights, fk, disturbance)
-    n = tc.n_steps
-    return tc.total(trace.e, tc.realised(J[:n], trace.qdot[:n]))
+    t = np.asarray(trace.t, dtype=np.float64)
+    if t.ndim != 1 or t.size < 2:
+        raise InputError(f"trace: t must be a vector of >= 2 times, got shape {t.shape}")
+    n = t.size - 1
+    running = 0.0
+    # a chunk of steps at a time: the memory stays bounded, not proportional to the horizon
+    for sl in chunks(n):
+        tt = t[sl]
+        fk, J = kinematics(robot, trace.q[sl])
+        h_base = _base_poses(disturbance, tt)
+        M = task_maps(trace.h_d[sl], h_base)
+        h = fk if h_base is None else dq.mul(h_base, fk)
+        M *= sign.continuous(h, np.asarray(trace.h[sl], dtype=np.float64))[:, None, None]
+        e = np.asarray(trace.e[sl], dtype=np.float64)
+        u = -np.einsum("kij,kjl,kl->ki", M, J, np.asarray(trace.qdot[sl], dtype=np.float64))
+        running += float(np.einsum("ki,kij,kj->", e, weights.q.at(tt), e))
+        running += float(np.einsum("ki,kij,kj->", u, weights.r.at(tt), u))
+    e_n = np.asarray(trace.e[n], dtype=np.float64)
+    return float((t[1] - t[0]) * running + e_n @ weights.S @ e_n)

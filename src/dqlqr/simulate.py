@@ -50,7 +50,7 @@ from dqlqr.disturbance import BaseDrift
 from dqlqr.dualquat import HMC, ONE
 from dqlqr.errors import InputError, RunError
 from dqlqr.files import atomic_write
-from dqlqr.grid import time_grid
+from dqlqr.grid import CHUNK, time_grid
 from dqlqr.limits import JointLimits, count_flags
 from dqlqr.plant import KinematicPlant, Plant
 from dqlqr.posture import NullspacePosture
@@ -341,8 +341,11 @@ def _is_affine(controller: Controller) -> bool:
     return task_at is Controller or issubclass(law_at, task_at)
 
 
-#: The loop builds the per-step matrices of this many run-steps at a time (bounds its memory).
-_CHUNK_RUN_STEPS = 1 << 16
+#: The loop builds the per-step matrices (reference, laws) of about this many run-steps at a
+#: time, and of at least ``_MIN_CHUNK`` steps: its memory stays bounded, not proportional to the
+#: horizon, and each run's law is asked for once per chunk.
+_CHUNK_RUN_STEPS = CHUNK
+_MIN_CHUNK = 64
 
 
 class _Loop:
@@ -376,7 +379,7 @@ class _Loop:
         self.pinv = BatchPseudoinverse([c.pinv for c in controllers])
         self.laws = [_is_affine(c) for c in controllers]
         self.custom = [i for i, affine in enumerate(self.laws) if not affine]
-        self.chunk = max(1, min(n1, _CHUNK_RUN_STEPS // m))
+        self.chunk = min(n1, max(_MIN_CHUNK, _CHUNK_RUN_STEPS // m))
         self.block = -1
         nq, nv = robot.nq, robot.nv
         self.q_rec = np.empty((m, n1, nq))

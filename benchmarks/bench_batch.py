@@ -49,7 +49,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 import scipy.linalg
 import dqlqr
-from dqlqr.lqr import plan
+from dqlqr.planner import plan
 from dqlqr.trajectory import PaperTrajectory
 from dqlqr.weights import Weights
 THETA0 = np.array([0.0, 0.0, -np.pi / 2, 0.0, np.pi / 2, 0.0])

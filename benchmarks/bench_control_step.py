@@ -39,7 +39,7 @@ from common import (
     verdict,
 )
 from dqlqr.control import LQRController
-from dqlqr.lqr import plan
+from dqlqr.planner import plan
 from dqlqr.robot import load_robot
 from dqlqr.trajectory import PaperTrajectory
 from dqlqr.weights import Weights

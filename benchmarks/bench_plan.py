@@ -31,7 +31,7 @@ import numpy as np
 
 from common import interleaved, machine, med, pin_blas, row, verdict
 from dqlqr import dualquat as dq
-from dqlqr.lqr import plan
+from dqlqr.planner import plan
 from dqlqr.trajectory import PaperTrajectory
 from dqlqr.weights import Weights
 

@@ -7,7 +7,7 @@ Run: ``python benchmarks/table_i_readings.py`` (about 10 s; ``--no-peer`` skips 
    8 and 12 ms, and the first (1 ms) reading; the largest difference from Table I of each.
 2. The text's remark: K+FF's Vel. and Acc. against the LQR r = 0.001's ("25% and 250%").
 3. The stability limits the code checks, on the 10 ms grid: ``step * 2 sqrt(lambda_max(Q R^-1))``
-   (Euler < 2, rk4 < 2.785, :mod:`dqlqr.stiffness`), ``step * k`` and
+   (Euler < 2, rk4 < 2.785, :mod:`dqlqr.planner.stiffness`), ``step * k`` and
    ``step * max_t lambda_max(R^-1 P)`` (< 2, the sampled closed loop).
 4. A second method: the five closed loops written against DQ Robotics' kinematics (its COMAU,
    its reference from DQ objects, ``numpy.linalg.pinv``, forward Euler), the LQR columns playing
@@ -26,8 +26,8 @@ import numpy as np
 
 from common import THETA0, check_peer_model, comau_dqrobotics, machine, peer_reference, pin_blas
 from dqlqr import paper
+from dqlqr.planner.stiffness import max_feedback_gain, riccati_rate
 from dqlqr.robot import load_robot
-from dqlqr.stiffness import max_feedback_gain, riccati_rate
 from dqlqr.weights import Weights
 
 KEYS = ("error", "velocity", "acceleration")

@@ -13,8 +13,8 @@ from dqlqr.control import (
     Pseudoinverse,
 )
 from dqlqr.errors import InputError, ScheduleError
-from dqlqr.lqr import plan
 from dqlqr.paper import THETA0
+from dqlqr.planner import plan
 from dqlqr.simulate import simulate
 from dqlqr.trajectory import FunctionTrajectory, PaperTrajectory
 from dqlqr.weights import Weights

@@ -14,8 +14,8 @@ from dqlqr import dualquat as dq
 from dqlqr.control import LQRController
 from dqlqr.disturbance import BaseDrift
 from dqlqr.errors import InputError
-from dqlqr.lqr import plan
 from dqlqr.paper import HORIZON, STEP_1MS, THETA0
+from dqlqr.planner import plan
 from dqlqr.simulate import simulate
 from dqlqr.trajectory import PaperTrajectory
 from dqlqr.weights import Weights
@@ -37,7 +37,7 @@ def test_base_pose_and_twist_agree():
 
 def test_error_terms_are_exact(comau):
     """de/dt of the drifting arm equals (A + dA) e + u + c + dc at any state, not just e = 0."""
-    from dqlqr.lqr import error_dynamics
+    from dqlqr.planner import error_dynamics
 
     traj = PaperTrajectory()
     rng = np.random.default_rng(1)

@@ -16,7 +16,7 @@ import scipy.linalg
 from dqlqr import dualquat as dq
 from dqlqr.errors import InputError, RunError, ScheduleError, TrajectoryError
 from dqlqr.grid import CHUNK
-from dqlqr.lqr import (
+from dqlqr.planner import (
     SOLVERS,
     Schedule,
     error_dynamics,
@@ -309,12 +309,12 @@ def test_lsoda_follows_a_sampled_reference_as_closely_as_the_plain_solve() -> No
 def test_lsoda_jacobian_is_the_derivative_of_its_right_hand_side() -> None:
     # LSODA's stiff phase uses the analytic Jacobian: central differences of the right-hand
     # side, on a segment where Q and R both vary
-    from dqlqr import lqr
+    from dqlqr.planner import solvers
 
     w = Weights(s=0.0, q=[[0.0, 0.5], [1.0, 2.0]], r=[[0.0, 0.01], [1.0, 0.03]])
     t = np.arange(101) * 0.01
-    dynamics = lqr._AugmentedDynamics(PAPER, None, t, *PAPER.sample(t), 1e-10)
-    rhs, jac = lqr._segment_equations(dynamics, w, 1.0, 0.0)
+    dynamics = solvers.AugmentedDynamics(PAPER, None, t, *PAPER.sample(t), 1e-10)
+    rhs, jac = solvers.segment_equations(dynamics, w, 1.0, 0.0)
     y = np.random.default_rng(3).normal(size=44)
     J = jac(0.37, y)
     h = 1e-6

@@ -14,7 +14,7 @@ from dqlqr import dualquat as dq
 from dqlqr.control import FeedforwardController, LQRController, ProportionalController
 from dqlqr.disturbance import BaseDrift
 from dqlqr.errors import ScenarioError, ScheduleError, TrajectoryError
-from dqlqr.lqr import plan
+from dqlqr.planner import plan
 from dqlqr.robot import urdf_dir
 from dqlqr.scenario import SCHEMA, Scenario, load_scenario
 from dqlqr.trajectory import PaperTrajectory, SampledTrajectory

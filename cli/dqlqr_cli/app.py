@@ -13,7 +13,7 @@ from dqlqr_cli.common import Progress, emit_json, fail, guarded, warn
 from dqlqr_cli.outputs import Outputs
 
 if TYPE_CHECKING:
-    from dqlqr.lqr import Schedule
+    from dqlqr.planner import Schedule
     from dqlqr.scenario import Scenario
     from dqlqr.simulate import Trace
 
@@ -331,7 +331,7 @@ def _scenario(
 def _load_schedule(path: Path, scn: Scenario) -> Schedule:
     """Read ``--schedule`` and check that it was planned for this scenario."""
     from dqlqr.errors import ScheduleError
-    from dqlqr.lqr import Schedule
+    from dqlqr.planner import Schedule
 
     if scn.controller_kind != "lqr":
         raise fail(

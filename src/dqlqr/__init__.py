@@ -34,8 +34,8 @@ _LAZY = {
     "Trajectory": "dqlqr.trajectory",
     "PaperTrajectory": "dqlqr.trajectory",
     "Weights": "dqlqr.weights",
-    "plan": "dqlqr.lqr",
-    "Schedule": "dqlqr.lqr",
+    "plan": "dqlqr.planner",
+    "Schedule": "dqlqr.planner",
     "Controller": "dqlqr.control",
     "LQRController": "dqlqr.control",
     "ProportionalController": "dqlqr.control",
@@ -46,7 +46,7 @@ _LAZY = {
     "simulate_many": "dqlqr.simulate",
     "KinematicPlant": "dqlqr.plant",
     "DynamicPlant": "dqlqr.plant",
-    "plan_many": "dqlqr.lqr",
+    "plan_many": "dqlqr.planner",
     "load_scenario": "dqlqr.scenario",
     "Scenario": "dqlqr.scenario",
     "TrackingCost": "dqlqr.cost",
@@ -57,7 +57,7 @@ _SUBMODULES = {
     "robot",
     "trajectory",
     "weights",
-    "lqr",
+    "planner",
     "control",
     "disturbance",
     "simulate",
@@ -79,10 +79,10 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports
     from dqlqr.control import Pseudoinverse as Pseudoinverse
     from dqlqr.cost import TrackingCost as TrackingCost
     from dqlqr.disturbance import BaseDrift as BaseDrift
-    from dqlqr.lqr import Schedule as Schedule
-    from dqlqr.lqr import plan as plan
-    from dqlqr.lqr import plan_many as plan_many
     from dqlqr.optimality import Optimality as Optimality
+    from dqlqr.planner import Schedule as Schedule
+    from dqlqr.planner import plan as plan
+    from dqlqr.planner import plan_many as plan_many
     from dqlqr.plant import DynamicPlant as DynamicPlant
     from dqlqr.plant import KinematicPlant as KinematicPlant
     from dqlqr.robot import Robot as Robot

@@ -127,7 +127,7 @@ def controllers_for(
     solver: str | None = None,
 ) -> list[Controller]:
     """The controller of each case on the grid of ``step``: the LQR schedules planned together
-    (:func:`dqlqr.lqr.plan_many`, with ``solver``, default :func:`default_solver`), K as
+    (:func:`dqlqr.planner.plan_many`, with ``solver``, default :func:`default_solver`), K as
     ``u = -K e`` and K+FF as ``u = -(K e - vec(x^* dh_d))`` with ``x`` from ``feedforward``
     (``"desired"``: ``h_d``, ``"current"``: ``h``)."""
     solver = default_solver(step) if solver is None else solver

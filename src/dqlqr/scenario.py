@@ -103,7 +103,7 @@ from dqlqr.errors import (
 )
 from dqlqr.grid import time_grid
 from dqlqr.limits import JointLimits
-from dqlqr.lqr import SOLVERS, Schedule, plan
+from dqlqr.planner import SOLVERS, Schedule, plan
 from dqlqr.plant import INNER_LOOPS, DynamicPlant
 from dqlqr.posture import NullspacePosture
 from dqlqr.robot import BUILTINS, Robot, load_robot

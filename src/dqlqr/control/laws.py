@@ -31,7 +31,7 @@ from dqlqr.dualquat import HMC, ONE, hminus_c8
 from dqlqr.errors import InputError, ScheduleError
 
 if TYPE_CHECKING:
-    from dqlqr.lqr import Schedule
+    from dqlqr.planner import Schedule
 
 Array = NDArray[np.float64]
 
@@ -157,7 +157,7 @@ class ProportionalController(Controller):
 
     def check_grid(self, n_steps: int, step: float) -> None:
         """Raise :class:`~dqlqr.errors.RunError` if ``step * k >= 2`` (the loop would diverge)."""
-        from dqlqr.stiffness import check_closed_loop
+        from dqlqr.planner.stiffness import check_closed_loop
 
         check_closed_loop(self.k, step, "k")
 
@@ -208,7 +208,7 @@ class LQRController(Controller):
 
     def task_command(self, k: int, e: Array, h: Array, h_d: Array, dh_d: Array) -> Array:
         """The law at one step, from the schedule's gains cached a chunk at a time
-        (:meth:`dqlqr.lqr.Schedule.command`): what a real-time loop calls."""
+        (:meth:`dqlqr.planner.Schedule.command`): what a real-time loop calls."""
         return self.schedule.command(k, e)
 
     def check_grid(self, n_steps: int, step: float) -> None:
@@ -219,7 +219,7 @@ class LQRController(Controller):
                 f"not match the simulation ({n_steps} steps of {step:g} s, horizon "
                 f"{n_steps * step:g} s); plan again with the same horizon and step"
             )
-        from dqlqr.stiffness import CLOSED_LOOP_LIMIT, check_closed_loop, max_feedback_gain
+        from dqlqr.planner.stiffness import CLOSED_LOOP_LIMIT, check_closed_loop, max_feedback_gain
 
         gain, where = max_feedback_gain(s, at_least=CLOSED_LOOP_LIMIT / step)
         check_closed_loop(gain, step, f"lambda_max(R^-1 P) at t = {where:g} s")

@@ -1,0 +1,516 @@
+"""The schedule: ``P_k``, ``xi_k`` and ``R_k^-1`` on the grid, what a controller plays back.
+
+A schedule is computed once (:func:`dqlqr.planner.plan`) before the robot moves, saved to and
+loaded from ``.npz`` files, and checked against the reference and weights it is used with.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import zipfile
+import zlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dqlqr.errors import InputError, ScheduleError
+from dqlqr.files import atomic_write
+from dqlqr.grid import CHUNK, chunks, times
+from dqlqr.planner.dynamics import ModelledDisturbance
+from dqlqr.trajectory import Trajectory
+from dqlqr.weights import Weights
+
+Array = NDArray[np.float64]
+
+
+#: The version of the schedule file layout written by :meth:`Schedule.save`.
+FORMAT_VERSION = 1
+
+
+#: Decimals kept before hashing samples, so that last-bit noise does not change a hash.
+HASH_DECIMALS = 12
+
+
+_ARRAYS = ("t", "P", "xi", "Rinv", "meta")
+
+
+IU = np.triu_indices(8)
+
+
+IU0, IU1 = IU
+
+
+# PACK[i, j] is the index of P[i, j] in the 36 packed upper-triangle entries
+PACK = np.zeros((8, 8), dtype=np.intp)
+PACK[IU] = np.arange(36)
+PACK[IU[1], IU[0]] = np.arange(36)
+
+
+def sample_hash(*arrays: Array) -> str:
+    h = hashlib.sha256()
+    for a in arrays:
+        _hash_update(h, a)
+    return h.hexdigest()
+
+
+def _hash_update(h: Any, a: ArrayLike) -> None:
+    r = np.round(np.asarray(a, dtype=np.float64), HASH_DECIMALS) + 0.0  # + 0.0: no -0.0
+    h.update(np.ascontiguousarray(r, dtype="<f8").tobytes())
+
+
+def reference_hash(trajectory: Trajectory, t: ArrayLike) -> str:
+    """sha256 of the samples ``h_d(t_k)`` and ``dh_d/dt(t_k)``, rounded to 12 decimals."""
+    h_d, dh_d = trajectory.sample(t)
+    return sample_hash(h_d, dh_d)
+
+
+def weights_hash(weights: Weights, t: ArrayLike) -> str:
+    """sha256 of ``S``, ``Q(t_k)`` and ``R(t_k)`` on the grid, rounded to 12 decimals.
+
+    Hashed a chunk of the grid at a time (the digest of the whole arrays, in less memory).
+    """
+    t = np.asarray(t, dtype=np.float64)
+    h = hashlib.sha256()
+    _hash_update(h, weights.S)
+    for weight in (weights.q, weights.r):
+        for sl in chunks(t.size):
+            _hash_update(h, weight.at(t[sl]))
+    return h.hexdigest()
+
+
+def disturbance_hash(
+    disturbance: ModelledDisturbance | None, trajectory: Trajectory, t: Array
+) -> str | None:
+    """sha256 of the disturbance terms ``dA, dc`` on the grid (None without a disturbance)."""
+    if disturbance is None:
+        return None
+    h_d, _ = trajectory.sample(t)
+    h = hashlib.sha256()
+    for part in (0, 1):
+        for sl in chunks(t.size):
+            _hash_update(h, disturbance.error_terms(t[sl], h_d[sl])[part])
+    return h.hexdigest()
+
+
+def describe_object(obj: object) -> Any:
+    describe = getattr(obj, "describe", None)
+    if callable(describe):
+        return describe()
+    return None if obj is None else {"kind": type(obj).__name__}
+
+
+class Schedule:
+    r"""The solution of Eq. (13) on the grid ``t_k = k \tau``, ready for the controller.
+
+    Parameters and attributes
+    -------------------------
+    t
+        Grid times ``(N + 1,)``, ``t_k = k * step``.
+    P
+        Riccati solution ``P(t_k)`` ``(N + 1, 8, 8)``, symmetric.
+    xi
+        Feed-forward term ``xi(t_k)`` ``(N + 1, 8)``.
+    Rinv
+        ``R(t_k)^{-1}`` ``(N + 1, 8, 8)``.
+    meta
+        JSON-able metadata: ``format_version``, ``trajectory``, ``weights``, ``disturbance``,
+        ``solver``, ``step``, ``horizon``, ``n_steps``, ``reference_hash``, ``weights_hash``,
+        ``disturbance_hash``.
+
+    The arrays are read-only. The optimal command of Eqs. (8) and (10) is
+    ``u_k = -R_k^{-1} (P_k e + xi_k)`` (:meth:`command`).
+
+    **Storage.** ``P`` is kept as its 36 upper-triangle entries per step (:attr:`P_upper`) and
+    a constant ``R^{-1}`` once, so a ten-minute plan at 1 kHz takes 0.2 GB, not 1.2 GB;
+    :attr:`P`, :attr:`Rinv` and :attr:`gain` build the full ``(N + 1, 8, 8)`` arrays when
+    asked for, and :meth:`command` computes the gains ``R_k^{-1} P_k`` a chunk of
+    :data:`CHUNK` steps at a time. (A given ``P`` loses its lower triangle, which the checks
+    hold equal to the upper one within 1e-9.)
+    """
+
+    def __init__(
+        self,
+        t: ArrayLike,
+        P: ArrayLike,
+        xi: ArrayLike,
+        Rinv: ArrayLike,
+        meta: dict[str, Any] | None = None,
+    ) -> None:
+        t_, P_, xi_, R_ = _validated(t, P, xi, Rinv, "schedule")
+        rinv_const = R_[0] if np.all(R_ == R_[0]) else None
+        self._setup(
+            t_,
+            P_[:, IU0, IU1],
+            xi_,
+            rinv_const,
+            None if rinv_const is not None else R_[:, IU0, IU1],
+            {} if meta is None else meta,
+        )
+
+    @classmethod
+    def from_upper(
+        cls,
+        t: Array,
+        P_upper: Array,
+        xi: Array,
+        rinv_const: Array | None,
+        rinv_upper: Array | None,
+        meta: dict[str, Any],
+    ) -> Schedule:
+        """A schedule from the planner's packed arrays (checked there)."""
+        self = cls.__new__(cls)
+        self._setup(t, P_upper, xi, rinv_const, rinv_upper, meta)
+        return self
+
+    def _setup(
+        self,
+        t: Array,
+        P_upper: Array,
+        xi: Array,
+        rinv_const: Array | None,
+        rinv_upper: Array | None,
+        meta: dict[str, Any],
+    ) -> None:
+        self.t = np.ascontiguousarray(t, dtype=np.float64)
+        self._P_upper = np.ascontiguousarray(P_upper, dtype=np.float64)
+        self.xi = np.ascontiguousarray(xi, dtype=np.float64)
+        self._rinv_const = None if rinv_const is None else np.array(rinv_const, dtype=np.float64)
+        self._rinv_upper = rinv_upper
+        self.meta = meta
+        # k_k = R_k^-1 xi_k, so that a command is one matvec and one add
+        self._ff = np.empty_like(self.xi)
+        for sl in chunks(self.t.size):
+            self._ff[sl] = (self._rinv(sl) @ self.xi[sl, :, None])[..., 0]
+        for a in (self.t, self._P_upper, self.xi, self._ff, self._rinv_const, self._rinv_upper):
+            if a is not None:
+                a.setflags(write=False)
+        self._block = -1
+        self._block_gain = np.empty((0, 8, 8))
+
+    def __repr__(self) -> str:
+        return (
+            f"Schedule({self.n_steps} steps of {self.step:g} s, solver "
+            f"{self.meta.get('solver')!r}, weights {self.meta.get('weights')})"
+        )
+
+    def _rinv(self, sl: slice | NDArray[Any]) -> Array:
+        """``R_k^{-1}`` for the grid indices ``sl``: ``(8, 8)`` when constant, else stacked."""
+        if self._rinv_const is not None:
+            return self._rinv_const
+        assert self._rinv_upper is not None
+        return self._rinv_upper[sl][:, PACK]
+
+    @property
+    def P(self) -> Array:
+        """``P(t_k)`` ``(N + 1, 8, 8)``, built from :attr:`P_upper` (read-only)."""
+        out = self._P_upper[:, PACK]
+        out.setflags(write=False)
+        return out
+
+    @property
+    def P_upper(self) -> Array:
+        """The upper triangle of ``P(t_k)``, ``(N + 1, 36)`` in ``numpy.triu_indices(8)`` order."""
+        return self._P_upper
+
+    @property
+    def Rinv(self) -> Array:
+        """``R(t_k)^{-1}`` ``(N + 1, 8, 8)`` (read-only; a broadcast view when constant)."""
+        if self._rinv_const is not None:
+            return np.broadcast_to(self._rinv_const, (self.t.size, 8, 8))
+        out = self._rinv(slice(None))
+        out.setflags(write=False)
+        return out
+
+    @property
+    def Rinv_constant(self) -> Array | None:
+        """``R^{-1}`` (8, 8) when it is the same at every step, else ``None``."""
+        return self._rinv_const
+
+    @property
+    def step(self) -> float:
+        """The grid step ``tau`` in seconds."""
+        return float(self.t[1] - self.t[0])
+
+    @property
+    def horizon(self) -> float:
+        """The final time ``t_f = t_N`` in seconds."""
+        return float(self.t[-1])
+
+    @property
+    def n_steps(self) -> int:
+        """``N``: the grid has ``N + 1`` points."""
+        return int(self.t.size - 1)
+
+    @property
+    def gain(self) -> Array:
+        """The feedback gains ``R_k^{-1} P_k``, ``(N + 1, 8, 8)`` (read-only, built on demand)."""
+        out = np.empty((self.t.size, 8, 8))
+        for sl in chunks(self.t.size):
+            out[sl] = self.gains(sl)
+        out.setflags(write=False)
+        return out
+
+    @property
+    def feedforward(self) -> Array:
+        """The feed-forward terms ``R_k^{-1} xi_k``, ``(N + 1, 8)`` (read-only)."""
+        return self._ff
+
+    def gains(self, steps: slice | NDArray[Any]) -> Array:
+        """The feedback gains ``R_k^{-1} P_k`` (c, 8, 8) of the grid steps ``steps``."""
+        return self._rinv(steps) @ self._P_upper[steps][:, PACK]
+
+    def index(self, t: float) -> int:
+        """The grid index ``k`` nearest to time ``t``; InputError outside ``[0, t_f]``."""
+        k = round(float(t) / self.step) if np.isfinite(t) else -1
+        if not 0 <= k <= self.n_steps:
+            raise InputError(f"t: {t!r} s is outside the schedule's grid [0, {self.horizon:g}] s")
+        return k
+
+    def command(self, k: int, e: ArrayLike) -> Array:
+        r"""The optimal task-space command at grid index ``k``, Eqs. (8) and (10).
+
+        .. math:: u_k = -R_k^{-1} (P_k e + \xi_k)
+
+        Parameters
+        ----------
+        k
+            Grid index, ``0 <= k <= N`` (negative counts from the end, as in numpy).
+        e
+            The error ``vec(1 - h* h_d)`` (8,).
+
+        Returns
+        -------
+        u
+            (8,); computed as ``-(K_k e + k_k)`` with ``K_k = R_k^{-1} P_k`` (computed for
+            :data:`CHUNK` steps at a time) and ``k_k = R_k^{-1} xi_k`` (equal up to rounding).
+        """
+        size = self.t.size
+        if k < 0:
+            k += size
+        if not 0 <= k < size:
+            raise IndexError(f"k: index {k} is out of the grid 0..{size - 1}")
+        block, i = divmod(k, CHUNK)
+        if block != self._block:
+            self._block_gain = self.gains(slice(block * CHUNK, (block + 1) * CHUNK))
+            self._block = block
+        u = self._block_gain[i] @ e
+        u += self._ff[k]
+        np.negative(u, out=u)
+        return u
+
+    def commands(self, e: ArrayLike, k: ArrayLike | None = None) -> Array:
+        r"""Batched :meth:`command`: ``u_k = -R_k^{-1} (P_k e_k + \xi_k)``.
+
+        Parameters
+        ----------
+        e
+            Errors ``(M, 8)``.
+        k
+            Grid indices ``(M,)``; default ``0..N`` (then ``M = N + 1``).
+        """
+        idx = np.arange(self.t.size) if k is None else np.asarray(k, dtype=np.intp)
+        ee = np.asarray(e, dtype=np.float64)
+        if ee.shape != idx.shape + (8,):
+            raise InputError(f"e: expected shape {idx.shape + (8,)}, got {ee.shape}")
+        return -((self.gains(idx) @ ee[..., None])[..., 0] + self._ff[idx])
+
+    # ------------------------------------------------------------------------ files
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the schedule to ``path`` as ``.npz``, atomically.
+
+        The arrays ``t``, ``P``, ``xi``, ``Rinv`` and ``meta`` (a JSON string) go to a temporary
+        file in the same folder, which then replaces ``path`` (:func:`os.replace`), so a
+        reader never sees a half-written file.
+
+        Raises
+        ------
+        InputError
+            If the folder does not exist.
+        """
+        meta = json.dumps(self.meta, sort_keys=True)
+        return atomic_write(
+            path,
+            lambda f: np.savez(
+                f, t=self.t, P=self.P, xi=self.xi, Rinv=self.Rinv, meta=np.array(meta)
+            ),
+        )
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Schedule:
+        """Read a schedule written by :meth:`save`, checking it thoroughly.
+
+        Raises
+        ------
+        ScheduleError
+            Naming the file, if it is missing or unreadable, not a valid ``.npz``
+            (corrupted, truncated), lacks an array, has inconsistent shapes, non-finite values,
+            an asymmetric ``P``, an invalid grid, or ``meta`` that is not JSON of format
+            version 1.
+        """
+        path = Path(path)
+        name = f"schedule file {str(path)!r}"
+        if not path.exists():
+            raise ScheduleError(f"{name} does not exist")
+        if not path.is_file():
+            raise ScheduleError(f"{name} is not a file")
+        arrays: dict[str, np.ndarray] = {}
+        try:
+            # open the file here: np.load leaks its own handle when the zip is unreadable
+            with open(path, "rb") as f:
+                z = np.load(f, allow_pickle=False)
+                if not isinstance(z, np.lib.npyio.NpzFile):
+                    raise ScheduleError(f"{name} is not an .npz archive (a single .npy array?)")
+                with z:
+                    missing = [k for k in _ARRAYS if k not in z.files]
+                    if missing:
+                        raise ScheduleError(
+                            f"{name} lacks the arrays {missing} (has {sorted(z.files)}); "
+                            "write it with `dqlqr plan`"
+                        )
+                    for k in _ARRAYS:
+                        arrays[k] = z[k]
+        except ScheduleError:
+            raise
+        except PermissionError as exc:
+            raise ScheduleError(f"{name} cannot be read ({exc.strerror})") from None
+        except (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError, KeyError) as exc:
+            raise ScheduleError(
+                f"{name} is not a valid .npz schedule (corrupted or truncated?): {exc}"
+            ) from None
+        meta_arr = arrays.pop("meta")
+        if meta_arr.shape != () or meta_arr.dtype.kind != "U":
+            raise ScheduleError(f"{name}: 'meta' must be a JSON string")
+        try:
+            meta = json.loads(str(meta_arr))
+        except json.JSONDecodeError as exc:
+            raise ScheduleError(f"{name}: 'meta' is not valid JSON ({exc})") from None
+        if not isinstance(meta, dict):
+            raise ScheduleError(f"{name}: 'meta' must be a JSON object")
+        if meta.get("format_version") != FORMAT_VERSION:
+            raise ScheduleError(
+                f"{name}: format_version is {meta.get('format_version')!r}, this dqlqr reads "
+                f"version {FORMAT_VERSION}; plan it again"
+            )
+        for k in ("step", "horizon", "solver", "reference_hash", "weights_hash"):
+            if k not in meta:
+                raise ScheduleError(f"{name}: 'meta' lacks the key {k!r}")
+        t, P, xi, Rinv = _validated(arrays["t"], arrays["P"], arrays["xi"], arrays["Rinv"], name)
+        for k, have in (("step", float(t[1] - t[0])), ("horizon", float(t[-1]))):
+            want = meta[k]
+            if not isinstance(want, int | float) or abs(have - want) > 1e-9 * max(1.0, abs(want)):
+                raise ScheduleError(f"{name}: meta {k} = {want!r} but the grid has {have!r}")
+        return cls(t=t, P=P, xi=xi, Rinv=Rinv, meta=meta)
+
+    def check_matches(
+        self,
+        trajectory: Trajectory,
+        weights: Weights,
+        step: float,
+        horizon: float,
+        disturbance: ModelledDisturbance | None = None,
+    ) -> None:
+        """Raise :class:`ScheduleError` unless this schedule was planned for these inputs.
+
+        A schedule depends on the grid, the reference samples ``h_d(t_k), dh_d(t_k)`` and the
+        weights ``S, Q(t_k), R(t_k)`` (and a modelled disturbance), never on the robot or its
+        start. The reference counts up to one sign: ``-h_d, -dh_d`` give the same
+        ``h_d* dh_d``, so the same ``A``, ``c`` (Eq. (5)) and the same ``P``, ``xi``; a start a
+        full joint turn away puts a sampled reference on that other sign. Checks, in order:
+        step, horizon, reference, weights, disturbance; the message says which differs and how.
+        """
+        tol = 1e-9 * max(1.0, abs(horizon))
+        if abs(self.step - step) > 1e-9 * abs(step):
+            raise ScheduleError(
+                f"step differs: the schedule has {self.step:g} s, asked for {step:g} s"
+            )
+        if abs(self.horizon - horizon) > tol:
+            raise ScheduleError(
+                f"horizon differs: the schedule has {self.horizon:g} s, asked for {horizon:g} s"
+            )
+        t = self.t
+        if np.abs(times(self.n_steps, step) - t).max() > tol:
+            raise ScheduleError("grid differs: the schedule's times are not k * step")
+        h_d, dh_d = trajectory.sample(t)
+        want = self.meta.get("reference_hash")
+        if sample_hash(h_d, dh_d) != want and sample_hash(-h_d, -dh_d) != want:
+            what = _differences(self.meta.get("trajectory"), describe_object(trajectory), "samples")
+            raise ScheduleError(
+                "reference differs: a schedule depends only on the reference samples "
+                "h_d(t_k), dh_d(t_k) (up to one sign) and the weights, and these samples are "
+                f"not the ones it was planned for; {what}"
+            )
+        if weights_hash(weights, t) != self.meta.get("weights_hash"):
+            raise ScheduleError(
+                "weights differ: the schedule was planned with other weights S, Q(t), R(t); "
+                f"{_differences(self.meta.get('weights'), weights.describe(), 'weights')}"
+            )
+        if disturbance_hash(disturbance, trajectory, t) != self.meta.get("disturbance_hash"):
+            what = _differences(self.meta.get("disturbance"), describe_object(disturbance), "terms")
+            raise ScheduleError(
+                "disturbance differs: the schedule was planned with another modelled "
+                f"disturbance; {what}"
+            )
+
+
+def _differences(planned: Any, given: Any, what: str) -> str:
+    """``"amplitude: schedule 0.1, given 0.2"``, for the keys of two descriptions that differ."""
+    if isinstance(planned, dict) and isinstance(given, dict):
+        keys = list(dict.fromkeys([*planned, *given]))
+        diff = [
+            f"{k}: schedule {planned.get(k)!r}, given {given.get(k)!r}"
+            for k in keys
+            if planned.get(k) != given.get(k)
+        ]
+        if diff:
+            return "; ".join(diff)
+        return (
+            f"the descriptions are equal ({given}), so the {what} themselves changed "
+            "(a file edited since planning?)"
+        )
+    if planned == given:
+        return f"both are described as {given!r}, so the {what} themselves changed"
+    return f"schedule: {planned!r}, given: {given!r}"
+
+
+def _validated(t: Any, P: Any, xi: Any, Rinv: Any, name: str) -> tuple[Array, Array, Array, Array]:
+    """Shape, dtype, finiteness, grid and symmetry checks shared by the constructor and load."""
+    out = []
+    for k, a in (("t", t), ("P", P), ("xi", xi), ("Rinv", Rinv)):
+        arr = np.asarray(a)
+        if arr.dtype.kind not in "fiu":
+            raise ScheduleError(f"{name}: {k!r} must hold real numbers, got dtype {arr.dtype}")
+        out.append(np.array(arr, dtype=np.float64))
+    t_, P_, xi_, R_ = out
+    if t_.ndim != 1 or t_.size < 2:
+        raise ScheduleError(f"{name}: 't' must have shape (N + 1,) with N >= 1, got {t_.shape}")
+    n = t_.size
+    for k, a, want in (("P", P_, (n, 8, 8)), ("xi", xi_, (n, 8)), ("Rinv", R_, (n, 8, 8))):
+        if a.shape != want:
+            raise ScheduleError(
+                f"{name}: {k!r} must have shape {want} for {n} times, got {a.shape}"
+            )
+    for k, a in (("t", t_), ("P", P_), ("xi", xi_), ("Rinv", R_)):
+        if not np.all(np.isfinite(a)):
+            bad = int(np.argwhere(~np.isfinite(a))[0][0])
+            raise ScheduleError(f"{name}: {k!r} has NaN or inf (first at index {bad})")
+    step = t_[1] - t_[0]
+    if t_[0] != 0.0 or not step > 0:
+        raise ScheduleError(f"{name}: 't' must start at 0 and increase, got {t_[:2].tolist()}")
+    if np.abs(t_ - np.arange(n) * step).max() > 1e-9 * max(1.0, float(t_[-1])):
+        raise ScheduleError(f"{name}: 't' is not the uniform grid k * step")
+    for k, a in (("P", P_), ("Rinv", R_)):
+        asym = np.abs(a - np.swapaxes(a, -1, -2)).max(axis=(1, 2))
+        scale = np.abs(a).max(axis=(1, 2))
+        bad_k = np.flatnonzero(asym > 1e-9 * scale)
+        if bad_k.size:
+            i = int(bad_k[0])
+            raise ScheduleError(
+                f"{name}: {k!r} is not symmetric at t = {t_[i]:g} s "
+                f"(|M - M^T| = {asym[i]:.3g}, |M| = {scale[i]:.3g})"
+            )
+    return t_, P_, xi_, R_

@@ -1,0 +1,688 @@
+r"""The Riccati and feed-forward equations (Eq. (13)) solved backwards into a schedule.
+
+``plan`` and ``plan_many`` integrate ``P`` and ``xi`` from ``P(t_f) = S``, ``xi(t_f) = 0`` with
+the paper's finite difference (``"euler"``), classic Runge-Kutta (``"rk4"``) or LSODA
+(``"lsoda"``, adaptive, for stiff weights).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import math
+import warnings
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dqlqr import dualquat as dq
+from dqlqr.errors import InputError, RunError
+from dqlqr.grid import CHUNK, Grid, chunks
+from dqlqr.planner.dynamics import (
+    ModelledDisturbance,
+    dynamics_on,
+    error_dynamics,
+    error_dynamics_on,
+    riccati_rhs,
+)
+from dqlqr.planner.schedule import (
+    FORMAT_VERSION,
+    IU,
+    IU0,
+    IU1,
+    PACK,
+    Schedule,
+    describe_object,
+    disturbance_hash,
+    sample_hash,
+    weights_hash,
+)
+from dqlqr.planner.stiffness import check_step
+from dqlqr.trajectory import Trajectory
+from dqlqr.weights import Weights
+
+Array = NDArray[np.float64]
+
+
+#: The Riccati solvers :func:`plan` knows.
+SOLVERS = ("euler", "rk4", "lsoda")
+
+
+#: LSODA's step limit between two output times (odeint's ``mxstep``): in effect none, as in
+#: :func:`scipy.integrate.solve_ivp`; a failing solve ends on its step-size test instead.
+_LSODA_MAX_STEPS = 1_000_000_000
+
+
+#: The lsoda solver's interpolation error of ``A, c``, as a fraction of ``rtol``; the most
+#: memory its coefficients take when it refines the grid for that (the plan's own grid may
+#: take more: 256 bytes a step, 2.3 kB with a disturbance); the fewest intervals it uses.
+_SPLINE_RTOL = 1e-3
+
+
+_SPLINE_BYTES = 2**26
+
+
+_SPLINE_MIN = 16
+
+
+#: Below this relative interpolation error rounding dominates: no refinement for it.
+_SPLINE_FLOOR = 1e-14
+
+
+#: The most samples a second for a reference that is only piecewise smooth: on a spline through
+#: 10 ms samples the plan's error stops falling at about 1600 a second (the estimate, taken at
+#: the knots, keeps falling without it mattering).
+_ROUGH_PER_SECOND = 4000
+
+
+@contextlib.contextmanager
+def single_blas_thread() -> Iterator[None]:
+    """Pin BLAS to one thread inside the block (the libraries loaded when it is entered).
+
+    The planner multiplies thousands of 8x8 matrices; for such sizes the thread hand-off of a
+    multi-threaded BLAS costs more than the arithmetic (see the ecosystem notes). Entering
+    costs about 1 ms.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl is a dependency
+        yield
+        return
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
+
+
+def _inverse(R: Array) -> Array:
+    """Symmetric ``R^-1`` of a batch; one inversion when all ``R`` are the same."""
+    if R.ndim == 3 and R.shape[0] > 1 and np.all(R == R[0]):
+        return np.broadcast_to(_inverse(R[0]), R.shape).copy()
+    ri = np.linalg.inv(R)
+    return np.asarray(0.5 * (ri + np.swapaxes(ri, -1, -2)), dtype=np.float64)
+
+
+def plan(
+    trajectory: Trajectory,
+    weights: Weights,
+    horizon: float,
+    step: float,
+    solver: str = "euler",
+    disturbance: ModelledDisturbance | None = None,
+    *,
+    rtol: float = 1e-10,
+    atol: float = 1e-12,
+) -> Schedule:
+    r"""Solve Eq. (13) backwards over ``[0, horizon]`` into a :class:`Schedule`.
+
+    .. math::
+
+        \dot P = -P A - A^T P + P R^{-1} P - Q, \quad P(t_f) = S; \qquad
+        \dot \xi = -A^T \xi + P R^{-1} \xi - P c, \quad \xi(t_f) = 0,
+
+    on the grid ``t_k = k * step``, ``k = 0..N``, ``N = round(horizon / step)``, with ``A`` and
+    ``c`` of :func:`error_dynamics` (plus the disturbance terms, if any).
+
+    Parameters
+    ----------
+    trajectory
+        The reference ``h_d(t)``; must cover ``[0, horizon]``.
+    weights
+        ``S``, ``Q(t)``, ``R(t)``.
+    horizon, step
+        Final time ``t_f`` and grid step ``tau``, in seconds; ``step`` must divide ``horizon``.
+    solver
+        ``"euler"``: the paper's backward finite difference (Section III-A),
+        ``P_k = P_{k+1} - tau Pdot(t_{k+1}, P_{k+1})``, first order, explicit: it needs roughly
+        ``tau * 2 sqrt(q / r) < 2`` to be stable.
+        ``"rk4"``: classic fourth-order Runge-Kutta backwards on the same grid (the reference
+        is sampled at the midpoints too).
+        ``"lsoda"``: LSODA (:func:`scipy.integrate.odeint`, the ODEPACK code that
+        :func:`scipy.integrate.solve_ivp` also runs; it switches to a stiff method when
+        needed, with the analytic Jacobian), on the 36 upper-triangle entries of ``P`` plus
+        ``xi``, restarted at every knot of ``Q`` and ``R``, ``A`` and ``c`` interpolated to
+        ``rtol / 1000`` of their size; accurate also for small ``r``.
+    disturbance
+        A modelled disturbance adding ``(dA, dc)`` to the error dynamics, or None.
+    rtol, atol
+        Tolerances of ``"lsoda"``, both finite and ``> 0`` (ignored by the others).
+
+    Raises
+    ------
+    InputError
+        For a bad horizon, step, solver name or tolerance, or a step too large for the
+        weights with a fixed-step solver (``step * 2 sqrt(lambda_max(Q R^-1)) >= 2`` for
+        ``"euler"``, ``2.785`` for ``"rk4"``; see :mod:`dqlqr.planner.stiffness`), before any work.
+    TrajectoryError
+        If the trajectory does not cover the horizon.
+    RunError
+        If the solution is not finite (the Riccati equation too stiff for the solver and
+        step) or LSODA fails.
+    """
+    if solver not in SOLVERS:
+        raise InputError(f"solver: expected one of {', '.join(SOLVERS)}, got {solver!r}")
+    grid = Grid.of(horizon, step)
+    n, t = grid.n, grid.t
+    trajectory.check_covers(float(t[-1]))
+    check_step(solver, weights, float(t[-1]), float(step))
+    if solver == "lsoda":
+        _check_tolerances(rtol, atol)
+        # load scipy (and its own BLAS) before pinning, so the pin covers it
+        import scipy.integrate  # noqa: F401
+    with single_blas_thread():
+        return _plan_many(
+            trajectory,
+            [weights],
+            disturbance,
+            n,
+            t,
+            float(step),
+            float(horizon),
+            solver,
+            rtol,
+            atol,
+        )[0]
+
+
+def plan_many(
+    trajectory: Trajectory,
+    weights: Sequence[Weights],
+    horizon: float,
+    step: float,
+    solver: str = "euler",
+    disturbance: ModelledDisturbance | None = None,
+    *,
+    rtol: float = 1e-10,
+    atol: float = 1e-12,
+) -> list[Schedule]:
+    """:func:`plan` for several weights on one trajectory: ``[plan(trajectory, w, ...) ...]``.
+
+    The reference is sampled once and, with ``"euler"``, the recursions run side by side in one
+    loop (each product a batch), which costs little more than one plan. Each schedule equals
+    the one :func:`plan` gives (to rounding: the batched products may round differently).
+    """
+    if solver not in SOLVERS:
+        raise InputError(f"solver: expected one of {', '.join(SOLVERS)}, got {solver!r}")
+    weights = list(weights)
+    if not weights:
+        raise InputError("weights: expected at least one Weights")
+    grid = Grid.of(horizon, step)
+    n, t = grid.n, grid.t
+    trajectory.check_covers(float(t[-1]))
+    for w in weights:
+        check_step(solver, w, float(t[-1]), float(step))
+    if solver == "lsoda":
+        _check_tolerances(rtol, atol)
+        import scipy.integrate  # noqa: F401
+    with single_blas_thread():
+        return _plan_many(
+            trajectory, weights, disturbance, n, t, float(step), float(horizon), solver, rtol, atol
+        )
+
+
+def _check_tolerances(rtol: float, atol: float) -> None:
+    """Refuse an ``rtol`` or ``atol`` of ``"lsoda"`` that is not a finite number > 0."""
+    for name, tol in (("rtol", rtol), ("atol", atol)):
+        try:
+            ok = math.isfinite(float(tol)) and float(tol) > 0
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise InputError(
+                f"{name}: expected a finite tolerance > 0 for solver 'lsoda', got {tol!r}"
+            )
+
+
+def _plan_many(
+    trajectory: Trajectory,
+    weights: list[Weights],
+    disturbance: ModelledDisturbance | None,
+    n: int,
+    t: Array,
+    step: float,
+    horizon: float,
+    solver: str,
+    rtol: float,
+    atol: float,
+) -> list[Schedule]:
+    """The body of :func:`plan` and :func:`plan_many`: checked grid, BLAS pinned."""
+    h_d, dh_d = trajectory.sample(t)
+    results: list[tuple[Array, Array]] = []
+    with np.errstate(over="ignore", invalid="ignore"):
+        if solver == "euler":
+            P_up, xis = _euler(h_d, dh_d, t, disturbance, weights, step)
+            results = [(P_up[i], xis[i]) for i in range(len(weights))]
+        elif solver == "rk4":
+            A, c = error_dynamics_on(t, h_d, dh_d, disturbance)
+            for w in weights:
+                Q = w.q.at(t)
+                Rinv = _inverse(w.r.at(t))
+                tm = t[:-1] + 0.5 * step
+                _, _, Am, cm = dynamics_on(trajectory, disturbance, tm)
+                Qm, Rinvm = w.q.at(tm), _inverse(w.r.at(tm))
+                P, xi = _rk4(A, c, Q, Rinv, Am, cm, Qm, Rinvm, w.S, step)
+                results.append((P[:, IU0, IU1], xi))
+        else:
+            results = _lsoda(trajectory, weights, disturbance, t, h_d, dh_d, rtol, atol)
+
+    common: dict[str, Any] = {
+        "format_version": FORMAT_VERSION,
+        "trajectory": trajectory.describe(),
+        "disturbance": describe_object(disturbance),
+        "solver": solver,
+        "solver_options": {"rtol": rtol, "atol": atol} if solver == "lsoda" else {},
+        "step": step,
+        "horizon": horizon,
+        "n_steps": n,
+        "reference_hash": sample_hash(h_d, dh_d),
+        "disturbance_hash": disturbance_hash(disturbance, trajectory, t),
+    }
+    schedules = []
+    for w, (P_up, xi) in zip(weights, results, strict=True):
+        bad = ~(np.isfinite(P_up).all(axis=1) & np.isfinite(xi).all(axis=1))
+        if bad.any():
+            k = int(np.flatnonzero(bad)[-1])
+            raise RunError(
+                f"solver {solver!r} diverged: P or xi is not finite at t = {t[k]:g} s "
+                f"(integrating backwards from {t[-1]:g} s); the Riccati equation is too stiff "
+                f"for this step ({step:g} s): use solver 'lsoda' or a smaller step"
+            )
+        meta = {**common, "weights": w.describe(), "weights_hash": weights_hash(w, t)}
+        rinv_const, rinv_up = _rinv_parts(w, t)
+        schedules.append(Schedule.from_upper(t, P_up, xi, rinv_const, rinv_up, meta))
+    return schedules
+
+
+def _rinv_parts(w: Weights, t: Array) -> tuple[Array | None, Array | None]:
+    """``R^{-1}`` on the grid: ``(constant (8, 8), None)`` or ``(None, upper triangles)``."""
+    if w.r.is_constant:
+        return _inverse(w.r.values[0]), None
+    out = np.empty((t.size, 36))
+    for sl in chunks(t.size):
+        out[sl] = _inverse(w.r.at(t[sl]))[:, IU0, IU1]
+    return None, out
+
+
+def _euler(
+    h_d: Array,
+    dh_d: Array,
+    t: Array,
+    disturbance: ModelledDisturbance | None,
+    weights: list[Weights],
+    step: float,
+) -> tuple[Array, Array]:
+    r"""The paper's finite difference backwards: ``Y_k = Y_{k+1} - tau Ydot(t_{k+1}, Y_{k+1})``.
+
+    One step, with ``P = P_{k+1}`` and everything evaluated at ``k + 1``:
+    ``P_k = P + tau (P A + A^T P - P R^{-1} P + Q)``,
+    ``xi_k = xi + tau (A^T xi - P R^{-1} xi + P c)``.
+
+    Both are one 9x9 recursion: with ``Pa = [[P, xi], [xi^T, b]]``,
+    ``Aa = [[A, c], [0, 0]]``, ``Qa = [[Q, 0], [0, 0]]`` and ``R^{-1}`` acting on the first
+    eight rows, ``Pa_k = Pa + tau (Pa Aa + Aa^T Pa - Pa R^{-1} Pa + Qa)`` has ``P_k`` and
+    ``xi_k`` as its blocks (``b`` never feeds back). It is computed as ``W + W^T`` with
+    ``W = Pa (tau Aa + I/2) - Pa (tau R^{-1}/2) Pa + tau Qa/2``, exactly symmetric. The
+    reference and weights enter a chunk of :data:`CHUNK` steps at a time, and several weights
+    run side by side (a leading batch axis), so memory is what the result takes.
+
+    Returns ``P`` upper triangles ``(B, N + 1, 36)`` and ``xi`` ``(B, N + 1, 8)``.
+    """
+    n = t.size - 1
+    nb = len(weights)
+    P_up = np.empty((nb, n + 1, 36))
+    xis = np.empty((nb, n + 1, 8))
+    p = np.zeros((nb, 9, 9))
+    for i, w in enumerate(weights):
+        p[i, :8, :8] = w.S
+    P_up[:, n] = p[:, IU0, IU1]
+    xis[:, n] = 0.0
+    r_const = all(w.r.is_constant for w in weights)
+    if r_const:
+        half_rinv = np.stack([0.5 * step * _inverse(w.r.values[0]) for w in weights])
+    half_eye = 0.5 * np.eye(9)
+    buf = np.empty((nb, min(CHUNK, n), 9, 9))
+    hi = n
+    while hi > 0:
+        lo = max(hi - CHUNK, 0)
+        m = hi - lo
+        data = slice(lo + 1, hi + 1)  # the data at k + 1 for P_k, k = lo .. hi - 1
+        tc = t[data]
+        A, c = error_dynamics_on(tc, h_d[data], dh_d[data], disturbance)
+        aa = np.zeros((m, 9, 9))
+        aa[:, :8, :8] = step * A
+        aa[:, :8, 8] = step * c
+        aa += half_eye
+        qa = np.zeros((nb, m, 9, 9))
+        for i, w in enumerate(weights):
+            qa[i, :, :8, :8] = 0.5 * step * w.q.at(tc)
+        if not r_const:
+            half_rinv_c = np.stack([0.5 * step * _inverse(w.r.at(tc)) for w in weights])
+        for j in range(m - 1, -1, -1):
+            hr = half_rinv if r_const else half_rinv_c[:, j]
+            w_ = p @ aa[j]
+            w_ -= (p[:, :, :8] @ hr) @ p[:, :8, :]
+            w_ += qa[:, j]
+            p = w_ + w_.transpose(0, 2, 1)
+            buf[:, j] = p
+        P_up[:, lo:hi] = buf[:, :m, IU0, IU1]
+        xis[:, lo:hi] = buf[:, :m, :8, 8]
+        hi = lo
+    return P_up, xis
+
+
+def _rk4(
+    A: Array,
+    c: Array,
+    Q: Array,
+    Rinv: Array,
+    Am: Array,
+    cm: Array,
+    Qm: Array,
+    Rinvm: Array,
+    S: Array,
+    step: float,
+) -> tuple[Array, Array]:
+    """Classic RK4 backwards from ``t_{k+1}`` to ``t_k``, midpoint data at ``t_k + step/2``."""
+    n = A.shape[0] - 1
+    P = np.empty((n + 1, 8, 8))
+    xi = np.empty((n + 1, 8))
+    P[n] = S
+    xi[n] = 0.0
+    h = -step
+    for k in range(n, 0, -1):
+        p, x = P[k], xi[k]
+        j = k - 1  # midpoint index of [t_{k-1}, t_k]
+        k1p, k1x = riccati_rhs(p, x, A[k], c[k], Q[k], Rinv[k])
+        k2p, k2x = riccati_rhs(p + 0.5 * h * k1p, x + 0.5 * h * k1x, Am[j], cm[j], Qm[j], Rinvm[j])
+        k3p, k3x = riccati_rhs(p + 0.5 * h * k2p, x + 0.5 * h * k2x, Am[j], cm[j], Qm[j], Rinvm[j])
+        k4p, k4x = riccati_rhs(p + h * k3p, x + h * k3x, A[j], c[j], Q[j], Rinv[j])
+        pn = p + (h / 6.0) * (k1p + 2.0 * (k2p + k3p) + k4p)
+        P[j] = 0.5 * (pn + pn.T)
+        xi[j] = x + (h / 6.0) * (k1x + 2.0 * (k2x + k3x) + k4x)
+    return P, xi
+
+
+# The lsoda solver's unknowns are y = [P upper triangle (36, the order of IU), xi (8)]; its
+# right-hand side works on the 9x9 augmented matrix Pa = [[P, xi], [xi^T, b]] (see _euler).
+# _AUG_OF[i, j] is the index in y of Pa[i, j]. The corner b is not an unknown: it reads y[0],
+# harmlessly, as it never enters the other entries (M and A_a have a zero last row).
+_AUG_OF = np.zeros((9, 9), dtype=np.intp)
+_AUG_OF[:8, :8] = PACK
+_AUG_OF[:8, 8] = _AUG_OF[8, :8] = 36 + np.arange(8)
+
+
+# _AUG_AT[k]: the flat 9x9 index of the entry of Pa that y[k] is
+_AUG_AT = np.concatenate([IU0 * 9 + IU1, np.arange(8) * 9 + 8])
+
+
+_AUG_ROW, _AUG_COL = np.divmod(_AUG_AT, 9)
+
+
+# _AUG_DY[f, k] = d vec(Pa)[f] / d y[k] (0 or 1): an off-diagonal P entry fills two places
+_AUG_DY = np.zeros((81, 44))
+_AUG_DY[_AUG_AT, np.arange(44)] = 1.0
+_AUG_DY[_AUG_COL * 9 + _AUG_ROW, np.arange(44)] = 1.0
+
+
+_EYE9 = np.eye(9)
+
+
+class AugmentedDynamics:
+    r"""``A_a(t) = [[A, c], [0, 0]]`` of Eq. (5) between samples: a cubic, cheap to call.
+
+    ``A`` and ``c`` are linear in a few numbers ``z(t)``: without a disturbance ``z = g =
+    \underline h_d^* \dot{\underline h}_d`` (8), ``A = H_8^-(g)``, ``c = -g``; with one,
+    ``z = (A, c)`` (72); ``vec A_a = T z`` with a constant ``T`` (81, len z). ``z`` is taken
+    on a uniform grid over ``[0, t_f]`` and interpolated by cubic Hermite pieces whose slopes
+    are fourth-order central differences of the samples (one-sided at the ends): ``C^1``, and
+    built without a linear solve. Its error is ``(1/384) h^4 max |z^{(4)}|``, estimated from
+    the samples' fourth differences as ``(1/384) max |Delta^4 z|`` (relative to ``max |z|``)
+    and kept below ``rtol / 1000`` (but not below ``1e-14``, where rounding dominates): the
+    plan's grid is used when it meets that. Else, when the estimate on every other sample is
+    at least 8 times larger (fourth order: ``z`` is smooth at this scale), the samples are
+    taken on a grid finer by ``(estimate / target)^(1/4)``, up to :data:`_SPLINE_BYTES` of
+    coefficients. When it is not (a reference that is only piecewise smooth, such as a spline
+    through recorded samples, whose interpolation converges at second order near its knots;
+    or a grid too coarse to tell), finer by ``(estimate / target)^(1/2)``, at least twice per
+    step and at most :data:`_ROUGH_PER_SECOND` samples a second (unless the step is finer).
+    This is done at most twice, so a grid too coarse to tell is refined once more by the
+    rule its finer samples show. A call costs one ``(4,) @ (4, len z)`` and one ``T @ z``
+    product.
+    """
+
+    def __init__(
+        self,
+        trajectory: Trajectory,
+        disturbance: ModelledDisturbance | None,
+        t: Array,
+        h_d: Array,
+        dh_d: Array,
+        rtol: float,
+    ) -> None:
+        tf = float(t[-1])
+        m = n = t.size - 1
+        z = self._z(disturbance, t, h_d, dh_d)
+        if m < _SPLINE_MIN:
+            m = _SPLINE_MIN
+            t, z = self._samples(trajectory, disturbance, tf, m)
+        target = max(_SPLINE_RTOL * rtol, _SPLINE_FLOOR)
+        twice = 2 * n
+        most = _SPLINE_BYTES // (32 * z.shape[1])  # (m, 4, len z) float64
+        for _ in range(2):
+            estimate = self.error_estimate(z)
+            if estimate <= target or m >= most:
+                break
+            if self.error_estimate(z[::2]) >= 8.0 * estimate:  # fourth order: z is smooth here
+                finer = math.ceil(m * (estimate / target) ** 0.25)
+            else:  # second order, as near the knots of a spline through samples
+                finer = math.ceil(m * (estimate / target) ** 0.5)
+                finer = min(max(twice, finer), max(twice, math.ceil(_ROUGH_PER_SECOND * tf)))
+            finer = min(most, finer)
+            if finer <= m:
+                break
+            m = finer
+            t, z = self._samples(trajectory, disturbance, tf, m)
+        T = np.zeros((9, 9, z.shape[1]))
+        if disturbance is None:
+            T[:8, :8] = np.moveaxis(dq.hminus(np.eye(8)), 0, -1)  # H8-(e_k), column k
+            T[:8, 8] = -np.eye(8)
+        else:
+            T[:8, :8, :64] = np.eye(64).reshape(8, 8, 64)
+            T[:8, 8, 64:] = np.eye(8)
+        self._T = T.reshape(81, -1)
+        self._coef = self.hermite(z, tf / m)
+        self._knots = t
+        self._last = m - 1
+        self._per_second = m / tf
+
+    @staticmethod
+    def _z(disturbance: ModelledDisturbance | None, t: Array, h_d: Array, dh_d: Array) -> Array:
+        """``z`` at the times ``t`` from the reference samples there."""
+        if disturbance is None:
+            return np.asarray(dq.mul(dq.conj(h_d), dh_d), dtype=np.float64)
+        A, c = error_dynamics(h_d, dh_d, disturbance.error_terms(t, h_d))
+        return np.concatenate([A.reshape(-1, 64), c], axis=1)
+
+    @classmethod
+    def _samples(
+        cls, trajectory: Trajectory, disturbance: ModelledDisturbance | None, tf: float, m: int
+    ) -> tuple[Array, Array]:
+        """The uniform grid of ``m`` intervals over ``[0, t_f]`` and ``z`` on it."""
+        fine = np.linspace(0.0, tf, m + 1)
+        return fine, cls._z(disturbance, fine, *trajectory.sample(fine))
+
+    @staticmethod
+    def error_estimate(z: Array) -> float:
+        """``(1/384) max |Delta^4 z| / max |z|``: the interpolation error, relative to ``z``."""
+        if z.shape[0] < 5:
+            return math.inf
+        scale = float(np.abs(z).max())
+        if scale == 0.0:
+            return 0.0
+        return float(np.abs(np.diff(z, 4, axis=0)).max()) / (384.0 * scale)
+
+    @staticmethod
+    def hermite(z: Array, h: float) -> Array:
+        """Coefficients ``(m, 4, len z)`` of ``(s^3, s^2, s, 1)`` on each interval, ``s = t - t_i``.
+
+        Slopes ``d_i = (z_{i-2} - 8 z_{i-1} + 8 z_{i+1} - z_{i+2}) / (12 h)`` (and the
+        one-sided fourth-order differences at the two ends); on ``[t_i, t_i + h]`` the cubic
+        with values ``z_i, z_{i+1}`` and slopes ``d_i, d_{i+1}``.
+        """
+        hd = np.empty_like(z)  # h times the slopes
+        hd[2:-2] = z[:-4] - 8.0 * z[1:-3] + 8.0 * z[3:-1] - z[4:]
+        hd[0] = -25.0 * z[0] + 48.0 * z[1] - 36.0 * z[2] + 16.0 * z[3] - 3.0 * z[4]
+        hd[1] = -3.0 * z[0] - 10.0 * z[1] + 18.0 * z[2] - 6.0 * z[3] + z[4]
+        hd[-2] = 3.0 * z[-1] + 10.0 * z[-2] - 18.0 * z[-3] + 6.0 * z[-4] - z[-5]
+        hd[-1] = 25.0 * z[-1] - 48.0 * z[-2] + 36.0 * z[-3] - 16.0 * z[-4] + 3.0 * z[-5]
+        hd /= 12.0
+        dz = z[1:] - z[:-1]
+        coef = np.empty((z.shape[0] - 1, 4, z.shape[1]))
+        coef[:, 0] = (hd[:-1] + hd[1:] - 2.0 * dz) / h**3
+        coef[:, 1] = (3.0 * dz - 2.0 * hd[:-1] - hd[1:]) / h**2
+        coef[:, 2] = hd[:-1] / h
+        coef[:, 3] = z[:-1]
+        return coef
+
+    def __call__(self, time: float) -> Array:
+        """``A_a(time)`` (9, 9)."""
+        i = min(max(int(time * self._per_second), 0), self._last)
+        s = time - self._knots[i]
+        z = np.array((s * s * s, s * s, s, 1.0)) @ self._coef[i]
+        out: Array = (self._T @ z).reshape(9, 9)
+        return out
+
+
+def _lsoda(
+    trajectory: Trajectory,
+    weights: list[Weights],
+    disturbance: ModelledDisturbance | None,
+    t: Array,
+    h_d: Array,
+    dh_d: Array,
+    rtol: float,
+    atol: float,
+) -> list[tuple[Array, Array]]:
+    """LSODA on ``[P upper triangle (36), xi (8)]`` for each weight; one interpolant of ``A, c``.
+
+    ``h_d``, ``dh_d`` are the reference samples on the grid ``t``.
+
+    Returns, per weight, ``P`` upper triangles ``(N + 1, 36)`` and ``xi`` ``(N + 1, 8)``.
+    """
+    dynamics = AugmentedDynamics(trajectory, disturbance, t, h_d, dh_d, rtol)
+    return [_lsoda_one(dynamics, w, t, rtol, atol) for w in weights]
+
+
+def _lsoda_one(
+    dynamics: AugmentedDynamics, weights: Weights, t: Array, rtol: float, atol: float
+) -> tuple[Array, Array]:
+    """Eq. (13) by LSODA (:func:`scipy.integrate.odeint`), backwards, one segment per knot.
+
+    Between two knots of ``Q`` and ``R`` both are affine in time, so each segment is smooth;
+    LSODA restarts at every knot and never steps past a segment's end (``tcrit``). Output on
+    the grid points of the segment, by LSODA's interpolation; the segment's first value is
+    the previous one's last, exactly.
+    """
+    from scipy.integrate import ODEintWarning, odeint
+
+    n = t.size - 1
+    tf = float(t[-1])
+    knots = np.union1d(weights.q.times, weights.r.times)
+    breaks = np.concatenate([[tf], knots[(knots > 0) & (knots < tf)][::-1], [0.0]])
+    P_up = np.empty((n + 1, 36))
+    xi = np.empty((n + 1, 8))
+    y = np.concatenate([weights.S[IU], np.zeros(8)])
+    for t0, t1 in itertools.pairwise(breaks):
+        # grid points in [t1, t0] (t0 first: odeint starts at its first time), then t1 itself
+        sel = np.flatnonzero((t <= t0) & (t >= t1))[::-1]
+        start = 0 if sel.size and t[sel[0]] == t0 else 1
+        t_out = np.concatenate([[t0][:start], t[sel]])
+        if t_out[-1] != t1:
+            t_out = np.append(t_out, t1)
+        rhs, jac = segment_equations(dynamics, weights, float(t0), float(t1))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ODEintWarning)
+            ys, info = odeint(
+                rhs,
+                y,
+                t_out,
+                Dfun=jac,
+                tfirst=True,
+                rtol=rtol,
+                atol=atol,
+                tcrit=[t1],
+                mxstep=_LSODA_MAX_STEPS,
+                full_output=True,
+            )
+        for w in caught:  # pass on whatever else was warned
+            if not issubclass(w.category, ODEintWarning):
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        if any(issubclass(w.category, ODEintWarning) for w in caught):
+            raise RunError(
+                f"solver 'lsoda' failed between t = {t1:g} and {t0:g} s: {info['message']}; "
+                "try a looser rtol/atol"
+            )
+        P_up[sel] = ys[start : start + sel.size, :36]
+        xi[sel] = ys[start : start + sel.size, 36:]
+        y = ys[-1]
+    return P_up, xi
+
+
+def segment_equations(
+    dynamics: AugmentedDynamics, weights: Weights, t0: float, t1: float
+) -> tuple[Callable[[float, Array], Array], Callable[[float, Array], Array]]:
+    r"""The right-hand side of Eq. (13) on ``y`` and its Jacobian, between the knots ``t1 < t0``.
+
+    In the augmented form of :func:`_euler` both equations are one 9x9 Riccati equation,
+
+    .. math::
+
+        \dot P_a = P_a M P_a - P_a A_a - A_a^T P_a - Q_a = W + W^T - Q_a, \qquad
+        W = P_a (\tfrac12 M P_a - A_a),
+
+    with ``M = [[R^{-1}, 0], [0, 0]]``, ``Q_a = [[Q, 0], [0, 0]]``: ``P`` and ``xi`` are its
+    blocks. Its Jacobian is the Lyapunov operator ``dP_a -> dP_a K^T + K dP_a``,
+    ``K = P_a M - A_a^T``, on the 44 unknowns, so LSODA's stiff phase never estimates it by
+    differences. ``Q`` and ``R`` are affine on the segment: ``Q(t) = Q(t_0) + (t - t_0) Q'``.
+    """
+    q_0 = np.zeros((9, 9))
+    q_0[:8, :8] = weights.q.at(t0)
+    q_slope = np.zeros((9, 9))
+    q_slope[:8, :8] = (weights.q.at(t1) - q_0[:8, :8]) / (t1 - t0)
+    q_sloped = bool(np.any(q_slope))
+    r_0 = weights.r.at(t0)
+    r_slope = (weights.r.at(t1) - r_0) / (t1 - t0)
+    m_0 = np.zeros((9, 9))
+    m_0[:8, :8] = _inverse(r_0)
+    r_sloped = bool(np.any(r_slope))
+
+    def m_at(time: float) -> Array:
+        if not r_sloped:
+            return m_0
+        m = np.zeros((9, 9))
+        m[:8, :8] = _inverse(r_0 + (time - t0) * r_slope)
+        return m
+
+    half_m_0 = 0.5 * m_0
+
+    def rhs(time: float, y: Array) -> Array:
+        pa = y[_AUG_OF]
+        half_m = 0.5 * m_at(time) if r_sloped else half_m_0
+        w = pa @ (half_m @ pa - dynamics(time))
+        d = w + w.T
+        d -= (q_0 + (time - t0) * q_slope) if q_sloped else q_0
+        out: Array = d.ravel()[_AUG_AT]
+        return out
+
+    def jac(time: float, y: Array) -> Array:
+        pa = y[_AUG_OF]
+        k = pa @ m_at(time) - dynamics(time).T
+        # rows (i, j) of the Lyapunov operator: d(dPa)_ij / d(Pa)_kl = K_ik d_jl + d_ik K_jl
+        lyap = (
+            k[_AUG_ROW][:, :, None] * _EYE9[_AUG_COL][:, None, :]
+            + _EYE9[_AUG_ROW][:, :, None] * k[_AUG_COL][:, None, :]
+        ).reshape(44, 81)
+        out: Array = lyap @ _AUG_DY
+        return out
+
+    return rhs, jac

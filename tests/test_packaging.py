@@ -27,7 +27,7 @@ def wheel(tmp_path_factory):
 def test_wheel_ships_the_urdf_and_both_packages(wheel):
     names = set(wheel.namelist())
     assert "dqlqr/urdf/comau_smart_six.urdf" in names
-    assert "dqlqr/robot.py" in names and "dqlqr_cli/app.py" in names
+    assert "dqlqr/robot/kinematics.py" in names and "dqlqr_cli/app.py" in names
     urdf = wheel.read("dqlqr/urdf/comau_smart_six.urdf").decode()
     assert urdf == (ROOT / "urdf" / "comau_smart_six.urdf").read_text()
 

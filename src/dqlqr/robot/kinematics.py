@@ -31,7 +31,6 @@ import difflib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -40,68 +39,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from dqlqr import dualquat as dq
 from dqlqr import sign
-from dqlqr.errors import FrameNotFound, InputError, RobotError
+from dqlqr.errors import FrameNotFound, InputError
 
 Array = NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class BuiltinRobot:
-    """A robot that ``load_robot(name)`` knows: where it comes from and its tool frame."""
-
-    name: str
-    frame: str
-    source: str
-    description: str
-    urdf: str | None = None  # a file in dqlqr's urdf/ folder
-    erd_loader: str | None = None  # an example_robot_data.robots_loader class name
-    locked_joints: tuple[str, ...] = ()
-    home: tuple[float, ...] | None = None
-
-
-_THETA0 = (0.0, 0.0, -math.pi / 2, 0.0, math.pi / 2, 0.0)
-
-BUILTINS: dict[str, BuiltinRobot] = {
-    b.name: b
-    for b in [
-        BuiltinRobot(
-            "comau_smart_six",
-            "tool",
-            "dqlqr",
-            "COMAU Smart Six (the paper's arm, DQ Robotics' DH)",
-            urdf="comau_smart_six.urdf",
-            home=_THETA0,
-        ),
-        BuiltinRobot(
-            "ur3", "tool0", "example-robot-data", "Universal Robots UR3", erd_loader="UR3Loader"
-        ),
-        BuiltinRobot(
-            "ur5", "tool0", "example-robot-data", "Universal Robots UR5", erd_loader="UR5Loader"
-        ),
-        BuiltinRobot(
-            "ur10", "tool0", "example-robot-data", "Universal Robots UR10", erd_loader="UR10Loader"
-        ),
-        BuiltinRobot(
-            "panda",
-            "panda_hand_tcp",
-            "example-robot-data",
-            "Franka Emika Panda, 7-joint arm (fingers locked)",
-            erd_loader="PandaLoader",
-            locked_joints=("panda_finger_joint1", "panda_finger_joint2"),
-        ),
-        BuiltinRobot(
-            "xarm7", "link_eef", "example-robot-data", "UFactory xArm 7", erd_loader="xArm7Loader"
-        ),
-    ]
-}
-
-
-def urdf_dir() -> Path:
-    """The folder of the URDF files shipped with dqlqr (inside the wheel, or the source tree)."""
-    packaged = resources.files("dqlqr") / "urdf"
-    if packaged.is_dir():
-        return Path(str(packaged))
-    return Path(__file__).resolve().parents[2] / "urdf"
 
 
 # Half-angle chain element kinds.
@@ -587,8 +527,11 @@ def _pinocchio() -> Any:
 
 _F8 = np.dtype(np.float64)
 
+
 #: ``SE3ToXYZQUAT`` gives ``x y z qx qy qz qw``: the quaternion's columns in ``w x y z`` order.
 _WXYZ = (6, 3, 4, 5)
+
+
 #: ``(1/2) t r = (t_a r_b) @ _TR`` with ``t_a r_b`` flattened (12,): the dual part of a pose.
 _TR = np.stack(
     [
@@ -598,6 +541,7 @@ _TR = np.stack(
     ]
 )
 _TR.setflags(write=False)
+
 
 _Link = tuple[float, float, float, float, float, float, float, float, int, bool]
 
@@ -763,275 +707,3 @@ def _check_vector(
         bad = [i for i, x in enumerate(arr) if not math.isfinite(x)]
         raise InputError(f"{name}: entries {bad} are not finite (NaN or infinity){where}")
     return arr
-
-
-# ------------------------------------------------------------------------- loading
-
-
-def builtin_names() -> list[str]:
-    """Names accepted by ``load_robot(name)``."""
-    return list(BUILTINS)
-
-
-def load_robot(
-    name: str | None = None,
-    *,
-    urdf: str | Path | None = None,
-    frame: str | None = None,
-    package_dirs: Sequence[str | Path] = (),
-    locked_joints: Sequence[str] = (),
-) -> Robot:
-    """Load a built-in robot by name, or any arm from a URDF file.
-
-    Parameters
-    ----------
-    name
-        A built-in (see :data:`BUILTINS` or ``dqlqr robots``), e.g. ``"comau_smart_six"``.
-    urdf, frame, package_dirs
-        Instead of ``name``: a URDF file, the tool frame, and the folders that *contain* the
-        ``package://`` folders its meshes refer to (default: the URDF's folder and its parents).
-    locked_joints
-        Joints to lock at their neutral position (a reduced model), e.g. gripper fingers.
-    """
-    if (name is None) == (urdf is None):
-        raise InputError("load_robot: give either a built-in name or urdf=PATH (with frame=NAME)")
-    if name is not None:
-        return _checked_frame(_load_builtin(builtin(name), frame))
-    assert urdf is not None
-    if frame is None:
-        raise InputError(f"load_robot: urdf={str(urdf)!r} needs frame=NAME (the tool frame)")
-    for d in package_dirs:
-        if not Path(d).is_dir():
-            raise RobotError(
-                f"package_dirs: {d}: no such folder (expected folders that contain the "
-                "package:// folders the URDF's meshes name)"
-            )
-    robot = _load_urdf(Path(urdf), frame, package_dirs, locked_joints, name=Path(urdf).stem)
-    return _checked_frame(robot)
-
-
-def builtin(name: str) -> BuiltinRobot:
-    """The built-in robot ``name`` (case-insensitive), or a :class:`RobotError` with the nearest."""
-    spec = BUILTINS.get(name) or BUILTINS.get(name.strip().lower())
-    if spec is None:
-        close = difflib.get_close_matches(name.strip().lower(), list(BUILTINS), n=1)
-        hint = f" Did you mean {close[0]!r}?" if close else ""
-        raise RobotError(f"unknown robot {name!r}.{hint} Built-in robots: {', '.join(BUILTINS)}")
-    return spec
-
-
-def _checked_frame(robot: Robot) -> Robot:
-    """``robot``, unless no joint moves its tool frame (then the pose would never change)."""
-    if int(robot.model.frames[robot.frame_id].parentJoint) == 0:
-        raise FrameNotFound(
-            f"frame {robot.frame!r} of robot {robot.name!r} is fixed to the base: no joint moves "
-            f"it, so the controller could never move it; expected a frame on the arm, e.g. "
-            f"{', '.join(_tool_candidates(robot.model)) or '(none: no joint moves any frame)'} "
-            "(`dqlqr robots --urdf FILE` lists every frame)"
-        )
-    return robot
-
-
-def _tool_candidates(model: Any) -> list[str]:
-    """Up to three body frames on the chain's last joint, tool-like names first."""
-    import pinocchio as pin
-
-    last = max((int(f.parentJoint) for f in model.frames), default=0)
-    if last == 0:
-        return []
-    names = [
-        f.name
-        for f in model.frames
-        if int(f.parentJoint) == last and f.type in (pin.FrameType.BODY, pin.FrameType.OP_FRAME)
-    ]
-    tool_like = ("tool", "tcp", "end_effector", "eef", "ee", "flange", "hand")
-    names.sort(key=lambda n: not any(k in n.lower() for k in tool_like))
-    return names[:3]
-
-
-def robot_from_spec(
-    spec: dict[str, Any], package_dirs: Sequence[str | Path] | None = None
-) -> Robot:
-    """Load the robot described by :meth:`Robot.spec` (as stored in trace and schedule files).
-
-    ``package_dirs`` replaces the recorded ones (the URDF or its meshes have moved): the meshes
-    are looked up there, and so is the URDF (by its file name, in each folder and below) when
-    it is no longer where the spec says.
-    """
-    if spec.get("urdf"):
-        urdf = Path(spec["urdf"])
-        dirs = spec.get("package_dirs", ()) if package_dirs is None else package_dirs
-        if package_dirs is not None and not urdf.is_file():
-            urdf = _find_urdf(urdf.name, package_dirs) or urdf
-        if not urdf.is_file():
-            where = ", ".join(map(str, package_dirs)) if package_dirs else ""
-            raise RobotError(
-                f"{spec['urdf']}: the robot's URDF file is not there any more"
-                + (f" nor under {where}" if where else "")
-                + "; give the folder it moved to with --package-dir"
-            )
-        return load_robot(
-            urdf=urdf,
-            frame=spec["frame"],
-            package_dirs=[d for d in dirs if Path(d).is_dir()] if package_dirs is None else dirs,
-            locked_joints=spec.get("locked_joints", ()),
-        )
-    return load_robot(str(spec.get("name")), frame=spec.get("frame"))
-
-
-def _find_urdf(name: str, folders: Sequence[str | Path]) -> Path | None:
-    for folder in folders:
-        direct = Path(folder) / name
-        if direct.is_file():
-            return direct
-        for found in sorted(Path(folder).rglob(name)):
-            if found.is_file():
-                return found
-    return None
-
-
-def _load_builtin(spec: BuiltinRobot, frame: str | None) -> Robot:
-    if spec.urdf is not None:
-        robot = _load_urdf(
-            urdf_dir() / spec.urdf, frame or spec.frame, (), spec.locked_joints, name=spec.name
-        )
-    else:
-        from example_robot_data import robots_loader
-
-        # by loader class, not erd.load(name): example-robot-data 5.0 maps "ur3" to the UR5
-        wrapper = getattr(robots_loader, str(spec.erd_loader))().robot
-        model, visual, collision = wrapper.model, wrapper.visual_model, wrapper.collision_model
-        if spec.locked_joints:
-            model, visual, collision = _reduce(
-                model, visual, collision, spec.locked_joints, np.asarray(wrapper.q0), spec.name
-            )
-        robot = Robot(
-            model,
-            frame or spec.frame,
-            name=spec.name,
-            urdf_path=Path(wrapper.urdf),
-            package_dirs=(_erd_package_dir(Path(wrapper.urdf)),),
-            locked_joints=spec.locked_joints,
-            visual_model=visual,
-            collision_model=collision,
-        )
-    if spec.home is not None:
-        robot.home = np.array(spec.home)
-    robot.builtin = True
-    return robot
-
-
-def _erd_package_dir(urdf: Path) -> str:
-    """The folder containing ``example-robot-data``, which its ``package://`` meshes name."""
-    resolved = urdf.resolve()
-    for parent in resolved.parents:
-        if parent.name == "example-robot-data":
-            return str(parent.parent)
-    return str(resolved.parent)
-
-
-def describe_urdf(path: str | Path) -> dict[str, Any]:
-    """What a URDF offers to a scenario: its joints (types, limits) and the frames they move.
-
-    ``{"robot", "urdf", "nq", "nv", "joints": [Robot.describe_joints() rows], "frames": [...]}``;
-    ``frames`` are the candidates for ``[robot] frame`` (in model order, the chain's end last).
-    """
-    p = Path(path)
-    model = _urdf_model(p)
-    moving = [f.name for f in model.frames if int(f.parentJoint) != 0]
-    if not moving:
-        raise RobotError(f"{p}: no joint moves any frame of this URDF (no movable joint)")
-    robot = Robot(model, moving[-1], name=p.stem, urdf_path=p.resolve())
-    return {
-        "robot": p.stem,
-        "urdf": str(p),
-        "nq": robot.nq,
-        "nv": robot.nv,
-        "joints": robot.describe_joints(),
-        "frames": moving,
-    }
-
-
-def _urdf_model(path: Path) -> Any:
-    """Pinocchio's model of the URDF at ``path``; errors say what the file is instead."""
-    import xml.etree.ElementTree as ET
-
-    import pinocchio as pin
-
-    if path.is_dir():
-        raise RobotError(f"{path}: is a folder, expected a URDF file")
-    if not path.is_file():
-        raise RobotError(f"{path}: URDF file not found")
-    try:
-        root = ET.parse(path).getroot()
-    except OSError as exc:
-        raise RobotError(f"{path}: cannot read the URDF file ({exc.strerror})") from exc
-    except ET.ParseError as exc:
-        raise RobotError(
-            f"{path}: not a URDF file (expected an XML document with a <robot> element; "
-            f"the XML is not well-formed: {exc})"
-        ) from exc
-    if root.tag != "robot":
-        raise RobotError(
-            f"{path}: not a URDF file (expected an XML document with a <robot> element, "
-            f"found <{root.tag}>)"
-        )
-    try:
-        return pin.buildModelFromUrdf(str(path))
-    except (RuntimeError, ValueError) as exc:
-        raise RobotError(f"{path}: Pinocchio cannot parse this URDF: {_first_line(exc)}") from exc
-
-
-def _load_urdf(
-    path: Path, frame: str, package_dirs: Sequence[str | Path], locked: Sequence[str], name: str
-) -> Robot:
-    import pinocchio as pin
-
-    model = _urdf_model(path)
-    dirs = [str(Path(p)) for p in package_dirs] or [str(p) for p in path.resolve().parents][:5]
-    visual = collision = None
-    try:
-        visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL, package_dirs=dirs)
-        collision = pin.buildGeomFromUrdf(
-            model, str(path), pin.GeometryType.COLLISION, package_dirs=dirs
-        )
-    except (RuntimeError, ValueError):
-        visual = collision = None  # kinematics works without meshes; playback draws frames only
-    if locked:
-        model, visual, collision = _reduce(
-            model, visual, collision, locked, np.asarray(pin.neutral(model)), name
-        )
-    return Robot(
-        model,
-        frame,
-        name=name,
-        urdf_path=path.resolve(),  # absolute: a spec is read again from other folders
-        package_dirs=tuple(dirs),
-        visual_model=visual,
-        collision_model=collision,
-        locked_joints=tuple(locked),
-    )
-
-
-def _reduce(
-    model: Any, visual: Any, collision: Any, locked: Sequence[str], q_ref: Array, name: str
-) -> tuple[Any, Any, Any]:
-    import pinocchio as pin
-
-    ids = []
-    for jn in locked:
-        if not model.existJointName(jn):
-            raise RobotError(
-                f"robot {name!r}: cannot lock joint {jn!r}; joints: "
-                f"{', '.join(list(model.names)[1:])}"
-            )
-        ids.append(model.getJointId(jn))
-    if visual is None or collision is None:
-        return pin.buildReducedModel(model, ids, q_ref), visual, collision
-    reduced, geoms = pin.buildReducedModel(model, [visual, collision], ids, q_ref)
-    return reduced, geoms[0], geoms[1]
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()
-    return text[0] if text else type(exc).__name__

@@ -29,7 +29,7 @@ from scipy.integrate import solve_ivp
 
 import dqlqr
 from common import machine, pin_blas
-from dqlqr.plant import DynamicPlant
+from dqlqr.loop.plant import DynamicPlant
 from study_plant import Q_TARGET, WEIGHTS, placed_reference, start
 
 HORIZON, STEP = 3.0, 1e-3

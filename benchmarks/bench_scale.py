@@ -32,9 +32,9 @@ def child(horizon: float) -> None:
 
     from common import THETA0, pin_blas
     from dqlqr.control import LQRController
+    from dqlqr.loop import simulate
     from dqlqr.planner import plan
     from dqlqr.robot import load_robot
-    from dqlqr.simulate import simulate
     from dqlqr.trajectory import PaperTrajectory
     from dqlqr.weights import Weights
 

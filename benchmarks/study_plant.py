@@ -1,6 +1,6 @@
 """The paper's claim on a dynamic arm (issue 14): LQR r = 0.001, K and K+FF (k = 10) on the
 UR5 and the Panda (inertias from example-robot-data), a paper-style reference in each one's
-workspace, through :class:`dqlqr.plant.DynamicPlant`.
+workspace, through :class:`dqlqr.loop.plant.DynamicPlant`.
 
 Run: ``python benchmarks/study_plant.py [--out docs] [--json study.json]``
 
@@ -32,7 +32,7 @@ import numpy as np
 import dqlqr
 from common import machine, pin_blas
 from dqlqr import dualquat as dq
-from dqlqr.plant import DynamicPlant
+from dqlqr.loop.plant import DynamicPlant
 from dqlqr.trajectory import PaperTrajectory
 
 #: Where each arm's reference starts (its tool pose there is ``h_d(0)``). The UR5's is the one

@@ -17,10 +17,10 @@ from dqlqr.control import (
 from dqlqr.disturbance import BaseDrift
 from dqlqr.errors import InputError, RunError
 from dqlqr.limits import JointLimits
+from dqlqr.loop import Trace, simulate, simulate_many
 from dqlqr.paper import THETA0 as PAPER_THETA0
 from dqlqr.planner import plan
 from dqlqr.posture import NullspacePosture
-from dqlqr.simulate import Trace, simulate, simulate_many
 from dqlqr.trajectory import PaperTrajectory
 from dqlqr.weights import Weights
 

@@ -25,8 +25,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from dqlqr.loop import Trace
 from dqlqr.scenario import load_scenario
-from dqlqr.simulate import Trace
 from dqlqr.trajectory import PaperTrajectory
 from dqlqr_cli.app import app
 from reference_motion import (

@@ -13,9 +13,9 @@ from dqlqr.control import (
     Pseudoinverse,
 )
 from dqlqr.errors import InputError, ScheduleError
+from dqlqr.loop import simulate
 from dqlqr.paper import THETA0
 from dqlqr.planner import plan
-from dqlqr.simulate import simulate
 from dqlqr.trajectory import FunctionTrajectory, PaperTrajectory
 from dqlqr.weights import Weights
 

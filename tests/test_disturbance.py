@@ -14,9 +14,9 @@ from dqlqr import dualquat as dq
 from dqlqr.control import LQRController
 from dqlqr.disturbance import BaseDrift
 from dqlqr.errors import InputError
+from dqlqr.loop import simulate
 from dqlqr.paper import HORIZON, STEP_1MS, THETA0
 from dqlqr.planner import plan
-from dqlqr.simulate import simulate
 from dqlqr.trajectory import PaperTrajectory
 from dqlqr.weights import Weights
 

@@ -22,7 +22,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from dqlqr.simulate import Trace
+from dqlqr.loop import Trace
 from dqlqr_cli.app import app
 
 EXAMPLES = int(os.environ.get("DQLQR_FUZZ_EXAMPLES", "60"))

@@ -9,9 +9,9 @@ import dqlqr
 from dqlqr.control import LQRController, ProportionalController
 from dqlqr.errors import InputError
 from dqlqr.limits import POSITION, VELOCITY, JointLimits
+from dqlqr.loop import Trace, simulate
 from dqlqr.paper import THETA0
 from dqlqr.planner import plan
-from dqlqr.simulate import Trace, simulate
 from dqlqr.trajectory import PaperTrajectory
 from dqlqr.weights import Weights
 

@@ -15,9 +15,9 @@ from typer.testing import CliRunner
 
 import dqlqr
 from dqlqr.errors import InputError, ScenarioError
-from dqlqr.plant import DynamicPlant, KinematicPlant, missing_inertia_links
+from dqlqr.loop import Trace
+from dqlqr.loop.plant import DynamicPlant, KinematicPlant, missing_inertia_links
 from dqlqr.scenario import load_scenario
-from dqlqr.simulate import Trace
 from dqlqr_cli.app import app
 from reference_motion import UR5_Q0, UR5_TARGET, ur5_motion
 

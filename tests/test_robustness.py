@@ -21,10 +21,10 @@ from dqlqr.control import (
     Pseudoinverse,
 )
 from dqlqr.errors import InputError, RunError
+from dqlqr.loop import simulate
 from dqlqr.planner import error_dynamics, plan, riccati_rhs
 from dqlqr.planner.stiffness import riccati_rate
 from dqlqr.posture import NullspacePosture
-from dqlqr.simulate import simulate
 from dqlqr.trajectory import (
     ConstantTrajectory,
     FunctionTrajectory,

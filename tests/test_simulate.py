@@ -8,9 +8,9 @@ import pytest
 from dqlqr.control import LQRController, ProportionalController
 from dqlqr.errors import InputError, RunError
 from dqlqr.grid import time_grid
+from dqlqr.loop import Trace, simulate
 from dqlqr.paper import THETA0
 from dqlqr.planner import Schedule, plan
-from dqlqr.simulate import Trace, simulate
 from dqlqr.trajectory import PaperTrajectory
 from dqlqr.weights import Weights
 

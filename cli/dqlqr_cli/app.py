@@ -13,9 +13,9 @@ from dqlqr_cli.common import Progress, emit_json, fail, guarded, warn
 from dqlqr_cli.outputs import Outputs
 
 if TYPE_CHECKING:
+    from dqlqr.loop import Trace
     from dqlqr.planner import Schedule
     from dqlqr.scenario import Scenario
-    from dqlqr.simulate import Trace
 
 app = typer.Typer(
     name="dqlqr",
@@ -831,7 +831,7 @@ def _load_trace(path: Path) -> Trace:
     import zipfile
     import zlib
 
-    from dqlqr.simulate import Trace
+    from dqlqr.loop import Trace
 
     _refuse_other_kind(path, "", "a trace", "written by `dqlqr simulate --out`")
     try:

@@ -17,14 +17,14 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-# Eager, because the submodules ``dqlqr.metrics``, ``dqlqr.simulate``, ``dqlqr.cost`` and
-# ``dqlqr.optimality`` would otherwise shadow the functions of the same names as soon as anything
-# imports them (this loads numpy, not Pinocchio, scipy, matplotlib or Crocoddyl).
+# Eager, because the submodules ``dqlqr.metrics``, ``dqlqr.cost`` and ``dqlqr.optimality`` would
+# otherwise shadow the functions of the same names as soon as anything imports them (this loads
+# numpy, not Pinocchio, scipy, matplotlib or Crocoddyl).
 from dqlqr.cost import cost
 from dqlqr.errors import DqlqrError
+from dqlqr.loop import simulate
 from dqlqr.metrics import metrics
 from dqlqr.optimality import optimality
-from dqlqr.simulate import simulate
 
 __version__ = "0.1.0"
 
@@ -42,10 +42,10 @@ _LAZY = {
     "FeedforwardController": "dqlqr.control",
     "Pseudoinverse": "dqlqr.control",
     "BaseDrift": "dqlqr.disturbance",
-    "Trace": "dqlqr.simulate",
-    "simulate_many": "dqlqr.simulate",
-    "KinematicPlant": "dqlqr.plant",
-    "DynamicPlant": "dqlqr.plant",
+    "Trace": "dqlqr.loop",
+    "simulate_many": "dqlqr.loop",
+    "KinematicPlant": "dqlqr.loop",
+    "DynamicPlant": "dqlqr.loop",
     "plan_many": "dqlqr.planner",
     "load_scenario": "dqlqr.scenario",
     "Scenario": "dqlqr.scenario",
@@ -60,7 +60,9 @@ _SUBMODULES = {
     "planner",
     "control",
     "disturbance",
-    "simulate",
+    "loop",
+    "sign",
+    "grid",
     "metrics",
     "ocp",
     "paper",
@@ -79,16 +81,16 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports
     from dqlqr.control import Pseudoinverse as Pseudoinverse
     from dqlqr.cost import TrackingCost as TrackingCost
     from dqlqr.disturbance import BaseDrift as BaseDrift
+    from dqlqr.loop import Trace as Trace
+    from dqlqr.loop import simulate_many as simulate_many
+    from dqlqr.loop.plant import DynamicPlant as DynamicPlant
+    from dqlqr.loop.plant import KinematicPlant as KinematicPlant
     from dqlqr.optimality import Optimality as Optimality
     from dqlqr.planner import Schedule as Schedule
     from dqlqr.planner import plan as plan
     from dqlqr.planner import plan_many as plan_many
-    from dqlqr.plant import DynamicPlant as DynamicPlant
-    from dqlqr.plant import KinematicPlant as KinematicPlant
     from dqlqr.robot import Robot as Robot
     from dqlqr.robot import load_robot as load_robot
-    from dqlqr.simulate import Trace as Trace
-    from dqlqr.simulate import simulate_many as simulate_many
     from dqlqr.trajectory import PaperTrajectory as PaperTrajectory
     from dqlqr.trajectory import Trajectory as Trajectory
     from dqlqr.weights import Weights as Weights

@@ -185,7 +185,7 @@ def cost(trace: Any, weights: Weights, robot: Robot, disturbance: BaseDrift | No
     Parameters
     ----------
     trace
-        A :class:`dqlqr.simulate.Trace` (``t``, ``q``, ``qdot``, ``h``, ``h_d``, ``e``).
+        A :class:`dqlqr.loop.Trace` (``t``, ``q``, ``qdot``, ``h``, ``h_d``, ``e``).
     weights
         ``S``, ``Q(t)``, ``R(t)``: the weights of the cost (for an LQR run, the ones it was
         planned with; K and K+FF runs are scored with the scenario's).

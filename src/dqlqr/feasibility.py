@@ -20,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from dqlqr.loop import Trace
 from dqlqr.robot import Robot
-from dqlqr.simulate import Trace
 
 #: A joint speed this many times its URDF limit is "far beyond" it.
 SPEED_FACTOR = 3.0

@@ -1,6 +1,6 @@
 r"""Joint limits in the closed loop: velocity limits by uniform scaling, positions by clipping.
 
-At every step, before the joints move (:func:`dqlqr.simulate.simulate` calls
+At every step, before the joints move (:func:`dqlqr.loop.simulate` calls
 :meth:`JointLimits.apply`):
 
 1. **Velocity.** If any joint's commanded speed exceeds its limit, the whole command is scaled

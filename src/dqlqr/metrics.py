@@ -18,7 +18,7 @@ On the grid ``t_k = k tau``, ``k = 0..N`` (Riemann sums over ``[0, t_f)``, the s
   ``error_after_1_5s`` = ``max ||e(t)||`` for ``t >= 1.5 s`` (when the run is that long);
   ``min_sigma`` = smallest singular value of ``N`` seen.
 
-For a run on the dynamic plant (:class:`dqlqr.plant.DynamicPlant`; the trace has its records,
+For a run on the dynamic plant (:class:`dqlqr.loop.plant.DynamicPlant`; the trace has its records,
 ``tau`` among them), :func:`dynamic_metrics` adds, on the same grid:
 
 - ``torque``               = integral of ``||tau(t)|| dt`` (N m s), ``tau`` at each period's start
@@ -38,7 +38,7 @@ from typing import Any
 
 
 def metrics(trace: Any) -> dict[str, float]:
-    """The integral norms of the module docstring for a :class:`dqlqr.simulate.Trace`."""
+    """The integral norms of the module docstring for a :class:`dqlqr.loop.Trace`."""
     import numpy as np  # here, so that ``import dqlqr`` stays light
 
     tau = float(trace.t[1] - trace.t[0])

@@ -37,9 +37,9 @@ from dqlqr.errors import InputError, MissingExtra
 
 if TYPE_CHECKING:
     from dqlqr.control import Controller
+    from dqlqr.loop import Trace
     from dqlqr.robot import Robot
     from dqlqr.scenario import Scenario
-    from dqlqr.simulate import Trace
 
 Array = NDArray[np.float64]
 
@@ -294,7 +294,7 @@ def _as_trace(
     scenario: Scenario,
 ) -> Trace:
     """A trace of the joint path ``q``, ``qdot`` on the run's grid with ``u = -N qdot``."""
-    from dqlqr.simulate import Trace
+    from dqlqr.loop import Trace
 
     M = tracking.M
     h = np.einsum("kij,kj->ki", M, fk)  # vec(h* h_d), so e = 1 - that

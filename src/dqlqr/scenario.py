@@ -42,7 +42,7 @@ defaults to the paper's value::
     [posture]                     # optional, for redundant arms: a null-space posture term
     gain = 1.0                    # 1/s, qdot += (I - N^+ N) gain (q_home - q)
     q_home = [...]                # default: the built-in's home, else q0
-    [plant]                       # optional: what the commands drive (dqlqr.plant)
+    [plant]                       # optional: what the commands drive (dqlqr.loop.plant)
     kind = "kinematic"            # the paper's: joints follow the command exactly; or "dynamic":
                                   #   a rigid-body arm (Pinocchio) behind a joint-velocity loop
     step = 0.0001                 # s, dynamic: the plant's integration step, divides [time] step
@@ -62,7 +62,7 @@ message starts ``<file>: [<table>] <key>:`` and says what was expected.
 a sampled file does not fix the sign of its quaternions. Putting the reference on the side of
 the robot's start pose ``h(q0)`` (``h(q0) . h_d(0) >= 0``) makes the controller turn the short
 way; with the other sign it would turn a full extra revolution. (The closed loop,
-:func:`dqlqr.simulate.simulate`, also negates a reference that starts on the far side, so the
+:func:`dqlqr.loop.simulate`, also negates a reference that starts on the far side, so the
 two give the same run; the sign still decides the samples, and so the reference hash a
 schedule records.)
 """
@@ -103,11 +103,11 @@ from dqlqr.errors import (
 )
 from dqlqr.grid import time_grid
 from dqlqr.limits import JointLimits
+from dqlqr.loop import Trace, simulate
+from dqlqr.loop.plant import INNER_LOOPS, DynamicPlant
 from dqlqr.planner import SOLVERS, Schedule, plan
-from dqlqr.plant import INNER_LOOPS, DynamicPlant
 from dqlqr.posture import NullspacePosture
 from dqlqr.robot import BUILTINS, Robot, load_robot
-from dqlqr.simulate import Trace, simulate
 from dqlqr.trajectory import PaperTrajectory, SampledTrajectory, Trajectory
 from dqlqr.weights import Weights, WeightSpec
 
@@ -176,7 +176,7 @@ class Scenario:
     limits, posture
         Joint limits to enforce and a null-space posture term, or None (the paper's).
     plant
-        The dynamic plant the commands drive (:class:`~dqlqr.plant.DynamicPlant`), or None
+        The dynamic plant the commands drive (:class:`~dqlqr.loop.plant.DynamicPlant`), or None
         for the paper's kinematic one.
     """
 

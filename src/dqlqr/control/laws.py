@@ -13,7 +13,7 @@ Every controller maps the current pose ``h`` and pose Jacobian ``J`` (8 x nv) at
   ``c`` exactly). Both coincide on the trajectory.
 
 Each law is written once, as plain data: an :class:`AffineLaw` ``-u = G e + F h + f`` over a
-chunk of steps, which the closed loop (:mod:`dqlqr.simulate`) combines for any number of runs,
+chunk of steps, which the closed loop (:mod:`dqlqr.loop`) combines for any number of runs,
 and :meth:`Controller.command` evaluates at one step for a real-time loop. ``vec(h* h_d) =
 H8-(h_d) C8 vec h`` (:func:`dqlqr.dualquat.hminus_c8`), so one matrix gives both the error and
 ``N``.

@@ -1,44 +1,31 @@
-r"""The closed loop: a kinematic robot driven by a task-space controller, recorded as a Trace.
+r"""The closed loop, for one run or many: ``m`` runs of one robot on one grid, side by side.
 
-On the grid ``t_k = k step``, ``k = 0..N``:
+A single run is a batch of one (:func:`simulate`). On the grid ``t_k = k step``, ``k = 0..N``,
+every step of every run does the whole control step:
 
-    ``h_k = h_b(t_k) FK(q_k)``, ``(qdot_k, u_k) = controller(h_k, J_k, h_d(t_k), dh_d(t_k))``,
-    ``q_{k+1} = integrate(q_k, qdot_k step)``
+    ``q_k`` measured by the plant -> ``h_k = h_b(t_k) FK(q_k)``, ``J_k`` (one Pinocchio call per
+    run, :meth:`dqlqr.robot.Robot.pose_and_jacobian_many`) -> ``e_k = 1 - h_k* h_d(t_k)``,
+    ``N_k = H8-(h_d) C8 J_k`` -> the run's law ``-u_k = G_k e_k + F_k h_k + f_k``
+    (:class:`dqlqr.control.AffineLaw`, a chunk of steps at a time) -> ``qdot_k = N_k^+ (-u_k)``
+    (batched, :class:`dqlqr.control.BatchPseudoinverse`) -> posture term, joint limits -> the
+    plant follows ``qdot_k`` over ``[t_k, t_{k+1})`` (:mod:`dqlqr.loop.plant`; the paper's
+    kinematic arm: ``q_{k+1} = integrate(q_k, qdot_k step)``).
 
-(the joints follow their velocity command exactly: the paper's kinematic simulation, forward
-Euler for arms with ``nq == nv``). ``h_b`` is the base pose of a drifting base
-(:class:`dqlqr.disturbance.BaseDrift`), the identity without one; the Jacobian is then
-``H8+(h_b) J``. The row ``k = N`` records the state reached and the command computed there.
+``h_b`` is the base pose of a drifting base (:class:`dqlqr.disturbance.BaseDrift`), the identity
+without one; the Jacobian is then ``H8+(h_b) J``. The row ``k = N`` records the state reached and
+the command computed there. A posture term (:class:`dqlqr.posture.NullspacePosture`) and joint
+limits (:class:`dqlqr.limits.JointLimits`) are options, off in the paper's experiment; the trace
+records the ``qdot`` the joints really followed, ``u`` stays the controller's command.
 
-Options, all off in the paper's experiment:
-
-- a null-space posture term is added to ``qdot`` (:class:`dqlqr.posture.NullspacePosture`),
-  then joint limits cut it (:class:`dqlqr.limits.JointLimits`); the trace records the
-  ``qdot`` the joints really followed, ``u`` stays the controller's task-space command.
-
-Two sign rules, because ``e = 1 - h* h_d`` differs for ``h`` and ``-h`` (and ``h_d``, ``-h_d``):
-
-- **The reference's sign is fixed against the start pose.** If ``h(q_0) . h_d(0) < 0``
-  (rotation parts, beyond ``1e-9``) the whole reference is negated, ``h_d, dh_d -> -h_d,
-  -dh_d``: the same poses, and the schedule's ``A`` and ``c`` do not change (they depend on
-  ``h_d* dh_d``), but the controller now turns the short way. At a tie (``|h(q_0) . h_d(0)|
-  <= 1e-9``: the start exactly 180 degrees away, as in the paper) both ways are equally long
-  and the side the reference moves onto decides (``h(q_0) . dh_d(0)``; the paper's reference
-  passes that test as given). So a reference and its negation give the same motion.
-  ``align_reference=False`` keeps the reference as given.
-- **The pose stays sign-continuous.** Should ``h_k . h_{k-1} < 0`` (a continuous joint whose
-  ``(cos, sin)`` angle wraps at pi flips the adapter's sign), ``h_k`` and ``J_k`` are negated.
+Signs (:mod:`dqlqr.sign`): each run's reference is negated when it starts on the far side of that
+run's ``h(q_0)`` (``align_reference``), and each pose is taken on the side of the run's previous
+one, the chain product deciding the first.
 """
 
 from __future__ import annotations
 
-import io
-import json
-import zipfile
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -49,142 +36,15 @@ from dqlqr.control import BatchPseudoinverse, Controller
 from dqlqr.disturbance import BaseDrift
 from dqlqr.dualquat import HMC, ONE
 from dqlqr.errors import InputError, RunError
-from dqlqr.files import atomic_write
 from dqlqr.grid import CHUNK, time_grid
 from dqlqr.limits import JointLimits, count_flags
-from dqlqr.plant import KinematicPlant, Plant
+from dqlqr.loop.plant import KinematicPlant, Plant
+from dqlqr.loop.trace import Trace
 from dqlqr.posture import NullspacePosture
 from dqlqr.robot import Robot
 from dqlqr.trajectory import Trajectory
 
 Array = NDArray[np.float64]
-
-TRACE_FORMAT = 1
-_FIELDS = ("t", "q", "qdot", "h", "h_d", "e", "u", "sigma_min")
-
-
-@dataclass
-class Trace:
-    """A closed-loop run, one row per grid step ``k = 0..N``.
-
-    Attributes: ``t`` (K,), ``q`` (K, nq), ``qdot`` (K, nv), ``h``, ``h_d``, ``e``, ``u`` (K, 8),
-    ``sigma_min`` (K,) (smallest singular value of ``N``; the 6th for arms with more joints),
-    ``meta`` (robot, controller,
-    trajectory, step, horizon, metrics, limits), and ``limit_flags`` (K,): per step, bit 1
-    (:data:`dqlqr.limits.VELOCITY`) when a velocity limit scaled ``qdot``, bit 2
-    (:data:`dqlqr.limits.POSITION`) when a joint was stopped at a position limit.
-    ``records``: the plant's per-step records (:meth:`dqlqr.plant.Plant.records`, this run's
-    ``(K, ...)`` arrays: the dynamic plant's ``tau``, ``qddot``, ``q_true``, ...), empty for
-    the kinematic plant; saved in the ``.npz`` under their names.
-    """
-
-    t: Array
-    q: Array
-    qdot: Array
-    h: Array
-    h_d: Array
-    e: Array
-    u: Array
-    sigma_min: Array
-    meta: dict[str, Any] = field(default_factory=dict)
-    limit_flags: NDArray[np.int8] | None = None
-    records: dict[str, NDArray[Any]] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if self.limit_flags is None:
-            self.limit_flags = np.zeros(self.t.shape[0], dtype=np.int8)
-
-    @property
-    def step(self) -> float:
-        """The grid step in seconds."""
-        return float(self.t[1] - self.t[0])
-
-    @property
-    def translation(self) -> Array:
-        """Tool positions (K, 3) in metres."""
-        return dq.translation(self.h)
-
-    @property
-    def translation_d(self) -> Array:
-        """Desired tool positions (K, 3)."""
-        return dq.translation(self.h_d)
-
-    def save(self, path: str | Path) -> None:
-        """Write ``.npz`` (arrays plus ``meta`` as JSON) atomically."""
-        arrays = {name: getattr(self, name) for name in _FIELDS}
-        arrays["limit_flags"] = np.asarray(self.limit_flags, dtype=np.int8)
-        arrays.update(self.records)
-        meta = {"format": TRACE_FORMAT, **self.meta}
-        atomic_write(path, lambda f: np.savez(f, meta=json.dumps(meta), **arrays))
-
-    def save_csv(self, path: str | Path, robot: Robot | None = None) -> None:
-        """Write one CSV row per step: ``t, q_i, qdot_i, h_i, h_d_i, e_i, u_i, sigma_min``.
-
-        With the ``robot``, the ``q`` and ``qdot`` columns are named by joint
-        (``q_<joint>``, ``qdot_<joint>``; a continuous joint's pair ``q_<joint>.cos``, ``.sin``,
-        :meth:`Robot.coordinate_names`), else numbered; then ``tau_i`` for a run on the dynamic
-        plant.
-        """
-        cols, blocks = ["t"], [self.t[:, None]]
-        names = robot.coordinate_names() if robot is not None else None
-        for name in ("q", "qdot", "h", "h_d", "e", "u"):
-            arr = getattr(self, name)
-            if names is not None and name in ("q", "qdot"):
-                cols += [f"{name}_{j}" for j in names[0 if name == "q" else 1]]
-            else:
-                cols += [f"{name}_{i}" for i in range(arr.shape[1])]
-            blocks.append(arr)
-        cols.append("sigma_min")
-        blocks.append(self.sigma_min[:, None])
-        if "tau" in self.records:
-            cols += [f"tau_{i}" for i in range(self.records["tau"].shape[1])]
-            blocks.append(self.records["tau"])
-        table = np.hstack(blocks)
-
-        def write(f: IO[bytes]) -> None:
-            text = io.TextIOWrapper(f, encoding="utf-8", newline="\n")
-            np.savetxt(text, table, delimiter=",", header=",".join(cols), comments="", fmt="%.17g")
-            text.flush()
-            text.detach()  # leave ``f`` open for atomic_write to sync and close
-
-        atomic_write(path, write)
-
-    @classmethod
-    def load(cls, path: str | Path) -> Trace:
-        """Read a trace written by :meth:`save`; errors name the file and what is wrong."""
-        path = Path(path)
-        if not path.is_file():
-            raise InputError(f"{path}: trace file not found")
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                data = {name: np.asarray(z[name], dtype=float) for name in _FIELDS}
-                meta = json.loads(str(z["meta"]))
-                flags = np.asarray(z["limit_flags"]) if "limit_flags" in z.files else None
-                other = set(z.files) - {*_FIELDS, "meta", "limit_flags"}
-                records = {name: np.asarray(z[name]) for name in sorted(other)}
-        except KeyError as exc:
-            raise InputError(f"{path}: not a dqlqr trace (missing array {exc.args[0]!r})") from exc
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-            raise InputError(f"{path}: not a readable .npz trace file ({exc})") from exc
-        n = data["t"].shape[0]
-        for name in _FIELDS:
-            arr = data[name]
-            if arr.shape[0] != n or not np.all(np.isfinite(arr)):
-                raise InputError(f"{path}: field {name!r} has the wrong length or is not finite")
-        if flags is not None and (flags.shape != (n,) or flags.dtype.kind not in "iu"):
-            raise InputError(f"{path}: field 'limit_flags' has the wrong length or type")
-        for name, arr in records.items():
-            if arr.ndim < 1 or arr.shape[0] != n or arr.dtype.kind not in "biuf":
-                raise InputError(f"{path}: record {name!r} has the wrong length or type")
-            if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
-                raise InputError(f"{path}: record {name!r} is not finite")
-        meta.pop("format", None)
-        return cls(
-            meta=meta,
-            limit_flags=None if flags is None else flags.astype(np.int8),
-            records=records,
-            **data,
-        )
 
 
 def simulate(
@@ -260,7 +120,7 @@ def simulate_many(
         Negate the reference of a run that starts on the far side of its ``h(q0)``
         (:func:`dqlqr.sign.reference_sign`).
     plant
-        What the loop drives (:mod:`dqlqr.plant`); the paper's kinematic arm by default.
+        What the loop drives (:mod:`dqlqr.loop.plant`); the paper's kinematic arm by default.
     errors
         ``"raise"``: the first run that fails raises its :class:`~dqlqr.errors.RunError`;
         ``"return"``: a failed run's place in the result holds its ``RunError``, the other runs
@@ -345,6 +205,8 @@ def _is_affine(controller: Controller) -> bool:
 #: time, and of at least ``_MIN_CHUNK`` steps: its memory stays bounded, not proportional to the
 #: horizon, and each run's law is asked for once per chunk.
 _CHUNK_RUN_STEPS = CHUNK
+
+
 _MIN_CHUNK = 64
 
 

@@ -1,6 +1,6 @@
 r"""What the closed loop drives: the arm, batched over the ``m`` runs of one loop.
 
-The loop (:func:`dqlqr.simulate.simulate_many`) talks to a plant through these calls (all
+The loop (:func:`dqlqr.loop.simulate_many`) talks to a plant through these calls (all
 arrays batched over the runs, first axis ``m``):
 
 0. ``plant.start(robot, q0 (m, nq), step, n_steps)`` once, before the first step (a plant

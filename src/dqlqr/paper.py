@@ -23,7 +23,6 @@ The paper prints neither its step nor its "Acc." row's definition. Two readings 
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -41,18 +40,7 @@ from dqlqr import (
     plan_many,
     simulate_many,
 )
-
-#: The start configuration of Section IV (rad).
-THETA0 = (0.0, 0.0, -math.pi / 2, 0.0, math.pi / 2, 0.0)
-HORIZON = 3.0
-#: The step of the default (10 ms) reading, s.
-STEP = 0.01
-#: The step of the first reading, s (the speed benchmarks' grid; ``tests/test_golden.py``).
-STEP_1MS = 0.001
-#: K+FF's feed-forward in the default reading: ``vec(h_d^* dh_d)``.
-FEEDFORWARD = "desired"
-K_GAIN = 10.0
-R_VALUES = (0.1, 0.05, 0.001)
+from dqlqr.section4 import FEEDFORWARD, HORIZON, K_GAIN, R_VALUES, STEP, STEP_1MS, THETA0
 
 #: Table I of the paper, by (controller, gain).
 TABLE_I: dict[tuple[str, float], dict[str, float]] = {

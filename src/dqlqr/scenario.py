@@ -83,6 +83,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dqlqr import dualquat as dq
+from dqlqr import section4
 from dqlqr.control import (
     Controller,
     FeedforwardController,
@@ -135,11 +136,11 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     "plant": ("kind", "step", "inner", "bandwidth", "torque_limits", "latency", "noise", "seed"),
 }
 
-_PAPER_Q = [[0.0, 0.001], [0.5, 0.001], [1.0, 1.0]]
-_PAPER_R = 0.001
-_PAPER_HORIZON = 3.0
-_PAPER_STEP = 0.001
-_PAPER_K = 10.0
+_PAPER_Q = [list(k) for k in section4.Q_KNOTS]
+_PAPER_R = section4.R
+_PAPER_HORIZON = section4.HORIZON
+_PAPER_STEP = section4.STEP_1MS
+_PAPER_K = section4.K_GAIN
 _PAPER_KEYS = ("center", "amplitude", "orientation_offset")
 _WEIGHT_FORMS = {
     "s": "a number >= 0, an 8-vector or an 8x8 matrix",

@@ -323,7 +323,9 @@ class Weights:
         ``q = 0.001`` for ``t <= 0.5``, linear to ``1`` at ``t = 1``, ``1`` after
         (knots ``[[0, 0.001], [0.5, 0.001], [1, 1]]``, as in the paper scenario file).
         """
-        return cls(s=0.0, q=[[0.0, 0.001], [0.5, 0.001], [1.0, 1.0]], r=r)
+        from dqlqr.section4 import Q_KNOTS
+
+        return cls(s=0.0, q=[list(k) for k in Q_KNOTS], r=r)
 
     @property
     def S(self) -> Array:

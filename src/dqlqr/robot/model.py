@@ -8,7 +8,6 @@ its URDF, a tool frame and the folders its ``package://`` meshes are found in.
 from __future__ import annotations
 
 import difflib
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
@@ -18,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dqlqr import section4
 from dqlqr.errors import FrameNotFound, InputError, RobotError
 from dqlqr.robot.kinematics import Robot
 
@@ -38,9 +38,6 @@ class BuiltinRobot:
     home: tuple[float, ...] | None = None
 
 
-_THETA0 = (0.0, 0.0, -math.pi / 2, 0.0, math.pi / 2, 0.0)
-
-
 BUILTINS: dict[str, BuiltinRobot] = {
     b.name: b
     for b in [
@@ -50,7 +47,7 @@ BUILTINS: dict[str, BuiltinRobot] = {
             "dqlqr",
             "COMAU Smart Six (the paper's arm, DQ Robotics' DH)",
             urdf="comau_smart_six.urdf",
-            home=_THETA0,
+            home=section4.THETA0,
         ),
         BuiltinRobot(
             "ur3", "tool0", "example-robot-data", "Universal Robots UR3", erd_loader="UR3Loader"

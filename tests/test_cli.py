@@ -235,7 +235,7 @@ CASES = [
          ["scenario.toml: [trajectory] path: ref.csv covers [0, 0.1] s, shorter than the horizon "
           "0.2 s ([time] horizon)"], steps(reference(horizon=0.1), csv_scenario()), listed=False),
     Case("truncated .npz reference", SIM,
-         ["scenario.toml: [trajectory] path: ref.npz: not a valid .npz reference (corrupted or "
+         ["scenario.toml: [trajectory] path: ref.npz is not a valid .npz reference (corrupted or "
           "truncated?)"],
          steps(reference("truncated", name="ref.npz"), csv_scenario("ref.npz", "npz"))),
     Case("truncated schedule", ["simulate", *SHORT, "--schedule", "s.npz"],
@@ -290,9 +290,9 @@ CASES = [
     Case("override --horizon beyond the CSV", [*SIM, "--horizon", "0.5"],
          ["--horizon: the reference ref.csv covers [0, 0.2] s, shorter than the horizon 0.5 s"],
          steps(reference(), csv_scenario()), listed=False),
-    Case("missing trace", ["view", "t.npz"], ["t.npz: trace file not found"], listed=False),
+    Case("missing trace", ["view", "t.npz"], ["trace file 't.npz' does not exist"], listed=False),
     Case("truncated trace", ["view", "t.npz", "--html", "p.html"],
-         ["t.npz: not a readable .npz trace file"],
+         ["trace file 't.npz' is not a valid .npz trace (corrupted or truncated?)"],
          trace(edit="truncated")),
 ]  # fmt: skip
 

@@ -520,7 +520,7 @@ def test_load_refuses_missing_and_non_npz_files(small: tuple[Schedule, Path]) ->
         Schedule.load(text)
     npy = path.parent / "one.npy"
     np.save(npy, np.zeros(3))
-    with pytest.raises(ScheduleError, match=r"not an \.npz archive"):
+    with pytest.raises(ScheduleError, match=r"a single \.npy array, not an \.npz schedule"):
         Schedule.load(npy)
 
 

@@ -454,10 +454,13 @@ def test_npz_refusals(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     np.save(tmp_path / "single.npy", np.zeros(3))
     (tmp_path / "single.npy").rename(tmp_path / "single.npz")
     for name, message in [
-        ("cut.npz", "cut.npz: not a valid .npz reference (corrupted or truncated?)"),
-        ("junk.npz", "junk.npz: not a valid .npz reference (corrupted or truncated?)"),
-        ("lacks.npz", "lacks.npz: missing array qz (has qw, qx, qy, t, x, y, z)"),
-        ("single.npz", "single.npz: not an .npz archive"),
+        ("cut.npz", "cut.npz is not a valid .npz reference (corrupted or truncated?)"),
+        ("junk.npz", "junk.npz is not a valid .npz reference (corrupted or truncated?)"),
+        (
+            "lacks.npz",
+            "lacks.npz: it lacks the arrays ['qz'] (has ['qw', 'qx', 'qy', 't', 'x', 'y', 'z'])",
+        ),
+        ("single.npz", "single.npz is a single .npy array, not an .npz reference"),
         ("none.npz", "none.npz: reference file not found"),
     ]:
         with pytest.raises(TrajectoryError) as err:

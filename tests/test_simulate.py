@@ -81,9 +81,9 @@ def test_trace_load_refuses_garbage(tmp_path):
     with pytest.raises(InputError, match=r"bad\.npz"):
         Trace.load(bad)
     np.savez(tmp_path / "other.npz", x=np.zeros(3))
-    with pytest.raises(InputError, match="missing array"):
+    with pytest.raises(InputError, match="lacks the arrays"):
         Trace.load(tmp_path / "other.npz")
-    with pytest.raises(InputError, match="not found"):
+    with pytest.raises(InputError, match="does not exist"):
         Trace.load(tmp_path / "absent.npz")
 
 

@@ -828,18 +828,10 @@ def _warn_host(host: str) -> None:
 
 
 def _load_trace(path: Path) -> Trace:
-    import zipfile
-    import zlib
-
     from dqlqr.loop import Trace
 
     _refuse_other_kind(path, "", "a trace", "written by `dqlqr simulate --out`")
-    try:
-        return Trace.load(path)
-    except (zipfile.BadZipFile, zlib.error) as exc:
-        raise fail(
-            f"{path}: not a readable .npz trace file (corrupted or truncated?): {exc}"
-        ) from None
+    return Trace.load(path)
 
 
 def main() -> None:

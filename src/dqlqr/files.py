@@ -13,9 +13,9 @@ import os
 import tempfile
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
-from dqlqr.errors import InputError
+from dqlqr.errors import DqlqrError, InputError
 
 
 def check_output_path(
@@ -187,3 +187,56 @@ def _text_kind(text: str) -> str:
     if "," in first or ";" in first or "\t" in first:
         return "a CSV text file"
     return "a text file"
+
+
+def read_npz(
+    path: str | os.PathLike[str],
+    *,
+    label: str,
+    kind: str,
+    required: Sequence[str],
+    error: type[DqlqrError] = InputError,
+    hint: str = "",
+) -> dict[str, Any]:
+    """Every array of the ``.npz`` file at ``path``, loaded, or one ``error`` naming the file.
+
+    The one reader of dqlqr's ``.npz`` files (schedules, traces, sampled references): no pickles
+    (``allow_pickle=False``), the file handle always closed, and a one-line error for a file that
+    is missing, not a file, unreadable, not an ``.npz`` archive, corrupted or truncated, or
+    lacking one of the ``required`` arrays. ``label`` names the file in the messages (e.g.
+    ``"schedule file 's.npz'"``), ``kind`` what it should be (``"schedule"``), ``hint`` is added
+    to the message of a file lacking arrays (how to write a right one).
+    """
+    import zipfile
+    import zlib
+
+    import numpy as np
+
+    p = Path(path)
+    if not p.exists():
+        raise error(f"{label} does not exist")
+    if not p.is_file():
+        raise error(f"{label} is not a file (it is {what_is(p)}); expected a .npz {kind}")
+    try:
+        # open the file here: np.load leaks its own handle when the zip is unreadable
+        with open(p, "rb") as f:
+            z = np.load(f, allow_pickle=False)
+            if not isinstance(z, np.lib.npyio.NpzFile):
+                raise error(f"{label} is {what_is(p)}, not an .npz {kind}")
+            with z:
+                missing = [k for k in required if k not in z.files]
+                if missing:
+                    what = what_is(p)
+                    head = f"{label}: " if kind in what else f"{label} is {what}, not a {kind}: "
+                    raise error(
+                        f"{head}it lacks the arrays {missing} (has {sorted(z.files)}){hint}"
+                    )
+                return {k: z[k] for k in z.files}
+    except DqlqrError:
+        raise
+    except PermissionError as exc:
+        raise error(f"{label} cannot be read ({exc.strerror})") from None
+    except (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError, KeyError) as exc:
+        raise error(
+            f"{label} is not a valid .npz {kind} (corrupted or truncated?): {exc}"
+        ) from None

@@ -616,36 +616,19 @@ def _columns(path: Path, header: list[str]) -> dict[str, int]:
 
 
 def _read_npz_columns(path: Path) -> dict[str, Array]:
-    import zipfile
-    import zlib
+
+    from dqlqr.files import read_npz
 
     expected = ", ".join(SAMPLE_COLUMNS)
-    try:
-        # open the file here: np.load leaks its own handle when the zip is unreadable
-        with open(path, "rb") as f:
-            z = np.load(f, allow_pickle=False)
-            if not isinstance(z, np.lib.npyio.NpzFile):
-                raise TrajectoryError(
-                    f"{path}: not an .npz archive (a single .npy array?); expected the arrays "
-                    f"{expected}"
-                )
-            with z:
-                missing = [n for n in SAMPLE_COLUMNS if n not in z.files]
-                if missing:
-                    raise TrajectoryError(
-                        f"{path}: missing array{'s' if len(missing) > 1 else ''} "
-                        f"{', '.join(missing)} (has {', '.join(sorted(z.files)) or 'none'}); "
-                        f"expected the arrays {expected}"
-                    )
-                cols = {n: np.asarray(z[n]) for n in SAMPLE_COLUMNS}
-    except TrajectoryError:
-        raise
-    except PermissionError as exc:
-        raise TrajectoryError(f"{path}: cannot read the reference file ({exc.strerror})") from None
-    except (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError, KeyError) as exc:
-        raise TrajectoryError(
-            f"{path}: not a valid .npz reference (corrupted or truncated?): {exc}"
-        ) from None
+    z = read_npz(
+        path,
+        label=str(path),
+        kind="reference",
+        required=SAMPLE_COLUMNS,
+        error=TrajectoryError,
+        hint=f"; expected the arrays {expected}",
+    )
+    cols = {n: np.asarray(z[n]) for n in SAMPLE_COLUMNS}
     n = cols["t"].shape
     for name, a in cols.items():
         if a.dtype.kind not in "fiu":

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import io
 import json
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -14,7 +13,7 @@ from numpy.typing import NDArray
 
 from dqlqr import dualquat as dq
 from dqlqr.errors import InputError
-from dqlqr.files import atomic_write
+from dqlqr.files import atomic_write, read_npz
 from dqlqr.robot import Robot
 
 Array = NDArray[np.float64]
@@ -116,19 +115,22 @@ class Trace:
     def load(cls, path: str | Path) -> Trace:
         """Read a trace written by :meth:`save`; errors name the file and what is wrong."""
         path = Path(path)
-        if not path.is_file():
-            raise InputError(f"{path}: trace file not found")
+        label = f"trace file {str(path)!r}"
+        z = read_npz(
+            path,
+            label=label,
+            kind="trace",
+            required=(*_FIELDS, "meta"),
+            hint="; write it with `dqlqr simulate --out`",
+        )
         try:
-            with np.load(path, allow_pickle=False) as z:
-                data = {name: np.asarray(z[name], dtype=float) for name in _FIELDS}
-                meta = json.loads(str(z["meta"]))
-                flags = np.asarray(z["limit_flags"]) if "limit_flags" in z.files else None
-                other = set(z.files) - {*_FIELDS, "meta", "limit_flags"}
-                records = {name: np.asarray(z[name]) for name in sorted(other)}
-        except KeyError as exc:
-            raise InputError(f"{path}: not a dqlqr trace (missing array {exc.args[0]!r})") from exc
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-            raise InputError(f"{path}: not a readable .npz trace file ({exc})") from exc
+            data = {name: np.asarray(z[name], dtype=float) for name in _FIELDS}
+            meta = json.loads(str(z["meta"]))
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"{label}: not a dqlqr trace ({exc})") from None
+        flags = np.asarray(z["limit_flags"]) if "limit_flags" in z else None
+        other = set(z) - {*_FIELDS, "meta", "limit_flags"}
+        records = {name: np.asarray(z[name]) for name in sorted(other)}
         n = data["t"].shape[0]
         for name in _FIELDS:
             arr = data[name]

@@ -9,8 +9,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import zipfile
-import zlib
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dqlqr.errors import InputError, ScheduleError
-from dqlqr.files import atomic_write
+from dqlqr.files import atomic_write, read_npz
 from dqlqr.grid import CHUNK, chunks, times
 from dqlqr.planner.dynamics import ModelledDisturbance
 from dqlqr.trajectory import Trajectory
@@ -354,34 +352,14 @@ class Schedule:
         """
         path = Path(path)
         name = f"schedule file {str(path)!r}"
-        if not path.exists():
-            raise ScheduleError(f"{name} does not exist")
-        if not path.is_file():
-            raise ScheduleError(f"{name} is not a file")
-        arrays: dict[str, np.ndarray] = {}
-        try:
-            # open the file here: np.load leaks its own handle when the zip is unreadable
-            with open(path, "rb") as f:
-                z = np.load(f, allow_pickle=False)
-                if not isinstance(z, np.lib.npyio.NpzFile):
-                    raise ScheduleError(f"{name} is not an .npz archive (a single .npy array?)")
-                with z:
-                    missing = [k for k in _ARRAYS if k not in z.files]
-                    if missing:
-                        raise ScheduleError(
-                            f"{name} lacks the arrays {missing} (has {sorted(z.files)}); "
-                            "write it with `dqlqr plan`"
-                        )
-                    for k in _ARRAYS:
-                        arrays[k] = z[k]
-        except ScheduleError:
-            raise
-        except PermissionError as exc:
-            raise ScheduleError(f"{name} cannot be read ({exc.strerror})") from None
-        except (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError, KeyError) as exc:
-            raise ScheduleError(
-                f"{name} is not a valid .npz schedule (corrupted or truncated?): {exc}"
-            ) from None
+        arrays = read_npz(
+            path,
+            label=name,
+            kind="schedule",
+            required=_ARRAYS,
+            error=ScheduleError,
+            hint="; write it with `dqlqr plan`",
+        )
         meta_arr = arrays.pop("meta")
         if meta_arr.shape != () or meta_arr.dtype.kind != "U":
             raise ScheduleError(f"{name}: 'meta' must be a JSON string")

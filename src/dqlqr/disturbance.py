@@ -80,5 +80,5 @@ class BaseDrift:
 def _vec3(v: ArrayLike, name: str) -> Array:
     arr = np.asarray(v, dtype=float)
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise InputError(f"{name}: expected 3 finite numbers, got {v!r}")
+        raise InputError.about(name, f"expected 3 finite numbers, got {v!r}")
     return arr

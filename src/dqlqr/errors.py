@@ -56,10 +56,12 @@ class RobotError(InputError):
 
 
 class FrameNotFound(RobotError):
-    """The requested frame is not in the model; the message lists the frames that exist, and
-    so does the field ``frames``."""
+    """The requested frame is not in the model (or no joint moves it); the message lists the
+    frames that exist, and so does the field ``frames``."""
 
-    frames: list[str]
+    def __init__(self, message: str, *, frames: list[str] | None = None, **fields: Any) -> None:
+        super().__init__(message, key=fields.pop("key", "frame"), **fields)
+        self.frames = list(frames or [])
 
 
 class ScenarioError(InputError):

@@ -131,7 +131,9 @@ class JointLimits:
             ``nq`` numbers that replace the URDF's position limits (each may be given alone).
         """
         if not (np.isfinite(velocity_scale) and velocity_scale > 0):
-            raise InputError(f"velocity_scale: expected a number > 0, got {velocity_scale!r}")
+            raise InputError.about(
+                "velocity_scale", f"expected a number > 0, got {velocity_scale!r}"
+            )
         source = "urdf"
         vel: Array | None
         if velocity is True:
@@ -194,9 +196,10 @@ class JointLimits:
         bad = np.flatnonzero((x < lo) | (x > hi))
         if bad.size:
             i = int(bad[0])
-            raise InputError(
-                f"{name}: {self._name(int(self._idx_v[i]))} = {x[i]:g} is outside its position "
-                f"limits [{lo[i]:g}, {hi[i]:g}]; start inside them, or run without limits"
+            raise InputError.about(
+                name,
+                f"{self._name(int(self._idx_v[i]))} = {x[i]:g} is outside its position "
+                f"limits [{lo[i]:g}, {hi[i]:g}]; start inside them, or run without limits",
             )
 
     def apply(self, q: Array, qdot: Array, step: float) -> tuple[Array, int]:

@@ -306,15 +306,15 @@ class Scenario:
                     {**base, **options}, self.robot, self.step if step is None else float(step)
                 )
             except DqlqrError as exc:
-                key, _, rest = str(exc).partition(": ")
-                raise ScenarioError(f"{_PLANT_OPTIONS.get(key, 'plant')}: {rest}") from None
+                key = _PLANT_OPTIONS.get(exc.key or "", "plant")
+                raise ScenarioError(f"{key}: {exc.reason}") from None
         out = dataclasses.replace(self, **changes)
         if horizon is not None or step is not None:
             key = "step" if horizon is None else "horizon"
             try:
                 time_grid(out.horizon, out.step)
             except DqlqrError as exc:
-                raise ScenarioError(f"{key}: {_strip_key(str(exc))}") from None
+                raise ScenarioError(f"{key}: {exc.reason}") from None
             duration = out.trajectory.duration
             if duration is not None and out.horizon > duration * (1 + 1e-9) + 1e-12:
                 source = getattr(out.trajectory, "source", out.trajectory.describe().get("kind"))
@@ -566,8 +566,9 @@ def build_plant(settings: dict[str, Any], robot: Robot, step: float) -> DynamicP
     try:
         plant.check_robot(robot)
     except InputError as exc:
-        text = str(exc)
-        raise InputError(text if text.startswith("torque_limits:") else f"kind: {text}") from None
+        if exc.key == "torque_limits":
+            raise
+        raise InputError.about("kind", str(exc)) from None
     return plant
 
 
@@ -588,12 +589,6 @@ def _show(value: Any) -> str:
     except (TypeError, ValueError):
         text = repr(value)
     return text if len(text) <= 80 else text[:77] + "..."
-
-
-def _strip_key(message: str) -> str:
-    """A library message without its leading ``"name: "`` (the caller names the key itself)."""
-    head, sep, tail = message.partition(": ")
-    return tail if sep and " " not in head and len(head) < 40 else message
 
 
 def _suggest(key: str, valid: tuple[str, ...] | list[str]) -> str:
@@ -837,14 +832,13 @@ class _Reader:
             return load_robot(urdf=path, frame=frame or "", package_dirs=dirs, locked_joints=locked)
         except FrameNotFound as exc:
             if frame is None:
-                exist = str(exc).partition("Frames that exist: ")[2]
                 raise self.error(
                     "[robot] frame",
-                    f"missing; a URDF robot needs its tool frame, one of: {exist}",
+                    f"missing; a URDF robot needs its tool frame, one of: {', '.join(exc.frames)}",
                 ) from None
             raise self.error("[robot] frame", str(exc)) from None
         except RobotError as exc:
-            where = "[robot] locked_joints" if "cannot lock" in str(exc) else "[robot] urdf"
+            where = "[robot] locked_joints" if exc.key == "locked_joints" else "[robot] urdf"
             raise self.error(where, str(exc)) from None
 
     def q0(self, robot: Robot) -> Array:
@@ -873,7 +867,7 @@ class _Reader:
         try:
             return robot.check_q(values, "q0")
         except DqlqrError as exc:
-            raise self.error("[robot] q0", _strip_key(str(exc))) from None
+            raise self.error("[robot] q0", exc.reason) from None
 
     def time(self) -> tuple[float, float]:
         t = self.table("time")
@@ -884,7 +878,7 @@ class _Reader:
         try:
             time_grid(horizon, step)
         except DqlqrError as exc:
-            raise self.error("[time] step", _strip_key(str(exc))) from None
+            raise self.error("[time] step", exc.reason) from None
         return horizon, step
 
     def trajectory(self, robot: Robot, q0: Array, horizon: float | None) -> Trajectory:
@@ -921,8 +915,7 @@ class _Reader:
             try:
                 return PaperTrajectory(**args)
             except TrajectoryError as exc:
-                key = str(exc).partition(":")[0]
-                raise self.error(f"[trajectory] {key}", _strip_key(str(exc))) from None
+                raise self.error(f"[trajectory] {exc.key}", exc.reason) from None
         for key in _PAPER_KEYS:
             if key in t:
                 raise self.error(
@@ -1028,8 +1021,8 @@ class _Reader:
             )
             limits.check_start(q0, "q0")
         except DqlqrError as exc:
-            where = "[robot] q0" if str(exc).startswith("q0:") else "[limits]"
-            raise self.error(where, _strip_key(str(exc))) from None
+            where = "[robot] q0" if exc.key == "q0" else "[limits]"
+            raise self.error(where, exc.reason) from None
         return limits
 
     def posture(self, robot: Robot, q0: Array) -> NullspacePosture | None:
@@ -1086,5 +1079,4 @@ class _Reader:
         try:
             return build_plant(settings, robot, step)
         except DqlqrError as exc:
-            key, _, rest = str(exc).partition(": ")
-            raise self.error(f"[plant] {key}", rest) from None
+            raise self.error(f"[plant] {exc.key or 'kind'}", exc.reason) from None

@@ -51,14 +51,14 @@ def as_times(t: ArrayLike, duration: float | None = None) -> Array:
     """
     arr = np.asarray(t, dtype=np.float64)
     if not np.all(np.isfinite(arr)):
-        raise TrajectoryError("t: expected finite times in seconds, got NaN or inf")
+        raise TrajectoryError.about("t", "expected finite times in seconds, got NaN or inf")
     if duration is not None and arr.size:
         slack = 1e-9 * max(1.0, duration)
         lo, hi = float(arr.min()), float(arr.max())
         if lo < -slack or hi > duration + slack:
-            raise TrajectoryError(
-                f"t: the trajectory covers [0, {duration:g}] s, asked for times in "
-                f"[{lo:g}, {hi:g}] s"
+            raise TrajectoryError.about(
+                "t",
+                f"the trajectory covers [0, {duration:g}] s, asked for times in [{lo:g}, {hi:g}] s",
             )
     return arr
 
@@ -137,17 +137,19 @@ class PaperTrajectory(Trajectory):
     ) -> None:
         c = np.asarray(center, dtype=np.float64)
         if c.shape != (3,) or not np.all(np.isfinite(c)):
-            raise TrajectoryError(
-                f"center: expected 3 finite coordinates in metres, got {np.asarray(center)!r}"
+            raise TrajectoryError.about(
+                "center", f"expected 3 finite coordinates in metres, got {np.asarray(center)!r}"
             )
         a = float(amplitude)
         if not np.isfinite(a) or a < 0:
-            raise TrajectoryError(f"amplitude: expected a finite length >= 0 m, got {amplitude!r}")
+            raise TrajectoryError.about(
+                "amplitude", f"expected a finite length >= 0 m, got {amplitude!r}"
+            )
         ro = np.asarray(orientation_offset, dtype=np.float64)
         if ro.shape != (4,) or not np.all(np.isfinite(ro)) or abs(np.linalg.norm(ro) - 1) > 1e-9:
-            raise TrajectoryError(
-                "orientation_offset: expected a unit quaternion [w, x, y, z], got "
-                f"{np.asarray(orientation_offset)!r}"
+            raise TrajectoryError.about(
+                "orientation_offset",
+                f"expected a unit quaternion [w, x, y, z], got {np.asarray(orientation_offset)!r}",
             )
         self.center: Array = c
         self.amplitude: float = a
@@ -217,7 +219,9 @@ class ConstantTrajectory(Trajectory):
     def __init__(self, pose: ArrayLike) -> None:
         h = np.asarray(pose, dtype=np.float64)
         if h.shape != (8,) or not np.all(np.isfinite(h)) or not dq.is_unit(h, atol=1e-9):
-            raise TrajectoryError(f"pose: expected a unit dual quaternion of shape (8,), got {h!r}")
+            raise TrajectoryError.about(
+                "pose", f"expected a unit dual quaternion of shape (8,), got {h!r}"
+            )
         self.pose: Array = h
 
     def sample(self, t: ArrayLike) -> tuple[Array, Array]:

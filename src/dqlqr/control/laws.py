@@ -149,7 +149,7 @@ class ProportionalController(Controller):
     def __init__(self, k: float = 10.0, pinv: Pseudoinverse | None = None) -> None:
         super().__init__(pinv)
         if not (np.isfinite(k) and k > 0):
-            raise InputError(f"k: expected a finite gain > 0, got {k!r}")
+            raise InputError.about("k", f"expected a finite gain > 0, got {k!r}")
         self.k = float(k)
 
     def law(self, steps: slice, h_d: Array, dh_d: Array) -> AffineLaw:
@@ -175,8 +175,8 @@ class FeedforwardController(ProportionalController):
     ) -> None:
         super().__init__(k, pinv)
         if feedforward not in ("current", "desired"):
-            raise InputError(
-                f"feedforward: expected 'current' (the paper's) or 'desired', got {feedforward!r}"
+            raise InputError.about(
+                "feedforward", f"expected 'current' (the paper's) or 'desired', got {feedforward!r}"
             )
         self.feedforward = feedforward
 

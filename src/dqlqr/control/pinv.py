@@ -68,7 +68,7 @@ class Pseudoinverse:
         for name in ("threshold", "damping"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
-                raise InputError(f"{name}: expected a finite number >= 0, got {v!r}")
+                raise InputError.about(name, f"expected a finite number >= 0, got {v!r}")
 
     def solve(self, N: Array, b: Array) -> tuple[Array, float]:
         """``(N^+ b, s_min)``: the (damped) least-squares joint velocity and ``N``'s s_min.

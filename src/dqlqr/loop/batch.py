@@ -137,10 +137,10 @@ def simulate_many(
         If an input is malformed or a start is outside the position limits being enforced.
     """
     if errors not in ("raise", "return"):
-        raise InputError(f"errors: expected 'raise' or 'return', got {errors!r}")
+        raise InputError.about("errors", f"expected 'raise' or 'return', got {errors!r}")
     controllers = list(controllers)
     if not controllers:
-        raise InputError("controllers: expected at least one controller")
+        raise InputError.about("controllers", "expected at least one controller")
     t = time_grid(horizon, step)
     trajectory.check_covers(horizon)
     starts = _starts(robot, q0, len(controllers))
@@ -182,9 +182,10 @@ def _starts(robot: Robot, q0: ArrayLike, m: int) -> Array:
     arr = np.asarray(q0, dtype=np.float64) if not isinstance(q0, np.ndarray) else q0
     if arr.ndim == 2:
         if arr.shape[0] != m:
-            raise InputError(
-                f"q0: expected one start per run ({m}, {robot.nq}) or one for all "
-                f"({robot.nq},), got shape {arr.shape}"
+            raise InputError.about(
+                "q0",
+                f"expected one start per run ({m}, {robot.nq}) or one for all "
+                f"({robot.nq},), got shape {arr.shape}",
             )
         return np.array([robot.check_q(q, f"q0[{i}]") for i, q in enumerate(arr)])
     return np.tile(robot.check_q(q0, "q0"), (m, 1))

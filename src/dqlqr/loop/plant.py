@@ -110,9 +110,9 @@ def _per_run(value: Any, name: str, what: str) -> Array:
     try:
         arr = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise InputError(f"{name}: expected {what} (or one per run), got {value!r}") from None
+        raise InputError.about(name, f"expected {what} (or one per run), got {value!r}") from None
     if arr.ndim > 1 or arr.size == 0 or not np.all(np.isfinite(arr)):
-        raise InputError(f"{name}: expected {what} (or one per run), got {value!r}")
+        raise InputError.about(name, f"expected {what} (or one per run), got {value!r}")
     return arr
 
 
@@ -171,31 +171,42 @@ class DynamicPlant(Plant):
         if not (isinstance(step, int | float) and not isinstance(step, bool)) or not (
             math.isfinite(step) and step > 0
         ):
-            raise InputError(f"step: expected a plant step in seconds > 0, got {step!r}")
+            raise InputError.about("step", f"expected a plant step in seconds > 0, got {step!r}")
         if inner not in INNER_LOOPS:
-            raise InputError(f"inner: expected one of {', '.join(INNER_LOOPS)}, got {inner!r}")
+            raise InputError.about(
+                "inner", f"expected one of {', '.join(INNER_LOOPS)}, got {inner!r}"
+            )
         if not isinstance(torque_limits, bool | np.bool_):
-            raise InputError(f"torque_limits: expected true or false, got {torque_limits!r}")
+            raise InputError.about(
+                "torque_limits", f"expected true or false, got {torque_limits!r}"
+            )
         bw = _per_run(bandwidth, "bandwidth", "a bandwidth >= 0 in rad/s")
         if np.any(bw < 0):
-            raise InputError(f"bandwidth: expected a bandwidth >= 0 in rad/s, got {bandwidth!r}")
+            raise InputError.about(
+                "bandwidth", f"expected a bandwidth >= 0 in rad/s, got {bandwidth!r}"
+            )
         if np.any(bw * step >= 1.0):
-            raise InputError(
-                f"bandwidth: {float(np.max(bw)):g} rad/s is too fast for the plant step "
+            raise InputError.about(
+                "bandwidth",
+                f"{float(np.max(bw)):g} rad/s is too fast for the plant step "
                 f"{step:g} s (expected bandwidth * step < 1, or the inner loop overshoots; "
-                f"use step <= {0.5 / float(np.max(bw)):.3g} s)"
+                f"use step <= {0.5 / float(np.max(bw)):.3g} s)",
             )
         lat = _per_run(latency, "latency", "a whole number of control periods >= 0")
         if np.any(lat < 0) or np.any(lat != np.round(lat)) or isinstance(latency, bool):
-            raise InputError(
-                f"latency: expected a whole number of control periods >= 0, got {latency!r}"
+            raise InputError.about(
+                "latency", f"expected a whole number of control periods >= 0, got {latency!r}"
             )
         sd = _per_run(noise, "noise", "a standard deviation >= 0 in rad")
         if np.any(sd < 0):
-            raise InputError(f"noise: expected a standard deviation >= 0 in rad, got {noise!r}")
+            raise InputError.about(
+                "noise", f"expected a standard deviation >= 0 in rad, got {noise!r}"
+            )
         seeds = np.atleast_1d(np.asarray(seed))
         if seeds.ndim != 1 or seeds.dtype.kind not in "iu" or isinstance(seed, bool):
-            raise InputError(f"seed: expected a whole number (or one per run), got {seed!r}")
+            raise InputError.about(
+                "seed", f"expected a whole number (or one per run), got {seed!r}"
+            )
         self.settings: dict[str, Any] = {
             "step": step,
             "inner": inner,
@@ -233,10 +244,11 @@ class DynamicPlant(Plant):
                 if not (math.isfinite(e) and e > 0)
             ]
             if bad or len(effort) != robot.nv:
-                raise InputError(
-                    f"torque_limits: robot {robot.name!r} has no positive effort limit for "
+                raise InputError.about(
+                    "torque_limits",
+                    f"robot {robot.name!r} has no positive effort limit for "
                     f"joint(s) {', '.join(bad)} in its URDF; expected effort > 0 on every "
-                    "joint, or torque_limits = false"
+                    "joint, or torque_limits = false",
                 )
 
     def substeps(self, step: float) -> int:
@@ -244,10 +256,11 @@ class DynamicPlant(Plant):
         a whole number (to 1e-9 relative)."""
         n_sub = round(step / self.step)
         if n_sub < 1 or abs(n_sub * self.step - step) > 1e-9 * step:
-            raise InputError(
-                f"step: the plant step {self.step:g} s does not divide the control step "
+            raise InputError.about(
+                "step",
+                f"the plant step {self.step:g} s does not divide the control step "
                 f"{step:g} s (expected control step / plant step to be a whole number, got "
-                f"{step / self.step:.6g})"
+                f"{step / self.step:.6g})",
             )
         return n_sub
 
@@ -264,8 +277,8 @@ class DynamicPlant(Plant):
         for name in ("bandwidth", "latency", "noise", "seed"):
             value = getattr(self, name)
             if value.size not in (1, m):
-                raise InputError(
-                    f"{name}: {value.size} values for {m} runs (expected one, or one per run)"
+                raise InputError.about(
+                    name, f"{value.size} values for {m} runs (expected one, or one per run)"
                 )
             per_run[name] = np.broadcast_to(value, (m,)).copy()
         self._kv = per_run["bandwidth"][:, None]

@@ -160,7 +160,7 @@ def plan(
         step) or LSODA fails.
     """
     if solver not in SOLVERS:
-        raise InputError(f"solver: expected one of {', '.join(SOLVERS)}, got {solver!r}")
+        raise InputError.about("solver", f"expected one of {', '.join(SOLVERS)}, got {solver!r}")
     grid = Grid.of(horizon, step)
     n, t = grid.n, grid.t
     trajectory.check_covers(float(t[-1]))
@@ -202,10 +202,10 @@ def plan_many(
     the one :func:`plan` gives (to rounding: the batched products may round differently).
     """
     if solver not in SOLVERS:
-        raise InputError(f"solver: expected one of {', '.join(SOLVERS)}, got {solver!r}")
+        raise InputError.about("solver", f"expected one of {', '.join(SOLVERS)}, got {solver!r}")
     weights = list(weights)
     if not weights:
-        raise InputError("weights: expected at least one Weights")
+        raise InputError.about("weights", "expected at least one Weights")
     grid = Grid.of(horizon, step)
     n, t = grid.n, grid.t
     trajectory.check_covers(float(t[-1]))
@@ -228,8 +228,8 @@ def _check_tolerances(rtol: float, atol: float) -> None:
         except (TypeError, ValueError):
             ok = False
         if not ok:
-            raise InputError(
-                f"{name}: expected a finite tolerance > 0 for solver 'lsoda', got {tol!r}"
+            raise InputError.about(
+                name, f"expected a finite tolerance > 0 for solver 'lsoda', got {tol!r}"
             )
 
 

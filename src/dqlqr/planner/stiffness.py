@@ -82,12 +82,13 @@ def check_step(solver: str, weights: Weights, horizon: float, step: float) -> No
     if step * rate < limit:
         return
     suggested = _suggest_step(horizon, limit / rate)
-    raise InputError(
-        f"step: {step:g} s is too large for solver {solver!r} with these weights: the Riccati "
+    raise InputError.about(
+        "step",
+        f"{step:g} s is too large for solver {solver!r} with these weights: the Riccati "
         f"equation relaxes at up to {rate:.4g} 1/s ({term} at t = {where:g} s), and "
         f"{solver!r} is stable only for step * rate < {limit:g}, got "
         f'{step * rate:.3g}. Use solver "lsoda" (stiff-stable, any r), or a step of '
-        f"{suggested:.6g} s (stable, and it divides the horizon {horizon:g} s), or a larger r"
+        f"{suggested:.6g} s (stable, and it divides the horizon {horizon:g} s), or a larger r",
     )
 
 

@@ -91,7 +91,9 @@ class Robot:
             hint = f" Did you mean {close[0]!r}?" if close else ""
             raise FrameNotFound(
                 f"frame {self.frame!r} is not in robot {self.name!r}.{hint} "
-                f"Frames that exist: {', '.join(names)}"
+                f"Frames that exist: {', '.join(names)}",
+                frames=names,
+                value=self.frame,
             )
         self.data = self.model.createData()
         self.frame_id = int(self.model.getFrameId(self.frame))
@@ -193,11 +195,12 @@ class Robot:
         for joint, i in self._unit_pairs():
             norm = math.hypot(arr[i], arr[i + 1])
             if abs(norm - 1.0) > UNIT_PAIR_TOLERANCE:
-                raise InputError(
-                    f"{name}: entries {i}, {i + 1} are the (cos, sin) pair of the continuous "
+                raise InputError.about(
+                    name,
+                    f"entries {i}, {i + 1} are the (cos, sin) pair of the continuous "
                     f"joint {joint!r} of robot {self.name!r}, [{arr[i]:.6g}, {arr[i + 1]:.6g}] "
                     f"has norm {norm:.6g}, expected 1; or give {self.nv} joint angles (rad), one "
-                    "per joint"
+                    "per joint",
                 )
             arr[i : i + 2] /= norm
         return arr
@@ -362,7 +365,9 @@ class Robot:
             return self._chain_floats(q, ql)
         side = np.asarray(side_of, dtype=np.float64)
         if side.shape != (8,):
-            raise InputError(f"side_of: expected a pose of shape (8,), got shape {side.shape}")
+            raise InputError.about(
+                "side_of", f"expected a pose of shape (8,), got shape {side.shape}"
+            )
         return side[:4].tolist()
 
     def pose_and_jacobian_many(
@@ -377,15 +382,16 @@ class Robot:
         """
         Q = np.asarray(q, dtype=np.float64)
         if Q.ndim != 2 or Q.shape[1] != self.nq:
-            raise InputError(
-                f"q: expected configurations of shape (m, {self.nq}) for robot {self.name!r}, "
-                f"got shape {Q.shape}"
+            raise InputError.about(
+                "q",
+                f"expected configurations of shape (m, {self.nq}) for robot {self.name!r}, "
+                f"got shape {Q.shape}",
             )
         if Q.shape[0] == 1 and side_of is not None:  # one row: the single call costs less
             h, J = self.pose_and_jacobian(Q[0], side_of=np.asarray(side_of)[0])
             return h[None], J[None]
         if not np.isfinite(Q).all():
-            raise InputError(f"q: not finite (NaN or infinity) for robot {self.name!r}")
+            raise InputError.about("q", f"not finite (NaN or infinity) for robot {self.name!r}")
         import pinocchio as pin
 
         model, data, fid, world = self.model, self.data, self.frame_id, self._world
@@ -698,12 +704,12 @@ def _check_vector(
     try:
         arr = np.array(v, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise InputError(f"{name}: expected {n} numbers{alt}{where}, got {v!r}") from exc
+        raise InputError.about(name, f"expected {n} numbers{alt}{where}, got {v!r}") from exc
     if arr.shape != (n,):
-        raise InputError(
-            f"{name}: expected a vector of length {n}{alt}{where}, got shape {arr.shape}"
+        raise InputError.about(
+            name, f"expected a vector of length {n}{alt}{where}, got shape {arr.shape}"
         )
     if not np.all(np.isfinite(arr)):
         bad = [i for i, x in enumerate(arr) if not math.isfinite(x)]
-        raise InputError(f"{name}: entries {bad} are not finite (NaN or infinity){where}")
+        raise InputError.about(name, f"entries {bad} are not finite (NaN or infinity){where}")
     return arr

@@ -107,17 +107,22 @@ def load_robot(
         Joints to lock at their neutral position (a reduced model), e.g. gripper fingers.
     """
     if (name is None) == (urdf is None):
-        raise InputError("load_robot: give either a built-in name or urdf=PATH (with frame=NAME)")
+        raise InputError.about(
+            "load_robot", "give either a built-in name or urdf=PATH (with frame=NAME)"
+        )
     if name is not None:
         return _checked_frame(_load_builtin(builtin(name), frame))
     assert urdf is not None
     if frame is None:
-        raise InputError(f"load_robot: urdf={str(urdf)!r} needs frame=NAME (the tool frame)")
+        raise InputError.about(
+            "load_robot", f"urdf={str(urdf)!r} needs frame=NAME (the tool frame)"
+        )
     for d in package_dirs:
         if not Path(d).is_dir():
-            raise RobotError(
-                f"package_dirs: {d}: no such folder (expected folders that contain the "
-                "package:// folders the URDF's meshes name)"
+            raise RobotError.about(
+                "package_dirs",
+                f"{d}: no such folder (expected folders that contain the "
+                "package:// folders the URDF's meshes name)",
             )
     robot = _load_urdf(Path(urdf), frame, package_dirs, locked_joints, name=Path(urdf).stem)
     return _checked_frame(robot)
@@ -336,7 +341,9 @@ def _reduce(
         if not model.existJointName(jn):
             raise RobotError(
                 f"robot {name!r}: cannot lock joint {jn!r}; joints: "
-                f"{', '.join(list(model.names)[1:])}"
+                f"{', '.join(list(model.names)[1:])}",
+                key="locked_joints",
+                value=jn,
             )
         ids.append(model.getJointId(jn))
     if visual is None or collision is None:

@@ -488,6 +488,15 @@ def _load_trace(path: Path) -> Trace:
         ) from None
 
 
+def _register_sweep() -> None:
+    from dqlqr_cli.sweep import sweep
+
+    app.command(name="sweep")(sweep)
+
+
+_register_sweep()
+
+
 def main() -> None:
     """Console-script entry point."""
     try:

@@ -46,6 +46,8 @@ _LAZY = {
     "plan_many": "dqlqr.lqr",
     "load_scenario": "dqlqr.scenario",
     "Scenario": "dqlqr.scenario",
+    "sweep": "dqlqr.studies.sweep",
+    "SweepTable": "dqlqr.studies.sweep",
 }
 _SUBMODULES = {
     "dualquat",
@@ -60,6 +62,7 @@ _SUBMODULES = {
     "paper",
     "scenario",
     "errors",
+    "studies",
     "viz",
 }
 
@@ -79,6 +82,8 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports
     from dqlqr.robot import load_robot as load_robot
     from dqlqr.simulate import Trace as Trace
     from dqlqr.simulate import simulate_many as simulate_many
+    from dqlqr.studies.sweep import SweepTable as SweepTable
+    from dqlqr.studies.sweep import sweep as sweep
     from dqlqr.trajectory import PaperTrajectory as PaperTrajectory
     from dqlqr.trajectory import Trajectory as Trajectory
     from dqlqr.weights import Weights as Weights

@@ -340,13 +340,7 @@ class Scenario:
                 limits=self.limits,
                 posture=self.posture,
             )
-        bad = {k: v for k, v in trace.meta["metrics"].items() if not math.isfinite(v)}
-        if bad:
-            which = ", ".join(f"{k} = {v}" for k, v in bad.items())
-            raise RunError(
-                f"the run's metrics are not finite ({which}): the commands overflowed; "
-                "check the gains and the weights"
-            )
+        check_finite_metrics(trace)
         trace.meta["scenario"] = self.name
         return trace
 
@@ -421,6 +415,55 @@ def load_scenario(
     return _Reader(Path(text)).scenario(run_horizon)
 
 
+def check_finite_metrics(trace: Trace) -> None:
+    """Raise :class:`RunError` if a metric of ``trace.meta["metrics"]`` is not finite.
+
+    A closed loop whose commands overflowed without a non-finite joint velocity ends with
+    infinite integrals: that run failed, as one that diverged.
+    """
+    bad = {k: v for k, v in trace.meta["metrics"].items() if not math.isfinite(v)}
+    if bad:
+        which = ", ".join(f"{k} = {v}" for k, v in bad.items())
+        raise RunError(
+            f"the run's metrics are not finite ({which}): the commands overflowed; "
+            "check the gains and the weights"
+        )
+
+
+def scenario_data(name_or_path: str | os.PathLike[str]) -> tuple[dict[str, Any], Path, str]:
+    """A scenario as its TOML tables: ``(data, folder, label)`` for :func:`scenario_from_data`.
+
+    A file's tables as read (unchecked until built); the built-in ``"paper"`` is
+    ``{"robot": {"name": "comau_smart_six"}}`` (every other key defaults to the paper's).
+    ``folder`` is where relative paths resolve; ``label`` names the scenario in messages.
+    """
+    text = os.fspath(name_or_path)
+    if text in BUILTIN_SCENARIOS and not Path(text).is_file():
+        return {"robot": {"name": "comau_smart_six"}}, Path.cwd(), text
+    load_scenario(name_or_path)  # the file's own errors first, as load_scenario gives them
+    reader = _Reader(Path(text))
+    return reader.data, reader.base, reader.label
+
+
+def scenario_from_data(
+    data: dict[str, Any],
+    *,
+    folder: str | os.PathLike[str],
+    label: str,
+    path: Path | None = None,
+    robot: Robot | None = None,
+) -> Scenario:
+    """Build a scenario from TOML tables (as :func:`scenario_data` returns, perhaps edited).
+
+    Every check of :func:`load_scenario` applies; messages start with ``label``. ``robot``, if
+    given, is used instead of loading ``[robot]`` again (its name, urdf, frame, ... must be
+    the ones that loaded it; ``q0`` is still read from ``data``).
+    """
+    reader = _Reader(Path(folder) / "scenario.toml", data=data, label=label)
+    scn = reader.scenario(robot=robot)
+    return dataclasses.replace(scn, path=path, name=label)
+
+
 def paper_scenario() -> Scenario:
     """The paper's Section IV: COMAU at theta0, paper reference, LQR r = 0.001, 3 s at 1 ms."""
     robot = load_robot("comau_smart_six")
@@ -469,11 +512,13 @@ def _suggest(key: str, valid: tuple[str, ...] | list[str]) -> str:
 class _Reader:
     """Reads and checks one scenario file; every error names the file, table and key."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(
+        self, path: Path, data: dict[str, Any] | None = None, label: str | None = None
+    ) -> None:
         self.path = path
-        self.label = str(path)
+        self.label = str(path) if label is None else label
         self.base = path.parent
-        self.data = self._load()
+        self.data = self._load() if data is None else self._check(data)
 
     def error(self, where: str, message: str) -> ScenarioError:
         return ScenarioError(f"{self.label}: {where}: {message}")
@@ -500,6 +545,9 @@ class _Reader:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise ScenarioError(f"{self.label}: not valid TOML: {exc}") from None
+        return self._check(data)
+
+    def _check(self, data: dict[str, Any]) -> dict[str, Any]:
         tables = ", ".join(f"[{t}]" for t in SCHEMA)
         for key, value in data.items():
             if key not in SCHEMA:
@@ -596,14 +644,14 @@ class _Reader:
 
     # ------------------------------------------------------------------ the tables
 
-    def scenario(self, run_horizon: float | None = None) -> Scenario:
+    def scenario(self, run_horizon: float | None = None, robot: Robot | None = None) -> Scenario:
         if "robot" not in self.data:
             raise ScenarioError(
                 f"{self.label}: [robot]: missing; expected a [robot] table with "
                 f'name = "comau_smart_six" (built-ins: {", ".join(BUILTINS)}) or '
                 'urdf = "arm.urdf" and frame = "tool0"'
             )
-        robot = self.robot()
+        robot = self.robot() if robot is None else robot
         q0 = self.q0(robot)
         horizon, step = self.time()
         # with --horizon, Scenario.with_overrides checks the reference against that horizon

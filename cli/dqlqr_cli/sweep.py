@@ -1,0 +1,181 @@
+"""``dqlqr sweep``: many runs of a scenario over a grid of keys and starts."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from dqlqr_cli.common import emit_json, fail, guarded
+from dqlqr_cli.outputs import Outputs
+
+_PLOT_SUFFIXES = (".png", ".pdf", ".svg")
+
+
+class SweepProgress:
+    """A progress bar on stderr: runs done, runs per second, time left (silent when quiet
+    or when stderr is not a terminal)."""
+
+    def __init__(self, quiet: bool) -> None:
+        self.enabled = not quiet and sys.stderr.isatty()
+        self._bar: Any = None
+        self._task: Any = None
+        self._start = time.perf_counter()
+        self._first: int | None = None
+
+    def __enter__(self) -> SweepProgress:
+        if self.enabled:
+            from rich.console import Console
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeRemainingColumn,
+            )
+
+            self._bar = Progress(
+                TextColumn("sweep"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("runs  {task.fields[rate]} runs/s  left"),
+                TimeRemainingColumn(),
+                console=Console(stderr=True),
+            )
+            self._bar.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._bar is not None:
+            self._bar.__exit__(*exc)
+
+    def update(self, done: int, total: int) -> None:
+        """``done`` of ``total`` runs (the first call gives the runs a resumed file had)."""
+        if self._bar is None:
+            return
+        if self._first is None:
+            self._first = done
+            self._task = self._bar.add_task("sweep", total=total, completed=done, rate="-")
+            return
+        elapsed = time.perf_counter() - self._start
+        rate = (done - self._first) / elapsed if elapsed > 0 else 0.0
+        self._bar.update(self._task, completed=done, rate=f"{rate:.1f}")
+
+
+def sweep(
+    scenario: Annotated[
+        str,
+        typer.Argument(metavar="SCENARIO", help="A scenario TOML file or a built-in name."),
+    ] = "paper",
+    over: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--over",
+            help="KEY=VALUES: a scenario key in dotted form (weights.r, controller.kind, "
+            "controller.k, time.step, robot.q0, ...) and a comma list (0.1,0.05), a range "
+            "log:1e-4:1:50 or lin:1:50:20 (both ends included), or a TOML array [..]. Repeat "
+            "for the product grid.",
+        ),
+    ] = None,
+    out: Annotated[
+        Path, typer.Option("--out", "-o", help="The results CSV, one row per run.")
+    ] = ...,  # type: ignore[assignment]
+    starts: Annotated[
+        int, typer.Option("--starts", help="Random starts per grid point around q0.")
+    ] = 0,
+    spread: Annotated[
+        float, typer.Option("--spread", help="Starts lie within +-RAD of q0 per joint.")
+    ] = 0.1,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the random starts.")] = 0,
+    batch_size: Annotated[
+        int,
+        typer.Option("--batch-size", help="Runs per batch of the closed loop (same results)."),
+    ] = 64,
+    workers: Annotated[
+        int | None,
+        typer.Option(
+            "--workers",
+            help="Parallel worker processes (a local Dask cluster); 1 runs in this process. "
+            "Default: the number of cores.",
+        ),
+    ] = None,
+    overwrite: Annotated[
+        bool,
+        typer.Option("--overwrite", help="Start again over an existing results file."),
+    ] = False,
+    plot: Annotated[
+        Path | None,
+        typer.Option("--plot", help="Write the error-versus-effort frontier figure (.png)."),
+    ] = None,
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object on stdout.")
+    ] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Hide the progress bar.")] = False,
+) -> None:
+    """Run a scenario over a grid of keys and start configurations: the error-versus-effort
+    trade-off.
+
+    One CSV row per run (run, the swept keys, start, the metrics of `dqlqr simulate --json`,
+    status). A failing run is a row with its reason. Running the same sweep again with the
+    same -o resumes it: only the missing runs run; a file of another sweep is refused.
+
+    \b
+    Examples:
+      dqlqr sweep paper --over weights.r=log:1e-4:1:40 --over controller.kind=lqr,k,kff \\
+                        --over controller.k=lin:1:40:40 --plot f.png -o r.csv
+      dqlqr sweep paper --over weights.r=0.1,0.01,0.001 --starts 20 --spread 0.2 -o s.csv
+    """
+    with guarded():
+        from dqlqr.studies.sweep import sweep as run_sweep
+
+        outputs = Outputs()
+        outputs.add("--out", out)
+        outputs.add("--plot", plot, _PLOT_SUFFIXES)
+        if workers is not None and workers != 1:
+            raise fail(f"--workers {workers}: only 1 (in this process) for now")
+        begin = time.perf_counter()
+        with SweepProgress(quiet) as bar:
+            table = run_sweep(
+                scenario,
+                over or [],
+                starts=starts,
+                spread=spread,
+                seed=seed,
+                out=out,
+                batch_size=batch_size,
+                overwrite=overwrite,
+                progress=bar.update if bar.enabled else None,
+            )
+        if plot is not None:
+            from dqlqr.viz.frontier import plot_frontier
+
+            with outputs.writing() as staged:
+                plot_frontier(table, staged("--plot"))
+        ok = int(table.ok.sum())
+        result: dict[str, Any] = {
+            "runs": table.n_runs,
+            "ok": ok,
+            "failed": table.n_runs - ok,
+            "seconds": round(time.perf_counter() - begin, 3),
+            "outputs": {option.lstrip("-"): str(path) for option, path in outputs.items()},
+            "frontier": table.frontier(),
+        }
+        if json_out:
+            emit_json(result)
+            return
+        typer.echo(
+            f"swept {scenario}: {result['runs']} runs, {ok} ok, {result['failed']} failed, "
+            f"in {result['seconds']:.1f} s -> {out}"
+        )
+        front = result["frontier"]
+        shown = front[:: max(1, -(-len(front) // 12))]
+        typer.echo(f"non-dominated: {len(front)} points, {len(shown)} shown (error, velocity):")
+        for p in shown:
+            gain = "" if p["gain"] is None else f" {'r' if p['controller'] == 'lqr' else 'k'}="
+            gain += "" if p["gain"] is None else f"{p['gain']:.4g}"
+            typer.echo(f"  {p['controller']:4s}{gain:14s} {p['error']:10.5f} {p['velocity']:10.5f}")
+        if plot is not None:
+            typer.echo(f"wrote {plot} (--plot)")

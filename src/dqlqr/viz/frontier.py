@@ -1,0 +1,193 @@
+r"""The error-versus-effort frontier of a sweep (matplotlib, Agg, no pyplot state).
+
+Each grid point of a sweep is drawn at ``(Vel., Err.)`` = ``(integral ||u|| dt, integral ||e||
+dt)`` (Table I's rows, :mod:`dqlqr.metrics`), the medians over its starts. The points of one
+controller family (LQR over ``r``, K and K+FF over ``k``; one curve per value of any other
+swept key) are joined in the order of their gain and labelled with it at a readable density;
+the points no other point beats on both axes (non-dominated) are ringed. With random starts,
+the band around each curve spans the 10 % to 90 % percentiles over the starts, on both axes.
+For the paper's scenario, the five points of the paper's Table I are drawn as well.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dqlqr.errors import InputError
+from dqlqr.files import atomic_write_bytes, check_output_path
+from dqlqr.studies.sweep import FrontierPoint, SweepTable, frontier_points
+
+FAMILY_NAMES = {"lqr": "LQR", "k": "K", "kff": "K+FF"}
+FAMILY_COLORS = {"lqr": "C0", "k": "C3", "kff": "C2"}
+GAIN_SYMBOLS = {"lqr": "r", "k": "k", "kff": "k"}
+#: The least distance between two gain labels, in axes fractions.
+LABEL_GAP = 0.09
+
+
+def plot_frontier(
+    table: SweepTable,
+    path: str | Path | None = None,
+    *,
+    paper_points: bool | None = None,
+    title: str | None = None,
+    figsize: tuple[float, float] = (8.0, 6.0),
+    dpi: int = 110,
+) -> Any:
+    """Draw the frontier of ``table`` (module docstring); write it to ``path`` if given.
+
+    ``paper_points``: draw Table I's five points (default: when the sweep's scenario is the
+    built-in ``"paper"``). Returns the matplotlib ``Figure``. The format follows the suffix
+    (``.png``, ``.pdf``, ``.svg``); the file is written atomically.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fmt = _format(Path(path)) if path is not None else "png"
+    fig = Figure(figsize=figsize, dpi=dpi, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    points = frontier_points(table)
+    families = _families(points, table.swept)
+    for (kind, others), curve in families.items():
+        _draw_curve(ax, kind, others, curve, table.meta.get("starts", 0) > 0)
+    best = [p for p in points if p.nondominated]
+    if best:
+        ax.scatter(
+            [p.velocity for p in best],
+            [p.error for p in best],
+            s=55,
+            facecolors="none",
+            edgecolors="black",
+            linewidths=0.8,
+            zorder=5,
+            label="non-dominated",
+        )
+    if paper_points or (paper_points is None and table.meta.get("scenario") == "paper"):
+        _draw_paper(ax)
+    if points and all(p.velocity > 0 and p.error > 0 for p in points):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+    ax.set_xlabel(r"effort: Vel. = $\int \|u\|\,dt$")
+    ax.set_ylabel(r"tracking error: Err. = $\int \|e\|\,dt$")
+    starts = table.meta.get("starts", 0)
+    what = f", median and 10-90 % over {starts + 1} starts" if starts else ""
+    ax.set_title(title or f"Error against effort: {table.meta.get('scenario', '')}{what}")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize="small", loc="best")
+    _label_gains(ax, [(kind, curve) for (kind, _), curve in families.items()])
+    if path is not None:
+        buf = io.BytesIO()
+        fig.savefig(buf, format=fmt, dpi=dpi)
+        atomic_write_bytes(path, buf.getvalue())
+    return fig
+
+
+def _format(path: Path) -> str:
+    from dqlqr.viz.figures import FORMATS
+
+    fmt = path.suffix.lower().lstrip(".") or "png"
+    if fmt not in FORMATS:
+        raise InputError(
+            f"{path}: cannot write a {path.suffix!r} figure; use one of "
+            + ", ".join(f".{f}" for f in FORMATS)
+        )
+    check_output_path(path, example="frontier.png")
+    return fmt
+
+
+def _families(
+    points: Sequence[FrontierPoint], swept: Sequence[str]
+) -> dict[tuple[str, tuple[tuple[str, str], ...]], list[FrontierPoint]]:
+    out: dict[tuple[str, tuple[tuple[str, str], ...]], list[FrontierPoint]] = {}
+    for p in points:
+        out.setdefault(p.family(swept), []).append(p)
+    for curve in out.values():
+        curve.sort(key=lambda p: (math.isnan(p.gain), p.gain))
+    return out
+
+
+def _draw_curve(
+    ax: Any,
+    kind: str,
+    others: tuple[tuple[str, str], ...],
+    curve: list[FrontierPoint],
+    band: bool,
+) -> None:
+    color = FAMILY_COLORS.get(kind, "C7")
+    label = FAMILY_NAMES.get(kind, kind)
+    if others:
+        label += " (" + ", ".join(f"{k}={v}" for k, v in others) + ")"
+    x = np.array([p.velocity for p in curve])
+    y = np.array([p.error for p in curve])
+    ax.plot(x, y, "o-", color=color, markersize=3.5, linewidth=1.3, label=label)
+    if band and len(curve) > 1:
+        lo = [(p.velocity_band[0], p.error_band[0]) for p in curve]
+        hi = [(p.velocity_band[1], p.error_band[1]) for p in curve]
+        ax.fill(*zip(*(lo + hi[::-1]), strict=True), color=color, alpha=0.18, linewidth=0)
+    elif band:
+        p = curve[0]
+        ax.errorbar(
+            p.velocity,
+            p.error,
+            xerr=[[p.velocity - p.velocity_band[0]], [p.velocity_band[1] - p.velocity]],
+            yerr=[[p.error - p.error_band[0]], [p.error_band[1] - p.error]],
+            color=color,
+            alpha=0.5,
+        )
+
+
+def _label_gains(ax: Any, curves: Sequence[tuple[str, list[FrontierPoint]]]) -> None:
+    """Label points with their gain, greedily, where no label lies within ``LABEL_GAP`` of
+    another on the axes (ends of each curve first)."""
+    fig = ax.figure
+    fig.canvas.draw()  # fixes the limits and scales, so that positions are final
+    to_axes = ax.transData + ax.transAxes.inverted()
+    placed: list[Any] = []
+    for kind, curve in curves:
+        order = [0, len(curve) - 1, *range(1, len(curve) - 1)] if len(curve) > 1 else [0]
+        for i in order:
+            p = curve[i]
+            if math.isnan(p.gain):
+                continue
+            where = to_axes.transform((p.velocity, p.error))
+            if any(np.hypot(*(where - other)) < LABEL_GAP for other in placed):
+                continue
+            placed.append(where)
+            ax.annotate(
+                f"{GAIN_SYMBOLS.get(kind, 'gain')}={p.gain:.3g}",
+                (p.velocity, p.error),
+                textcoords="offset points",
+                xytext=(4, 4),
+                fontsize=7,
+                color=FAMILY_COLORS.get(kind, "C7"),
+            )
+
+
+def _draw_paper(ax: Any) -> None:
+    from dqlqr.paper import TABLE_I
+
+    for n, ((kind, gain), row) in enumerate(TABLE_I.items()):
+        ax.scatter(
+            row["velocity"],
+            row["error"],
+            marker="*",
+            s=140,
+            color=FAMILY_COLORS.get(kind, "C7"),
+            edgecolors="black",
+            linewidths=0.6,
+            zorder=6,
+            label="paper, Table I" if n == 0 else None,
+        )
+        ax.annotate(
+            f"{FAMILY_NAMES[kind]} {GAIN_SYMBOLS[kind]}={gain:g} (paper)",
+            (row["velocity"], row["error"]),
+            textcoords="offset points",
+            xytext=(5, -11),
+            fontsize=7,
+        )

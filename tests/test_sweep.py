@@ -1,0 +1,309 @@
+"""``dqlqr sweep`` and :func:`dqlqr.sweep`: the grid, the rows against runs done one by one,
+failed rows, determinism, the results file (Ctrl-C and resume through a real process), and
+the frontier figure."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import dqlqr
+from dqlqr.studies.sweep import SweepError, frontier_points, parse_values, used_by
+from dqlqr_cli.app import app
+
+SHORT = '[robot]\nname = "comau_smart_six"\n[time]\nhorizon = 0.2\n'
+
+
+def cli(args: list[str], cwd: Path) -> tuple[int, str, str]:
+    old = os.getcwd()
+    os.chdir(cwd)
+    try:
+        result = CliRunner().invoke(app, args)
+    finally:
+        os.chdir(old)
+    if result.exception is not None and not isinstance(result.exception, SystemExit):
+        raise result.exception
+    return result.exit_code, result.stdout, result.stderr
+
+
+def read_rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture()
+def short(tmp_path: Path) -> Path:
+    (tmp_path / "short.toml").write_text(SHORT)
+    return tmp_path
+
+
+# ------------------------------------------------------------------------ the grid
+
+
+def test_ranges_include_both_ends_and_lists_keep_toml_types() -> None:
+    r = parse_values("weights.r", "log:1e-4:1:5")
+    assert r == (1e-4, 1e-3, 1e-2, 1e-1, 1.0) or np.allclose(r, [1e-4, 1e-3, 1e-2, 1e-1, 1])
+    assert r[0] == 1e-4 and r[-1] == 1.0
+    assert parse_values("controller.k", "lin:1:40:40") == tuple(float(k) for k in range(1, 41))
+    assert parse_values("controller.kind", "lqr, k,kff") == ("lqr", "k", "kff")
+    assert parse_values("weights.r", "0.1,5") == (0.1, 5)
+    assert parse_values("robot.q0", "[[0,0,0,0,0,0],[1,0,0,0,0,0]]")[1] == [1, 0, 0, 0, 0, 0]
+    for bad in ("log:0:1:5", "lin:1:2", "lin:1:2:0", "log:1:x:3", "0.1,,0.2", ""):
+        with pytest.raises(SweepError, match=r"^weights\.r: expected"):
+            parse_values("weights.r", bad)
+
+
+def test_keys_a_controller_does_not_use_do_not_multiply_its_runs() -> None:
+    assert not used_by("weights.r", "k") and not used_by("controller.solver", "kff")
+    assert not used_by("controller.k", "lqr") and used_by("time.step", "k")
+    table = dqlqr.sweep(
+        "paper",
+        over={
+            "weights.r": [0.1, 0.01],
+            "controller.kind": ["lqr", "k", "kff"],
+            "controller.k": [5.0, 10.0, 20.0],
+            "time.horizon": [0.05],
+        },
+    )
+    kinds = list(table["controller.kind"])
+    assert kinds.count("lqr") == 2 and kinds.count("k") == 3 and kinds.count("kff") == 3
+    lqr = table["controller.kind"] == "lqr"
+    assert np.all(np.isnan(table["controller.k"][lqr]))
+    assert np.all(np.isnan(table["weights.r"][~lqr]))
+    assert list(table["run"]) == list(range(8)) and table.ok.all()
+
+
+@pytest.mark.parametrize(
+    ("over", "message"),
+    [
+        ("weights.rr=0.1", "weights.rr: unknown scenario key; .* did you mean weights.r?"),
+        ("weights.r=log:1:0:3", "weights.r: expected log:start:stop:count"),
+        ("weights.r=abc", r"weights.r = abc: .*\[weights\] r: expected"),
+        ("controller.kind=lqr,pid", r"controller.kind = pid: .*\[controller\] kind: expected one"),
+        ("time.step=0.0007", r"time.step = 0.0007: .*\[time\] step"),
+        ("weights.r", "expected KEY=VALUES"),
+    ],
+)
+def test_bad_axes_exit_2_naming_the_key_before_any_run(
+    short: Path, over: str, message: str
+) -> None:
+    code, out, err = cli(["sweep", "short.toml", "--over", over, "-o", "r.csv"], short)
+    assert code == 2 and out == ""
+    assert len(err.splitlines()) == 1 and err.startswith("dqlqr: error: ")
+    assert re.search(message, err), err
+    assert sorted(p.name for p in short.iterdir()) == ["short.toml"]
+
+
+# ----------------------------------------------------------- rows against simulate
+
+
+def simulate_json(args: list[str], cwd: Path) -> dict:
+    code, out, err = cli(["simulate", *args, "--json", "-q"], cwd)
+    assert code == 0, err
+    return json.loads(out)
+
+
+def test_rows_equal_the_runs_done_one_by_one_with_simulate(short: Path) -> None:
+    code, out, err = cli(
+        [
+            "sweep",
+            "short.toml",
+            "--over",
+            "weights.r=0.1,0.003",
+            "--over",
+            "controller.kind=lqr,k,kff",
+            "--over",
+            "controller.k=4,12",
+            "--starts",
+            "1",
+            "--spread",
+            "0.3",
+            "--seed",
+            "7",
+            "--batch-size",
+            "3",
+            "-o",
+            "r.csv",
+            "--json",
+        ],
+        short,
+    )
+    assert code == 0, err
+    summary = json.loads(out)
+    assert {k: summary[k] for k in ("runs", "ok", "failed")} == {"runs": 12, "ok": 12, "failed": 0}
+    assert set(summary) == {"runs", "ok", "failed", "seconds", "outputs", "frontier"}
+    rows = read_rows(short / "r.csv")
+    names = list(rows[0])
+    metrics = list(dqlqr.load_scenario(short / "short.toml").simulate().meta["metrics"])
+    assert names == ["run", "weights.r", "controller.kind", "controller.k", "start"] + metrics + [
+        "status"
+    ]
+    starts = {}
+    for row in rows:
+        if row["start"] == "1":  # the random start: the same one at every grid point
+            starts.setdefault("q", row)
+    for row in (rows[0], rows[3], rows[5], rows[10], rows[11]):
+        args = ["--controller", row["controller.kind"]]
+        args += ["--r", row["weights.r"]] if row["weights.r"] else ["--k", row["controller.k"]]
+        scenario = "short.toml"
+        if row["start"] == "1":
+            q = dqlqr.studies.sweep.start_configurations(
+                dqlqr.load_scenario(short / "short.toml"), 1, 0.3, 7
+            )[1]
+            (short / "start.toml").write_text(
+                SHORT.replace("\n[time]", f"\nq0 = {q.tolist()}\n[time]")
+            )
+            scenario = "start.toml"
+        alone = simulate_json([scenario, *args], short)["metrics"]
+        assert row["status"] == "ok"
+        for name in metrics:
+            assert abs(float(row[name]) - alone[name]) <= 1e-12, (row["run"], name)
+
+
+def test_starts_lie_within_the_spread_inside_the_joint_limits(comau) -> None:
+    scn = dqlqr.load_scenario("paper")
+    q = dqlqr.studies.sweep.start_configurations(scn, 200, 2.0, 3)
+    assert np.array_equal(q[0], scn.q0)
+    assert np.all(np.abs(q[1:] - scn.q0) <= 2.0)
+    assert np.all(q >= comau.lower_limits) and np.all(q <= comau.upper_limits)
+    assert np.ptp(q[1:], axis=0).min() > 1.0  # spread out, not stuck at q0
+    again = dqlqr.studies.sweep.start_configurations(scn, 200, 2.0, 3)
+    assert np.array_equal(q, again)
+
+
+def test_a_run_that_diverges_mid_sweep_is_a_row_and_the_sweep_goes_on(short: Path) -> None:
+    over = "disturbance.linear=[[0,0,0],[1e305,0,0],[0,0,0.01]]"
+    code, out, err = cli(
+        ["sweep", "short.toml", "--over", "controller.kind=k", "--over", over, "-o", "r.csv"]
+        + ["--json"],
+        short,
+    )
+    assert code == 0, err
+    summary = json.loads(out)
+    assert (summary["ok"], summary["failed"]) == (2, 1)
+    rows = read_rows(short / "r.csv")
+    assert [r["status"] for r in rows][::2] == ["ok", "ok"]
+    assert "the commands overflowed" in rows[1]["status"] and rows[1]["error"] == ""
+    (short / "drift.toml").write_text(SHORT + "[disturbance]\nlinear = [0, 0, 0.01]\n")
+    alone = simulate_json(["drift.toml", "--controller", "k"], short)["metrics"]
+    assert abs(float(rows[2]["error"]) - alone["error"]) <= 1e-12
+
+
+def test_the_file_does_not_depend_on_the_batch_size(short: Path) -> None:
+    over = ["--over", "weights.r=0.1,0.01,0.001", "--over", "controller.kind=lqr,kff"]
+    for n, size in (("a", "1"), ("b", "4")):
+        code, _, err = cli(
+            ["sweep", "short.toml", *over, "-o", f"{n}.csv", "--batch-size", size], short
+        )
+        assert code == 0, err
+    assert (short / "a.csv").read_bytes() == (short / "b.csv").read_bytes()
+
+
+# ----------------------------------------------------------------- the results file
+
+
+def test_a_file_of_another_sweep_is_refused_and_left_alone(short: Path) -> None:
+    args = ["sweep", "short.toml", "--over", "weights.r=0.1,0.01", "-o", "r.csv"]
+    assert cli(args, short)[0] == 0
+    before = (short / "r.csv").read_bytes()
+    assert cli(args, short)[0] == 0  # the same sweep: complete already, the same file
+    assert (short / "r.csv").read_bytes() == before
+    code, _, err = cli([*args[:3], "weights.r=0.1,0.02", *args[4:]], short)
+    assert code == 2 and "r.csv: exists, a results file of a different sweep" in err
+    assert (short / "r.csv").read_bytes() == before
+    (short / "mine.csv").write_text("my,own\n1,2\n")
+    code, _, err = cli([*args[:5], "mine.csv"], short)
+    assert code == 2 and "without mine.csv.sweep.json" in err
+    assert (short / "mine.csv").read_text() == "my,own\n1,2\n"
+    code, _, err = cli([*args[:3], "weights.r=0.1,0.02", *args[4:], "--overwrite"], short)
+    assert code == 0 and read_rows(short / "r.csv")[1]["weights.r"] == "0.02"
+
+
+def test_ctrl_c_leaves_completed_batches_and_the_same_command_finishes_the_file(
+    short: Path,
+) -> None:
+    args = ["sweep", "short.toml", "--over", "weights.r=log:1e-3:1e-1:6"]
+    args += ["--over", "controller.kind=lqr,k", "--starts", "1", "--batch-size", "1", "-q"]
+    assert cli([*args, "-o", "whole.csv", "--batch-size", "5"], short)[0] == 0
+    whole = (short / "whole.csv").read_bytes()
+    cmd = [sys.executable, "-m", "dqlqr_cli.app", *args, "-o", "r.csv"]
+    proc = subprocess.Popen(cmd, cwd=short, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        path = short / "r.csv"
+        if path.exists() and len(path.read_text().splitlines()) >= 4:
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    partial = read_rows(short / "r.csv")
+    assert 3 <= len(partial) < 14, len(partial)
+    assert [r["run"] for r in partial] == [str(i) for i in range(len(partial))]
+    assert whole.startswith((short / "r.csv").read_bytes())
+    assert not [p for p in short.iterdir() if p.name.endswith(".tmp")]
+    done = subprocess.run(cmd, cwd=short, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert (short / "r.csv").read_bytes() == whole
+
+
+# ------------------------------------------------------------------ API and figure
+
+
+def test_api_table_is_columns_by_name_and_a_dataframe(short: Path) -> None:
+    table = dqlqr.sweep(
+        short / "short.toml",
+        over={"weights.r": "log:1e-3:1e-1:3", "controller.kind": ["lqr", "kff"]},
+        starts=2,
+        spread=0.05,
+    )
+    assert table.n_runs == 12 and table["error"].dtype == np.float64
+    assert table.swept == ("weights.r", "controller.kind")
+    pandas = pytest.importorskip("pandas")
+    frame = pandas.DataFrame(table)
+    assert list(frame.columns) == list(table) and len(frame) == 12
+
+
+def test_frontier_marks_exactly_the_non_dominated_points(tmp_path: Path) -> None:
+    table = dqlqr.sweep(
+        "paper",
+        over={
+            "time.horizon": [0.1],
+            "weights.r": [1.0, 0.1, 0.01, 0.001],
+            "controller.kind": ["lqr", "k", "kff"],
+            "controller.k": [1.0, 5.0, 20.0],
+        },
+    )
+    points = frontier_points(table)
+    assert len(points) == 10
+    for p in points:  # brute force: nobody at least as good on both, better on one
+        beaten = any(
+            q.error <= p.error
+            and q.velocity <= p.velocity
+            and (q.error, q.velocity) != (p.error, p.velocity)
+            for q in points
+        )
+        assert p.nondominated == (not beaten)
+    assert [f["error"] for f in table.frontier()] == sorted(
+        (f["error"] for f in table.frontier()), reverse=True
+    )
+    from dqlqr.viz.frontier import plot_frontier
+
+    fig = plot_frontier(table, tmp_path / "f.png")
+    assert (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    labels = [t.get_text() for t in fig.axes[0].texts]
+    assert "LQR r=0.1 (paper)" in labels and "K+FF k=10 (paper)" in labels
+    assert any(t.startswith("r=") for t in labels) and any(t.startswith("k=") for t in labels)
+    assert math.isclose(fig.axes[0].collections[0].get_offsets()[0][0], points[0].velocity)

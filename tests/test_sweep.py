@@ -27,6 +27,8 @@ SHORT = '[robot]\nname = "comau_smart_six"\n[time]\nhorizon = 0.2\n'
 
 
 def cli(args: list[str], cwd: Path) -> tuple[int, str, str]:
+    if args[0] == "sweep" and "--workers" not in args:
+        args = [*args, "--workers", "1"]  # in this process (tests/test_cluster.py: workers)
     old = os.getcwd()
     os.chdir(cwd)
     try:
@@ -236,6 +238,7 @@ def test_ctrl_c_leaves_completed_batches_and_the_same_command_finishes_the_file(
 ) -> None:
     args = ["sweep", "short.toml", "--over", "weights.r=log:1e-3:1e-1:6"]
     args += ["--over", "controller.kind=lqr,k", "--starts", "1", "--batch-size", "1", "-q"]
+    args += ["--workers", "1"]
     assert cli([*args, "-o", "whole.csv", "--batch-size", "5"], short)[0] == 0
     whole = (short / "whole.csv").read_bytes()
     cmd = [sys.executable, "-m", "dqlqr_cli.app", *args, "-o", "r.csv"]

@@ -102,6 +102,21 @@ def sweep(
             "Default: the number of cores.",
         ),
     ] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            "--scheduler", help="Send the batches to this Dask scheduler (tcp://host:8786)."
+        ),
+    ] = None,
+    tls_ca_file: Annotated[
+        Path | None, typer.Option("--tls-ca-file", help="TLS: the CA certificate (tls://).")
+    ] = None,
+    tls_cert: Annotated[
+        Path | None, typer.Option("--tls-cert", help="TLS: this client's certificate.")
+    ] = None,
+    tls_key: Annotated[
+        Path | None, typer.Option("--tls-key", help="TLS: this client's private key.")
+    ] = None,
     overwrite: Annotated[
         bool,
         typer.Option("--overwrite", help="Start again over an existing results file."),
@@ -134,21 +149,25 @@ def sweep(
         outputs = Outputs()
         outputs.add("--out", out)
         outputs.add("--plot", plot, _PLOT_SUFFIXES)
-        if workers is not None and workers != 1:
-            raise fail(f"--workers {workers}: only 1 (in this process) for now")
+        cluster = _cluster_args(workers, scheduler, tls_ca_file, tls_cert, tls_key)
         begin = time.perf_counter()
-        with SweepProgress(quiet) as bar:
-            table = run_sweep(
-                scenario,
-                over or [],
-                starts=starts,
-                spread=spread,
-                seed=seed,
-                out=out,
-                batch_size=batch_size,
-                overwrite=overwrite,
-                progress=bar.update if bar.enabled else None,
-            )
+        try:
+            with SweepProgress(quiet) as bar:
+                table = run_sweep(
+                    scenario,
+                    over or [],
+                    starts=starts,
+                    spread=spread,
+                    seed=seed,
+                    out=out,
+                    batch_size=batch_size,
+                    overwrite=overwrite,
+                    progress=bar.update if bar.enabled else None,
+                    **cluster,
+                )
+        finally:
+            if cluster.get("client") is not None:
+                cluster["client"].close()
         if plot is not None:
             from dqlqr.viz.frontier import plot_frontier
 
@@ -179,3 +198,31 @@ def sweep(
             typer.echo(f"  {p['controller']:4s}{gain:14s} {p['error']:10.5f} {p['velocity']:10.5f}")
         if plot is not None:
             typer.echo(f"wrote {plot} (--plot)")
+
+
+def _cluster_args(
+    workers: int | None,
+    scheduler: str | None,
+    ca_file: Path | None,
+    cert: Path | None,
+    key: Path | None,
+) -> dict[str, Any]:
+    """``workers=`` or ``client=`` for the library: in-process, a local cluster, a scheduler."""
+    if workers is not None and workers < 1:
+        raise fail(f"--workers {workers}: expected a number of processes >= 1")
+    if scheduler is None:
+        if any(p is not None for p in (ca_file, cert, key)):
+            raise fail("--tls-ca-file, --tls-cert and --tls-key go with --scheduler tls://...")
+        return {"workers": workers if workers is not None else cores()}
+    if workers is not None:
+        raise fail("--workers and --scheduler: give one (the scheduler's workers run the sweep)")
+    from dqlqr.studies.cluster import connect
+
+    return {"client": connect(scheduler, ca_file=ca_file, cert=cert, key=key)}
+
+
+def cores() -> int:
+    """The cores this process may run on."""
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1

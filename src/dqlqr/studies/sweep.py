@@ -704,6 +704,7 @@ class ResultRows:
         self.study = study
         self.path = None if path is None else Path(path)
         self.rows: dict[int, tuple[dict[str, str], str]] = {}
+        self._ident: dict[str, Any] | None = None
 
     @property
     def sidecar(self) -> Path:
@@ -719,7 +720,7 @@ class ResultRows:
         SweepError
             If the file holds another sweep's results (or its rows do not match this sweep).
         """
-        from dqlqr.files import atomic_write_bytes, check_output_path
+        from dqlqr.files import check_output_path
 
         if self.path is None:
             return
@@ -739,7 +740,7 @@ class ResultRows:
             self._read()
         elif self.path.exists():
             self.path.unlink()
-        atomic_write_bytes(self.sidecar, (json.dumps(ident, indent=2) + "\n").encode())
+        self._ident = ident
 
     def _read(self) -> None:
         assert self.path is not None
@@ -797,6 +798,9 @@ class ResultRows:
 
         if self.path is None:
             return
+        if self._ident is not None:  # first: the file is never without its sweep's record
+            atomic_write_bytes(self.sidecar, (json.dumps(self._ident, indent=2) + "\n").encode())
+            self._ident = None
         buf = io.StringIO()
         writer = csv.writer(buf, lineterminator="\n")
         writer.writerow(self.header())

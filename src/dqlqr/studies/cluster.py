@@ -1,0 +1,189 @@
+"""A sweep's batches on Dask workers: a local cluster of processes, or a running scheduler.
+
+Dask (``dask.distributed``, ``pip install "dqlqr[cluster]"``) is imported only here, and only
+when a sweep asks for more than one worker or a scheduler. The client (this process) builds
+every batch, so the workers need dqlqr, but not the scenario's files: a batch carries its
+reference samples, weights and limits as data, and its robot as a *recipe* (a built-in's name,
+or the URDF's text, read here). Each worker's dqlqr version is checked before any batch is
+sent. Batches come back as they complete and are written by the client, in run order (see
+:mod:`dqlqr.studies.sweep`), so the file is the in-process sweep's, bit for bit. A worker that
+dies costs its batch: the scheduler runs it again on another.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+import tempfile
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from dqlqr.studies.sweep import Batch, RunResult, SweepError, run_batch
+
+INSTALL_HINT = 'pip install "dqlqr[cluster]" (Dask\'s distributed scheduler)'
+
+
+def _distributed() -> Any:
+    try:
+        import distributed
+    except ImportError:
+        raise SweepError(
+            f"more than one worker, or a scheduler, needs Dask: {INSTALL_HINT}; or run "
+            "with --workers 1 (workers=1)"
+        ) from None
+    return distributed
+
+
+def connect(
+    address: str,
+    *,
+    ca_file: str | os.PathLike[str] | None = None,
+    cert: str | os.PathLike[str] | None = None,
+    key: str | os.PathLike[str] | None = None,
+    timeout: float = 30.0,
+) -> Any:
+    """A ``distributed.Client`` of the scheduler at ``address`` (``tcp://host:8786``, or
+    ``tls://...`` with the CA file, this client's certificate and key: Dask's ``Security``)."""
+    distributed = _distributed()
+    security = None
+    tls = {"tls_ca_file": ca_file, "tls_client_cert": cert, "tls_client_key": key}
+    if any(v is not None for v in tls.values()):
+        for name, value in tls.items():
+            if value is not None and not Path(value).is_file():
+                raise SweepError(f"{value}: {name.replace('_', ' ')} file not found")
+        security = distributed.Security(
+            **{k: None if v is None else str(v) for k, v in tls.items()}, require_encryption=True
+        )
+    try:
+        return distributed.Client(address, security=security, timeout=timeout)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise SweepError(f"--scheduler {address}: cannot connect ({exc})") from None
+
+
+def robot_recipe(robot: Any) -> dict[str, Any]:
+    """What a worker needs to load ``robot`` again: a built-in's name and frame, or the
+    URDF's text, its tool frame and locked joints (meshes are not needed to simulate)."""
+    if robot.builtin:
+        return {"name": robot.name, "frame": robot.frame}
+    text = Path(robot.urdf_path).read_bytes()
+    return {
+        "urdf": text,
+        "name": robot.name,
+        "frame": robot.frame,
+        "locked_joints": list(robot.locked_joints),
+    }
+
+
+_ROBOTS: dict[str, Any] = {}
+
+
+def robot_from_recipe(recipe: dict[str, Any]) -> Any:
+    """The robot of :func:`robot_recipe`, loaded once per process."""
+    from dqlqr.robot import load_robot
+
+    digest = hashlib.sha256(repr(sorted(recipe.items())).encode()).hexdigest()
+    if digest not in _ROBOTS:
+        if "urdf" not in recipe:
+            _ROBOTS[digest] = load_robot(recipe["name"], frame=recipe["frame"])
+        else:
+            with tempfile.TemporaryDirectory() as tmp:
+                path = Path(tmp) / f"{recipe['name']}.urdf"
+                path.write_bytes(recipe["urdf"])
+                _ROBOTS[digest] = load_robot(
+                    urdf=path, frame=recipe["frame"], locked_joints=recipe["locked_joints"]
+                )
+    return _ROBOTS[digest]
+
+
+def run_portable(recipe: dict[str, Any], batch: Batch) -> list[RunResult]:
+    """:func:`~dqlqr.studies.sweep.run_batch` on a worker: the robot from its recipe."""
+    scenario = dataclasses.replace(batch.scenario, robot=robot_from_recipe(recipe))
+    return run_batch(Batch(scenario, batch.runs))
+
+
+def check_workers(client: Any, timeout: float = 60.0) -> None:
+    """Raise :class:`SweepError` unless every worker has this dqlqr version."""
+    from dqlqr import __version__
+
+    def version() -> str | None:  # pickled by value: runs even where dqlqr is missing
+        try:
+            import dqlqr
+        except ImportError:
+            return None
+        return str(dqlqr.__version__)
+
+    try:
+        client.wait_for_workers(1, timeout=timeout)
+    except TimeoutError:
+        raise SweepError(f"the Dask cluster has no worker after {timeout:g} s") from None
+    for worker, theirs in sorted(client.run(version).items()):
+        if theirs != __version__:
+            have = "no dqlqr" if theirs is None else f"dqlqr {theirs}"
+            raise SweepError(
+                f"Dask worker {worker} has {have}, this client dqlqr {__version__}; install "
+                "the same dqlqr on every worker"
+            )
+
+
+def run_on_dask(
+    batches: Sequence[Batch],
+    done: Callable[[list[RunResult]], None],
+    *,
+    workers: int = 2,
+    client: Any = None,
+) -> None:
+    """Run ``batches`` on ``client``'s cluster, or on a local cluster of ``workers``
+    processes started and closed here; call ``done(results)`` as each batch completes.
+
+    A sweep of one batch runs in this process (a cluster would only cost its start-up).
+    """
+    if client is None and len(batches) <= 1:
+        for batch in batches:
+            done(run_batch(batch))
+        return
+    distributed = _distributed()
+    cluster = None
+    own = client is None
+    try:
+        if own:
+            import logging
+
+            cluster = distributed.LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
+            client = distributed.Client(cluster)
+        check_workers(client)
+        _submit_all(distributed, client, batches, done)
+    finally:
+        if own:
+            if client is not None:
+                client.close()
+            if cluster is not None:
+                cluster.close()
+
+
+def _submit_all(
+    distributed: Any,
+    client: Any,
+    batches: Sequence[Batch],
+    done: Callable[[list[RunResult]], None],
+) -> None:
+    recipes: dict[int, Any] = {}
+    futures = []
+    for batch in batches:
+        robot = batch.scenario.robot
+        if id(robot) not in recipes:
+            recipes[id(robot)] = robot_recipe(robot)
+        portable = Batch(dataclasses.replace(batch.scenario, robot=None), batch.runs)
+        futures.append(client.submit(run_portable, recipes[id(robot)], portable, pure=False))
+    try:
+        for future in distributed.as_completed(futures):
+            done(future.result())
+    finally:
+        client.cancel(futures)

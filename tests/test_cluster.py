@@ -1,0 +1,191 @@
+"""Sweeps on Dask: a real ``dask scheduler`` and two ``dask worker`` processes on loopback, the
+results file against the in-process one, a worker killed mid-sweep, a worker with another
+dqlqr, a local cluster, and the messages without Dask."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("distributed")
+
+SHORT = '[robot]\nname = "comau_smart_six"\n[time]\nhorizon = 0.1\n'
+GRID = ["--over", "weights.r=log:1e-3:1:32", "--over", "controller.kind=lqr,kff"]
+GRID += ["--over", "controller.k=lin:2:64:32"]  # 32 LQR + 32 K+FF = 64 runs
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def dqlqr(args: list[str], cwd: Path, timeout: float = 240) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "dqlqr_cli.app", *args]
+    return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=timeout)
+
+
+def processes_naming(text: str) -> list[int]:
+    """Process ids whose command line contains ``text``."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            except OSError:
+                continue
+            if text in cmdline:
+                out.append(int(entry.name))
+    return out
+
+
+class Cluster:
+    """A scheduler and its workers as child processes (``--no-nanny``: a killed worker stays
+    dead), all stopped by :meth:`close`."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.port = free_port()
+        self.address = f"tcp://127.0.0.1:{self.port}"
+        self.tmp = tmp
+        self.procs: list[subprocess.Popen] = []
+        self.workers: list[subprocess.Popen] = []
+        self.spawn(["scheduler", "--host", "127.0.0.1", "--port", str(self.port)])
+
+    def spawn(self, args: list[str], env: dict | None = None) -> subprocess.Popen:
+        exe = Path(sys.executable).with_name("dask")
+        proc = subprocess.Popen(
+            [str(exe), *args, "--no-dashboard"],
+            cwd=self.tmp,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+        self.procs.append(proc)
+        return proc
+
+    def add_worker(self, env: dict | None = None) -> None:
+        args = ["worker", self.address, "--nthreads", "1", "--no-nanny", "--host", "127.0.0.1"]
+        self.workers.append(self.spawn(args, env=env))
+
+    def close(self) -> None:
+        for proc in self.procs:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGTERM)
+        for proc in self.procs:
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=10)
+
+
+@pytest.fixture()
+def cluster(tmp_path: Path) -> Iterator[Cluster]:
+    c = Cluster(tmp_path)
+    try:
+        c.add_worker()
+        c.add_worker()
+        yield c
+    finally:
+        c.close()
+        assert all(p.poll() is not None for p in c.procs)
+        assert processes_naming(f"127.0.0.1:{c.port}") == []
+
+
+@pytest.fixture()
+def scenario(tmp_path: Path) -> Path:
+    (tmp_path / "short.toml").write_text(SHORT)
+    return tmp_path
+
+
+def in_process(cwd: Path) -> bytes:
+    done = dqlqr(["sweep", "short.toml", *GRID, "--workers", "1", "-o", "alone.csv", "-q"], cwd)
+    assert done.returncode == 0, done.stderr
+    return (cwd / "alone.csv").read_bytes()
+
+
+def test_a_sweep_on_a_scheduler_writes_the_in_process_file_also_when_a_worker_dies(
+    scenario: Path, cluster: Cluster
+) -> None:
+    alone = in_process(scenario)
+    assert len(alone.splitlines()) == 65
+    args = ["sweep", "short.toml", *GRID, "--scheduler", cluster.address, "-q"]
+    done = dqlqr([*args, "--batch-size", "8", "-o", "d.csv"], scenario)
+    assert done.returncode == 0, done.stderr
+    assert (scenario / "d.csv").read_bytes() == alone
+
+    cmd = [sys.executable, "-m", "dqlqr_cli.app", *args, "--batch-size", "1", "-o", "k.csv"]
+    sweep = subprocess.Popen(cmd, cwd=scenario, stderr=subprocess.PIPE, text=True)
+    path, deadline = scenario / "k.csv", time.monotonic() + 120
+    while time.monotonic() < deadline and sweep.poll() is None:
+        if path.exists() and len(path.read_text().splitlines()) > 3:
+            break
+        time.sleep(0.01)
+    assert sweep.poll() is None, "the sweep ended before a worker could be killed"
+    victim = cluster.workers[0]
+    os.killpg(victim.pid, signal.SIGKILL)
+    victim.wait(timeout=10)
+    _, err = sweep.communicate(timeout=180)
+    assert sweep.returncode == 0, err
+    assert len(path.read_text().splitlines()) == 65
+    assert path.read_bytes() == alone
+
+
+def test_a_worker_with_another_dqlqr_fails_the_sweep_saying_so(scenario: Path) -> None:
+    fake = scenario / "other"
+    (fake / "dqlqr").mkdir(parents=True)
+    (fake / "dqlqr" / "__init__.py").write_text('__version__ = "9.9.9"\n')
+    c = Cluster(scenario)
+    try:
+        c.add_worker(env={**os.environ, "PYTHONPATH": str(fake)})
+        done = dqlqr(
+            ["sweep", "short.toml", *GRID, "--scheduler", c.address, "-o", "r.csv"], scenario
+        )
+    finally:
+        c.close()
+    assert done.returncode == 2
+    assert "has dqlqr 9.9.9, this client dqlqr" in done.stderr
+    assert "install the same dqlqr on every worker" in done.stderr
+    assert not (scenario / "r.csv").exists()
+    assert not (scenario / "r.csv.sweep.json").exists()
+
+
+def test_two_local_workers_write_the_in_process_file_and_leave_nothing_behind(
+    scenario: Path,
+) -> None:
+    alone = in_process(scenario)
+    before = set(processes_naming("distributed"))
+    done = dqlqr(["sweep", "short.toml", *GRID, "--workers", "2", "-o", "w.csv", "-q"], scenario)
+    assert done.returncode == 0, done.stderr
+    assert (scenario / "w.csv").read_bytes() == alone
+    assert set(processes_naming("distributed")) <= before
+
+
+def test_one_worker_never_imports_dask_and_without_dask_more_say_how_to_install(
+    scenario: Path,
+) -> None:
+    code = (
+        "import sys, dqlqr\n"
+        "dqlqr.sweep('short.toml', over={'weights.r': [0.1, 0.01]}, batch_size=1)\n"
+        "assert 'distributed' not in sys.modules and 'dask' not in sys.modules\n"
+        "sys.modules['distributed'] = None\n"  # as if Dask were not installed
+        "from dqlqr_cli.app import main\n"
+        "sys.argv = ['dqlqr', 'sweep', 'short.toml', '--over', 'weights.r=0.1,0.01', "
+        "'--batch-size', '1', '--workers', '2', '-o', 'r.csv']\n"
+        "main()\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=scenario, capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 2, done.stderr
+    assert 'pip install "dqlqr[cluster]"' in done.stderr
+    assert len(done.stderr.splitlines()) == 1

@@ -107,8 +107,9 @@ def scenario(tmp_path: Path) -> Path:
     return tmp_path
 
 
-def in_process(cwd: Path) -> bytes:
-    done = dqlqr(["sweep", "short.toml", *GRID, "--workers", "1", "-o", "alone.csv", "-q"], cwd)
+def in_process(cwd: Path, batch_size: int) -> bytes:
+    args = ["sweep", "short.toml", *GRID, "--workers", "1", "--batch-size", str(batch_size)]
+    done = dqlqr([*args, "-o", "alone.csv", "-q", "--overwrite"], cwd)
     assert done.returncode == 0, done.stderr
     return (cwd / "alone.csv").read_bytes()
 
@@ -116,12 +117,14 @@ def in_process(cwd: Path) -> bytes:
 def test_a_sweep_on_a_scheduler_writes_the_in_process_file_also_when_a_worker_dies(
     scenario: Path, cluster: Cluster
 ) -> None:
-    alone = in_process(scenario)
+    alone = in_process(scenario, 8)
     assert len(alone.splitlines()) == 65
     args = ["sweep", "short.toml", *GRID, "--scheduler", cluster.address, "-q"]
     done = dqlqr([*args, "--batch-size", "8", "-o", "d.csv"], scenario)
     assert done.returncode == 0, done.stderr
     assert (scenario / "d.csv").read_bytes() == alone
+
+    alone = in_process(scenario, 1)
 
     cmd = [sys.executable, "-m", "dqlqr_cli.app", *args, "--batch-size", "1", "-o", "k.csv"]
     sweep = subprocess.Popen(cmd, cwd=scenario, stderr=subprocess.PIPE, text=True)
@@ -162,9 +165,10 @@ def test_a_worker_with_another_dqlqr_fails_the_sweep_saying_so(scenario: Path) -
 def test_two_local_workers_write_the_in_process_file_and_leave_nothing_behind(
     scenario: Path,
 ) -> None:
-    alone = in_process(scenario)
+    alone = in_process(scenario, 8)
     before = set(processes_naming("distributed"))
-    done = dqlqr(["sweep", "short.toml", *GRID, "--workers", "2", "-o", "w.csv", "-q"], scenario)
+    args = ["sweep", "short.toml", *GRID, "--workers", "2", "--batch-size", "8"]
+    done = dqlqr([*args, "-o", "w.csv", "-q"], scenario)
     assert done.returncode == 0, done.stderr
     assert (scenario / "w.csv").read_bytes() == alone
     assert set(processes_naming("distributed")) <= before

@@ -203,14 +203,27 @@ def test_a_run_that_diverges_mid_sweep_is_a_row_and_the_sweep_goes_on(short: Pat
     assert abs(float(rows[2]["error"]) - alone["error"]) <= 1e-12
 
 
-def test_the_file_does_not_depend_on_the_batch_size(short: Path) -> None:
+def test_the_batch_size_changes_the_metrics_in_their_last_bits_at_most(short: Path) -> None:
     over = ["--over", "weights.r=0.1,0.01,0.001", "--over", "controller.kind=lqr,kff"]
-    for n, size in (("a", "1"), ("b", "4")):
+    for n, size in (("a", "1"), ("b", "4"), ("c", "4")):
         code, _, err = cli(
             ["sweep", "short.toml", *over, "-o", f"{n}.csv", "--batch-size", size], short
         )
         assert code == 0, err
-    assert (short / "a.csv").read_bytes() == (short / "b.csv").read_bytes()
+    assert (short / "b.csv").read_bytes() == (short / "c.csv").read_bytes()
+    a, b = read_rows(short / "a.csv"), read_rows(short / "b.csv")
+    assert [list(r) for r in a] == [list(r) for r in b]
+    metrics = set(a[0]) - {"run", "weights.r", "controller.kind", "start", "status"}
+    assert {"error", "velocity", "acceleration"} <= metrics
+    for ra, rb in zip(a, b, strict=True):
+        for name, cell in ra.items():
+            if name in metrics:
+                assert abs(float(cell) - float(rb[name])) <= 1e-12 * max(1.0, abs(float(cell)))
+            else:
+                assert cell == rb[name]
+    code, _, err = cli(["sweep", "short.toml", *over, "-o", "b.csv", "--batch-size", "2"], short)
+    assert code == 2 and "was written with batch size 4, this is 2" in err
+    assert "resume with --batch-size 4" in err
 
 
 # ----------------------------------------------------------------- the results file
@@ -239,7 +252,7 @@ def test_ctrl_c_leaves_completed_batches_and_the_same_command_finishes_the_file(
     args = ["sweep", "short.toml", "--over", "weights.r=log:1e-3:1e-1:6"]
     args += ["--over", "controller.kind=lqr,k", "--starts", "1", "--batch-size", "1", "-q"]
     args += ["--workers", "1"]
-    assert cli([*args, "-o", "whole.csv", "--batch-size", "5"], short)[0] == 0
+    assert cli([*args, "-o", "whole.csv"], short)[0] == 0
     whole = (short / "whole.csv").read_bytes()
     cmd = [sys.executable, "-m", "dqlqr_cli.app", *args, "-o", "r.csv"]
     proc = subprocess.Popen(cmd, cwd=short, stderr=subprocess.PIPE, text=True)

@@ -24,11 +24,14 @@ LQR runs (per solver). A run that cannot be planned, is refused or diverges is a
 The results file is CSV, one row per run, columns ``run``, the swept keys as given, ``start``,
 every metric of :func:`dqlqr.metrics.metrics` under its name (the ones ``dqlqr simulate
 --json`` reports), and ``status``. Floats are written with ``repr`` (they read back to the same
-bits), so a sweep's file depends only on its definition, never on the batch size or on where
-the batches ran. The file is rewritten, atomically, after each completed batch; beside it
-``<file>.sweep.json`` records which sweep it holds. Running the same sweep again with the same
-output resumes it (only the missing runs run, and the file ends as an uninterrupted sweep's);
-a file of a different sweep is refused.
+bits), and the batches are cut from the sweep's definition and the batch size alone, so the
+file is the same bit for bit wherever and in whatever order the batches ran (one process, a
+local cluster, a scheduler, interrupted and resumed). Another batch size changes the
+metrics in their last bits only (within 1e-12: the batched loop's products round
+differently for other batch mates). The file is rewritten, atomically, after each completed
+batch; beside it ``<file>.sweep.json`` records which sweep it holds (and the batch size).
+Running the same sweep again with the same output resumes it (only the missing runs run, and
+the file ends as an uninterrupted sweep's); a file of a different sweep is refused.
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ import math
 import os
 import time
 import tomllib
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Container, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -316,17 +319,24 @@ class Study:
         text = json.dumps(self.identity(), sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
-    def batches(self, runs: Iterable[int], batch_size: int) -> list[Batch]:
-        """The batches of ``runs`` (indices, any order): grouped by robot and grid, in run
-        order within a group, at most ``batch_size`` runs each."""
+    def batches(self, batch_size: int, skip: Container[int] = ()) -> list[Batch]:
+        """The sweep's batches: its runs grouped by robot and grid, cut in run order within a
+        group into batches of ``batch_size``; those whose runs are all in ``skip`` left out.
+
+        The cut depends on the sweep and ``batch_size`` only (not on what ``skip`` holds), so
+        a run always shares its batch with the same runs: the batched loop's last bits
+        depend on a run's batch mates.
+        """
         groups: dict[str, list[int]] = {}
         keys = [_group_key(s) for s in self.scenarios]
-        for run in sorted(runs):
+        for run in range(self.n_runs):
             groups.setdefault(keys[run // (self.starts + 1)], []).append(run)
         out = []
         for members in groups.values():
             for i in range(0, len(members), batch_size):
                 chunk = members[i : i + batch_size]
+                if all(r in skip for r in chunk):
+                    continue
                 first = self.scenarios[chunk[0] // (self.starts + 1)]
                 out.append(Batch(first, tuple(self._run_spec(r) for r in chunk)))
         return out
@@ -700,8 +710,11 @@ def _cell(v: Any) -> Any:
 class ResultRows:
     """A sweep's completed rows as CSV cells, and the file that keeps them."""
 
-    def __init__(self, study: Study, path: str | os.PathLike[str] | None = None) -> None:
+    def __init__(
+        self, study: Study, path: str | os.PathLike[str] | None = None, batch_size: int = 64
+    ) -> None:
         self.study = study
+        self.batch_size = batch_size
         self.path = None if path is None else Path(path)
         self.rows: dict[int, tuple[dict[str, str], str]] = {}
         self._ident: dict[str, Any] | None = None
@@ -725,17 +738,28 @@ class ResultRows:
         if self.path is None:
             return
         check_output_path(self.path, "results.csv")
-        ident = {"sweep": self.study.digest(), **self.study.identity()}
+        ident = {
+            "sweep": self.study.digest(),
+            "batch_size": self.batch_size,
+            **self.study.identity(),
+        }
         if self.path.exists() and not overwrite:
             try:
-                recorded = json.loads(self.sidecar.read_text())["sweep"]
+                recorded = json.loads(self.sidecar.read_text())
+                digest, size = recorded["sweep"], recorded["batch_size"]
             except (OSError, ValueError, KeyError, TypeError):
-                recorded = None
-            if recorded != ident["sweep"]:
-                why = "of a different sweep" if recorded else f"without {self.sidecar.name}"
+                digest = size = None
+            if digest != ident["sweep"]:
+                why = "of a different sweep" if digest else f"without {self.sidecar.name}"
                 raise SweepError(
                     f"{self.path}: exists, a results file {why}; remove it, choose another "
                     "output, or pass --overwrite (overwrite=True) to start again"
+                )
+            if size != self.batch_size:
+                raise SweepError(
+                    f"{self.path}: was written with batch size {size}, this is {self.batch_size}; "
+                    f"resume with --batch-size {size} (batch_size={size}): a run's last bits "
+                    "depend on the runs batched with it"
                 )
             self._read()
         elif self.path.exists():
@@ -896,10 +920,9 @@ def sweep(
         raise SweepError(f"workers: expected a whole number >= 1, got {workers!r}")
     begin = time.perf_counter()
     study = build_study(scenario, axes_from(over), starts=starts, spread=spread, seed=seed)
-    rows = ResultRows(study, out)
+    rows = ResultRows(study, out, batch_size)
     rows.open(overwrite)
-    pending = [r for r in range(study.n_runs) if r not in rows.rows]
-    batches = study.batches(pending, batch_size)
+    batches = study.batches(batch_size, skip=rows.rows)
     if progress is not None:
         progress(len(rows.rows), study.n_runs)
 

@@ -4,7 +4,10 @@ dqlqr, a local cluster, and the messages without Dask."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
+import pickle
+import shutil
 import signal
 import socket
 import subprocess
@@ -14,6 +17,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
+from reference_motion import samples, write_csv
 
 pytest.importorskip("distributed")
 
@@ -193,3 +198,48 @@ def test_one_worker_never_imports_dask_and_without_dask_more_say_how_to_install(
     assert done.returncode == 2, done.stderr
     assert 'pip install "dqlqr[cluster]"' in done.stderr
     assert len(done.stderr.splitlines()) == 1
+
+
+def test_a_batch_travels_as_data_and_runs_where_its_files_are_gone(tmp_path: Path) -> None:
+    """A user's URDF and CSV are read by the client; a fresh process without them runs it."""
+    import dqlqr
+    from dqlqr.studies.cluster import portable
+    from dqlqr.studies.sweep import axes_from, build_study, run_batch
+    from dqlqr.trajectory import PaperTrajectory
+
+    root = Path(__file__).resolve().parents[1]
+    frame = dqlqr.load_robot("comau_smart_six").frame
+    shutil.copy(root / "urdf" / "comau_smart_six.urdf", tmp_path / "arm.urdf")
+    write_csv(tmp_path / "ref.csv", samples(PaperTrajectory(), 0.1))
+    (tmp_path / "arm.toml").write_text(
+        f'[robot]\nurdf = "arm.urdf"\nframe = "{frame}"\n'
+        "q0 = [0.0, 0.0, -1.5707963267948966, 0.0, 1.5707963267948966, 0.0]\n"
+        '[time]\nhorizon = 0.1\n[trajectory]\nkind = "csv"\npath = "ref.csv"\n'
+    )
+    over = {"weights.r": [0.1, 0.01], "controller.kind": ["lqr", "kff"]}
+    study = build_study(tmp_path / "arm.toml", axes_from(over), starts=1, spread=0.1)
+    (batch,) = study.batches(64)
+    assert not batch.scenario.robot.builtin and len(batch.runs) == 6
+    expected = run_batch(batch)
+    assert all(r.status == "ok" for r in expected)
+    recipe, data = portable(batch)
+    assert data.scenario.robot is None and dataclasses.is_dataclass(data)
+    (tmp_path / "batch.pickle").write_bytes(pickle.dumps((recipe, data)))
+    for name in ("arm.urdf", "ref.csv", "arm.toml"):
+        (tmp_path / name).unlink()
+    code = (
+        "import pickle, sys\n"
+        "from dqlqr.studies.cluster import run_portable\n"
+        "out = run_portable(*pickle.loads(open(sys.argv[1], 'rb').read()))\n"
+        "sys.stdout.buffer.write(pickle.dumps(out))\n"
+    )
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    done = subprocess.run(
+        [sys.executable, "-c", code, str(tmp_path / "batch.pickle")],
+        cwd=elsewhere,
+        capture_output=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr.decode()
+    assert pickle.loads(done.stdout) == expected

@@ -97,6 +97,13 @@ def robot_from_recipe(recipe: dict[str, Any]) -> Any:
     return _ROBOTS[digest]
 
 
+def portable(batch: Batch) -> tuple[dict[str, Any], Batch]:
+    """``(recipe, batch without its robot)``: what a worker gets (plain data, picklable)."""
+    return robot_recipe(batch.scenario.robot), Batch(
+        dataclasses.replace(batch.scenario, robot=None), batch.runs
+    )
+
+
 def run_portable(recipe: dict[str, Any], batch: Batch) -> list[RunResult]:
     """:func:`~dqlqr.studies.sweep.run_batch` on a worker: the robot from its recipe."""
     scenario = dataclasses.replace(batch.scenario, robot=robot_from_recipe(recipe))
@@ -174,14 +181,7 @@ def _submit_all(
     batches: Sequence[Batch],
     done: Callable[[list[RunResult]], None],
 ) -> None:
-    recipes: dict[int, Any] = {}
-    futures = []
-    for batch in batches:
-        robot = batch.scenario.robot
-        if id(robot) not in recipes:
-            recipes[id(robot)] = robot_recipe(robot)
-        portable = Batch(dataclasses.replace(batch.scenario, robot=None), batch.runs)
-        futures.append(client.submit(run_portable, recipes[id(robot)], portable, pure=False))
+    futures = [client.submit(run_portable, *portable(batch), pure=False) for batch in batches]
     try:
         for future in distributed.as_completed(futures):
             done(future.result())

@@ -56,13 +56,15 @@ class Cluster:
     """A scheduler and its workers as child processes (``--no-nanny``: a killed worker stays
     dead), all stopped by :meth:`close`."""
 
-    def __init__(self, tmp: Path) -> None:
+    def __init__(self, tmp: Path, tls: list[str] | None = None) -> None:
         self.port = free_port()
-        self.address = f"tcp://127.0.0.1:{self.port}"
+        self.tls = tls or []
+        self.address = f"{'tls' if tls else 'tcp'}://127.0.0.1:{self.port}"
         self.tmp = tmp
         self.procs: list[subprocess.Popen] = []
         self.workers: list[subprocess.Popen] = []
-        self.spawn(["scheduler", "--host", "127.0.0.1", "--port", str(self.port)])
+        args = ["scheduler", "--host", "127.0.0.1", "--port", str(self.port), *self.tls]
+        self.spawn([*args, "--protocol", "tls"] if tls else args)
 
     def spawn(self, args: list[str], env: dict | None = None) -> subprocess.Popen:
         exe = Path(sys.executable).with_name("dask")
@@ -79,7 +81,7 @@ class Cluster:
 
     def add_worker(self, env: dict | None = None) -> None:
         args = ["worker", self.address, "--nthreads", "1", "--no-nanny", "--host", "127.0.0.1"]
-        self.workers.append(self.spawn(args, env=env))
+        self.workers.append(self.spawn([*args, *self.tls], env=env))
 
     def close(self) -> None:
         for proc in self.procs:
@@ -165,6 +167,34 @@ def test_a_worker_with_another_dqlqr_fails_the_sweep_saying_so(scenario: Path) -
     assert "install the same dqlqr on every worker" in done.stderr
     assert not (scenario / "r.csv").exists()
     assert not (scenario / "r.csv.sweep.json").exists()
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl for a certificate")
+def test_a_tls_scheduler_with_the_certificates_and_without(scenario: Path) -> None:
+    subprocess.run(
+        ["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "key.pem"]
+        + ["-out", "cert.pem", "-days", "1", "-subj", "/CN=localhost"]
+        + ["-addext", "subjectAltName=IP:127.0.0.1,DNS:localhost"],
+        cwd=scenario,
+        check=True,
+        capture_output=True,
+    )
+    tls = ["--tls-ca-file", "cert.pem", "--tls-cert", "cert.pem", "--tls-key", "key.pem"]
+    grid = ["--over", "weights.r=0.1,0.01,0.001,0.0001", "--batch-size", "1"]
+    alone = dqlqr(["sweep", "short.toml", *grid, "--workers", "1", "-o", "a.csv"], scenario)
+    assert alone.returncode == 0, alone.stderr
+    c = Cluster(scenario, tls=tls)
+    try:
+        c.add_worker()
+        args = ["sweep", "short.toml", *grid, "--scheduler", c.address]
+        done = dqlqr([*args, *tls, "-o", "t.csv"], scenario)
+        refused = dqlqr([*args, "-o", "n.csv"], scenario)
+    finally:
+        c.close()
+    assert done.returncode == 0, done.stderr
+    assert (scenario / "t.csv").read_bytes() == (scenario / "a.csv").read_bytes()
+    assert refused.returncode == 2
+    assert "a tls:// scheduler needs --tls-ca-file, --tls-cert and --tls-key" in refused.stderr
 
 
 def test_two_local_workers_write_the_in_process_file_and_leave_nothing_behind(

@@ -49,6 +49,11 @@ def connect(
     distributed = _distributed()
     security = None
     tls = {"tls_ca_file": ca_file, "tls_client_cert": cert, "tls_client_key": key}
+    if address.startswith("tls://") and any(v is None for v in tls.values()):
+        raise SweepError(
+            f"--scheduler {address}: a tls:// scheduler needs --tls-ca-file, --tls-cert and "
+            "--tls-key (the CA certificate, this client's certificate and key)"
+        )
     if any(v is not None for v in tls.values()):
         for name, value in tls.items():
             if value is not None and not Path(value).is_file():

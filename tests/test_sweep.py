@@ -287,9 +287,26 @@ def test_api_table_is_columns_by_name_and_a_dataframe(short: Path) -> None:
     )
     assert table.n_runs == 12 and table["error"].dtype == np.float64
     assert table.swept == ("weights.r", "controller.kind")
+    points = frontier_points(table)
+    assert sorted(len(p.runs) for p in points) == [3] * 4
+    for p in points:  # the median and the 10-90 % band over a point's three starts
+        err = table["error"][p.runs]
+        assert p.error == np.median(err) and p.error_band == tuple(np.percentile(err, [10, 90]))
+    from dqlqr.viz.frontier import plot_frontier
+
+    fig = plot_frontier(table, short / "f.svg")
+    assert (short / "f.svg").read_text().lstrip().startswith("<?xml")
+    assert len(fig.axes[0].patches) == 1  # the LQR band (K+FF has one point: error bars)
+    assert "3 starts" in fig.axes[0].get_title()
+    assert isinstance(table, dict) and all(v.shape == (12,) for v in table.values())
+
+
+def test_the_table_is_a_dataframe_when_pandas_is_there() -> None:
     pandas = pytest.importorskip("pandas")
+    table = dqlqr.sweep("paper", over={"time.horizon": [0.05], "weights.r": [0.1, 0.01]})
     frame = pandas.DataFrame(table)
-    assert list(frame.columns) == list(table) and len(frame) == 12
+    assert list(frame.columns) == list(table) and len(frame) == 2
+    assert frame["error"].tolist() == table["error"].tolist()
 
 
 def test_frontier_marks_exactly_the_non_dominated_points(tmp_path: Path) -> None:

@@ -233,8 +233,9 @@ def test_one_worker_never_imports_dask_and_without_dask_more_say_how_to_install(
 def test_a_batch_travels_as_data_and_runs_where_its_files_are_gone(tmp_path: Path) -> None:
     """A user's URDF and CSV are read by the client; a fresh process without them runs it."""
     import dqlqr
+    from dqlqr.studies.axes import axes_from
     from dqlqr.studies.cluster import portable
-    from dqlqr.studies.sweep import axes_from, build_study, run_batch
+    from dqlqr.studies.sweep import build_study, run_batch
     from dqlqr.trajectory import PaperTrajectory
 
     root = Path(__file__).resolve().parents[1]

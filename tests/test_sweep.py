@@ -20,7 +20,9 @@ import pytest
 from typer.testing import CliRunner
 
 import dqlqr
-from dqlqr.studies.sweep import SweepError, frontier_points, parse_values, used_by
+from dqlqr.studies.axes import SweepError, parse_values, used_by
+from dqlqr.studies.results import frontier_points
+from dqlqr.studies.sweep import start_configurations
 from dqlqr_cli.app import app
 
 SHORT = '[robot]\nname = "comau_smart_six"\n[time]\nhorizon = 0.2\n'
@@ -161,9 +163,7 @@ def test_rows_equal_the_runs_done_one_by_one_with_simulate(short: Path) -> None:
         args += ["--r", row["weights.r"]] if row["weights.r"] else ["--k", row["controller.k"]]
         scenario = "short.toml"
         if row["start"] == "1":
-            q = dqlqr.studies.sweep.start_configurations(
-                dqlqr.load_scenario(short / "short.toml"), 1, 0.3, 7
-            )[1]
+            q = start_configurations(dqlqr.load_scenario(short / "short.toml"), 1, 0.3, 7)[1]
             (short / "start.toml").write_text(
                 SHORT.replace("\n[time]", f"\nq0 = {q.tolist()}\n[time]")
             )
@@ -176,12 +176,12 @@ def test_rows_equal_the_runs_done_one_by_one_with_simulate(short: Path) -> None:
 
 def test_starts_lie_within_the_spread_inside_the_joint_limits(comau) -> None:
     scn = dqlqr.load_scenario("paper")
-    q = dqlqr.studies.sweep.start_configurations(scn, 200, 2.0, 3)
+    q = start_configurations(scn, 200, 2.0, 3)
     assert np.array_equal(q[0], scn.q0)
     assert np.all(np.abs(q[1:] - scn.q0) <= 2.0)
     assert np.all(q >= comau.lower_limits) and np.all(q <= comau.upper_limits)
     assert np.ptp(q[1:], axis=0).min() > 1.0  # spread out, not stuck at q0
-    again = dqlqr.studies.sweep.start_configurations(scn, 200, 2.0, 3)
+    again = start_configurations(scn, 200, 2.0, 3)
     assert np.array_equal(q, again)
 
 

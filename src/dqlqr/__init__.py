@@ -47,7 +47,7 @@ _LAZY = {
     "load_scenario": "dqlqr.scenario",
     "Scenario": "dqlqr.scenario",
     "sweep": "dqlqr.studies.sweep",
-    "SweepTable": "dqlqr.studies.sweep",
+    "SweepTable": "dqlqr.studies.results",
 }
 _SUBMODULES = {
     "dualquat",
@@ -82,7 +82,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports
     from dqlqr.robot import load_robot as load_robot
     from dqlqr.simulate import Trace as Trace
     from dqlqr.simulate import simulate_many as simulate_many
-    from dqlqr.studies.sweep import SweepTable as SweepTable
+    from dqlqr.studies.results import SweepTable as SweepTable
     from dqlqr.studies.sweep import sweep as sweep
     from dqlqr.trajectory import PaperTrajectory as PaperTrajectory
     from dqlqr.trajectory import Trajectory as Trajectory

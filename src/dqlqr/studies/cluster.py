@@ -20,7 +20,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from dqlqr.studies.sweep import Batch, RunResult, SweepError, run_batch
+from dqlqr.studies.axes import SweepError
+from dqlqr.studies.sweep import Batch, RunResult, run_batch
 
 INSTALL_HINT = 'pip install "dqlqr[cluster]" (Dask\'s distributed scheduler)'
 

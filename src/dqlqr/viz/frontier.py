@@ -21,7 +21,7 @@ import numpy as np
 
 from dqlqr.errors import InputError
 from dqlqr.files import atomic_write_bytes, check_output_path
-from dqlqr.studies.sweep import FrontierPoint, SweepTable, frontier_points
+from dqlqr.studies.results import FrontierPoint, SweepTable, frontier_points
 
 FAMILY_NAMES = {"lqr": "LQR", "k": "K", "kff": "K+FF"}
 FAMILY_COLORS = {"lqr": "C0", "k": "C3", "kff": "C2"}

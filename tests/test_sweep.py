@@ -214,7 +214,7 @@ def test_the_batch_size_changes_the_metrics_in_their_last_bits_at_most(short: Pa
     a, b = read_rows(short / "a.csv"), read_rows(short / "b.csv")
     assert [list(r) for r in a] == [list(r) for r in b]
     metrics = set(a[0]) - {"run", "weights.r", "controller.kind", "start", "status"}
-    assert {"error", "velocity", "acceleration"} <= metrics
+    assert {"error", "velocity", "final_error"} <= metrics
     for ra, rb in zip(a, b, strict=True):
         for name, cell in ra.items():
             if name in metrics:

@@ -92,7 +92,10 @@ def sweep(
     seed: Annotated[int, typer.Option("--seed", help="Seed of the random starts.")] = 0,
     batch_size: Annotated[
         int,
-        typer.Option("--batch-size", help="Runs per batch of the closed loop (same results)."),
+        typer.Option(
+            "--batch-size",
+            help="Runs per batch of the closed loop; resume a file with the size that wrote it.",
+        ),
     ] = 64,
     workers: Annotated[
         int | None,

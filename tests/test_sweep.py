@@ -114,9 +114,11 @@ def test_bad_axes_exit_2_naming_the_key_before_any_run(
 
 
 def simulate_json(args: list[str], cwd: Path) -> dict:
+    """The numbers ``dqlqr simulate --json`` reports: its ``metrics`` and its ``cost``."""
     code, out, err = cli(["simulate", *args, "--json", "-q"], cwd)
     assert code == 0, err
-    return json.loads(out)
+    result = json.loads(out)
+    return {**result["metrics"], "cost": result["cost"]}
 
 
 def test_rows_equal_the_runs_done_one_by_one_with_simulate(short: Path) -> None:
@@ -150,7 +152,8 @@ def test_rows_equal_the_runs_done_one_by_one_with_simulate(short: Path) -> None:
     assert set(summary) == {"runs", "ok", "failed", "seconds", "outputs", "frontier"}
     rows = read_rows(short / "r.csv")
     names = list(rows[0])
-    metrics = list(dqlqr.load_scenario(short / "short.toml").simulate().meta["metrics"])
+    metrics = list(simulate_json(["short.toml"], short))
+    assert {"error", "velocity", "cost"} <= set(metrics)
     assert names == ["run", "weights.r", "controller.kind", "controller.k", "start"] + metrics + [
         "status"
     ]
@@ -168,7 +171,7 @@ def test_rows_equal_the_runs_done_one_by_one_with_simulate(short: Path) -> None:
                 SHORT.replace("\n[time]", f"\nq0 = {q.tolist()}\n[time]")
             )
             scenario = "start.toml"
-        alone = simulate_json([scenario, *args], short)["metrics"]
+        alone = simulate_json([scenario, *args], short)
         assert row["status"] == "ok"
         for name in metrics:
             assert abs(float(row[name]) - alone[name]) <= 1e-12, (row["run"], name)
@@ -199,7 +202,7 @@ def test_a_run_that_diverges_mid_sweep_is_a_row_and_the_sweep_goes_on(short: Pat
     assert [r["status"] for r in rows][::2] == ["ok", "ok"]
     assert "the commands overflowed" in rows[1]["status"] and rows[1]["error"] == ""
     (short / "drift.toml").write_text(SHORT + "[disturbance]\nlinear = [0, 0, 0.01]\n")
-    alone = simulate_json(["drift.toml", "--controller", "k"], short)["metrics"]
+    alone = simulate_json(["drift.toml", "--controller", "k"], short)
     assert abs(float(rows[2]["error"]) - alone["error"]) <= 1e-12
 
 

@@ -343,6 +343,16 @@ class Scenario:
                 limits=self.limits,
                 posture=self.posture,
             )
+        return self.finish(trace)
+
+    def finish(self, trace: Trace) -> Trace:
+        """Complete a closed-loop run of this scenario: refuse it if a metric is not finite
+        (:func:`check_finite_metrics`), name the scenario in ``meta["scenario"]`` and record
+        its cost ``J`` under this scenario's weights in ``meta["cost"]``.
+
+        :meth:`simulate` calls it; a caller running several runs at once
+        (:func:`dqlqr.simulate_many`) calls it on each trace, with each run's scenario.
+        """
         check_finite_metrics(trace)
         trace.meta["scenario"] = self.name
         trace.meta["cost"] = cost(trace, self.weights, self.robot, self.disturbance)
@@ -432,6 +442,13 @@ def check_finite_metrics(trace: Trace) -> None:
             f"the run's metrics are not finite ({which}): the commands overflowed; "
             "check the gains and the weights"
         )
+
+
+def reported_metrics(trace: Trace) -> dict[str, float]:
+    """The numbers ``dqlqr simulate --json`` reports for a run finished by
+    :meth:`Scenario.finish`, by the names it reports them under: every metric of
+    ``meta["metrics"]`` (:func:`dqlqr.metrics.metrics`) and ``cost``."""
+    return {**trace.meta["metrics"], "cost": float(trace.meta["cost"])}
 
 
 def scenario_data(name_or_path: str | os.PathLike[str]) -> tuple[dict[str, Any], Path, str]:

@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dqlqr.errors import DqlqrError, RunError, ScenarioError
+from dqlqr.errors import DqlqrError, ScenarioError
 from dqlqr.studies.axes import Axis, SweepError, axes_from, format_value, used_by
 from dqlqr.studies.results import ResultRows, SweepTable
 
@@ -295,7 +295,7 @@ def run_batch(batch: Batch) -> list[RunResult]:
 def _run_batch(batch: Batch) -> list[RunResult]:
     from dqlqr.control import LQRController
     from dqlqr.lqr import plan_many
-    from dqlqr.scenario import check_finite_metrics
+    from dqlqr.scenario import reported_metrics
 
     base = batch.scenario
     scns = [dataclasses.replace(base, **r.settings) for r in batch.runs]
@@ -344,13 +344,13 @@ def _run_batch(batch: Batch) -> list[RunResult]:
             status[i] = one_line(str(trace))
         elif trace is not None:
             try:
-                check_finite_metrics(trace)
-            except RunError as exc:
+                scns[i].finish(trace)
+            except DqlqrError as exc:
                 status[i] = one_line(str(exc))
         if i in status or trace is None:
             out.append(RunResult(spec.run, {}, status[i]))
         else:
-            out.append(RunResult(spec.run, dict(trace.meta["metrics"]), "ok"))
+            out.append(RunResult(spec.run, reported_metrics(trace), "ok"))
     return out
 
 

@@ -42,6 +42,16 @@ defaults to the paper's value::
     [posture]                     # optional, for redundant arms: a null-space posture term
     gain = 1.0                    # 1/s, qdot += (I - N^+ N) gain (q_home - q)
     q_home = [...]                # default: the built-in's home, else q0
+    [plant]                       # optional: what the commands drive (dqlqr.plant)
+    kind = "kinematic"            # the paper's: joints follow the command exactly; or "dynamic":
+                                  #   a rigid-body arm (Pinocchio) behind a joint-velocity loop
+    step = 0.0001                 # s, dynamic: the plant's integration step, divides [time] step
+    inner = "computed_torque"     # or "pd": the joint-velocity loop
+    bandwidth = 200.0             # rad/s, the velocity loop's gain (bandwidth * step < 1)
+    torque_limits = true          # clip to the URDF's effort
+    latency = 0                   # whole control periods between measuring and applying
+    noise = 0.0                   # rad, standard deviation of the measured joint positions
+    seed = 0                      # of the noise
 
 Relative paths (``urdf``, ``package_dirs``, ``path``) resolve against the scenario file's
 folder. An unknown table or key is an error (with the nearest valid key suggested), never
@@ -94,6 +104,7 @@ from dqlqr.errors import (
 from dqlqr.grid import time_grid
 from dqlqr.limits import JointLimits
 from dqlqr.lqr import SOLVERS, Schedule, plan
+from dqlqr.plant import INNER_LOOPS, DynamicPlant
 from dqlqr.posture import NullspacePosture
 from dqlqr.robot import BUILTINS, Robot, load_robot
 from dqlqr.simulate import Trace, simulate
@@ -108,6 +119,8 @@ BUILTIN_SCENARIOS: tuple[str, ...] = ("paper",)
 CONTROLLERS: tuple[str, ...] = ("lqr", "k", "kff")
 #: Trajectory kinds.
 TRAJECTORIES: tuple[str, ...] = ("paper", "csv", "npz")
+#: Plant kinds.
+PLANTS: tuple[str, ...] = ("kinematic", "dynamic")
 
 #: Every table of a scenario file and its keys.
 SCHEMA: dict[str, tuple[str, ...]] = {
@@ -119,6 +132,7 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     "disturbance": ("linear", "angular", "modelled"),
     "limits": ("enforce", "velocity", "velocity_scale", "position", "lower", "upper"),
     "posture": ("gain", "q_home"),
+    "plant": ("kind", "step", "inner", "bandwidth", "torque_limits", "latency", "noise", "seed"),
 }
 
 _PAPER_Q = [[0.0, 0.001], [0.5, 0.001], [1.0, 1.0]]
@@ -161,6 +175,9 @@ class Scenario:
         The pseudo-inverse's damped least squares (:class:`~dqlqr.control.Pseudoinverse`).
     limits, posture
         Joint limits to enforce and a null-space posture term, or None (the paper's).
+    plant
+        The dynamic plant the commands drive (:class:`~dqlqr.plant.DynamicPlant`), or None
+        for the paper's kinematic one.
     """
 
     robot: Robot
@@ -181,6 +198,23 @@ class Scenario:
     damping: float = 1e-2
     limits: JointLimits | None = None
     posture: NullspacePosture | None = None
+    plant: DynamicPlant | None = None
+
+    def __post_init__(self) -> None:
+        # q0 as given: nv joint angles or nq coordinates (Robot.check_q); stored as nq
+        object.__setattr__(self, "q0", self.robot.check_q(self.q0, "q0"))
+
+    def __repr__(self) -> str:
+        ctrl = (
+            f"lqr r={self.weights.r.describe()!r} solver={self.solver}"
+            if self.controller_kind == "lqr"
+            else f"{self.controller_kind} k={self.k:g}"
+        )
+        return (
+            f"Scenario({self.name!r}: robot {self.robot.name!r}, "
+            f"{self.trajectory.describe().get('kind')} reference, {ctrl}, "
+            f"{self.n_steps} steps of {self.step:g} s)"
+        )
 
     @property
     def modelled_disturbance(self) -> BaseDrift | None:
@@ -202,12 +236,17 @@ class Scenario:
         solver: str | None = None,
         controller: str | None = None,
         limits: bool | None = None,
+        plant: str | None = None,
+        plant_options: dict[str, Any] | None = None,
     ) -> Scenario:
         """A copy with some scalars replaced (the command line's ``--r``, ``--k``, ...).
 
         Each argument left ``None`` keeps the scenario's value; ``r`` replaces ``R(t)`` (any
         spec of :func:`dqlqr.weights.as_weight`), keeping ``S`` and ``Q(t)``. ``limits=True``
         enforces joint limits (the scenario's ``[limits]``, else the URDF's), ``False`` none.
+        ``plant`` (``"kinematic"`` or ``"dynamic"``) and ``plant_options`` (keys of
+        ``[plant]`` but ``kind``, over the scenario's) replace the plant; an error about a
+        plant option starts with its command-line name (``plant-step``, ``bandwidth``, ...).
 
         Raises
         ------
@@ -250,6 +289,24 @@ class Scenario:
             except DqlqrError as exc:
                 raise ScenarioError(f"limits: {exc}") from None
             changes["limits"] = urdf
+        options = {k: v for k, v in (plant_options or {}).items() if v is not None}
+        if plant is not None and plant not in PLANTS:
+            raise ScenarioError(f"plant: expected one of {', '.join(PLANTS)}, got {plant!r}")
+        kind = plant or ("dynamic" if self.plant is not None else "kinematic")
+        if options and kind == "kinematic":
+            names = ", ".join(_PLANT_OPTIONS.get(k, k) for k in options)
+            raise ScenarioError(f"{names}: only used with the dynamic plant (--plant dynamic)")
+        if kind == "kinematic":
+            changes["plant"] = None
+        elif options or step is not None or plant is not None:
+            base = self.plant.settings if self.plant is not None else {}
+            try:
+                changes["plant"] = build_plant(
+                    {**base, **options}, self.robot, self.step if step is None else float(step)
+                )
+            except DqlqrError as exc:
+                key, _, rest = str(exc).partition(": ")
+                raise ScenarioError(f"{_PLANT_OPTIONS.get(key, 'plant')}: {rest}") from None
         out = dataclasses.replace(self, **changes)
         if horizon is not None or step is not None:
             key = "step" if horizon is None else "horizon"
@@ -342,6 +399,7 @@ class Scenario:
                 progress=progress,
                 limits=self.limits,
                 posture=self.posture,
+                plant=self.plant,
             )
         return self.finish(trace)
 
@@ -370,6 +428,43 @@ class Scenario:
         """The controller's gain as written: ``r`` (its spec) for LQR, ``k`` for K and K+FF."""
         return self.weights.r.describe() if self.controller_kind == "lqr" else self.k
 
+    def memory_needed(self, *, plan_only: bool = False) -> int:
+        """An estimate of the peak memory (bytes) of :meth:`simulate` (or :meth:`plan` alone).
+
+        See :mod:`dqlqr.memory`: linear in the number of steps, the trace plus for LQR the
+        schedule.
+        """
+        from dqlqr import memory
+
+        if plan_only:
+            return memory.plan_bytes(self.n_steps)
+        return memory.run_bytes(
+            self.n_steps, self.robot.nq, self.robot.nv, lqr=self.controller_kind == "lqr"
+        )
+
+    def check_memory(self, *, plan_only: bool = False) -> None:
+        """Refuse (:class:`RunError`, with the estimate) a run that cannot fit in memory."""
+        from dqlqr import memory
+
+        what = "planning" if plan_only else "this run"
+        memory.check_fits(self.memory_needed(plan_only=plan_only), f"{what} ({self.n_steps} steps)")
+
+    def files(self) -> dict[str, Path]:
+        """The files this scenario reads, by what they are: the scenario, its reference, its URDF.
+
+        A command refuses to write an output over any of them
+        (:func:`dqlqr.files.check_output_path`).
+        """
+        out: dict[str, Path] = {}
+        if self.path is not None:
+            out["the scenario"] = self.path
+        source = getattr(self.trajectory, "source", None)
+        if isinstance(self.trajectory, SampledTrajectory) and source:
+            out["the scenario's reference"] = Path(source)
+        if self.robot.urdf_path is not None:
+            out["the robot's URDF"] = self.robot.urdf_path
+        return out
+
     def describe(self) -> dict[str, Any]:
         """A JSON-able summary (for ``--json`` outputs and metadata)."""
         return {
@@ -390,6 +485,7 @@ class Scenario:
             "damping": self.damping,
             "limits": None if self.limits is None else self.limits.describe(),
             "posture": None if self.posture is None else self.posture.describe(),
+            "plant": {"kind": "kinematic"} if self.plant is None else self.plant.describe(),
         }
 
 
@@ -418,9 +514,9 @@ def load_scenario(
         isinstance(name_or_path, os.PathLike) or os.sep in text or text.endswith(".toml")
     )
     if not looks_like_path and not Path(text).is_file():
-        if text in BUILTIN_SCENARIOS:
+        if text.lower() in BUILTIN_SCENARIOS:  # built-in names match case-insensitively
             return paper_scenario()
-        close = difflib.get_close_matches(text, BUILTIN_SCENARIOS, n=1)
+        close = difflib.get_close_matches(text.lower(), BUILTIN_SCENARIOS, n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         raise ScenarioError(
             f"{text}: no such scenario file, and not a built-in scenario{hint}; built-in "
@@ -500,6 +596,40 @@ def paper_scenario() -> Scenario:
     )
 
 
+#: ``[plant]`` keys as the command line names them (``[time] step`` is ``--step`` there).
+_PLANT_OPTIONS = {
+    "step": "plant-step",
+    "inner": "inner",
+    "bandwidth": "bandwidth",
+    "torque_limits": "torque-limits",
+    "latency": "latency",
+    "noise": "noise",
+    "seed": "seed",
+}
+
+
+def build_plant(settings: dict[str, Any], robot: Robot, step: float) -> DynamicPlant:
+    """The dynamic plant of ``settings`` (``[plant]``'s keys but ``kind``), checked against
+    ``robot`` (inertias, effort limits) and the control step ``step``, before any run.
+
+    Raises
+    ------
+    InputError
+        Whose message starts with the key, e.g. ``"latency: expected ..."``; ``"kind: ..."``
+        for a robot without the inertias a dynamic plant needs.
+    """
+    from dqlqr.errors import InputError
+
+    plant = DynamicPlant(**settings)
+    plant.substeps(step)
+    try:
+        plant.check_robot(robot)
+    except InputError as exc:
+        text = str(exc)
+        raise InputError(text if text.startswith("torque_limits:") else f"kind: {text}") from None
+    return plant
+
+
 def _is_number(x: object) -> bool:
     return isinstance(x, int | float | np.integer | np.floating) and not isinstance(
         x, bool | np.bool_
@@ -557,14 +687,16 @@ class _Reader:
                 f"{self.label}: cannot read the scenario file ({exc.strerror or exc})"
             ) from None
         try:
-            text = raw.decode("utf-8")
+            text = raw.decode("utf-8-sig")
         except UnicodeDecodeError as exc:
+            self._refuse_other_kind()
             raise ScenarioError(
                 f"{self.label}: not a TOML text file (not UTF-8 at byte {exc.start})"
             ) from None
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
+            self._refuse_other_kind()
             raise ScenarioError(f"{self.label}: not valid TOML: {exc}") from None
         return self._check(data)
 
@@ -598,6 +730,17 @@ class _Reader:
                         f"{', '.join(SCHEMA[key])}{hint or _suggest(sub, SCHEMA[key])}"
                     )
         return data
+
+    def _refuse_other_kind(self) -> None:
+        """Say what the file is when it is clearly not a scenario (a trace, a CSV, ...)."""
+        from dqlqr.files import what_is
+
+        kind = what_is(self.path)
+        if kind not in ("a binary file", "a text file", "a scenario (TOML)"):
+            raise ScenarioError(
+                f"{self.label}: is {kind}, not a scenario; expected a scenario .toml file "
+                "(see the README's Scenario files)"
+            )
 
     def table(self, name: str) -> dict[str, Any]:
         return dict(self.data.get(name, {}))
@@ -692,6 +835,7 @@ class _Reader:
         disturbance, modelled = self.disturbance()
         limits = self.limits(robot, q0)
         posture = self.posture(robot, q0)
+        plant = self.plant(robot, step)
         return Scenario(
             robot=robot,
             q0=q0,
@@ -709,6 +853,7 @@ class _Reader:
             feedforward=feedforward,
             limits=limits,
             posture=posture,
+            plant=plant,
             **pinv,
         )
 
@@ -743,6 +888,14 @@ class _Reader:
             self.resolve(d)
             for d in self.strings("robot", "package_dirs", t.get("package_dirs", []))
         ]
+        for given, d in zip(t.get("package_dirs", []), dirs, strict=True):
+            if not d.is_dir():
+                where = "" if str(d) == given else f" ({d})"
+                raise self.error(
+                    "[robot] package_dirs",
+                    f"{given}: no such folder{where}; expected folders that contain the "
+                    "package:// folders the URDF's meshes name",
+                )
         locked = self.strings("robot", "locked_joints", t.get("locked_joints", []))
         try:
             return load_robot(urdf=path, frame=frame or "", package_dirs=dirs, locked_joints=locked)
@@ -759,19 +912,32 @@ class _Reader:
             raise self.error(where, str(exc)) from None
 
     def q0(self, robot: Robot) -> Array:
+        """``[robot] q0``: ``nv`` joint angles (one per joint), or the raw ``nq`` coordinates."""
         t = self.table("robot")
-        n = robot.nq
+        n = robot.nv
         what = f"{n} joint values (rad) for robot {robot.name!r}"
+        if robot.nq != robot.nv:
+            what = (
+                f"{n} joint angles (rad, one per joint) for robot {robot.name!r}, or its "
+                f"{robot.nq} configuration coordinates with a (cos, sin) pair per continuous joint"
+            )
         if "q0" not in t:
             if robot.home is not None:
                 return np.array(robot.home, dtype=np.float64)
-            example = "[" + ", ".join(f"{x:g}" for x in robot.neutral()) + "]"
+            example = "[" + ", ".join(f"{x:g}" for x in np.zeros(robot.nv)) + "]"
             raise self.error(
                 "[robot] q0",
                 f"missing; robot {robot.name!r} has no home configuration, expected {what}, "
                 f"e.g. q0 = {example}",
             )
-        return self.vector("robot", "q0", t["q0"], n, what)
+        raw = t["q0"]
+        sizes = {robot.nv, robot.nq}
+        size = len(raw) if isinstance(raw, list) and len(raw) in sizes else robot.nv
+        values = self.vector("robot", "q0", raw, size, what)
+        try:
+            return robot.check_q(values, "q0")
+        except DqlqrError as exc:
+            raise self.error("[robot] q0", _strip_key(str(exc))) from None
 
     def time(self) -> tuple[float, float]:
         t = self.table("time")
@@ -944,3 +1110,45 @@ class _Reader:
         else:
             home = np.array(robot.home if robot.home is not None else q0, dtype=np.float64)
         return NullspacePosture(home, gain)
+
+    def plant(self, robot: Robot, step: float) -> DynamicPlant | None:
+        t = self.table("plant")
+        kind = self.string("plant", "kind", t.pop("kind", "kinematic"), PLANTS)
+        if kind == "kinematic":
+            if t:
+                key = next(iter(t))
+                raise self.error(
+                    f"[plant] {key}", 'only used with kind = "dynamic", this is kind = "kinematic"'
+                )
+            return None
+        settings: dict[str, Any] = {}
+        for key, value in t.items():
+            if key == "inner":
+                settings[key] = self.string("plant", key, value, INNER_LOOPS)
+            elif key == "torque_limits":
+                if not isinstance(value, bool):
+                    raise self.error(
+                        f"[plant] {key}", f"expected true or false, got {_show(value)}"
+                    )
+                settings[key] = value
+            elif key in ("latency", "seed"):
+                if not (isinstance(value, int) and not isinstance(value, bool)) or (
+                    key == "latency" and value < 0
+                ):
+                    what = "control periods >= 0" if key == "latency" else "seed"
+                    raise self.error(
+                        f"[plant] {key}", f"expected a whole number ({what}), got {_show(value)}"
+                    )
+                settings[key] = value
+            else:
+                what = {
+                    "step": "a plant step in seconds > 0",
+                    "bandwidth": "a bandwidth >= 0 in rad/s",
+                    "noise": "a standard deviation >= 0 in rad",
+                }[key]
+                settings[key] = self.number("plant", key, value, what, strict=key == "step")
+        try:
+            return build_plant(settings, robot, step)
+        except DqlqrError as exc:
+            key, _, rest = str(exc).partition(": ")
+            raise self.error(f"[plant] {key}", rest) from None

@@ -50,7 +50,7 @@ from dqlqr.disturbance import BaseDrift
 from dqlqr.dualquat import HMC, ONE
 from dqlqr.errors import InputError, RunError
 from dqlqr.files import atomic_write
-from dqlqr.grid import time_grid
+from dqlqr.grid import CHUNK, time_grid
 from dqlqr.limits import JointLimits, count_flags
 from dqlqr.plant import KinematicPlant, Plant
 from dqlqr.posture import NullspacePosture
@@ -73,6 +73,9 @@ class Trace:
     trajectory, step, horizon, metrics, limits), and ``limit_flags`` (K,): per step, bit 1
     (:data:`dqlqr.limits.VELOCITY`) when a velocity limit scaled ``qdot``, bit 2
     (:data:`dqlqr.limits.POSITION`) when a joint was stopped at a position limit.
+    ``records``: the plant's per-step records (:meth:`dqlqr.plant.Plant.records`, this run's
+    ``(K, ...)`` arrays: the dynamic plant's ``tau``, ``qddot``, ``q_true``, ...), empty for
+    the kinematic plant; saved in the ``.npz`` under their names.
     """
 
     t: Array
@@ -85,6 +88,7 @@ class Trace:
     sigma_min: Array
     meta: dict[str, Any] = field(default_factory=dict)
     limit_flags: NDArray[np.int8] | None = None
+    records: dict[str, NDArray[Any]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.limit_flags is None:
@@ -109,18 +113,32 @@ class Trace:
         """Write ``.npz`` (arrays plus ``meta`` as JSON) atomically."""
         arrays = {name: getattr(self, name) for name in _FIELDS}
         arrays["limit_flags"] = np.asarray(self.limit_flags, dtype=np.int8)
+        arrays.update(self.records)
         meta = {"format": TRACE_FORMAT, **self.meta}
         atomic_write(path, lambda f: np.savez(f, meta=json.dumps(meta), **arrays))
 
-    def save_csv(self, path: str | Path) -> None:
-        """Write one CSV row per step: ``t, q_i, qdot_i, h_i, h_d_i, e_i, u_i, sigma_min``."""
+    def save_csv(self, path: str | Path, robot: Robot | None = None) -> None:
+        """Write one CSV row per step: ``t, q_i, qdot_i, h_i, h_d_i, e_i, u_i, sigma_min``.
+
+        With the ``robot``, the ``q`` and ``qdot`` columns are named by joint
+        (``q_<joint>``, ``qdot_<joint>``; a continuous joint's pair ``q_<joint>.cos``, ``.sin``,
+        :meth:`Robot.coordinate_names`), else numbered; then ``tau_i`` for a run on the dynamic
+        plant.
+        """
         cols, blocks = ["t"], [self.t[:, None]]
+        names = robot.coordinate_names() if robot is not None else None
         for name in ("q", "qdot", "h", "h_d", "e", "u"):
             arr = getattr(self, name)
-            cols += [f"{name}_{i}" for i in range(arr.shape[1])]
+            if names is not None and name in ("q", "qdot"):
+                cols += [f"{name}_{j}" for j in names[0 if name == "q" else 1]]
+            else:
+                cols += [f"{name}_{i}" for i in range(arr.shape[1])]
             blocks.append(arr)
         cols.append("sigma_min")
         blocks.append(self.sigma_min[:, None])
+        if "tau" in self.records:
+            cols += [f"tau_{i}" for i in range(self.records["tau"].shape[1])]
+            blocks.append(self.records["tau"])
         table = np.hstack(blocks)
 
         def write(f: IO[bytes]) -> None:
@@ -142,6 +160,8 @@ class Trace:
                 data = {name: np.asarray(z[name], dtype=float) for name in _FIELDS}
                 meta = json.loads(str(z["meta"]))
                 flags = np.asarray(z["limit_flags"]) if "limit_flags" in z.files else None
+                other = set(z.files) - {*_FIELDS, "meta", "limit_flags"}
+                records = {name: np.asarray(z[name]) for name in sorted(other)}
         except KeyError as exc:
             raise InputError(f"{path}: not a dqlqr trace (missing array {exc.args[0]!r})") from exc
         except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
@@ -153,8 +173,18 @@ class Trace:
                 raise InputError(f"{path}: field {name!r} has the wrong length or is not finite")
         if flags is not None and (flags.shape != (n,) or flags.dtype.kind not in "iu"):
             raise InputError(f"{path}: field 'limit_flags' has the wrong length or type")
+        for name, arr in records.items():
+            if arr.ndim < 1 or arr.shape[0] != n or arr.dtype.kind not in "biuf":
+                raise InputError(f"{path}: record {name!r} has the wrong length or type")
+            if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+                raise InputError(f"{path}: record {name!r} is not finite")
         meta.pop("format", None)
-        return cls(meta=meta, limit_flags=None if flags is None else flags.astype(np.int8), **data)
+        return cls(
+            meta=meta,
+            limit_flags=None if flags is None else flags.astype(np.int8),
+            records=records,
+            **data,
+        )
 
 
 def simulate(
@@ -311,8 +341,11 @@ def _is_affine(controller: Controller) -> bool:
     return task_at is Controller or issubclass(law_at, task_at)
 
 
-#: The loop builds the per-step matrices of this many run-steps at a time (bounds its memory).
-_CHUNK_RUN_STEPS = 1 << 16
+#: The loop builds the per-step matrices (reference, laws) of about this many run-steps at a
+#: time, and of at least ``_MIN_CHUNK`` steps: its memory stays bounded, not proportional to the
+#: horizon, and each run's law is asked for once per chunk.
+_CHUNK_RUN_STEPS = CHUNK
+_MIN_CHUNK = 64
 
 
 class _Loop:
@@ -346,7 +379,7 @@ class _Loop:
         self.pinv = BatchPseudoinverse([c.pinv for c in controllers])
         self.laws = [_is_affine(c) for c in controllers]
         self.custom = [i for i, affine in enumerate(self.laws) if not affine]
-        self.chunk = max(1, min(n1, _CHUNK_RUN_STEPS // m))
+        self.chunk = min(n1, max(_MIN_CHUNK, _CHUNK_RUN_STEPS // m))
         self.block = -1
         nq, nv = robot.nq, robot.nv
         self.q_rec = np.empty((m, n1, nq))
@@ -459,6 +492,7 @@ class _Loop:
         """One :class:`Trace` per run, or its ``RunError``."""
         from dqlqr.metrics import metrics
 
+        records = self.plant.records()
         out: list[Any] = []
         for i, c in enumerate(self.controllers):
             failure = self.failed[i]
@@ -471,7 +505,7 @@ class _Loop:
                 "controller": c.describe(),
                 **extra,
                 "reference_sign": s,
-                "plant": self.plant.describe(),
+                "plant": self.plant.describe(run=i),
                 "limits": limits_report(self.robot, self.limits, self.flags[i], self.qdot_rec[i]),
             }
             trace = Trace(
@@ -485,6 +519,7 @@ class _Loop:
                 self.smin_rec[i],
                 meta,
                 limit_flags=self.flags[i],
+                records={name: a[i] for name, a in records.items()},
             )
             trace.meta["metrics"] = metrics(trace)
             out.append(trace)

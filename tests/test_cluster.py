@@ -4,7 +4,6 @@ dqlqr, a local cluster, and the messages without Dask."""
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import pickle
 import shutil
@@ -253,9 +252,9 @@ def test_a_batch_travels_as_data_and_runs_where_its_files_are_gone(tmp_path: Pat
     assert not batch.scenario.robot.builtin and len(batch.runs) == 6
     expected = run_batch(batch)
     assert all(r.status == "ok" for r in expected)
-    recipe, data = portable(batch)
-    assert data.scenario.robot is None and dataclasses.is_dataclass(data)
-    (tmp_path / "batch.pickle").write_bytes(pickle.dumps((recipe, data)))
+    recipe, fields, runs = portable(batch)
+    assert "robot" not in fields and b"<robot" in recipe["urdf"]
+    (tmp_path / "batch.pickle").write_bytes(pickle.dumps((recipe, fields, runs)))
     for name in ("arm.urdf", "ref.csv", "arm.toml"):
         (tmp_path / name).unlink()
     code = (

@@ -12,8 +12,6 @@ import typer
 from dqlqr_cli.common import emit_json, fail, guarded
 from dqlqr_cli.outputs import Outputs
 
-_PLOT_SUFFIXES = (".png", ".pdf", ".svg")
-
 
 class SweepProgress:
     """A progress bar on stderr: runs done, runs per second, time left (silent when quiet
@@ -147,11 +145,12 @@ def sweep(
       dqlqr sweep paper --over weights.r=0.1,0.01,0.001 --starts 20 --spread 0.2 -o s.csv
     """
     with guarded():
+        from dqlqr.scenario import load_scenario
         from dqlqr.studies.sweep import sweep as run_sweep
 
-        outputs = Outputs()
-        outputs.add("--out", out)
-        outputs.add("--plot", plot, _PLOT_SUFFIXES)
+        outputs = Outputs(load_scenario(scenario).files())
+        outputs.add("--out", out, (".csv",))
+        outputs.add("--plot", plot)
         cluster = _cluster_args(workers, scheduler, tls_ca_file, tls_cert, tls_key)
         begin = time.perf_counter()
         try:

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from dqlqr.studies.axes import SweepError
-from dqlqr.studies.sweep import Batch, RunResult, run_batch
+from dqlqr.studies.sweep import Batch, RunResult, RunSpec, run_batch
 
 INSTALL_HINT = 'pip install "dqlqr[cluster]" (Dask\'s distributed scheduler)'
 
@@ -103,17 +103,21 @@ def robot_from_recipe(recipe: dict[str, Any]) -> Any:
     return _ROBOTS[digest]
 
 
-def portable(batch: Batch) -> tuple[dict[str, Any], Batch]:
-    """``(recipe, batch without its robot)``: what a worker gets (plain data, picklable)."""
-    return robot_recipe(batch.scenario.robot), Batch(
-        dataclasses.replace(batch.scenario, robot=None), batch.runs
-    )
+def portable(batch: Batch) -> tuple[dict[str, Any], dict[str, Any], tuple[RunSpec, ...]]:
+    """``(recipe, scenario fields but the robot, runs)``: what a worker gets (plain data)."""
+    scn = batch.scenario
+    fields = {f.name: getattr(scn, f.name) for f in dataclasses.fields(scn) if f.init}
+    del fields["robot"]
+    return robot_recipe(scn.robot), fields, batch.runs
 
 
-def run_portable(recipe: dict[str, Any], batch: Batch) -> list[RunResult]:
+def run_portable(
+    recipe: dict[str, Any], fields: dict[str, Any], runs: tuple[RunSpec, ...]
+) -> list[RunResult]:
     """:func:`~dqlqr.studies.sweep.run_batch` on a worker: the robot from its recipe."""
-    scenario = dataclasses.replace(batch.scenario, robot=robot_from_recipe(recipe))
-    return run_batch(Batch(scenario, batch.runs))
+    from dqlqr.scenario import Scenario
+
+    return run_batch(Batch(Scenario(robot=robot_from_recipe(recipe), **fields), runs))
 
 
 def check_workers(client: Any, timeout: float = 60.0) -> None:

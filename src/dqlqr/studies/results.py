@@ -205,7 +205,9 @@ class ResultRows:
 
         if self.path is None:
             return
-        check_output_path(self.path, "results.csv")
+        check_output_path(
+            self.path, "results.csv", suffixes=(".csv",), inputs=self.study.base.files()
+        )
         ident = {
             "sweep": self.study.digest(),
             "batch_size": self.batch_size,

@@ -13,9 +13,9 @@ from dqlqr.control import (
     Pseudoinverse,
 )
 from dqlqr.errors import InputError, ScheduleError
-from dqlqr.lqr import plan
+from dqlqr.loop import simulate
 from dqlqr.paper import THETA0
-from dqlqr.simulate import simulate
+from dqlqr.planner import plan
 from dqlqr.trajectory import FunctionTrajectory, PaperTrajectory
 from dqlqr.weights import Weights
 

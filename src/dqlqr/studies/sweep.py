@@ -294,7 +294,7 @@ def run_batch(batch: Batch) -> list[RunResult]:
 
 def _run_batch(batch: Batch) -> list[RunResult]:
     from dqlqr.control import LQRController
-    from dqlqr.lqr import plan_many
+    from dqlqr.planner import plan_many
     from dqlqr.scenario import reported_metrics
 
     base = batch.scenario
@@ -355,7 +355,7 @@ def _run_batch(batch: Batch) -> list[RunResult]:
 
 
 def _simulate(base: Any, batch: Batch, live: list[int], controllers: dict[int, Any]) -> list[Any]:
-    from dqlqr.simulate import simulate_many
+    from dqlqr.loop import simulate_many
 
     def many(idx: list[int]) -> list[Any]:
         return simulate_many(

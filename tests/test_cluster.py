@@ -113,8 +113,8 @@ def scenario(tmp_path: Path) -> Path:
     return tmp_path
 
 
-def in_process(cwd: Path, batch_size: int) -> bytes:
-    args = ["sweep", "short.toml", *GRID, "--workers", "1", "--batch-size", str(batch_size)]
+def in_process(cwd: Path, batch_size: int, scenario: str = "short.toml") -> bytes:
+    args = ["sweep", scenario, *GRID, "--workers", "1", "--batch-size", str(batch_size)]
     done = dqlqr([*args, "-o", "alone.csv", "-q", "--overwrite"], cwd)
     assert done.returncode == 0, done.stderr
     return (cwd / "alone.csv").read_bytes()
@@ -130,8 +130,10 @@ def test_a_sweep_on_a_scheduler_writes_the_in_process_file_also_when_a_worker_di
     assert done.returncode == 0, done.stderr
     assert (scenario / "d.csv").read_bytes() == alone
 
-    alone = in_process(scenario, 1)
-
+    # runs five times longer, in batches of one: the sweep lasts long enough to lose a worker
+    (scenario / "long.toml").write_text(SHORT.replace("horizon = 0.1", "horizon = 0.5"))
+    alone = in_process(scenario, 1, "long.toml")
+    args[1] = "long.toml"
     cmd = [sys.executable, "-m", "dqlqr_cli.app", *args, "--batch-size", "1", "-o", "k.csv"]
     sweep = subprocess.Popen(cmd, cwd=scenario, stderr=subprocess.PIPE, text=True)
     path, deadline = scenario / "k.csv", time.monotonic() + 120

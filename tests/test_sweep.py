@@ -252,7 +252,8 @@ def test_a_file_of_another_sweep_is_refused_and_left_alone(short: Path) -> None:
 def test_ctrl_c_leaves_completed_batches_and_the_same_command_finishes_the_file(
     short: Path,
 ) -> None:
-    args = ["sweep", "short.toml", "--over", "weights.r=log:1e-3:1e-1:6"]
+    # 160 runs in batches of one: long enough (a few seconds) for Ctrl-C to land mid-sweep
+    args = ["sweep", "short.toml", "--over", "weights.r=log:1e-3:1e-1:40"]
     args += ["--over", "controller.kind=lqr,k", "--starts", "1", "--batch-size", "1", "-q"]
     args += ["--workers", "1"]
     assert cli([*args, "-o", "whole.csv"], short)[0] == 0
@@ -269,7 +270,7 @@ def test_ctrl_c_leaves_completed_batches_and_the_same_command_finishes_the_file(
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     partial = read_rows(short / "r.csv")
-    assert 3 <= len(partial) < 14, len(partial)
+    assert 3 <= len(partial) < 160, len(partial)
     assert [r["run"] for r in partial] == [str(i) for i in range(len(partial))]
     assert whole.startswith((short / "r.csv").read_bytes())
     assert not [p for p in short.iterdir() if p.name.endswith(".tmp")]

@@ -49,6 +49,8 @@ _LAZY = {
     "plan_many": "dqlqr.planner",
     "load_scenario": "dqlqr.scenario",
     "Scenario": "dqlqr.scenario",
+    "sweep": "dqlqr.studies.sweep",
+    "SweepTable": "dqlqr.studies.results",
     "TrackingCost": "dqlqr.cost",
     "Optimality": "dqlqr.optimality",
 }
@@ -68,6 +70,7 @@ _SUBMODULES = {
     "paper",
     "scenario",
     "errors",
+    "studies",
     "viz",
 }
 
@@ -91,6 +94,8 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports
     from dqlqr.planner import plan_many as plan_many
     from dqlqr.robot import Robot as Robot
     from dqlqr.robot import load_robot as load_robot
+    from dqlqr.studies.results import SweepTable as SweepTable
+    from dqlqr.studies.sweep import sweep as sweep
     from dqlqr.trajectory import PaperTrajectory as PaperTrajectory
     from dqlqr.trajectory import Trajectory as Trajectory
     from dqlqr.weights import Weights as Weights

@@ -29,7 +29,7 @@ PANDA_HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
 FIELDS = ("q", "qdot", "h", "h_d", "e", "u", "sigma_min")
 
 
-def assert_same_run(batched: Trace, alone: Trace, atol: float = 1e-12) -> None:
+def assert_same_run(batched: Trace, alone: Trace, atol: float = 0.0) -> None:
     """Every recorded array and every metric of the two runs equal to ``atol``."""
     for name in FIELDS:
         np.testing.assert_allclose(getattr(batched, name), getattr(alone, name), rtol=0, atol=atol)

@@ -190,7 +190,7 @@ def test_per_run_settings_in_a_batch_are_each_run_alone(ur5) -> None:
         *args, ks[1], 0.1, STEP, plant=DynamicPlant(latency=3, bandwidth=300.0, noise=1e-3)
     )
     assert alone.meta["plant"]["bandwidth"] == batch[1].meta["plant"]["bandwidth"] == 300.0
-    np.testing.assert_allclose(batch[1].records["tau"], alone.records["tau"], rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(batch[1].records["tau"], alone.records["tau"])  # bit for bit
     assert not np.allclose(batch[0].records["tau"], batch[1].records["tau"])
 
 

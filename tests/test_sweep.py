@@ -200,33 +200,28 @@ def test_a_run_that_diverges_mid_sweep_is_a_row_and_the_sweep_goes_on(short: Pat
     assert (summary["ok"], summary["failed"]) == (2, 1)
     rows = read_rows(short / "r.csv")
     assert [r["status"] for r in rows][::2] == ["ok", "ok"]
-    assert "the commands overflowed" in rows[1]["status"] and rows[1]["error"] == ""
+    assert "diverged at t = " in rows[1]["status"] and rows[1]["error"] == ""
     (short / "drift.toml").write_text(SHORT + "[disturbance]\nlinear = [0, 0, 0.01]\n")
     alone = simulate_json(["drift.toml", "--controller", "k"], short)
     assert abs(float(rows[2]["error"]) - alone["error"]) <= 1e-12
 
 
-def test_the_batch_size_changes_the_metrics_in_their_last_bits_at_most(short: Path) -> None:
+def test_the_file_is_the_same_bit_for_bit_whatever_the_batch_size(short: Path) -> None:
     over = ["--over", "weights.r=0.1,0.01,0.001", "--over", "controller.kind=lqr,kff"]
     for n, size in (("a", "1"), ("b", "4"), ("c", "4")):
         code, _, err = cli(
             ["sweep", "short.toml", *over, "-o", f"{n}.csv", "--batch-size", size], short
         )
         assert code == 0, err
+    assert (short / "a.csv").read_bytes() == (short / "b.csv").read_bytes()
     assert (short / "b.csv").read_bytes() == (short / "c.csv").read_bytes()
-    a, b = read_rows(short / "a.csv"), read_rows(short / "b.csv")
-    assert [list(r) for r in a] == [list(r) for r in b]
-    metrics = set(a[0]) - {"run", "weights.r", "controller.kind", "start", "status"}
-    assert {"error", "velocity", "final_error"} <= metrics
-    for ra, rb in zip(a, b, strict=True):
-        for name, cell in ra.items():
-            if name in metrics:
-                assert abs(float(cell) - float(rb[name])) <= 1e-12 * max(1.0, abs(float(cell)))
-            else:
-                assert cell == rb[name]
+    a = read_rows(short / "a.csv")
+    assert {"error", "velocity", "final_error"} <= set(a[0])
+    # resuming a finished file with another batch size runs nothing and leaves it as it is
+    before = (short / "b.csv").read_bytes()
     code, _, err = cli(["sweep", "short.toml", *over, "-o", "b.csv", "--batch-size", "2"], short)
-    assert code == 2 and "was written with batch size 4, this is 2" in err
-    assert "resume with --batch-size 4" in err
+    assert code == 0, err
+    assert (short / "b.csv").read_bytes() == before
 
 
 # ----------------------------------------------------------------- the results file

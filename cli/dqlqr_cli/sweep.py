@@ -92,7 +92,7 @@ def sweep(
         int,
         typer.Option(
             "--batch-size",
-            help="Runs per batch of the closed loop; resume a file with the size that wrote it.",
+            help="Runs per batch of the closed loop (the results do not depend on it).",
         ),
     ] = 64,
     workers: Annotated[

@@ -122,18 +122,29 @@ class BatchPseudoinverse:
         return x, s_min
 
     def _solve(self, N: Array, b: Array, rows: Any) -> tuple[Array, Array]:
-        thr, min2 = self.threshold[rows], self.min2[rows]
         m, _, nv = N.shape
         if nv > TASK_RANK:  # redundant: N^T N is singular by construction
-            return _solve_svd(N, b, thr, self.damping[rows])
-        if m <= _SMALL_BATCH:
-            x, s_min = np.empty((m, nv)), np.empty(m)
-            for i in range(m):
-                x[i], s_min[i] = _solve_one(N[i], b[i], thr[i], self.damping[rows][i])
+            G = rhs = None
+            finite = np.isfinite(N.sum()) and np.isfinite(b.sum())
+        else:
+            Nt = N.transpose(0, 2, 1)
+            G = Nt @ N
+            rhs = Nt @ b[..., None]
+            with np.errstate(invalid="ignore"):
+                finite = np.isfinite(G.sum()) and np.isfinite(rhs.sum())
+        if not finite:
+            # a run gone non-finite (diverged) gets NaN; the others are solved as they would be
+            good = np.isfinite(N).all(axis=(1, 2)) & np.isfinite(b).all(axis=1)
+            if G is not None and rhs is not None:
+                good &= np.isfinite(G).all(axis=(1, 2)) & np.isfinite(rhs).all(axis=(1, 2))
+            x, s_min = np.full((m, nv), np.nan), np.full(m, np.nan)
+            if good.any():
+                idx = np.arange(m)[rows] if isinstance(rows, slice) else np.asarray(rows)
+                x[good], s_min[good] = self._solve(N[good], b[good], idx[good])
             return x, s_min
-        Nt = N.transpose(0, 2, 1)
-        G = Nt @ N
-        rhs = Nt @ b[..., None]
+        thr, min2 = self.threshold[rows], self.min2[rows]
+        if G is None or rhs is None:
+            return _solve_svd(N, b, thr, self.damping[rows])
         w = np.linalg.eigvalsh(G)
         lo = w[:, 0]
         ok = (lo >= min2) & (lo * _NORMAL_COND2 >= w[:, -1])

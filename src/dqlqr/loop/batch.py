@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dqlqr import dualquat as dq
-from dqlqr import sign
+from dqlqr import rows, sign
 from dqlqr.control import BatchPseudoinverse, Controller
 from dqlqr.disturbance import BaseDrift
 from dqlqr.dualquat import HMC, ONE
@@ -305,7 +305,7 @@ class _Loop:
             J = dq.hplus(self.h_base[k]) @ J
         self._chunk(k)
         j = k % self.chunk
-        e = ONE - self.sign_e * (h @ self.hcT[j])  # Eq. (4): e = 1 - h* (s h_d)
+        e = ONE - self.sign_e * rows.matmul(h, self.hcT[j])  # Eq. (4): e = 1 - h* (s h_d)
         N = self.sign_N * (self.hc[j] @ J)  # N = H8-(s h_d) C8 J
         x = np.concatenate((e, h), axis=1) if self.with_f else e
         b = (self.GF[j] @ x[..., None])[..., 0] + self.f[j]  # -u

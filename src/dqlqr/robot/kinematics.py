@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dqlqr import dualquat as dq
-from dqlqr import sign
+from dqlqr import rows, sign
 from dqlqr.errors import FrameNotFound, InputError
 
 Array = NDArray[np.float64]
@@ -387,9 +387,6 @@ class Robot:
                 f"expected configurations of shape (m, {self.nq}) for robot {self.name!r}, "
                 f"got shape {Q.shape}",
             )
-        if Q.shape[0] == 1 and side_of is not None:  # one row: the single call costs less
-            h, J = self.pose_and_jacobian(Q[0], side_of=np.asarray(side_of)[0])
-            return h[None], J[None]
         if not np.isfinite(Q).all():
             raise InputError.about("q", f"not finite (NaN or infinity) for robot {self.name!r}")
         import pinocchio as pin
@@ -418,8 +415,9 @@ class Robot:
             side = np.array(chain) if slow else self._chain_many(Q)
         r *= sign.continuous(r, side)[:, None]
         # h = r + eps (1/2) t r: the dual part is bilinear in (t, r)
-        h = np.concatenate((r, (X[:, :3, None] * r[:, None, :]).reshape(m, 12) @ _TR), axis=1)
-        return h, (h @ JK).reshape(m, 8, 6) @ J6
+        dual = rows.matmul((X[:, :3, None] * r[:, None, :]).reshape(m, 12), _TR)
+        h = np.concatenate((r, dual), axis=1)
+        return h, rows.matmul(h, JK).reshape(m, 8, 6) @ J6
 
     def chain_quaternion(self, q: ArrayLike) -> Array:
         """The rotation part (4,) of the product of the joints' dual quaternions along the

@@ -3,7 +3,7 @@
 The file is CSV, one row per run: ``run``, the swept keys as given, ``start``, every metric
 of the runs (:func:`dqlqr.metrics.metrics`, as ``dqlqr simulate --json`` reports them) and
 ``status``. Floats are written with ``repr``, so they read back to the same bits. Beside it,
-``<file>.sweep.json`` records which sweep (and batch size) it holds.
+``<file>.sweep.json`` records which sweep it holds.
 """
 
 from __future__ import annotations
@@ -216,20 +216,14 @@ class ResultRows:
         if self.path.exists() and not overwrite:
             try:
                 recorded = json.loads(self.sidecar.read_text())
-                digest, size = recorded["sweep"], recorded["batch_size"]
+                digest = recorded["sweep"]
             except (OSError, ValueError, KeyError, TypeError):
-                digest = size = None
+                digest = None
             if digest != ident["sweep"]:
                 why = "of a different sweep" if digest else f"without {self.sidecar.name}"
                 raise SweepError(
                     f"{self.path}: exists, a results file {why}; remove it, choose another "
                     "output, or pass --overwrite (overwrite=True) to start again"
-                )
-            if size != self.batch_size:
-                raise SweepError(
-                    f"{self.path}: was written with batch size {size}, this is {self.batch_size}; "
-                    f"resume with --batch-size {size} (batch_size={size}): a run's last bits "
-                    "depend on the runs batched with it"
                 )
             self._read()
         elif self.path.exists():

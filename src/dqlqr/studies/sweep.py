@@ -24,12 +24,11 @@ LQR runs (per solver). A run that cannot be planned, is refused or diverges is a
 The results file is CSV, one row per run, columns ``run``, the swept keys as given, ``start``,
 every metric of :func:`dqlqr.metrics.metrics` under its name (the ones ``dqlqr simulate
 --json`` reports), and ``status``. Floats are written with ``repr`` (they read back to the same
-bits), and the batches are cut from the sweep's definition and the batch size alone, so the
-file is the same bit for bit wherever and in whatever order the batches ran (one process, a
-local cluster, a scheduler, interrupted and resumed). Another batch size changes the
-metrics in their last bits only (within 1e-12: the batched loop's products round
-differently for other batch mates). The file is rewritten, atomically, after each completed
-batch; beside it ``<file>.sweep.json`` records which sweep it holds (and the batch size).
+bits), and a run gives the same bits whatever runs share its batch (the batched loop's
+arithmetic is row by row the same for any batch), so the file is the same bit for bit whatever
+the batch size and wherever and in whatever order the batches ran (one process, a local
+cluster, a scheduler, interrupted and resumed). The file is rewritten, atomically, after each
+completed batch; beside it ``<file>.sweep.json`` records which sweep it holds.
 Running the same sweep again with the same output resumes it (only the missing runs run, and
 the file ends as an uninterrupted sweep's); a file of a different sweep is refused.
 """

@@ -49,14 +49,13 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 import scipy.linalg
 import dqlqr
-from dqlqr.planner import plan
 from dqlqr.trajectory import PaperTrajectory
 from dqlqr.weights import Weights
 THETA0 = np.array([0.0, 0.0, -np.pi / 2, 0.0, np.pi / 2, 0.0])
 with threadpool_limits(1):
     robot = dqlqr.load_robot("comau_smart_six")
     traj = PaperTrajectory()
-    c = dqlqr.LQRController(plan(traj, Weights.paper(r=0.001), 3.0, 0.001))
+    c = dqlqr.LQRController(dqlqr.plan(traj, Weights.paper(r=0.001), 3.0, 0.001))
     times = []
     for _ in range(int(sys.argv[1])):
         start = time.perf_counter()

@@ -27,6 +27,18 @@ from dqlqr.errors import InputError
 
 Array = NDArray[np.float64]
 
+try:  # the gufuncs behind np.linalg.eigvalsh / solve, without their per-call Python checks
+    from numpy.linalg import _umath_linalg as _gufuncs
+
+    def _eigvalsh(G: Array) -> Array:
+        return np.asarray(_gufuncs.eigvalsh_lo(G, signature="d->d"))
+
+    def _linsolve(G: Array, b: Array) -> Array:
+        return np.asarray(_gufuncs.solve(G, b, signature="dd->d"))
+
+except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
+    _eigvalsh, _linsolve = np.linalg.eigvalsh, np.linalg.solve  # type: ignore[assignment]
+
 #: The largest rank of ``N`` (and of the pose Jacobian): unit dual quaternions form a
 #: 6-dimensional space, so a 7-joint arm's ``N`` has a 7th singular value that is always zero.
 TASK_RANK = 6
@@ -145,13 +157,13 @@ class BatchPseudoinverse:
         thr, min2 = self.threshold[rows], self.min2[rows]
         if G is None or rhs is None:
             return _solve_svd(N, b, thr, self.damping[rows])
-        w = np.linalg.eigvalsh(G)
+        w = _eigvalsh(G)
         lo = w[:, 0]
         ok = (lo >= min2) & (lo * _NORMAL_COND2 >= w[:, -1])
         if ok.all():
-            return np.asarray(np.linalg.solve(G, rhs)[..., 0]), np.sqrt(lo)
+            return _linsolve(G, rhs)[..., 0], np.sqrt(lo)
         x, s_min = np.empty((m, nv)), np.empty(m)
-        x[ok] = np.linalg.solve(G[ok], rhs[ok])[..., 0]
+        x[ok] = _linsolve(G[ok], rhs[ok])[..., 0]
         s_min[ok] = np.sqrt(lo[ok])
         bad = ~ok
         x[bad], s_min[bad] = _solve_svd(N[bad], b[bad], thr[bad], self.damping[rows][bad])

@@ -387,7 +387,7 @@ class Robot:
                 f"expected configurations of shape (m, {self.nq}) for robot {self.name!r}, "
                 f"got shape {Q.shape}",
             )
-        if not np.isfinite(Q).all():
+        if not np.isfinite(Q.sum()):
             raise InputError.about("q", f"not finite (NaN or infinity) for robot {self.name!r}")
         import pinocchio as pin
 
@@ -408,15 +408,15 @@ class Robot:
                 chain.append(self._sign_quaternion(qi))
         J6 = np.array(J6s).reshape(m, 6, self.nv)
         X = np.array(Xs)
-        r = X[:, _WXYZ]
+        # h = r + eps (1/2) t r, linear in the quaternion and bilinear in (t, quaternion): one
+        # product of [quaternion, t (x) quaternion] with a constant, in Pinocchio's sign
+        z = np.concatenate((X[:, 3:], (X[:, :3, None] * X[:, None, 3:]).reshape(m, 12)), axis=1)
+        h = rows.matmul(z, _POSE)
         if side_of is not None:
             side = np.asarray(side_of, dtype=np.float64)[:, :4]
         else:
             side = np.array(chain) if slow else self._chain_many(Q)
-        r *= sign.continuous(r, side)[:, None]
-        # h = r + eps (1/2) t r: the dual part is bilinear in (t, r)
-        dual = rows.matmul((X[:, :3, None] * r[:, None, :]).reshape(m, 12), _TR)
-        h = np.concatenate((r, dual), axis=1)
+        h *= sign.continuous(h, side)[:, None]
         return h, rows.matmul(h, JK).reshape(m, 8, 6) @ J6
 
     def chain_quaternion(self, q: ArrayLike) -> Array:
@@ -532,8 +532,6 @@ def _pinocchio() -> Any:
 _F8 = np.dtype(np.float64)
 
 
-#: ``SE3ToXYZQUAT`` gives ``x y z qx qy qz qw``: the quaternion's columns in ``w x y z`` order.
-_WXYZ = (6, 3, 4, 5)
 
 
 #: ``(1/2) t r = (t_a r_b) @ _TR`` with ``t_a r_b`` flattened (12,): the dual part of a pose.
@@ -546,6 +544,14 @@ _TR = np.stack(
 )
 _TR.setflags(write=False)
 
+
+#: ``h = [q, t (x) q] @ _POSE`` for Pinocchio's quaternion ``q = (qx, qy, qz, qw)`` and the
+#: translation ``t`` (``SE3ToXYZQUAT``'s order): ``h = r + eps (1/2) t r`` with ``r = (qw, qx,
+#: qy, qz)``, linear in ``q`` and bilinear in ``(t, q)``.
+_POSE = np.zeros((16, 8))
+_POSE[:4, :4] = np.eye(4)[[3, 0, 1, 2]].T  # r = (qw, qx, qy, qz)
+_POSE[4:, 4:] = _TR.reshape(3, 4, 4)[:, [1, 2, 3, 0]].reshape(12, 4)
+_POSE.setflags(write=False)
 
 _Link = tuple[float, float, float, float, float, float, float, float, int, bool]
 

@@ -12,8 +12,7 @@ With :data:`OVERHEAD` for the temporaries and the allocator's slack beside them,
 :data:`LOOP_BYTES` for the closed loop's own per-step bytes and :data:`BASELINE` for the
 interpreter and Pinocchio, this covers the peak resident memory measured on the paper's arm
 (``python benchmarks/bench_memory_estimate.py``: 5 to 120 s horizons, LQR and K, the estimate
-1.05 to 1.24 times the peak, taken under load; ``tests/test_first_hour.py`` checks a 60 s run
-of each).
+1.15 to 1.35 times the peak; ``tests/test_first_hour.py`` checks a 60 s run of each).
 
 The memory available is the smallest of: the kernel's ``MemAvailable`` (``/proc/meminfo``),
 the address-space limit (``ulimit -v``) less what the process already maps, and the cgroup's
@@ -30,11 +29,12 @@ from dqlqr.errors import RunError
 #: Bytes of the interpreter, numpy, scipy and Pinocchio before a run starts.
 BASELINE = 160 * 2**20
 #: A factor on the per-step arrays for the temporaries made beside them, and the closed loop's
-#: own bytes per step (its records and chunks), both calibrated on the measured peaks
-#: (``benchmarks/bench_memory_estimate.py``: the peak grows by about 4.4 kB a step with LQR and
-#: 4.0 kB with K on the 6-joint COMAU; re-measure when the loop changes).
-OVERHEAD = 2.5
-LOOP_BYTES = 3584
+#: own bytes per step beyond them, both calibrated on the measured peaks
+#: (``benchmarks/bench_memory_estimate.py``: on the batched loop, whose per-step matrices are
+#: built a chunk at a time, the peak grows by about 1.0 kB a step with LQR and 0.6 kB with K
+#: on the 6-joint COMAU; re-measure when the loop changes).
+OVERHEAD = 1.4
+LOOP_BYTES = 0
 
 
 def run_bytes(n_steps: int, nq: int, nv: int, *, lqr: bool) -> int:

@@ -532,8 +532,6 @@ def _pinocchio() -> Any:
 _F8 = np.dtype(np.float64)
 
 
-
-
 #: ``(1/2) t r = (t_a r_b) @ _TR`` with ``t_a r_b`` flattened (12,): the dual part of a pose.
 _TR = np.stack(
     [

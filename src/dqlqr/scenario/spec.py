@@ -1,0 +1,602 @@
+r"""Scenarios: one TOML file to the robot, start configuration, reference, weights and grid.
+
+A scenario holds everything a run needs; :func:`load_scenario` reads it from a file, or
+builds the built-in ``"paper"`` (the paper's Section IV: the COMAU Smart Six at ``theta0`` on
+the paper's reference, LQR with ``r = 0.001``). Every key but ``[robot]`` is optional and
+defaults to the paper's value::
+
+    [robot]
+    name = "comau_smart_six"      # built-in; or: urdf = "arm.urdf", frame = "tool0",
+                                  #   package_dirs = ["..."], locked_joints = ["..."]
+    q0 = [0.0, 0.0, -1.5707963267948966, 0.0, 1.5707963267948966, 0.0]
+                                  # default: the built-in's home (only the COMAU has one)
+    [time]
+    horizon = 3.0                 # s
+    step = 0.001                  # s, must divide the horizon
+    [trajectory]
+    kind = "paper"                # "paper" (center, amplitude, orientation_offset)
+                                  # | "csv" | "npz" (path; header t,x,y,z,qw,qx,qy,qz)
+    sign = "start"                # csv/npz: the first sample on the side of h(q0) ("start")
+                                  # or with its first component > 0 ("data")
+    [weights]
+    s = 0.0                       # a number, 8 numbers (diagonal) or 8x8
+    q = [[0.0, 0.001], [0.5, 0.001], [1.0, 1.0]]   # also (t, value) knots
+    r = 0.001                     # must be > 0
+    [controller]
+    kind = "lqr"                  # "lqr" | "k" | "kff"
+    k = 10.0
+    solver = "euler"              # "euler" | "rk4" | "lsoda"
+    feedforward = "current"       # kff: vec(h* dh_d) ("current", the paper's) or h_d ("desired")
+    threshold = 0.01              # damped least squares below this smallest singular value of N
+    damping = 0.01                #   (0: never), reaching this damping at a singularity
+    [disturbance]                 # optional: the base drifts with a known twist (world axes)
+    linear = [0.0, 0.0, 0.0]      # m/s
+    angular = [0.0, 0.0, 0.0]     # rad/s
+    modelled = true               # include it in the plan or not
+    [limits]                      # optional (the paper has none): enforce joint limits
+    enforce = true                # false: the table is ignored
+    velocity = true               # the URDF's velocity limits, false, or nv numbers (rad/s)
+    velocity_scale = 1.0          # a factor > 0 on them
+    position = true               # the URDF's position limits; lower, upper (nq numbers)
+                                  #   replace them
+    [posture]                     # optional, for redundant arms: a null-space posture term
+    gain = 1.0                    # 1/s, qdot += (I - N^+ N) gain (q_home - q)
+    q_home = [...]                # default: the built-in's home, else q0
+    [plant]                       # optional: what the commands drive (dqlqr.loop.plant)
+    kind = "kinematic"            # the paper's: joints follow the command exactly; or "dynamic":
+                                  #   a rigid-body arm (Pinocchio) behind a joint-velocity loop
+    step = 0.0001                 # s, dynamic: the plant's integration step, divides [time] step
+    inner = "computed_torque"     # or "pd": the joint-velocity loop
+    bandwidth = 200.0             # rad/s, the velocity loop's gain (bandwidth * step < 1)
+    torque_limits = true          # clip to the URDF's effort
+    latency = 0                   # whole control periods between measuring and applying
+    noise = 0.0                   # rad, standard deviation of the measured joint positions
+    seed = 0                      # of the noise
+
+Relative paths (``urdf``, ``package_dirs``, ``path``) resolve against the scenario file's
+folder. An unknown table or key is an error (with the nearest valid key suggested), never
+silently ignored; every error is a :class:`~dqlqr.errors.ScenarioError` (or a subclass) whose
+message starts ``<file>: [<table>] <key>:`` and says what was expected.
+
+**Why ``sign = "start"``.** The error ``e = 1 - h* h_d`` differs for ``h_d`` and ``-h_d``, and
+a sampled file does not fix the sign of its quaternions. Putting the reference on the side of
+the robot's start pose ``h(q0)`` (``h(q0) . h_d(0) >= 0``) makes the controller turn the short
+way; with the other sign it would turn a full extra revolution. (The closed loop,
+:func:`dqlqr.loop.simulate`, also negates a reference that starts on the far side, so the
+two give the same run; the sign still decides the samples, and so the reference hash a
+schedule records.)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dqlqr import dualquat as dq
+from dqlqr import section4
+from dqlqr.control import (
+    Controller,
+    FeedforwardController,
+    LQRController,
+    ProportionalController,
+    Pseudoinverse,
+)
+from dqlqr.cost import cost
+from dqlqr.disturbance import BaseDrift
+from dqlqr.errors import (
+    DqlqrError,
+    RunError,
+    ScenarioError,
+    ScheduleError,
+)
+from dqlqr.grid import time_grid
+from dqlqr.limits import JointLimits
+from dqlqr.loop import Trace, simulate
+from dqlqr.loop.plant import DynamicPlant
+from dqlqr.planner import SOLVERS, Schedule, plan
+from dqlqr.posture import NullspacePosture
+from dqlqr.robot import Robot, load_robot
+from dqlqr.trajectory import PaperTrajectory, SampledTrajectory, Trajectory
+from dqlqr.weights import Weights, WeightSpec
+
+Array = NDArray[np.float64]
+
+
+#: The scenarios :func:`load_scenario` knows by name.
+BUILTIN_SCENARIOS: tuple[str, ...] = ("paper",)
+
+
+#: Controller kinds.
+CONTROLLERS: tuple[str, ...] = ("lqr", "k", "kff")
+
+
+#: Trajectory kinds.
+TRAJECTORIES: tuple[str, ...] = ("paper", "csv", "npz")
+
+
+#: Plant kinds.
+PLANTS: tuple[str, ...] = ("kinematic", "dynamic")
+
+
+#: Every table of a scenario file and its keys.
+SCHEMA: dict[str, tuple[str, ...]] = {
+    "robot": ("name", "urdf", "frame", "package_dirs", "locked_joints", "q0"),
+    "time": ("horizon", "step"),
+    "trajectory": ("kind", "path", "sign", "center", "amplitude", "orientation_offset"),
+    "weights": ("s", "q", "r"),
+    "controller": ("kind", "k", "solver", "feedforward", "threshold", "damping"),
+    "disturbance": ("linear", "angular", "modelled"),
+    "limits": ("enforce", "velocity", "velocity_scale", "position", "lower", "upper"),
+    "posture": ("gain", "q_home"),
+    "plant": ("kind", "step", "inner", "bandwidth", "torque_limits", "latency", "noise", "seed"),
+}
+
+
+PAPER_Q = [list(k) for k in section4.Q_KNOTS]
+
+
+PAPER_R = section4.R
+
+
+PAPER_HORIZON = section4.HORIZON
+
+
+PAPER_STEP = section4.STEP_1MS
+
+
+PAPER_K = section4.K_GAIN
+
+
+PAPER_KEYS = ("center", "amplitude", "orientation_offset")
+
+
+WEIGHT_FORMS = {
+    "s": "a number >= 0, an 8-vector or an 8x8 matrix",
+    "q": "a number >= 0, an 8-vector or (t, value) knots",
+    "r": "a number > 0, an 8-vector or (t, value) knots",
+}
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A robot, its start configuration, a reference, weights, a time grid and a controller.
+
+    Attributes
+    ----------
+    robot, q0
+        The arm and its start configuration ``(nq,)`` in rad (or m).
+    trajectory
+        The reference ``h_d(t)``; covers ``[0, horizon]``.
+    weights
+        ``S``, ``Q(t)``, ``R(t)`` of Eq. (6).
+    horizon, step
+        ``t_f`` and ``tau`` in seconds; the grid is ``t_k = k step``.
+    controller_kind, k, solver, feedforward
+        ``"lqr"``, ``"k"`` or ``"kff"``; the gain of K and K+FF; the Riccati solver of LQR;
+        the K+FF feed-forward variant.
+    disturbance, disturbance_modelled
+        The base drift the robot undergoes (or None), and whether the plan includes it.
+    path
+        The scenario file, or None for a built-in.
+    name
+        The file as given, or the built-in's name (used in messages).
+    threshold, damping
+        The pseudo-inverse's damped least squares (:class:`~dqlqr.control.Pseudoinverse`).
+    limits, posture
+        Joint limits to enforce and a null-space posture term, or None (the paper's).
+    plant
+        The dynamic plant the commands drive (:class:`~dqlqr.loop.plant.DynamicPlant`), or None
+        for the paper's kinematic one.
+    """
+
+    robot: Robot
+    q0: Array
+    trajectory: Trajectory
+    weights: Weights
+    horizon: float
+    step: float
+    controller_kind: str = "lqr"
+    k: float = PAPER_K
+    solver: str = "euler"
+    disturbance: BaseDrift | None = None
+    disturbance_modelled: bool = False
+    path: Path | None = None
+    name: str = "paper"
+    feedforward: str = "current"
+    threshold: float = 1e-2
+    damping: float = 1e-2
+    limits: JointLimits | None = None
+    posture: NullspacePosture | None = None
+    plant: DynamicPlant | None = None
+
+    def __post_init__(self) -> None:
+        # q0 as given: nv joint angles or nq coordinates (Robot.check_q); stored as nq
+        object.__setattr__(self, "q0", self.robot.check_q(self.q0, "q0"))
+
+    def __repr__(self) -> str:
+        ctrl = (
+            f"lqr r={self.weights.r.describe()!r} solver={self.solver}"
+            if self.controller_kind == "lqr"
+            else f"{self.controller_kind} k={self.k:g}"
+        )
+        return (
+            f"Scenario({self.name!r}: robot {self.robot.name!r}, "
+            f"{self.trajectory.describe().get('kind')} reference, {ctrl}, "
+            f"{self.n_steps} steps of {self.step:g} s)"
+        )
+
+    @property
+    def modelled_disturbance(self) -> BaseDrift | None:
+        """The disturbance the plan includes: :attr:`disturbance` if modelled, else None."""
+        return self.disturbance if self.disturbance_modelled else None
+
+    @property
+    def n_steps(self) -> int:
+        """``N = round(horizon / step)``."""
+        return round(self.horizon / self.step)
+
+    def with_overrides(
+        self,
+        *,
+        r: WeightSpec | None = None,
+        k: float | None = None,
+        horizon: float | None = None,
+        step: float | None = None,
+        solver: str | None = None,
+        controller: str | None = None,
+        limits: bool | None = None,
+        plant: str | None = None,
+        plant_options: dict[str, Any] | None = None,
+    ) -> Scenario:
+        """A copy with some scalars replaced (the command line's ``--r``, ``--k``, ...).
+
+        Each argument left ``None`` keeps the scenario's value; ``r`` replaces ``R(t)`` (any
+        spec of :func:`dqlqr.weights.as_weight`), keeping ``S`` and ``Q(t)``. ``limits=True``
+        enforces joint limits (the scenario's ``[limits]``, else the URDF's), ``False`` none.
+        ``plant`` (``"kinematic"`` or ``"dynamic"``) and ``plant_options`` (keys of
+        ``[plant]`` but ``kind``, over the scenario's) replace the plant; an error about a
+        plant option starts with its command-line name (``plant-step``, ``bandwidth``, ...).
+
+        Raises
+        ------
+        ScenarioError
+            Whose message starts with the argument's name, e.g. ``"r: expected ..."``.
+        """
+        changes: dict[str, Any] = {}
+        if r is not None:
+            if is_number(r) and not float(r) > 0:  # type: ignore[arg-type]
+                raise ScenarioError(f"r: expected a number > 0 (R = r I8 > 0), got {r!r}")
+            try:
+                changes["weights"] = Weights(s=self.weights.s, q=self.weights.q, r=r)
+            except DqlqrError as exc:
+                raise ScenarioError(str(exc)) from None
+        if k is not None:
+            if not (is_number(k) and math.isfinite(k) and k > 0):
+                raise ScenarioError(f"k: expected a finite gain > 0, got {k!r}")
+            changes["k"] = float(k)
+        for key, value in (("horizon", horizon), ("step", step)):
+            if value is not None:
+                if not (is_number(value) and math.isfinite(value) and value > 0):
+                    raise ScenarioError(f"{key}: expected a number of seconds > 0, got {value!r}")
+                changes[key] = float(value)
+        if solver is not None:
+            if solver not in SOLVERS:
+                raise ScenarioError(f"solver: expected one of {', '.join(SOLVERS)}, got {solver!r}")
+            changes["solver"] = solver
+        if controller is not None:
+            if controller not in CONTROLLERS:
+                raise ScenarioError(
+                    f"controller: expected one of {', '.join(CONTROLLERS)}, got {controller!r}"
+                )
+            changes["controller_kind"] = controller
+        if limits is False:
+            changes["limits"] = None
+        elif limits and self.limits is None:
+            urdf = JointLimits.from_robot(self.robot)
+            try:
+                urdf.check_start(self.q0, "q0")
+            except DqlqrError as exc:
+                raise ScenarioError(f"limits: {exc}") from None
+            changes["limits"] = urdf
+        options = {k: v for k, v in (plant_options or {}).items() if v is not None}
+        if plant is not None and plant not in PLANTS:
+            raise ScenarioError(f"plant: expected one of {', '.join(PLANTS)}, got {plant!r}")
+        kind = plant or ("dynamic" if self.plant is not None else "kinematic")
+        if options and kind == "kinematic":
+            names = ", ".join(PLANT_OPTIONS.get(k, k) for k in options)
+            raise ScenarioError(f"{names}: only used with the dynamic plant (--plant dynamic)")
+        if kind == "kinematic":
+            changes["plant"] = None
+        elif options or step is not None or plant is not None:
+            base = self.plant.settings if self.plant is not None else {}
+            try:
+                changes["plant"] = build_plant(
+                    {**base, **options}, self.robot, self.step if step is None else float(step)
+                )
+            except DqlqrError as exc:
+                key = PLANT_OPTIONS.get(exc.key or "", "plant")
+                raise ScenarioError(f"{key}: {exc.reason}") from None
+        out = dataclasses.replace(self, **changes)
+        if horizon is not None or step is not None:
+            key = "step" if horizon is None else "horizon"
+            try:
+                time_grid(out.horizon, out.step)
+            except DqlqrError as exc:
+                raise ScenarioError(f"{key}: {exc.reason}") from None
+            duration = out.trajectory.duration
+            if duration is not None and out.horizon > duration * (1 + 1e-9) + 1e-12:
+                source = getattr(out.trajectory, "source", out.trajectory.describe().get("kind"))
+                raise ScenarioError(
+                    f"{key}: the reference {source} covers [0, {duration:g}] s, shorter than the "
+                    f"horizon {out.horizon:g} s"
+                )
+        return out
+
+    def plan(self) -> Schedule:
+        """Solve Eq. (13) for this scenario's reference, weights, grid, solver (and drift)."""
+        return plan(
+            self.trajectory,
+            self.weights,
+            horizon=self.horizon,
+            step=self.step,
+            solver=self.solver,
+            disturbance=self.modelled_disturbance,
+        )
+
+    def check_schedule(self, schedule: Schedule) -> None:
+        """Raise :class:`ScheduleError` unless ``schedule`` was planned for this scenario.
+
+        The message says which part differs: step, horizon, reference, weights, disturbance.
+        """
+        schedule.check_matches(
+            self.trajectory,
+            self.weights,
+            step=self.step,
+            horizon=self.horizon,
+            disturbance=self.modelled_disturbance,
+        )
+
+    def controller(self, schedule: Schedule | None = None) -> Controller:
+        """The scenario's controller; an LQR one plans its schedule unless one is given.
+
+        A given schedule is checked against the scenario (:meth:`check_schedule`).
+        """
+        if self.controller_kind == "lqr":
+            if schedule is None:
+                schedule = self.plan()
+            else:
+                self.check_schedule(schedule)
+            return LQRController(schedule, pinv=self.pseudoinverse())
+        if schedule is not None:
+            raise ScheduleError(
+                f"schedule: only the lqr controller plays a schedule, this scenario's "
+                f"controller is {self.controller_kind!r}"
+            )
+        if self.controller_kind == "k":
+            return ProportionalController(self.k, pinv=self.pseudoinverse())
+        return FeedforwardController(
+            self.k, feedforward=self.feedforward, pinv=self.pseudoinverse()
+        )
+
+    def pseudoinverse(self) -> Pseudoinverse:
+        """The pseudo-inverse of ``N`` with this scenario's threshold and damping."""
+        return Pseudoinverse(threshold=self.threshold, damping=self.damping)
+
+    def simulate(self, controller: Controller | None = None, *, progress: Any = None) -> Trace:
+        """Run the closed loop with ``controller`` (default :meth:`controller`), as a Trace.
+
+        ``progress(k, N)`` is called every 100 steps. The trace's ``meta["scenario"]`` is
+        :attr:`name`, and ``meta["cost"]`` the run's cost ``J`` under this scenario's weights
+        (:func:`dqlqr.cost.cost`).
+
+        Raises
+        ------
+        RunError
+            If the closed loop diverges or a metric is not finite (the commands overflowed).
+        """
+        ctrl = self.controller() if controller is None else controller
+        # overflow is reported below, as a failed run, not as numpy warnings on the way
+        with np.errstate(over="ignore", invalid="ignore"):
+            trace = simulate(
+                self.robot,
+                self.q0,
+                self.trajectory,
+                ctrl,
+                horizon=self.horizon,
+                step=self.step,
+                disturbance=self.disturbance,
+                progress=progress,
+                limits=self.limits,
+                posture=self.posture,
+                plant=self.plant,
+            )
+        return self.finish(trace)
+
+    def finish(self, trace: Trace) -> Trace:
+        """Complete a closed-loop run of this scenario: refuse it if a metric is not finite
+        (:func:`check_finite_metrics`), name the scenario in ``meta["scenario"]`` and record
+        its cost ``J`` under this scenario's weights in ``meta["cost"]``.
+
+        :meth:`simulate` calls it; a caller running several runs at once
+        (:func:`dqlqr.simulate_many`) calls it on each trace, with each run's scenario.
+        """
+        check_finite_metrics(trace)
+        trace.meta["scenario"] = self.name
+        trace.meta["cost"] = cost(trace, self.weights, self.robot, self.disturbance)
+        return trace
+
+    def start_alignment(self) -> float:
+        """``h(q0) . h_d(0)`` on the rotation parts: < 0 means the controller turns the long way."""
+        h0 = self.robot.pose(self.q0)
+        if self.disturbance is not None:
+            h0 = dq.mul(self.disturbance.pose(0.0), h0)
+        hd0, _ = self.trajectory.sample(0.0)
+        return float(np.dot(h0[:4], hd0[:4]))
+
+    def gain(self) -> float | list[Any]:
+        """The controller's gain as written: ``r`` (its spec) for LQR, ``k`` for K and K+FF."""
+        return self.weights.r.describe() if self.controller_kind == "lqr" else self.k
+
+    def memory_needed(self, *, plan_only: bool = False) -> int:
+        """An estimate of the peak memory (bytes) of :meth:`simulate` (or :meth:`plan` alone).
+
+        See :mod:`dqlqr.memory`: linear in the number of steps, the trace plus for LQR the
+        schedule.
+        """
+        from dqlqr import memory
+
+        if plan_only:
+            return memory.plan_bytes(self.n_steps)
+        return memory.run_bytes(
+            self.n_steps, self.robot.nq, self.robot.nv, lqr=self.controller_kind == "lqr"
+        )
+
+    def check_memory(self, *, plan_only: bool = False) -> None:
+        """Refuse (:class:`RunError`, with the estimate) a run that cannot fit in memory."""
+        from dqlqr import memory
+
+        what = "planning" if plan_only else "this run"
+        memory.check_fits(self.memory_needed(plan_only=plan_only), f"{what} ({self.n_steps} steps)")
+
+    def files(self) -> dict[str, Path]:
+        """The files this scenario reads, by what they are: the scenario, its reference, its URDF.
+
+        A command refuses to write an output over any of them
+        (:func:`dqlqr.files.check_output_path`).
+        """
+        out: dict[str, Path] = {}
+        if self.path is not None:
+            out["the scenario"] = self.path
+        source = getattr(self.trajectory, "source", None)
+        if isinstance(self.trajectory, SampledTrajectory) and source:
+            out["the scenario's reference"] = Path(source)
+        if self.robot.urdf_path is not None:
+            out["the robot's URDF"] = self.robot.urdf_path
+        return out
+
+    def describe(self) -> dict[str, Any]:
+        """A JSON-able summary (for ``--json`` outputs and metadata)."""
+        return {
+            "name": self.name,
+            "path": str(self.path) if self.path is not None else None,
+            "robot": self.robot.spec(),
+            "q0": [float(x) for x in self.q0],
+            "trajectory": self.trajectory.describe(),
+            "weights": self.weights.describe(),
+            "horizon": self.horizon,
+            "step": self.step,
+            "controller": self.controller_kind,
+            "k": self.k,
+            "solver": self.solver,
+            "disturbance": None if self.disturbance is None else self.disturbance.describe(),
+            "disturbance_modelled": self.disturbance_modelled,
+            "threshold": self.threshold,
+            "damping": self.damping,
+            "limits": None if self.limits is None else self.limits.describe(),
+            "posture": None if self.posture is None else self.posture.describe(),
+            "plant": {"kind": "kinematic"} if self.plant is None else self.plant.describe(),
+        }
+
+
+def check_finite_metrics(trace: Trace) -> None:
+    """Raise :class:`RunError` if a metric of ``trace.meta["metrics"]`` is not finite.
+
+    A closed loop whose commands overflowed without a non-finite joint velocity ends with
+    infinite integrals: that run failed, as one that diverged.
+    """
+    bad = {k: v for k, v in trace.meta["metrics"].items() if not math.isfinite(v)}
+    if bad:
+        which = ", ".join(f"{k} = {v}" for k, v in bad.items())
+        raise RunError(
+            f"the run's metrics are not finite ({which}): the commands overflowed; "
+            "check the gains and the weights"
+        )
+
+
+def reported_metrics(trace: Trace) -> dict[str, float]:
+    """The numbers ``dqlqr simulate --json`` reports for a run finished by
+    :meth:`Scenario.finish`, by the names it reports them under: every metric of
+    ``meta["metrics"]`` (:func:`dqlqr.metrics.metrics`) and ``cost``."""
+    return {**trace.meta["metrics"], "cost": float(trace.meta["cost"])}
+
+
+def paper_scenario() -> Scenario:
+    """The paper's Section IV: COMAU at theta0, paper reference, LQR r = 0.001, 3 s at 1 ms."""
+    robot = load_robot("comau_smart_six")
+    assert robot.home is not None
+    return Scenario(
+        robot=robot,
+        q0=np.array(robot.home, dtype=np.float64),
+        trajectory=PaperTrajectory(),
+        weights=Weights(s=0.0, q=PAPER_Q, r=PAPER_R),
+        horizon=PAPER_HORIZON,
+        step=PAPER_STEP,
+        name="paper",
+    )
+
+
+#: ``[plant]`` keys as the command line names them (``[time] step`` is ``--step`` there).
+PLANT_OPTIONS = {
+    "step": "plant-step",
+    "inner": "inner",
+    "bandwidth": "bandwidth",
+    "torque_limits": "torque-limits",
+    "latency": "latency",
+    "noise": "noise",
+    "seed": "seed",
+}
+
+
+def build_plant(settings: dict[str, Any], robot: Robot, step: float) -> DynamicPlant:
+    """The dynamic plant of ``settings`` (``[plant]``'s keys but ``kind``), checked against
+    ``robot`` (inertias, effort limits) and the control step ``step``, before any run.
+
+    Raises
+    ------
+    InputError
+        Whose message starts with the key, e.g. ``"latency: expected ..."``; ``"kind: ..."``
+        for a robot without the inertias a dynamic plant needs.
+    """
+    from dqlqr.errors import InputError
+
+    plant = DynamicPlant(**settings)
+    plant.substeps(step)
+    try:
+        plant.check_robot(robot)
+    except InputError as exc:
+        if exc.key == "torque_limits":
+            raise
+        raise InputError.about("kind", str(exc)) from None
+    return plant
+
+
+def is_number(x: object) -> bool:
+    return isinstance(x, int | float | np.integer | np.floating) and not isinstance(
+        x, bool | np.bool_
+    )
+
+
+def show_value(value: Any) -> str:
+    """A value as TOML would write it (strings in double quotes, lists in brackets)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, dict):
+        return "a table {" + ", ".join(value) + "}"
+    try:
+        text = json.dumps(value)
+    except (TypeError, ValueError):
+        text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def suggest(key: str, valid: tuple[str, ...] | list[str]) -> str:
+    close = difflib.get_close_matches(key, list(valid), n=1, cutoff=0.5)
+    return f'; did you mean "{close[0]}"?' if close else ""

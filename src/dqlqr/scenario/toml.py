@@ -1,0 +1,623 @@
+"""Scenario files: the TOML reader, every key checked before anything runs.
+
+Every error names the file, the table, the key and what was expected (``<file>: [<table>]
+<key>: ...``); relative paths resolve against the scenario file's folder.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import os
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dqlqr.disturbance import BaseDrift
+from dqlqr.errors import (
+    DqlqrError,
+    FrameNotFound,
+    RobotError,
+    ScenarioError,
+    TrajectoryError,
+)
+from dqlqr.grid import time_grid
+from dqlqr.limits import JointLimits
+from dqlqr.loop.plant import INNER_LOOPS, DynamicPlant
+from dqlqr.planner import SOLVERS
+from dqlqr.posture import NullspacePosture
+from dqlqr.robot import BUILTINS, Robot, load_robot
+from dqlqr.scenario.spec import (
+    BUILTIN_SCENARIOS,
+    CONTROLLERS,
+    PAPER_HORIZON,
+    PAPER_K,
+    PAPER_KEYS,
+    PAPER_Q,
+    PAPER_R,
+    PAPER_STEP,
+    PLANTS,
+    SCHEMA,
+    TRAJECTORIES,
+    WEIGHT_FORMS,
+    Scenario,
+    build_plant,
+    is_number,
+    paper_scenario,
+    show_value,
+    suggest,
+)
+from dqlqr.trajectory import PaperTrajectory, SampledTrajectory, Trajectory
+from dqlqr.weights import Weights
+
+Array = NDArray[np.float64]
+
+
+def load_scenario(
+    name_or_path: str | os.PathLike[str], *, run_horizon: float | None = None
+) -> Scenario:
+    """A scenario from a TOML file, or the built-in ``"paper"``.
+
+    A string with no folder separator and no ``.toml`` suffix is a built-in name; anything
+    else is a file path. ``run_horizon``: the horizon the scenario will run with when the
+    caller overrides ``[time] horizon`` (``--horizon``); a sampled reference must cover that
+    one rather than the file's (apply it with :meth:`Scenario.with_overrides`).
+
+    Raises
+    ------
+    ScenarioError
+        Naming the file, the table, the key and what was expected (or a subclass:
+        :class:`~dqlqr.errors.RobotError`, :class:`~dqlqr.errors.TrajectoryError`, ... with
+        the same form).
+    """
+    text = os.fspath(name_or_path)
+    looks_like_path = (
+        isinstance(name_or_path, os.PathLike) or os.sep in text or text.endswith(".toml")
+    )
+    if not looks_like_path and not Path(text).is_file():
+        if text.lower() in BUILTIN_SCENARIOS:  # built-in names match case-insensitively
+            return paper_scenario()
+        close = difflib.get_close_matches(text.lower(), BUILTIN_SCENARIOS, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ScenarioError(
+            f"{text}: no such scenario file, and not a built-in scenario{hint}; built-in "
+            f"scenarios: {', '.join(BUILTIN_SCENARIOS)}"
+        )
+    return _Reader(Path(text)).scenario(run_horizon)
+
+
+def scenario_data(name_or_path: str | os.PathLike[str]) -> tuple[dict[str, Any], Path, str]:
+    """A scenario as its TOML tables: ``(data, folder, label)`` for :func:`scenario_from_data`.
+
+    A file's tables as read (unchecked until built); the built-in ``"paper"`` is
+    ``{"robot": {"name": "comau_smart_six"}}`` (every other key defaults to the paper's).
+    ``folder`` is where relative paths resolve; ``label`` names the scenario in messages.
+    """
+    text = os.fspath(name_or_path)
+    if text in BUILTIN_SCENARIOS and not Path(text).is_file():
+        return {"robot": {"name": "comau_smart_six"}}, Path.cwd(), text
+    load_scenario(name_or_path)  # the file's own errors first, as load_scenario gives them
+    reader = _Reader(Path(text))
+    return reader.data, reader.base, reader.label
+
+
+def scenario_from_data(
+    data: dict[str, Any],
+    *,
+    folder: str | os.PathLike[str],
+    label: str,
+    path: Path | None = None,
+    robot: Robot | None = None,
+) -> Scenario:
+    """Build a scenario from TOML tables (as :func:`scenario_data` returns, perhaps edited).
+
+    Every check of :func:`load_scenario` applies; messages start with ``label``. ``robot``, if
+    given, is used instead of loading ``[robot]`` again (its name, urdf, frame, ... must be
+    the ones that loaded it; ``q0`` is still read from ``data``).
+    """
+    reader = _Reader(Path(folder) / "scenario.toml", data=data, label=label)
+    scn = reader.scenario(robot=robot)
+    return dataclasses.replace(scn, path=path, name=label)
+
+
+class _Reader:
+    """Reads and checks one scenario file; every error names the file, table and key."""
+
+    def __init__(
+        self, path: Path, data: dict[str, Any] | None = None, label: str | None = None
+    ) -> None:
+        self.path = path
+        self.label = str(path) if label is None else label
+        self.base = path.parent
+        self.data = self._load() if data is None else self._check(data)
+
+    def error(self, where: str, message: str) -> ScenarioError:
+        return ScenarioError(f"{self.label}: {where}: {message}")
+
+    def _load(self) -> dict[str, Any]:
+        p = self.path
+        if not p.exists():
+            raise ScenarioError(f"{self.label}: scenario file not found")
+        if p.is_dir():
+            raise ScenarioError(f"{self.label}: is a folder, expected a scenario .toml file")
+        try:
+            raw = p.read_bytes()
+        except OSError as exc:
+            raise ScenarioError(
+                f"{self.label}: cannot read the scenario file ({exc.strerror or exc})"
+            ) from None
+        try:
+            text = raw.decode("utf-8-sig")
+        except UnicodeDecodeError as exc:
+            self._refuse_other_kind()
+            raise ScenarioError(
+                f"{self.label}: not a TOML text file (not UTF-8 at byte {exc.start})"
+            ) from None
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            self._refuse_other_kind()
+            raise ScenarioError(f"{self.label}: not valid TOML: {exc}") from None
+        return self._check(data)
+
+    def _check(self, data: dict[str, Any]) -> dict[str, Any]:
+        tables = ", ".join(f"[{t}]" for t in SCHEMA)
+        for key, value in data.items():
+            if key not in SCHEMA:
+                owner = [t for t, keys in SCHEMA.items() if key in keys]
+                if not isinstance(value, dict):
+                    hint = f"; did you mean [{owner[0]}] {key}?" if owner else ""
+                    raise ScenarioError(
+                        f"{self.label}: {key}: unknown top-level key, expected only the tables "
+                        f"{tables}{hint}"
+                    )
+                close = difflib.get_close_matches(key, list(SCHEMA), n=1, cutoff=0.5)
+                hint = f"; did you mean [{close[0]}]?" if close else ""
+                raise ScenarioError(
+                    f"{self.label}: [{key}]: unknown table, expected one of {tables}{hint}"
+                )
+            if not isinstance(value, dict):
+                raise ScenarioError(
+                    f"{self.label}: {key}: expected the table [{key}] (on its own line, then "
+                    f"key = value lines), got {key} = {show_value(value)}"
+                )
+            for sub in value:
+                if sub not in SCHEMA[key]:
+                    owner = [t for t, keys in SCHEMA.items() if sub in keys and t != key]
+                    hint = f"; did you mean [{owner[0]}] {sub}?" if owner else ""
+                    raise ScenarioError(
+                        f"{self.label}: [{key}] {sub}: unknown key, expected one of "
+                        f"{', '.join(SCHEMA[key])}{hint or suggest(sub, SCHEMA[key])}"
+                    )
+        return data
+
+    def _refuse_other_kind(self) -> None:
+        """Say what the file is when it is clearly not a scenario (a trace, a CSV, ...)."""
+        from dqlqr.files import what_is
+
+        kind = what_is(self.path)
+        if kind not in ("a binary file", "a text file", "a scenario (TOML)"):
+            raise ScenarioError(
+                f"{self.label}: is {kind}, not a scenario; expected a scenario .toml file "
+                "(see the README's Scenario files)"
+            )
+
+    def table(self, name: str) -> dict[str, Any]:
+        return dict(self.data.get(name, {}))
+
+    # ---------------------------------------------------------------- typed values
+
+    def number(
+        self,
+        table: str,
+        key: str,
+        value: Any,
+        what: str,
+        *,
+        minimum: float = 0.0,
+        strict: bool = True,
+    ) -> float:
+        ok = is_number(value) and math.isfinite(float(value))
+        if ok:
+            v = float(value)
+            ok = v > minimum if strict else v >= minimum
+        if not ok:
+            raise self.error(f"[{table}] {key}", f"expected {what}, got {show_value(value)}")
+        return float(value)
+
+    def string(self, table: str, key: str, value: Any, choices: tuple[str, ...] = ()) -> str:
+        if not isinstance(value, str):
+            want = "one of " + ", ".join(f'"{c}"' for c in choices) if choices else "a string"
+            raise self.error(f"[{table}] {key}", f"expected {want}, got {show_value(value)}")
+        if choices and value not in choices:
+            raise self.error(
+                f"[{table}] {key}",
+                f"expected one of {', '.join(repr(c).replace(chr(39), chr(34)) for c in choices)}"
+                f", got {show_value(value)}{suggest(value, choices)}",
+            )
+        return value
+
+    def vector(self, table: str, key: str, value: Any, n: int | None, what: str) -> Array:
+        if (
+            not isinstance(value, list)
+            or not all(is_number(x) for x in value)
+            or (n is not None and len(value) != n)
+        ):
+            got = show_value(value)
+            if isinstance(value, list) and all(is_number(x) for x in value):
+                got = f"{len(value)} number{'s' if len(value) != 1 else ''}"
+            raise self.error(f"[{table}] {key}", f"expected {what}, got {got}")
+        arr = np.array(value, dtype=np.float64)
+        if not np.all(np.isfinite(arr)):
+            bad = [i for i, x in enumerate(arr) if not math.isfinite(x)]
+            raise self.error(
+                f"[{table}] {key}",
+                f"expected {what}, but entr{'ies' if len(bad) > 1 else 'y'} "
+                f"{', '.join(map(str, bad))} {'are' if len(bad) > 1 else 'is'} NaN or infinity",
+            )
+        return arr
+
+    def strings(self, table: str, key: str, value: Any) -> list[str]:
+        if not isinstance(value, list) or not all(isinstance(x, str) for x in value):
+            raise self.error(
+                f"[{table}] {key}", f"expected a list of strings, got {show_value(value)}"
+            )
+        return list(value)
+
+    def resolve(self, p: str) -> Path:
+        path = Path(p).expanduser()
+        return path if path.is_absolute() else self.base / path
+
+    # ------------------------------------------------------------------ the tables
+
+    def scenario(self, run_horizon: float | None = None, robot: Robot | None = None) -> Scenario:
+        if "robot" not in self.data:
+            raise ScenarioError(
+                f"{self.label}: [robot]: missing; expected a [robot] table with "
+                f'name = "comau_smart_six" (built-ins: {", ".join(BUILTINS)}) or '
+                'urdf = "arm.urdf" and frame = "tool0"'
+            )
+        robot = self.robot() if robot is None else robot
+        q0 = self.q0(robot)
+        horizon, step = self.time()
+        # with --horizon, Scenario.with_overrides checks the reference against that horizon
+        trajectory = self.trajectory(robot, q0, horizon if run_horizon is None else None)
+        weights = self.weights()
+        ctl = self.table("controller")
+        kind = self.string("controller", "kind", ctl.get("kind", "lqr"), CONTROLLERS)
+        k = self.number("controller", "k", ctl.get("k", PAPER_K), "a gain > 0")
+        solver = self.string("controller", "solver", ctl.get("solver", "euler"), SOLVERS)
+        feedforward = self.string(
+            "controller", "feedforward", ctl.get("feedforward", "current"), ("current", "desired")
+        )
+        pinv = {
+            key: self.number("controller", key, ctl.get(key, 1e-2), "a number >= 0", strict=False)
+            for key in ("threshold", "damping")
+        }
+        disturbance, modelled = self.disturbance()
+        limits = self.limits(robot, q0)
+        posture = self.posture(robot, q0)
+        plant = self.plant(robot, step)
+        return Scenario(
+            robot=robot,
+            q0=q0,
+            trajectory=trajectory,
+            weights=weights,
+            horizon=horizon,
+            step=step,
+            controller_kind=kind,
+            k=k,
+            solver=solver,
+            disturbance=disturbance,
+            disturbance_modelled=modelled,
+            path=self.path,
+            name=self.label,
+            feedforward=feedforward,
+            limits=limits,
+            posture=posture,
+            plant=plant,
+            **pinv,
+        )
+
+    def robot(self) -> Robot:
+        t = self.table("robot")
+        name, urdf = t.get("name"), t.get("urdf")
+        if (name is None) == (urdf is None):
+            got = "both" if name is not None else "neither"
+            raise self.error(
+                "[robot]",
+                f'expected either name = "..." (a built-in: {", ".join(BUILTINS)}) or '
+                f'urdf = "arm.urdf" with frame = "...", got {got}',
+            )
+        frame = t.get("frame")
+        if frame is not None:
+            frame = self.string("robot", "frame", frame)
+        if name is not None:
+            name = self.string("robot", "name", name)
+            for key in ("package_dirs", "locked_joints"):
+                if key in t:
+                    raise self.error(
+                        f"[robot] {key}", "only used with urdf = ..., not with a built-in name"
+                    )
+            try:
+                return load_robot(name, frame=frame)
+            except FrameNotFound as exc:
+                raise self.error("[robot] frame", str(exc)) from None
+            except RobotError as exc:
+                raise self.error("[robot] name", str(exc)) from None
+        path = self.resolve(self.string("robot", "urdf", urdf))
+        dirs = [
+            self.resolve(d)
+            for d in self.strings("robot", "package_dirs", t.get("package_dirs", []))
+        ]
+        for given, d in zip(t.get("package_dirs", []), dirs, strict=True):
+            if not d.is_dir():
+                where = "" if str(d) == given else f" ({d})"
+                raise self.error(
+                    "[robot] package_dirs",
+                    f"{given}: no such folder{where}; expected folders that contain the "
+                    "package:// folders the URDF's meshes name",
+                )
+        locked = self.strings("robot", "locked_joints", t.get("locked_joints", []))
+        try:
+            return load_robot(urdf=path, frame=frame or "", package_dirs=dirs, locked_joints=locked)
+        except FrameNotFound as exc:
+            if frame is None:
+                raise self.error(
+                    "[robot] frame",
+                    f"missing; a URDF robot needs its tool frame, one of: {', '.join(exc.frames)}",
+                ) from None
+            raise self.error("[robot] frame", str(exc)) from None
+        except RobotError as exc:
+            where = "[robot] locked_joints" if exc.key == "locked_joints" else "[robot] urdf"
+            raise self.error(where, str(exc)) from None
+
+    def q0(self, robot: Robot) -> Array:
+        """``[robot] q0``: ``nv`` joint angles (one per joint), or the raw ``nq`` coordinates."""
+        t = self.table("robot")
+        n = robot.nv
+        what = f"{n} joint values (rad) for robot {robot.name!r}"
+        if robot.nq != robot.nv:
+            what = (
+                f"{n} joint angles (rad, one per joint) for robot {robot.name!r}, or its "
+                f"{robot.nq} configuration coordinates with a (cos, sin) pair per continuous joint"
+            )
+        if "q0" not in t:
+            if robot.home is not None:
+                return np.array(robot.home, dtype=np.float64)
+            example = "[" + ", ".join(f"{x:g}" for x in np.zeros(robot.nv)) + "]"
+            raise self.error(
+                "[robot] q0",
+                f"missing; robot {robot.name!r} has no home configuration, expected {what}, "
+                f"e.g. q0 = {example}",
+            )
+        raw = t["q0"]
+        sizes = {robot.nv, robot.nq}
+        size = len(raw) if isinstance(raw, list) and len(raw) in sizes else robot.nv
+        values = self.vector("robot", "q0", raw, size, what)
+        try:
+            return robot.check_q(values, "q0")
+        except DqlqrError as exc:
+            raise self.error("[robot] q0", exc.reason) from None
+
+    def time(self) -> tuple[float, float]:
+        t = self.table("time")
+        horizon = self.number(
+            "time", "horizon", t.get("horizon", PAPER_HORIZON), "a number of seconds > 0"
+        )
+        step = self.number("time", "step", t.get("step", PAPER_STEP), "a number of seconds > 0")
+        try:
+            time_grid(horizon, step)
+        except DqlqrError as exc:
+            raise self.error("[time] step", exc.reason) from None
+        return horizon, step
+
+    def trajectory(self, robot: Robot, q0: Array, horizon: float | None) -> Trajectory:
+        t = self.table("trajectory")
+        kind = self.string("trajectory", "kind", t.get("kind", "paper"), TRAJECTORIES)
+        if kind == "paper":
+            for key in ("path", "sign"):
+                if key in t:
+                    raise self.error(
+                        f"[trajectory] {key}",
+                        f'only used with kind = "csv" or "npz", this is kind = "{kind}"',
+                    )
+            args: dict[str, Any] = {}
+            if "center" in t:
+                args["center"] = self.vector(
+                    "trajectory", "center", t["center"], 3, "3 coordinates in metres"
+                )
+            if "amplitude" in t:
+                args["amplitude"] = self.number(
+                    "trajectory",
+                    "amplitude",
+                    t["amplitude"],
+                    "a length in metres >= 0",
+                    strict=False,
+                )
+            if "orientation_offset" in t:
+                args["orientation_offset"] = self.vector(
+                    "trajectory",
+                    "orientation_offset",
+                    t["orientation_offset"],
+                    4,
+                    "a unit quaternion [w, x, y, z]",
+                )
+            try:
+                return PaperTrajectory(**args)
+            except TrajectoryError as exc:
+                raise self.error(f"[trajectory] {exc.key}", exc.reason) from None
+        for key in PAPER_KEYS:
+            if key in t:
+                raise self.error(
+                    f"[trajectory] {key}", f'only used with kind = "paper", this is kind = "{kind}"'
+                )
+        if "path" not in t:
+            raise self.error(
+                "[trajectory] path",
+                f'missing; kind = "{kind}" needs path = "ref.{kind}" (columns t,x,y,z,qw,qx,qy,qz)',
+            )
+        path = self.resolve(self.string("trajectory", "path", t["path"]))
+        suffix_kind = "npz" if path.suffix.lower() == ".npz" else "csv"
+        if suffix_kind != kind:
+            raise self.error(
+                "[trajectory] path",
+                f'{t["path"]} looks like a .{suffix_kind} file but kind = "{kind}"; '
+                f'expected kind = "{suffix_kind}" or a .{kind} file',
+            )
+        sign = self.string("trajectory", "sign", t.get("sign", "start"), ("start", "data"))
+        ref = robot.pose(q0) if sign == "start" else None
+        try:
+            traj = SampledTrajectory.from_file(path, sign_reference=ref)
+        except TrajectoryError as exc:
+            raise self.error("[trajectory] path", str(exc)) from None
+        duration = float(traj.duration or 0.0)
+        if horizon is not None and horizon > duration * (1 + 1e-9) + 1e-12:
+            raise self.error(
+                "[trajectory] path",
+                f"{path} covers [0, {duration:g}] s, shorter than the horizon "
+                f"{horizon:g} s ([time] horizon); expected rows up to t >= {horizon:g}",
+            )
+        return traj
+
+    def weights(self) -> Weights:
+        t = self.table("weights")
+        specs = {"s": t.get("s", 0.0), "q": t.get("q", PAPER_Q), "r": t.get("r", PAPER_R)}
+        for key, spec in specs.items():
+            form = WEIGHT_FORMS[key]
+            if is_number(spec):
+                ok = math.isfinite(spec) and (spec > 0 if key == "r" else spec >= 0)
+            else:
+                ok = isinstance(spec, list) and len(spec) > 0
+            if not ok:
+                raise self.error(f"[weights] {key}", f"expected {form}, got {show_value(spec)}")
+        try:
+            return Weights(**specs)
+        except DqlqrError as exc:
+            raise ScenarioError(f"{self.label}: [weights] {exc}") from None
+
+    def disturbance(self) -> tuple[BaseDrift | None, bool]:
+        if "disturbance" not in self.data:
+            return None, False
+        t = self.table("disturbance")
+        linear = self.vector(
+            "disturbance", "linear", t.get("linear", [0.0, 0.0, 0.0]), 3, "3 numbers in m/s"
+        )
+        angular = self.vector(
+            "disturbance", "angular", t.get("angular", [0.0, 0.0, 0.0]), 3, "3 numbers in rad/s"
+        )
+        modelled = t.get("modelled", True)
+        if not isinstance(modelled, bool):
+            raise self.error(
+                "[disturbance] modelled", f"expected true or false, got {show_value(modelled)}"
+            )
+        return BaseDrift(linear, angular), modelled
+
+    def limits(self, robot: Robot, q0: Array) -> JointLimits | None:
+        if "limits" not in self.data:
+            return None
+        t = self.table("limits")
+        enforce = t.get("enforce", True)
+        if not isinstance(enforce, bool):
+            raise self.error(
+                "[limits] enforce", f"expected true or false, got {show_value(enforce)}"
+            )
+        if not enforce:
+            return None
+        velocity: Any = t.get("velocity", True)
+        if not isinstance(velocity, bool):
+            velocity = self.vector(
+                "limits",
+                "velocity",
+                velocity,
+                robot.nv,
+                f"true, false or {robot.nv} numbers (rad/s)",
+            )
+            if np.any(velocity <= 0):
+                raise self.error(
+                    "[limits] velocity",
+                    f"expected numbers > 0 (rad/s), got {show_value(t['velocity'])}",
+                )
+        position = t.get("position", True)
+        if not isinstance(position, bool):
+            raise self.error(
+                "[limits] position", f"expected true or false, got {show_value(position)}"
+            )
+        scale = self.number(
+            "limits", "velocity_scale", t.get("velocity_scale", 1.0), "a number > 0"
+        )
+        bounds = {
+            key: self.vector("limits", key, t[key], robot.nq, f"{robot.nq} joint values")
+            for key in ("lower", "upper")
+            if key in t
+        }
+        try:
+            limits = JointLimits.from_robot(
+                robot, velocity=velocity, position=position, velocity_scale=scale, **bounds
+            )
+            limits.check_start(q0, "q0")
+        except DqlqrError as exc:
+            where = "[robot] q0" if exc.key == "q0" else "[limits]"
+            raise self.error(where, exc.reason) from None
+        return limits
+
+    def posture(self, robot: Robot, q0: Array) -> NullspacePosture | None:
+        if "posture" not in self.data:
+            return None
+        t = self.table("posture")
+        gain = self.number(
+            "posture", "gain", t.get("gain", 1.0), "a number >= 0 (1/s)", strict=False
+        )
+        if "q_home" in t:
+            home = self.vector(
+                "posture", "q_home", t["q_home"], robot.nq, f"{robot.nq} joint values"
+            )
+        else:
+            home = np.array(robot.home if robot.home is not None else q0, dtype=np.float64)
+        return NullspacePosture(home, gain)
+
+    def plant(self, robot: Robot, step: float) -> DynamicPlant | None:
+        t = self.table("plant")
+        kind = self.string("plant", "kind", t.pop("kind", "kinematic"), PLANTS)
+        if kind == "kinematic":
+            if t:
+                key = next(iter(t))
+                raise self.error(
+                    f"[plant] {key}", 'only used with kind = "dynamic", this is kind = "kinematic"'
+                )
+            return None
+        settings: dict[str, Any] = {}
+        for key, value in t.items():
+            if key == "inner":
+                settings[key] = self.string("plant", key, value, INNER_LOOPS)
+            elif key == "torque_limits":
+                if not isinstance(value, bool):
+                    raise self.error(
+                        f"[plant] {key}", f"expected true or false, got {show_value(value)}"
+                    )
+                settings[key] = value
+            elif key in ("latency", "seed"):
+                if not (isinstance(value, int) and not isinstance(value, bool)) or (
+                    key == "latency" and value < 0
+                ):
+                    what = "control periods >= 0" if key == "latency" else "seed"
+                    raise self.error(
+                        f"[plant] {key}",
+                        f"expected a whole number ({what}), got {show_value(value)}",
+                    )
+                settings[key] = value
+            else:
+                what = {
+                    "step": "a plant step in seconds > 0",
+                    "bandwidth": "a bandwidth >= 0 in rad/s",
+                    "noise": "a standard deviation >= 0 in rad",
+                }[key]
+                settings[key] = self.number("plant", key, value, what, strict=key == "step")
+        try:
+            return build_plant(settings, robot, step)
+        except DqlqrError as exc:
+            raise self.error(f"[plant] {exc.key or 'kind'}", exc.reason) from None

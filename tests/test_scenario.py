@@ -238,7 +238,7 @@ def test_missing_unreadable_and_builtin_names(
 
 
 def test_schema_keys_are_documented() -> None:
-    import dqlqr.scenario as module
+    import dqlqr.scenario.toml as module
 
     for table, keys in SCHEMA.items():
         assert f"[{table}]" in str(module.__doc__)

@@ -1,7 +1,70 @@
-"""Scenario files: the TOML reader, every key checked before anything runs.
+r"""Scenarios: one TOML file to the robot, start configuration, reference, weights and grid.
 
-Every error names the file, the table, the key and what was expected (``<file>: [<table>]
-<key>: ...``); relative paths resolve against the scenario file's folder.
+A scenario holds everything a run needs; :func:`load_scenario` reads it from a file, or
+builds the built-in ``"paper"`` (the paper's Section IV: the COMAU Smart Six at ``theta0`` on
+the paper's reference, LQR with ``r = 0.001``). Every key but ``[robot]`` is optional and
+defaults to the paper's value::
+
+    [robot]
+    name = "comau_smart_six"      # built-in; or: urdf = "arm.urdf", frame = "tool0",
+                                  #   package_dirs = ["..."], locked_joints = ["..."]
+    q0 = [0.0, 0.0, -1.5707963267948966, 0.0, 1.5707963267948966, 0.0]
+                                  # default: the built-in's home (only the COMAU has one)
+    [time]
+    horizon = 3.0                 # s
+    step = 0.001                  # s, must divide the horizon
+    [trajectory]
+    kind = "paper"                # "paper" (center, amplitude, orientation_offset)
+                                  # | "csv" | "npz" (path; header t,x,y,z,qw,qx,qy,qz)
+    sign = "start"                # csv/npz: the first sample on the side of h(q0) ("start")
+                                  # or with its first component > 0 ("data")
+    [weights]
+    s = 0.0                       # a number, 8 numbers (diagonal) or 8x8
+    q = [[0.0, 0.001], [0.5, 0.001], [1.0, 1.0]]   # also (t, value) knots
+    r = 0.001                     # must be > 0
+    [controller]
+    kind = "lqr"                  # "lqr" | "k" | "kff"
+    k = 10.0
+    solver = "euler"              # "euler" | "rk4" | "lsoda"
+    feedforward = "current"       # kff: vec(h* dh_d) ("current", the paper's) or h_d ("desired")
+    threshold = 0.01              # damped least squares below this smallest singular value of N
+    damping = 0.01                #   (0: never), reaching this damping at a singularity
+    [disturbance]                 # optional: the base drifts with a known twist (world axes)
+    linear = [0.0, 0.0, 0.0]      # m/s
+    angular = [0.0, 0.0, 0.0]     # rad/s
+    modelled = true               # include it in the plan or not
+    [limits]                      # optional (the paper has none): enforce joint limits
+    enforce = true                # false: the table is ignored
+    velocity = true               # the URDF's velocity limits, false, or nv numbers (rad/s)
+    velocity_scale = 1.0          # a factor > 0 on them
+    position = true               # the URDF's position limits; lower, upper (nq numbers)
+                                  #   replace them
+    [posture]                     # optional, for redundant arms: a null-space posture term
+    gain = 1.0                    # 1/s, qdot += (I - N^+ N) gain (q_home - q)
+    q_home = [...]                # default: the built-in's home, else q0
+    [plant]                       # optional: what the commands drive (dqlqr.loop.plant)
+    kind = "kinematic"            # the paper's: joints follow the command exactly; or "dynamic":
+                                  #   a rigid-body arm (Pinocchio) behind a joint-velocity loop
+    step = 0.0001                 # s, dynamic: the plant's integration step, divides [time] step
+    inner = "computed_torque"     # or "pd": the joint-velocity loop
+    bandwidth = 200.0             # rad/s, the velocity loop's gain (bandwidth * step < 1)
+    torque_limits = true          # clip to the URDF's effort
+    latency = 0                   # whole control periods between measuring and applying
+    noise = 0.0                   # rad, standard deviation of the measured joint positions
+    seed = 0                      # of the noise
+
+Relative paths (``urdf``, ``package_dirs``, ``path``) resolve against the scenario file's
+folder. An unknown table or key is an error (with the nearest valid key suggested), never
+silently ignored; every error is a :class:`~dqlqr.errors.ScenarioError` (or a subclass) whose
+message starts ``<file>: [<table>] <key>:`` and says what was expected.
+
+**Why ``sign = "start"``.** The error ``e = 1 - h* h_d`` differs for ``h_d`` and ``-h_d``, and
+a sampled file does not fix the sign of its quaternions. Putting the reference on the side of
+the robot's start pose ``h(q0)`` (``h(q0) . h_d(0) >= 0``) makes the controller turn the short
+way; with the other sign it would turn a full extra revolution. (The closed loop,
+:func:`dqlqr.loop.simulate`, also negates a reference that starts on the far side, so the
+two give the same run; the sign still decides the samples, and so the reference hash a
+schedule records.)
 """
 
 from __future__ import annotations

@@ -84,7 +84,8 @@ def test_figure1_and_figure2_carry_the_papers_titles_and_labels(tmp_path: Path) 
         helix_trace(lag, {"kind": "lqr", "weights": {"s": 0.0, "q": 1.0, "r": r}})
         for lag, r in ((0.3, 0.1), (0.2, 0.05), (0.05, 0.001))
     ]
-    assert [figures._label(tr, "?") for tr in lqr] == ["LQR r=0.1", "LQR r=0.05", "LQR r=0.001"]
+    labels = [figures.trace_label(tr, "?") for tr in lqr]
+    assert labels == ["LQR r=0.1", "LQR r=0.05", "LQR r=0.001"]
     one = figures.figure1(lqr, tmp_path / "fig1.svg")
     two = figures.figure2(
         lqr[2],
@@ -103,8 +104,8 @@ def test_figure1_and_figure2_carry_the_papers_titles_and_labels(tmp_path: Path) 
 def test_orientation_is_drawn_on_the_side_of_the_reference() -> None:
     trace = helix_trace(0.1)
     flipped = types.SimpleNamespace(**{**vars(trace), "h": -trace.h})
-    drawn = figures._arrays("flipped", flipped)
-    np.testing.assert_allclose(drawn["r"], figures._arrays("as is", trace)["r"])
+    drawn = figures.panel_arrays("flipped", flipped)
+    np.testing.assert_allclose(drawn["r"], figures.panel_arrays("as is", trace)["r"])
     assert np.sum(drawn["r"] * drawn["r_d"]) > 0
     np.testing.assert_allclose(drawn["u"], np.linalg.norm(trace.u, axis=1))
 
@@ -137,3 +138,27 @@ def test_a_failed_write_keeps_the_old_file(tmp_path: Path, monkeypatch: pytest.M
         figures.plot_trace(helix_trace(), out, figsize=(6, 4), dpi=50)
     assert out.read_bytes() == b"old"
     assert [p.name for p in tmp_path.iterdir()] == ["fig.png"]
+
+
+def test_a_dynamic_run_adds_the_torque_panel(tmp_path) -> None:
+    """On the dynamic plant the figure draws ``max_i |tau_i| / effort_i`` from the trace's own
+    records and the URDF's efforts (the kinematic run has no such panel)."""
+    import dqlqr
+    from dqlqr.loop import DynamicPlant
+    from dqlqr.trajectory import ConstantTrajectory
+
+    ur5 = dqlqr.load_robot("ur5")
+    q0 = np.array([0.0, -1.2, 1.6, -1.9, -1.57, 0.3])
+    hold = ConstantTrajectory(ur5.pose(q0 + 0.05))
+    k = dqlqr.ProportionalController(5.0)
+    dyn = dqlqr.simulate(ur5, q0, hold, k, 0.05, 0.001, plant=DynamicPlant())
+    arrays = figures.panel_arrays("dyn", dyn)
+    effort = np.asarray(ur5.model.effortLimit)
+    np.testing.assert_allclose(
+        arrays["tau"], np.max(np.abs(dyn.records["tau"]) / effort, axis=1), rtol=1e-15
+    )
+    svg = figures.plot_trace({"dynamic": dyn}, tmp_path / "dyn.svg").read_text()
+    assert "joint torques" in svg
+    kin = dqlqr.simulate(ur5, q0, hold, k, 0.05, 0.001)
+    assert "tau" not in figures.panel_arrays("kin", kin)
+    assert "joint torques" not in figures.plot_trace(kin, tmp_path / "kin.svg").read_text()

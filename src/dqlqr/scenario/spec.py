@@ -3,6 +3,7 @@ controller, plant, options), its defaults (the paper's), and the objects it buil
 
 The file format and every key are described in :mod:`dqlqr.scenario.toml`.
 """
+
 from __future__ import annotations
 
 import dataclasses

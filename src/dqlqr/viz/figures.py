@@ -67,7 +67,7 @@ def plot_trace(
     path = Path(path)
     fmt = _check_output(path)
     labelled = _labelled(traces)
-    data = {label: _arrays(label, tr) for label, tr in labelled.items()}
+    data = {label: panel_arrays(label, tr) for label, tr in labelled.items()}
     fig = _figure(data, title, figsize, dpi)
     buf = io.BytesIO()
     fig.savefig(buf, format=fmt, dpi=dpi)
@@ -84,7 +84,7 @@ def figure2(trace_lqr: Any, trace_k: Any, trace_kff: Any, path: str | Path, **kw
     """Fig. 2: the LQR with ``r = 0.001`` against the K and K+FF controllers (``k = 10``)."""
     traces: dict[str, Any] = {}
     for trace, default in ((trace_lqr, "LQR"), (trace_k, "K"), (trace_kff, "K+FF")):
-        label = _label(trace, default)
+        label = trace_label(trace, default)
         traces[label if label not in traces else f"{label} ({default})"] = trace
     return plot_trace(traces, path, title=kwargs.pop("title", FIG2_TITLE), **kwargs)
 
@@ -158,12 +158,14 @@ def _figure(
     outer = fig.add_gridspec(1, 3, width_ratios=[1.0, 1.0, 1.15])
     left = outer[0, 0].subgridspec(3, 1)
     middle = outer[0, 1].subgridspec(4, 1)
-    right = outer[0, 2].subgridspec(2, 1)
+    torques = [d for d in data.values() if "tau" in d]
+    right = outer[0, 2].subgridspec(3 if torques else 2, 1)
     ax_t = [fig.add_subplot(left[0, 0])]
     ax_t += [fig.add_subplot(left[i, 0], sharex=ax_t[0]) for i in (1, 2)]
     ax_r = [fig.add_subplot(middle[i, 0], sharex=ax_t[0]) for i in range(4)]
     ax_u = fig.add_subplot(right[0, 0], sharex=ax_t[0])
-    ax_3d = fig.add_subplot(right[1, 0], projection="3d")
+    ax_tau = fig.add_subplot(right[1, 0], sharex=ax_t[0]) if torques else None
+    ax_3d = fig.add_subplot(right[2 if torques else 1, 0], projection="3d")
 
     reference_style: dict[str, Any] = {"color": "black", "linestyle": "--", "linewidth": 1.0}
     refs = _distinct_references(data)
@@ -174,6 +176,8 @@ def _figure(
         for a, ax in enumerate(ax_r):
             ax.plot(d["t"], d["r"][:, a], color=color, linewidth=1.4)
         ax_u.plot(d["t"], d["u"], color=color, linewidth=1.4, label=label)
+        if ax_tau is not None and "tau" in d:
+            ax_tau.plot(d["t"], d["tau"], color=color, linewidth=1.2)
         ax_3d.plot(*d["p"].T, color=color, linewidth=1.4)
         ax_3d.scatter(*d["p"][0], color=color, s=18, depthshade=False)
     for n, d in enumerate(refs):
@@ -200,6 +204,12 @@ def _figure(
     ax_u.set_ylabel(r"$\|u(t)\|$ (1/s)")
     ax_u.set_xlabel("$t$ (s)")
     ax_u.grid(True, alpha=0.3)
+    if ax_tau is not None:
+        ratio = all(bool(d["tau_ratio"]) for d in torques)
+        ax_tau.set_title("joint torques (dynamic plant)")
+        ax_tau.set_ylabel(r"$\max_i |\tau_i| / \tau_{\max,i}$" if ratio else r"$\|\tau\|$ (N m)")
+        ax_tau.set_xlabel("$t$ (s)")
+        ax_tau.grid(True, alpha=0.3)
     ax_3d.set_title("end-effector trajectory")
     ax_3d.set_xlabel("$x$ (m)")
     ax_3d.set_ylabel("$y$ (m)")
@@ -240,8 +250,10 @@ def _distinct_references(data: dict[str, dict[str, Array]]) -> list[dict[str, Ar
     return refs
 
 
-def _arrays(label: str, trace: Any) -> dict[str, Array]:
-    """What the panels draw: ``t``, ``p``/``p_d`` (K, 3), ``r``/``r_d`` (K, 4), ``u`` (K,)."""
+def panel_arrays(label: str, trace: Any) -> dict[str, Array]:
+    """What the panels draw: ``t``, ``p``/``p_d`` (K, 3), ``r``/``r_d`` (K, 4), ``u`` (K,), and
+    for a run on the dynamic plant ``tau`` (K,): ``max_i |tau_i| / effort_i`` (the URDF's
+    ``effort``, as ``meta["plant"]`` records it), or ``||tau||`` without efforts."""
     fields = {}
     for name in ("t", "h", "h_d", "u"):
         if not hasattr(trace, name):
@@ -258,7 +270,7 @@ def _arrays(label: str, trace: Any) -> dict[str, Array]:
     h, h_d = fields["h"], fields["h_d"]
     r, r_d = dq.rotation(h), dq.rotation(h_d)
     sign = 1.0 if float(np.sum(r * r_d)) >= 0.0 else -1.0
-    return {
+    out = {
         "t": t,
         "p": dq.translation(h),
         "p_d": dq.translation(h_d),
@@ -266,17 +278,28 @@ def _arrays(label: str, trace: Any) -> dict[str, Array]:
         "r_d": r_d,
         "u": np.linalg.norm(fields["u"], axis=1),
     }
+    tau = (getattr(trace, "records", None) or {}).get("tau")
+    if tau is not None and np.shape(tau)[0] == t.size:
+        tau = np.asarray(tau, dtype=np.float64)
+        effort = ((getattr(trace, "meta", None) or {}).get("plant") or {}).get("effort")
+        e = np.asarray(effort, dtype=np.float64) if effort is not None else None
+        if e is not None and e.shape == tau.shape[1:] and np.all(e > 0):
+            out["tau"] = np.max(np.abs(tau) / e, axis=1)
+        else:
+            out["tau"] = np.linalg.norm(tau, axis=1)
+        out["tau_ratio"] = np.array(e is not None and "tau" in out)
+    return out
 
 
 def _labelled(traces: Traces | Any) -> dict[str, Any]:
     if isinstance(traces, Mapping):
         out = {str(k): v for k, v in traces.items()}
     elif hasattr(traces, "t"):
-        out = {_label(traces, "trace"): traces}
+        out = {trace_label(traces, "trace"): traces}
     elif isinstance(traces, Sequence) and not isinstance(traces, str | bytes):
         out = {}
         for i, tr in enumerate(traces):
-            label = _label(tr, f"trace {i + 1}")
+            label = trace_label(tr, f"trace {i + 1}")
             out[label if label not in out else f"{label} ({i + 1})"] = tr
     else:
         raise InputError(
@@ -288,7 +311,7 @@ def _labelled(traces: Traces | Any) -> dict[str, Any]:
     return out
 
 
-def _label(trace: Any, default: str) -> str:
+def trace_label(trace: Any, default: str) -> str:
     """``"LQR r=0.001"``, ``"K k=10"``, ``"K+FF k=10"`` from ``trace.meta["controller"]``."""
     ctrl = (getattr(trace, "meta", None) or {}).get("controller") or {}
     kind = ctrl.get("kind")

@@ -40,6 +40,7 @@ from dqlqr.grid import CHUNK, time_grid
 from dqlqr.limits import JointLimits, count_flags
 from dqlqr.loop.plant import KinematicPlant, Plant
 from dqlqr.loop.trace import Trace
+from dqlqr.planner import single_blas_thread
 from dqlqr.posture import NullspacePosture
 from dqlqr.robot import Robot
 from dqlqr.trajectory import Trajectory
@@ -159,12 +160,15 @@ def simulate_many(
     loop = _Loop(robot, controllers, trajectory, t, h_base, limits, posture, plant, failed)
     loop.start(starts, align_reference)
     n = len(t) - 1
-    for k in range(n + 1):
-        loop.step(k)
-        if errors == "raise" and loop.first_failure is not None:
-            raise loop.first_failure
-        if progress is not None and k % 100 == 0:
-            progress(k, n)
+    # small matrices: one BLAS thread (a thread hand-off costs more than the arithmetic, and
+    # parallel workers would oversubscribe the cores)
+    with single_blas_thread():
+        for k in range(n + 1):
+            loop.step(k)
+            if errors == "raise" and loop.first_failure is not None:
+                raise loop.first_failure
+            if progress is not None and k % 100 == 0:
+                progress(k, n)
     if progress is not None:
         progress(n, n)
     extra = {

@@ -19,6 +19,28 @@ from bench_sweep import dqlqr_command, time_command
 from common import machine, med, row
 
 
+def _spin(n: int) -> float:
+    total = 0.0
+    for i in range(n):
+        total += i * 0.5
+    return total
+
+
+def machine_parallel_speedup(n: int = 20_000_000) -> float:
+    """What two processes give on this machine at all: a pure-Python loop once, then twice in
+    two processes at the same time (the ceiling of any 2-worker speed-up here)."""
+    import multiprocessing
+    import time
+
+    start = time.perf_counter()
+    _spin(n)
+    one = time.perf_counter() - start
+    start = time.perf_counter()
+    with multiprocessing.Pool(2) as pool:
+        pool.map(_spin, [n, n])
+    return 2 * one / (time.perf_counter() - start)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=int, default=2048)
@@ -48,6 +70,7 @@ def main() -> None:
         same = files[1].read_bytes() == files[2].read_bytes()
     speedup = med(times[1]) / med(times[2])
     print(machine())
+    print(f"this machine's own 2-process speed-up (pure Python): {machine_parallel_speedup():.2f}")
     print(f"{args.points} LQR runs of 3000 steps, {args.repeats} rounds, BLAS 1 thread")
     print(row("dqlqr sweep --workers 1, whole command", med(times[1]), "s"))
     print(row("dqlqr sweep --workers 2 (local Dask cluster), whole command", med(times[2]), "s"))

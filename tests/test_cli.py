@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from cli_runner import run_cli
 from dqlqr.loop import Trace
 from dqlqr.scenario import load_scenario
 from dqlqr.trajectory import PaperTrajectory
@@ -45,15 +46,7 @@ COMAU = '[robot]\nname = "comau_smart_six"\n[time]\nhorizon = 0.2\n'
 
 
 def run_runner(args: list[str], cwd: Path) -> tuple[int, str, str]:
-    old = os.getcwd()
-    os.chdir(cwd)
-    try:
-        result = CliRunner().invoke(app, args)
-    finally:
-        os.chdir(old)
-    if result.exception is not None and not isinstance(result.exception, SystemExit):
-        raise result.exception
-    return result.exit_code, result.stdout, result.stderr
+    return run_cli(args, cwd)
 
 
 def run_script(args: list[str], cwd: Path, timeout: float = 120) -> tuple[int, str, str]:

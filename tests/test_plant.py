@@ -4,21 +4,19 @@ limit, torque limits, latency, noise seeds, and what it refuses."""
 from __future__ import annotations
 
 import json
-import os
 import re
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
-from typer.testing import CliRunner
 
 import dqlqr
+from cli_runner import run_cli
 from dqlqr.errors import InputError, ScenarioError
 from dqlqr.loop import Trace
 from dqlqr.loop.plant import DynamicPlant, KinematicPlant, missing_inertia_links
 from dqlqr.scenario import load_scenario
-from dqlqr_cli.app import app
 from reference_motion import UR5_Q0, UR5_TARGET, ur5_motion
 
 HORIZON, STEP = 1.0, 1e-3
@@ -255,15 +253,7 @@ UR5_TOML = (
 
 
 def cli(args: list[str], cwd: Path) -> tuple[int, str, str]:
-    old = os.getcwd()
-    os.chdir(cwd)
-    try:
-        result = CliRunner().invoke(app, args)
-    finally:
-        os.chdir(old)
-    if result.exception is not None and not isinstance(result.exception, SystemExit):
-        raise result.exception
-    return result.exit_code, result.stdout, result.stderr
+    return run_cli(args, cwd)
 
 
 def test_plant_table_builds_the_dynamic_plant(tmp_path: Path) -> None:

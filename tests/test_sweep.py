@@ -7,7 +7,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import re
 import signal
 import subprocess
@@ -17,13 +16,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
 import dqlqr
+from cli_runner import run_cli
 from dqlqr.studies.axes import SweepError, parse_values, used_by
 from dqlqr.studies.results import frontier_points
 from dqlqr.studies.sweep import start_configurations
-from dqlqr_cli.app import app
 
 SHORT = '[robot]\nname = "comau_smart_six"\n[time]\nhorizon = 0.2\n'
 
@@ -31,15 +29,7 @@ SHORT = '[robot]\nname = "comau_smart_six"\n[time]\nhorizon = 0.2\n'
 def cli(args: list[str], cwd: Path) -> tuple[int, str, str]:
     if args[0] == "sweep" and "--workers" not in args:
         args = [*args, "--workers", "1"]  # in this process (tests/test_cluster.py: workers)
-    old = os.getcwd()
-    os.chdir(cwd)
-    try:
-        result = CliRunner().invoke(app, args)
-    finally:
-        os.chdir(old)
-    if result.exception is not None and not isinstance(result.exception, SystemExit):
-        raise result.exception
-    return result.exit_code, result.stdout, result.stderr
+    return run_cli(args, cwd)
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:

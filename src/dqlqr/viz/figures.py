@@ -65,7 +65,7 @@ def plot_trace(
     atomically; a missing output folder raises :class:`InputError`.
     """
     path = Path(path)
-    fmt = _check_output(path)
+    fmt = figure_format(path)
     labelled = _labelled(traces)
     data = {label: panel_arrays(label, tr) for label, tr in labelled.items()}
     fig = _figure(data, title, figsize, dpi)
@@ -107,7 +107,7 @@ def plot_error_effort(
     from matplotlib.figure import Figure
 
     path = Path(path)
-    fmt = _check_output(path)
+    fmt = figure_format(path)
     labelled = _labelled(traces)
     fig = Figure(figsize=figsize, dpi=dpi, layout="constrained")
     FigureCanvasAgg(fig)
@@ -323,12 +323,14 @@ def trace_label(trace: Any, default: str) -> str:
     return default
 
 
-def _check_output(path: Path) -> str:
+def figure_format(path: Path, example: str = "fig.png") -> str:
+    """The image format ``path``'s suffix names (PNG without one), the output path checked
+    (:func:`dqlqr.files.check_output_path`); an :class:`InputError` for another suffix."""
     fmt = path.suffix.lower().lstrip(".") or "png"
     if fmt not in FORMATS:
         raise InputError(
             f"{path}: cannot write a {path.suffix!r} figure; use one of "
             + ", ".join(f".{f}" for f in FORMATS)
         )
-    check_output_path(path, example="fig.png")
+    check_output_path(path, example=example)
     return fmt

@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from dqlqr.errors import InputError
-from dqlqr.files import atomic_write_bytes, check_output_path
+from dqlqr.files import atomic_write_bytes
 from dqlqr.studies.results import FrontierPoint, SweepTable, frontier_points
+from dqlqr.viz.figures import figure_format
 
 FAMILY_NAMES = {"lqr": "LQR", "k": "K", "kff": "K+FF"}
 FAMILY_COLORS = {"lqr": "C0", "k": "C3", "kff": "C2"}
@@ -48,7 +48,7 @@ def plot_frontier(
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fmt = _format(Path(path)) if path is not None else "png"
+    fmt = figure_format(Path(path), example="frontier.png") if path is not None else "png"
     fig = Figure(figsize=figsize, dpi=dpi, layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
@@ -86,19 +86,6 @@ def plot_frontier(
         fig.savefig(buf, format=fmt, dpi=dpi)
         atomic_write_bytes(path, buf.getvalue())
     return fig
-
-
-def _format(path: Path) -> str:
-    from dqlqr.viz.figures import FORMATS
-
-    fmt = path.suffix.lower().lstrip(".") or "png"
-    if fmt not in FORMATS:
-        raise InputError(
-            f"{path}: cannot write a {path.suffix!r} figure; use one of "
-            + ", ".join(f".{f}" for f in FORMATS)
-        )
-    check_output_path(path, example="frontier.png")
-    return fmt
 
 
 def _families(

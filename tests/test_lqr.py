@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import json
 import os
@@ -23,7 +24,9 @@ from dqlqr.planner import (
     plan,
     plan_many,
     riccati_rhs,
+    weights_hash,
 )
+from dqlqr.planner.schedule import weights_hashes
 from dqlqr.trajectory import (
     ConstantTrajectory,
     FunctionTrajectory,
@@ -619,6 +622,52 @@ def test_plan_many_equals_plan_one_by_one() -> None:
             np.testing.assert_allclose(sch.P, one.P, rtol=1e-13, atol=1e-15)
             np.testing.assert_allclose(sch.xi, one.xi, rtol=1e-13, atol=1e-15)
             assert sch.meta == one.meta
+
+
+#: R of each kind the euler recursion treats: a scalar, a diagonal, a full and a varying one
+KINDS_OF_R = (
+    0.003,
+    list(np.linspace(0.01, 0.08, 8)),
+    (np.full((8, 8), 0.001) + 0.01 * np.eye(8)).tolist(),
+    [[0.0, 0.05], [2.0, 0.02]],
+)
+
+
+def test_plan_many_euler_is_the_plain_recursion_for_every_kind_of_weight() -> None:
+    """One batch of every kind of R, with two different Q: each schedule is Eq. (13) by euler
+    as it reads."""
+    ws = [Weights(s=0.2, q=[[0.0, 0.01], [1.0, 2.0]], r=r) for r in KINDS_OF_R]
+    ws.append(Weights(s=list(np.linspace(0.1, 0.8, 8)), q=list(np.linspace(0.5, 2.0, 8))))
+    for w, sch in zip(ws, plan_many(PAPER, ws, 2.0, 0.001), strict=True):
+        P, xi = _plain_euler(PAPER, w, 2.0, 0.001)
+        np.testing.assert_allclose(sch.P, P, rtol=0, atol=1e-12 * np.abs(P).max())
+        np.testing.assert_allclose(sch.xi, xi, rtol=0, atol=1e-12 * np.abs(xi).max())
+
+
+def test_a_schedule_has_the_same_bits_whatever_weights_share_its_plan_many() -> None:
+    """A run of a sweep must not depend on its batch mates: planned alone, among diagonal
+    R (rows scaled), among full and varying R (products), a schedule is the same bit for bit."""
+    ws = [Weights.paper(r=r) for r in KINDS_OF_R]
+    for w in ws:
+        alone = plan(PAPER, w, 1.0, 0.001)
+        for mates in ([Weights.paper(r=0.1)], ws, [Weights(q=2.0, r=0.02)] + ws[::-1]):
+            batch = [*mates, w]
+            sch = plan_many(PAPER, batch, 1.0, 0.001)[-1]
+            assert np.array_equal(sch.P_upper, alone.P_upper)
+            assert np.array_equal(sch.xi, alone.xi)
+            assert sch.meta == alone.meta
+
+
+def test_weights_hash_is_the_sha256_of_the_rounded_samples() -> None:
+    """The shortcuts (a shared S and Q, a constant weight's repeated bytes) change no digest:
+    the hash is that of ``S``, ``Q(t_k)``, ``R(t_k)`` rounded to 12 decimals, over two chunks."""
+    t = np.arange(CHUNK + 905) * 0.001
+    ws = [Weights.paper(r=r) for r in KINDS_OF_R] + [Weights(s=0.1, q=2.0, r=1.0 / 3.0)]
+    for w, got in zip(ws, weights_hashes(ws, t), strict=True):
+        h = hashlib.sha256()
+        for a in (w.S, w.q.at(t), w.r.at(t)):
+            h.update((np.round(a, 12) + 0.0).astype("<f8").tobytes())
+        assert got == h.hexdigest() == weights_hash(w, t)
 
 
 def test_schedule_stores_the_upper_triangle_and_a_constant_rinv_once() -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +21,7 @@ from dqlqr.files import atomic_write, read_npz
 from dqlqr.grid import CHUNK, chunks, times
 from dqlqr.planner.dynamics import ModelledDisturbance
 from dqlqr.trajectory import Trajectory
-from dqlqr.weights import Weights
+from dqlqr.weights import TimeMatrix, Weights
 
 Array = NDArray[np.float64]
 
@@ -56,8 +57,13 @@ def sample_hash(*arrays: Array) -> str:
 
 
 def _hash_update(h: Any, a: ArrayLike) -> None:
+    h.update(_rounded_bytes(a))
+
+
+def _rounded_bytes(a: ArrayLike) -> bytes:
+    """The bytes hashed for ``a``: rounded to :data:`HASH_DECIMALS`, little-endian float64."""
     r = np.round(np.asarray(a, dtype=np.float64), HASH_DECIMALS) + 0.0  # + 0.0: no -0.0
-    h.update(np.ascontiguousarray(r, dtype="<f8").tobytes())
+    return np.ascontiguousarray(r, dtype="<f8").tobytes()
 
 
 def reference_hash(trajectory: Trajectory, t: ArrayLike) -> str:
@@ -71,13 +77,41 @@ def weights_hash(weights: Weights, t: ArrayLike) -> str:
 
     Hashed a chunk of the grid at a time (the digest of the whole arrays, in less memory).
     """
+    return weights_hashes([weights], t)[0]
+
+
+def weights_hashes(weights: Sequence[Weights], t: ArrayLike) -> list[str]:
+    """:func:`weights_hash` of each of ``weights``, the work shared where it can be.
+
+    The digest reads ``S``, then ``Q(t_k)``, then ``R(t_k)``: weights with equal ``S`` and
+    ``Q`` (a sweep over ``r``) share the state after ``Q``. A weight with a single knot is the
+    same rounded matrix at every ``t_k``, so its samples are that matrix's bytes repeated.
+    """
     t = np.asarray(t, dtype=np.float64)
-    h = hashlib.sha256()
-    _hash_update(h, weights.S)
-    for weight in (weights.q, weights.r):
+    after_q: list[tuple[Weights, Any]] = []
+    out = []
+    for w in weights:
+        state = next((h for v, h in after_q if v.s == w.s and v.q == w.q), None)
+        if state is None:
+            state = hashlib.sha256()
+            _hash_update(state, w.S)
+            _hash_samples(state, w.q, t)
+            after_q.append((w, state))
+        h = state.copy()
+        _hash_samples(h, w.r, t)
+        out.append(h.hexdigest())
+    return out
+
+
+def _hash_samples(h: Any, weight: TimeMatrix, t: Array) -> None:
+    """Feed ``h`` the samples ``weight(t_k)``, rounded as :func:`_hash_update` does."""
+    if weight.times.size == 1:
+        one = _rounded_bytes(weight.values[0])
         for sl in chunks(t.size):
-            _hash_update(h, weight.at(t[sl]))
-    return h.hexdigest()
+            h.update(one * (sl.stop - sl.start))
+        return
+    for sl in chunks(t.size):
+        _hash_update(h, weight.at(t[sl]))
 
 
 def disturbance_hash(

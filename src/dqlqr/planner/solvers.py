@@ -37,7 +37,7 @@ from dqlqr.planner.schedule import (
     describe_object,
     disturbance_hash,
     sample_hash,
-    weights_hash,
+    weights_hashes,
 )
 from dqlqr.planner.stiffness import check_step
 from dqlqr.trajectory import Trajectory
@@ -75,6 +75,17 @@ _SPLINE_FLOOR = 1e-14
 #: 10 ms samples the plan's error stops falling at about 1600 a second (the estimate, taken at
 #: the knots, keeps falling without it mattering).
 _ROUGH_PER_SECOND = 4000
+
+
+_EYE8 = np.eye(8, dtype=bool)
+
+
+_HALF_EYE8 = 0.5 * np.eye(8)
+
+
+#: The most bytes the per-run data of one block of euler steps take (the block's results
+#: and, when they differ between the runs, its ``Q`` and ``R^{-1}``): a few MB, in cache.
+_EULER_BLOCK_BYTES = 2**22
 
 
 @contextlib.contextmanager
@@ -278,7 +289,8 @@ def _plan_many(
         "disturbance_hash": disturbance_hash(disturbance, trajectory, t),
     }
     schedules = []
-    for w, (P_up, xi) in zip(weights, results, strict=True):
+    hashes = weights_hashes(weights, t)
+    for w, (P_up, xi), digest in zip(weights, results, hashes, strict=True):
         bad = ~(np.isfinite(P_up).all(axis=1) & np.isfinite(xi).all(axis=1))
         if bad.any():
             k = int(np.flatnonzero(bad)[-1])
@@ -287,7 +299,7 @@ def _plan_many(
                 f"(integrating backwards from {t[-1]:g} s); the Riccati equation is too stiff "
                 f"for this step ({step:g} s): use solver 'lsoda' or a smaller step"
             )
-        meta = {**common, "weights": w.describe(), "weights_hash": weights_hash(w, t)}
+        meta = {**common, "weights": w.describe(), "weights_hash": digest}
         rinv_const, rinv_up = _rinv_parts(w, t)
         schedules.append(Schedule.from_upper(t, P_up, xi, rinv_const, rinv_up, meta))
     return schedules
@@ -318,12 +330,17 @@ def _euler(
     ``xi_k = xi + tau (A^T xi - P R^{-1} xi + P c)``.
 
     Both are one 9x9 recursion: with ``Pa = [[P, xi], [xi^T, b]]``,
-    ``Aa = [[A, c], [0, 0]]``, ``Qa = [[Q, 0], [0, 0]]`` and ``R^{-1}`` acting on the first
-    eight rows, ``Pa_k = Pa + tau (Pa Aa + Aa^T Pa - Pa R^{-1} Pa + Qa)`` has ``P_k`` and
-    ``xi_k`` as its blocks (``b`` never feeds back). It is computed as ``W + W^T`` with
-    ``W = Pa (tau Aa + I/2) - Pa (tau R^{-1}/2) Pa + tau Qa/2``, exactly symmetric. The
-    reference and weights enter a chunk of :data:`CHUNK` steps at a time, and several weights
-    run side by side (a leading batch axis), so memory is what the result takes.
+    ``Aa = [[A, c], [0, 0]]``, ``Qa = [[Q, 0], [0, 0]]`` and ``M = [[R^{-1}, 0], [0, 0]]``,
+    ``Pa_k = Pa + tau (Pa Aa + Aa^T Pa - Pa M Pa + Qa)`` has ``P_k`` and ``xi_k`` as its blocks
+    (``b`` never feeds back). It is computed as ``Y + Y^T + tau Qa``, exactly symmetric, with
+
+    .. math:: Y = P_a \bigl(\tau A_a + I/2 - \tfrac{\tau}{2} M P_a\bigr),
+
+    one 9x9 product a step. The weights run side by side (a leading batch
+    axis), each run's arithmetic its own: a schedule does not depend on the weights beside it
+    (a diagonal ``R^{-1}`` scales rows, which is what the product with it gives, bit for bit).
+    The reference and weights enter a block of steps at a time, the block short enough that
+    the per-run data of a block stay within :data:`_EULER_BLOCK_BYTES`.
 
     Returns ``P`` upper triangles ``(B, N + 1, 36)`` and ``xi`` ``(B, N + 1, 8)``.
     """
@@ -331,41 +348,73 @@ def _euler(
     nb = len(weights)
     P_up = np.empty((nb, n + 1, 36))
     xis = np.empty((nb, n + 1, 8))
-    p = np.zeros((nb, 9, 9))
+    # the distinct Q(t) (a sweep over r shares one): each evaluated once a block
+    q_list: list[Weights] = []
+    q_of = np.empty(nb, dtype=np.intp)
     for i, w in enumerate(weights):
-        p[i, :8, :8] = w.S
-    P_up[:, n] = p[:, IU0, IU1]
-    xis[:, n] = 0.0
+        for u, v in enumerate(q_list):
+            if v.q == w.q:
+                q_of[i] = u
+                break
+        else:
+            q_of[i] = len(q_list)
+            q_list.append(w)
+    shared_q = len(q_list) == 1
     r_const = all(w.r.is_constant for w in weights)
+    half_rinv = np.empty((0, 8, 8))
+    rinv_rows: Array | None = None  # a diagonal tau/2 R^-1, repeated along the rows it scales
     if r_const:
         half_rinv = np.stack([0.5 * step * _inverse(w.r.values[0]) for w in weights])
-    half_eye = 0.5 * np.eye(9)
-    buf = np.empty((nb, min(CHUNK, n), 9, 9))
+        if not np.any(half_rinv[:, ~_EYE8]):
+            diagonal = np.diagonal(half_rinv, axis1=1, axis2=2)[:, :, None]
+            rinv_rows = np.ascontiguousarray(np.broadcast_to(diagonal, (nb, 8, 9)))
+    per_run = 1 + (0 if shared_q else 1) + (0 if r_const else 1)
+    block = max(1, min(CHUNK, n, _EULER_BLOCK_BYTES // (648 * (nb * per_run + len(q_list) + 1))))
+    buf = np.empty((block, nb, 9, 9))
+    state = np.zeros((nb, 9, 9))  # Pa at the end of the block being integrated
+    for i, w in enumerate(weights):
+        state[i, :8, :8] = w.S
+    P_up[:, n] = state[:, IU0, IU1]
+    xis[:, n] = 0.0
+    p = state
+    mat = np.zeros((nb, 9, 9))  # tau Aa + I/2 - tau/2 M Pa; its last row is (0, ..., 0, 1/2)
+    mat[:, 8, 8] = 0.5
+    top = mat[:, :8, :]
+    y = np.empty((nb, 9, 9))
     hi = n
     while hi > 0:
-        lo = max(hi - CHUNK, 0)
+        lo = max(hi - block, 0)
         m = hi - lo
         data = slice(lo + 1, hi + 1)  # the data at k + 1 for P_k, k = lo .. hi - 1
         tc = t[data]
         A, c = error_dynamics_on(tc, h_d[data], dh_d[data], disturbance)
-        aa = np.zeros((m, 9, 9))
-        aa[:, :8, :8] = step * A
-        aa[:, :8, 8] = step * c
-        aa += half_eye
-        qa = np.zeros((nb, m, 9, 9))
-        for i, w in enumerate(weights):
-            qa[i, :, :8, :8] = 0.5 * step * w.q.at(tc)
+        aa = np.empty((m, 8, 9))  # the first eight rows of tau Aa + I/2
+        np.multiply(A, step, out=aa[:, :, :8])
+        aa[:, :, :8] += _HALF_EYE8
+        np.multiply(c, step, out=aa[:, :, 8])
+        qa = np.zeros((len(q_list), m, 9, 9))  # tau Qa of each distinct Q
+        for u, v in enumerate(q_list):
+            np.multiply(v.q.at(tc), step, out=qa[u, :, :8, :8])
+        if not shared_q:
+            qa = np.ascontiguousarray(np.swapaxes(qa[q_of], 0, 1))  # (m, B, 9, 9)
         if not r_const:
-            half_rinv_c = np.stack([0.5 * step * _inverse(w.r.at(tc)) for w in weights])
+            half_rinv_c = np.stack(
+                [0.5 * step * _inverse(w.r.at(tc)) for w in weights], axis=1
+            )  # (m, B, 8, 8)
         for j in range(m - 1, -1, -1):
-            hr = half_rinv if r_const else half_rinv_c[:, j]
-            w_ = p @ aa[j]
-            w_ -= (p[:, :, :8] @ hr) @ p[:, :8, :]
-            w_ += qa[:, j]
-            p = w_ + w_.transpose(0, 2, 1)
-            buf[:, j] = p
-        P_up[:, lo:hi] = buf[:, :m, IU0, IU1]
-        xis[:, lo:hi] = buf[:, :m, :8, 8]
+            if rinv_rows is not None:
+                np.multiply(rinv_rows, p[:, :8, :], out=top)
+            else:
+                np.matmul(half_rinv if r_const else half_rinv_c[j], p[:, :8, :], out=top)
+            np.subtract(aa[j], top, out=top)
+            np.matmul(p, mat, out=y)
+            p = buf[j]
+            np.add(y, y.transpose(0, 2, 1), out=p)
+            p += qa[0, j] if shared_q else qa[j]
+        P_up[:, lo:hi] = np.swapaxes(buf[:m, :, IU0, IU1], 0, 1)
+        xis[:, lo:hi] = np.swapaxes(buf[:m, :, :8, 8], 0, 1)
+        state[:] = buf[0]
+        p = state
         hi = lo
     return P_up, xis
 

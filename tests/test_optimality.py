@@ -93,6 +93,17 @@ def test_cost_with_a_drifting_base_and_a_terminal_weight(paper):
     assert dqlqr.cost(trace, weights, scn.robot) != pytest.approx(J, rel=1e-5)
 
 
+def test_cost_with_full_and_varying_weights_is_the_formula_written_out(paper):
+    """Weights that are neither constant nor diagonal (a full R, a Q ramping to a full
+    matrix): the cost's quadratic forms are still the matrices' own."""
+    full = np.full((8, 8), 0.0005) + 0.002 * np.eye(8)
+    weights = Weights(s=0.5, q=[[0.0, 0.01], [1.0, (0.2 * full / 0.002).tolist()]], r=full.tolist())
+    scn = coarse(paper, controller="kff", horizon=1.5)
+    trace = scn.simulate()
+    J = dqlqr.cost(trace, weights, scn.robot)
+    assert J == pytest.approx(written_out_cost(trace, weights, scn.robot), rel=1e-12)
+
+
 # ------------------------------------------------------------ the Crocoddyl problem
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from typing import Any
 
 import numpy as np
 import pytest
@@ -56,6 +57,29 @@ def test_batched_at() -> None:
     q = Weights.paper().q
     assert q.at(np.zeros((2, 3))).shape == (2, 3, 8, 8)
     assert as_weight(1.0, "r").at(np.zeros(4)).shape == (4, 8, 8)
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        0.3,
+        list(np.linspace(0.1, 0.8, 8)),
+        (np.full((8, 8), 0.01) + 0.1 * I8).tolist(),
+        [[0.0, 0.001], [0.5, 0.001], [1.0, 1.0]],
+        [[0.2, list(np.linspace(1.0, 2.0, 8))], [0.9, 0.5]],
+        [[0.0, 0.2], [1.0, (np.full((8, 8), 0.01) + 0.1 * I8).tolist()]],
+    ],
+)
+def test_quadratic_is_the_forms_of_the_matrices_at(spec: Any) -> None:
+    """``x_k' M(t_k) x_k`` by the shortcuts (one matrix, a diagonal) equals the forms of the
+    matrices :meth:`TimeMatrix.at` gives, before, between, at and after the knots."""
+    w = as_weight(spec, "q")
+    t = np.concatenate([[-1.0, 0.0, 0.2, 0.5, 0.9, 1.0, 3.0], np.linspace(0.0, 1.2, 50)])
+    x = np.random.default_rng(0).normal(size=(t.size, 8))
+    want = np.array([xk @ m @ xk for xk, m in zip(x, w.at(t), strict=True)])
+    np.testing.assert_allclose(w.quadratic(t, x), want, rtol=1e-14, atol=0)
+    with pytest.raises(InputError, match="expected times"):
+        w.quadratic(t, x[:-1])
 
 
 def test_describe_round_trip() -> None:

@@ -163,9 +163,11 @@ class TrackingCost:
         return self.total(e, u)
 
 
-def kinematics(robot: Robot, q: ArrayLike) -> tuple[Array, Array]:
-    """``FK(q_k)`` (K, 8) and the pose Jacobians ``J_FK(q_k)`` (K, 8, nv) of the rows of ``q``."""
-    return robot.pose_and_jacobian_many(np.asarray(q, dtype=np.float64))
+def kinematics(robot: Robot, q: ArrayLike, side_of: ArrayLike | None = None) -> tuple[Array, Array]:
+    """``FK(q_k)`` (K, 8) and the pose Jacobians ``J_FK(q_k)`` (K, 8, nv) of the rows of ``q``
+    (each pose on the side of the row of ``side_of``, when given:
+    :meth:`dqlqr.robot.Robot.pose_and_jacobian_many`)."""
+    return robot.pose_and_jacobian_many(np.asarray(q, dtype=np.float64), side_of=side_of)
 
 
 def _base_poses(disturbance: BaseDrift | None, t: Array) -> Array | None:
@@ -202,14 +204,12 @@ def cost(trace: Any, weights: Weights, robot: Robot, disturbance: BaseDrift | No
     # a chunk of steps at a time: the memory stays bounded, not proportional to the horizon
     for sl in chunks(n):
         tt = t[sl]
-        fk, J = kinematics(robot, trace.q[sl])
-        h_base = _base_poses(disturbance, tt)
-        M = task_maps(trace.h_d[sl], h_base)
-        h = fk if h_base is None else dq.mul(h_base, fk)
-        M *= sign.continuous(h, np.asarray(trace.h[sl], dtype=np.float64))[:, None, None]
+        # u enters squared: the sign of a pose (so of its Jacobian) cannot change J, and the
+        # trace's own pose is the cheapest side to take it on
+        _, J = kinematics(robot, trace.q[sl], side_of=trace.h[sl])
+        Jq = np.einsum("kjl,kl->kj", J, np.asarray(trace.qdot[sl], dtype=np.float64))
+        u = np.einsum("kij,kj->ki", task_maps(trace.h_d[sl], _base_poses(disturbance, tt)), Jq)
         e = np.asarray(trace.e[sl], dtype=np.float64)
-        u = -np.einsum("kij,kjl,kl->ki", M, J, np.asarray(trace.qdot[sl], dtype=np.float64))
-        running += float(np.einsum("ki,kij,kj->", e, weights.q.at(tt), e))
-        running += float(np.einsum("ki,kij,kj->", u, weights.r.at(tt), u))
+        running += float(np.sum(weights.q.quadratic(tt, e)) + np.sum(weights.r.quadratic(tt, u)))
     e_n = np.asarray(trace.e[n], dtype=np.float64)
     return float((t[1] - t[0]) * running + e_n @ weights.S @ e_n)

@@ -137,6 +137,11 @@ class TimeMatrix:
         self.values: Array = v
         self._eig_min = np.asarray(eig[:, 0], dtype=np.float64)
         self._eig_max = np.asarray(eig[:, -1], dtype=np.float64)
+        # the knots' diagonals when every knot is diagonal (the paper's weights), else None
+        diagonal = np.diagonal(v, axis1=1, axis2=2)
+        self._diagonal: Array | None = None
+        if np.array_equal(v, diagonal[:, :, None] * np.eye(8)):
+            self._diagonal = np.ascontiguousarray(diagonal)
 
     @classmethod
     def constant(cls, value: ArrayLike, name: str = "weight") -> TimeMatrix:
@@ -166,17 +171,52 @@ class TimeMatrix:
 
     def at(self, t: ArrayLike) -> Array:
         """The weight at times ``t`` (scalar or shape ``S``), as ``S + (8, 8)``."""
+        tt = self._times_of(t)
+        if self.times.size == 1:
+            return np.broadcast_to(self.values[0], tt.shape + (8, 8)).copy()
+        return self._interpolate(self.values, tt)
+
+    def quadratic(self, t: ArrayLike, x: ArrayLike) -> Array:
+        r"""The quadratic forms ``x_k^T M(t_k) x_k`` (K,) of the vectors ``x`` (K, 8) at ``t`` (K,).
+
+        Equal to ``einsum("ki,kij,kj->k", x, self.at(t), x)`` up to rounding, without the
+        ``(K, 8, 8)`` array when it can: a constant weight is one matrix, and a diagonal one
+        (every knot diagonal, as the paper's) is its interpolated diagonal,
+        ``sum_i M_ii(t_k) x_{k,i}^2``.
+        """
+        tt = self._times_of(t)
+        xx = np.asarray(x, dtype=np.float64)
+        if xx.shape != tt.shape + (8,) or tt.ndim != 1:
+            raise InputError.about(
+                self.name, f"expected times (K,) and vectors (K, 8), got {tt.shape} and {xx.shape}"
+            )
+        one = self.times.size == 1
+        if self._diagonal is not None:
+            squares = xx * xx
+            if one:
+                out: Array = squares @ self._diagonal[0]
+            else:
+                out = np.einsum("ki,ki->k", squares, self._interpolate(self._diagonal, tt))
+            return out
+        if one:
+            return np.einsum("ki,ij,kj->k", xx, self.values[0], xx)
+        return np.einsum("ki,kij,kj->k", xx, self._interpolate(self.values, tt), xx)
+
+    def _times_of(self, t: ArrayLike) -> Array:
         tt = np.asarray(t, dtype=np.float64)
         if not np.all(np.isfinite(tt)):
             raise InputError.about(self.name, "times must be finite, got NaN or inf")
+        return tt
+
+    def _interpolate(self, knots: Array, tt: Array) -> Array:
+        """``knots`` (K, ...) interpolated piecewise linearly at ``tt`` (two knots or more)."""
         k = self.times.size
-        if k == 1:
-            return np.broadcast_to(self.values[0], tt.shape + (8, 8)).copy()
         i = np.clip(np.searchsorted(self.times, tt, side="right") - 1, 0, k - 2)
         t0, t1 = self.times[i], self.times[i + 1]
-        w = np.clip((tt - t0) / (t1 - t0), 0.0, 1.0)[..., None, None]
+        w = np.clip((tt - t0) / (t1 - t0), 0.0, 1.0).reshape(tt.shape + (1,) * (knots.ndim - 1))
         # (1 - w) M0 + w M1 is exact at both knots, unlike M0 + w (M1 - M0)
-        return (1.0 - w) * self.values[i] + w * self.values[i + 1]
+        out: Array = (1.0 - w) * knots[i] + w * knots[i + 1]
+        return out
 
     def describe(self) -> float | list[Any]:
         """The shortest spec that :func:`as_weight` turns back into this weight (JSON-able)."""

@@ -8,17 +8,26 @@ Ours: the command ``dqlqr sweep paper --over time.step=0.001 --over weights.r=lo
 for the child). The peer: DQ Robotics K+FF loops of the same 3000 steps as a user writes them
 (reference from DQ objects each step, ``numpy.linalg.pinv``), timed on ``--peer-loops`` loops
 and scaled to 256. Target: ours / peer <= 1/20.
+
+Then a breakdown of where the process's time goes, from the same sweep run once more inside
+this process (``dqlqr.sweep``) with timers around its three parts: planning (``plan_many``), the
+closed loops (``simulate_many``) and finishing each row (``Scenario.finish``: its cost ``J``
+and checks); the rest of that run is the sweep's own work (grid, rows, file), and what the
+whole command takes beyond that run is start-up (interpreter, imports, the CLI).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 from common import (
     THETA0,
@@ -54,6 +63,47 @@ def time_command(cmd: list[str]) -> float:
     return time.perf_counter() - start
 
 
+@contextlib.contextmanager
+def timed(owner: Any, name: str, into: dict[str, float], label: str) -> Iterator[None]:
+    """Add the wall time of every call of ``owner.name`` to ``into[label]`` inside the block."""
+    original: Callable[..., Any] = getattr(owner, name)
+
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        start = time.perf_counter()
+        try:
+            return original(*args, **kwargs)
+        finally:
+            into[label] = into.get(label, 0.0) + time.perf_counter() - start
+
+    setattr(owner, name, wrapper)
+    try:
+        yield
+    finally:
+        setattr(owner, name, original)
+
+
+def breakdown(points: int, out: Path) -> dict[str, float]:
+    """Seconds of planning, loops, rows' finish and the rest, of one in-process sweep."""
+    import dqlqr
+    import dqlqr.loop
+    import dqlqr.planner
+    from dqlqr.scenario import Scenario
+
+    parts: dict[str, float] = {}
+    over = {"time.step": "0.001", "weights.r": f"log:1e-4:1:{points}"}
+    with (
+        pin_blas(),
+        timed(dqlqr.planner, "plan_many", parts, "planning (plan_many)"),
+        timed(dqlqr.loop, "simulate_many", parts, "closed loops (simulate_many)"),
+        timed(Scenario, "finish", parts, "rows' cost J and checks (Scenario.finish)"),
+    ):
+        start = time.perf_counter()
+        dqlqr.sweep("paper", over=over, out=out, overwrite=True)
+        parts["total"] = time.perf_counter() - start
+    assert len(parts) == 4, f"a timer saw no call: {sorted(parts)}"
+    return parts
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
@@ -80,6 +130,8 @@ def main() -> None:
         ours = [time_command(cmd) for _ in range(args.repeats)]
         rows = out.read_text().splitlines()
         assert len(rows) == args.points + 1 and all(r.endswith(",ok") for r in rows[1:])
+        parts = breakdown(args.points, Path(tmp) / "in-process.csv")
+        assert (Path(tmp) / "in-process.csv").read_text().splitlines() == rows
 
     from dqlqr.robot import load_robot
 
@@ -104,6 +156,13 @@ def main() -> None:
         )
     )
     print(verdict(med(ours) / med(peer_times), 1 / 20, "issue 11, sweep vs DQ Robotics loops"))
+    print("where the time goes (one in-process run of the same sweep):")
+    total = parts.pop("total")
+    for label, seconds in parts.items():
+        print(row(f"  {label}", seconds, "s"))
+    own = total - sum(parts.values())
+    print(row("  the sweep's own work (grid, rows, results file)", own, "s"))
+    print(row("  start-up: the whole command less that run", med(ours) - total, "s"))
 
 
 if __name__ == "__main__":

@@ -45,6 +45,14 @@ ROOT = Path(__file__).resolve().parents[1]
 ONE_THREAD = {k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
 
 
+def sweep_command(out: Path, *over: str) -> list[str]:
+    """``dqlqr sweep paper --over ... --workers 1 -q --overwrite -o out``."""
+    overs = [part for o in over for part in ("--over", o)]
+    return dqlqr_command(
+        "sweep", "paper", *overs, "--workers", "1", "-q", "--overwrite", "-o", str(out)
+    )
+
+
 def dqlqr_command(*args: str) -> list[str]:
     """``dqlqr ARGS`` from this checkout, as a child process."""
     return [sys.executable, "-m", "dqlqr_cli.app", *args]
@@ -113,21 +121,10 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "r.csv"
-        cmd = dqlqr_command(
-            "sweep",
-            "paper",
-            "--over",
-            "time.step=0.001",
-            "--over",
-            f"weights.r=log:1e-4:1:{args.points}",
-            "--workers",
-            "1",
-            "-q",
-            "--overwrite",
-            "-o",
-            str(out),
-        )
+        cmd = sweep_command(out, "time.step=0.001", f"weights.r=log:1e-4:1:{args.points}")
+        tiny = sweep_command(Path(tmp) / "tiny.csv", "time.step=0.5", "weights.r=0.001")
         ours = [time_command(cmd) for _ in range(args.repeats)]
+        startup = [time_command(tiny) for _ in range(args.repeats)]
         rows = out.read_text().splitlines()
         assert len(rows) == args.points + 1 and all(r.endswith(",ok") for r in rows[1:])
         parts = breakdown(args.points, Path(tmp) / "in-process.csv")
@@ -158,11 +155,11 @@ def main() -> None:
     print(verdict(med(ours) / med(peer_times), 1 / 20, "issue 11, sweep vs DQ Robotics loops"))
     print("where the time goes (one in-process run of the same sweep):")
     total = parts.pop("total")
+    print(row("  start-up: the command on a sweep of one 6-step run", med(startup), "s"))
     for label, seconds in parts.items():
         print(row(f"  {label}", seconds, "s"))
     own = total - sum(parts.values())
     print(row("  the sweep's own work (grid, rows, results file)", own, "s"))
-    print(row("  start-up: the whole command less that run", med(ours) - total, "s"))
 
 
 if __name__ == "__main__":

@@ -32,7 +32,7 @@ TOLERANCE = 1e-9
 def continuous(h: Array, h_prev: Array) -> Array:
     """The signs ``(m,)`` (``+1`` or ``-1``) that put each pose ``h (m, 8)`` on the side of
     ``h_prev (m, 8)``: ``-1`` where the rotation parts have ``h . h_prev < 0``."""
-    dot = np.einsum("ij,ij->i", h[:, :4], h_prev[:, :4])
+    dot = (h[:, :4] * h_prev[:, :4]).sum(axis=1)
     return np.where(dot < 0.0, -1.0, 1.0)
 
 

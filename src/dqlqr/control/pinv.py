@@ -36,8 +36,26 @@ try:  # the gufuncs behind np.linalg.eigvalsh / solve, without their per-call Py
     def _linsolve(G: Array, b: Array) -> Array:
         return np.asarray(_gufuncs.solve(G, b, signature="dd->d"))
 
+    def _eigh(G: Array) -> tuple[Array, Array]:
+        w, V = _gufuncs.eigh_lo(G, signature="d->dd")
+        return np.asarray(w), np.asarray(V)
+
+    def _cholesky(G: Array) -> Array:
+        """Lower Cholesky factors; a matrix that is not positive definite gets NaN (no error)."""
+        return np.asarray(_gufuncs.cholesky_lo(G, signature="d->d"))
+
 except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
-    _eigvalsh, _linsolve = np.linalg.eigvalsh, np.linalg.solve  # type: ignore[assignment]
+    _eigvalsh, _linsolve, _eigh = np.linalg.eigvalsh, np.linalg.solve, np.linalg.eigh  # type: ignore[assignment]
+
+    def _cholesky(G: Array) -> Array:
+        out = np.full_like(G, np.nan)
+        for i, g in enumerate(G):
+            try:
+                out[i] = np.linalg.cholesky(g)
+            except np.linalg.LinAlgError:
+                pass
+        return out
+
 
 #: The largest rank of ``N`` (and of the pose Jacobian): unit dual quaternions form a
 #: 6-dimensional space, so a 7-joint arm's ``N`` has a 7th singular value that is always zero.
@@ -100,12 +118,37 @@ class Pseudoinverse:
         return x[0], float(s_min[0])
 
 
-#: Batches up to this size go row by row through LAPACK (numpy's batched calls cost more there).
-_SMALL_BATCH = 4
+#: The relative accuracy to which :class:`BatchPseudoinverse` certifies ``s_min^2``.
+_CERTIFIED = 1e-10
 
 
 class BatchPseudoinverse:
-    """:meth:`Pseudoinverse.solve` for ``m`` systems at once, one pseudo-inverse each.
+    r""":meth:`Pseudoinverse.solve` for ``m`` systems at once, one pseudo-inverse each, step after
+    step of a closed loop.
+
+    **s_min without an eigenvalue solver.** Far from singular, one step costs two batched
+    linear solves and a batched Cholesky factorisation, not an eigenvalue problem. With
+    ``G = N^T N``, and each run's ``lambda = s_min^2`` and eigenvector ``v`` of the two steps
+    before (the warm start):
+
+    1. one solve gives both the normal equations' ``x = G^-1 N^T b`` and one step of inverse
+       iteration shifted to ``sigma = 2 lambda_{k-1} - lambda_{k-2}`` (the eigenvalue
+       extrapolated from the last two), ``(G - sigma I) w = v_{k-1}``: ``G`` changes little
+       from a step to the next, so ``w`` is the new eigenvector to a small fraction of the
+       step's change;
+    2. its Rayleigh quotient ``mu = sigma + w^T v / w^T w`` is an upper bound of the new
+       ``lambda_min`` (any Rayleigh quotient is, to the solve's rounding ``eps ||G||``);
+    3. ``G - mu (1 - 1e-10) I`` has a Cholesky factor if and only if ``lambda_min > mu (1 -
+       1e-10)``: when it has one, ``lambda_min`` is certified within ``1e-10`` relative of
+       ``mu`` (``s_min`` within ``5e-11``; on the paper's runs ``mu`` is within ``1e-13`` at
+       99% of the steps), and the normal equations are certified usable when also ``mu (1 -
+       1e-10) >= (1.01 threshold)^2`` and ``trace(G) <= 1e4 mu (1 - 1e-10)`` (so
+       ``cond(G) <= 1e4``).
+
+    A run without a warm start (the first step), or whose certificate fails (an eigenvalue
+    crossing, a jump), gets the eigenvalue problem (``eigh``) and the exact test of
+    :meth:`Pseudoinverse.solve`; near singularity the SVD. Every run's numbers depend on its
+    own rows only, so a run gives the same bits whatever runs share its batch.
 
     A pseudo-inverse class of the user's (a subclass overriding ``solve``) is called row by row.
     """
@@ -119,11 +162,18 @@ class BatchPseudoinverse:
         self.threshold = np.array([p.threshold for p in pinvs])
         self.damping = np.array([p.damping for p in pinvs])
         self.min2 = (1.01 * self.threshold) ** 2
+        # the warm start: s_min^2 of the last two steps and the last eigenvector
+        self.lam = np.full(len(pinvs), np.nan)
+        self.lam_before = np.full(len(pinvs), np.nan)
+        self.vec: Array | None = None
 
     def solve(self, N: Array, b: Array) -> tuple[Array, Array]:
-        """``(x (m, nv), s_min (m,))`` for ``N (m, 8, nv)``, ``b (m, 8)``."""
+        """``(x (m, nv), s_min (m,))`` for ``N (m, 8, nv)``, ``b (m, 8)``; the next call is
+        taken to be the next step of the same ``m`` systems (class docstring)."""
+        if self.vec is None:
+            self.vec = np.zeros((N.shape[0], N.shape[2]))
         if self.all_own:
-            return self._solve(N, b, slice(None))
+            return self._solve(N, b, np.arange(N.shape[0]))
         m, _, nv = N.shape
         x, s_min = np.empty((m, nv)), np.empty(m)
         own = self.own
@@ -133,41 +183,94 @@ class BatchPseudoinverse:
             x[i], s_min[i] = self.pinvs[i].solve(N[i], b[i])
         return x, s_min
 
-    def _solve(self, N: Array, b: Array, rows: Any) -> tuple[Array, Array]:
+    def _solve(self, N: Array, b: Array, rows: NDArray[np.intp]) -> tuple[Array, Array]:
         m, _, nv = N.shape
         if nv > TASK_RANK:  # redundant: N^T N is singular by construction
-            G = rhs = None
-            finite = np.isfinite(N.sum()) and np.isfinite(b.sum())
-        else:
-            Nt = N.transpose(0, 2, 1)
-            G = Nt @ N
-            rhs = Nt @ b[..., None]
-            with np.errstate(invalid="ignore"):
-                finite = np.isfinite(G.sum()) and np.isfinite(rhs.sum())
-        if not finite:
-            # a run gone non-finite (diverged) gets NaN; the others are solved as they would be
-            good = np.isfinite(N).all(axis=(1, 2)) & np.isfinite(b).all(axis=1)
-            if G is not None and rhs is not None:
-                good &= np.isfinite(G).all(axis=(1, 2)) & np.isfinite(rhs).all(axis=(1, 2))
-            x, s_min = np.full((m, nv), np.nan), np.full(m, np.nan)
-            if good.any():
-                idx = np.arange(m)[rows] if isinstance(rows, slice) else np.asarray(rows)
-                x[good], s_min[good] = self._solve(N[good], b[good], idx[good])
-            return x, s_min
-        thr, min2 = self.threshold[rows], self.min2[rows]
-        if G is None or rhs is None:
-            return _solve_svd(N, b, thr, self.damping[rows])
-        w = _eigvalsh(G)
-        lo = w[:, 0]
-        ok = (lo >= min2) & (lo * _NORMAL_COND2 >= w[:, -1])
+            if not (np.isfinite(N.sum()) and np.isfinite(b.sum())):
+                return self._not_finite(N, b, rows, None, None)
+            return _solve_svd(N, b, self.threshold[rows], self.damping[rows])
+        Nt = N.transpose(0, 2, 1)
+        G = Nt @ N
+        rhs = Nt @ b[..., None]
+        with np.errstate(invalid="ignore"):
+            if not (np.isfinite(G.sum()) and np.isfinite(rhs.sum())):
+                return self._not_finite(N, b, rows, G, rhs)
+        assert self.vec is not None
+        lam, vec, before = self.lam[rows], self.vec[rows], self.lam_before[rows]
+        self.lam_before[rows] = lam
+        eye = _EYES.get(nv)
+        if eye is None:
+            eye = _EYES[nv] = np.eye(nv)
+        warm = np.isfinite(lam)
+        all_warm = bool(warm.all())
+        with np.errstate(invalid="ignore", divide="ignore"):
+            if all_warm or warm.any():
+                # the eigenvalue extrapolated from the last two steps (the last one at a restart)
+                shift = 2.0 * lam - before
+                if not all_warm or not np.isfinite(before.sum()):
+                    shift = np.where(np.isfinite(shift), shift, np.where(warm, lam, 0.0))
+                A = np.empty((2 * m, nv, nv))
+                A[:m] = G
+                np.subtract(G, shift[:, None, None] * eye, out=A[m:])
+                B = np.empty((2 * m, nv, 1))
+                B[:m] = rhs
+                B[m:, :, 0] = vec
+                X = _linsolve(A, B)[..., 0]
+                x, w = X[:m], X[m:]
+                ww = (w * w).sum(axis=1)
+                mu = shift + (w * vec).sum(axis=1) / ww
+                low = mu * (1.0 - _CERTIFIED)
+                L = _cholesky(G - low[:, None, None] * eye)
+                trace = G.reshape(m, nv * nv)[:, :: nv + 1].sum(axis=1)
+                ok = (
+                    np.isfinite(L[:, -1, -1])
+                    & (low >= self.min2[rows])
+                    & (trace <= _NORMAL_COND2 * low)
+                )
+                if not all_warm:
+                    ok &= warm
+            else:
+                x, ok = _linsolve(G, rhs)[..., 0], warm
         if ok.all():
-            return _linsolve(G, rhs)[..., 0], np.sqrt(lo)
-        x, s_min = np.empty((m, nv)), np.empty(m)
-        x[ok] = _linsolve(G[ok], rhs[ok])[..., 0]
-        s_min[ok] = np.sqrt(lo[ok])
+            self.lam[rows] = mu
+            self.vec[rows] = w / np.sqrt(ww)[:, None]
+            return x, np.sqrt(mu)
+        # the rows not certified: the eigenvalue problem, and the exact test
+        s_min = np.empty(m)
+        if ok.any():
+            self.lam[rows[ok]] = mu[ok]
+            self.vec[rows[ok]] = w[ok] / np.sqrt(ww[ok])[:, None]
+            s_min[ok] = np.sqrt(mu[ok])
         bad = ~ok
-        x[bad], s_min[bad] = _solve_svd(N[bad], b[bad], thr[bad], self.damping[rows][bad])
+        lo_all, V = _eigh(G[bad])
+        lo = lo_all[:, 0]
+        self.lam[rows[bad]] = lo
+        self.vec[rows[bad]] = V[:, :, 0]
+        with np.errstate(invalid="ignore"):
+            s_min[bad] = np.sqrt(lo)
+        near = (lo < self.min2[rows[bad]]) | (lo * _NORMAL_COND2 < lo_all[:, -1])
+        if near.any():  # near singular: the SVD, damped below the threshold
+            idx = np.flatnonzero(bad)[near]
+            x[idx], s_min[idx] = _solve_svd(
+                N[idx], b[idx], self.threshold[rows[idx]], self.damping[rows[idx]]
+            )
         return x, s_min
+
+    def _not_finite(
+        self, N: Array, b: Array, rows: NDArray[np.intp], G: Array | None, rhs: Array | None
+    ) -> tuple[Array, Array]:
+        """A run gone non-finite (diverged) gets NaN; the others are solved as they would be."""
+        m, _, nv = N.shape
+        good = np.isfinite(N).all(axis=(1, 2)) & np.isfinite(b).all(axis=1)
+        if G is not None and rhs is not None:
+            good &= np.isfinite(G).all(axis=(1, 2)) & np.isfinite(rhs).all(axis=(1, 2))
+        x, s_min = np.full((m, nv), np.nan), np.full(m, np.nan)
+        if good.any():
+            x[good], s_min[good] = self._solve(N[good], b[good], rows[good])
+        return x, s_min
+
+
+_EYES: dict[int, Array] = {}
 
 
 def _solve_one(N: Array, b: Array, threshold: float, damping: float) -> tuple[Array, float]:

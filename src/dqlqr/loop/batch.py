@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from dqlqr import dualquat as dq
 from dqlqr import rows, sign
-from dqlqr.control import BatchPseudoinverse, Controller
+from dqlqr.control import AffineLaw, BatchPseudoinverse, Controller
 from dqlqr.disturbance import BaseDrift
 from dqlqr.dualquat import HMC, ONE
 from dqlqr.errors import InputError, RunError
@@ -249,10 +249,12 @@ class _Loop:
         self.chunk = min(n1, max(_MIN_CHUNK, _CHUNK_RUN_STEPS // m))
         self.block = -1
         nq, nv = robot.nq, robot.nv
-        self.q_rec = np.empty((m, n1, nq))
-        self.qdot_rec = np.empty((m, n1, nv))
-        self.h_rec, self.e_rec, self.u_rec = (np.empty((m, n1, 8)) for _ in range(3))
-        self.smin_rec = np.empty((m, n1))
+        # step-major, so that a step's rows of all runs are written at once; a run's trace views
+        # its column
+        self.q_rec = np.empty((n1, m, nq))
+        self.qdot_rec = np.empty((n1, m, nv))
+        self.h_rec, self.e_rec, self.u_rec = (np.empty((n1, m, 8)) for _ in range(3))
+        self.smin_rec = np.empty((n1, m))
         self.flags = np.zeros((m, n1), dtype=np.int8)
         self.alive = np.array([f is None for f in failed])
         self.any_failed = not self.alive.all()
@@ -281,21 +283,23 @@ class _Loop:
         self.hc = (h_d @ HMC).reshape(c, 8, 8)
         self.hcT = np.ascontiguousarray(self.hc.transpose(0, 2, 1))
         m = len(self.controllers)
-        laws = []
+        signed = {1.0: (h_d, dh_d), -1.0: (-h_d, -dh_d)}
+        laws: list[AffineLaw] = []
         for i, ctrl in enumerate(self.controllers):
             if self.laws[i]:
-                s = self.sign[i]
-                laws.append(ctrl.law(sl, s * h_d, s * dh_d))
-        with_f = any(law is not None and law.F is not None for law in laws)
-        # step-major, so that one step's laws of all runs are contiguous
-        GF = np.zeros((c, m, 8, 16 if with_f else 8))
-        f = np.zeros((c, m, 8))
+                law = ctrl.law(sl, *signed[float(self.sign[i])])
+                assert law is not None  # _is_affine
+                laws.append(law)
+        with_f = any(law.F is not None for law in laws)
+        # run-major: each run's law is one contiguous copy; a step's laws of all runs are then
+        # one strided view, a matrix per run
+        GF = np.zeros((m, c, 8, 16 if with_f else 8))
+        f = np.zeros((m, c, 8))
         for i, law in zip((i for i in range(m) if self.laws[i]), laws, strict=True):
-            assert law is not None
-            GF[:, i, :, :8] = law.G
+            GF[i, :, :, :8] = law.G
             if law.F is not None:
-                GF[:, i, :, 8:] = law.F
-            f[:, i] = law.f
+                GF[i, :, :, 8:] = law.F
+            f[i] = law.f
         self.GF, self.f, self.with_f = GF, f, with_f
 
     def step(self, k: int) -> None:
@@ -312,7 +316,7 @@ class _Loop:
         e = ONE - self.sign_e * rows.matmul(h, self.hcT[j])  # Eq. (4): e = 1 - h* (s h_d)
         N = self.sign_N * (self.hc[j] @ J)  # N = H8-(s h_d) C8 J
         x = np.concatenate((e, h), axis=1) if self.with_f else e
-        b = (self.GF[j] @ x[..., None])[..., 0] + self.f[j]  # -u
+        b = (self.GF[:, j] @ x[..., None])[..., 0] + self.f[:, j]  # -u
         for i in self.custom:
             si = s[i]
             u_i = self.controllers[i].task_command(
@@ -331,12 +335,12 @@ class _Loop:
                 qdot[i], self.flags[i, k] = self.limits.apply(q[i], qdot[i], self.step_s)
         if self.any_failed:
             qdot[~self.alive] = 0.0  # a failed run stays where it stopped
-        self.q_rec[:, k] = q
-        self.qdot_rec[:, k] = qdot
-        self.h_rec[:, k] = h
-        self.e_rec[:, k] = e
-        np.negative(b, out=self.u_rec[:, k])
-        self.smin_rec[:, k] = smin
+        self.q_rec[k] = q
+        self.qdot_rec[k] = qdot
+        self.h_rec[k] = h
+        self.e_rec[k] = e
+        np.negative(b, out=self.u_rec[k])
+        self.smin_rec[k] = smin
         if k < self.t.size - 1:
             self.plant.apply(qdot, self.step_s)
 
@@ -373,17 +377,19 @@ class _Loop:
                 **extra,
                 "reference_sign": s,
                 "plant": self.plant.describe(run=i),
-                "limits": limits_report(self.robot, self.limits, self.flags[i], self.qdot_rec[i]),
+                "limits": limits_report(
+                    self.robot, self.limits, self.flags[i], self.qdot_rec[:, i]
+                ),
             }
             trace = Trace(
                 self.t,
-                self.q_rec[i],
-                self.qdot_rec[i],
-                self.h_rec[i],
+                self.q_rec[:, i],
+                self.qdot_rec[:, i],
+                self.h_rec[:, i],
                 self.h_d * s,
-                self.e_rec[i],
-                self.u_rec[i],
-                self.smin_rec[i],
+                self.e_rec[:, i],
+                self.u_rec[:, i],
+                self.smin_rec[:, i],
                 meta,
                 limit_flags=self.flags[i],
                 records={name: a[i] for name, a in records.items()},

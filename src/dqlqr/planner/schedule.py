@@ -177,6 +177,12 @@ class Schedule:
         self._P_upper = np.ascontiguousarray(P_upper, dtype=np.float64)
         self.xi = np.ascontiguousarray(xi, dtype=np.float64)
         self._rinv_const = None if rinv_const is None else np.array(rinv_const, dtype=np.float64)
+        # R^-1 = rho I (the paper's weights): R^-1 P is rho P, bit for bit, without a product
+        self._rinv_scalar: float | None = None
+        if self._rinv_const is not None:
+            rho = float(self._rinv_const[0, 0])
+            if np.array_equal(self._rinv_const, rho * np.eye(8)) and np.isfinite(rho):
+                self._rinv_scalar = rho
         self._rinv_upper = rinv_upper
         self.meta = meta
         # k_k = R_k^-1 xi_k, so that a command is one matvec and one add
@@ -259,7 +265,11 @@ class Schedule:
 
     def gains(self, steps: slice | NDArray[Any]) -> Array:
         """The feedback gains ``R_k^{-1} P_k`` (c, 8, 8) of the grid steps ``steps``."""
-        return self._rinv(steps) @ self._P_upper[steps][:, PACK]
+        P = self._P_upper[steps][:, PACK]
+        if self._rinv_scalar is not None:
+            P *= self._rinv_scalar
+            return P
+        return self._rinv(steps) @ P
 
     def index(self, t: float) -> int:
         """The grid index ``k`` nearest to time ``t``; InputError outside ``[0, t_f]``."""

@@ -81,6 +81,8 @@ class Robot:
     _tool_quat: tuple[float, float, float, float] = field(init=False, repr=False)
     _links: tuple[_Link, ...] = field(init=False, repr=False)
     _chain_vectorised: bool = field(init=False, repr=False)
+    _forests: dict[int, _Forest] = field(init=False, repr=False)
+    _off_chain: NDArray[np.intp] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         import pinocchio as pin
@@ -99,6 +101,14 @@ class Robot:
         self.frame_id = int(self.model.getFrameId(self.frame))
         self._world = pin.ReferenceFrame.WORLD
         self._build_chain()
+        self._forests = {}
+        support = self.model.supports[int(self.model.frames[self.frame_id].parentJoint)]
+        carried = {
+            int(self.model.joints[j].idx_v) + d
+            for j in list(support)[1:]
+            for d in range(self.model.joints[j].nv)
+        }
+        self._off_chain = np.array([v for v in range(self.nv) if v not in carried], dtype=np.intp)
 
     # ----------------------------------------------------------------- description
 
@@ -375,9 +385,12 @@ class Robot:
     ) -> tuple[Array, Array]:
         """``(h, J)`` of ``m`` configurations ``q (m, nq)``: ``(m, 8)`` and ``(m, 8, nv)``.
 
-        One Pinocchio call per configuration, the rest vectorised. Signs: each pose is taken on
-        the side of the row of ``side_of (m, 8)`` (:func:`dqlqr.sign.continuous`: what a
-        closed loop wants from one step to the next, and the cheapest), or, without
+        One Pinocchio call (``computeJointJacobians``) for up to ``_FOREST`` configurations at a
+        time, on a model of that many copies of the arm side by side (:class:`_Forest`), the
+        rest vectorised; each row is computed as it would be alone, bit for bit. Signs: each
+        pose is taken on the side of the row of ``side_of (m, 8)``
+        (:func:`dqlqr.sign.continuous`: what a closed loop wants from one step to the next, and
+        the cheapest), or, without
         ``side_of``, the chain product's (as :meth:`pose`).
         """
         Q = np.asarray(q, dtype=np.float64)
@@ -389,35 +402,56 @@ class Robot:
             )
         if not np.isfinite(Q.sum()):
             raise InputError.about("q", f"not finite (NaN or infinity) for robot {self.name!r}")
-        import pinocchio as pin
-
-        model, data, fid, world = self.model, self.data, self.frame_id, self._world
-        jacobian, placement, xyzquat = (
-            pin.computeFrameJacobian,
-            pin.updateFramePlacement,
-            pin.SE3ToXYZQUAT,
-        )
         m = Q.shape[0]
-        slow = side_of is None and not self._chain_vectorised
-        chain: list[Any] = []
-        J6s, Xs = [], []
-        for qi in Q:
-            J6s.append(jacobian(model, data, qi, fid, world))
-            Xs.append(xyzquat(placement(model, data, fid)))
-            if slow:
-                chain.append(self._sign_quaternion(qi))
-        J6 = np.array(J6s).reshape(m, 6, self.nv)
-        X = np.array(Xs)
+        # (6, m, nv + 3): each configuration's WORLD Jacobian and its three probe columns
+        W = (
+            np.concatenate(
+                [
+                    self._forest(min(_FOREST, m - i)).jacobians(Q[i : i + _FOREST])
+                    for i in range(0, m, _FOREST)
+                ],
+                axis=1,
+            )
+            if m > _FOREST
+            else self._forest(m).jacobians(Q)
+        )
+        nv = self.nv
+        probes = W[:, :, nv:].transpose(1, 2, 0)  # (m, 3, 6): probe c's column [t x a_c; a_c]
+        R = probes[:, :, 3:].transpose(0, 2, 1)  # the tool's axes a_c: the columns of R
+        # t = (1/2) sum_c a_c x (t x a_c) = vee of (1/2) sum_c a_c (t x a_c)^T, and Shepperd:
+        # the largest of 4 x^2, 4 y^2, 4 z^2, 4 w^2 and its row of 4 q q^T, all linear in R
+        # and in sum_c a_c (t x a_c)^T: one product with a constant
+        RB = np.concatenate((R.reshape(m, 9), (R @ probes[:, :, :3]).reshape(m, 9)), axis=1)
+        PT = rows.matmul(RB, _QUAT_T)
+        P = PT[:, :16] + _QUAT_ONE
+        t = PT[:, 16:]
+        rows_m = np.arange(m)
+        big = np.argmax(P[:, ::5], axis=1)
+        P = P.reshape(m, 4, 4)[rows_m, big]
+        quat = P * (0.5 / np.sqrt(P[rows_m, big]))[:, None]  # (x, y, z, w), Pinocchio's order
         # h = r + eps (1/2) t r, linear in the quaternion and bilinear in (t, quaternion): one
-        # product of [quaternion, t (x) quaternion] with a constant, in Pinocchio's sign
-        z = np.concatenate((X[:, 3:], (X[:, :3, None] * X[:, None, 3:]).reshape(m, 12)), axis=1)
+        # product of [quaternion, t (x) quaternion] with a constant
+        z = np.concatenate((quat, (t[:, :, None] * quat[:, None, :]).reshape(m, 12)), axis=1)
         h = rows.matmul(z, _POSE)
         if side_of is not None:
             side = np.asarray(side_of, dtype=np.float64)[:, :4]
+        elif self._chain_vectorised:
+            side = self._chain_many(Q)
         else:
-            side = np.array(chain) if slow else self._chain_many(Q)
+            side = np.array([self._chain_floats(qi) for qi in Q])
         h *= sign.continuous(h, side)[:, None]
+        J6 = W[:, :, :nv].transpose(1, 0, 2)
+        if self._off_chain.size:  # a branch that does not carry the tool: not in its Jacobian
+            J6 = J6.copy()
+            J6[:, :, self._off_chain] = 0.0
         return h, rows.matmul(h, JK).reshape(m, 8, 6) @ J6
+
+    def _forest(self, k: int) -> _Forest:
+        """The model of ``k`` copies of the arm (:class:`_Forest`), built once per ``k``."""
+        forest = self._forests.get(k)
+        if forest is None:
+            forest = self._forests[k] = _Forest(self.model, self.frame_id, k)
+        return forest
 
     def chain_quaternion(self, q: ArrayLike) -> Array:
         """The rotation part (4,) of the product of the joints' dual quaternions along the
@@ -520,6 +554,87 @@ class Robot:
 #: ``K(h) = (1/2) H8-(h)[:, (5, 6, 7, 1, 2, 3)]`` is linear in ``h``: ``K.ravel() = h @ JK``.
 JK = np.stack([0.5 * dq.hminus(np.eye(8)[j])[:, [5, 6, 7, 1, 2, 3]].ravel() for j in range(8)])
 JK.setflags(write=False)
+
+
+#: Configurations per Pinocchio call of :meth:`Robot.pose_and_jacobian_many` (the forest's
+#: ``Data`` has matrices of ``(k (nv + 3))^2`` entries: keep it small).
+_FOREST = 32
+
+#: ``P = R.ravel() @ _QUAT + _QUAT_ONE`` is the 4x4 matrix ``4 q q^T`` of the rotation ``R``'s
+#: quaternion ``q = (x, y, z, w)`` (its entries are sums and differences of ``R``'s, and of 1).
+_QUAT = np.zeros((9, 16))
+_QUAT_ONE = np.zeros(16)
+for (_a, _b), _terms in {
+    (0, 0): ((0, 0, 1), (1, 1, -1), (2, 2, -1)),
+    (1, 1): ((0, 0, -1), (1, 1, 1), (2, 2, -1)),
+    (2, 2): ((0, 0, -1), (1, 1, -1), (2, 2, 1)),
+    (3, 3): ((0, 0, 1), (1, 1, 1), (2, 2, 1)),
+    (0, 1): ((0, 1, 1), (1, 0, 1)),
+    (0, 2): ((0, 2, 1), (2, 0, 1)),
+    (1, 2): ((1, 2, 1), (2, 1, 1)),
+    (3, 0): ((2, 1, 1), (1, 2, -1)),
+    (3, 1): ((0, 2, 1), (2, 0, -1)),
+    (3, 2): ((1, 0, 1), (0, 1, -1)),
+}.items():
+    for _i, _j, _c in _terms:
+        _QUAT[3 * _i + _j, 4 * _a + _b] = _QUAT[3 * _i + _j, 4 * _b + _a] = _c
+    if _a == _b:
+        _QUAT_ONE[5 * _a] = 1.0
+_QUAT.setflags(write=False)
+_QUAT_ONE.setflags(write=False)
+
+#: ``[R.ravel(), B.ravel()] @ _QUAT_T = [4 q q^T - [1 on the diagonal], t]`` with
+#: ``B = sum_c a_c (t x a_c)^T`` (``t = vee(B - B^T) / 2``, as ``sum_c a_c x (t x a_c) = 2 t``).
+_QUAT_T = np.zeros((18, 19))
+_QUAT_T[:9, :16] = _QUAT
+for _i, (_j, _k) in enumerate(((1, 2), (2, 0), (0, 1))):
+    _QUAT_T[9 + 3 * _j + _k, 16 + _i] = 0.5
+    _QUAT_T[9 + 3 * _k + _j, 16 + _i] = -0.5
+_QUAT_T.setflags(write=False)
+
+
+class _Forest:
+    r"""``k`` copies of an arm side by side in one Pinocchio model: kinematics of ``k``
+    configurations in one call.
+
+    Copy ``c`` repeats the arm's joints (its configuration occupies ``q[c (nq + 3) :][:nq]``) and
+    adds three revolute "probe" joints about the x, y and z axes of the tool frame, at the tool
+    frame, held at zero (they move nothing). ``pin.computeJointJacobians`` then gives, in its
+    ``WORLD`` Jacobian, each copy's arm columns (the tool's ``WORLD`` frame Jacobian of that
+    configuration, the same numbers as ``computeFrameJacobian``) and, as the probes' columns
+    ``[t x a; a]``, the tool's axes ``a`` (the columns of its rotation ``R``) and, from their
+    moments, its position ``t = (1/2) sum_a a x (t x a)``. The copies share no joint, so each is
+    computed exactly as it would be alone.
+    """
+
+    def __init__(self, model: Any, frame_id: int, k: int) -> None:
+        pin = _pinocchio()
+        frame = model.frames[frame_id]
+        parent = int(frame.parentJoint)
+        forest = pin.Model()
+        for c in range(k):
+            ids = {0: 0}
+            for j in range(1, model.njoints):
+                ids[j] = forest.addJoint(
+                    ids[int(model.parents[j])],
+                    model.joints[j],
+                    model.jointPlacements[j],
+                    f"{c}/{model.names[j]}",
+                )
+            probes = (pin.JointModelRX(), pin.JointModelRY(), pin.JointModelRZ())
+            for axis, probe in zip("xyz", probes, strict=True):
+                forest.addJoint(ids[parent], probe, frame.placement, f"{c}/probe_{axis}")
+        self.model, self.data = forest, forest.createData()
+        self.k, self.nq, self.nv = k, int(model.nq), int(model.nv)
+        self.q = np.zeros((k, self.nq + 3))
+        self._flat = self.q.reshape(-1)
+        self._jacobians = pin.computeJointJacobians
+
+    def jacobians(self, Q: Array) -> Array:
+        """The ``WORLD`` Jacobian ``(6, k, nv + 3)`` of the configurations ``Q (k, nq)``."""
+        self.q[:, : self.nq] = Q
+        W = self._jacobians(self.model, self.data, self._flat)
+        return np.asarray(W).reshape(6, self.k, self.nv + 3)
 
 
 def _pinocchio() -> Any:

@@ -137,11 +137,15 @@ class TimeMatrix:
         self.values: Array = v
         self._eig_min = np.asarray(eig[:, 0], dtype=np.float64)
         self._eig_max = np.asarray(eig[:, -1], dtype=np.float64)
-        # the knots' diagonals when every knot is diagonal (the paper's weights), else None
+        # the knots' diagonals when every knot is diagonal, and their one value when every
+        # knot is a multiple of I (the paper's weights); else None
         diagonal = np.diagonal(v, axis1=1, axis2=2)
         self._diagonal: Array | None = None
+        self._scalar: Array | None = None
         if np.array_equal(v, diagonal[:, :, None] * np.eye(8)):
             self._diagonal = np.ascontiguousarray(diagonal)
+            if np.all(diagonal == diagonal[:, :1]):
+                self._scalar = np.ascontiguousarray(diagonal[:, 0])
 
     @classmethod
     def constant(cls, value: ArrayLike, name: str = "weight") -> TimeMatrix:
@@ -180,9 +184,9 @@ class TimeMatrix:
         r"""The quadratic forms ``x_k^T M(t_k) x_k`` (K,) of the vectors ``x`` (K, 8) at ``t`` (K,).
 
         Equal to ``einsum("ki,kij,kj->k", x, self.at(t), x)`` up to rounding, without the
-        ``(K, 8, 8)`` array when it can: a constant weight is one matrix, and a diagonal one
-        (every knot diagonal, as the paper's) is its interpolated diagonal,
-        ``sum_i M_ii(t_k) x_{k,i}^2``.
+        ``(K, 8, 8)`` array when it can: a constant weight is one matrix, a diagonal one (every
+        knot diagonal) is its interpolated diagonal, ``sum_i M_ii(t_k) x_{k,i}^2``, and a
+        multiple of the identity (every knot, as the paper's) ``m(t_k) ||x_k||^2``.
         """
         tt = self._times_of(t)
         xx = np.asarray(x, dtype=np.float64)
@@ -191,13 +195,15 @@ class TimeMatrix:
                 self.name, f"expected times (K,) and vectors (K, 8), got {tt.shape} and {xx.shape}"
             )
         one = self.times.size == 1
+        if self._scalar is not None:
+            scale = self._scalar[0] if one else self._interpolate(self._scalar, tt)
+            out: Array = np.einsum("ki,ki->k", xx, xx) * scale
+            return out
         if self._diagonal is not None:
             squares = xx * xx
             if one:
-                out: Array = squares @ self._diagonal[0]
-            else:
-                out = np.einsum("ki,ki->k", squares, self._interpolate(self._diagonal, tt))
-            return out
+                return np.asarray(squares @ self._diagonal[0], dtype=np.float64)
+            return np.einsum("ki,ki->k", squares, self._interpolate(self._diagonal, tt))
         if one:
             return np.einsum("ki,ij,kj->k", xx, self.values[0], xx)
         return np.einsum("ki,kij,kj->k", xx, self._interpolate(self.values, tt), xx)

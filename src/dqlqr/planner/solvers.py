@@ -84,7 +84,8 @@ _HALF_EYE8 = 0.5 * np.eye(8)
 
 
 #: The most bytes the per-run data of one block of euler steps take (the block's results
-#: and, when they differ between the runs, its ``Q`` and ``R^{-1}``): a few MB, in cache.
+#: and, when they differ between the runs, its ``Q`` and ``R^{-1}``): a few MB, in cache
+#: (unless that is not even 16 steps: the results of so many runs take far more anyway).
 _EULER_BLOCK_BYTES = 2**22
 
 
@@ -369,7 +370,8 @@ def _euler(
             diagonal = np.diagonal(half_rinv, axis1=1, axis2=2)[:, :, None]
             rinv_rows = np.ascontiguousarray(np.broadcast_to(diagonal, (nb, 8, 9)))
     per_run = 1 + (0 if shared_q else 1) + (0 if r_const else 1)
-    block = max(1, min(CHUNK, n, _EULER_BLOCK_BYTES // (648 * (nb * per_run + len(q_list) + 1))))
+    fits = _EULER_BLOCK_BYTES // (648 * (nb * per_run + len(q_list) + 1))
+    block = min(CHUNK, n, max(16, fits))  # 16 steps at least: a block's own work is amortised
     buf = np.empty((block, nb, 9, 9))
     state = np.zeros((nb, 9, 9))  # Pa at the end of the block being integrated
     for i, w in enumerate(weights):

@@ -172,92 +172,92 @@ class BatchPseudoinverse:
         taken to be the next step of the same ``m`` systems (class docstring)."""
         if self.vec is None:
             self.vec = np.zeros((N.shape[0], N.shape[2]))
-        if self.all_own:
-            return self._solve(N, b, np.arange(N.shape[0]))
-        m, _, nv = N.shape
-        x, s_min = np.empty((m, nv)), np.empty(m)
-        own = self.own
-        if own.size:
-            x[own], s_min[own] = self._solve(N[own], b[own], own)
+        # NaN (a failed certificate, a diverged run) is handled, not warned about
+        with np.errstate(invalid="ignore", divide="ignore"):
+            if self.all_own:
+                return self._solve(N, b, slice(None))
+            m, _, nv = N.shape
+            x, s_min = np.empty((m, nv)), np.empty(m)
+            own = self.own
+            if own.size:
+                x[own], s_min[own] = self._solve(N[own], b[own], own)
         for i in self.foreign:
             x[i], s_min[i] = self.pinvs[i].solve(N[i], b[i])
         return x, s_min
 
-    def _solve(self, N: Array, b: Array, rows: NDArray[np.intp]) -> tuple[Array, Array]:
+    def _solve(self, N: Array, b: Array, rows: Any) -> tuple[Array, Array]:
+        """Rows ``rows`` (a slice or indices) of the batch: ``N (m, 8, nv)``, ``b (m, 8)``."""
         m, _, nv = N.shape
         if nv > TASK_RANK:  # redundant: N^T N is singular by construction
-            if not (np.isfinite(N.sum()) and np.isfinite(b.sum())):
+            if not math.isfinite(float(N.sum() + b.sum())):
                 return self._not_finite(N, b, rows, None, None)
             return _solve_svd(N, b, self.threshold[rows], self.damping[rows])
         Nt = N.transpose(0, 2, 1)
         G = Nt @ N
         rhs = Nt @ b[..., None]
-        with np.errstate(invalid="ignore"):
-            if not (np.isfinite(G.sum()) and np.isfinite(rhs.sum())):
-                return self._not_finite(N, b, rows, G, rhs)
+        if not math.isfinite(float(G.sum() + rhs.sum())):
+            return self._not_finite(N, b, rows, G, rhs)
         assert self.vec is not None
-        lam, vec, before = self.lam[rows], self.vec[rows], self.lam_before[rows]
+        lam, vec = self.lam[rows], self.vec[rows]
+        # the eigenvalue extrapolated from the last two steps (the last one at a restart)
+        shift = 2.0 * lam - self.lam_before[rows]
         self.lam_before[rows] = lam
-        eye = _EYES.get(nv)
-        if eye is None:
-            eye = _EYES[nv] = np.eye(nv)
-        warm = np.isfinite(lam)
-        all_warm = bool(warm.all())
-        with np.errstate(invalid="ignore", divide="ignore"):
-            if all_warm or warm.any():
-                # the eigenvalue extrapolated from the last two steps (the last one at a restart)
-                shift = 2.0 * lam - before
-                if not all_warm or not np.isfinite(before.sum()):
-                    shift = np.where(np.isfinite(shift), shift, np.where(warm, lam, 0.0))
-                A = np.empty((2 * m, nv, nv))
-                A[:m] = G
-                np.subtract(G, shift[:, None, None] * eye, out=A[m:])
-                B = np.empty((2 * m, nv, 1))
-                B[:m] = rhs
-                B[m:, :, 0] = vec
-                X = _linsolve(A, B)[..., 0]
-                x, w = X[:m], X[m:]
-                ww = (w * w).sum(axis=1)
-                mu = shift + (w * vec).sum(axis=1) / ww
-                low = mu * (1.0 - _CERTIFIED)
-                L = _cholesky(G - low[:, None, None] * eye)
-                trace = G.reshape(m, nv * nv)[:, :: nv + 1].sum(axis=1)
-                ok = (
-                    np.isfinite(L[:, -1, -1])
-                    & (low >= self.min2[rows])
-                    & (trace <= _NORMAL_COND2 * low)
-                )
-                if not all_warm:
-                    ok &= warm
-            else:
-                x, ok = _linsolve(G, rhs)[..., 0], warm
+        warm = None
+        if not math.isfinite(float(shift.sum())):
+            warm = np.isfinite(lam)
+            shift = np.where(np.isfinite(shift), shift, np.where(warm, lam, 0.0))
+        if warm is None or warm.any():
+            # one solve: the normal equations and the shifted inverse iteration
+            A = np.empty((2 * m, nv, nv))
+            A[:m] = G
+            A[m:] = G
+            A[m:].reshape(m, nv * nv)[:, :: nv + 1] -= shift[:, None]
+            B = np.empty((2 * m, nv, 1))
+            B[:m] = rhs
+            B[m:, :, 0] = vec
+            X = _linsolve(A, B)[..., 0]
+            x, w = X[:m], X[m:]
+            ww = (w * w).sum(axis=1)
+            mu = shift + (w * vec).sum(axis=1) / ww
+            low = mu * (1.0 - _CERTIFIED)
+            # the certificate: G - low I positive definite (NaN otherwise), and the bounds
+            C = G.reshape(m, nv * nv).copy()
+            trace = C[:, :: nv + 1].sum(axis=1)
+            C[:, :: nv + 1] -= low[:, None]
+            ok = (_cholesky(C.reshape(m, nv, nv))[:, -1, -1] > 0.0) & (
+                np.minimum(low - self.min2[rows], _NORMAL_COND2 * low - trace) >= 0.0
+            )
+            if warm is not None:
+                ok &= warm
+        else:  # no warm start at all: the first step
+            x, ok = _linsolve(G, rhs)[..., 0], warm
         if ok.all():
             self.lam[rows] = mu
             self.vec[rows] = w / np.sqrt(ww)[:, None]
             return x, np.sqrt(mu)
         # the rows not certified: the eigenvalue problem, and the exact test
+        idx = np.arange(self.lam.size)[rows]
         s_min = np.empty(m)
         if ok.any():
-            self.lam[rows[ok]] = mu[ok]
-            self.vec[rows[ok]] = w[ok] / np.sqrt(ww[ok])[:, None]
+            self.lam[idx[ok]] = mu[ok]
+            self.vec[idx[ok]] = w[ok] / np.sqrt(ww[ok])[:, None]
             s_min[ok] = np.sqrt(mu[ok])
         bad = ~ok
         lo_all, V = _eigh(G[bad])
         lo = lo_all[:, 0]
-        self.lam[rows[bad]] = lo
-        self.vec[rows[bad]] = V[:, :, 0]
-        with np.errstate(invalid="ignore"):
-            s_min[bad] = np.sqrt(lo)
-        near = (lo < self.min2[rows[bad]]) | (lo * _NORMAL_COND2 < lo_all[:, -1])
+        self.lam[idx[bad]] = lo
+        self.vec[idx[bad]] = V[:, :, 0]
+        s_min[bad] = np.sqrt(lo)
+        near = (lo < self.min2[idx[bad]]) | (lo * _NORMAL_COND2 < lo_all[:, -1])
         if near.any():  # near singular: the SVD, damped below the threshold
-            idx = np.flatnonzero(bad)[near]
-            x[idx], s_min[idx] = _solve_svd(
-                N[idx], b[idx], self.threshold[rows[idx]], self.damping[rows[idx]]
+            at = np.flatnonzero(bad)[near]
+            x[at], s_min[at] = _solve_svd(
+                N[at], b[at], self.threshold[idx[at]], self.damping[idx[at]]
             )
         return x, s_min
 
     def _not_finite(
-        self, N: Array, b: Array, rows: NDArray[np.intp], G: Array | None, rhs: Array | None
+        self, N: Array, b: Array, rows: Any, G: Array | None, rhs: Array | None
     ) -> tuple[Array, Array]:
         """A run gone non-finite (diverged) gets NaN; the others are solved as they would be."""
         m, _, nv = N.shape
@@ -266,11 +266,9 @@ class BatchPseudoinverse:
             good &= np.isfinite(G).all(axis=(1, 2)) & np.isfinite(rhs).all(axis=(1, 2))
         x, s_min = np.full((m, nv), np.nan), np.full(m, np.nan)
         if good.any():
-            x[good], s_min[good] = self._solve(N[good], b[good], rows[good])
+            idx = np.arange(self.lam.size)[rows]
+            x[good], s_min[good] = self._solve(N[good], b[good], idx[good])
         return x, s_min
-
-
-_EYES: dict[int, Array] = {}
 
 
 def _solve_one(N: Array, b: Array, threshold: float, damping: float) -> tuple[Array, float]:

@@ -24,6 +24,7 @@ one, the chain product deciding the first.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -291,15 +292,15 @@ class _Loop:
                 assert law is not None  # _is_affine
                 laws.append(law)
         with_f = any(law.F is not None for law in laws)
-        # run-major: each run's law is one contiguous copy; a step's laws of all runs are then
-        # one strided view, a matrix per run
-        GF = np.zeros((m, c, 8, 16 if with_f else 8))
-        f = np.zeros((m, c, 8))
+        # step-major, so that one step's laws of all runs are contiguous
+        full = len(laws) == m and (not with_f or all(law.F is not None for law in laws))
+        GF = (np.empty if full else np.zeros)((c, m, 8, 16 if with_f else 8))
+        f = (np.empty if full else np.zeros)((c, m, 8))
         for i, law in zip((i for i in range(m) if self.laws[i]), laws, strict=True):
-            GF[i, :, :, :8] = law.G
+            GF[:, i, :, :8] = law.G
             if law.F is not None:
-                GF[i, :, :, 8:] = law.F
-            f[i] = law.f
+                GF[:, i, :, 8:] = law.F
+            f[:, i] = law.f
         self.GF, self.f, self.with_f = GF, f, with_f
 
     def step(self, k: int) -> None:
@@ -314,17 +315,17 @@ class _Loop:
         self._chunk(k)
         j = k % self.chunk
         e = ONE - self.sign_e * rows.matmul(h, self.hcT[j])  # Eq. (4): e = 1 - h* (s h_d)
-        N = self.sign_N * (self.hc[j] @ J)  # N = H8-(s h_d) C8 J
         x = np.concatenate((e, h), axis=1) if self.with_f else e
-        b = (self.GF[:, j] @ x[..., None])[..., 0] + self.f[:, j]  # -u
+        b = (self.GF[j] @ x[..., None])[..., 0] + self.f[j]  # -u
         for i in self.custom:
             si = s[i]
             u_i = self.controllers[i].task_command(
                 k, e[i], h[i], si * self.h_d[k], si * self.dh_d[k]
             )
             b[i] = -np.asarray(u_i, dtype=np.float64)
+        N = self.sign_N * (self.hc[j] @ J)  # N = H8-(s h_d) C8 J
         qdot, smin = self.pinv.solve(N, b)
-        if not np.isfinite(qdot.sum()):
+        if not math.isfinite(float(qdot.sum())):
             self._fail(k, qdot)
         if self.posture is not None:
             qdot = qdot + np.array(

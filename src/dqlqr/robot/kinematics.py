@@ -83,6 +83,8 @@ class Robot:
     _chain_vectorised: bool = field(init=False, repr=False)
     _forests: dict[int, _Forest] = field(init=False, repr=False)
     _off_chain: NDArray[np.intp] = field(init=False, repr=False)
+    _nq: int = field(init=False, repr=False)
+    _nv: int = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         import pinocchio as pin
@@ -98,6 +100,7 @@ class Robot:
                 value=self.frame,
             )
         self.data = self.model.createData()
+        self._nq, self._nv = int(self.model.nq), int(self.model.nv)
         self.frame_id = int(self.model.getFrameId(self.frame))
         self._world = pin.ReferenceFrame.WORLD
         self._build_chain()
@@ -115,12 +118,12 @@ class Robot:
     @property
     def nq(self) -> int:
         """Size of the configuration vector ``q``."""
-        return int(self.model.nq)
+        return self._nq
 
     @property
     def nv(self) -> int:
         """Number of joint velocities (columns of the Jacobian)."""
-        return int(self.model.nv)
+        return self._nv
 
     @property
     def lower_limits(self) -> Array:
@@ -394,13 +397,13 @@ class Robot:
         ``side_of``, the chain product's (as :meth:`pose`).
         """
         Q = np.asarray(q, dtype=np.float64)
-        if Q.ndim != 2 or Q.shape[1] != self.nq:
+        if Q.ndim != 2 or Q.shape[1] != self._nq:
             raise InputError.about(
                 "q",
                 f"expected configurations of shape (m, {self.nq}) for robot {self.name!r}, "
                 f"got shape {Q.shape}",
             )
-        if not np.isfinite(Q.sum()):
+        if not math.isfinite(float(Q.sum())):
             raise InputError.about("q", f"not finite (NaN or infinity) for robot {self.name!r}")
         m = Q.shape[0]
         # (6, m, nv + 3): each configuration's WORLD Jacobian and its three probe columns
@@ -415,7 +418,7 @@ class Robot:
             if m > _FOREST
             else self._forest(m).jacobians(Q)
         )
-        nv = self.nv
+        nv = self._nv
         probes = W[:, :, nv:].transpose(1, 2, 0)  # (m, 3, 6): probe c's column [t x a_c; a_c]
         R = probes[:, :, 3:].transpose(0, 2, 1)  # the tool's axes a_c: the columns of R
         # t = (1/2) sum_c a_c x (t x a_c) = vee of (1/2) sum_c a_c (t x a_c)^T, and Shepperd:
@@ -426,7 +429,7 @@ class Robot:
         P = PT[:, :16] + _QUAT_ONE
         t = PT[:, 16:]
         rows_m = np.arange(m)
-        big = np.argmax(P[:, ::5], axis=1)
+        big = P[:, ::5].argmax(axis=1)
         P = P.reshape(m, 4, 4)[rows_m, big]
         quat = P * (0.5 / np.sqrt(P[rows_m, big]))[:, None]  # (x, y, z, w), Pinocchio's order
         # h = r + eps (1/2) t r, linear in the quaternion and bilinear in (t, quaternion): one

@@ -7,6 +7,7 @@ import pytest
 
 from dqlqr import dualquat as dq
 from dqlqr.control import (
+    BatchPseudoinverse,
     FeedforwardController,
     LQRController,
     ProportionalController,
@@ -165,3 +166,47 @@ def test_normal_equations_agree_with_the_svd_where_they_are_used():
         x_svd, smin_svd = pinv.solve_svd(N, b)
         np.testing.assert_allclose(x, x_svd, rtol=1e-12, atol=1e-12 * np.abs(x_svd).max())
         assert smin == pytest.approx(smin_svd, rel=1e-12)
+
+
+def _systems(rng, steps: int, crossing: bool, dip: float):
+    """Slowly turning systems ``N_k = U_k diag(s_k) V_k^T`` (8 x 6), as along a closed loop: the
+    two smallest singular values cross when ``crossing``; ``s_min`` dips to ``dip`` mid-way."""
+    from scipy.linalg import expm
+
+    U0, _ = np.linalg.qr(rng.normal(size=(8, 8)))
+    V0, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    A, B = rng.normal(size=(8, 8)), rng.normal(size=(6, 6))
+    for k in range(steps):
+        t = k / (steps - 1)
+        U = expm(0.3 * t * (A - A.T)) @ U0
+        V = expm(0.3 * t * (B - B.T)) @ V0
+        s = np.array([1.0, 0.8, 0.6, 0.45, 0.3, 0.2])
+        if crossing:  # the 5th and 6th trade places mid-way
+            s[4], s[5] = 0.25 + 0.1 * np.cos(np.pi * t), 0.25 - 0.1 * np.cos(np.pi * t)
+        s[np.argmin(s)] = min(s.min(), dip + (s.min() - dip) * abs(2 * t - 1))
+        yield U[:, :6] @ np.diag(s) @ V.T, rng.normal(size=8)
+
+
+def test_batched_pseudoinverse_certifies_s_min_step_after_step():
+    """The batch's ``s_min`` (shifted inverse iteration from the last steps, certified by a
+    Cholesky factor: no eigenvalue solver per step) within its certified 5e-11 of the SVD's at
+    every step, through an eigenvalue crossing and a dip below the damping threshold (the SVD
+    path); ``x`` the SVD's; and each system's answers the same bits alone as in the batch."""
+    rng = np.random.default_rng(5)
+    steps = 400
+    cases = [(False, 0.15), (True, 0.15), (False, 0.004)]
+    seqs = [list(_systems(rng, steps, c, d)) for c, d in cases]
+    batch = BatchPseudoinverse([Pseudoinverse()] * 3)
+    alone = [BatchPseudoinverse([Pseudoinverse()]) for _ in cases]
+    exact = Pseudoinverse()
+    for k in range(steps):
+        N = np.array([seq[k][0] for seq in seqs])
+        b = np.array([seq[k][1] for seq in seqs])
+        x, s_min = batch.solve(N, b)
+        for i in range(3):
+            x_svd, s_svd = exact.solve_svd(N[i], b[i])
+            assert s_min[i] == pytest.approx(s_svd, rel=5e-11), (k, i)
+            np.testing.assert_allclose(x[i], x_svd, rtol=0, atol=1e-11 * np.abs(x_svd).max())
+            x1, s1 = alone[i].solve(N[i : i + 1], b[i : i + 1])
+            np.testing.assert_array_equal(x1[0], x[i])
+            assert s1[0] == s_min[i]

@@ -534,3 +534,60 @@ def test_batched_pose_with_continuous_joints(two_link_urdf: Path) -> None:
         h, Jq = robot.pose_and_jacobian(q)
         np.testing.assert_allclose(H[i], h, rtol=0, atol=1e-15)
         np.testing.assert_allclose(J[i], Jq, rtol=0, atol=1e-15)
+
+
+_INERTIA = '<inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/>'
+_LIMIT = '<limit lower="-3" upper="3" effort="1" velocity="1"/>'
+
+
+def _branched_urdf() -> str:
+    """An arm that forks after its first joint: the tool on one branch, a joint on the other."""
+    links = "".join(
+        f'<link name="{n}"><inertial><mass value="1"/>{_INERTIA}</inertial></link>'
+        for n in ("base", "upper", "left", "right")
+    )
+    joints = "".join(
+        f'<joint name="{name}" type="revolute"><parent link="{parent}"/><child link="{child}"/>'
+        f'<origin xyz="{xyz}" rpy="{rpy}"/><axis xyz="{axis}"/>{_LIMIT}</joint>'
+        for name, parent, child, xyz, rpy, axis in (
+            ("shoulder", "base", "upper", "0 0 0.3", "0.1 0 0", "0 0 1"),
+            ("left_elbow", "upper", "left", "0.2 0.1 0", "0 0.4 0", "0 1 0"),
+            ("right_elbow", "upper", "right", "0.2 -0.1 0", "0 0 0.3", "1 0 0"),
+            ("wrist", "left", "tip", "0.3 0 0.05", "0.2 0.1 -0.3", "0 0 1"),
+        )
+    )
+    return f'<?xml version="1.0"?><robot name="branched">{links}<link name="tip"/>{joints}</robot>'
+
+
+def test_batched_pose_of_a_branched_arm(tmp_path: Path) -> None:
+    """A joint that does not carry the tool (another branch) has a zero column in the batched
+    Jacobian too (its copies in the forest move nothing of the tool), and every row equals the
+    single call, across more configurations than one Pinocchio call takes (several forests)."""
+    path = tmp_path / "branched.urdf"
+    path.write_text(_branched_urdf())
+    robot = load_robot(urdf=path, frame="tip")
+    rng = np.random.default_rng(19)
+    Q = np.array([robot.random_configuration(rng) for _ in range(40)])
+    H, J = robot.pose_and_jacobian_many(Q)
+    off = robot.joint_names.index("right_elbow")
+    assert np.all(J[:, :, off] == 0.0)
+    for i, q in enumerate(Q):
+        h, Jq = robot.pose_and_jacobian(q)
+        np.testing.assert_allclose(H[i], h, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(J[i], Jq, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(Jq, _fd_jacobian(robot, q), rtol=0, atol=1e-8)
+
+
+def test_batched_rows_do_not_depend_on_their_batch_mates(robot: Robot) -> None:
+    """A configuration gives the same bits alone, first or last of a batch, in one forest or
+    split over several (the closed loop's runs must not depend on what shares their batch)."""
+    rng = np.random.default_rng(20)
+    Q = np.array([robot.random_configuration(rng) for _ in range(70)])
+    H, J = robot.pose_and_jacobian_many(Q)
+    for i in (0, 31, 32, 69):
+        h1, J1 = robot.pose_and_jacobian_many(Q[i : i + 1])
+        np.testing.assert_array_equal(h1[0], H[i])
+        np.testing.assert_array_equal(J1[0], J[i])
+    h5, J5 = robot.pose_and_jacobian_many(Q[30:35])
+    np.testing.assert_array_equal(h5, H[30:35])
+    np.testing.assert_array_equal(J5, J[30:35])

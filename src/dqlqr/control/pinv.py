@@ -8,9 +8,11 @@ pseudo-inverse, so the paper's numbers are unchanged.
 
 **Speed.** Far from singular (``s_min`` above the threshold, ``cond(N) <= 100``) the
 pseudo-inverse of a full-column-rank ``N`` is ``(N^T N)^-1 N^T``, solved by the normal
-equations, with ``s_min`` from the eigenvalues of ``N^T N`` (both within
-``cond(N)^2 eps = 1e-12`` of the SVD's); many systems at once are solved by batched numpy
-calls (:class:`BatchPseudoinverse`), one by LAPACK directly.
+equations (within ``cond(N)^2 eps = 1e-12`` of the SVD's). One system (:class:`Pseudoinverse`,
+a real-time loop's step) takes ``s_min`` from the eigenvalues of ``N^T N`` by LAPACK; the
+closed loop's ``m`` systems a step (:class:`BatchPseudoinverse`) follow ``s_min`` from step to
+step by batched solves, each step's value certified within ``5e-11`` (no eigenvalue problem
+per step).
 """
 
 from __future__ import annotations

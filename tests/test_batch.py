@@ -29,13 +29,28 @@ PANDA_HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
 FIELDS = ("q", "qdot", "h", "h_d", "e", "u", "sigma_min")
 
 
-def assert_same_run(batched: Trace, alone: Trace, atol: float = 0.0) -> None:
-    """Every recorded array and every metric of the two runs equal to ``atol``."""
+#: A batch's ``sigma_min`` is certified within 5e-11 relative of the SVD's (no eigenvalue
+#: problem per step, :class:`dqlqr.control.BatchPseudoinverse`); a batch of one's is LAPACK's.
+SIGMA_RTOL = 5e-11
+
+
+def assert_same_run(batched: Trace, alone: Trace, atol: float = 1e-12) -> None:
+    """Every recorded array and every metric of the two runs equal to ``atol`` (``sigma_min``
+    to :data:`SIGMA_RTOL` unless ``atol`` is 0).
+
+    A run alone (a batch of one, which takes the single-system calls of a real-time step) and
+    the same run in a batch round differently: equal to 1e-12. The same run in two batches of
+    two runs or more: ``atol=0``, the same bits.
+    """
     for name in FIELDS:
-        np.testing.assert_allclose(getattr(batched, name), getattr(alone, name), rtol=0, atol=atol)
+        rtol = SIGMA_RTOL if name == "sigma_min" and atol else 0.0
+        np.testing.assert_allclose(
+            getattr(batched, name), getattr(alone, name), rtol=rtol, atol=atol
+        )
     np.testing.assert_array_equal(batched.limit_flags, alone.limit_flags)
     for key, value in alone.meta["metrics"].items():
-        assert batched.meta["metrics"][key] == pytest.approx(value, rel=atol, abs=atol), key
+        rel = SIGMA_RTOL if key == "min_sigma" and atol else atol
+        assert batched.meta["metrics"][key] == pytest.approx(value, rel=rel, abs=atol), key
     assert batched.meta["reference_sign"] == alone.meta["reference_sign"]
     assert batched.meta["controller"] == alone.meta["controller"]
 
@@ -96,6 +111,10 @@ def test_a_mixed_batch_on_a_seven_joint_arm_equals_each_run_alone():
     batch = simulate_many(panda, q0, ref, controllers, horizon, step, **options)
     for i, c in enumerate(controllers):
         assert_same_run(batch[i], simulate(panda, q0[i], ref, c, horizon, step, **options))
+    # the same runs with other batch mates, in another order: the same bits
+    again = simulate_many(panda, q0[::-1][:4], ref, controllers[::-1][:4], horizon, step, **options)
+    for j, trace in enumerate(again):
+        assert_same_run(trace, batch[len(controllers) - 1 - j], atol=0.0)
     assert any(t.meta["limits"]["velocity_limited_steps"] for t in batch)  # the limits engaged
 
 
@@ -115,6 +134,11 @@ def test_a_batch_with_base_drift_equals_each_run_alone(comau):
     for i, c in enumerate(controllers):
         alone = simulate(comau, q0[i], traj, c, horizon, step, disturbance=drift)
         assert_same_run(batch[i], alone)
+    pair = simulate_many(
+        comau, q0[[3, 0]], traj, [controllers[3], controllers[0]], horizon, step, disturbance=drift
+    )
+    assert_same_run(pair[0], batch[3], atol=0.0)
+    assert_same_run(pair[1], batch[0], atol=0.0)
     # the drift is really there: the poses are the base's pose times the arm's
     k = 200
     h_base = drift.pose(np.array([batch[0].t[k]]))[0]

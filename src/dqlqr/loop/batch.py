@@ -244,6 +244,10 @@ class _Loop:
         self.first_failure: RunError | None = next((f for f in failed if f is not None), None)
         self.h_d, self.dh_d = trajectory.sample(t)
         m, n1 = len(controllers), t.size
+        # a batch of one takes the single-system calls a real-time loop makes (the same numbers
+        # to rounding, 1e-12, and without the batched calls' fixed cost); two runs and more, the
+        # batched ones, each row the same bits whatever its batch mates
+        self.single = len(controllers) == 1
         self.pinv = BatchPseudoinverse([c.pinv for c in controllers])
         self.laws = [_is_affine(c) for c in controllers]
         self.custom = [i for i, affine in enumerate(self.laws) if not affine]
@@ -307,14 +311,19 @@ class _Loop:
         robot, s = self.robot, self.sign
         q = self.plant.measured()
         # each pose on the side of the previous one; the chain product decided the first
-        h, J = robot.pose_and_jacobian_many(q, side_of=self.fk_prev)
+        if self.single:
+            h1, J1 = robot.pose_and_jacobian(q[0], side_of=self.fk_prev[0])
+            h, J = h1[None], J1[None]
+        else:
+            h, J = robot.pose_and_jacobian_many(q, side_of=self.fk_prev)
         self.fk_prev = h
         if self.h_base is not None:
             h = dq.mul(self.h_base[k], h)
             J = dq.hplus(self.h_base[k]) @ J
         self._chunk(k)
         j = k % self.chunk
-        e = ONE - self.sign_e * rows.matmul(h, self.hcT[j])  # Eq. (4): e = 1 - h* (s h_d)
+        # Eq. (4): e = 1 - h* (s h_d)
+        e = ONE - self.sign_e * (h @ self.hcT[j] if self.single else rows.matmul(h, self.hcT[j]))
         x = np.concatenate((e, h), axis=1) if self.with_f else e
         b = (self.GF[j] @ x[..., None])[..., 0] + self.f[j]  # -u
         for i in self.custom:
@@ -324,7 +333,7 @@ class _Loop:
             )
             b[i] = -np.asarray(u_i, dtype=np.float64)
         N = self.sign_N * (self.hc[j] @ J)  # N = H8-(s h_d) C8 J
-        qdot, smin = self.pinv.solve(N, b)
+        qdot, smin = self._solve(N, b)
         if not math.isfinite(float(qdot.sum())):
             self._fail(k, qdot)
         if self.posture is not None:
@@ -344,6 +353,15 @@ class _Loop:
         self.smin_rec[k] = smin
         if k < self.t.size - 1:
             self.plant.apply(qdot, self.step_s)
+
+    def _solve(self, N: Array, b: Array) -> tuple[Array, Array]:
+        """``qdot = N^+ b`` and ``s_min`` of every run (a diverged one gets NaN)."""
+        if not self.single:
+            return self.pinv.solve(N, b)
+        if not math.isfinite(float(N.sum() + b.sum())):
+            return np.full((1, N.shape[2]), np.nan), np.full(1, np.nan)
+        x, s_min = self.controllers[0].pinv.solve(N[0], b[0])
+        return x[None], np.array([s_min])
 
     def _fail(self, k: int, qdot: Array) -> None:
         """Mark the runs whose joint velocity is not finite as failed (diverged)."""

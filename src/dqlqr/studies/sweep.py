@@ -357,18 +357,22 @@ def _simulate(base: Any, batch: Batch, live: list[int], controllers: dict[int, A
     from dqlqr.loop import simulate_many
 
     def many(idx: list[int]) -> list[Any]:
+        # a batch of one rounds differently from batches of two and more (it takes the
+        # single-system calls): a lone run runs beside a copy of itself, so that its row has the
+        # same bits whatever the batch size
+        runs = idx if len(idx) > 1 else idx * 2
         return simulate_many(
             base.robot,
-            np.array([batch.runs[i].q0 for i in idx]),
+            np.array([batch.runs[i].q0 for i in runs]),
             base.trajectory,
-            [controllers[i] for i in idx],
+            [controllers[i] for i in runs],
             base.horizon,
             base.step,
             disturbance=base.disturbance,
             limits=base.limits,
             posture=base.posture,
             errors="return",
-        )
+        )[: len(idx)]
 
     if not live:
         return []

@@ -84,6 +84,7 @@ class Robot:
     _forests: dict[int, _Forest] = field(init=False, repr=False)
     _off_chain: NDArray[np.intp] = field(init=False, repr=False)
     _nq: int = field(init=False, repr=False)
+    _forest_size: int = field(init=False, repr=False)
     _nv: int = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -105,6 +106,7 @@ class Robot:
         self._world = pin.ReferenceFrame.WORLD
         self._build_chain()
         self._forests = {}
+        self._forest_size = max(1, _FOREST_DOFS // (self._nv + 3))
         support = self.model.supports[int(self.model.frames[self.frame_id].parentJoint)]
         carried = {
             int(self.model.joints[j].idx_v) + d
@@ -388,13 +390,12 @@ class Robot:
     ) -> tuple[Array, Array]:
         """``(h, J)`` of ``m`` configurations ``q (m, nq)``: ``(m, 8)`` and ``(m, 8, nv)``.
 
-        One Pinocchio call (``computeJointJacobians``) for up to ``_FOREST`` configurations at a
-        time, on a model of that many copies of the arm side by side (:class:`_Forest`), the
-        rest vectorised; each row is computed as it would be alone, bit for bit. Signs: each
-        pose is taken on the side of the row of ``side_of (m, 8)``
+        One Pinocchio call (``computeJointJacobians``) for up to 8 configurations (of a 6-joint
+        arm) at a time, on a model of that many copies of the arm side by side
+        (:class:`_Forest`), the rest vectorised; each row is computed as it would be alone, bit
+        for bit. Signs: each pose is taken on the side of the row of ``side_of (m, 8)``
         (:func:`dqlqr.sign.continuous`: what a closed loop wants from one step to the next, and
-        the cheapest), or, without
-        ``side_of``, the chain product's (as :meth:`pose`).
+        the cheapest), or, without ``side_of``, the chain product's (as :meth:`pose`).
         """
         Q = np.asarray(q, dtype=np.float64)
         if Q.ndim != 2 or Q.shape[1] != self._nq:
@@ -407,17 +408,14 @@ class Robot:
             raise InputError.about("q", f"not finite (NaN or infinity) for robot {self.name!r}")
         m = Q.shape[0]
         # (6, m, nv + 3): each configuration's WORLD Jacobian and its three probe columns
-        W = (
-            np.concatenate(
-                [
-                    self._forest(min(_FOREST, m - i)).jacobians(Q[i : i + _FOREST])
-                    for i in range(0, m, _FOREST)
-                ],
+        k = self._forest_size
+        if m <= k:
+            W = self._forest(m).jacobians(Q)
+        else:
+            W = np.concatenate(
+                [self._forest(min(k, m - i)).jacobians(Q[i : i + k]) for i in range(0, m, k)],
                 axis=1,
             )
-            if m > _FOREST
-            else self._forest(m).jacobians(Q)
-        )
         nv = self._nv
         probes = W[:, :, nv:].transpose(1, 2, 0)  # (m, 3, 6): probe c's column [t x a_c; a_c]
         R = probes[:, :, 3:].transpose(0, 2, 1)  # the tool's axes a_c: the columns of R
@@ -449,8 +447,10 @@ class Robot:
             J6[:, :, self._off_chain] = 0.0
         return h, rows.matmul(h, JK).reshape(m, 8, 6) @ J6
 
-    def _forest(self, k: int) -> _Forest:
-        """The model of ``k`` copies of the arm (:class:`_Forest`), built once per ``k``."""
+    def _forest(self, n: int) -> _Forest:
+        """The forest (:class:`_Forest`) for ``n`` configurations: of the next power of two
+        copies (a few models per robot, each built once)."""
+        k = min(1 << (n - 1).bit_length(), self._forest_size)
         forest = self._forests.get(k)
         if forest is None:
             forest = self._forests[k] = _Forest(self.model, self.frame_id, k)
@@ -559,9 +559,10 @@ JK = np.stack([0.5 * dq.hminus(np.eye(8)[j])[:, [5, 6, 7, 1, 2, 3]].ravel() for 
 JK.setflags(write=False)
 
 
-#: Configurations per Pinocchio call of :meth:`Robot.pose_and_jacobian_many` (the forest's
-#: ``Data`` has matrices of ``(k (nv + 3))^2`` entries: keep it small).
-_FOREST = 32
+#: Degrees of freedom of a forest (:class:`_Forest`): Pinocchio's ``Data`` of a model of ``n``
+#: of them holds tensors of ``n^3`` numbers (second-order derivatives), 28 MB at 72 (8 copies of
+#: a 6-joint arm with its probes), 200 MB at 144; per configuration, 8 copies are as fast as 32.
+_FOREST_DOFS = 80
 
 #: ``P = R.ravel() @ _QUAT + _QUAT_ONE`` is the 4x4 matrix ``4 q q^T`` of the rotation ``R``'s
 #: quaternion ``q = (x, y, z, w)`` (its entries are sums and differences of ``R``'s, and of 1).
@@ -634,10 +635,14 @@ class _Forest:
         self._jacobians = pin.computeJointJacobians
 
     def jacobians(self, Q: Array) -> Array:
-        """The ``WORLD`` Jacobian ``(6, k, nv + 3)`` of the configurations ``Q (k, nq)``."""
-        self.q[:, : self.nq] = Q
-        W = self._jacobians(self.model, self.data, self._flat)
-        return np.asarray(W).reshape(6, self.k, self.nv + 3)
+        """The ``WORLD`` Jacobian ``(6, n, nv + 3)`` of the configurations ``Q (n <= k, nq)``
+        (the copies beyond ``n`` repeat the last configuration)."""
+        n = Q.shape[0]
+        self.q[:n, : self.nq] = Q
+        if n < self.k:
+            self.q[n:, : self.nq] = Q[-1]
+        W = np.asarray(self._jacobians(self.model, self.data, self._flat))
+        return W.reshape(6, self.k, self.nv + 3)[:, :n]
 
 
 def _pinocchio() -> Any:

@@ -184,11 +184,13 @@ def test_per_run_settings_in_a_batch_are_each_run_alone(ur5) -> None:
     plant = DynamicPlant(latency=[0, 3, 1], bandwidth=[150.0, 300.0, 200.0], noise=[0, 1e-3, 0])
     batch = dqlqr.simulate_many(*args, ks, 0.1, STEP, plant=plant)
     assert [tr.meta["plant"]["latency"] for tr in batch] == [0, 3, 1]
-    alone = dqlqr.simulate(
-        *args, ks[1], 0.1, STEP, plant=DynamicPlant(latency=3, bandwidth=300.0, noise=1e-3)
-    )
+    own = DynamicPlant(latency=3, bandwidth=300.0, noise=1e-3)
+    alone = dqlqr.simulate(*args, ks[1], 0.1, STEP, plant=own)
     assert alone.meta["plant"]["bandwidth"] == batch[1].meta["plant"]["bandwidth"] == 300.0
-    np.testing.assert_array_equal(batch[1].records["tau"], alone.records["tau"])  # bit for bit
+    # bit for bit in another batch; alone (a batch of one rounds differently) to 1e-6 N m
+    pair = dqlqr.simulate_many(*args, ks[1:3], 0.1, STEP, plant=own)
+    np.testing.assert_array_equal(batch[1].records["tau"], pair[0].records["tau"])
+    np.testing.assert_allclose(batch[1].records["tau"], alone.records["tau"], rtol=0, atol=1e-6)
     assert not np.allclose(batch[0].records["tau"], batch[1].records["tau"])
 
 
@@ -208,7 +210,8 @@ def test_noise_seed_is_bit_for_bit(ur5) -> None:
     # batched loop's products may round differently)
     batch = run(7, m=2)
     np.testing.assert_allclose(batch["tau"][1], a["tau"][0], rtol=0, atol=1e-6)
-    np.testing.assert_array_equal(batch["q"][1] - batch["q_true"][1], noise)
+    # the same draws: (q_true + n) - q_true is n to the rounding of q_true (1e-16 rad)
+    np.testing.assert_allclose(batch["q"][1] - batch["q_true"][1], noise, rtol=0, atol=1e-15)
 
 
 def test_robot_without_inertias_is_refused_naming_the_links() -> None:

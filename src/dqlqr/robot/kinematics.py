@@ -412,10 +412,11 @@ class Robot:
         if m <= k:
             W = self._forest(m).jacobians(Q)
         else:
-            W = np.concatenate(
-                [self._forest(min(k, m - i)).jacobians(Q[i : i + k]) for i in range(0, m, k)],
-                axis=1,
-            )
+            full = m - m % k
+            parts = self._forest(k).jacobians_of_many(Q[:full])
+            if full < m:
+                parts.append(self._forest(m - full).jacobians(Q[full:]))
+            W = np.concatenate(parts, axis=1)
         nv = self._nv
         probes = W[:, :, nv:].transpose(1, 2, 0)  # (m, 3, 6): probe c's column [t x a_c; a_c]
         R = probes[:, :, 3:].transpose(0, 2, 1)  # the tool's axes a_c: the columns of R
@@ -643,6 +644,14 @@ class _Forest:
             self.q[n:, : self.nq] = Q[-1]
         W = np.asarray(self._jacobians(self.model, self.data, self._flat))
         return W.reshape(6, self.k, self.nv + 3)[:, :n]
+
+    def jacobians_of_many(self, Q: Array) -> list[Array]:
+        """:meth:`jacobians` of ``Q (j k, nq)``, ``k`` configurations a call: ``j`` arrays."""
+        model, data, jacobians, k = self.model, self.data, self._jacobians, self.k
+        shape = (6, k, self.nv + 3)
+        q = np.zeros((Q.shape[0] // k, k, self.nq + 3))
+        q[:, :, : self.nq] = Q.reshape(-1, k, self.nq)
+        return [jacobians(model, data, qc.reshape(-1)).reshape(shape) for qc in q]
 
 
 def _pinocchio() -> Any:

@@ -16,7 +16,8 @@ import dataclasses
 import hashlib
 import os
 import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +25,20 @@ from dqlqr.studies.axes import SweepError
 from dqlqr.studies.sweep import Batch, RunResult, RunSpec, run_batch
 
 INSTALL_HINT = 'pip install "dqlqr[cluster]" (Dask\'s distributed scheduler)'
+
+#: Dask settings of the local cluster: its bookkeeping off or slowed down. By default every
+#: worker samples its running task's stack every 10 ms (the dashboard's profile, and there is
+#: no dashboard here), and each of the scheduler, the client, the nannies and the workers wakes
+#: its event loop every 20 ms (a health check), polls psutil every 500 ms (the system monitor)
+#: and every 100 ms (the memory monitor): 0.14 core of this 2-core machine's 2 on an idle
+#: cluster of two workers, against 0.02 with these (``benchmarks/profile_cluster.py``). A
+#: sweep's batches last seconds and need none of it.
+QUIET_CLUSTER = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
 
 
 def _distributed() -> Any:
@@ -161,12 +176,28 @@ def run_on_dask(
             done(run_batch(batch))
         return
     distributed = _distributed()
-    cluster = None
-    own = client is None
-    try:
-        if own:
-            import logging
+    if client is not None:
+        check_workers(client)
+        _submit_all(distributed, client, batches, done)
+        return
+    with local_cluster(workers) as client:
+        check_workers(client)
+        _submit_all(distributed, client, batches, done)
 
+
+@contextmanager
+def local_cluster(workers: int) -> Iterator[Any]:
+    """A ``distributed.Client`` of a ``LocalCluster`` of ``workers`` processes of one thread,
+    no dashboard, :data:`QUIET_CLUSTER`; the cluster and its processes closed on leaving
+    (also on an exception or Ctrl-C)."""
+    import logging
+
+    import dask
+
+    distributed = _distributed()
+    cluster = client = None
+    with dask.config.set(QUIET_CLUSTER):  # the workers are given the config they start with
+        try:
             cluster = distributed.LocalCluster(
                 n_workers=workers,
                 threads_per_worker=1,
@@ -175,10 +206,8 @@ def run_on_dask(
                 silence_logs=logging.ERROR,
             )
             client = distributed.Client(cluster)
-        check_workers(client)
-        _submit_all(distributed, client, batches, done)
-    finally:
-        if own:
+            yield client
+        finally:
             if client is not None:
                 client.close()
             if cluster is not None:

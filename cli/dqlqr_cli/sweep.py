@@ -42,6 +42,7 @@ class SweepProgress:
                 TextColumn("runs  {task.fields[rate]} runs/s  left"),
                 TimeRemainingColumn(),
                 console=Console(stderr=True),
+                refresh_per_second=2,  # batches take seconds; the client's CPU is the workers'
             )
             self._bar.__enter__()
         return self

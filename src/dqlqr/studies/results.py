@@ -186,6 +186,8 @@ class ResultRows:
         self.path = None if path is None else Path(path)
         self.rows: dict[int, tuple[dict[str, str], str]] = {}
         self._ident: dict[str, Any] | None = None
+        self._text: dict[int, str] = {}  # each row's CSV line, for the metric columns below
+        self._text_names: list[str] = []
 
     @property
     def sidecar(self) -> Path:
@@ -258,6 +260,7 @@ class ResultRows:
         """Record completed runs (metrics as ``repr`` of their floats)."""
         for r in results:
             self.rows[r.run] = ({k: repr(float(v)) for k, v in r.metrics.items()}, r.status)
+            self._text.pop(r.run, None)
 
     def metric_names(self) -> list[str]:
         """The metric columns: every metric of the rows, in order of first appearance."""
@@ -273,15 +276,18 @@ class ResultRows:
     def lines(self) -> list[list[str]]:
         """Every completed row's cells, by run."""
         names = self.metric_names()
-        return [
-            [str(run), *self.study.key_cells(run)]
-            + [self.rows[run][0].get(k, "") for k in names]
-            + [self.rows[run][1]]
-            for run in sorted(self.rows)
-        ]
+        return [self._cells(run, names) for run in sorted(self.rows)]
+
+    def _cells(self, run: int, names: Sequence[str]) -> list[str]:
+        metrics, status = self.rows[run]
+        return [str(run), *self.study.key_cells(run), *(metrics.get(k, "") for k in names), status]
 
     def write(self) -> None:
-        """Rewrite the file with every completed row, atomically."""
+        """Rewrite the file with every completed row, atomically.
+
+        Each row is encoded once (again only should the metric columns change), so a rewrite
+        after each batch costs the client a join and a write, not the whole table's cells.
+        """
         from dqlqr.files import atomic_write_bytes
 
         if self.path is None:
@@ -289,11 +295,23 @@ class ResultRows:
         if self._ident is not None:  # first: the file is never without its sweep's record
             atomic_write_bytes(self.sidecar, (json.dumps(self._ident, indent=2) + "\n").encode())
             self._ident = None
+        names = self.metric_names()
+        if names != self._text_names:
+            self._text, self._text_names = {}, names
         buf = io.StringIO()
         writer = csv.writer(buf, lineterminator="\n")
-        writer.writerow(self.header())
-        writer.writerows(self.lines())
-        atomic_write_bytes(self.path, buf.getvalue().encode("utf-8"))
+
+        def line(cells: list[str]) -> str:
+            buf.seek(0)
+            buf.truncate()
+            writer.writerow(cells)
+            return buf.getvalue()
+
+        for run in self.rows.keys() - self._text.keys():
+            self._text[run] = line(self._cells(run, names))
+        head = line(["run", *(a.key for a in self.study.axes), "start", *names, "status"])
+        text = head + "".join(self._text[run] for run in sorted(self.rows))
+        atomic_write_bytes(self.path, text.encode("utf-8"))
 
     def table(self, seconds: float = math.nan) -> SweepTable:
         """The rows as a :class:`SweepTable`."""

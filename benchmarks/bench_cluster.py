@@ -77,19 +77,19 @@ def spin(n: int = 20_000_000) -> None:
         total += i * 0.5
 
 
-def numpy_loop(steps: int = 30_000) -> None:
+def numpy_loop(steps: int = 100_000) -> None:
     """Small batched products step by step, as the closed loop does: 64 runs of 8x8 blocks,
-    each step's state stored in a (steps, 64, 8) trace."""
+    each step's state stored in a (3000, 64, 8) trace."""
     import numpy as np
 
     rng = np.random.default_rng(0)
     a = rng.random((64, 8, 8)) / 8
     x = rng.random((64, 8, 1))
-    trace = np.empty((steps, 64, 8))
+    trace = np.empty((3000, 64, 8))
     for k in range(steps):
         x = a @ x + 0.1
         x /= np.abs(x).max()
-        trace[k] = x[..., 0]
+        trace[k % 3000] = x[..., 0]
 
 
 _BATCH: list[Any] = []
@@ -109,32 +109,34 @@ def one_batch() -> None:
     run_batch(_BATCH[0])
 
 
-def _timed(job: Callable[[], None], barrier: Any, out: Any) -> None:
+def _timed(job: Callable[[], None], ready: Any, go: Any, out: Any) -> None:
     import os
 
     os.environ.update(ONE_THREAD)
-    if job is one_batch:  # its warm-up (imports, the robot) before the start line
+    if job is one_batch:  # its warm-up (imports, the robot, the memory) before the start line
         job()
-    barrier.wait()
+    ready.wait()
+    go.wait()
     start = time.perf_counter()
     job()
     out.put(time.perf_counter() - start)
 
 
 def two_at_once(job: Callable[[], None]) -> float:
-    """``job`` alone, then twice at once in two fresh processes (each started and warmed up
-    before a common start line): 2 x alone / the slower of the two."""
+    """``job`` alone, then twice at once in two fresh processes, each started and warmed up
+    before the ``alone`` run, then released together: 2 x alone / the slower of the two."""
     ctx = multiprocessing.get_context("spawn")
-    barrier, out = ctx.Barrier(3), ctx.Queue()
-    procs = [ctx.Process(target=_timed, args=(job, barrier, out)) for _ in range(2)]
+    ready, go, out = ctx.Barrier(3), ctx.Barrier(3), ctx.Queue()
+    procs = [ctx.Process(target=_timed, args=(job, ready, go, out)) for _ in range(2)]
     for p in procs:
         p.start()
     if job is one_batch:
         job()
+    ready.wait()  # the two are warm and waiting (no CPU): this process runs alone
     start = time.perf_counter()
     job()
     alone = time.perf_counter() - start
-    barrier.wait()
+    go.wait()
     both = max(out.get(timeout=600) for _ in procs)
     for p in procs:
         p.join()

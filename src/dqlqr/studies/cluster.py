@@ -203,7 +203,9 @@ def local_cluster(workers: int) -> Iterator[Any]:
                 threads_per_worker=1,
                 processes=True,
                 dashboard_address=None,
-                silence_logs=logging.ERROR,
+                # a worker's heartbeat racing the scheduler's shutdown logs an ERROR; what
+                # matters (a batch's error, a lost worker) reaches the client through Dask
+                silence_logs=logging.CRITICAL,
             )
             client = distributed.Client(cluster)
             yield client

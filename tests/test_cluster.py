@@ -275,3 +275,57 @@ def test_a_batch_travels_as_data_and_runs_where_its_files_are_gone(tmp_path: Pat
     )
     assert done.returncode == 0, done.stderr.decode()
     assert pickle.loads(done.stdout) == expected
+
+
+def test_the_local_cluster_runs_without_dasks_bookkeeping_and_closes_its_processes() -> None:
+    import dask
+
+    from dqlqr.studies.cluster import QUIET_CLUSTER, local_cluster
+
+    def settings() -> dict:
+        return {key: dask.config.get(key) for key in QUIET_CLUSTER}
+
+    with local_cluster(2) as client:
+        got = client.run(settings)
+        pids = set(client.run(os.getpid).values())
+    assert list(got.values()) == [QUIET_CLUSTER, QUIET_CLUSTER]
+    assert len(pids) == 2 and os.getpid() not in pids  # two processes of their own
+    assert dask.config.get("distributed.worker.profile.enabled") is True  # restored here
+    deadline = time.monotonic() + 10
+    while any(Path(f"/proc/{pid}").exists() for pid in pids) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(Path(f"/proc/{pid}").exists() for pid in pids)
+
+
+def test_the_results_file_is_the_plain_csv_of_its_rows_whatever_order_they_come_in(
+    tmp_path: Path,
+) -> None:
+    """Rows encoded once each, against the csv module writing every row again: failures
+    (no metric cells) first, then batches out of order, a metric column appearing late."""
+    import csv
+    import io
+
+    from dqlqr.studies.axes import axes_from
+    from dqlqr.studies.results import ResultRows
+    from dqlqr.studies.sweep import RunResult, build_study
+
+    study = build_study("paper", axes_from({"weights.r": "log:1e-4:1:12"}))
+    rows = ResultRows(study, tmp_path / "r.csv")
+    rows.open()
+    arrivals = [[0, 1], [8, 9, 10, 11], [4, 5], [2, 3], [6, 7]]
+    for n, runs in enumerate(arrivals):
+        extra = {"late": 0.5} if n >= 3 else {}
+        rows.add(
+            RunResult(r, {}, "failed: it diverged, at t = 0.5")
+            if n == 0
+            else RunResult(r, {"error": 1 / (r + 3), **extra}, "ok")
+            for r in runs
+        )
+        rows.write()
+        plain = io.StringIO()
+        writer = csv.writer(plain, lineterminator="\n")
+        writer.writerow(rows.header())
+        writer.writerows(rows.lines())
+        assert (tmp_path / "r.csv").read_bytes() == plain.getvalue().encode("utf-8")
+    assert rows.header()[-3:] == ["error", "late", "status"]
+    assert len((tmp_path / "r.csv").read_text().splitlines()) == 13

@@ -203,6 +203,9 @@ def local_cluster(workers: int) -> Iterator[Any]:
                 threads_per_worker=1,
                 processes=True,
                 dashboard_address=None,
+                # the scheduler's HTTP server (health, metrics) on a free loopback port, not on
+                # 8787, which another cluster may hold (a warning on stderr then)
+                scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
                 # a worker's heartbeat racing the scheduler's shutdown logs an ERROR; what
                 # matters (a batch's error, a lost worker) reaches the client through Dask
                 silence_logs=logging.CRITICAL,

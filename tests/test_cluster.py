@@ -288,6 +288,11 @@ def test_the_local_cluster_runs_without_dasks_bookkeeping_and_closes_its_process
     with local_cluster(2) as client:
         got = client.run(settings)
         pids = set(client.run(os.getpid).values())
+        environ = client.run(
+            lambda: [os.environ.get(k) for k in ("MALLOC_TRIM_THRESHOLD_", "OPENBLAS_NUM_THREADS")]
+        )
+    # one BLAS thread, and glibc's malloc as in this process (not Dask's trim threshold)
+    assert list(environ.values()) == [[os.environ.get("MALLOC_TRIM_THRESHOLD_"), "1"]] * 2
     assert list(got.values()) == [QUIET_CLUSTER, QUIET_CLUSTER]
     assert len(pids) == 2 and os.getpid() not in pids  # two processes of their own
     assert dask.config.get("distributed.worker.profile.enabled") is True  # restored here

@@ -30,14 +30,23 @@ INSTALL_HINT = 'pip install "dqlqr[cluster]" (Dask\'s distributed scheduler)'
 #: worker samples its running task's stack every 10 ms (the dashboard's profile, and there is
 #: no dashboard here), and each of the scheduler, the client, the nannies and the workers wakes
 #: its event loop every 20 ms (a health check), polls psutil every 500 ms (the system monitor)
-#: and every 100 ms (the memory monitor): 0.14 core of this 2-core machine's 2 on an idle
-#: cluster of two workers, against 0.02 with these (``benchmarks/profile_cluster.py``). A
-#: sweep's batches last seconds and need none of it.
+#: and every 100 ms (the memory monitor): 0.14 of this machine's 2 cores on an idle cluster
+#: of two workers, against 0.02 with these (``benchmarks/profile_cluster.py``). A
+#: sweep's batches last seconds and need none of it. The workers' environment keeps Dask's one
+#: BLAS/OpenMP thread but not its ``MALLOC_TRIM_THRESHOLD_=65536``: glibc then hands every
+#: block above 128 kB back to the system and takes it again, zeroed, at the next step (a
+#: million page faults per two batches of 64 runs instead of 16 000, 40-55 % more time per
+#: batch on a worker than in the command's own process).
 QUIET_CLUSTER = {
     "distributed.worker.profile.enabled": False,
     "distributed.admin.tick.interval": "1s",
     "distributed.admin.system-monitor.interval": "5s",
     "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.nanny.pre-spawn-environ": {
+        "OMP_NUM_THREADS": 1,
+        "MKL_NUM_THREADS": 1,
+        "OPENBLAS_NUM_THREADS": 1,
+    },
 }
 
 
@@ -192,9 +201,9 @@ def local_cluster(workers: int) -> Iterator[Any]:
     (also on an exception or Ctrl-C)."""
     import logging
 
+    distributed = _distributed()  # first: without Dask, the message saying how to install it
     import dask
 
-    distributed = _distributed()
     cluster = client = None
     with dask.config.set(QUIET_CLUSTER):  # the workers are given the config they start with
         try:

@@ -157,9 +157,9 @@ class Study:
         """The sweep's batches: its runs grouped by robot and grid, cut in run order within a
         group into batches of ``batch_size``; those whose runs are all in ``skip`` left out.
 
-        The cut depends on the sweep and ``batch_size`` only (not on what ``skip`` holds), so
-        a run always shares its batch with the same runs: the batched loop's last bits
-        depend on a run's batch mates.
+        The cut depends on the sweep and ``batch_size`` only (not on what ``skip`` holds), so a
+        resumed sweep runs the same batches (a run's bits do not depend on its batch mates
+        anyway: a lone run is run beside a copy of itself, see ``_simulate``).
         """
         groups: dict[str, list[int]] = {}
         keys = [_group_key(s) for s in self.scenarios]

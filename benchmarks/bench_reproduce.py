@@ -9,12 +9,22 @@ plotting: three DQ-LQR plans (r = 0.1, 0.05, 0.001) and five closed loops of 300
 the timing, as the peer's is built once. The peer: five DQ Robotics K+FF loops of 3000 steps as
 a user writes them (reference from DQ objects each step, ``numpy.linalg.pinv``). BLAS on one
 thread, the two taking turns over ``repeats`` rounds, medians. Target: ratio <= 0.1.
+
+Then the same as whole processes (start-up, imports, model loading included): the command
+``dqlqr reproduce --step 0.001 --feedforward current`` against a Python script that builds the
+peer's COMAU and runs its five loops, each process in turn, ``OPENBLAS_NUM_THREADS=1``, medians.
+Target: ratio <= 0.33.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import shutil
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 from common import (
@@ -33,6 +43,38 @@ from dqlqr import paper
 from dqlqr.robot import load_robot
 
 GOLDEN = Path(__file__).resolve().parents[1] / "tests" / "data" / "reproduce_golden.json"
+
+#: The peer's whole process: its COMAU built, five K+FF loops of 3000 steps of 1 ms.
+PEER_SCRIPT = f"""
+import sys
+sys.path.insert(0, {str(Path(__file__).resolve().parent)!r})
+from common import THETA0, comau_dqrobotics, peer_kff_loop_dq_reference
+peer = comau_dqrobotics()
+for _ in range(5):
+    peer_kff_loop_dq_reference(peer, THETA0, 3000, 0.001)
+"""
+
+
+def whole_processes(repeats: int) -> None:
+    """``dqlqr reproduce`` (1 ms reading) against the peer script, as processes (docstring)."""
+    dqlqr = shutil.which("dqlqr") or str(Path(sys.executable).parent / "dqlqr")
+    commands = {
+        "ours": [dqlqr, "reproduce", "--step", "0.001", "--feedforward", "current"],
+        "peer": [sys.executable, "-c", PEER_SCRIPT],
+    }
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    times: dict[str, list[float]] = {name: [] for name in commands}
+    for _ in range(repeats):
+        for name, cmd in commands.items():
+            start = time.perf_counter()
+            subprocess.run(cmd, check=True, capture_output=True, env=env)
+            times[name].append(time.perf_counter() - start)
+    ratio = med([a / b for a, b in zip(times["ours"], times["peer"], strict=True)])
+    print(
+        row("dqlqr reproduce --step 0.001 --feedforward current, process", med(times["ours"]), "s")
+    )
+    print(row("DQ Robotics: the five-loop script, process", med(times["peer"]), "s"))
+    print(verdict(ratio, 0.33, "reproduce as a process vs the peer script's"))
 
 
 def main() -> None:
@@ -68,6 +110,7 @@ def main() -> None:
     print(row("DQ Robotics: 5 K+FF loops of 3000 steps", med(times["peer"]), "s"))
     print(f"Table I against the golden numbers: largest relative difference {worst:.1e}")
     print(verdict(ratio, 0.1, "target 3, reproduce vs five DQ Robotics loops"))
+    whole_processes(max(3, args.repeats // 2))
 
 
 if __name__ == "__main__":

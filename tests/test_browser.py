@@ -150,7 +150,10 @@ def shots(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     probe.write_text(with_script(html, PROBE), encoding="utf-8")
     # a playing animation renders every frame (software WebGL): keep that page small and short
     results = render({"as_written": probe}, folder, size=(320, 240), budget_ms=2000)
-    results.update(render(pages, folder))
+    # the paused pages: a longer virtual-time budget, so that a slow software-WebGL frame after
+    # the last seek is drawn before the screenshot (on a loaded machine the frame at 3 s
+    # could still show t = 0)
+    results.update(render(pages, folder, budget_ms=6000))
     return {"results": results, "ngeoms": robot.visual_model.ngeoms}
 
 

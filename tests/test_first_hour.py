@@ -801,4 +801,5 @@ def test_the_memory_available_is_the_kernels_and_a_run_beyond_it_is_refused() ->
     memory.check_fits(2**20, "this run")  # 1 MiB fits
     # the estimate grows linearly in the steps: twice the steps, twice the per-step part
     one, two = memory.run_bytes(10_000, 6, 6, lqr=True), memory.run_bytes(20_001, 6, 6, lqr=True)
-    assert two - memory.BASELINE == pytest.approx(2 * (one - memory.BASELINE), abs=2)
+    fixed = memory.BASELINE + memory.FORESTS
+    assert two - fixed == pytest.approx(2 * (one - fixed), abs=2)

@@ -35,13 +35,17 @@ BASELINE = 160 * 2**20
 #: on the 6-joint COMAU; re-measure when the loop changes).
 OVERHEAD = 1.4
 LOOP_BYTES = 0
+#: Pinocchio's models of :meth:`dqlqr.robot.Robot.pose_and_jacobian_many` (forests of at most 80
+#: degrees of freedom, whose ``Data`` hold ``n^3``-sized tensors: about 32 MB in all, measured),
+#: made when a run's cost ``J`` takes the kinematics of its whole trace.
+FORESTS = 36 * 2**20
 
 
 def run_bytes(n_steps: int, nq: int, nv: int, *, lqr: bool) -> int:
     """An estimate of the peak memory (bytes) of a run of ``n_steps`` steps (see the module)."""
     words = 34 + nq + nv + 16 + (45 if lqr else 0)
     per_step = OVERHEAD * (8 * words + 1) + LOOP_BYTES
-    return int(BASELINE + per_step * (n_steps + 1))
+    return int(BASELINE + FORESTS + per_step * (n_steps + 1))
 
 
 def plan_bytes(n_steps: int) -> int:

@@ -248,7 +248,7 @@ class _Loop:
         # to rounding, 1e-12, and without the batched calls' fixed cost); two runs and more, the
         # batched ones, each row the same bits whatever its batch mates
         self.single = len(controllers) == 1
-        self.pinv = BatchPseudoinverse([c.pinv for c in controllers])
+        self.pinv = None if self.single else BatchPseudoinverse([c.pinv for c in controllers])
         self.laws = [_is_affine(c) for c in controllers]
         self.custom = [i for i, affine in enumerate(self.laws) if not affine]
         self.chunk = min(n1, max(_MIN_CHUNK, _CHUNK_RUN_STEPS // m))
@@ -356,7 +356,7 @@ class _Loop:
 
     def _solve(self, N: Array, b: Array) -> tuple[Array, Array]:
         """``qdot = N^+ b`` and ``s_min`` of every run (a diverged one gets NaN)."""
-        if not self.single:
+        if self.pinv is not None:
             return self.pinv.solve(N, b)
         if not math.isfinite(float(N.sum() + b.sum())):
             return np.full((1, N.shape[2]), np.nan), np.full(1, np.nan)

@@ -349,8 +349,10 @@ def error(h: ArrayLike, h_d: ArrayLike) -> Array:
 #: +-1, so exact). ``vec(y* x) = H8-(x) C8 vec y``: the error ``1 - h* h_d`` and ``N`` both use it.
 HMC: Array = np.stack([(hminus(np.eye(8)[j]) * np.diag(C8)).ravel() for j in range(8)])
 HMC.setflags(write=False)
+_HMC_T = np.ascontiguousarray(HMC.T)
+_HMC_T.setflags(write=False)
 
 
 def hminus_c8(x: Array) -> Array:
     """``H8-(x) C8`` (8, 8) of one dual quaternion ``x`` (8,): ``vec(y* x) = H8-(x) C8 vec y``."""
-    return (x @ HMC).reshape(8, 8)
+    return _HMC_T.dot(x).reshape(8, 8)  # ndarray.dot: the product, less call overhead

@@ -128,11 +128,15 @@ class Controller:
     ) -> Command:
         """One control step, as a robot's real-time loop calls it: ``qdot = -N^+ u`` with
         ``N = H8-(h_d) C8 J`` and ``u`` from the law (:meth:`task_command`)."""
-        h, J, h_d, dh_d = _floats(h), _floats(J), _floats(h_d), _floats(dh_d)
+        if not (
+            h.__class__ is J.__class__ is h_d.__class__ is dh_d.__class__ is np.ndarray
+            and h.dtype == J.dtype == h_d.dtype == dh_d.dtype == _F8
+        ):  # the common case in one test
+            h, J, h_d, dh_d = _floats(h), _floats(J), _floats(h_d), _floats(dh_d)
         hc = hminus_c8(h_d)
-        e = ONE - hc @ h  # Eq. (4): e = 1 - h* h_d
+        e = ONE - hc.dot(h)  # Eq. (4): e = 1 - h* h_d
         u = self.task_command(k, e, h, h_d, dh_d)
-        qdot, s_min = self.pinv.solve(hc @ J, -u)
+        qdot, s_min = self.pinv.solve(hc.dot(J), -u)
         return Command(qdot, u, e, s_min)
 
     def step(self, robot: Any, k: int, q: ArrayLike, h_d: ArrayLike, dh_d: ArrayLike) -> Command:

@@ -278,11 +278,11 @@ def _solve_one(N: Array, b: Array, threshold: float, damping: float) -> tuple[Ar
     singular (module docstring), else the SVD."""
     lapack = _lapack()
     Nt = N.T
-    G = Nt @ N
-    eig = lapack.dsyevd(G, compute_v=0)[0]
+    G = Nt.dot(N)  # ndarray.dot, not @: the same product, less call overhead
+    eig = lapack.dsyevd(G, 0)[0]  # compute_v=0
     low = float(eig[0])
     if low >= (1.01 * threshold) ** 2 and low * _NORMAL_COND2 >= eig[-1]:
-        _, x, info = lapack.dposv(G, Nt @ b, overwrite_a=1, overwrite_b=1)
+        _, x, info = lapack.dposv(G, Nt.dot(b), overwrite_a=1, overwrite_b=1)
         if info == 0:
             return x, math.sqrt(low)
     xs, s_min = _solve_svd(N[None], b[None], np.array([threshold]), np.array([damping]))

@@ -216,6 +216,20 @@ _CHUNK_RUN_STEPS = CHUNK
 _MIN_CHUNK = 64
 
 
+def _faulted(shape: tuple[int, ...]) -> Array:
+    """A zero array whose memory pages are all faulted in now, at once.
+
+    The records grow by a few pages a step (74 kB a step for 256 runs of a 6-joint arm), and
+    a page touched for the first time in the middle of the loop costs a page fault there: about
+    10% of a batch of 256 runs' time on a VM (``benchmarks/bench_batch.py``). Faulted in one
+    pass (numpy's large arrays get transparent huge pages where the kernel offers them), they
+    cost a fraction of that.
+    """
+    a = np.empty(shape)
+    a.fill(0.0)
+    return a
+
+
 class _Loop:
     """The state of ``m`` runs of the closed loop and one step of all of them.
 
@@ -256,10 +270,11 @@ class _Loop:
         nq, nv = robot.nq, robot.nv
         # step-major, so that a step's rows of all runs are written at once; a run's trace views
         # its column
-        self.q_rec = np.empty((n1, m, nq))
-        self.qdot_rec = np.empty((n1, m, nv))
-        self.h_rec, self.e_rec, self.u_rec = (np.empty((n1, m, 8)) for _ in range(3))
-        self.smin_rec = np.empty((n1, m))
+        self.q_rec = _faulted((n1, m, nq))
+        self.qdot_rec = _faulted((n1, m, nv))
+        self.h_rec, self.e_rec, self.u_rec = (_faulted((n1, m, 8)) for _ in range(3))
+        self.smin_rec = _faulted((n1, m))
+        self.buffers: dict[tuple[str, tuple[int, ...]], Array] = {}
         self.flags = np.zeros((m, n1), dtype=np.int8)
         self.alive = np.array([f is None for f in failed])
         self.any_failed = not self.alive.all()
@@ -298,14 +313,24 @@ class _Loop:
         with_f = any(law.F is not None for law in laws)
         # step-major, so that one step's laws of all runs are contiguous
         full = len(laws) == m and (not with_f or all(law.F is not None for law in laws))
-        GF = (np.empty if full else np.zeros)((c, m, 8, 16 if with_f else 8))
-        f = (np.empty if full else np.zeros)((c, m, 8))
+        GF = self._buffer("GF", (c, m, 8, 16 if with_f else 8), full)
+        f = self._buffer("f", (c, m, 8), full)
         for i, law in zip((i for i in range(m) if self.laws[i]), laws, strict=True):
             GF[:, i, :, :8] = law.G
             if law.F is not None:
                 GF[:, i, :, 8:] = law.F
             f[:, i] = law.f
         self.GF, self.f, self.with_f = GF, f, with_f
+
+    def _buffer(self, name: str, shape: tuple[int, ...], full: bool) -> Array:
+        """The array ``name`` of ``shape`` for a chunk, the same memory from chunk to chunk (its
+        pages faulted in once); zeros unless ``full`` (every entry is about to be written)."""
+        a = self.buffers.get((name, shape))
+        if a is None:
+            a = self.buffers[name, shape] = _faulted(shape)
+        elif not full:
+            a.fill(0.0)
+        return a
 
     def step(self, k: int) -> None:
         robot, s = self.robot, self.sign

@@ -337,11 +337,11 @@ class Schedule:
             raise IndexError(f"k: index {k} is out of the grid 0..{size - 1}")
         block, i = divmod(k, CHUNK)
         if block != self._block:
-            self._block_gain = self.gains(slice(block * CHUNK, (block + 1) * CHUNK))
+            # -K_k: u = (-K_k) e - k_k has the bits of -(K_k e + k_k), in one call less
+            self._block_gain = np.negative(self.gains(slice(block * CHUNK, (block + 1) * CHUNK)))
             self._block = block
-        u = self._block_gain[i] @ e
-        u += self._ff[k]
-        np.negative(u, out=u)
+        u = self._block_gain[i].dot(e)
+        u -= self._ff[k]
         return u
 
     def commands(self, e: ArrayLike, k: ArrayLike | None = None) -> Array:

@@ -361,11 +361,13 @@ class Robot:
         # a WORLD Jacobian runs forward kinematics but leaves data.oMf as it was
         xyzquat = pin.SE3ToXYZQUAT(pin.updateFramePlacement(self.model, self.data, self.frame_id))
         h = np.array(_signed_pose(xyzquat.tolist(), self._side(qv, ql, side_of)))
-        return h, (h @ JK).reshape(8, 6) @ J6.reshape(6, self.nv)
+        # ndarray.dot, not @: the same BLAS product of small matrices, half the call overhead;
+        # the reshape for one joint (Pinocchio then gives a vector)
+        return h, _JKT.dot(h).reshape(8, 6).dot(J6.reshape(6, self._nv))
 
     def _checked(self, q: ArrayLike) -> tuple[Array, list[float]]:
         """``q`` checked (:meth:`check_q`) and as a list; one cheap test on the common way."""
-        if isinstance(q, np.ndarray) and q.dtype == _F8 and q.shape == (self.nq,):
+        if q.__class__ is np.ndarray and q.dtype == _F8 and q.shape == (self._nq,):
             ql = q.tolist()
             s = sum(ql)
             if s - s == 0.0:  # NaN or infinity in q make it NaN
@@ -378,6 +380,8 @@ class Robot:
     ) -> tuple[float, float, float, float] | list[float]:
         if side_of is None:
             return self._chain_floats(q, ql)
+        if side_of.__class__ is np.ndarray and side_of.shape == (8,):
+            return side_of[:4].tolist()
         side = np.asarray(side_of, dtype=np.float64)
         if side.shape != (8,):
             raise InputError.about(
@@ -558,6 +562,8 @@ class Robot:
 #: ``K(h) = (1/2) H8-(h)[:, (5, 6, 7, 1, 2, 3)]`` is linear in ``h``: ``K.ravel() = h @ JK``.
 JK = np.stack([0.5 * dq.hminus(np.eye(8)[j])[:, [5, 6, 7, 1, 2, 3]].ravel() for j in range(8)])
 JK.setflags(write=False)
+_JKT = np.ascontiguousarray(JK.T)  # (48, 8): ``K(h).ravel() = _JKT.dot(h)``
+_JKT.setflags(write=False)
 
 
 #: Degrees of freedom of a forest (:class:`_Forest`): Pinocchio's ``Data`` of a model of ``n``

@@ -89,8 +89,12 @@ def test_cost_with_a_drifting_base_and_a_terminal_weight(paper):
     expected = written_out_cost(trace, weights, scn.robot, drift.pose(trace.t))
     assert J == pytest.approx(expected, rel=1e-12)
     assert trace.meta["cost"] == pytest.approx(J, rel=1e-15)
-    # without the drift, N (and so u = -N qdot) is wrong: the cost is off
-    assert dqlqr.cost(trace, weights, scn.robot) != pytest.approx(J, rel=1e-5)
+    # the loop records u = -N qdot (u_arm); recomputed from the kinematics, it needs the drift:
+    # with it the two agree, without it N (and so u) is wrong and the cost is off
+    assert trace.u_arm is not None
+    bare = dataclasses.replace(trace, u_arm=None)
+    assert dqlqr.cost(bare, weights, scn.robot, drift) == pytest.approx(J, rel=1e-12)
+    assert dqlqr.cost(bare, weights, scn.robot) != pytest.approx(J, rel=1e-5)
 
 
 def test_cost_with_full_and_varying_weights_is_the_formula_written_out(paper):

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+import dqlqr
+from dqlqr import dualquat as dq
 from dqlqr.control import LQRController, ProportionalController
 from dqlqr.errors import InputError, RunError
 from dqlqr.grid import time_grid
@@ -55,8 +59,9 @@ def test_trace_npz_and_csv_round_trip(short_lqr, tmp_path):
     _, trace = short_lqr
     trace.save(tmp_path / "t.npz")
     back = Trace.load(tmp_path / "t.npz")
-    for name in ("t", "q", "qdot", "h", "h_d", "e", "u", "sigma_min"):
+    for name in ("t", "q", "qdot", "h", "h_d", "e", "u", "sigma_min", "u_arm"):
         np.testing.assert_array_equal(getattr(back, name), getattr(trace, name))
+    assert back.records == {}  # u_arm is a field of its own, not a plant record
     assert back.meta["metrics"] == trace.meta["metrics"]
     assert back.meta["robot"] == {"name": "comau_smart_six", "frame": "tool"}
     trace.save_csv(tmp_path / "t.csv")
@@ -66,6 +71,36 @@ def test_trace_npz_and_csv_round_trip(short_lqr, tmp_path):
     assert table.shape == (301, 1 + 6 + 6 + 8 * 4 + 1)
     np.testing.assert_array_equal(table[:, header.index("u_3")], trace.u[:, 3])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["t.csv", "t.npz"]  # no temp files
+
+
+def test_recorded_arm_velocity_is_minus_n_qdot_and_gives_the_cost(comau, short_lqr, tmp_path):
+    """The loop's ``u_arm`` against ``-N qdot`` recomputed from the kinematics at the trace's
+    ``q``, and a trace file without it (written before it was recorded) costs the same."""
+    _, trace = short_lqr
+    robot = comau
+    for k in (0, 1, 150, 300):
+        _, J = robot.pose_and_jacobian(trace.q[k], side_of=trace.h[k])
+        N = dq.hminus_c8(trace.h_d[k]) @ J
+        np.testing.assert_allclose(trace.u_arm[k], -N @ trace.qdot[k], rtol=0, atol=1e-13)
+    assert not np.allclose(trace.u_arm, trace.u, atol=1e-6)  # the projection of the command
+    weights = Weights.paper(r=0.01)
+    J_cost = dqlqr.cost(trace, weights, robot)
+    arrays = dict(np.load(_saved(trace, tmp_path)))
+    del arrays["u_arm"]
+    np.savez(tmp_path / "old.npz", **arrays)
+    old = Trace.load(tmp_path / "old.npz")
+    assert old.u_arm is None
+    assert dqlqr.cost(old, weights, robot) == pytest.approx(J_cost, rel=1e-12)
+    arrays["u_arm"] = trace.u_arm[:-1]
+    np.savez(tmp_path / "bad.npz", **arrays)
+    with pytest.raises(InputError, match=r"bad\.npz: field 'u_arm' has the wrong shape"):
+        Trace.load(tmp_path / "bad.npz")
+
+
+def _saved(trace: Trace, folder: Path) -> Path:
+    path = folder / "t.npz"
+    trace.save(path)
+    return path
 
 
 def test_trace_save_into_a_missing_folder_leaves_nothing(short_lqr, tmp_path):

@@ -180,9 +180,10 @@ def cost(trace: Any, weights: Weights, robot: Robot, disturbance: BaseDrift | No
     r"""The cost ``J`` of a run on its grid (module docstring), from its trace.
 
     ``J = tau sum_{k=0}^{N-1} (e_k' Q_k e_k + u_k' R_k u_k) + e_N' S e_N``, with ``e_k`` the
-    trace's error and ``u_k = -N_k qdot_k`` the velocity the arm realised: ``N_k = H8-(h_d,k)
-    C8 J(q_k)`` with the pose Jacobian ``J(q_k)`` recomputed from ``robot`` at the trace's
-    ``q_k`` (a trace does not store it) and, for a drifting base, ``H8+(h_b,k)`` in between.
+    trace's error and ``u_k = -N_k qdot_k`` the velocity the arm realised: the trace's
+    ``u_arm`` (the closed loop records it), or, on a trace without it, recomputed with ``N_k =
+    H8-(h_d,k) C8 J(q_k)``, the pose Jacobian ``J(q_k)`` from ``robot`` at the trace's ``q_k``
+    and, for a drifting base, ``H8+(h_b,k)`` in between.
 
     Parameters
     ----------
@@ -200,15 +201,20 @@ def cost(trace: Any, weights: Weights, robot: Robot, disturbance: BaseDrift | No
     if t.ndim != 1 or t.size < 2:
         raise InputError(f"trace: t must be a vector of >= 2 times, got shape {t.shape}")
     n = t.size - 1
+    u_arm = getattr(trace, "u_arm", None)
     running = 0.0
     # a chunk of steps at a time: the memory stays bounded, not proportional to the horizon
     for sl in chunks(n):
         tt = t[sl]
-        # u enters squared: the sign of a pose (so of its Jacobian) cannot change J, and the
-        # trace's own pose is the cheapest side to take it on
-        _, J = kinematics(robot, trace.q[sl], side_of=trace.h[sl])
-        Jq = np.einsum("kjl,kl->kj", J, np.asarray(trace.qdot[sl], dtype=np.float64))
-        u = np.einsum("kij,kj->ki", task_maps(trace.h_d[sl], _base_poses(disturbance, tt)), Jq)
+        if u_arm is not None:  # recorded by the loop
+            u = np.asarray(u_arm[sl], dtype=np.float64)
+        else:
+            # u enters squared: the sign of a pose (so of its Jacobian) cannot change J, and the
+            # trace's own pose is the cheapest side to take it on
+            _, J = kinematics(robot, trace.q[sl], side_of=trace.h[sl])
+            Jq = np.einsum("kjl,kl->kj", J, np.asarray(trace.qdot[sl], dtype=np.float64))
+            M = task_maps(trace.h_d[sl], _base_poses(disturbance, tt))
+            u = np.einsum("kij,kj->ki", M, Jq)
         e = np.asarray(trace.e[sl], dtype=np.float64)
         running += float(np.sum(weights.q.quadratic(tt, e)) + np.sum(weights.r.quadratic(tt, u)))
     e_n = np.asarray(trace.e[n], dtype=np.float64)

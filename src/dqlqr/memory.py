@@ -3,8 +3,8 @@
 A run keeps every step (the trace, and for LQR the packed schedule), so its memory grows
 linearly with ``N = horizon / step``. Per step, in float64 words:
 
-- the trace: ``t``, ``q`` (nq), ``qdot`` (nv), ``h``, ``h_d``, ``e``, ``u`` (8 each),
-  ``sigma_min``: ``34 + nq + nv`` words, and one byte of limit flags;
+- the trace: ``t``, ``q`` (nq), ``qdot`` (nv), ``h``, ``h_d``, ``e``, ``u``, ``u_arm`` (8
+  each), ``sigma_min``: ``42 + nq + nv`` words, and one byte of limit flags;
 - the reference sampled on the grid, ``h_d`` and ``dh_d``: 16 words;
 - LQR's schedule: ``t``, the upper triangle of ``P`` (36) and ``xi`` (8): 45 words.
 
@@ -37,13 +37,14 @@ OVERHEAD = 1.4
 LOOP_BYTES = 0
 #: Pinocchio's models of :meth:`dqlqr.robot.Robot.pose_and_jacobian_many` (forests of at most 80
 #: degrees of freedom, whose ``Data`` hold ``n^3``-sized tensors: about 32 MB in all, measured),
-#: made when a run's cost ``J`` takes the kinematics of its whole trace.
+#: made by a batch of runs, and by the cost ``J`` of a trace without ``u_arm`` (the kinematics of
+#: its whole trace).
 FORESTS = 36 * 2**20
 
 
 def run_bytes(n_steps: int, nq: int, nv: int, *, lqr: bool) -> int:
     """An estimate of the peak memory (bytes) of a run of ``n_steps`` steps (see the module)."""
-    words = 34 + nq + nv + 16 + (45 if lqr else 0)
+    words = 42 + nq + nv + 16 + (45 if lqr else 0)
     per_step = OVERHEAD * (8 * words + 1) + LOOP_BYTES
     return int(BASELINE + FORESTS + per_step * (n_steps + 1))
 

@@ -318,6 +318,7 @@ def _as_trace(
         u=u,
         sigma_min=sigma,
         meta=meta,
+        u_arm=u,
     )
 
 

@@ -274,6 +274,7 @@ class _Loop:
         self.qdot_rec = _faulted((n1, m, nv))
         self.h_rec, self.e_rec, self.u_rec = (_faulted((n1, m, 8)) for _ in range(3))
         self.smin_rec = _faulted((n1, m))
+        self.uarm_rec = _faulted((n1, m, 8))  # -N qdot: what the arm realised, for the cost
         self.buffers: dict[tuple[str, tuple[int, ...]], Array] = {}
         self.flags = np.zeros((m, n1), dtype=np.int8)
         self.alive = np.array([f is None for f in failed])
@@ -376,6 +377,10 @@ class _Loop:
         self.e_rec[k] = e
         np.negative(b, out=self.u_rec[k])
         self.smin_rec[k] = smin
+        if self.single:
+            np.negative(N[0].dot(qdot[0]), out=self.uarm_rec[k, 0])
+        else:
+            np.negative((N @ qdot[..., None])[..., 0], out=self.uarm_rec[k])
         if k < self.t.size - 1:
             self.plant.apply(qdot, self.step_s)
 
@@ -437,6 +442,7 @@ class _Loop:
                 meta,
                 limit_flags=self.flags[i],
                 records={name: a[i] for name, a in records.items()},
+                u_arm=self.uarm_rec[:, i],
             )
             trace.meta["metrics"] = metrics(trace)
             out.append(trace)

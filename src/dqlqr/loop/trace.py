@@ -37,7 +37,12 @@ class Trace:
     (:data:`dqlqr.limits.POSITION`) when a joint was stopped at a position limit.
     ``records``: the plant's per-step records (:meth:`dqlqr.loop.plant.Plant.records`, this run's
     ``(K, ...)`` arrays: the dynamic plant's ``tau``, ``qddot``, ``q_true``, ...), empty for
-    the kinematic plant; saved in the ``.npz`` under their names.
+    the kinematic plant; saved in the ``.npz`` under their names. ``u_arm`` (K, 8): the
+    task-space velocity the arm realised, ``-N_k qdot_k`` (the command ``u`` as the joints could
+    follow it: ``-N N^+ u``, or whatever ``qdot`` was after joint limits and the posture term),
+    recorded by the closed loop for the cost ``J`` (:func:`dqlqr.cost.cost`); ``None`` where a
+    trace does not have it (a file written before it was recorded: the cost then recomputes it
+    from the kinematics).
     """
 
     t: Array
@@ -51,6 +56,7 @@ class Trace:
     meta: dict[str, Any] = field(default_factory=dict)
     limit_flags: NDArray[np.int8] | None = None
     records: dict[str, NDArray[Any]] = field(default_factory=dict)
+    u_arm: Array | None = None
 
     def __post_init__(self) -> None:
         if self.limit_flags is None:
@@ -76,6 +82,8 @@ class Trace:
         arrays = {name: getattr(self, name) for name in _FIELDS}
         arrays["limit_flags"] = np.asarray(self.limit_flags, dtype=np.int8)
         arrays.update(self.records)
+        if self.u_arm is not None:
+            arrays["u_arm"] = self.u_arm
         meta = {"format": TRACE_FORMAT, **self.meta}
         atomic_write(path, lambda f: np.savez(f, meta=json.dumps(meta), **arrays))
 
@@ -129,7 +137,7 @@ class Trace:
         except (TypeError, ValueError) as exc:
             raise InputError(f"{label}: not a dqlqr trace ({exc})") from None
         flags = np.asarray(z["limit_flags"]) if "limit_flags" in z else None
-        other = set(z) - {*_FIELDS, "meta", "limit_flags"}
+        other = set(z) - {*_FIELDS, "meta", "limit_flags", "u_arm"}
         records = {name: np.asarray(z[name]) for name in sorted(other)}
         n = data["t"].shape[0]
         for name in _FIELDS:
@@ -138,6 +146,15 @@ class Trace:
                 raise InputError(f"{path}: field {name!r} has the wrong length or is not finite")
         if flags is not None and (flags.shape != (n,) or flags.dtype.kind not in "iu"):
             raise InputError(f"{path}: field 'limit_flags' has the wrong length or type")
+        u_arm = None
+        if "u_arm" in z:
+            u_arm = np.asarray(z["u_arm"])
+            if u_arm.shape != (n, 8) or u_arm.dtype.kind != "f" or not np.all(np.isfinite(u_arm)):
+                raise InputError(
+                    f"{path}: field 'u_arm' has the wrong shape or is not finite "
+                    f"(expected ({n}, 8) finite numbers, got shape {u_arm.shape})"
+                )
+            u_arm = u_arm.astype(np.float64)
         for name, arr in records.items():
             if arr.ndim < 1 or arr.shape[0] != n or arr.dtype.kind not in "biuf":
                 raise InputError(f"{path}: record {name!r} has the wrong length or type")
@@ -148,5 +165,6 @@ class Trace:
             meta=meta,
             limit_flags=None if flags is None else flags.astype(np.int8),
             records=records,
+            u_arm=u_arm,
             **data,
         )

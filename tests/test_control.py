@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -210,3 +212,20 @@ def test_batched_pseudoinverse_certifies_s_min_step_after_step():
             x1, s1 = alone[i].solve(N[i : i + 1], b[i : i + 1])
             np.testing.assert_array_equal(x1[0], x[i])
             assert s1[0] == s_min[i]
+
+
+def test_pseudoinverse_of_a_non_finite_system_is_nan_not_an_error():
+    """A diverged run's ``N`` (NaN or infinity) gives NaN, which the loop marks as diverged;
+    the SVD would raise ``LinAlgError``."""
+    for bad in (np.nan, np.inf):
+        N = np.ones((8, 6))
+        N[3, 2] = bad
+        x, s_min = Pseudoinverse().solve(N, np.ones(8))
+        assert x.shape == (6,) and np.isnan(x).all() and math.isnan(s_min)
+    # a finite system near nothing of the sort still solves
+    rng = np.random.default_rng(3)
+    N = rng.standard_normal((8, 6))
+    b = rng.standard_normal(8)
+    x, s_min = Pseudoinverse().solve(N, b)
+    np.testing.assert_allclose(x, np.linalg.lstsq(N, b, rcond=None)[0], rtol=1e-12, atol=1e-14)
+    assert s_min == pytest.approx(np.linalg.svd(N, compute_uv=False)[-1], rel=1e-12)

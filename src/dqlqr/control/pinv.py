@@ -285,6 +285,8 @@ def _solve_one(N: Array, b: Array, threshold: float, damping: float) -> tuple[Ar
         _, x, info = lapack.dposv(G, Nt.dot(b), overwrite_a=1, overwrite_b=1)
         if info == 0:
             return x, math.sqrt(low)
+    elif not math.isfinite(low):  # N is not finite (the SVD would raise): NaN, as a diverged run
+        return np.full(N.shape[1], np.nan), math.nan
     xs, s_min = _solve_svd(N[None], b[None], np.array([threshold]), np.array([damping]))
     return xs[0], float(s_min[0])
 

@@ -291,6 +291,9 @@ class _Loop:
         )
         self.sign_e = self.sign[:, None]
         self.sign_N = self.sign[:, None, None]
+        self.sign0 = float(self.sign[0])
+        if self.single:
+            self.fk_prev = self.fk_prev[0]
 
     def _chunk(self, k: int) -> None:
         """The per-step matrices of the chunk holding step ``k`` (class docstring)."""
@@ -334,32 +337,16 @@ class _Loop:
         return a
 
     def step(self, k: int) -> None:
-        robot, s = self.robot, self.sign
+        robot = self.robot
         q = self.plant.measured()
+        if k // self.chunk != self.block:
+            self._chunk(k)
+        j = k % self.chunk
         # each pose on the side of the previous one; the chain product decided the first
         if self.single:
-            h1, J1 = robot.pose_and_jacobian(q[0], side_of=self.fk_prev[0])
-            h, J = h1[None], J1[None]
+            e, h, J, N, b, qdot, smin = self._one(k, j, q[0])
         else:
-            h, J = robot.pose_and_jacobian_many(q, side_of=self.fk_prev)
-        self.fk_prev = h
-        if self.h_base is not None:
-            h = dq.mul(self.h_base[k], h)
-            J = dq.hplus(self.h_base[k]) @ J
-        self._chunk(k)
-        j = k % self.chunk
-        # Eq. (4): e = 1 - h* (s h_d)
-        e = ONE - self.sign_e * (h @ self.hcT[j] if self.single else rows.matmul(h, self.hcT[j]))
-        x = np.concatenate((e, h), axis=1) if self.with_f else e
-        b = (self.GF[j] @ x[..., None])[..., 0] + self.f[j]  # -u
-        for i in self.custom:
-            si = s[i]
-            u_i = self.controllers[i].task_command(
-                k, e[i], h[i], si * self.h_d[k], si * self.dh_d[k]
-            )
-            b[i] = -np.asarray(u_i, dtype=np.float64)
-        N = self.sign_N * (self.hc[j] @ J)  # N = H8-(s h_d) C8 J
-        qdot, smin = self._solve(N, b)
+            e, h, J, N, b, qdot, smin = self._many(k, j, q)
         if not math.isfinite(float(qdot.sum())):
             self._fail(k, qdot)
         if self.posture is not None:
@@ -384,14 +371,52 @@ class _Loop:
         if k < self.t.size - 1:
             self.plant.apply(qdot, self.step_s)
 
-    def _solve(self, N: Array, b: Array) -> tuple[Array, Array]:
-        """``qdot = N^+ b`` and ``s_min`` of every run (a diverged one gets NaN)."""
-        if self.pinv is not None:
-            return self.pinv.solve(N, b)
-        if not math.isfinite(float(N.sum() + b.sum())):
-            return np.full((1, N.shape[2]), np.nan), np.full(1, np.nan)
-        x, s_min = self.controllers[0].pinv.solve(N[0], b[0])
-        return x[None], np.array([s_min])
+    def _many(self, k: int, j: int, q: Array) -> tuple[Array, ...]:
+        """Step ``k`` (row ``j`` of its chunk) of every run: ``(e, h, J, N, b = -u, qdot,
+        s_min)``, the runs as rows."""
+        s = self.sign
+        h, J = self.robot.pose_and_jacobian_many(q, side_of=self.fk_prev)
+        self.fk_prev = h
+        if self.h_base is not None:
+            h = dq.mul(self.h_base[k], h)
+            J = dq.hplus(self.h_base[k]) @ J
+        # Eq. (4): e = 1 - h* (s h_d)
+        e = ONE - self.sign_e * rows.matmul(h, self.hcT[j])
+        x = np.concatenate((e, h), axis=1) if self.with_f else e
+        b = (self.GF[j] @ x[..., None])[..., 0] + self.f[j]  # -u
+        for i in self.custom:
+            si = s[i]
+            u_i = self.controllers[i].task_command(
+                k, e[i], h[i], si * self.h_d[k], si * self.dh_d[k]
+            )
+            b[i] = -np.asarray(u_i, dtype=np.float64)
+        N = self.sign_N * (self.hc[j] @ J)  # N = H8-(s h_d) C8 J
+        assert self.pinv is not None
+        qdot, smin = self.pinv.solve(N, b)
+        return e, h, J, N, b, qdot, smin
+
+    def _one(self, k: int, j: int, q: Array) -> tuple[Array, ...]:
+        """:meth:`_many` for a batch of one, by the single-system calls a real-time loop makes
+        (:meth:`Robot.pose_and_jacobian`, :meth:`Pseudoinverse.solve`, products of one
+        matrix): the same numbers to rounding (1e-12), without the batched calls' fixed cost.
+        Arrays of one row."""
+        h, J = self.robot.pose_and_jacobian(q, side_of=self.fk_prev)
+        self.fk_prev = h
+        if self.h_base is not None:
+            h = dq.mul(self.h_base[k], h)
+            J = dq.hplus(self.h_base[k]).dot(J)
+        s = self.sign0
+        hc = self.hc[j]
+        e = ONE - s * hc.dot(h)  # Eq. (4): e = 1 - h* (s h_d)
+        if self.custom:
+            u = self.controllers[0].task_command(k, e, h, s * self.h_d[k], s * self.dh_d[k])
+            b = -np.asarray(u, dtype=np.float64)
+        else:
+            G = self.GF[j, 0]
+            b = G.dot(np.concatenate((e, h)) if self.with_f else e) + self.f[j, 0]  # -u
+        N = s * hc.dot(J)  # N = H8-(s h_d) C8 J
+        qdot, smin = self.controllers[0].pinv.solve(N, b)
+        return e[None], h[None], J[None], N[None], b[None], qdot[None], np.array([smin])
 
     def _fail(self, k: int, qdot: Array) -> None:
         """Mark the runs whose joint velocity is not finite as failed (diverged)."""

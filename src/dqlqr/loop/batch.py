@@ -215,6 +215,8 @@ _CHUNK_RUN_STEPS = CHUNK
 
 _MIN_CHUNK = 64
 
+_ADD = np.add.reduce  # ndarray.sum without its Python wrapper
+
 
 def _faulted(shape: tuple[int, ...]) -> Array:
     """A zero array whose memory pages are all faulted in now, at once.
@@ -347,7 +349,7 @@ class _Loop:
             e, h, J, N, b, qdot, smin = self._one(k, j, q[0])
         else:
             e, h, J, N, b, qdot, smin = self._many(k, j, q)
-        if not math.isfinite(float(qdot.sum())):
+        if not math.isfinite(_ADD(qdot, axis=None)):  # any NaN or infinity makes it one
             self._fail(k, qdot)
         if self.posture is not None:
             qdot = qdot + np.array(

@@ -8,9 +8,10 @@ Run: ``python benchmarks/bench_batch.py [--repeats 5] [--sizes 1,16,64,256] [--b
    loop as a DQ Robotics user writes it, the reference built from DQ objects each step), timed
    in the same run, the two taking turns. Target at ``m = 256``: ratio <= 1/30.
 2. **A batch of one against the loop before it** (``--before``, default the last commit before
-   the batched loop, 69e6eab): one LQR run of the paper's scenario by ``dqlqr.simulate``, in a
-   subprocess of each tree (``git archive`` of ``REV`` into a temporary folder), the two taking
-   turns, medians of the in-process times. Target: ratio <= 1.10.
+   the batched loop, 69e6eab): one LQR run of the paper's scenario by ``dqlqr.simulate`` of each
+   tree (``git archive`` of ``REV`` into a temporary folder, its package renamed
+   ``dqlqr_before``), both in one process, taking turns; the median of the ratios. Target:
+   ratio <= 1.10.
 
 BLAS is pinned to one thread throughout.
 """
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import subprocess
 import sys
 import tempfile
@@ -48,21 +50,51 @@ import json, sys, time
 import numpy as np
 from threadpoolctl import threadpool_limits
 import scipy.linalg
-import dqlqr
-from dqlqr.trajectory import PaperTrajectory
-from dqlqr.weights import Weights
 THETA0 = np.array([0.0, 0.0, -np.pi / 2, 0.0, np.pi / 2, 0.0])
-with threadpool_limits(1):
+
+
+def run_of(package):
+    dqlqr = __import__(package)
+    trajectory = __import__(package + ".trajectory", fromlist=["PaperTrajectory"])
+    weights = __import__(package + ".weights", fromlist=["Weights"])
     robot = dqlqr.load_robot("comau_smart_six")
-    traj = PaperTrajectory()
-    c = dqlqr.LQRController(dqlqr.plan(traj, Weights.paper(r=0.001), 3.0, 0.001))
-    times = []
+    traj = trajectory.PaperTrajectory()
+    c = dqlqr.LQRController(dqlqr.plan(traj, weights.Weights.paper(r=0.001), 3.0, 0.001))
+    return lambda: dqlqr.simulate(robot, THETA0, traj, c, 3.0, 0.001)
+
+
+with threadpool_limits(1):
+    runs = {"before": run_of("dqlqr_before"), "now": run_of("dqlqr")}
+    errors = {name: run().meta["metrics"]["error"] for name, run in runs.items()}  # warm-up
+    times = {name: [] for name in runs}
     for _ in range(int(sys.argv[1])):
-        start = time.perf_counter()
-        trace = dqlqr.simulate(robot, THETA0, traj, c, 3.0, 0.001)
-        times.append(time.perf_counter() - start)
-print(json.dumps({"seconds": times, "error": trace.meta["metrics"]["error"]}))
+        for name, run in runs.items():
+            start = time.perf_counter()
+            run()
+            times[name].append(time.perf_counter() - start)
+print(json.dumps({"seconds": times, "error": errors}))
 """
+
+
+def renamed_tree(rev: str, folder: Path, package: str) -> Path:
+    """``src/dqlqr`` and ``urdf/`` of ``rev`` (``git archive``) in ``folder``, the package renamed
+    ``package`` (its imports rewritten), so that it imports beside this tree's ``dqlqr``."""
+    archive = subprocess.run(
+        ["git", "-C", str(ROOT), "archive", rev, "src/dqlqr", "urdf"],
+        check=True,
+        capture_output=True,
+    ).stdout
+    subprocess.run(["tar", "-x", "-C", str(folder)], input=archive, check=True)
+    target = folder / "src" / package
+    (folder / "src" / "dqlqr").rename(target)
+    pattern = re.compile(r"\b(from|import) dqlqr\b|\"dqlqr\.")
+
+    def rename(m: re.Match[str]) -> str:
+        return f'"{package}.' if m.group(0).startswith('"') else f"{m.group(1)} {package}"
+
+    for path in target.rglob("*.py"):
+        path.write_text(pattern.sub(rename, path.read_text()))
+    return folder / "src"
 
 
 def batch_runs(m: int) -> tuple[object, list[object]]:
@@ -106,30 +138,19 @@ def per_run_step(sizes: list[int], repeats: int) -> None:
 
 
 def batch_of_one(before: str, repeats: int) -> None:
+    """One LQR run by ``dqlqr.simulate`` of this tree and of ``before``, in one process, taking
+    turns ``3 * repeats`` times (the machine's speed drifts between processes)."""
     with tempfile.TemporaryDirectory() as tmp:
-        old = Path(tmp) / "before"
-        old.mkdir()
-        archive = subprocess.run(
-            ["git", "-C", str(ROOT), "archive", before, "src", "urdf"],
+        old = renamed_tree(before, Path(tmp), "dqlqr_before")
+        out = subprocess.run(
+            [sys.executable, "-c", CHILD, str(3 * repeats)],
+            env={"PYTHONPATH": f"{ROOT / 'src'}:{old}", "PATH": "/usr/bin:/bin"},
             check=True,
             capture_output=True,
-        ).stdout
-        subprocess.run(["tar", "-x", "-C", str(old)], input=archive, check=True)
-        trees = {"before": old / "src", "now": ROOT / "src"}
-        times: dict[str, list[float]] = {k: [] for k in trees}
-        errors = {}
-        for _ in range(repeats):
-            for name, src in trees.items():
-                out = subprocess.run(
-                    [sys.executable, "-c", CHILD, "3"],
-                    env={"PYTHONPATH": str(src), "PATH": "/usr/bin:/bin"},
-                    check=True,
-                    capture_output=True,
-                    text=True,
-                )
-                res = json.loads(out.stdout)
-                times[name] += res["seconds"][1:]  # the first run warms caches
-                errors[name] = res["error"]
+            text=True,
+        )
+    res = json.loads(out.stdout)
+    times, errors = res["seconds"], res["error"]
     print(
         row(
             f"dqlqr.simulate, one LQR run, 3001 steps, before ({before})",
@@ -145,9 +166,8 @@ def batch_of_one(before: str, repeats: int) -> None:
         )
     )
     print(f"Err. before {errors['before']:.15g}, now {errors['now']:.15g}")
-    print(
-        verdict(med(times["now"]) / med(times["before"]), 1.10, "target 2, batch of one vs before")
-    )
+    ratio = med([a / b for a, b in zip(times["now"], times["before"], strict=True)])
+    print(verdict(ratio, 1.10, "target 2, batch of one vs before"))
 
 
 def main() -> None:

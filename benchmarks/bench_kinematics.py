@@ -52,7 +52,7 @@ def main() -> None:
         path = [np.asarray(robot.home) + 0.001 * k * np.ones(6) for k in range(args.calls)]
         model, data, fid = robot.model, robot.data, robot.frame_id
         world = pin.ReferenceFrame.WORLD
-        jk = np.zeros((8, 48))
+        jkt = np.zeros((48, 8))
         J6 = np.zeros((6, 6))
 
         def ours() -> None:
@@ -92,7 +92,7 @@ def main() -> None:
                 pin.computeFrameJacobian(model, data, q, fid, world)
                 pin.SE3ToXYZQUAT(pin.updateFramePlacement(model, data, fid)).tolist()
                 h = np.array((1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
-                (h @ jk).reshape(8, 6) @ J6
+                jkt.dot(h).reshape(8, 6).dot(J6)  # as pose_and_jacobian does
 
         times = interleaved(
             {

@@ -49,9 +49,6 @@ def _floats(x: ArrayLike) -> Array:
     return np.asarray(x, dtype=np.float64)
 
 
-_F8 = np.dtype(np.float64)
-
-
 class Command(NamedTuple):
     """One control step's output: joint velocity, task-space command and diagnostics.
 

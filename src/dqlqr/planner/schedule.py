@@ -227,7 +227,7 @@ class Schedule:
             if a is not None:
                 a.setflags(write=False)
         self._block = -1
-        self._block_gain = np.empty((0, 8, 8))
+        self._block_minus_gain = np.empty((0, 8, 8))
 
     def __repr__(self) -> str:
         return (
@@ -338,9 +338,11 @@ class Schedule:
         block, i = divmod(k, CHUNK)
         if block != self._block:
             # -K_k: u = (-K_k) e - k_k has the bits of -(K_k e + k_k), in one call less
-            self._block_gain = np.negative(self.gains(slice(block * CHUNK, (block + 1) * CHUNK)))
+            self._block_minus_gain = np.negative(
+                self.gains(slice(block * CHUNK, (block + 1) * CHUNK))
+            )
             self._block = block
-        u = self._block_gain[i].dot(e)
+        u = self._block_minus_gain[i].dot(e)
         u -= self._ff[k]
         return u
 

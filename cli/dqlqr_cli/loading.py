@@ -1,0 +1,107 @@
+"""What several commands load: the scenario with its overrides, a schedule, a trace."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from dqlqr_cli.common import Progress, fail
+
+if TYPE_CHECKING:
+    from dqlqr.loop import Trace
+    from dqlqr.planner import Schedule
+    from dqlqr.scenario import Scenario
+
+
+def scenario_with_overrides(
+    name: str,
+    *,
+    r: float | None = None,
+    k: float | None = None,
+    horizon: float | None = None,
+    step: float | None = None,
+    solver: str | None = None,
+    controller: str | None = None,
+    limits: bool | None = None,
+    plant: str | None = None,
+    plant_options: dict[str, Any] | None = None,
+) -> Scenario:
+    """Load the scenario and apply the command line's overrides (errors name the option)."""
+    from dqlqr.errors import DqlqrError
+    from dqlqr.scenario import load_scenario
+
+    scn = load_scenario(name, run_horizon=horizon)
+    try:
+        return scn.with_overrides(
+            r=r,
+            k=k,
+            horizon=horizon,
+            step=step,
+            solver=solver,
+            controller=controller,
+            limits=limits,
+            plant=plant,
+            plant_options=plant_options,
+        )
+    except DqlqrError as exc:
+        raise fail(f"--{exc}") from None
+
+
+def load_schedule(path: Path, scn: Scenario) -> Schedule:
+    """Read ``--schedule`` and check that it was planned for this scenario."""
+    from dqlqr.errors import ScheduleError
+    from dqlqr.planner import Schedule
+
+    if scn.controller_kind != "lqr":
+        raise fail(
+            f"--schedule {path}: only the lqr controller plays a schedule, this run's controller "
+            f"is {scn.controller_kind!r}"
+        )
+    refuse_other_kind(path, "--schedule", "a schedule", "written by `dqlqr plan -o`")
+    schedule = Schedule.load(path)
+    try:
+        scn.check_schedule(schedule)
+    except ScheduleError as exc:
+        raise fail(f"--schedule {path}: not planned for {scn.name}: {exc}") from None
+    return schedule
+
+
+def refuse_other_kind(path: Path, option: str, kind: str, made_by: str) -> None:
+    """Refuse a file that is clearly another kind than ``kind`` (a trace for a schedule, ...).
+
+    Damaged or unknown files go on to the reader, whose message says what is wrong inside.
+    """
+    from dqlqr.files import what_is
+
+    if not path.is_file():
+        return
+    found = what_is(path)
+    generic = ("a damaged zip", "an unreadable", "a binary file", "an empty file")
+    if found.startswith(kind) or found.startswith(generic):
+        return
+    where = f"{option} {path}" if option else str(path)
+    raise fail(f"{where}: is {found}, not {kind}; expected {kind} {made_by}")
+
+
+def plan_with_progress(scn: Scenario, bar: Progress) -> Schedule:
+    bar.update("plan", 0, 1)
+    schedule = scn.plan()
+    bar.update("plan", 1, 1)
+    return schedule
+
+
+def load_trace(path: Path) -> Trace:
+    from dqlqr.loop import Trace
+
+    refuse_other_kind(path, "", "a trace", "written by `dqlqr simulate --out`")
+    return Trace.load(path)
+
+
+def run_label(scn: Scenario) -> str:
+    if scn.controller_kind == "lqr":
+        return f"LQR r={gain_text(scn.gain())}"
+    return f"{'K' if scn.controller_kind == 'k' else 'K+FF'} k={scn.k:g}"
+
+
+def gain_text(gain: Any) -> str:
+    return f"{gain:g}" if isinstance(gain, int | float) else "(time-varying or matrix)"

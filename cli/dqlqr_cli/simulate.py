@@ -1,0 +1,253 @@
+"""``dqlqr simulate``: one closed-loop run of a scenario, its metrics and its files."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import typer
+
+from dqlqr_cli.common import Progress, emit_json, guarded, warn
+from dqlqr_cli.loading import (
+    gain_text,
+    load_schedule,
+    plan_with_progress,
+    run_label,
+    scenario_with_overrides,
+)
+from dqlqr_cli.options import (
+    BandwidthOpt,
+    ControllerOpt,
+    HorizonOpt,
+    HostOpt,
+    InnerOpt,
+    JsonOpt,
+    KOpt,
+    LatencyOpt,
+    NoiseOpt,
+    PlantOpt,
+    PlantStepOpt,
+    QuietOpt,
+    ROpt,
+    ScenarioArg,
+    SeedOpt,
+    SolverOpt,
+    StepOpt,
+    TorqueLimitsOpt,
+    warn_host,
+)
+from dqlqr_cli.outputs import Outputs
+
+if TYPE_CHECKING:
+    from dqlqr.loop import Trace
+    from dqlqr.planner import Schedule
+    from dqlqr.scenario import Scenario
+
+
+def simulate(
+    scenario: ScenarioArg = "paper",
+    schedule_path: Annotated[
+        Path | None,
+        typer.Option(
+            "--schedule", help="Play this schedule (from `dqlqr plan`) instead of planning."
+        ),
+    ] = None,
+    controller: ControllerOpt = None,
+    r: ROpt = None,
+    k: KOpt = None,
+    horizon: HorizonOpt = None,
+    step: StepOpt = None,
+    solver: SolverOpt = None,
+    json_out: JsonOpt = False,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Write the trace as .npz (for `dqlqr view`).")
+    ] = None,
+    csv: Annotated[
+        Path | None, typer.Option("--csv", help="Write the trace as CSV, one row per step.")
+    ] = None,
+    plot: Annotated[
+        Path | None,
+        typer.Option("--plot", help="Write the paper's Fig. 1/2 panels for this run (.png)."),
+    ] = None,
+    html: Annotated[
+        Path | None,
+        typer.Option("--html", help="Write one offline HTML file that plays the run."),
+    ] = None,
+    view: Annotated[
+        bool,
+        typer.Option("--view", help="Play the run in meshcat in the browser until Ctrl-C."),
+    ] = False,
+    limits: Annotated[
+        bool | None,
+        typer.Option(
+            "--limits/--no-limits",
+            help="Enforce the joint limits ([limits], else the URDF's), or none. The paper's "
+            "experiment has none.",
+        ),
+    ] = None,
+    plant: PlantOpt = None,
+    plant_step: PlantStepOpt = None,
+    inner: InnerOpt = None,
+    bandwidth: BandwidthOpt = None,
+    latency: LatencyOpt = None,
+    noise: NoiseOpt = None,
+    seed: SeedOpt = None,
+    torque_limits: TorqueLimitsOpt = None,
+    host: HostOpt = "127.0.0.1",
+    quiet: QuietOpt = False,
+) -> None:
+    """Simulate the closed loop of a scenario and print its Table I metrics.
+
+    Without a SCENARIO this is the paper's DQ-LQR run with r = 0.001: the COMAU Smart Six
+    from theta0 on the paper's reference, 3 s at 1 ms.
+
+    \b
+    Examples:
+      dqlqr simulate
+      dqlqr simulate paper --schedule schedule.npz --json
+      dqlqr simulate scenario.toml --controller kff --out trace.npz --plot fig.png
+      dqlqr simulate ur5.toml --plant dynamic --latency 2 --json
+    """
+    with guarded():
+        scn = scenario_with_overrides(
+            scenario,
+            r=r,
+            k=k,
+            horizon=horizon,
+            step=step,
+            solver=solver,
+            controller=controller,
+            limits=limits,
+            plant=plant,
+            plant_options={
+                "step": plant_step,
+                "inner": inner,
+                "bandwidth": bandwidth,
+                "latency": latency,
+                "noise": noise,
+                "seed": seed,
+                "torque_limits": torque_limits,
+            },
+        )
+        outputs = Outputs({**scn.files(), "the --schedule": schedule_path})
+        outputs.add("--out", out)
+        outputs.add("--csv", csv)
+        outputs.add("--plot", plot)
+        outputs.add("--html", html)
+        schedule = load_schedule(schedule_path, scn) if schedule_path is not None else None
+        scn.check_memory()
+        with Progress(quiet) as bar:
+            if scn.controller_kind == "lqr" and schedule is None:
+                schedule = plan_with_progress(scn, bar)
+            ctrl = scn.controller(schedule)
+            trace = scn.simulate(ctrl, progress=bar.bind("simulate"))
+        _write_trace(outputs, scn, trace)
+        result = _result(scn, trace, schedule_path, schedule, outputs)
+        from dqlqr.feasibility import reference_warnings
+
+        result["warnings"] = reference_warnings(trace, scn.robot, sigma_threshold=scn.threshold)
+        for w in result["warnings"]:
+            warn(w["message"])
+        if json_out:
+            emit_json(result)
+        else:
+            _print_result(result)
+        if view:
+            from dqlqr.viz import playback
+
+            warn_host(host)
+            playback.serve(scn.robot, trace, out=sys.stderr if json_out else None, host=host)
+
+
+def _write_trace(outputs: Outputs, scn: Scenario, trace: Trace) -> None:
+    if not outputs:
+        return
+    with outputs.writing() as staged:
+        if "--out" in outputs:
+            trace.save(staged("--out"))
+        if "--csv" in outputs:
+            trace.save_csv(staged("--csv"), scn.robot)
+        if "--plot" in outputs:
+            from dqlqr.viz import figures
+
+            figures.plot_trace({run_label(scn): trace}, staged("--plot"))
+        if "--html" in outputs:
+            from dqlqr.viz import playback
+
+            playback.write_html(staged("--html"), scn.robot, trace)
+
+
+def _result(
+    scn: Scenario,
+    trace: Trace,
+    schedule_path: Path | None,
+    schedule: Schedule | None,
+    outputs: Outputs,
+) -> dict[str, Any]:
+    m = dict(trace.meta["metrics"])
+    return {
+        "scenario": scn.name,
+        "controller": scn.controller_kind,
+        "gain": scn.gain(),
+        # the solver that made the schedule played, not the command line's
+        "solver": schedule.meta.get("solver") if schedule is not None else None,
+        "robot": scn.robot.name,
+        "metrics": m,
+        "cost": trace.meta["cost"],
+        "final_error": m["final_error"],
+        "steps": int(trace.t.size - 1),
+        "horizon": scn.horizon,
+        "step": scn.step,
+        "schedule": str(schedule_path) if schedule_path is not None else None,
+        "limits": trace.meta["limits"],
+        "plant": trace.meta.get("plant", {"kind": "kinematic"}),
+        "outputs": {option.lstrip("-"): str(path) for option, path in outputs.items()},
+    }
+
+
+_METRIC_NOTES = {
+    "error": 'integral of ||e|| dt (Table I "Err.")',
+    "velocity": 'integral of ||u|| dt (Table I "Vel.")',
+    "speed_variation": 'tau sum | ||u_k|| - ||u_(k-1)|| | (Table I "Acc.")',
+    "command_variation": "sum ||u_k - u_(k-1)||, u_(-1) = 0: integral of ||du/dt|| dt",
+    "final_error": "||e(t_f)||",
+    "peak_joint_speed": "max |qdot_i| (rad/s)",
+    "min_sigma": "smallest singular value of N seen",
+    "error_after_1_5s": "max ||e(t)|| for t >= 1.5 s",
+    "torque": "integral of ||tau|| dt (N m s)",
+    "peak_torque_ratio": "max |tau_i| / effort_i",
+    "saturated_fraction": "fraction of control periods a torque limit clipped",
+    "torque_variation": "integral of ||d tau/dt|| dt (N m)",
+    "joint_acceleration": "integral of ||qddot|| dt (rad/s)",
+    "peak_joint_acceleration": "max |qddot_i| (rad/s^2)",
+}
+
+
+_COST_NOTE = "J = tau sum (e'Qe + u'Ru) + e_N'Se_N, u = -N qdot (dqlqr optimality)"
+
+
+def _print_result(result: dict[str, Any]) -> None:
+    ctrl = result["controller"]
+    gain = result["gain"]
+    what = f"r = {gain_text(gain)}, solver {result['solver']}" if ctrl == "lqr" else f"k = {gain:g}"
+    typer.echo(
+        f"{result['scenario']}: {result['robot']}, {ctrl} ({what}), "
+        f"{result['steps']} steps of {result['step']:g} s"
+    )
+    for key, value in result["metrics"].items():
+        typer.echo(f"  {key:18s} {value:12.6f}  {_METRIC_NOTES.get(key, '')}".rstrip())
+    typer.echo(f"  {'cost':18s} {result['cost']:12.6g}  {_COST_NOTE}")
+    typer.echo(f"  {_limits_text(result['limits'], result['steps'])}")
+    for option, path in result["outputs"].items():
+        typer.echo(f"wrote {path} (--{option})")
+
+
+def _limits_text(limits: dict[str, Any], steps: int) -> str:
+    if limits["enforced"]:
+        return (
+            f"joint limits: velocity scaled on {limits['velocity_limited_steps']} of {steps} "
+            f"steps, a joint stopped at a position limit on {limits['position_limited_steps']}"
+        )
+    over = limits["steps_over_urdf_velocity_limits"]
+    return f"joint limits: not enforced (--limits); above the URDF's speeds on {over} steps"

@@ -231,7 +231,7 @@ class DynamicPlant(Plant):
         missing = missing_inertia_links(robot)
         if missing:
             raise InputError(
-                f"robot {robot.name!r}: the dynamic plant needs the inertia of every moving "
+                f"robot {robot.name!r}: the {self.kind} plant needs the inertia of every moving "
                 f"link, and {', '.join(missing)} "
                 f"{'have' if len(missing) > 1 else 'has'} none (no <inertial> in the URDF); "
                 "add measured inertias to the URDF or use the kinematic plant"
@@ -273,6 +273,30 @@ class DynamicPlant(Plant):
         n_sub = self.substeps(step)
         self.robot, self.m, self.n_sub, self.n_steps = robot, m, n_sub, int(n_steps)
         self.k = 0
+        self._setup_runs(m)
+        self._pool = pin.ModelPool(robot.model, 1)
+        self._aba, self._rnea = pin.abaInParallel, pin.rneaInParallel
+        self.effort = np.asarray(robot.model.effortLimit, dtype=np.float64).copy()
+        self._limit = self.effort if self.torque_limits else None
+        self.q = q0.copy()
+        self.v = np.zeros((m, nv))
+        self._euler = robot.nq == nv  # integrate(q, v dt) is q + v dt
+        if self.inner == "pd":
+            data = robot.model.createData()
+            diag = np.array([np.diag(pin.crba(robot.model, data, qi)) for qi in q0])
+            self._kv_pd = self._kv * diag
+        self._allocate(m, nv, robot.nq)
+        self._prev = np.zeros((m, nv))  # the last applied torque; at rest, g(q0)
+        self._rnea(1, self._pool, self.q.T, self._zeros.T, self._zeros.T, self._prev.T)
+        # Pinocchio's batched calls take (n, m) columns: transposed views, made once (the
+        # arrays are updated in place from here on)
+        self._qT, self._vT, self._tmpT = self.q.T, self.v.T, self._tmp.T
+        self._tauT, self._accT, self._zerosT = self._tau.T, self._acc.T, self._zeros.T
+        self._rawT = [row.T for row in self._raw]
+        self._measure()
+
+    def _setup_runs(self, m: int) -> None:
+        """The per-run settings broadcast to the ``m`` runs, and the noise generators."""
         per_run = {}
         for name in ("bandwidth", "latency", "noise", "seed"):
             value = getattr(self, name)
@@ -285,17 +309,9 @@ class DynamicPlant(Plant):
         self._lat = per_run["latency"]
         self._sd = per_run["noise"]
         self._rngs = [np.random.default_rng(int(s)) for s in per_run["seed"]]
-        self._pool = pin.ModelPool(robot.model, 1)
-        self._aba, self._rnea = pin.abaInParallel, pin.rneaInParallel
-        self.effort = np.asarray(robot.model.effortLimit, dtype=np.float64).copy()
-        self._limit = self.effort if self.torque_limits else None
-        self.q = q0.copy()
-        self.v = np.zeros((m, nv))
-        self._euler = robot.nq == nv  # integrate(q, v dt) is q + v dt
-        if self.inner == "pd":
-            data = robot.model.createData()
-            diag = np.array([np.diag(pin.crba(robot.model, data, qi)) for qi in q0])
-            self._kv_pd = self._kv * diag
+
+    def _allocate(self, m: int, nv: int, nq: int) -> None:
+        """The FIFO, the work arrays and the records of a run of ``m`` arms."""
         size = int(self._lat.max()) + 1
         self._fifo = np.zeros((size, m, nv))
         self._cmd = np.zeros((m, nv))
@@ -305,25 +321,17 @@ class DynamicPlant(Plant):
         self._tau = np.zeros((m, nv))
         self._acc = np.zeros((m, nv))
         # the inner loop's torques of one period, before clipping (one row per sub-step)
-        self._raw = np.zeros((n_sub, m, nv))
+        self._raw = np.zeros((self.n_sub, m, nv))
         K = self.n_steps + 1
         self._rec = {
             "tau": np.zeros((m, K, nv)),
             "qddot": np.zeros((m, K, nv)),
-            "q_true": np.zeros((m, K, robot.nq)),
+            "q_true": np.zeros((m, K, nq)),
             "qdot_true": np.zeros((m, K, nv)),
             "tau_peak": np.zeros((m, K, nv)),
             "tau_variation": np.zeros((m, K)),
             "saturated": np.zeros((m, K), dtype=bool),
         }
-        self._prev = np.zeros((m, nv))  # the last applied torque; at rest, g(q0)
-        self._rnea(1, self._pool, self.q.T, self._zeros.T, self._zeros.T, self._prev.T)
-        # Pinocchio's batched calls take (n, m) columns: transposed views, made once (the
-        # arrays are updated in place from here on)
-        self._qT, self._vT, self._tmpT = self.q.T, self.v.T, self._tmp.T
-        self._tauT, self._accT, self._zerosT = self._tau.T, self._acc.T, self._zeros.T
-        self._rawT = [row.T for row in self._raw]
-        self._measure()
 
     def measured(self) -> Array:
         return self._meas
@@ -359,10 +367,7 @@ class DynamicPlant(Plant):
         """The per-step records of the class docstring, ``(m, K, ...)``; row ``N`` filled now."""
         k = min(self.k, self.n_steps)
         rec = self._rec
-        self._inner_loop(self._cmd, 0)
-        raw = self._raw[0].copy()
-        tau = raw if self._limit is None else np.clip(raw, -self._limit, self._limit)
-        self._aba(1, self._pool, self.q.T, self.v.T, tau.T, self._acc.T)
+        raw, tau, self._acc[:] = self._final_torque_and_acc()
         rec["q_true"][:, k] = self.q
         rec["qdot_true"][:, k] = self.v
         rec["tau"][:, k] = tau
@@ -408,6 +413,16 @@ class DynamicPlant(Plant):
         for _ in range(n_substeps):
             self._aba(1, self._pool, self._qT, self._vT, t.T, self._accT)
             self._integrate()
+
+    def _final_torque_and_acc(self) -> tuple[Array, Array, Array]:
+        """At the state reached, under the last command: the inner loop's torque, the torque
+        applied (clipped) and the acceleration it gives (``pin.aba``)."""
+        self._inner_loop(self._cmd, 0)
+        raw = self._raw[0].copy()
+        tau = raw if self._limit is None else np.clip(raw, -self._limit, self._limit)
+        acc = np.zeros_like(tau)
+        self._aba(1, self._pool, self.q.T, self.v.T, tau.T, acc.T)
+        return raw, tau, acc
 
     def _substep(self, cmd: Array, i: int) -> None:
         """Plant step ``i`` of the period under the held command: the inner loop's torque into

@@ -51,7 +51,15 @@ PlantOpt = Annotated[
     typer.Option(
         "--plant",
         help="Override [plant] kind: kinematic (the paper's: the joints follow the command "
-        "exactly) or dynamic (a rigid-body arm behind a joint-velocity loop; needs inertias).",
+        "exactly), dynamic (a rigid-body arm behind a joint-velocity loop; needs inertias) or "
+        "mujoco (the same loop, the arm's URDF in MuJoCo: pip install dqlqr[mujoco]).",
+    ),
+]
+IntegratorOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--integrator",
+        help="Override [plant] integrator (mujoco): euler, implicitfast, implicit or rk4.",
     ),
 ]
 PlantStepOpt = Annotated[

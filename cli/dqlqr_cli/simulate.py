@@ -22,6 +22,7 @@ from dqlqr_cli.options import (
     HorizonOpt,
     HostOpt,
     InnerOpt,
+    IntegratorOpt,
     JsonOpt,
     KOpt,
     LatencyOpt,
@@ -94,6 +95,7 @@ def simulate(
     noise: NoiseOpt = None,
     seed: SeedOpt = None,
     torque_limits: TorqueLimitsOpt = None,
+    integrator: IntegratorOpt = None,
     host: HostOpt = "127.0.0.1",
     quiet: QuietOpt = False,
 ) -> None:
@@ -108,6 +110,7 @@ def simulate(
       dqlqr simulate paper --schedule schedule.npz --json
       dqlqr simulate scenario.toml --controller kff --out trace.npz --plot fig.png
       dqlqr simulate ur5.toml --plant dynamic --latency 2 --json
+      dqlqr simulate ur5.toml --plant mujoco --json
     """
     with guarded():
         scn = scenario_with_overrides(
@@ -128,6 +131,7 @@ def simulate(
                 "noise": noise,
                 "seed": seed,
                 "torque_limits": torque_limits,
+                "integrator": integrator,
             },
         )
         outputs = Outputs({**scn.files(), "the --schedule": schedule_path})
@@ -202,8 +206,17 @@ def _result(
         "schedule": str(schedule_path) if schedule_path is not None else None,
         "limits": trace.meta["limits"],
         "plant": trace.meta.get("plant", {"kind": "kinematic"}),
+        **_contacts(trace),
         "outputs": {option.lstrip("-"): str(path) for option, path in outputs.items()},
     }
+
+
+def _contacts(trace: Trace) -> dict[str, Any]:
+    """``{"contacts": {count, first_time, max_penetration}}`` of a run on the mujoco plant."""
+    from dqlqr.metrics import contact_summary
+
+    summary = contact_summary(trace.t, trace.records)
+    return {} if summary is None else {"contacts": summary}
 
 
 _METRIC_NOTES = {
@@ -239,6 +252,14 @@ def _print_result(result: dict[str, Any]) -> None:
         typer.echo(f"  {key:18s} {value:12.6f}  {_METRIC_NOTES.get(key, '')}".rstrip())
     typer.echo(f"  {'cost':18s} {result['cost']:12.6g}  {_COST_NOTE}")
     typer.echo(f"  {_limits_text(result['limits'], result['steps'])}")
+    if "contacts" in result:
+        c = result["contacts"]
+        typer.echo(
+            f"  contacts: none in {result['steps']} steps"
+            if not c["count"]
+            else f"  contacts: on {c['count']} of {result['steps']} steps, the first at "
+            f"t = {c['first_time']:g} s, at most {c['max_penetration'] * 1e3:.3g} mm deep"
+        )
     for option, path in result["outputs"].items():
         typer.echo(f"wrote {path} (--{option})")
 

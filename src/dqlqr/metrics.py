@@ -86,3 +86,21 @@ def dynamic_metrics(t: Any, records: dict[str, Any], effort: Any = None) -> dict
             peak = np.asarray(records["tau_peak"])[:-1]
             out["peak_torque_ratio"] = float(np.max(peak / eff))
     return out
+
+
+def contact_summary(t: Any, records: dict[str, Any]) -> dict[str, Any] | None:
+    """The contacts of one run on the mujoco plant, from its records ``contacts`` (``(K,)``,
+    the most contacts at a plant step of each control period) and ``penetration`` (``(K,)``,
+    m): ``{"count"``: the control periods with a contact, ``"first_time"``: ``t_k`` of the
+    first one (None without), ``"max_penetration"``: the deepest, m``}``; None for a run
+    without these records (another plant)."""
+    import numpy as np
+
+    if "contacts" not in records:
+        return None
+    touching = np.flatnonzero(np.asarray(records["contacts"]) > 0)
+    return {
+        "count": int(touching.size),
+        "first_time": float(np.asarray(t)[touching[0]]) if touching.size else None,
+        "max_penetration": float(np.max(np.asarray(records["penetration"]), initial=0.0)),
+    }

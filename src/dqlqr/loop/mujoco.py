@@ -388,6 +388,12 @@ class MujocoPlant(DynamicPlant):
         out["engine"] = f"mujoco {_mujoco().__version__}"
         out["obstacles"] = len(self.obstacles)
         if run is not None and hasattr(self, "_datas"):
+            from dqlqr.metrics import contact_summary
+
+            k = min(self.k, self.n_steps)
+            t = np.arange(k + 1) * (self.n_sub * self.step)
+            rec = {name: self._rec[name][run, : k + 1] for name in ("contacts", "penetration")}
+            out["contacts"] = contact_summary(t, rec)
             out["contact_pairs"] = dict(sorted(self._pairs[run].items()))
         return out
 

@@ -60,7 +60,7 @@ TRAJECTORIES: tuple[str, ...] = ("paper", "csv", "npz")
 
 
 #: Plant kinds.
-PLANTS: tuple[str, ...] = ("kinematic", "dynamic")
+PLANTS: tuple[str, ...] = ("kinematic", "dynamic", "mujoco")
 
 
 #: Every table of a scenario file and its keys.
@@ -73,7 +73,17 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     "disturbance": ("linear", "angular", "modelled"),
     "limits": ("enforce", "velocity", "velocity_scale", "position", "lower", "upper"),
     "posture": ("gain", "q_home"),
-    "plant": ("kind", "step", "inner", "bandwidth", "torque_limits", "latency", "noise", "seed"),
+    "plant": (
+        "kind",
+        "step",
+        "inner",
+        "bandwidth",
+        "torque_limits",
+        "latency",
+        "noise",
+        "seed",
+        "integrator",
+    ),
 }
 
 
@@ -130,8 +140,9 @@ class Scenario:
     limits, posture
         Joint limits to enforce and a null-space posture term, or None (the paper's).
     plant
-        The dynamic plant the commands drive (:class:`~dqlqr.loop.plant.DynamicPlant`), or None
-        for the paper's kinematic one.
+        The dynamic plant the commands drive (:class:`~dqlqr.loop.plant.DynamicPlant`, or its
+        MuJoCo sibling :class:`~dqlqr.loop.mujoco.MujocoPlant`), or None for the paper's
+        kinematic one.
     """
 
     robot: Robot
@@ -198,7 +209,7 @@ class Scenario:
         Each argument left ``None`` keeps the scenario's value; ``r`` replaces ``R(t)`` (any
         spec of :func:`dqlqr.weights.as_weight`), keeping ``S`` and ``Q(t)``. ``limits=True``
         enforces joint limits (the scenario's ``[limits]``, else the URDF's), ``False`` none.
-        ``plant`` (``"kinematic"`` or ``"dynamic"``) and ``plant_options`` (keys of
+        ``plant`` (``"kinematic"``, ``"dynamic"`` or ``"mujoco"``) and ``plant_options`` (keys of
         ``[plant]`` but ``kind``, over the scenario's) replace the plant; an error about a
         plant option starts with its command-line name (``plant-step``, ``bandwidth``, ...).
 
@@ -246,17 +257,24 @@ class Scenario:
         options = {k: v for k, v in (plant_options or {}).items() if v is not None}
         if plant is not None and plant not in PLANTS:
             raise ScenarioError(f"plant: expected one of {', '.join(PLANTS)}, got {plant!r}")
-        kind = plant or ("dynamic" if self.plant is not None else "kinematic")
+        kind = plant or (self.plant.kind if self.plant is not None else "kinematic")
+        if "integrator" in options and kind != "mujoco":
+            raise ScenarioError("integrator: only used with the mujoco plant (--plant mujoco)")
         if options and kind == "kinematic":
             names = ", ".join(PLANT_OPTIONS.get(k, k) for k in options)
             raise ScenarioError(f"{names}: only used with the dynamic plant (--plant dynamic)")
         if kind == "kinematic":
             changes["plant"] = None
         elif options or step is not None or plant is not None:
-            base = self.plant.settings if self.plant is not None else {}
+            base = dict(self.plant.settings) if self.plant is not None else {}
+            if kind != "mujoco":
+                base.pop("integrator", None)
             try:
                 changes["plant"] = build_plant(
-                    {**base, **options}, self.robot, self.step if step is None else float(step)
+                    {**base, **options},
+                    self.robot,
+                    self.step if step is None else float(step),
+                    kind=kind,
                 )
             except DqlqrError as exc:
                 key = PLANT_OPTIONS.get(exc.key or "", "plant")
@@ -489,12 +507,17 @@ PLANT_OPTIONS = {
     "latency": "latency",
     "noise": "noise",
     "seed": "seed",
+    "integrator": "integrator",
 }
 
 
-def build_plant(settings: dict[str, Any], robot: Robot, step: float) -> DynamicPlant:
+def build_plant(
+    settings: dict[str, Any], robot: Robot, step: float, kind: str = "dynamic"
+) -> DynamicPlant:
     """The dynamic plant of ``settings`` (``[plant]``'s keys but ``kind``), checked against
-    ``robot`` (inertias, effort limits) and the control step ``step``, before any run.
+    ``robot`` (inertias, effort limits) and the control step ``step``, before any run;
+    ``kind = "mujoco"``: the same in MuJoCo (:class:`~dqlqr.loop.mujoco.MujocoPlant`, whose
+    model is compiled here).
 
     Raises
     ------
@@ -504,12 +527,17 @@ def build_plant(settings: dict[str, Any], robot: Robot, step: float) -> DynamicP
     """
     from dqlqr.errors import InputError
 
-    plant = DynamicPlant(**settings)
+    if kind == "mujoco":
+        from dqlqr.loop.mujoco import MujocoPlant
+
+        plant: DynamicPlant = MujocoPlant(**settings)
+    else:
+        plant = DynamicPlant(**settings)
     plant.substeps(step)
     try:
         plant.check_robot(robot)
     except InputError as exc:
-        if exc.key == "torque_limits":
+        if exc.key in ("torque_limits", "mesh"):
             raise
         raise InputError.about("kind", str(exc)) from None
     return plant

@@ -44,7 +44,8 @@ defaults to the paper's value::
     q_home = [...]                # default: the built-in's home, else q0
     [plant]                       # optional: what the commands drive (dqlqr.loop.plant)
     kind = "kinematic"            # the paper's: joints follow the command exactly; or "dynamic":
-                                  #   a rigid-body arm (Pinocchio) behind a joint-velocity loop
+                                  #   a rigid-body arm (Pinocchio) behind a joint-velocity loop;
+                                  #   or "mujoco": the same loop, the arm's URDF in MuJoCo
     step = 0.0001                 # s, dynamic: the plant's integration step, divides [time] step
     inner = "computed_torque"     # or "pd": the joint-velocity loop
     bandwidth = 200.0             # rad/s, the velocity loop's gain (bandwidth * step < 1)
@@ -52,6 +53,8 @@ defaults to the paper's value::
     latency = 0                   # whole control periods between measuring and applying
     noise = 0.0                   # rad, standard deviation of the measured joint positions
     seed = 0                      # of the noise
+    integrator = "euler"          # mujoco: MuJoCo's integrator (euler, implicitfast, implicit,
+                                  #   rk4)
 
 Relative paths (``urdf``, ``package_dirs``, ``path``) resolve against the scenario file's
 folder. An unknown table or key is an error (with the nearest valid key suggested), never
@@ -90,6 +93,7 @@ from dqlqr.errors import (
 )
 from dqlqr.grid import time_grid
 from dqlqr.limits import JointLimits
+from dqlqr.loop.mujoco import INTEGRATORS
 from dqlqr.loop.plant import INNER_LOOPS, DynamicPlant
 from dqlqr.planner import SOLVERS
 from dqlqr.posture import NullspacePosture
@@ -653,10 +657,16 @@ class _Reader:
                     f"[plant] {key}", 'only used with kind = "dynamic", this is kind = "kinematic"'
                 )
             return None
+        if "integrator" in t and kind != "mujoco":
+            raise self.error(
+                "[plant] integrator", f'only used with kind = "mujoco", this is kind = "{kind}"'
+            )
         settings: dict[str, Any] = {}
         for key, value in t.items():
             if key == "inner":
                 settings[key] = self.string("plant", key, value, INNER_LOOPS)
+            elif key == "integrator":
+                settings[key] = self.string("plant", key, value, INTEGRATORS)
             elif key == "torque_limits":
                 if not isinstance(value, bool):
                     raise self.error(
@@ -681,6 +691,7 @@ class _Reader:
                 }[key]
                 settings[key] = self.number("plant", key, value, what, strict=key == "step")
         try:
-            return build_plant(settings, robot, step)
+            return build_plant(settings, robot, step, kind=kind)
         except DqlqrError as exc:
-            raise self.error(f"[plant] {exc.key or 'kind'}", exc.reason) from None
+            where = "[robot] urdf" if exc.key == "mesh" else f"[plant] {exc.key or 'kind'}"
+            raise self.error(where, exc.reason) from None

@@ -141,7 +141,8 @@ ERRORS = [
     (COMAU + "[weights]\nrr = 1\n",
      '[weights] rr: unknown key, expected one of s, q, r; did you mean "r"?'),
     (COMAU + "[weight]\nr = 1\n", "[weight]: unknown table, expected one of [robot], [time], "
-     "[trajectory], [weights], [controller], [disturbance], [limits], [posture], [plant]; "
+     "[trajectory], [weights], [controller], [disturbance], [limits], [posture], [plant], "
+     "[[obstacles]]; "
      "did you mean [weights]?"),
     (COMAU + "horizon = 1\n", "did you mean [time] horizon?"),
     ("horizon = 1\n" + COMAU, "horizon: unknown top-level key"),
@@ -241,7 +242,7 @@ def test_schema_keys_are_documented() -> None:
     import dqlqr.scenario.toml as module
 
     for table, keys in SCHEMA.items():
-        assert f"[{table}]" in str(module.__doc__)
+        assert f"[{table}]" in str(module.__doc__)  # [[obstacles]] holds [obstacles]
         for key in keys:
             assert key in str(module.__doc__), key
 

@@ -19,6 +19,8 @@ from numpy.typing import NDArray
 
 from dqlqr import dualquat as dq
 from dqlqr import section4
+from dqlqr.constraints import Obstacle
+from dqlqr.constraints.obstacles import COMMON_KEYS, KIND_KEYS
 from dqlqr.control import (
     Controller,
     FeedforwardController,
@@ -63,6 +65,10 @@ TRAJECTORIES: tuple[str, ...] = ("paper", "csv", "npz")
 PLANTS: tuple[str, ...] = ("kinematic", "dynamic")
 
 
+#: The keys of an ``[[obstacles]]`` table.
+OBSTACLE_KEYS: tuple[str, ...] = COMMON_KEYS + tuple(k for ks in KIND_KEYS.values() for k in ks)
+
+
 #: Every table of a scenario file and its keys.
 SCHEMA: dict[str, tuple[str, ...]] = {
     "robot": ("name", "urdf", "frame", "package_dirs", "locked_joints", "q0"),
@@ -74,6 +80,8 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     "limits": ("enforce", "velocity", "velocity_scale", "position", "lower", "upper"),
     "posture": ("gain", "q_home"),
     "plant": ("kind", "step", "inner", "bandwidth", "torque_limits", "latency", "noise", "seed"),
+    # an array of tables, [[obstacles]]: the keys of every kind (each kind checks its own)
+    "obstacles": OBSTACLE_KEYS,
 }
 
 
@@ -132,6 +140,10 @@ class Scenario:
     plant
         The dynamic plant the commands drive (:class:`~dqlqr.loop.plant.DynamicPlant`), or None
         for the paper's kinematic one.
+    obstacles
+        The ``[[obstacles]]`` (:class:`~dqlqr.constraints.Plane`,
+        :class:`~dqlqr.constraints.Sphere`),
+        their arm spheres resolved (the tool frame by default); none in the paper's.
     """
 
     robot: Robot
@@ -153,6 +165,7 @@ class Scenario:
     limits: JointLimits | None = None
     posture: NullspacePosture | None = None
     plant: DynamicPlant | None = None
+    obstacles: tuple[Obstacle, ...] = ()
 
     def __post_init__(self) -> None:
         # q0 as given: nv joint angles or nq coordinates (Robot.check_q); stored as nq
@@ -440,6 +453,7 @@ class Scenario:
             "limits": None if self.limits is None else self.limits.describe(),
             "posture": None if self.posture is None else self.posture.describe(),
             "plant": {"kind": "kinematic"} if self.plant is None else self.plant.describe(),
+            "obstacles": [o.describe() for o in self.obstacles],
         }
 
 

@@ -52,6 +52,16 @@ defaults to the paper's value::
     latency = 0                   # whole control periods between measuring and applying
     noise = 0.0                   # rad, standard deviation of the measured joint positions
     seed = 0                      # of the noise
+    [[obstacles]]                 # any number (dqlqr.constraints): avoided unless avoid = false
+    name = "table"                # for messages and reports (default "obstacle N")
+    kind = "plane"                # "plane": point, normal (towards the free side)
+    point = [0.0, 0.0, 0.1]       #   | "sphere": center, radius (m)
+    normal = [0.0, 0.0, 1.0]
+    margin = 0.02                 # m, the distance to keep (>= 0)
+    gain = 10.0                   # eta, 1/s: the vector-field inequality's gain
+    frames = ["tool0"]            # the arm's spheres: frame origins (default: the tool frame)
+    radii = [0.0]                 # their radii, m (default zeros)
+    avoid = true                  # false: only in the world (drawn, distances reported)
 
 Relative paths (``urdf``, ``package_dirs``, ``path``) resolve against the scenario file's
 folder. An unknown table or key is an error (with the nearest valid key suggested), never
@@ -80,6 +90,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dqlqr.constraints import Obstacle, check_start, obstacle
+from dqlqr.constraints.obstacles import COMMON_KEYS, DEFAULT_GAIN, KIND_KEYS, KINDS
 from dqlqr.disturbance import BaseDrift
 from dqlqr.errors import (
     DqlqrError,
@@ -97,6 +109,7 @@ from dqlqr.robot import BUILTINS, Robot, load_robot
 from dqlqr.scenario.spec import (
     BUILTIN_SCENARIOS,
     CONTROLLERS,
+    OBSTACLE_KEYS,
     PAPER_HORIZON,
     PAPER_K,
     PAPER_KEYS,
@@ -228,7 +241,7 @@ class _Reader:
         return self._check(data)
 
     def _check(self, data: dict[str, Any]) -> dict[str, Any]:
-        tables = ", ".join(f"[{t}]" for t in SCHEMA)
+        tables = ", ".join(f"[[{t}]]" if t == "obstacles" else f"[{t}]" for t in SCHEMA)
         for key, value in data.items():
             if key not in SCHEMA:
                 owner = [t for t, keys in SCHEMA.items() if key in keys]
@@ -243,6 +256,9 @@ class _Reader:
                 raise ScenarioError(
                     f"{self.label}: [{key}]: unknown table, expected one of {tables}{hint}"
                 )
+            if key == "obstacles":
+                self._check_obstacles(value)
+                continue
             if not isinstance(value, dict):
                 raise ScenarioError(
                     f"{self.label}: {key}: expected the table [{key}] (on its own line, then "
@@ -258,6 +274,28 @@ class _Reader:
                     )
         return data
 
+    def _check_obstacles(self, value: Any) -> None:
+        """``[[obstacles]]``: an array of tables, each with the keys of its kind only."""
+        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+            raise ScenarioError(
+                f"{self.label}: obstacles: expected [[obstacles]] tables (each on its own "
+                f"[[obstacles]] line, then key = value lines), got {show_value(value)}"
+            )
+        for i, table in enumerate(value):
+            kind = table.get("kind")
+            valid = (
+                COMMON_KEYS + KIND_KEYS.get(kind, ()) if isinstance(kind, str) else OBSTACLE_KEYS
+            )
+            label = repr(table["name"]) if isinstance(table.get("name"), str) else str(i + 1)
+            for sub in table:
+                if sub not in valid:
+                    other = [k for k, keys in KIND_KEYS.items() if sub in keys]
+                    why = f' (a key of kind = "{other[0]}")' if other else ""
+                    raise ScenarioError(
+                        f"{self.label}: [[obstacles]] {label} {sub}: unknown key{why}, expected "
+                        f"one of {', '.join(valid)}{suggest(sub, valid)}"
+                    )
+
     def _refuse_other_kind(self) -> None:
         """Say what the file is when it is clearly not a scenario (a trace, a CSV, ...)."""
         from dqlqr.files import what_is
@@ -270,7 +308,8 @@ class _Reader:
             )
 
     def table(self, name: str) -> dict[str, Any]:
-        return dict(self.data.get(name, {}))
+        value = self.data.get(name, {})
+        return dict(value) if isinstance(value, dict) else {}
 
     # ---------------------------------------------------------------- typed values
 
@@ -365,6 +404,7 @@ class _Reader:
         limits = self.limits(robot, q0)
         posture = self.posture(robot, q0)
         plant = self.plant(robot, step)
+        obstacles = self.obstacles(robot, q0)
         return Scenario(
             robot=robot,
             q0=q0,
@@ -383,6 +423,7 @@ class _Reader:
             limits=limits,
             posture=posture,
             plant=plant,
+            obstacles=obstacles,
             **pinv,
         )
 
@@ -627,6 +668,74 @@ class _Reader:
             where = "[robot] q0" if exc.key == "q0" else "[limits]"
             raise self.error(where, exc.reason) from None
         return limits
+
+    def obstacles(self, robot: Robot, q0: Array) -> tuple[Obstacle, ...]:
+        """``[[obstacles]]``: planes and spheres, their arm spheres on frames of ``robot``
+        (default: its tool frame, radius 0); a start closer than a margin is refused."""
+        out: list[Obstacle] = []
+        for i, t in enumerate(self.data.get("obstacles", [])):
+            where = f"[[obstacles]] {i + 1}"
+            t = dict(t)
+            name = t.pop("name", f"obstacle {i + 1}")
+            if not isinstance(name, str) or not name:
+                raise self.error(f"{where} name", f"expected a string, got {show_value(name)}")
+            if "kind" not in t:
+                raise self.error(f"{where} kind", 'missing; expected "plane" or "sphere"')
+            where = f"[[obstacles]] {name!r}"
+            try:
+                kind = self.string("obstacles", "kind", t.pop("kind"), KINDS)
+                for key in KIND_KEYS[kind]:
+                    if key not in t:
+                        needs = " and ".join(KIND_KEYS[kind])
+                        raise self.error(f"[obstacles] {key}", f"missing; a {kind} needs {needs}")
+                fields = self._obstacle_fields(t, robot)
+            except ScenarioError as exc:  # name the obstacle, not the array
+                raise ScenarioError(str(exc).replace("[obstacles]", where, 1)) from None
+            fields.setdefault("frames", (robot.frame,))
+            fields.setdefault("gain", DEFAULT_GAIN)
+            try:
+                out.append(obstacle(kind, name=name, **fields))
+            except DqlqrError as exc:
+                raise self.error(f"{where} {exc.key}", exc.reason) from None
+        try:
+            check_start(robot, q0, out)
+        except DqlqrError as exc:
+            where = f"[[obstacles]] {getattr(exc, 'obstacle', '')!r}"
+            raise self.error(where, exc.reason) from None
+        return tuple(out)
+
+    def _obstacle_fields(self, t: dict[str, Any], robot: Robot) -> dict[str, Any]:
+        """The typed values of one ``[[obstacles]]`` table (its name and kind taken out)."""
+        frame_names = [str(f.name) for f in robot.model.frames]
+        fields: dict[str, Any] = {}
+        for key, value in t.items():
+            if key in ("point", "normal", "center"):
+                fields[key] = self.vector("obstacles", key, value, 3, "3 numbers (m)")
+            elif key in ("margin", "radius"):
+                fields[key] = self.number(
+                    "obstacles", key, value, "a number >= 0 (m)", strict=False
+                )
+            elif key == "gain":
+                fields[key] = self.number("obstacles", key, value, "a number > 0 (1/s)")
+            elif key == "avoid":
+                if not isinstance(value, bool):
+                    raise self.error(
+                        "[obstacles] avoid", f"expected true or false, got {show_value(value)}"
+                    )
+                fields[key] = value
+            elif key == "frames":
+                frames = self.strings("obstacles", key, value)
+                for f in frames:
+                    if f not in frame_names:
+                        raise self.error(
+                            "[obstacles] frames",
+                            f"robot {robot.name!r} has no frame {f!r}{suggest(f, frame_names)}",
+                        )
+                fields[key] = tuple(frames)
+            elif key == "radii":
+                radii = self.vector("obstacles", key, value, None, "radii >= 0 (m)")
+                fields[key] = tuple(radii.tolist())
+        return fields
 
     def posture(self, robot: Robot, q0: Array) -> NullspacePosture | None:
         if "posture" not in self.data:

@@ -115,7 +115,8 @@ def check_key(key: str) -> None:
 
     from dqlqr.scenario import SCHEMA
 
-    valid = [f"{t}.{k}" for t, keys in SCHEMA.items() for k in keys]
+    # [[obstacles]] is an array of tables: no single table.key to vary
+    valid = [f"{t}.{k}" for t, keys in SCHEMA.items() for k in keys if t != "obstacles"]
     if key not in valid:
         close = difflib.get_close_matches(key, valid, n=1, cutoff=0.5)
         hint = f"; did you mean {close[0]}?" if close else ""

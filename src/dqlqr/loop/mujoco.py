@@ -157,8 +157,8 @@ def build_model(
         raise _model_error(robot, exc) from None
     _lock_joints(spec, robot)
     _exclude_adjacent(spec)
-    for i, obstacle in enumerate(obstacles):
-        add_obstacle(spec, obstacle, f"obstacle_{i}")
+    for obstacle in obstacles:
+        add_obstacle(spec, obstacle)
     if gravity_torque:
         for body in spec.bodies:
             body.gravcomp = 1.0
@@ -247,29 +247,39 @@ def _exclude_adjacent(spec: Any) -> None:
                 spec.add_exclude(bodyname1=a, bodyname2=b)
 
 
-def add_obstacle(spec: Any, obstacle: Any, name: str) -> None:
-    """Add ``obstacle`` to the world body of ``spec`` as a geom named ``name``.
+def add_obstacle(spec: Any, obstacle: Any) -> None:
+    """Add ``obstacle`` (a :class:`~dqlqr.constraints.Plane` or
+    :class:`~dqlqr.constraints.Sphere`) to the world body of ``spec`` as a geom of its name.
 
-    A plane (``point``, unit ``normal``: the free side is where the normal points) becomes
-    MuJoCo's infinite plane, which collides as a half-space.
+    A plane (``point``, unit ``normal`` towards the free side) becomes MuJoCo's plane geom,
+    which collides as the half-space behind it (its size only draws it); a sphere a sphere.
+    The obstacle's ``margin`` is the controller's business: MuJoCo's contacts are the
+    surfaces' own.
     """
     mujoco = _mujoco()
     kind = getattr(obstacle, "kind", None)
-    if kind != "plane":
-        raise InputError.about(
-            "obstacles", f"the mujoco plant takes plane obstacles, got {kind!r}", value=kind
+    name = str(getattr(obstacle, "name", "") or f"obstacle {len(spec.geoms)}")
+    if kind == "plane":
+        quat = np.zeros(4)
+        mujoco.mju_quatZ2Vec(quat, np.asarray(obstacle.normal, dtype=np.float64))
+        spec.worldbody.add_geom(
+            name=name,
+            type=mujoco.mjtGeom.mjGEOM_PLANE,
+            size=[2.0, 2.0, 0.01],
+            pos=np.asarray(obstacle.point, dtype=np.float64),
+            quat=quat,
         )
-    normal = np.asarray(obstacle.normal, dtype=np.float64)
-    normal = normal / np.linalg.norm(normal)
-    quat = np.zeros(4)
-    mujoco.mju_quatZ2Vec(quat, normal)
-    spec.worldbody.add_geom(
-        name=name,
-        type=mujoco.mjtGeom.mjGEOM_PLANE,
-        size=[0.0, 0.0, 1.0],
-        pos=np.asarray(obstacle.point, dtype=np.float64),
-        quat=quat,
-    )
+    elif kind == "sphere":
+        spec.worldbody.add_geom(
+            name=name,
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[float(obstacle.radius), 0.0, 0.0],
+            pos=np.asarray(obstacle.center, dtype=np.float64),
+        )
+    else:
+        raise InputError.about(
+            "obstacles", f"the mujoco plant takes planes and spheres, got {kind!r}", value=kind
+        )
 
 
 # ---------------------------------------------------------------------- the plant
@@ -291,7 +301,8 @@ class MujocoPlant(DynamicPlant):
     integrator
         MuJoCo's integrator, one of :data:`INTEGRATORS`.
     obstacles
-        Plane obstacles (objects with ``kind = "plane"``, ``point``, ``normal``), as world geoms.
+        The scenario's obstacles (:class:`~dqlqr.constraints.Plane`,
+        :class:`~dqlqr.constraints.Sphere`), as geoms of the world (:func:`add_obstacle`).
     **settings
         The :class:`~dqlqr.loop.plant.DynamicPlant` settings (``step``, ``inner``,
         ``bandwidth``, ``torque_limits``, ``latency``, ``noise``, ``seed``).

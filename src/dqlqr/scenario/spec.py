@@ -19,6 +19,8 @@ from numpy.typing import NDArray
 
 from dqlqr import dualquat as dq
 from dqlqr import section4
+from dqlqr.constraints import Obstacle
+from dqlqr.constraints.obstacles import COMMON_KEYS, KIND_KEYS
 from dqlqr.control import (
     Controller,
     FeedforwardController,
@@ -63,6 +65,10 @@ TRAJECTORIES: tuple[str, ...] = ("paper", "csv", "npz")
 PLANTS: tuple[str, ...] = ("kinematic", "dynamic", "mujoco")
 
 
+#: The keys of an ``[[obstacles]]`` table.
+OBSTACLE_KEYS: tuple[str, ...] = COMMON_KEYS + tuple(k for ks in KIND_KEYS.values() for k in ks)
+
+
 #: Every table of a scenario file and its keys.
 SCHEMA: dict[str, tuple[str, ...]] = {
     "robot": ("name", "urdf", "frame", "package_dirs", "locked_joints", "q0"),
@@ -84,6 +90,8 @@ SCHEMA: dict[str, tuple[str, ...]] = {
         "seed",
         "integrator",
     ),
+    # an array of tables, [[obstacles]]: the keys of every kind (each kind checks its own)
+    "obstacles": OBSTACLE_KEYS,
 }
 
 
@@ -143,6 +151,10 @@ class Scenario:
         The dynamic plant the commands drive (:class:`~dqlqr.loop.plant.DynamicPlant`, or its
         MuJoCo sibling :class:`~dqlqr.loop.mujoco.MujocoPlant`), or None for the paper's
         kinematic one.
+    obstacles
+        The ``[[obstacles]]`` (:class:`~dqlqr.constraints.Plane`,
+        :class:`~dqlqr.constraints.Sphere`),
+        their arm spheres resolved (the tool frame by default); none in the paper's.
     """
 
     robot: Robot
@@ -164,6 +176,7 @@ class Scenario:
     limits: JointLimits | None = None
     posture: NullspacePosture | None = None
     plant: DynamicPlant | None = None
+    obstacles: tuple[Obstacle, ...] = ()
 
     def __post_init__(self) -> None:
         # q0 as given: nv joint angles or nq coordinates (Robot.check_q); stored as nq
@@ -275,6 +288,7 @@ class Scenario:
                     self.robot,
                     self.step if step is None else float(step),
                     kind=kind,
+                    obstacles=self.obstacles,
                 )
             except DqlqrError as exc:
                 key = PLANT_OPTIONS.get(exc.key or "", "plant")
@@ -458,6 +472,7 @@ class Scenario:
             "limits": None if self.limits is None else self.limits.describe(),
             "posture": None if self.posture is None else self.posture.describe(),
             "plant": {"kind": "kinematic"} if self.plant is None else self.plant.describe(),
+            "obstacles": [o.describe() for o in self.obstacles],
         }
 
 
@@ -512,12 +527,17 @@ PLANT_OPTIONS = {
 
 
 def build_plant(
-    settings: dict[str, Any], robot: Robot, step: float, kind: str = "dynamic"
+    settings: dict[str, Any],
+    robot: Robot,
+    step: float,
+    kind: str = "dynamic",
+    obstacles: tuple[Obstacle, ...] = (),
 ) -> DynamicPlant:
     """The dynamic plant of ``settings`` (``[plant]``'s keys but ``kind``), checked against
     ``robot`` (inertias, effort limits) and the control step ``step``, before any run;
     ``kind = "mujoco"``: the same in MuJoCo (:class:`~dqlqr.loop.mujoco.MujocoPlant`, whose
-    model is compiled here).
+    model is compiled here), the ``obstacles`` in its world (the other plants have no world:
+    they pass through them).
 
     Raises
     ------
@@ -530,7 +550,7 @@ def build_plant(
     if kind == "mujoco":
         from dqlqr.loop.mujoco import MujocoPlant
 
-        plant: DynamicPlant = MujocoPlant(**settings)
+        plant: DynamicPlant = MujocoPlant(**settings, obstacles=obstacles)
     else:
         plant = DynamicPlant(**settings)
     plant.substeps(step)

@@ -135,12 +135,14 @@ def build_model(
     integrator: str = "euler",
     obstacles: Sequence[Any] = (),
     gravity_torque: bool = False,
+    contacts: bool = True,
 ) -> Any:
     """The compiled ``mujoco.MjModel`` of ``robot`` (module docstring) at the timestep ``step``.
 
     ``obstacles`` become geoms of the world body (:func:`add_obstacle`). ``gravity_torque``
     makes MuJoCo compute ``g(q)`` into ``qfrc_gravcomp`` each step without applying it (the PD
-    inner loop's feed-forward).
+    inner loop's feed-forward). ``contacts = False`` turns MuJoCo's collisions off (the arm
+    passes through itself and the obstacles, as on the dynamic plant).
 
     Raises
     ------
@@ -172,6 +174,8 @@ def build_model(
         "rk4": mujoco.mjtIntegrator.mjINT_RK4,
     }[integrator]
     spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
+    if not contacts:
+        spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
     try:
         model = spec.compile()
     except ValueError as exc:
@@ -300,6 +304,9 @@ class MujocoPlant(DynamicPlant):
     ----------
     integrator
         MuJoCo's integrator, one of :data:`INTEGRATORS`.
+    contacts
+        False: no collisions at all (the arm passes through itself and the obstacles, as on
+        the dynamic plant); the contact records stay zero.
     obstacles
         The scenario's obstacles (:class:`~dqlqr.constraints.Plane`,
         :class:`~dqlqr.constraints.Sphere`), as geoms of the world (:func:`add_obstacle`).
@@ -311,16 +318,25 @@ class MujocoPlant(DynamicPlant):
     kind = "mujoco"
 
     def __init__(
-        self, *, integrator: str = "euler", obstacles: Sequence[Any] = (), **settings: Any
+        self,
+        *,
+        integrator: str = "euler",
+        contacts: bool = True,
+        obstacles: Sequence[Any] = (),
+        **settings: Any,
     ) -> None:
         super().__init__(**settings)
         if integrator not in INTEGRATORS:
             raise InputError.about(
                 "integrator", f"expected one of {', '.join(INTEGRATORS)}, got {integrator!r}"
             )
+        if not isinstance(contacts, bool | np.bool_):
+            raise InputError.about("contacts", f"expected true or false, got {contacts!r}")
         self.integrator = integrator
+        self.contacts = bool(contacts)
         self.obstacles = tuple(obstacles)
         self.settings["integrator"] = integrator
+        self.settings["contacts"] = self.contacts
 
     def check_robot(self, robot: Any) -> None:
         """The dynamic plant's checks (inertias, effort limits), then the model compiles."""
@@ -328,7 +344,7 @@ class MujocoPlant(DynamicPlant):
         self._model_for(robot)
 
     def _model_for(self, robot: Any) -> Any:
-        key = (id(robot), self.step, self.integrator, self.inner)
+        key = (id(robot), self.step, self.integrator, self.inner, self.contacts)
         if getattr(self, "_model_key", None) != key:
             self._model = build_model(
                 robot,
@@ -336,6 +352,7 @@ class MujocoPlant(DynamicPlant):
                 integrator=self.integrator,
                 obstacles=self.obstacles,
                 gravity_torque=self.inner == "pd",
+                contacts=self.contacts,
             )
             self._model_key = key
         return self._model
@@ -397,7 +414,10 @@ class MujocoPlant(DynamicPlant):
         out = super().describe(run)
         out["integrator"] = f"MuJoCo {self.integrator}"
         out["engine"] = f"mujoco {_mujoco().__version__}"
-        out["obstacles"] = len(self.obstacles)
+        out["contacts_modelled"] = self.contacts
+        out["obstacles"] = [
+            o.describe() if hasattr(o, "describe") else str(o) for o in self.obstacles
+        ]
         if run is not None and hasattr(self, "_datas"):
             from dqlqr.metrics import contact_summary
 
@@ -422,6 +442,10 @@ class MujocoPlant(DynamicPlant):
             d.qfrc_applied[:] = t[i]
             for _ in range(n_substeps):
                 mujoco.mj_step(model, d)
+                if d.ncon:
+                    n, depth = self._contacts(i, d)
+                    self._ncon[i] = max(self._ncon[i], n)
+                    self._depth[i] = max(self._depth[i], depth)
         self._sync()
 
     def _substep(self, cmd: Array, i: int) -> None:

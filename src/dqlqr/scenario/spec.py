@@ -89,6 +89,7 @@ SCHEMA: dict[str, tuple[str, ...]] = {
         "noise",
         "seed",
         "integrator",
+        "contacts",
     ),
     # an array of tables, [[obstacles]]: the keys of every kind (each kind checks its own)
     "obstacles": OBSTACLE_KEYS,
@@ -281,7 +282,8 @@ class Scenario:
         elif options or step is not None or plant is not None:
             base = dict(self.plant.settings) if self.plant is not None else {}
             if kind != "mujoco":
-                base.pop("integrator", None)
+                for key in MUJOCO_ONLY:
+                    base.pop(key, None)
             try:
                 changes["plant"] = build_plant(
                     {**base, **options},
@@ -523,7 +525,11 @@ PLANT_OPTIONS = {
     "noise": "noise",
     "seed": "seed",
     "integrator": "integrator",
+    "contacts": "contacts",
 }
+
+#: ``[plant]`` keys only the mujoco plant has.
+MUJOCO_ONLY: tuple[str, ...] = ("integrator", "contacts")
 
 
 def build_plant(

@@ -55,6 +55,7 @@ defaults to the paper's value::
     seed = 0                      # of the noise
     integrator = "euler"          # mujoco: MuJoCo's integrator (euler, implicitfast, implicit,
                                   #   rk4)
+    contacts = true               # mujoco: collisions (obstacles, the arm's own links) on
     [[obstacles]]                 # any number (dqlqr.constraints): avoided unless avoid = false
     name = "table"                # for messages and reports (default "obstacle N")
     kind = "plane"                # "plane": point, normal (towards the free side)
@@ -113,6 +114,7 @@ from dqlqr.robot import BUILTINS, Robot, load_robot
 from dqlqr.scenario.spec import (
     BUILTIN_SCENARIOS,
     CONTROLLERS,
+    MUJOCO_ONLY,
     OBSTACLE_KEYS,
     PAPER_HORIZON,
     PAPER_K,
@@ -768,17 +770,18 @@ class _Reader:
                     f"[plant] {key}", 'only used with kind = "dynamic", this is kind = "kinematic"'
                 )
             return None
-        if "integrator" in t and kind != "mujoco":
-            raise self.error(
-                "[plant] integrator", f'only used with kind = "mujoco", this is kind = "{kind}"'
-            )
+        for key in MUJOCO_ONLY:
+            if key in t and kind != "mujoco":
+                raise self.error(
+                    f"[plant] {key}", f'only used with kind = "mujoco", this is kind = "{kind}"'
+                )
         settings: dict[str, Any] = {}
         for key, value in t.items():
             if key == "inner":
                 settings[key] = self.string("plant", key, value, INNER_LOOPS)
             elif key == "integrator":
                 settings[key] = self.string("plant", key, value, INTEGRATORS)
-            elif key == "torque_limits":
+            elif key in ("torque_limits", "contacts"):
                 if not isinstance(value, bool):
                     raise self.error(
                         f"[plant] {key}", f"expected true or false, got {show_value(value)}"

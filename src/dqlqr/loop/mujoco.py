@@ -383,6 +383,16 @@ class MujocoPlant(DynamicPlant):
                 diag.append(np.diag(M).copy())
             self._kv_pd = self._kv * np.array(diag)
         self._allocate(m, nv, robot.nq)
+        # the hot path's pieces, looked up once: MuJoCo's calls, each run's arrays (views into
+        # its MjData, valid as long as it lives), the gain of each run's loop
+        self._rk4 = self.integrator == "rk4"
+        self._first = mujoco.mj_forward if self._rk4 else mujoco.mj_step1
+        self._second = mujoco.mj_step if self._rk4 else mujoco.mj_step2
+        self._mulM = mujoco.mj_mulM
+        self._views = [(d, d.qvel, d.qfrc_applied, d.qacc) for d in self._datas]
+        self._computed_torque = self.inner == "computed_torque"
+        self._gain = np.broadcast_to(self._kv, (m, nv)) if self._computed_torque else self._kv_pd
+        self._neg_limit = -self.effort
         self._prev = np.array([d.qfrc_bias for d in self._datas])  # at rest, g(q0)
         self._err = np.zeros(nv)
         self._ncon = np.zeros(m, dtype=np.int64)
@@ -449,26 +459,24 @@ class MujocoPlant(DynamicPlant):
         self._sync()
 
     def _substep(self, cmd: Array, i: int) -> None:
-        """Plant step ``i`` of the period for every run: MuJoCo's state terms, the inner
-        loop's torque into the period's row ``i``, the limits, and MuJoCo's integration."""
-        mujoco, model = self._mj, self._model
-        raw, limit, err = self._raw[i], self._limit, self._err
-        rk4 = self.integrator == "rk4"
-        for r, d in enumerate(self._datas):
-            if rk4:
-                mujoco.mj_forward(model, d)
+        """Plant step ``i`` of the period for every run: MuJoCo's state terms (``mj_step1``, or
+        ``mj_forward`` for rk4), the inner loop's torque into the period's row ``i``, the
+        limits, and MuJoCo's integration (``mj_step2``, or ``mj_step`` for rk4)."""
+        first, second, model = self._first, self._second, self._model
+        raw, err, limit = self._raw[i], self._err, self._limit
+        for r, (d, qvel, qfrc_applied, qacc) in enumerate(self._views):
+            first(model, d)
+            out = self._torque(r, d, cmd[r], qvel, raw[r], err)
+            if limit is None:
+                qfrc_applied[:] = out
             else:
-                mujoco.mj_step1(model, d)
-            tau = self._torque(r, d, cmd[r], raw[r], err)
-            d.qfrc_applied[:] = tau if limit is None else np.clip(tau, -limit, limit)
-            if rk4:
-                if i == 0:
-                    self._acc[r] = d.qacc
-                mujoco.mj_step(model, d)
-            else:
-                mujoco.mj_step2(model, d)
-                if i == 0:
-                    self._acc[r] = d.qacc
+                np.minimum(out, limit, out=qfrc_applied)
+                np.maximum(qfrc_applied, self._neg_limit, out=qfrc_applied)
+            if i == 0 and self._rk4:
+                self._mj.mj_forwardSkip(model, d, self._mj.mjtStage.mjSTAGE_VEL, 0)
+            second(model, d)
+            if i == 0:
+                self._acc[r] = qacc  # Euler and implicit: the step's; rk4: mj_forwardSkip's
             if d.ncon:
                 n, depth = self._contacts(r, d)
                 self._ncon[r] = max(self._ncon[r], n)
@@ -476,17 +484,16 @@ class MujocoPlant(DynamicPlant):
         if i == self.n_sub - 1:
             self._sync()
 
-    def _torque(self, r: int, d: Any, c: Array, out: Array, err: Array) -> Array:
+    def _torque(self, r: int, d: Any, c: Array, qvel: Array, out: Array, err: Array) -> Array:
         """The inner loop's torque of run ``r`` into ``out``: ``M Kv (c - v) + b`` or
         ``Kv' (c - v) + g`` (``d`` after ``mj_step1``/``mj_forward``)."""
-        np.subtract(c, d.qvel, out=err)
-        if self.inner == "computed_torque":
-            err *= self._kv[r]
-            self._mj.mj_mulM(self._model, d, out, err)
+        np.subtract(c, qvel, out=err)
+        err *= self._gain[r]
+        if self._computed_torque:
+            self._mulM(self._model, d, out, err)
             out += d.qfrc_bias
         else:
-            np.multiply(err, self._kv_pd[r], out=out)
-            out += d.qfrc_gravcomp
+            np.add(err, d.qfrc_gravcomp, out=out)
         return out
 
     def _final_torque_and_acc(self) -> tuple[Array, Array, Array]:
@@ -498,7 +505,7 @@ class MujocoPlant(DynamicPlant):
         acc = np.zeros_like(self.v)
         for r, d in enumerate(self._datas):
             mujoco.mj_forward(model, d)
-            self._torque(r, d, self._cmd[r], raw[r], self._err)
+            self._torque(r, d, self._cmd[r], d.qvel, raw[r], self._err)
             limit = self._limit
             applied[r] = raw[r] if limit is None else np.clip(raw[r], -limit, limit)
             d.qfrc_applied[:] = applied[r]

@@ -1,7 +1,8 @@
-r"""Joint limits in the closed loop: velocity limits by uniform scaling, positions by clipping.
+r"""Joint limits in the closed loop: the ``[limits]`` of a scenario, and their ``"scale"`` method.
 
-At every step, before the joints move (:func:`dqlqr.loop.simulate` calls
-:meth:`JointLimits.apply`):
+With ``method = "qp"`` (the default) the limits are rows of the constrained step's QP
+(:mod:`dqlqr.constraints`). With ``method = "scale"``, at every step, before the joints move
+(:meth:`JointLimits.apply`):
 
 1. **Velocity.** If any joint's commanded speed exceeds its limit, the whole command is scaled
    down by one factor,
@@ -39,8 +40,20 @@ Array = NDArray[np.float64]
 
 #: Flag bit of a step whose velocity command was scaled down.
 VELOCITY = 1
-#: Flag bit of a step where at least one joint was stopped at a position limit.
+#: Flag bit of a step where at least one joint was stopped at a position limit (``"scale"``),
+#: or a position row was active (``"qp"``).
 POSITION = 2
+#: Flag bits of the constraint stage (:mod:`dqlqr.constraints`): an acceleration row active,
+#: an obstacle row active, the QP solved (the unconstrained ``qdot`` violated a row), rows
+#: relaxed because they could not all hold.
+ACCELERATION = 4
+OBSTACLE = 8
+SOLVED = 16
+RELAXED = 32
+
+#: How a ``[limits]`` table is enforced: the QP of :mod:`dqlqr.constraints` (the default), or
+#: the scaling and stopping of :meth:`JointLimits.apply`.
+METHODS: tuple[str, ...] = ("qp", "scale")
 
 
 class JointLimits:
@@ -61,6 +74,14 @@ class JointLimits:
         Names by velocity index, for messages.
     source
         Where the limits come from (``"urdf"``, ``"scenario"``), for :meth:`describe`.
+    method
+        ``"qp"`` (:mod:`dqlqr.constraints`) or ``"scale"`` (:meth:`apply`).
+    solver
+        The QP backend (:class:`dqlqr.constraints.solve.QPSolver`), for ``"qp"``.
+    position_gain
+        gamma in (0, 1] of the position rows ``qdot_i <= gamma (q_max,i - q_i) / step``.
+    acceleration
+        ``(nv,)`` acceleration limits (rad/s^2) of the QP's rows, or None.
     """
 
     def __init__(
@@ -71,7 +92,27 @@ class JointLimits:
         scalar_joints: list[tuple[int, int]],
         joint_names: list[str] | None = None,
         source: str = "urdf",
+        *,
+        method: str = "qp",
+        solver: str = "daqp",
+        position_gain: float = 1.0,
+        acceleration: ArrayLike | None = None,
     ) -> None:
+        if method not in METHODS:
+            raise InputError.about("method", f'expected "qp" or "scale", got {method!r}')
+        if not (np.isfinite(position_gain) and 0.0 < position_gain <= 1.0):
+            raise InputError.about(
+                "position_gain", f"expected a number in (0, 1], got {position_gain!r}"
+            )
+        self.method, self.solver, self.position_gain = method, solver, float(position_gain)
+        self.acceleration: Array | None = None
+        if acceleration is not None:
+            a = np.array(acceleration, dtype=np.float64)
+            if a.ndim != 1 or np.any(np.isnan(a)) or np.any(a <= 0):
+                raise InputError.about(
+                    "acceleration", f"expected numbers > 0 (rad/s^2), got {a.tolist()!r}"
+                )
+            self.acceleration = a
         self.source = source
         self.joint_names = joint_names
         self.velocity: Array | None = None
@@ -115,6 +156,10 @@ class JointLimits:
         velocity_scale: float = 1.0,
         lower: ArrayLike | None = None,
         upper: ArrayLike | None = None,
+        method: str = "qp",
+        solver: str = "daqp",
+        position_gain: float = 1.0,
+        acceleration: ArrayLike | None = None,
     ) -> JointLimits:
         """The limits of ``robot`` (a :class:`dqlqr.robot.Robot`), from its URDF by default.
 
@@ -129,7 +174,21 @@ class JointLimits:
             A factor ``> 0`` on the velocity limits (``0.5``: half the rated speeds).
         lower, upper
             ``nq`` numbers that replace the URDF's position limits (each may be given alone).
+        method, solver, position_gain, acceleration
+            As the class's parameters (``acceleration``: ``nv`` numbers, rad/s^2).
         """
+        if acceleration is not None and np.shape(acceleration) != (robot.nv,):
+            raise InputError.about(
+                "acceleration",
+                f"expected {robot.nv} numbers (rad/s^2) for robot {robot.name!r}, got "
+                f"shape {np.shape(acceleration)}",
+            )
+        how: dict[str, Any] = {
+            "method": method,
+            "solver": solver,
+            "position_gain": position_gain,
+            "acceleration": acceleration,
+        }
         if not (np.isfinite(velocity_scale) and velocity_scale > 0):
             raise InputError.about(
                 "velocity_scale", f"expected a number > 0, got {velocity_scale!r}"
@@ -172,13 +231,20 @@ class JointLimits:
                 source = "scenario"
         names = _velocity_names(robot)
         if not position:
-            return cls(None, None, vel, scalar, joint_names=names, source=source)
-        return cls(lo, hi, vel, scalar, joint_names=names, source=source)
+            return cls(None, None, vel, scalar, joint_names=names, source=source, **how)
+        return cls(lo, hi, vel, scalar, joint_names=names, source=source, **how)
 
     @property
     def has_position(self) -> bool:
         """Whether some joint has a finite position limit."""
         return self.lower is not None and self._idx_q.size > 0
+
+    @property
+    def position_joints(self) -> list[tuple[int, int]]:
+        """``(idx_q, idx_v)`` of the joints with a finite position limit."""
+        if not self.has_position:
+            return []
+        return [(int(i), int(j)) for i, j in zip(self._idx_q, self._idx_v, strict=True)]
 
     def _name(self, iv: int) -> str:
         if self.joint_names is not None and iv < len(self.joint_names):
@@ -241,7 +307,15 @@ class JointLimits:
         vel = None
         if self.velocity is not None:
             vel = [float(v) if np.isfinite(v) else None for v in self.velocity]
-        return {"source": self.source, "velocity": vel, "position": self.has_position}
+        return {
+            "source": self.source,
+            "velocity": vel,
+            "position": self.has_position,
+            "method": self.method,
+            "solver": self.solver if self.method == "qp" else None,
+            "position_gain": self.position_gain,
+            "acceleration": None if self.acceleration is None else self.acceleration.tolist(),
+        }
 
 
 def _velocity_names(robot: Any) -> list[str]:
@@ -253,9 +327,12 @@ def _velocity_names(robot: Any) -> list[str]:
 
 
 def count_flags(flags: ArrayLike) -> dict[str, int]:
-    """Steps each limit engaged on: ``velocity_limited_steps``, ``position_limited_steps``."""
+    """Steps each limit engaged on: ``velocity_limited_steps``, ``position_limited_steps``,
+    ``acceleration_limited_steps``, ``obstacle_limited_steps``."""
     f = np.asarray(flags, dtype=np.int64)
     return {
         "velocity_limited_steps": int(np.count_nonzero(f & VELOCITY)),
         "position_limited_steps": int(np.count_nonzero(f & POSITION)),
+        "acceleration_limited_steps": int(np.count_nonzero(f & ACCELERATION)),
+        "obstacle_limited_steps": int(np.count_nonzero(f & OBSTACLE)),
     }

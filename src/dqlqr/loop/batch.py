@@ -33,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from dqlqr import dualquat as dq
 from dqlqr import rows, sign
+from dqlqr.constraints import ConstraintStage, Obstacle, check_start
 from dqlqr.control import AffineLaw, BatchPseudoinverse, Controller
 from dqlqr.disturbance import BaseDrift
 from dqlqr.dualquat import HMC, ONE
@@ -61,7 +62,7 @@ def simulate(
     """One closed-loop run: :func:`simulate_many` with a batch of one.
 
     ``options`` are :func:`simulate_many`'s (``disturbance``, ``progress``, ``limits``,
-    ``posture``, ``align_reference``, ``plant``).
+    ``obstacles``, ``posture``, ``align_reference``, ``plant``).
 
     Raises
     ------
@@ -86,6 +87,7 @@ def simulate_many(
     disturbance: BaseDrift | None = None,
     progress: Callable[[int, int], None] | None = None,
     limits: JointLimits | None = None,
+    obstacles: Sequence[Obstacle] = (),
     posture: NullspacePosture | None = None,
     align_reference: bool = True,
     plant: Plant | None = None,
@@ -115,7 +117,12 @@ def simulate_many(
     limits
         Joint limits to enforce (:meth:`dqlqr.limits.JointLimits.from_robot`), or None (the
         paper's simulation has none). How often each engaged goes to ``meta["limits"]`` and
-        :attr:`Trace.limit_flags`.
+        :attr:`Trace.limit_flags`; with ``method = "qp"`` (and with obstacles) the constraint
+        stage of :mod:`dqlqr.constraints` (its report in ``meta["constraints"]``, the distances
+        and active rows in the trace's records).
+    obstacles
+        Planes and spheres (:class:`dqlqr.constraints.Plane`, ...): the avoided ones are rows of
+        the constraint stage, every one's distances are recorded.
     posture
         A null-space posture term for redundant arms, or None.
     align_reference
@@ -149,6 +156,8 @@ def simulate_many(
     if limits is not None:
         for i, q in enumerate(starts):
             limits.check_start(q, "q0" if len(starts) == 1 else f"q0[{i}]")
+    for q in starts:
+        check_start(robot, q, list(obstacles))
     failed: list[RunError | None] = [None] * len(controllers)
     for i, c in enumerate(controllers):
         try:
@@ -158,7 +167,10 @@ def simulate_many(
                 raise
             failed[i] = exc
     h_base = disturbance.pose(t) if disturbance is not None and not disturbance.is_zero else None
-    loop = _Loop(robot, controllers, trajectory, t, h_base, limits, posture, plant, failed)
+    stage = None
+    if limits is not None or obstacles:
+        stage = ConstraintStage(robot, limits, list(obstacles), len(controllers), t.size, step)
+    loop = _Loop(robot, controllers, trajectory, t, h_base, stage, posture, plant, failed)
     loop.start(starts, align_reference)
     n = len(t) - 1
     # small matrices: one BLAS thread (a thread hand-off costs more than the arithmetic, and
@@ -247,14 +259,15 @@ class _Loop:
         trajectory: Trajectory,
         t: Array,
         h_base: Array | None,
-        limits: JointLimits | None,
+        constraints: ConstraintStage | None,
         posture: NullspacePosture | None,
         plant: Plant | None,
         failed: list[RunError | None],
     ) -> None:
         self.robot, self.controllers, self.t = robot, controllers, t
         self.step_s = float(t[1] - t[0])
-        self.h_base, self.limits, self.posture = h_base, limits, posture
+        self.h_base, self.constraints, self.posture = h_base, constraints, posture
+        self.limits = constraints.limits if constraints is not None else None
         self.plant = plant if plant is not None else KinematicPlant()
         self.failed = failed
         self.first_failure: RunError | None = next((f for f in failed if f is not None), None)
@@ -355,9 +368,8 @@ class _Loop:
             qdot = qdot + np.array(
                 [self.posture.velocity(robot, q[i], J[i]) for i in range(q.shape[0])]
             )
-        if self.limits is not None:
-            for i in range(q.shape[0]):
-                qdot[i], self.flags[i, k] = self.limits.apply(q[i], qdot[i], self.step_s)
+        if self.constraints is not None:
+            qdot = self.constraints.apply(k, q, qdot, N, b, self.flags[:, k])
         if self.any_failed:
             qdot[~self.alive] = 0.0  # a failed run stays where it stopped
         self.q_rec[k] = q
@@ -456,6 +468,9 @@ class _Loop:
                 "limits": limits_report(
                     self.robot, self.limits, self.flags[i], self.qdot_rec[:, i]
                 ),
+                "constraints": None
+                if self.constraints is None
+                else self.constraints.report(i, self.flags[i]),
             }
             trace = Trace(
                 self.t,
@@ -468,7 +483,10 @@ class _Loop:
                 self.smin_rec[:, i],
                 meta,
                 limit_flags=self.flags[i],
-                records={name: a[i] for name, a in records.items()},
+                records={
+                    **{name: a[i] for name, a in records.items()},
+                    **(self.constraints.records(i) if self.constraints is not None else {}),
+                },
                 u_arm=self.uarm_rec[:, i],
             )
             trace.meta["metrics"] = metrics(trace)

@@ -35,6 +35,10 @@ defaults to the paper's value::
     modelled = true               # include it in the plan or not
     [limits]                      # optional (the paper has none): enforce joint limits
     enforce = true                # false: the table is ignored
+    method = "qp"                 # the QP of dqlqr.constraints; "scale": scale and stop
+    solver = "daqp"               # the QP backend: daqp, quadprog, proxqp or any qpsolvers one
+    position_gain = 1.0           # gamma in (0, 1]: qdot_i <= gamma (q_max,i - q_i) / step
+    acceleration = [...]          # optional, nv numbers (rad/s^2): |qdot - qdot_prev| <= a step
     velocity = true               # the URDF's velocity limits, false, or nv numbers (rad/s)
     velocity_scale = 1.0          # a factor > 0 on them
     position = true               # the URDF's position limits; lower, upper (nq numbers)
@@ -90,7 +94,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dqlqr.constraints import Obstacle, check_start, obstacle
+from dqlqr.constraints import DEFAULT_SOLVER, Obstacle, QPSolver, check_start, obstacle
 from dqlqr.constraints.obstacles import COMMON_KEYS, DEFAULT_GAIN, KIND_KEYS, KINDS
 from dqlqr.disturbance import BaseDrift
 from dqlqr.errors import (
@@ -101,7 +105,7 @@ from dqlqr.errors import (
     TrajectoryError,
 )
 from dqlqr.grid import time_grid
-from dqlqr.limits import JointLimits
+from dqlqr.limits import METHODS, JointLimits
 from dqlqr.loop.plant import INNER_LOOPS, DynamicPlant
 from dqlqr.planner import SOLVERS
 from dqlqr.posture import NullspacePosture
@@ -654,11 +658,36 @@ class _Reader:
         scale = self.number(
             "limits", "velocity_scale", t.get("velocity_scale", 1.0), "a number > 0"
         )
-        bounds = {
+        bounds: dict[str, Any] = {
             key: self.vector("limits", key, t[key], robot.nq, f"{robot.nq} joint values")
             for key in ("lower", "upper")
             if key in t
         }
+        bounds["method"] = self.string("limits", "method", t.get("method", "qp"), METHODS)
+        bounds["solver"] = self.qp_solver(t.get("solver", DEFAULT_SOLVER))
+        bounds["position_gain"] = self.number(
+            "limits", "position_gain", t.get("position_gain", 1.0), "a number in (0, 1]"
+        )
+        if bounds["position_gain"] > 1.0:
+            raise self.error(
+                "[limits] position_gain",
+                f"expected a number in (0, 1], got {show_value(t['position_gain'])}",
+            )
+        if "acceleration" in t:
+            acc = self.vector(
+                "limits",
+                "acceleration",
+                t["acceleration"],
+                robot.nv,
+                f"{robot.nv} numbers > 0 (rad/s^2)",
+            )
+            if np.any(acc <= 0):
+                raise self.error(
+                    "[limits] acceleration",
+                    f"expected {robot.nv} numbers > 0 (rad/s^2), got "
+                    f"{show_value(t['acceleration'])}",
+                )
+            bounds["acceleration"] = acc
         try:
             limits = JointLimits.from_robot(
                 robot, velocity=velocity, position=position, velocity_scale=scale, **bounds
@@ -736,6 +765,15 @@ class _Reader:
                 radii = self.vector("obstacles", key, value, None, "radii >= 0 (m)")
                 fields[key] = tuple(radii.tolist())
         return fields
+
+    def qp_solver(self, value: Any) -> str:
+        """``[limits] solver``: a QP backend installed here (checked by making it)."""
+        name = self.string("limits", "solver", value)
+        try:
+            QPSolver(name)
+        except DqlqrError as exc:
+            raise self.error("[limits] solver", exc.reason) from None
+        return name
 
     def posture(self, robot: Robot, q0: Array) -> NullspacePosture | None:
         if "posture" not in self.data:

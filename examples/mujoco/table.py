@@ -104,8 +104,8 @@ def figure(traces: dict[str, Any], path: Path) -> None:
         ax.legend(fontsize=8, loc="best")
     c = {k: tr.meta["plant"]["contacts"] for k, tr in traces.items()}
     axes[0].set_title(
-        f"UR5 on MuJoCo, tool driven 10 cm into a table: unconstrained {c['unconstrained']['count']}"
-        f" contact steps, QP {c['QP']['count']}",
+        "UR5 on MuJoCo, tool driven 10 cm into a table: periods in contact, unconstrained "
+        f"{c['unconstrained']['count']}, QP {c['QP']['count']}",
         fontsize=9,
     )
     fig.tight_layout()

@@ -53,6 +53,7 @@ class Arm(Protocol):
 #: ``factory(scenario, **options)`` and returns an :class:`Arm`.
 ARMS: dict[str, str] = {
     "sim": "dqlqr.live.sim:SimArm.from_scenario",
+    "mujoco": "dqlqr.loop.mujoco:live_arm",
 }
 
 

@@ -411,6 +411,15 @@ class MujocoPlant(DynamicPlant):
         self._rec["contacts"][:, k] = self._ncon
         self._rec["penetration"][:, k] = self._depth
 
+    def follow(self, qdot: Array, n_steps: int) -> None:
+        """Follow the held command ``qdot (m, nv)`` for ``n_steps`` plant steps (the inner
+        loop, the limits, the contacts counted), then measure: the live arm's stepping, with
+        no latency FIFO and no per-period records (:class:`MujocoArm`)."""
+        cmd = np.asarray(qdot, dtype=np.float64)
+        for _ in range(n_steps):
+            self._substep(cmd, self.n_sub - 1)
+        self._measure()
+
     def records(self) -> dict[str, Array]:
         k = min(self.k, self.n_steps)
         out = super().records()
@@ -540,6 +549,73 @@ class MujocoPlant(DynamicPlant):
             self.v[r] = d.qvel
 
 
+class MujocoArm:
+    """``dqlqr run --arm mujoco``: an arm in MuJoCo stepped to the wall clock (the live loop's
+    arm protocol, :mod:`dqlqr.live.arm`: ``read``, ``command``, ``stop``).
+
+    Its time is the seconds since its first :meth:`read`, in whole plant steps: each read first
+    advances MuJoCo by the plant steps that fit in the time passed (:meth:`MujocoPlant.follow`:
+    the inner loop under the held command, the torque limits, the contacts), then measures
+    (with the plant's noise). The plant's ``latency`` is not used: the live loop's own delays
+    are the latency.
+
+    Parameters
+    ----------
+    robot, q0
+        The arm and its start configuration.
+    plant
+        The :class:`MujocoPlant` (its settings and obstacles).
+    clock
+        The clock, ``time.monotonic`` by default.
+    """
+
+    def __init__(
+        self, robot: Any, q0: Any, plant: MujocoPlant, *, clock: Any = None, **_: Any
+    ) -> None:
+        import time
+
+        self.robot, self.plant = robot, plant
+        self.clock = time.monotonic if clock is None else clock
+        q = robot.check_q(q0, "q0")
+        plant.start(robot, q[None], plant.step, 1)
+        self._qdot = np.zeros((1, robot.nv))
+        self._t0: float | None = None
+        self._steps = 0
+        self.stopped = False
+
+    def read(self) -> tuple[float, Array]:
+        """The arm's time (s since the first read) and its measured ``q`` after following the
+        held command until now."""
+        now = self.clock()
+        if self._t0 is None:
+            self._t0 = now
+        due = int((now - self._t0) / self.plant.step)
+        if due > self._steps:
+            self.plant.follow(self._qdot, due - self._steps)
+            self._steps = due
+        return self._steps * self.plant.step, self.plant.measured()[0].copy()
+
+    def command(self, qdot: Array) -> None:
+        """Hold ``qdot`` (nv,) from now on."""
+        self._qdot = np.array(qdot, dtype=np.float64).reshape(1, -1)
+
+    def stop(self) -> None:
+        """Zero velocity: the inner loop brakes the arm and holds it against gravity."""
+        self._qdot = np.zeros((1, self.robot.nv))
+        self.stopped = True
+
+
+def live_arm(scenario: Any, **options: Any) -> MujocoArm:
+    """The :data:`dqlqr.live.arm.ARMS` factory of ``--arm mujoco``: the scenario's arm at its
+    ``q0`` in MuJoCo, on its mujoco plant (``[plant] kind = "mujoco"``), else on a default
+    :class:`MujocoPlant` with the scenario's obstacles; ``options`` (``clock``) to
+    :class:`MujocoArm` (``duration`` is not needed: nothing is recorded per step)."""
+    plant = scenario.plant
+    if not isinstance(plant, MujocoPlant):
+        plant = MujocoPlant(obstacles=tuple(getattr(scenario, "obstacles", ())))
+    return MujocoArm(scenario.robot, scenario.q0, plant, **options)
+
+
 def tool_placement(model: Any, q: Array, frame: str) -> tuple[Array, Array]:
     """MuJoCo's world position ``(3,)`` and rotation ``(3, 3)`` of the body ``frame`` at the
     joint angles ``q`` (MuJoCo's ``qpos``): the tool frame as MuJoCo computes it."""
@@ -555,9 +631,11 @@ def tool_placement(model: Any, q: Array, frame: str) -> tuple[Array, Array]:
 
 __all__ = [
     "INTEGRATORS",
+    "MujocoArm",
     "MujocoPlant",
     "add_obstacle",
     "build_model",
+    "live_arm",
     "resolve_mesh",
     "tool_placement",
 ]

@@ -389,3 +389,25 @@ def test_help_and_the_other_plants_do_not_import_mujoco() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_a_table_through_the_path_contacts_unconstrained_none_with_the_qp() -> None:
+    """examples/mujoco/table.py, 1.5 s of it (the reference 10 cm under the table top by then)
+    at a 0.2 ms plant step: the unconstrained run touches the table (count > 0, the wrist
+    among the pairs, penetration under 1 cm), the run with the QP's obstacle rows never does
+    and keeps the tool frame above the table by the rows' margin plus radius (6.5 cm)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "mujoco" / "table.py"
+    spec = importlib.util.spec_from_file_location("mujoco_table_example", path)
+    assert spec is not None and spec.loader is not None
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    traces = example.runs(horizon=1.5, plant_step=2e-4)
+    free, qp = (traces[k].meta["plant"]["contacts"] for k in ("unconstrained", "QP"))
+    assert free["count"] > 0 and 0.8 < free["first_time"] < 1.1
+    assert 0.0 < free["max_penetration"] < 0.01
+    assert any("wrist" in pair for pair in traces["unconstrained"].meta["plant"]["contact_pairs"])
+    assert qp == {"count": 0, "first_time": None, "max_penetration": 0.0}
+    z = dq.translation(traces["QP"].h)[:, 2]
+    assert z.min() > 0.065 - 1e-3

@@ -57,12 +57,12 @@ def dip(robot: dqlqr.Robot) -> FunctionTrajectory:
     return FunctionTrajectory(lambda t: parts(t)[0], lambda t: parts(t)[1], name="dip")
 
 
-def runs() -> dict[str, Any]:
+def runs(horizon: float = HORIZON, plant_step: float = 1e-4) -> dict[str, Any]:
     """The unconstrained run (the table only in MuJoCo's world) and the constrained one (its
     rows in the QP too), both on the mujoco plant: their traces."""
     robot = dqlqr.load_robot("ur5")
     reference = dip(robot)
-    schedule = dqlqr.plan(reference, dqlqr.Weights(s=0.0, q=1.0, r=0.001), HORIZON, STEP)
+    schedule = dqlqr.plan(reference, dqlqr.Weights(s=0.0, q=1.0, r=0.001), horizon, STEP)
     out = {}
     for label, table in (("unconstrained", replace(TABLE, avoid=False)), ("QP", TABLE)):
         out[label] = dqlqr.simulate_many(
@@ -70,10 +70,10 @@ def runs() -> dict[str, Any]:
             Q0,
             reference,
             [dqlqr.LQRController(schedule)],
-            HORIZON,
+            horizon,
             STEP,
             obstacles=[table],
-            plant=MujocoPlant(obstacles=[table]),
+            plant=MujocoPlant(step=plant_step, obstacles=[table]),
         )[0]
     return out
 

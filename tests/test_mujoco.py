@@ -411,3 +411,27 @@ def test_a_table_through_the_path_contacts_unconstrained_none_with_the_qp() -> N
     assert qp == {"count": 0, "first_time": None, "max_penetration": 0.0}
     z = dq.translation(traces["QP"].h)[:, 2]
     assert z.min() > 0.065 - 1e-3
+
+
+def test_a_continuous_joint_is_a_hinge_angle_in_mujoco(tmp_path: Path) -> None:
+    """The UR5 with its wrist 3 continuous (Pinocchio: nq = 7, (cos, sin) for that joint;
+    MuJoCo: a hinge angle): the measured configuration is Pinocchio's, and a 0.2 s fall
+    agrees with the dynamic plant's to 1e-9."""
+    ur5 = dqlqr.load_robot("ur5")
+    text = Path(ur5.urdf_path).read_text()  # type: ignore[arg-type]
+    old = '<joint name="wrist_3_joint" type="revolute">'
+    assert old in text
+    (tmp_path / "ur5.urdf").write_text(text.replace(old, old.replace("revolute", "continuous")))
+    robot = dqlqr.load_robot(
+        urdf=tmp_path / "ur5.urdf", frame="tool0", package_dirs=list(ur5.package_dirs)
+    )
+    assert (robot.nq, robot.nv) == (7, 6)
+    q0 = robot.configuration(np.array(UR5_TARGET))[None]
+    final = {}
+    for plant in (DynamicPlant(step=1e-4), MujocoPlant(step=1e-4, contacts=False)):
+        plant.start(robot, q0, 0.01, 5)
+        np.testing.assert_allclose(plant.measured(), q0, rtol=0, atol=1e-15)
+        plant.advance_with_torque(np.zeros(6), 2000)
+        final[plant.kind] = plant.true_state()[0][0]
+    assert final["mujoco"].shape == (7,)
+    assert np.max(np.abs(final["mujoco"] - final["dynamic"])) < 1e-9

@@ -97,6 +97,24 @@ def test_model_keeps_the_urdf_inertias_damping_and_efforts() -> None:
         assert model.opt.timestep == 1e-4 and model.nu == 0
 
 
+def test_urdf_damping_and_friction_become_mujocos(tmp_path: Path) -> None:
+    """``<dynamics damping="0.7" friction="0.4"/>`` on the UR5's first joint: MuJoCo's joint
+    damping and friction loss, as Pinocchio reads them."""
+    ur5 = dqlqr.load_robot("ur5")
+    text = Path(ur5.urdf_path).read_text()  # type: ignore[arg-type]
+    old = '<dynamics damping="0.0" friction="0.0"/>'
+    new = '<dynamics damping="0.7" friction="0.4"/>'
+    (tmp_path / "ur5.urdf").write_text(text.replace(old, new, 1))
+    robot = dqlqr.load_robot(
+        urdf=tmp_path / "ur5.urdf", frame="tool0", package_dirs=list(ur5.package_dirs)
+    )
+    model = build_model(robot, step=1e-4)
+    np.testing.assert_array_equal(model.dof_damping, [0.7, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(model.dof_frictionloss, [0.4, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(model.dof_damping, robot.model.damping)
+    np.testing.assert_array_equal(model.dof_frictionloss, robot.model.friction)
+
+
 @pytest.mark.parametrize("inner", ["computed_torque", "pd"])
 def test_two_engines_one_answer(arm, inner: str) -> None:
     """The same closed loop (LQR, 0.5 s, 1 ms control, 0.1 ms plant step, torque limits on) on

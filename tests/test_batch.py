@@ -105,7 +105,7 @@ def test_a_mixed_batch_on_a_seven_joint_arm_equals_each_run_alone():
     starts = [PANDA_HOME + rng.uniform(-0.15, 0.15, 7) for _ in range(3)]
     q0 = np.array([starts[i % 3] for i in range(len(controllers))])
     options = {
-        "limits": JointLimits.from_robot(panda, velocity_scale=0.5),
+        "limits": JointLimits.from_robot(panda, velocity_scale=0.5, method="scale"),
         "posture": NullspacePosture(PANDA_HOME, gain=2.0),
     }
     batch = simulate_many(panda, q0, ref, controllers, horizon, step, **options)

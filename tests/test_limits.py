@@ -29,7 +29,7 @@ def k_runs(comau):
         ProportionalController(10.0),
         HORIZON,
         STEP,
-        limits=JointLimits.from_robot(comau),
+        limits=JointLimits.from_robot(comau, method="scale"),
     )
     return free, limited
 
@@ -82,7 +82,7 @@ def test_position_limits_are_never_crossed(comau):
     schedule = plan(PaperTrajectory(), Weights.paper(r=0.001), HORIZON, STEP)
     free = simulate(comau, THETA0, PaperTrajectory(), LQRController(schedule), HORIZON, STEP)
     assert free.q[:, 1].max() > 0.7 and free.q[:, 3].max() > 3.8 and free.q[:, 4].min() < 0.8
-    limits = JointLimits.from_robot(comau, upper=upper, lower=lower)
+    limits = JointLimits.from_robot(comau, upper=upper, lower=lower, method="scale")
     trace = simulate(
         comau, THETA0, PaperTrajectory(), LQRController(schedule), HORIZON, STEP, limits=limits
     )

@@ -26,12 +26,13 @@ boxes on ``qdot`` (``lower <= qdot <= upper``, i.e. the rows ``[I; -I] qdot <= [
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dqlqr.constraints.obstacles import Obstacle
+from dqlqr.constraints.obstacles import Obstacle, Plane, Sphere
 from dqlqr.errors import InputError
 
 Array = NDArray[np.float64]
@@ -98,23 +99,26 @@ class PositionLimit:
         """The rows ``A qdot <= c`` of :meth:`bounds`."""
         return box_rows(*self.bounds(q, step))
 
-    def land(self, q: Array, qdot: Array, step: float) -> Array:
-        """``qdot`` with each joint that the step ``q + step qdot`` (as :func:`pinocchio.integrate`
-        computes it for these joints) would carry past a limit by rounding moved back onto it."""
-        x = q[self.idx_q]
-        v = qdot[self.idx_v]
-        nxt = x + v * step
-        over = (nxt > self.upper) | (nxt < self.lower)
-        if not over.any():
-            return qdot
-        out = np.array(qdot, dtype=np.float64)
-        for k in np.flatnonzero(over):
-            lo, hi = self.lower[k], self.upper[k]
-            w = float(np.clip(x[k] + v[k] * step, lo, hi) - x[k]) / step
-            while w != 0.0 and not lo <= x[k] + w * step <= hi:
-                w = float(np.nextafter(w, 0.0))
-            out[self.idx_v[k]] = w
-        return out
+    def land(self, q: list[float], qdot: list[float], step: float) -> list[float]:
+        """``qdot`` (floats, changed in place and returned) with each joint that the step
+        ``q + step qdot`` (as :func:`pinocchio.integrate` computes it for these joints) would
+        carry past a limit by rounding moved back onto it."""
+        for iq, iv, lo, hi in zip(
+            self.idx_q.tolist(),
+            self.idx_v.tolist(),
+            self.lower.tolist(),
+            self.upper.tolist(),
+            strict=True,
+        ):
+            x, v = q[iq], qdot[iv]
+            nxt = x + v * step
+            if lo <= nxt <= hi:
+                continue
+            w = (min(max(nxt, lo), hi) - x) / step
+            while w != 0.0 and not lo <= x + w * step <= hi:
+                w = math.nextafter(w, 0.0)
+            qdot[iv] = w
+        return qdot
 
 
 class VelocityLimit:
@@ -164,6 +168,11 @@ class ObstacleRows:
         ``(obstacle index, frame, radius)`` per (obstacle, arm sphere) pair, all obstacles.
     avoided
         The indices into :attr:`pairs` of the pairs of avoided obstacles: the rows' order.
+    reach
+        ``(avoided pairs, nv)``: per joint, a bound on the speed of the pair's point per unit
+        joint speed (the length of the chain from the joint to the point; infinite past a joint
+        that is not revolute), so that ``|J_d qdot| <= reach |qdot|`` without a Jacobian
+        (:meth:`surely_hold` uses its largest entry).
     """
 
     def __init__(self, robot: Any, obstacles: tuple[Obstacle, ...] | list[Obstacle]) -> None:
@@ -185,23 +194,57 @@ class ObstacleRows:
                 if f not in frames:
                     frames.append(f)
         self.frame_ids = [int(self.model.getFrameId(f)) for f in frames]
-        self._frame_of_pair = np.array([frames.index(f) for _, f, _ in self.pairs], dtype=np.intp)
+        self._frame_of_pair = [frames.index(f) for _, f, _ in self.pairs]
         self.avoided = np.array(
             [j for j, (i, _, _) in enumerate(self.pairs) if self.obstacles[i].avoid],
             dtype=np.intp,
         )
-        self._radii = np.array([r for _, _, r in self.pairs])
-        # per obstacle, its pairs (a slice of the pairs, in order)
-        self._groups: list[tuple[Obstacle, slice]] = []
-        start = 0
-        for i, obs in enumerate(self.obstacles):
-            n = sum(1 for j, _, _ in self.pairs if j == i)
-            self._groups.append((obs, slice(start, start + n)))
-            start += n
-        avoid = [self.obstacles[i] for i, _, _ in (self.pairs[j] for j in self.avoided)]
-        self._gain = np.array([o.gain for o in avoid])
-        self._margin = np.array([o.margin for o in avoid])
         self._local = pin.LOCAL_WORLD_ALIGNED
+        # per pair, the distance as floats: ("plane", normal, offset) or ("sphere", center,
+        # radius); another kind falls back to its surface_distance
+        self._shapes: list[tuple[str, list[float], float]] = []
+        for i, _, r in self.pairs:
+            obs = self.obstacles[i]
+            if isinstance(obs, Plane):
+                n = obs.normal.tolist()
+                self._shapes.append(("plane", n, float(obs.normal @ obs.point) + r))
+            elif isinstance(obs, Sphere):
+                self._shapes.append(("sphere", obs.center.tolist(), obs.radius + r))
+            else:
+                self._shapes.append(("other", [], r))
+        avoid = [self.obstacles[self.pairs[j][0]] for j in self.avoided]
+        self.reach = np.array(
+            [self._reach(self.frame_ids[self._frame_of_pair[j]]) for j in self.avoided]
+        ).reshape(-1, self.model.nv)
+        self._checks = [
+            (int(j), o.gain, o.margin, float(self.reach[r].max()))
+            for r, (j, o) in enumerate(zip(self.avoided, avoid, strict=True))
+        ]
+
+    def _reach(self, frame_id: int) -> list[float]:
+        """Per velocity index, the bound of :attr:`reach` for the origin of ``frame_id``.
+
+        A revolute joint moves the point at ``|axis x (p - o_j)| <= |p - o_j|`` per rad/s, and
+        ``|p - o_j|`` is at most the sum of the placements' lengths from the joint to the point
+        while every joint in between is revolute; a prismatic joint moves it at 1 per m/s. Past
+        any other joint (or a prismatic one, whose length varies) the bound is infinite.
+        """
+        model = self.model
+        frame = model.frames[frame_id]
+        chain = [int(j) for j in model.supports[int(frame.parentJoint)]][1:]
+        out = [0.0] * model.nv
+        tail = float(np.linalg.norm(frame.placement.translation))
+        rigid = True  # every joint between this one and the point is revolute
+        for j in reversed(chain):
+            joint = model.joints[j]
+            short = joint.shortname()
+            revolute = joint.nv == 1 and short.startswith("JointModelR")
+            prismatic = joint.nv == 1 and short.startswith("JointModelP")
+            for iv in range(joint.idx_v, joint.idx_v + joint.nv):
+                out[iv] = 1.0 if prismatic else (tail if revolute and rigid else math.inf)
+            rigid = rigid and revolute
+            tail += float(np.linalg.norm(model.jointPlacements[j].translation))
+        return out
 
     @property
     def n_pairs(self) -> int:
@@ -213,26 +256,70 @@ class ObstacleRows:
             {"obstacle": self.obstacles[i].name, "frame": f, "radius": r} for i, f, r in self.pairs
         ]
 
-    def evaluate(self, q: Array) -> tuple[Array, Rows | None]:
-        """``(d, rows)`` at ``q``: the signed distances ``(n_pairs,)`` of every pair, and the
-        rows of the avoided pairs (None if no obstacle is avoided)."""
+    def _distance(self, j: int, p: list[float]) -> float:
+        """The signed distance of pair ``j`` with its point at ``p`` (floats)."""
+        kind, v, off = self._shapes[j]
+        if kind == "plane":
+            return v[0] * p[0] + v[1] * p[1] + v[2] * p[2] - off
+        if kind == "sphere":
+            dx, dy, dz = p[0] - v[0], p[1] - v[1], p[2] - v[2]
+            return math.sqrt(dx * dx + dy * dy + dz * dz) - off
+        i, _, r = self.pairs[j]
+        return float(self.obstacles[i].surface_distance(np.array(p))) - r
+
+    def _gradient(self, j: int, p: list[float]) -> list[float]:
+        """The unit gradient of pair ``j``'s distance at ``p`` (floats)."""
+        kind, v, _ = self._shapes[j]
+        if kind == "plane":
+            return v
+        if kind == "sphere":
+            dx, dy, dz = p[0] - v[0], p[1] - v[1], p[2] - v[2]
+            n = math.sqrt(dx * dx + dy * dy + dz * dz)
+            return [dx / n, dy / n, dz / n] if n > 1e-12 else [0.0, 0.0, 1.0]
+        i = self.pairs[j][0]
+        return list(self.obstacles[i].gradient(np.array(p)))
+
+    def distances(self, q: Array) -> list[float]:
+        """The signed distance of every pair at ``q`` (Pinocchio's forward kinematics, then
+        floats: a few pairs cost less as Python floats than as numpy calls)."""
+        pin, model, data = self._pin, self.model, self.data
+        pin.forwardKinematics(model, data, q)
+        points = [
+            pin.updateFramePlacement(model, data, f).translation.tolist() for f in self.frame_ids
+        ]
+        return [self._distance(j, points[n]) for j, n in enumerate(self._frame_of_pair)]
+
+    def surely_hold(self, d: list[float], speed: float, moved: float = 0.0) -> bool:
+        """Whether every avoided row holds by a bound alone (no Jacobian, no kinematics).
+
+        ``d``: the distances at a configuration ``q_e``; ``speed = sum |qdot_i|``; ``moved =
+        sum |q_i - q_e,i|`` (the joints' way since ``q_e``). With ``R`` the pair's largest
+        :attr:`reach`, ``|J_d qdot| <= R speed`` and ``d(q) >= d(q_e) - R moved``; the row
+        holds if ``R speed <= eta (d(q_e) - R moved - margin)``.
+        """
+        for j, gain, margin, top in self._checks:
+            if top * speed > gain * (d[j] - top * moved - margin):
+                return False
+        return True
+
+    def evaluate(self, q: Array) -> tuple[list[float], Rows | None]:
+        """``(d, rows)`` at ``q``: the signed distances of every pair, and the exact rows of the
+        avoided pairs (None if no obstacle is avoided), with Pinocchio's translational
+        Jacobians in the world frame."""
         pin, model, data = self._pin, self.model, self.data
         pin.computeJointJacobians(model, data, q)
-        points = np.empty((len(self.frame_ids), 3))
-        jacobians = np.empty((len(self.frame_ids), 3, model.nv))
-        for n, fid in enumerate(self.frame_ids):
+        points, jacobians = [], []
+        for fid in self.frame_ids:
             # getFrameJacobian places data.oMf[fid] from the joint placements it uses
-            jacobians[n] = pin.getFrameJacobian(model, data, fid, self._local)[:3]
-            points[n] = data.oMf[fid].translation
-        p = points[self._frame_of_pair]
-        d = np.empty(len(self.pairs))
-        grad = np.empty((len(self.pairs), 3))
-        for obs, sl in self._groups:
-            d[sl] = obs.surface_distance(p[sl])
-            grad[sl] = obs.gradient(p[sl])
-        d -= self._radii
-        if self.avoided.size == 0:
+            jacobians.append(pin.getFrameJacobian(model, data, fid, self._local)[:3])
+            points.append(data.oMf[fid].translation.tolist())
+        fp = self._frame_of_pair
+        d = [self._distance(j, points[n]) for j, n in enumerate(fp)]
+        if not self._checks:
             return d, None
-        a = self.avoided
-        Jd = np.einsum("pi,piv->pv", grad[a], jacobians[self._frame_of_pair[a]])
-        return d, Rows(-Jd, self._gain * (d[a] - self._margin))
+        A = np.empty((len(self._checks), model.nv))
+        c = []
+        for r, (j, gain, margin, _) in enumerate(self._checks):
+            np.negative(np.dot(self._gradient(j, points[fp[j]]), jacobians[fp[j]]), out=A[r])
+            c.append(gain * (d[j] - margin))
+        return d, Rows(A, np.array(c))

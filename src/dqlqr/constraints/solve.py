@@ -38,7 +38,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from dqlqr.errors import InputError, MissingExtra
 
@@ -56,6 +56,30 @@ DEFAULT_SOLVER = "daqp"
 DIRECT = ("daqp", "quadprog", "proxqp")
 #: What stands for an infinite bound in the solvers' arrays (daqp reads >= 1e30 as none).
 _INF = 1e30
+
+
+class _Constant(dict[int, Array]):
+    """Constant arrays by size, made once: ``_NO_ROWS[n]`` (0, n), ``_MINUS[r]`` (r,) of -1e30."""
+
+    def __init__(self, make: Callable[[int], Array]) -> None:
+        super().__init__()
+        self.make = make
+
+    def __missing__(self, n: int) -> Array:
+        a = self[n] = self.make(n)
+        return a
+
+
+_NO_ROWS = _Constant(lambda n: np.zeros((0, n)))
+_MINUS = _Constant(lambda r: np.full(r, -_INF))
+_EMPTY = np.zeros(0)
+
+
+def _finite_or_inf(bound: Any) -> Array:
+    """A bound as an array, ``-+1e30`` and beyond as infinite (no bound)."""
+    b = np.array(bound, dtype=np.float64)
+    b[np.abs(b) >= _INF] = np.copysign(np.inf, b[np.abs(b) >= _INF])
+    return b
 
 
 def installed_solvers() -> list[str]:
@@ -95,11 +119,20 @@ class QPSolver:
             self._solve = self._qpsolvers(name)
 
     def solve(
-        self, H: Array, f: Array, lower: Array, upper: Array, A: Array | None, c: Array | None
+        self,
+        H: Array,
+        f: Array,
+        lower: ArrayLike,
+        upper: ArrayLike,
+        A: Array | None,
+        c: Array | None,
     ) -> Array | None:
-        """``argmin 1/2 x'Hx + f'x`` s.t. ``lower <= x <= upper``, ``A x <= c``; None if none."""
+        """``argmin 1/2 x'Hx + f'x`` s.t. ``lower <= x <= upper``, ``A x <= c``; None if none.
+
+        ``lower``, ``upper``: arrays or lists of floats, infinite or ``-+1e30`` where none.
+        """
         if A is None or c is None:
-            A, c = np.zeros((0, H.shape[0])), np.zeros(0)
+            A, c = _NO_ROWS[H.shape[0]], _EMPTY
         x = self._solve(H, f, lower, upper, A, c)
         if x is None or not np.all(np.isfinite(x)):
             return None
@@ -117,7 +150,7 @@ class QPSolver:
         fs = np.concatenate((f, np.full(r, SLACK_LINEAR)))
         As = np.hstack((A, -np.eye(r)))
         lo = np.concatenate((lower, np.zeros(r)))
-        hi = np.concatenate((upper, np.full(r, np.inf)))
+        hi = np.concatenate((upper, np.full(r, _INF)))
         x = self.solve(Hs, fs, lo, hi, As, c)
         if x is None:
             return None
@@ -132,15 +165,17 @@ class QPSolver:
         except ImportError:  # pragma: no cover - daqp is a dependency
             raise MissingExtra("the QP solver daqp is not installed: pip install daqp") from None
 
-        def run(H: Array, f: Array, lo: Array, hi: Array, A: Array, c: Array) -> Array | None:
-            n, r = lo.shape[0], c.shape[0]
-            upper = np.empty(n + r)
-            lower = np.empty(n + r)
-            np.clip(hi, -_INF, _INF, out=upper[:n])
-            np.clip(lo, -_INF, _INF, out=lower[:n])
-            upper[n:] = c
-            lower[n:] = -_INF
-            x, _, exitflag, _ = solve(H, f, A, upper, lower, np.zeros(n + r, dtype=np.int32))
+        senses: dict[int, NDArray[np.int32]] = {}
+
+        def run(H: Array, f: Array, lo: Any, hi: Any, A: Array, c: Array) -> Array | None:
+            # the box as daqp's simple bounds (the first entries), the rows after them
+            n = H.shape[0] + c.shape[0]
+            upper = np.concatenate((hi, c))
+            lower = np.concatenate((lo, _MINUS[c.shape[0]]))
+            sense = senses.get(n)
+            if sense is None:
+                sense = senses[n] = np.zeros(n, dtype=np.int32)
+            x, _, exitflag, _ = solve(H, f, A, upper, lower, sense)
             return x if exitflag >= 1 else None
 
         return run
@@ -154,8 +189,9 @@ class QPSolver:
                 'the QP solver quadprog is not installed: pip install "dqlqr[qp]"'
             ) from None
 
-        def run(H: Array, f: Array, lo: Array, hi: Array, A: Array, c: Array) -> Array | None:
+        def run(H: Array, f: Array, lo: Any, hi: Any, A: Array, c: Array) -> Array | None:
             # quadprog: min 1/2 x'Gx - a'x  s.t.  C'x >= b
+            lo, hi = _finite_or_inf(lo), _finite_or_inf(hi)
             eye = np.eye(lo.shape[0])
             up, down = np.isfinite(hi), np.isfinite(lo)
             C = np.vstack((-eye[up], eye[down], -A)).T
@@ -177,7 +213,8 @@ class QPSolver:
             ) from None
         solved = proxqp.QPSolverOutput.PROXQP_SOLVED
 
-        def run(H: Array, f: Array, lo: Array, hi: Array, A: Array, c: Array) -> Array | None:
+        def run(H: Array, f: Array, lo: Any, hi: Any, A: Array, c: Array) -> Array | None:
+            lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
             r = c.shape[0]
             res = proxqp.dense.solve(
                 H,
@@ -187,8 +224,8 @@ class QPSolver:
                 A if r else None,
                 np.full(r, -_INF) if r else None,
                 c if r else None,
-                np.clip(lo, -_INF, _INF),
-                np.clip(hi, -_INF, _INF),
+                l_box=np.clip(lo, -_INF, _INF),
+                u_box=np.clip(hi, -_INF, _INF),
                 eps_abs=1e-10,
             )
             return np.array(res.x) if res.info.status == solved else None
@@ -211,7 +248,8 @@ class QPSolver:
                 f"{', '.join(installed_solvers())}, got {name!r}",
             )
 
-        def run(H: Array, f: Array, lo: Array, hi: Array, A: Array, c: Array) -> Array | None:
+        def run(H: Array, f: Array, lo: Any, hi: Any, A: Array, c: Array) -> Array | None:
+            lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
             kwargs: dict[str, Any] = {
                 "lb": np.clip(lo, -_INF, _INF),
                 "ub": np.clip(hi, -_INF, _INF),

@@ -24,6 +24,7 @@ into the box. The command is never NaN, and the position box always holds.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -52,6 +53,8 @@ Array = NDArray[np.float64]
 
 #: The tolerance (relative to ``1 + |bound|``) within which a row counts as active.
 ACTIVE_TOL = 1e-7
+#: A bound of this size or more is none (daqp's convention).
+_NONE = 1e30
 
 
 class ConstraintStage:
@@ -70,6 +73,17 @@ class ConstraintStage:
         The number of runs and of grid rows (records).
     step
         The control step ``tau`` (s).
+
+    Notes
+    -----
+    **Speed.** Every step checks every row; a step where all hold must cost little next to the
+    control step itself (``benchmarks/bench_constraints.py``: at most 1.15x the unconstrained
+    step). So the check runs on Python floats (a handful of joints cost less so than as numpy
+    calls), and an obstacle row is first tested against a bound that needs no Jacobian,
+    ``|J_d qdot| <= reach |qdot|`` (:meth:`ObstacleRows.surely_hold`); the exact rows, with
+    Pinocchio's Jacobians, are made only when that bound does not settle it. Which rows were
+    active is worked out once after the run (:meth:`finish`), from the recorded ``q`` and
+    ``qdot``.
     """
 
     def __init__(
@@ -105,119 +119,246 @@ class ConstraintStage:
             if limits.acceleration is not None:
                 self.acceleration = AccelerationLimit(limits.acceleration, robot.nv)
         self.obstacles = ObstacleRows(robot, obstacles) if obstacles else None
+        self.avoids = self.obstacles is not None and self.obstacles.avoided.size > 0
         self.lam_eye = REGULARISATION * np.eye(robot.nv)
-        self.qdot_prev = np.zeros((m, robot.nv))
+        self.qdot_prev = np.zeros((m, robot.nv))  # for the acceleration rows
         P = self.obstacles.n_pairs if self.obstacles is not None else 0
         Pa = self.obstacles.avoided.size if self.obstacles is not None else 0
         self.distances = np.zeros((n1, m, P))
         self.joint_rows = np.zeros((n1, m, robot.nv), dtype=np.int8)
         self.obstacle_rows = np.zeros((n1, m, Pa), dtype=np.int8)
         self.scale = self.method == "scale" and limits is not None
+        # per run, (q, distances) at the last configuration whose distances were computed
+        self._known: list[tuple[list[float], list[float]] | None] = [None] * m
+        # the check's constants as floats (class notes)
+        pos = self.position
+        self._pos = (
+            [
+                (int(iq), int(iv), float(lo), float(hi))
+                for iq, iv, lo, hi in zip(pos.idx_q, pos.idx_v, pos.lower, pos.upper, strict=True)
+            ]
+            if pos is not None
+            else []
+        )
+        self._g = pos.gain / self.step if pos is not None else 1.0
+        self._vmax = self.velocity.upper.tolist() if self.velocity is not None else None
+        self._top = self._vmax if self._vmax is not None else [math.inf] * robot.nv
+        # every joint one coordinate, q the joint angles: one fused pass (:meth:`_joints_hold`)
+        self._fused = robot.nq == robot.nv and all(
+            j.nq == 1 and j.nv == 1 for j in list(robot.model.joints)[1:]
+        )
+        self._lo, self._hi = [-math.inf] * robot.nv, [math.inf] * robot.nv
+        for _, iv, low, top in self._pos:
+            self._lo[iv], self._hi[iv] = low, top
+        self._da = (
+            (self.acceleration.acceleration * self.step).tolist()
+            if self.acceleration is not None
+            else None
+        )
 
     # ------------------------------------------------------------------ the step
 
     def apply(
         self, k: int, q: Array, qdot: Array, N: Array, b: Array, flags: NDArray[Any]
     ) -> Array:
-        """``qdot (m, nv)`` kept within the rows at step ``k``; ``flags[i]`` gets run ``i``'s
-        bits (:data:`dqlqr.limits.POSITION`, ...). ``N (m, 8, nv)``, ``b (m, 8)``: the task
-        (``b = -u``)."""
-        for i in range(q.shape[0]):
-            qdot[i], flags[i] = self._one(k, i, q[i], qdot[i], N[i], b[i])
+        """``qdot (m, nv)`` kept within the rows at step ``k`` (changed in place where a row
+        was violated); ``flags[i]`` gets run ``i``'s bits (:data:`dqlqr.limits.SOLVED`, ...)
+        where that happened. ``N (m, 8, nv)``, ``b (m, 8)``: the task (``b = -u``)."""
+        Q, V = q.tolist(), qdot.tolist()
+        for i in range(len(Q)):
+            out = self._one(k, i, Q[i], V[i], q, qdot, N, b)
+            if out is not None:
+                qdot[i], flags[i] = out
         return qdot
 
-    def _box(self, q: Array, prev: Array) -> tuple[Array, Array, int]:
-        """The bounds ``(lower, upper)`` on ``qdot`` and the relaxed bit (module docstring)."""
-        step = self.step
-        lo = np.full(self.nv, -np.inf)
-        hi = np.full(self.nv, np.inf)
-        if self.position is not None:
-            lo, hi = self.position.bounds(q, step)
-        pos_lo, pos_hi = lo, hi
-        if self.velocity is not None:
-            vlo, vhi = self.velocity.bounds()
-            lo, hi = np.maximum(lo, vlo), np.minimum(hi, vhi)
+    def _joints_hold(
+        self, ql: list[float], vl: list[float], prev: list[float], qe: list[float]
+    ) -> tuple[bool, float, float]:
+        """``(hold, speed, moved)``: whether ``qdot`` satisfies the position, velocity and
+        acceleration rows (the same float operations as :meth:`PositionLimit.bounds`, ...),
+        ``sum |qdot_i|`` and ``sum |q_i - qe_i|`` (for :meth:`ObstacleRows.surely_hold`)."""
+        speed = moved = 0.0
+        g = self._g
+        if self._fused:  # every joint one coordinate: one pass (the common arm)
+            for x, v, lo, hi, top, e in zip(ql, vl, self._lo, self._hi, self._top, qe, strict=True):
+                if v > top or v < -top or v > (hi - x) * g or v < (lo - x) * g:
+                    return False, 0.0, 0.0
+                speed += abs(v)
+                moved += abs(x - e)
+        else:
+            for v, top in zip(vl, self._top, strict=True):
+                if v > top or v < -top:
+                    return False, 0.0, 0.0
+                speed += abs(v)
+            for iq, iv, lo, hi in self._pos:
+                x, v = ql[iq], vl[iv]
+                if v > (hi - x) * g or v < (lo - x) * g:
+                    return False, 0.0, 0.0
+            moved = sum(abs(x - e) for x, e in zip(ql, qe, strict=True))
+        if self._da is not None:
+            for v, p, da in zip(vl, prev, self._da, strict=True):
+                if v > p + da or v < p - da:
+                    return False, 0.0, 0.0
+        return True, speed, moved
+
+    def objective(self, N: Array, b: Array) -> tuple[Array, Array]:
+        """``(H, f)`` of :mod:`dqlqr.constraints.solve`: ``N'N + lambda I`` and ``-N'b``."""
+        H = N.T.dot(N)
+        H += self.lam_eye
+        f = N.T.dot(b)
+        return H, np.negative(f, out=f)
+
+    def problem(
+        self, q: Array, N: Array, b: Array, qdot_prev: Array | None = None
+    ) -> tuple[Array, Array, Array, Array, Array | None, Array | None]:
+        """The QP of one step: ``(H, f, lower, upper, A, c)`` at ``q`` (``A``, ``c`` None
+        without avoided obstacles; infinite bounds where none); ``qdot_prev`` for the
+        acceleration rows (zeros)."""
+        prev = [0.0] * self.nv if qdot_prev is None else qdot_prev.tolist()
+        lo, hi, _ = self._box(q.tolist(), prev)
+        low, top = np.array(lo), np.array(hi)
+        low[low <= -_NONE], top[top >= _NONE] = -np.inf, np.inf
+        rows = self.obstacles.evaluate(q)[1] if self.avoids and self.obstacles else None
+        H, f = self.objective(N, b)
+        return H, f, low, top, *((rows.A, rows.c) if rows is not None else (None, None))
+
+    def _box(self, ql: list[float], prev: list[float]) -> tuple[list[float], list[float], int]:
+        """The bounds ``(lower, upper)`` on ``qdot`` (floats, ``-+1e30`` where none) and the
+        relaxed bit (module docstring); the same float operations as the rows' classes."""
+        nv = self.nv
+        lo, hi = [-_NONE] * nv, [_NONE] * nv
+        g = self._g
+        for iq, iv, low, top in self._pos:
+            x = ql[iq]
+            lo[iv], hi[iv] = (low - x) * g, (top - x) * g
+        pos_lo, pos_hi = lo[:], hi[:]
+        if self._vmax is not None:
+            for j, top in enumerate(self._vmax):
+                lo[j], hi[j] = max(lo[j], -top), min(hi[j], top)
         relaxed = 0
-        if self.acceleration is not None:
-            alo, ahi = self.acceleration.bounds(prev, step)
-            lo2, hi2 = np.maximum(lo, alo), np.minimum(hi, ahi)
-            bad = lo2 > hi2
-            if bad.any():  # the acceleration bound gives way on those joints
-                lo2[bad], hi2[bad] = lo[bad], hi[bad]
+        if self._da is not None:
+            for j, (p, da) in enumerate(zip(prev, self._da, strict=True)):
+                a, b = max(lo[j], p - da), min(hi[j], p + da)
+                if a > b:  # the acceleration bound gives way on this joint
+                    relaxed = RELAXED
+                else:
+                    lo[j], hi[j] = a, b
+        for j in range(nv):
+            if lo[j] > hi[j]:  # q beyond a position limit: the velocity bound gives way
+                lo[j], hi[j] = pos_lo[j], pos_hi[j]
                 relaxed = RELAXED
-            lo, hi = lo2, hi2
-        bad = lo > hi
-        if bad.any():  # q beyond a position limit: the velocity bound gives way
-            lo[bad], hi[bad] = pos_lo[bad], pos_hi[bad]
-            relaxed = RELAXED
         return lo, hi, relaxed
 
-    def _one(self, k: int, i: int, q: Array, qdot: Array, N: Array, b: Array) -> tuple[Array, int]:
-        rows: Rows | None = None
-        if self.obstacles is not None:
-            d, rows = self.obstacles.evaluate(q)
-            self.distances[k, i] = d
-        prev = self.qdot_prev[i]
+    def _one(
+        self,
+        k: int,
+        i: int,
+        ql: list[float],
+        vl: list[float],
+        q: Array,
+        qdot: Array,
+        N: Array,
+        b: Array,
+    ) -> tuple[Array, int] | None:
+        """Run ``i`` at step ``k`` (``ql``, ``vl``: its ``q`` and ``qdot`` as floats): None if
+        ``qdot`` satisfies every row (it is used as it is), else ``(qdot, flag bits)``."""
         flag = 0
+        x0 = qdot[i]
         if self.scale:
             assert self.limits is not None
-            qdot, flag = self.limits.apply(q, qdot, self.step)
-            if rows is None or not np.any(rows.A.dot(qdot) > rows.c):
-                prev[:] = qdot
-                return qdot, flag
-        lo, hi, relaxed = self._box(q, prev)
-        if not (
-            np.any(qdot > hi)
-            or np.any(qdot < lo)
-            or (rows is not None and np.any(rows.A.dot(qdot) > rows.c))
-        ):
-            prev[:] = qdot
-            return qdot, flag | relaxed
-        H = N.T.dot(N) + self.lam_eye
-        f = -N.T.dot(b)
+            x0, flag = self.limits.apply(q[i], x0, self.step)
+            vl = x0.tolist()
+        prev = self.qdot_prev[i].tolist() if self._da is not None else vl
+        known = self._known[i]
+        qe = known[0] if known is not None else ql
+        hold, speed, moved = self._joints_hold(ql, vl, prev, qe)
+        hold = hold or self.scale
+        rows: Rows | None = None
+        if self.avoids:
+            assert self.obstacles is not None
+            if hold and not self._obstacles_hold(i, q[i], ql, speed, moved):
+                rows = self.obstacles.evaluate(q[i])[1]  # not settled: the exact rows
+                assert rows is not None
+                hold = not np.any(rows.A.dot(x0) > rows.c)
+            elif not hold:
+                rows = self.obstacles.evaluate(q[i])[1]
+        if hold:
+            if self._da is not None:
+                self.qdot_prev[i] = x0
+            return (x0, flag) if flag else None
+        lo, hi, relaxed = self._box(ql, prev)
+        H, f = self.objective(N[i], b[i])
         A, c = (rows.A, rows.c) if rows is not None else (None, None)
         x = self.solver.solve(H, f, lo, hi, A, c)
         if x is None:
             relaxed = RELAXED
             out = None
             if A is not None and c is not None:
-                out = self.solver.solve_relaxed(H, f, lo, hi, A, c)
-            x = out[0] if out is not None else qdot
-        x = np.minimum(np.maximum(x, lo), hi)
+                out = self.solver.solve_relaxed(H, f, np.array(lo), np.array(hi), A, c)
+            x = out[0] if out is not None else x0
+        xl = [min(max(v, low), top) for v, low, top in zip(x.tolist(), lo, hi, strict=True)]
         if self.position is not None:
-            x = self.position.land(q, x, self.step)
-        flag |= SOLVED | relaxed | self._active(k, i, x, q, lo, hi, rows)
-        prev[:] = x
-        return x, flag
+            self.position.land(ql, xl, self.step)
+        out_x = np.array(xl)
+        if self._da is not None:
+            self.qdot_prev[i] = out_x
+        return out_x, flag | SOLVED | relaxed
 
-    def _active(
-        self, k: int, i: int, x: Array, q: Array, lo: Array, hi: Array, rows: Rows | None
-    ) -> int:
-        """Record which rows ``x`` is on; the flag bits of their kinds."""
+    def _obstacles_hold(
+        self, i: int, q: Array, ql: list[float], speed: float, moved: float
+    ) -> bool:
+        """Whether every obstacle row surely holds (:meth:`ObstacleRows.surely_hold`): from the
+        distances last computed for run ``i`` and the joints' way since (``moved``), else from
+        new ones."""
+        assert self.obstacles is not None
+        known = self._known[i]
+        if known is not None and self.obstacles.surely_hold(known[1], speed, moved):
+            return True
+        d = self.obstacles.distances(q)
+        # the joints' way bounds the points' way only where q is the joints' angles
+        self._known[i] = (ql, d) if self._fused else None
+        return self.obstacles.surely_hold(d, speed)
+
+    # ------------------------------------------------------------------ after the run
+
+    def finish(self, q: Array, qdot: Array, flags: NDArray[Any]) -> None:
+        """Which rows were active at each step where the QP was solved, from the recorded
+        ``q (K, m, nq)`` and ``qdot (K, m, nv)``: the records of :meth:`records` and the flag
+        bits of their kinds (:data:`~dqlqr.limits.POSITION`, ...) in ``flags (m, K)``."""
+        zero = np.zeros(self.nv)
+        if self.obstacles is not None:
+            for k in range(q.shape[0]):
+                for i in range(q.shape[1]):
+                    self.distances[k, i] = self.obstacles.distances(q[k, i])
+        for i in range(q.shape[1]):
+            for k in np.flatnonzero(flags[i] & SOLVED).tolist():
+                prev = qdot[k - 1, i] if k > 0 else zero
+                flags[i, k] |= self._active(k, i, qdot[k, i], q[k, i], prev)
+
+    def _active(self, k: int, i: int, x: Array, q: Array, prev: Array) -> int:
+        """Record which rows ``x`` is on at ``q``; the flag bits of their kinds."""
         bits = np.zeros(self.nv, dtype=np.int8)
-        # an infinite bound is never active (inf - inf would say it is)
-        on_hi = np.isfinite(hi) & (np.abs(x - hi) <= ACTIVE_TOL * (1.0 + np.abs(hi)))
-        on_lo = np.isfinite(lo) & (np.abs(x - lo) <= ACTIVE_TOL * (1.0 + np.abs(lo)))
-        on = on_hi | on_lo
-        tol = ACTIVE_TOL * (1.0 + np.abs(np.where(on_hi, hi, lo)))
         for kind, limit in (
             (POSITION, self.position.bounds(q, self.step) if self.position else None),
             (VELOCITY, self.velocity.bounds() if self.velocity else None),
             (
                 ACCELERATION,
-                self.acceleration.bounds(self.qdot_prev[i], self.step)
-                if self.acceleration
-                else None,
+                self.acceleration.bounds(prev, self.step) if self.acceleration else None,
             ),
         ):
             if limit is None:
                 continue
             blo, bhi = limit
-            hit = on & ((on_hi & (np.abs(hi - bhi) <= tol)) | (on_lo & (np.abs(lo - blo) <= tol)))
-            bits[hit] |= kind
+            # an infinite bound is never active (inf - inf would say it is)
+            on_hi = np.isfinite(bhi) & (np.abs(x - bhi) <= ACTIVE_TOL * (1.0 + np.abs(bhi)))
+            on_lo = np.isfinite(blo) & (np.abs(x - blo) <= ACTIVE_TOL * (1.0 + np.abs(blo)))
+            bits[on_hi | on_lo] |= kind
         self.joint_rows[k, i] = bits
         flag = int(np.bitwise_or.reduce(bits)) if bits.any() else 0
-        if rows is not None and rows.c.size:
+        if self.avoids:
+            assert self.obstacles is not None
+            rows = self.obstacles.evaluate(q)[1]
+            assert rows is not None
             tight = rows.A.dot(x) >= rows.c - ACTIVE_TOL * (1.0 + np.abs(rows.c))
             self.obstacle_rows[k, i] = tight
             if tight.any():
@@ -225,7 +366,6 @@ class ConstraintStage:
         return flag
 
     # ------------------------------------------------------------------ reports
-
     def records(self, i: int) -> dict[str, NDArray[Any]]:
         """Run ``i``'s per-step records for its trace: ``distances (K, pairs)`` (m),
         ``constraint_joints (K, nv)`` (bits of the active joint rows: 1 velocity, 2 position,

@@ -452,6 +452,8 @@ class _Loop:
         from dqlqr.metrics import metrics
 
         records = self.plant.records()
+        if self.constraints is not None:
+            self.constraints.finish(self.q_rec, self.qdot_rec, self.flags)
         out: list[Any] = []
         for i, c in enumerate(self.controllers):
             failure = self.failed[i]

@@ -201,6 +201,7 @@ def _result(
         "step": scn.step,
         "schedule": str(schedule_path) if schedule_path is not None else None,
         "limits": trace.meta["limits"],
+        "constraints": trace.meta.get("constraints"),
         "plant": trace.meta.get("plant", {"kind": "kinematic"}),
         "outputs": {option.lstrip("-"): str(path) for option, path in outputs.items()},
     }
@@ -239,11 +240,31 @@ def _print_result(result: dict[str, Any]) -> None:
         typer.echo(f"  {key:18s} {value:12.6f}  {_METRIC_NOTES.get(key, '')}".rstrip())
     typer.echo(f"  {'cost':18s} {result['cost']:12.6g}  {_COST_NOTE}")
     typer.echo(f"  {_limits_text(result['limits'], result['steps'])}")
+    if result["constraints"] is not None:
+        typer.echo(f"  {_constraints_text(result['constraints'], result['steps'])}")
     for option, path in result["outputs"].items():
         typer.echo(f"wrote {path} (--{option})")
 
 
+def _constraints_text(report: dict[str, Any], steps: int) -> str:
+    obstacles = "; ".join(
+        f"{o['name']!r} at {o['min_distance']:.4g} m at the closest (margin {o['margin']:g})"
+        for o in report["obstacles"]
+    )
+    text = (
+        f"constraints ({report['method']}, {report['solver']}): active on "
+        f"{report['active_steps']} of {steps} steps, infeasible on {report['infeasible_steps']}"
+    )
+    return f"{text}; {obstacles}" if obstacles else text
+
+
 def _limits_text(limits: dict[str, Any], steps: int) -> str:
+    if limits["enforced"] and limits.get("method") == "qp":
+        return (
+            f"joint limits (qp): a velocity row active on {limits['velocity_limited_steps']} of "
+            f"{steps} steps, a position row on {limits['position_limited_steps']}, an "
+            f"acceleration row on {limits['acceleration_limited_steps']}"
+        )
     if limits["enforced"]:
         return (
             f"joint limits: velocity scaled on {limits['velocity_limited_steps']} of {steps} "

@@ -399,13 +399,5 @@ class ConstraintStage:
             out["pairs"] = self.obstacles.labels()
             for j, obs in enumerate(self.obstacles.obstacles):
                 cols = [n for n, (o, _, _) in enumerate(self.obstacles.pairs) if o == j]
-                out["obstacles"].append(
-                    {
-                        "name": obs.name,
-                        "kind": obs.kind,
-                        "margin": obs.margin,
-                        "avoid": obs.avoid,
-                        "min_distance": float(d[:, cols].min()),
-                    }
-                )
+                out["obstacles"].append({**obs.describe(), "min_distance": float(d[:, cols].min())})
         return out

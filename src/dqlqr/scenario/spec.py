@@ -376,6 +376,7 @@ class Scenario:
                 disturbance=self.disturbance,
                 progress=progress,
                 limits=self.limits,
+                obstacles=self.obstacles,
                 posture=self.posture,
                 plant=self.plant,
             )
@@ -486,8 +487,17 @@ def check_finite_metrics(trace: Trace) -> None:
 def reported_metrics(trace: Trace) -> dict[str, float]:
     """The numbers ``dqlqr simulate --json`` reports for a run finished by
     :meth:`Scenario.finish`, by the names it reports them under: every metric of
-    ``meta["metrics"]`` (:func:`dqlqr.metrics.metrics`) and ``cost``."""
-    return {**trace.meta["metrics"], "cost": float(trace.meta["cost"])}
+    ``meta["metrics"]`` (:func:`dqlqr.metrics.metrics`) and ``cost``; with constraints
+    (:mod:`dqlqr.constraints`), also ``active_steps``, ``infeasible_steps`` and each obstacle's
+    ``min_distance[<name>]``."""
+    out = {**trace.meta["metrics"], "cost": float(trace.meta["cost"])}
+    report = trace.meta.get("constraints")
+    if report:
+        out["active_steps"] = float(report["active_steps"])
+        out["infeasible_steps"] = float(report["infeasible_steps"])
+        for obs in report["obstacles"]:
+            out[f"min_distance[{obs['name']}]"] = float(obs["min_distance"])
+    return out
 
 
 def paper_scenario() -> Scenario:

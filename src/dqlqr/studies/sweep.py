@@ -370,6 +370,7 @@ def _simulate(base: Any, batch: Batch, live: list[int], controllers: dict[int, A
             base.step,
             disturbance=base.disturbance,
             limits=base.limits,
+            obstacles=base.obstacles,
             posture=base.posture,
             errors="return",
         )[: len(idx)]

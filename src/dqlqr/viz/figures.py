@@ -159,13 +159,16 @@ def _figure(
     left = outer[0, 0].subgridspec(3, 1)
     middle = outer[0, 1].subgridspec(4, 1)
     torques = [d for d in data.values() if "tau" in d]
-    right = outer[0, 2].subgridspec(3 if torques else 2, 1)
+    distances = [d for d in data.values() if "distances" in d]
+    right = outer[0, 2].subgridspec(2 + bool(torques) + bool(distances), 1)
     ax_t = [fig.add_subplot(left[0, 0])]
     ax_t += [fig.add_subplot(left[i, 0], sharex=ax_t[0]) for i in (1, 2)]
     ax_r = [fig.add_subplot(middle[i, 0], sharex=ax_t[0]) for i in range(4)]
     ax_u = fig.add_subplot(right[0, 0], sharex=ax_t[0])
     ax_tau = fig.add_subplot(right[1, 0], sharex=ax_t[0]) if torques else None
-    ax_3d = fig.add_subplot(right[2 if torques else 1, 0], projection="3d")
+    row = 1 + bool(torques)
+    ax_d = fig.add_subplot(right[row, 0], sharex=ax_t[0]) if distances else None
+    ax_3d = fig.add_subplot(right[row + bool(distances), 0], projection="3d")
 
     reference_style: dict[str, Any] = {"color": "black", "linestyle": "--", "linewidth": 1.0}
     refs = _distinct_references(data)
@@ -178,6 +181,12 @@ def _figure(
         ax_u.plot(d["t"], d["u"], color=color, linewidth=1.4, label=label)
         if ax_tau is not None and "tau" in d:
             ax_tau.plot(d["t"], d["tau"], color=color, linewidth=1.2)
+        if ax_d is not None and "distances" in d:
+            for j, name in enumerate(d["pair_labels"]):
+                style = "-" if len(d["pair_labels"]) == 1 else ("-", "-.", ":", "--")[j % 4]
+                ax_d.plot(d["t"], d["distances"][:, j], color=color, linestyle=style,
+                          linewidth=1.2, label=f"{label}: {name}")  # fmt: skip
+                ax_d.axhline(d["margins"][j], color="grey", linestyle="--", linewidth=0.8)
         ax_3d.plot(*d["p"].T, color=color, linewidth=1.4)
         ax_3d.scatter(*d["p"][0], color=color, s=18, depthshade=False)
     for n, d in enumerate(refs):
@@ -210,6 +219,12 @@ def _figure(
         ax_tau.set_ylabel(r"$\max_i |\tau_i| / \tau_{\max,i}$" if ratio else r"$\|\tau\|$ (N m)")
         ax_tau.set_xlabel("$t$ (s)")
         ax_tau.grid(True, alpha=0.3)
+    if ax_d is not None:
+        ax_d.set_title("obstacle distances (dashed: the margins)")
+        ax_d.set_ylabel("$d$ (m)")
+        ax_d.set_xlabel("$t$ (s)")
+        ax_d.grid(True, alpha=0.3)
+        ax_d.legend(fontsize=6, loc="upper right")
     ax_3d.set_title("end-effector trajectory")
     ax_3d.set_xlabel("$x$ (m)")
     ax_3d.set_ylabel("$y$ (m)")
@@ -253,7 +268,9 @@ def _distinct_references(data: dict[str, dict[str, Array]]) -> list[dict[str, Ar
 def panel_arrays(label: str, trace: Any) -> dict[str, Array]:
     """What the panels draw: ``t``, ``p``/``p_d`` (K, 3), ``r``/``r_d`` (K, 4), ``u`` (K,), and
     for a run on the dynamic plant ``tau`` (K,): ``max_i |tau_i| / effort_i`` (the URDF's
-    ``effort``, as ``meta["plant"]`` records it), or ``||tau||`` without efforts."""
+    ``effort``, as ``meta["plant"]`` records it), or ``||tau||`` without efforts; for a run with
+    obstacles, ``distances`` (K, pairs) of each (obstacle, arm sphere) pair with their
+    ``margins`` and ``pair_labels`` (:mod:`dqlqr.constraints`)."""
     fields = {}
     for name in ("t", "h", "h_d", "u"):
         if not hasattr(trace, name):
@@ -288,6 +305,16 @@ def panel_arrays(label: str, trace: Any) -> dict[str, Array]:
         else:
             out["tau"] = np.linalg.norm(tau, axis=1)
         out["tau_ratio"] = np.array(e is not None and "tau" in out)
+    d = (getattr(trace, "records", None) or {}).get("distances")
+    report = ((getattr(trace, "meta", None) or {}).get("constraints")) or {}
+    pairs = report.get("pairs") or []
+    if d is not None and np.ndim(d) == 2 and np.shape(d) == (t.size, len(pairs)) and pairs:
+        margins = {o["name"]: float(o["margin"]) for o in report.get("obstacles", [])}
+        out["distances"] = np.asarray(d, dtype=np.float64)
+        out["margins"] = np.array([margins.get(p["obstacle"], 0.0) for p in pairs])
+        out["pair_labels"] = np.array(
+            [f"{p['obstacle']} / {p['frame']}" for p in pairs], dtype=object
+        )
     return out
 
 

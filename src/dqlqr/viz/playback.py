@@ -61,6 +61,11 @@ ACTUAL_FRAME_NODE = "task/actual_frame"
 
 DESIRED_COLOR = 0xE6194B  # red: the reference
 ACTUAL_COLOR = 0xFFE119  # yellow: where the tool went (reads on meshcat's blue background)
+OBSTACLES_NODE = "world/obstacles"
+OBSTACLE_COLOR = 0xF58231  # orange: an obstacle the arm keeps away from
+OBSTACLE_SEEN_COLOR = 0xA9A9A9  # grey: one only in the world (avoid = false)
+#: The side of the square a plane is drawn as (m).
+PLANE_SIZE_M = 1.5
 TOOL_TRIAD_M = 0.12
 JOINT_TRIAD_M = 0.08
 _MAX_LINE_POINTS = 5000
@@ -153,6 +158,10 @@ def build_scene(
                 g.LineBasicMaterial(color=color),
             )
         )
+    for obstacle in ((getattr(trace, "meta", None) or {}).get("constraints") or {}).get(
+        "obstacles", []
+    ):
+        _draw_obstacle(g, vis, obstacle)
     T_d, T = dq.to_matrix(h_d[idx]), dq.to_matrix(h[idx])
     vis[DESIRED_FRAME_NODE].set_object(_triad(g, TOOL_TRIAD_M, opacity=0.6))
     vis[DESIRED_FRAME_NODE].set_transform(T_d[0])
@@ -186,6 +195,36 @@ def build_scene(
         fps=frame_rate,
         center=center,
     )
+
+
+def _draw_obstacle(g: Any, vis: Any, obstacle: dict[str, Any]) -> None:
+    """An obstacle of ``meta["constraints"]["obstacles"]`` under ``obstacles/<name>``: a
+    sphere, or a plane as a thin square slab (:data:`PLANE_SIZE_M` wide) through its point,
+    translucent; grey when it is only in the world (``avoid = false``)."""
+    color = OBSTACLE_COLOR if obstacle.get("avoid", True) else OBSTACLE_SEEN_COLOR
+    material = g.MeshLambertMaterial(color=color, opacity=0.45, transparent=True)
+    node = vis[f"{OBSTACLES_NODE}/{obstacle['name']}"]
+    T = np.eye(4)
+    if obstacle["kind"] == "sphere":
+        node.set_object(g.Sphere(float(obstacle["radius"])), material)
+        T[:3, 3] = obstacle["center"]
+    elif obstacle["kind"] == "plane":
+        n = np.asarray(obstacle["normal"], dtype=float)
+        node.set_object(g.Box([PLANE_SIZE_M, PLANE_SIZE_M, 0.002]), material)
+        # a rotation taking z to the normal
+        z = np.array([0.0, 0.0, 1.0])
+        axis, c = np.cross(z, n), float(z @ n)
+        s = float(np.linalg.norm(axis))
+        if s > 1e-12:
+            k = axis / s
+            K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+            T[:3, :3] = np.eye(3) + s * K + (1 - c) * K @ K
+        elif c < 0:
+            T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+        T[:3, 3] = obstacle["point"]
+    else:
+        return
+    node.set_transform(T)
 
 
 def _frame_camera(vis: Any, points: Array) -> Array:

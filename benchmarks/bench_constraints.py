@@ -11,7 +11,8 @@ and a side's cost is the median step of the round, the median over rounds.
 - ours, the closed loop's step for one run (what ``Controller.command`` does, with ``N`` kept
   for the stage as the loop keeps it): ``robot.pose_and_jacobian``, the error, the K law,
   ``N = H8-(h_d) C8 J``, the pseudo-inverse, the constraint stage (the rows checked, and the QP
-  with the default solver where one is violated), ``pin.integrate``. "Active": the median over the steps where the stage solved the QP.
+  with the default solver where one is violated), ``pin.integrate``. "Active": the median over
+  the steps where the stage solved the QP.
 - ours, inactive: the same with the obstacles far away and the URDF's limits (the stage checks
   every row every step and never solves), against today's unconstrained step (no stage).
 - the peer, as a DQ Robotics user writes it (their VFI example): ``fkm``, ``pose_jacobian``,

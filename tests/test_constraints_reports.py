@@ -207,9 +207,10 @@ def test_on_the_dynamic_plant_position_limits_hold_to_the_lag(tmp_path: Path) ->
         plant=plant,
     )
     over = float(trace.q[:, 2].max() - 1.9)
-    # measured 2026-12: the elbow passes 1.9 rad by at most ~1e-4 rad (computed-torque loop,
-    # bandwidth 200 rad/s, 0.1 ms plant steps) -- the first-order lag of the velocity loop
-    assert over < 2e-3
+    # measured here: the elbow passes 1.9 rad by 4.7e-4 rad (computed-torque loop, bandwidth
+    # 200 rad/s, 0.1 ms plant steps; 3.3e-3 rad with a latency of 2 periods): the velocity
+    # loop's lag carries the joint on after its command drops to the limit's row
+    assert 0.0 < over < 2e-3
     assert trace.meta["constraints"]["active_steps"] > 0
 
 

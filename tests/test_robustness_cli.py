@@ -94,23 +94,38 @@ def test_the_json_reports_how_often_each_limit_engaged(tmp_path: Path) -> None:
         "enforced": False,
         "velocity_limited_steps": 0,
         "position_limited_steps": 0,
+        "acceleration_limited_steps": 0,
+        "obstacle_limited_steps": 0,
         "steps_over_urdf_velocity_limits": 152,
     }
+    assert json.loads(out)["constraints"] is None
     code, out, err = run(["simulate", "--controller", "k", "--limits", "--json"])
     assert code == 0, err
     result = json.loads(out)
     limited = result["limits"]
     assert limited["enforced"] is True and limited["source"] == "urdf"
-    assert limited["velocity_limited_steps"] == 203 and limited["position_limited_steps"] == 0
+    assert limited["method"] == "qp"  # the default once enforced (issue 21)
+    # the QP keeps each joint at its own limit where the task needs it (the scaling slowed
+    # all joints together): velocity rows active on more steps, the fastest joint at its limit
+    assert limited["velocity_limited_steps"] == 226 and limited["position_limited_steps"] == 0
     assert limited["steps_over_urdf_velocity_limits"] == 0
-    assert result["metrics"]["peak_joint_speed"] == pytest.approx(7.853981633974)
+    assert result["metrics"]["peak_joint_speed"] == pytest.approx(9.599310885969)
+    assert result["constraints"]["active_steps"] == 226
     # a [limits] table does the same; --no-limits turns it off again
     path = scenario(tmp_path, COMAU + '[controller]\nkind = "k"\n[limits]\n')
     code, out, _ = run(["simulate", path, "--json"])
-    assert json.loads(out)["limits"]["velocity_limited_steps"] == 203
+    assert json.loads(out)["limits"]["velocity_limited_steps"] == 226
     code, out, _ = run(["simulate", path, "--no-limits", "--json"])
     assert json.loads(out)["limits"] == free
     code, out, _ = run(["simulate", "--controller", "k", "--limits"])
+    assert "joint limits (qp): a velocity row active on 226 of 3000 steps" in out
+    # method = "scale": the earlier scaling, as it was
+    path = scenario(tmp_path, COMAU + '[controller]\nkind = "k"\n[limits]\nmethod = "scale"\n')
+    code, out, _ = run(["simulate", path, "--json"])
+    scaled = json.loads(out)
+    assert scaled["limits"]["velocity_limited_steps"] == 203
+    assert scaled["metrics"]["peak_joint_speed"] == pytest.approx(7.853981633974)
+    code, out, _ = run(["simulate", path])
     assert "joint limits: velocity scaled on 203 of 3000 steps" in out
 
 

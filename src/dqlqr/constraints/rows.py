@@ -84,6 +84,15 @@ class PositionLimit:
         self.lower = np.asarray(lower, dtype=np.float64)[self.idx_q]
         self.upper = np.asarray(upper, dtype=np.float64)[self.idx_q]
         self.nv = nv
+        self._joints = list(
+            zip(
+                self.idx_q.tolist(),
+                self.idx_v.tolist(),
+                self.lower.tolist(),
+                self.upper.tolist(),
+                strict=True,
+            )
+        )
 
     def bounds(self, q: Array, step: float) -> tuple[Array, Array]:
         """``(lower, upper)`` bounds ``(nv,)`` on ``qdot`` (infinite on unlimited joints)."""
@@ -103,13 +112,7 @@ class PositionLimit:
         """``qdot`` (floats, changed in place and returned) with each joint that the step
         ``q + step qdot`` (as :func:`pinocchio.integrate` computes it for these joints) would
         carry past a limit by rounding moved back onto it."""
-        for iq, iv, lo, hi in zip(
-            self.idx_q.tolist(),
-            self.idx_v.tolist(),
-            self.lower.tolist(),
-            self.upper.tolist(),
-            strict=True,
-        ):
+        for iq, iv, lo, hi in self._joints:
             x, v = q[iq], qdot[iv]
             nxt = x + v * step
             if lo <= nxt <= hi:
@@ -317,9 +320,12 @@ class ObstacleRows:
         d = [self._distance(j, points[n]) for j, n in enumerate(fp)]
         if not self._checks:
             return d, None
-        A = np.empty((len(self._checks), model.nv))
-        c = []
-        for r, (j, gain, margin, _) in enumerate(self._checks):
-            np.negative(np.dot(self._gradient(j, points[fp[j]]), jacobians[fp[j]]), out=A[r])
-            c.append(gain * (d[j] - margin))
-        return d, Rows(A, np.array(c))
+        # -J_d = -grad' J_p: the rows of the pairs on one frame in one product
+        grads = [self._gradient(j, points[fp[j]]) for j, _, _, _ in self._checks]
+        c = [gain * (d[j] - margin) for j, gain, margin, _ in self._checks]
+        if len(jacobians) == 1:
+            A = np.dot(grads, jacobians[0])
+        else:
+            frames = [jacobians[fp[j]] for j, _, _, _ in self._checks]
+            A = np.array([np.dot(g, J) for g, J in zip(grads, frames, strict=True)])
+        return d, Rows(np.negative(A, out=A), np.array(c))

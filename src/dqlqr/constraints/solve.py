@@ -109,6 +109,8 @@ class QPSolver:
     def __init__(self, name: str = DEFAULT_SOLVER) -> None:
         self.name = name
         self._solve: Callable[..., Array | None]
+        # daqp's exit flag >= 1 means a finite solution; the others are checked
+        self._finite = name == "daqp"
         if name == "daqp":
             self._solve = self._daqp()
         elif name == "quadprog":
@@ -134,7 +136,7 @@ class QPSolver:
         if A is None or c is None:
             A, c = _NO_ROWS[H.shape[0]], _EMPTY
         x = self._solve(H, f, lower, upper, A, c)
-        if x is None or not np.all(np.isfinite(x)):
+        if x is None or (not self._finite and not np.all(np.isfinite(x))):
             return None
         return x
 

@@ -26,14 +26,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dqlqr import dualquat as dq
 from dqlqr import rows, sign
-from dqlqr.control import AffineLaw, BatchPseudoinverse, Controller
+from dqlqr.control import AffineLaw, BatchPseudoinverse, Controller, Pseudoinverse
 from dqlqr.disturbance import BaseDrift
 from dqlqr.dualquat import HMC, ONE
 from dqlqr.errors import InputError, RunError
@@ -218,6 +218,20 @@ _MIN_CHUNK = 64
 _ADD = np.add.reduce  # ndarray.sum without its Python wrapper
 
 
+class Step(NamedTuple):
+    """One run's control step (:func:`run_step`): error, pose, Jacobian, ``N``, ``b = -u``,
+    joint velocity, smallest singular value of ``N``, and the pose without the base."""
+
+    e: Array
+    h: Array
+    J: Array
+    N: Array
+    b: Array
+    qdot: Array
+    sigma_min: float
+    fk: Array
+
+
 def _faulted(shape: tuple[int, ...]) -> Array:
     """A zero array whose memory pages are all faulted in now, at once.
 
@@ -351,13 +365,11 @@ class _Loop:
             e, h, J, N, b, qdot, smin = self._many(k, j, q)
         if not math.isfinite(_ADD(qdot, axis=None)):  # any NaN or infinity makes it one
             self._fail(k, qdot)
-        if self.posture is not None:
-            qdot = qdot + np.array(
-                [self.posture.velocity(robot, q[i], J[i]) for i in range(q.shape[0])]
-            )
-        if self.limits is not None:
+        if self.posture is not None or self.limits is not None:
             for i in range(q.shape[0]):
-                qdot[i], self.flags[i, k] = self.limits.apply(q[i], qdot[i], self.step_s)
+                qdot[i], self.flags[i, k] = joint_stage(
+                    robot, q[i], qdot[i], J[i], self.posture, self.limits, self.step_s
+                )
         if self.any_failed:
             qdot[~self.alive] = 0.0  # a failed run stays where it stopped
         self.q_rec[k] = q
@@ -398,27 +410,36 @@ class _Loop:
         return e, h, J, N, b, qdot, smin
 
     def _one(self, k: int, j: int, q: Array) -> tuple[Array, ...]:
-        """:meth:`_many` for a batch of one, by the single-system calls a real-time loop makes
-        (:meth:`Robot.pose_and_jacobian`, :meth:`Pseudoinverse.solve`, products of one
-        matrix): the same numbers to rounding (1e-12), without the batched calls' fixed cost.
-        Arrays of one row."""
-        h, J = self.robot.pose_and_jacobian(q, side_of=self.fk_prev)
-        self.fk_prev = h
-        if self.h_base is not None:
-            h = dq.mul(self.h_base[k], h)
-            J = dq.hplus(self.h_base[k]).dot(J)
+        """:meth:`_many` for a batch of one, by :func:`run_step` (the step the live loop runs):
+        the same numbers to rounding (1e-12), without the batched calls' fixed cost. Arrays of
+        one row."""
         s = self.sign0
-        hc = self.hc[j]
-        e = ONE - s * hc.dot(h)  # Eq. (4): e = 1 - h* (s h_d)
+        task = None
         if self.custom:
-            u = self.controllers[0].task_command(k, e, h, s * self.h_d[k], s * self.dh_d[k])
-            b = -np.asarray(u, dtype=np.float64)
-        else:
-            G = self.GF[j, 0]
-            b = G.dot(np.concatenate((e, h)) if self.with_f else e) + self.f[j, 0]  # -u
-        N = s * hc.dot(J)  # N = H8-(s h_d) C8 J
-        qdot, smin = self.controllers[0].pinv.solve(N, b)
-        return e[None], h[None], J[None], N[None], b[None], qdot[None], np.array([smin])
+            ctrl, h_d, dh_d = self.controllers[0], s * self.h_d[k], s * self.dh_d[k]
+            task = lambda e, h: ctrl.task_command(k, e, h, h_d, dh_d)  # noqa: E731
+        r = run_step(
+            self.robot,
+            self.controllers[0].pinv,
+            q,
+            self.fk_prev,
+            self.hc[j],
+            s,
+            self.GF[j, 0],
+            self.f[j, 0],
+            None if self.h_base is None else self.h_base[k],
+            task,
+        )
+        self.fk_prev = r.fk
+        return (
+            r.e[None],
+            r.h[None],
+            r.J[None],
+            r.N[None],
+            r.b[None],
+            r.qdot[None],
+            np.array([r.sigma_min]),
+        )
 
     def _fail(self, k: int, qdot: Array) -> None:
         """Mark the runs whose joint velocity is not finite as failed (diverged)."""
@@ -474,6 +495,84 @@ class _Loop:
             trace.meta["metrics"] = metrics(trace)
             out.append(trace)
         return out
+
+
+def run_step(
+    robot: Robot,
+    pinv: Pseudoinverse,
+    q: Array,
+    side_of: Array | None,
+    hc: Array,
+    s: float,
+    GF: Array,
+    f: Array,
+    h_base: Array | None = None,
+    task: Callable[[Array, Array], Array] | None = None,
+) -> Step:
+    r"""One run's control step from its measured ``q``: the step of the offline loop's batch of
+    one and of the live loop (:mod:`dqlqr.live`), which differ only in where the reference and
+    the law at the step's time come from (a grid row, or the time itself).
+
+    .. math::
+
+        h = h_b\,\mathrm{FK}(q), \quad J = H_8^+(h_b) J(q), \quad
+        e = 1 - h^* (s h_d) \;\text{(Eq. (4))}, \quad N = s H_8^-(h_d) C_8 J, \quad
+        -u = G e + F h + f, \quad \dot q = N^+ (-u) \;\text{(Eq. (14))}.
+
+    Parameters
+    ----------
+    robot, pinv
+        The arm and the pseudo-inverse of ``N`` (:class:`dqlqr.control.Pseudoinverse`).
+    q, side_of
+        The measured joint positions (nq,) and the previous pose (8,), whose side the pose is
+        taken on (None: the chain product decides).
+    hc, s
+        ``H8-(h_d) C8`` (8, 8) of the reference at the step's time and the run's reference sign.
+    GF, f
+        The law's ``[G F]`` (8, 8), or (8, 16) with a pose feedback ``F``, and ``f`` (8,).
+    h_base
+        The base pose ``h_b`` at the step's time, or None (a fixed base).
+    task
+        For a law that is not affine: ``u = task(e, h)`` replaces ``GF``, ``f``.
+
+    Returns
+    -------
+    Step
+        ``b = -u``; ``h`` is the pose with the base, ``h_b FK(q)``, ``fk`` without it (the next
+        step's ``side_of``).
+    """
+    fk, J = robot.pose_and_jacobian(q, side_of=side_of)
+    h = fk
+    if h_base is not None:
+        h = dq.mul(h_base, h)
+        J = dq.hplus(h_base).dot(J)
+    e = ONE - s * hc.dot(h)  # Eq. (4): e = 1 - h* (s h_d)
+    if task is not None:
+        b = -np.asarray(task(e, h), dtype=np.float64)
+    else:
+        b = GF.dot(np.concatenate((e, h)) if GF.shape[1] == 16 else e) + f  # -u
+    N = s * hc.dot(J)  # N = H8-(s h_d) C8 J
+    qdot, smin = pinv.solve(N, b)
+    return Step(e, h, J, N, b, qdot, smin, fk)
+
+
+def joint_stage(
+    robot: Robot,
+    q: Array,
+    qdot: Array,
+    J: Array,
+    posture: NullspacePosture | None,
+    limits: JointLimits | None,
+    step: float,
+) -> tuple[Array, int]:
+    """What follows the pseudo-inverse in one run's step, before the plant: the null-space
+    posture term, then the joint limits over the period ``step``; ``(qdot, limit flags)``."""
+    flag = 0
+    if posture is not None:
+        qdot = qdot + posture.velocity(robot, q, J)
+    if limits is not None:
+        qdot, flag = limits.apply(q, qdot, step)
+    return qdot, flag
 
 
 def limits_report(

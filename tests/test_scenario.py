@@ -291,7 +291,6 @@ def test_controller_factory_and_plan(paper: Scenario) -> None:
     for other, part in [
         (short.with_overrides(r=0.1), "weights differ"),
         (short.with_overrides(horizon=0.3), "horizon differs"),
-        (short.with_overrides(step=0.002), "step differs"),
         (
             dataclasses.replace(short, trajectory=PaperTrajectory(amplitude=0.2)),
             "reference differs",
@@ -299,6 +298,11 @@ def test_controller_factory_and_plan(paper: Scenario) -> None:
     ]:
         with pytest.raises(ScheduleError, match=part):
             other.controller(schedule)
+    # another step of the same horizon: refused as the grid, played between the knots
+    coarser = short.with_overrides(step=0.002)
+    with pytest.raises(ScheduleError, match="step differs"):
+        coarser.check_schedule(schedule)
+    assert coarser.controller(schedule).schedule is schedule
     trace = short.simulate(ctrl)
     assert trace.meta["scenario"] == "paper" and trace.t.size == 201
 

@@ -60,7 +60,7 @@ def load_schedule(path: Path, scn: Scenario) -> Schedule:
     refuse_other_kind(path, "--schedule", "a schedule", "written by `dqlqr plan -o`")
     schedule = Schedule.load(path)
     try:
-        scn.check_schedule(schedule)
+        scn.check_schedule(schedule, any_step=True)
     except ScheduleError as exc:
         raise fail(f"--schedule {path}: not planned for {scn.name}: {exc}") from None
     return schedule

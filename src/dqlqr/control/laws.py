@@ -32,6 +32,7 @@ from dqlqr.errors import InputError, ScheduleError
 
 if TYPE_CHECKING:
     from dqlqr.planner import Schedule
+    from dqlqr.planner.spline import ScheduleSpline
 
 Array = NDArray[np.float64]
 
@@ -136,6 +137,41 @@ class Controller:
         qdot, s_min = self.pinv.solve(hc.dot(J), -u)
         return Command(qdot, u, e, s_min)
 
+    def law_at(self, t: float, h_d: Array, dh_d: Array) -> tuple[Array, Array]:
+        """The law at the time ``t`` (s) for the reference ``h_d``, ``dh_d`` (8,) there, as
+        ``([G F] (8, 8) or (8, 16), f (8,))``: ``-u = G e + F h + f``. What a loop on its own
+        clock asks (:mod:`dqlqr.live`); by default :meth:`law` at one step (a law that does not
+        depend on the step, as K and K+FF).
+
+        Raises
+        ------
+        InputError
+            If the controller has no affine law (:meth:`task_command` only).
+        """
+        law = self.law(slice(0, 1), h_d[None], dh_d[None])
+        if law is None:
+            raise InputError(
+                f"{type(self).__name__}: has no affine law (law()), which a loop on a clock needs"
+            )
+        G = law.G if law.G.ndim == 2 else law.G[0]
+        f = law.f if law.f.ndim == 1 else law.f[0]
+        if law.F is not None:
+            G = np.concatenate((G, law.F[0] if law.F.ndim == 3 else law.F), axis=1)
+        return G, f
+
+    def command_at(
+        self, t: float, h: ArrayLike, J: ArrayLike, h_d: ArrayLike, dh_d: ArrayLike
+    ) -> Command:
+        """:meth:`command` at the time ``t`` (s) instead of a grid step: the law of
+        :meth:`law_at`, ``qdot = N^+ (G e + F h + f)``."""
+        h, J, h_d, dh_d = _floats(h), _floats(J), _floats(h_d), _floats(dh_d)
+        hc = hminus_c8(h_d)
+        e = ONE - hc.dot(h)  # Eq. (4): e = 1 - h* h_d
+        GF, f = self.law_at(t, h_d, dh_d)
+        b = GF.dot(np.concatenate((e, h)) if GF.shape[1] == 16 else e) + f
+        qdot, s_min = self.pinv.solve(hc.dot(J), b)
+        return Command(qdot, -b, e, s_min)
+
     def step(self, robot: Any, k: int, q: ArrayLike, h_d: ArrayLike, dh_d: ArrayLike) -> Command:
         """Convenience for a real robot loop: pose and Jacobian from ``robot`` at ``q``."""
         h, J = robot.pose_and_jacobian(q)
@@ -195,17 +231,50 @@ class FeedforwardController(ProportionalController):
 
 
 class LQRController(Controller):
-    """DQ-LQR from a schedule: ``u_k = -R_k^-1 (P_k e + xi_k)`` (Eqs. (8), (10), (14))."""
+    """DQ-LQR from a schedule: ``u_k = -R_k^-1 (P_k e + xi_k)`` (Eqs. (8), (10), (14)).
+
+    On the schedule's own grid the loop plays its knots exactly. With a ``spline``
+    (:class:`dqlqr.planner.spline.ScheduleSpline` of this schedule) it also answers at any time
+    of the horizon: :meth:`law_at`, and a run on another grid of the same horizon (a 10 ms plan
+    played at 1 ms).
+    """
 
     kind = "lqr"
 
-    def __init__(self, schedule: Schedule, pinv: Pseudoinverse | None = None) -> None:
+    def __init__(
+        self,
+        schedule: Schedule,
+        pinv: Pseudoinverse | None = None,
+        spline: ScheduleSpline | None = None,
+    ) -> None:
         super().__init__(pinv)
         self.schedule = schedule
+        self.spline = spline
+        self._play_step: float | None = None  # the run's step, when not the schedule's
 
     def law(self, steps: slice, h_d: Array, dh_d: Array) -> AffineLaw:
         s = self.schedule
+        if self._play_step is not None:
+            assert self.spline is not None  # check_grid
+            start = steps.start or 0
+            G, f = self.spline.law_at((start + np.arange(h_d.shape[0])) * self._play_step)
+            return AffineLaw(G, None, f)
         return AffineLaw(s.gains(steps), None, s.feedforward[steps])
+
+    def law_at(self, t: float, h_d: Array, dh_d: Array) -> tuple[Array, Array]:
+        """``(R^-1 P(t), R^-1 xi(t))`` from the spline (module :mod:`dqlqr.planner.spline`).
+
+        Raises
+        ------
+        ScheduleError
+            Without a spline.
+        """
+        if self.spline is None:
+            raise ScheduleError(
+                "this LQR controller has no ScheduleSpline, so it answers only on its "
+                "schedule's grid; make it with Scenario.controller() or pass spline="
+            )
+        return self.spline.law_at_one(t)
 
     def task_command(self, k: int, e: Array, h: Array, h_d: Array, dh_d: Array) -> Array:
         """The law at one step, from the schedule's gains cached a chunk at a time
@@ -213,13 +282,20 @@ class LQRController(Controller):
         return self.schedule.command(k, e)
 
     def check_grid(self, n_steps: int, step: float) -> None:
+        """Raise unless the run's grid is the schedule's, or (with a spline) another grid of
+        its horizon; then check the closed loop's stability at the run's step."""
         s = self.schedule
-        if s.n_steps != n_steps or abs(s.step - step) > 1e-12 * max(1.0, step):
-            raise ScheduleError(
-                f"schedule grid ({s.n_steps} steps of {s.step:g} s, horizon {s.horizon:g} s) does "
-                f"not match the simulation ({n_steps} steps of {step:g} s, horizon "
-                f"{n_steps * step:g} s); plan again with the same horizon and step"
-            )
+        self._play_step = None
+        same = s.n_steps == n_steps and abs(s.step - step) <= 1e-12 * max(1.0, step)
+        if not same:
+            if self.spline is None or abs(n_steps * step - s.horizon) > 1e-9 * max(1.0, s.horizon):
+                raise ScheduleError(
+                    f"schedule grid ({s.n_steps} steps of {s.step:g} s, horizon {s.horizon:g} s)"
+                    f" does not match the simulation ({n_steps} steps of {step:g} s, horizon "
+                    f"{n_steps * step:g} s); plan again with the same horizon and step"
+                    + ("" if self.spline is None else " (or the same horizon)")
+                )
+            self._play_step = float(step)
         from dqlqr.planner.stiffness import CLOSED_LOOP_LIMIT, check_closed_loop, max_feedback_gain
 
         gain, where = max_feedback_gain(s, at_least=CLOSED_LOOP_LIMIT / step)
@@ -227,4 +303,8 @@ class LQRController(Controller):
 
     def describe(self) -> dict[str, Any]:
         meta = self.schedule.meta
-        return {**super().describe(), "weights": meta.get("weights"), "solver": meta.get("solver")}
+        out = {**super().describe(), "weights": meta.get("weights"), "solver": meta.get("solver")}
+        if self._play_step is not None and self.spline is not None:
+            out["schedule_step"] = self.schedule.step
+            out["interpolation"] = self.spline.describe()["interpolation"]
+        return out

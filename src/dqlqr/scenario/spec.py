@@ -288,15 +288,17 @@ class Scenario:
             disturbance=self.modelled_disturbance,
         )
 
-    def check_schedule(self, schedule: Schedule) -> None:
+    def check_schedule(self, schedule: Schedule, *, any_step: bool = False) -> None:
         """Raise :class:`ScheduleError` unless ``schedule`` was planned for this scenario.
 
         The message says which part differs: step, horizon, reference, weights, disturbance.
+        With ``any_step``, a schedule planned on another step of the same horizon passes (the
+        controller then plays it between its knots, :mod:`dqlqr.planner.spline`).
         """
         schedule.check_matches(
             self.trajectory,
             self.weights,
-            step=self.step,
+            step=schedule.step if any_step else self.step,
             horizon=self.horizon,
             disturbance=self.modelled_disturbance,
         )
@@ -304,14 +306,21 @@ class Scenario:
     def controller(self, schedule: Schedule | None = None) -> Controller:
         """The scenario's controller; an LQR one plans its schedule unless one is given.
 
-        A given schedule is checked against the scenario (:meth:`check_schedule`).
+        A given schedule is checked against the scenario (:meth:`check_schedule`; it may be
+        planned on another step of the horizon). An LQR controller answers at any time of the
+        horizon (:class:`~dqlqr.planner.spline.ScheduleSpline`).
         """
         if self.controller_kind == "lqr":
+            from dqlqr.planner.spline import ScheduleSpline
+
             if schedule is None:
                 schedule = self.plan()
             else:
-                self.check_schedule(schedule)
-            return LQRController(schedule, pinv=self.pseudoinverse())
+                self.check_schedule(schedule, any_step=True)
+            spline = ScheduleSpline(
+                schedule, self.trajectory, self.weights, self.modelled_disturbance
+            )
+            return LQRController(schedule, pinv=self.pseudoinverse(), spline=spline)
         if schedule is not None:
             raise ScheduleError(
                 f"schedule: only the lqr controller plays a schedule, this scenario's "

@@ -1,0 +1,90 @@
+r"""Cubic Hermite interpolation on a uniform grid: values and slopes at knots, any time between.
+
+On ``[t_k, t_{k+1}]``, ``s = (t - t_k) / tau``, the piece through the values ``y_k, y_{k+1}``
+with the slopes ``d_k, d_{k+1}``:
+
+.. math::
+
+    y(t) = h_{00}(s) y_k + h_{10}(s)\,\tau d_k + h_{01}(s) y_{k+1} + h_{11}(s)\,\tau d_{k+1},
+
+``h00 = 2s^3 - 3s^2 + 1``, ``h10 = s^3 - 2s^2 + s``, ``h01 = 3s^2 - 2s^3``, ``h11 = s^3 - s^2``:
+``C^1``, the knot values exactly at the knots, fourth order between them when the slopes are
+exact. Used for a schedule between its knots (:mod:`dqlqr.planner.spline`, slopes from
+Eq. (13)) and for a reference sampled ahead for the live loop (slopes ``dh_d``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dqlqr.errors import InputError
+
+Array = NDArray[np.float64]
+
+
+class Hermite:
+    """The piecewise cubic of the module docstring through ``values (n, d)`` with ``slopes
+    (n, d)`` at ``t_k = start + k tau``.
+
+    Stored as per-interval power coefficients ``(n - 1, 4, d)`` of ``1, s, s^2, s^3``, so that
+    one time costs one small product (:meth:`one`).
+    """
+
+    def __init__(self, start: float, tau: float, values: ArrayLike, slopes: ArrayLike) -> None:
+        y = np.asarray(values, dtype=np.float64)
+        d = np.asarray(slopes, dtype=np.float64) * tau
+        if y.ndim != 2 or y.shape != d.shape or y.shape[0] < 2:
+            raise InputError.about(
+                "values", f"expected (n >= 2, d) values and slopes, got {y.shape}, {d.shape}"
+            )
+        self.start, self.tau = float(start), float(tau)
+        self.end = self.start + (y.shape[0] - 1) * self.tau
+        dy = y[1:] - y[:-1]
+        c = np.empty((y.shape[0] - 1, 4, y.shape[1]))
+        c[:, 0] = y[:-1]
+        c[:, 1] = d[:-1]
+        c[:, 2] = 3.0 * dy - 2.0 * d[:-1] - d[1:]
+        c[:, 3] = d[:-1] + d[1:] - 2.0 * dy
+        self._c = c
+        self._last = c.shape[0] - 1
+        self._slack = 1e-9 * max(1.0, abs(self.end))
+        self._basis = np.zeros((2, 4))
+
+    def _check(self, lo: float, hi: float) -> None:
+        if lo < self.start - self._slack or hi > self.end + self._slack:
+            raise InputError.about(
+                "t",
+                f"asked for [{lo:g}, {hi:g}] s, the interpolant covers "
+                f"[{self.start:g}, {self.end:g}] s",
+            )
+
+    def one(self, t: float) -> tuple[Array, Array]:
+        """``y(t)`` and ``dy/dt(t)``, ``(d,)`` each, at one time (a real-time loop's call)."""
+        if not self.start - self._slack <= t <= self.end + self._slack:
+            self._check(t, t)
+        x = (t - self.start) / self.tau
+        i = min(max(int(x), 0), self._last)
+        s = x - i
+        b = self._basis  # rows: (1, s, s^2, s^3) and its derivative in s, over tau
+        b[0, 0] = 1.0
+        b[0, 1] = s
+        b[0, 2] = s * s
+        b[0, 3] = s * s * s
+        b[1, 1] = 1.0 / self.tau
+        b[1, 2] = 2.0 * s / self.tau
+        b[1, 3] = 3.0 * s * s / self.tau
+        out = b.dot(self._c[i])
+        return out[0], out[1]
+
+    def at(self, t: ArrayLike) -> Array:
+        """``y(t)`` at the times ``t`` (c,): ``(c, d)``."""
+        tt = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        if tt.size:
+            self._check(float(tt.min()), float(tt.max()))
+        x = (tt - self.start) / self.tau
+        i = np.clip(x.astype(np.intp), 0, self._last)
+        s = (x - i)[:, None]
+        c = self._c[i]
+        out: Array = c[:, 0] + s * (c[:, 1] + s * (c[:, 2] + s * c[:, 3]))
+        return out

@@ -1,0 +1,141 @@
+r"""A schedule at any time: ``P(t)`` and ``xi(t)`` between the knots of its grid.
+
+A schedule (:class:`dqlqr.planner.Schedule`) holds ``P_k``, ``xi_k`` at ``t_k = k tau``. A loop
+on another clock (a 1 kHz arm playing a 10 ms plan, a jittery period, a receding-horizon
+window) asks for them in between. Between two knots each is the cubic Hermite piece
+(:mod:`dqlqr.hermite`) through the two knot values whose slopes are the right-hand side of
+Eq. (13) evaluated there,
+
+.. math::
+
+    \dot P_k = -P_k A_k - A_k^T P_k + P_k R_k^{-1} P_k - Q_k, \qquad
+    \dot \xi_k = -A_k^T \xi_k + P_k R_k^{-1} \xi_k - P_k c_k:
+
+``C^1`` in time, exact at the knots, and fourth-order accurate between them when the knots are
+(the slopes are the equation's own, not differences). Measured
+(``tests/test_spline.py``, the paper's weights): an LSODA schedule at 10 ms, asked at the 1 ms
+grid, is within 1.0e-4 (``P``) and 8.8e-5 (``xi``) of an LSODA solve at 1 ms, relative to their
+largest entries (linear interpolation: 9.3e-3 and 9.2e-3); the largest error is near ``t_f``,
+where ``P`` rises within ``sqrt(r / q) = 0.03 s``. Played at 1 ms, an RK4 schedule at 10 ms gives
+an Err. 0.14% below the 1 ms schedule's (the paper's Euler at 10 ms: 1.3% above, the first-order
+error of its knots, not of the interpolation).
+
+``R^{-1}(t)`` is the inverse of ``R(t)`` at ``t`` itself (exact), the schedule's constant one
+when ``R`` is.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dqlqr.grid import chunks
+from dqlqr.hermite import Hermite
+from dqlqr.planner.dynamics import ModelledDisturbance, error_dynamics_on, riccati_rhs
+from dqlqr.planner.schedule import IU0, IU1, PACK, Schedule
+from dqlqr.trajectory import Trajectory
+from dqlqr.weights import Weights
+
+Array = NDArray[np.float64]
+
+
+class ScheduleSpline:
+    """``P(t)``, ``xi(t)`` and the law ``u = -R^{-1}(t) (P(t) e + xi(t))`` at any ``t`` of a
+    schedule's horizon (module docstring).
+
+    Parameters
+    ----------
+    schedule
+        The schedule, planned for ``trajectory``, ``weights`` and ``disturbance`` (the slopes
+        are Eq. (13)'s right-hand side with their ``A``, ``c``, ``Q``, ``R``).
+    trajectory, weights, disturbance
+        What it was planned for.
+    offset
+        The schedule's ``t = 0`` is the time ``offset`` (a receding-horizon window's start):
+        :meth:`law_at` takes times on the loop's clock.
+
+    The slopes are computed on first use (one batched right-hand side over the grid: about
+    0.1 ms per 1000 knots), not when the object is made.
+    """
+
+    def __init__(
+        self,
+        schedule: Schedule,
+        trajectory: Trajectory,
+        weights: Weights,
+        disturbance: ModelledDisturbance | None = None,
+        *,
+        offset: float = 0.0,
+    ) -> None:
+        self.schedule = schedule
+        self.trajectory, self.weights, self.disturbance = trajectory, weights, disturbance
+        self.offset = float(offset)
+        self._tau = schedule.step
+        self._last = schedule.n_steps - 1
+        self._end = schedule.horizon
+        rinv = schedule.Rinv_constant
+        self._rho: float | None = None
+        if rinv is not None and np.array_equal(rinv, rinv[0, 0] * np.eye(8)):
+            self._rho = float(rinv[0, 0])
+        self._rinv = rinv
+        self._spline: Hermite | None = None
+
+    def _hermite(self) -> Hermite:
+        """The interpolant of ``Y = [P upper (36), xi (8)]``, slopes Eq. (13)'s right-hand side."""
+        if self._spline is not None:
+            return self._spline
+        s = self.schedule
+        y = np.concatenate((s.P_upper, s.xi), axis=1)
+        dy = np.empty_like(y)
+        for sl in chunks(s.t.size):
+            t = s.t[sl] + self.offset
+            h_d, dh_d = self.trajectory.sample(t)
+            A, c = error_dynamics_on(t, h_d, dh_d, self.disturbance)
+            P = s.P_upper[sl][:, PACK]
+            dP, dxi = riccati_rhs(P, s.xi[sl], A, c, self.weights.q.at(t), s.Rinv[sl])
+            dy[sl, :36] = dP[:, IU0, IU1]
+            dy[sl, 36:] = dxi
+        self._spline = Hermite(self.offset, self._tau, y, dy)
+        return self._spline
+
+    def at(self, t: ArrayLike) -> tuple[Array, Array]:
+        """``P(t) (c, 8, 8)`` and ``xi(t) (c, 8)`` at the loop times ``t`` (c,)."""
+        y = self._hermite().at(t)
+        return y[:, :36][:, PACK], np.ascontiguousarray(y[:, 36:])
+
+    def law_at(self, t: ArrayLike) -> tuple[Array, Array]:
+        """The gains ``G = R^{-1}(t) P(t) (c, 8, 8)`` and ``f = R^{-1}(t) xi(t) (c, 8)``, so that
+        ``u = -(G e + f)`` (Eqs. (8), (10), (14)), at the loop times ``t`` (c,)."""
+        tt = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        P, xi = self.at(tt)
+        if self._rho is not None:
+            return P * self._rho, xi * self._rho
+        rinv = self._rinv_at(tt)
+        return rinv @ P, (rinv @ xi[..., None])[..., 0]
+
+    def law_at_one(self, t: float) -> tuple[Array, Array]:
+        """:meth:`law_at` at one time, for a real-time loop: ``G (8, 8)``, ``f (8,)``."""
+        y = self._hermite().one(t)[0]
+        P = y[PACK]  # PACK < 36: the upper triangle, both halves
+        if self._rho is not None:
+            P *= self._rho
+            return P, y[36:] * self._rho
+        rinv = self._rinv_at(np.array([t]))[0]
+        return rinv.dot(P), rinv.dot(y[36:])
+
+    def _rinv_at(self, t: Array) -> Array:
+        if self._rinv is not None:
+            return self._rinv
+        R = self.weights.r.at(t)
+        ri = np.linalg.inv(R)
+        return np.asarray(0.5 * (ri + np.swapaxes(ri, -1, -2)), dtype=np.float64)
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-able: the interpolation, the knots' step and the offset."""
+        return {
+            "interpolation": "cubic Hermite, Eq. (13) slopes",
+            "knot_step": self._tau,
+            "offset": self.offset,
+        }

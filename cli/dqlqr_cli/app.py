@@ -1,7 +1,8 @@
 """The ``dqlqr`` command line: thin commands that parse, call the library, and print.
 
 Each command lives in the module named for it (``robots``, ``reproduce``, ``plan``, ``simulate``,
-``optimality``, ``view``, ``sweep``); this module makes the Typer application and registers them.
+``optimality``, ``view``, ``sweep``, ``run``); this module makes the Typer application and
+registers them.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from dqlqr_cli.optimality import optimality
 from dqlqr_cli.plan import plan
 from dqlqr_cli.reproduce import reproduce
 from dqlqr_cli.robots import robots
+from dqlqr_cli.run import run
 from dqlqr_cli.simulate import simulate
 from dqlqr_cli.sweep import sweep
 from dqlqr_cli.view import view
@@ -52,7 +54,7 @@ def _main(
     """Dual quaternion LQR trajectory tracking for robot arms."""
 
 
-for _command in (robots, reproduce, plan, simulate, optimality, view, sweep):
+for _command in (robots, reproduce, plan, simulate, optimality, view, sweep, run):
     app.command()(_command)
 
 

@@ -1,7 +1,9 @@
 r"""Table I's integral norms of a closed-loop run, and a few more.
 
 On the grid ``t_k = k tau``, ``k = 0..N`` (Riemann sums over ``[0, t_f)``, the samples
-``k = 0..N-1``), with ``u_k`` the controller's task-space command before the pseudo-inverse:
+``k = 0..N-1``; a live run's trace, on the arm's times, weighs each sample by its interval
+``t_{k+1} - t_k`` instead of ``tau``), with ``u_k`` the controller's task-space command before
+the pseudo-inverse:
 
 - ``error``             = ``tau sum_{k=0}^{N-1} ||e_k||``, the integral of ``||e(t)|| dt``
   (Table I "Err.")
@@ -46,10 +48,17 @@ def metrics(trace: Any) -> dict[str, float]:
     u = np.linalg.norm(trace.u, axis=1)
     du = np.diff(trace.u[:-1], axis=0, prepend=np.zeros((1, 8)))
     late = trace.t >= 1.5 - 1e-12
+    dt = np.diff(trace.t)
+    if np.all(np.abs(dt - tau) <= 1e-9 * tau):  # the grid
+        error, velocity = float(np.sum(e[:-1]) * tau), float(np.sum(u[:-1]) * tau)
+        variation = float(np.sum(np.abs(np.diff(u[:-1]))) * tau)
+    else:  # a live run's own times: each sample weighs the interval it starts
+        error, velocity = float(np.dot(e[:-1], dt)), float(np.dot(u[:-1], dt))
+        variation = float(np.dot(np.abs(np.diff(u[:-1])), dt[1:]))
     out = {
-        "error": float(np.sum(e[:-1]) * tau),
-        "velocity": float(np.sum(u[:-1]) * tau),
-        "speed_variation": float(np.sum(np.abs(np.diff(u[:-1]))) * tau),
+        "error": error,
+        "velocity": velocity,
+        "speed_variation": variation,
         "command_variation": float(np.sum(np.linalg.norm(du, axis=1))),
         "final_error": float(e[-1]),
         "peak_joint_speed": float(np.max(np.abs(trace.qdot[:-1]))),

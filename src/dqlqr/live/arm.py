@@ -50,7 +50,8 @@ class Arm(Protocol):
 
 #: The built-in arms by name: ``"module:callable"``, imported only when asked for (so an arm
 #: with a heavy dependency, MuJoCo, costs nothing to the others). The callable is called as
-#: ``factory(scenario, **options)`` and returns an :class:`Arm`.
+#: ``factory(scenario, duration=seconds)`` (the longest the run will be) and returns an
+#: :class:`Arm`.
 ARMS: dict[str, str] = {
     "sim": "dqlqr.live.sim:SimArm.from_scenario",
 }

@@ -1,0 +1,436 @@
+r"""The clocked runner: the controller on an arm, one period per cycle, on the monotonic clock.
+
+The run has ``round(duration * rate) + 1`` slots of one period each, ``start + i / rate``; a
+cycle starts at its slot and does: ``t, q = arm.read()`` -> the step of the offline loop's batch of
+one (:func:`dqlqr.loop.batch.run_step` and :func:`~dqlqr.loop.batch.joint_stage`, with the
+reference and the law taken at the arm's time ``t`` instead of a grid row) ->
+``arm.command(qdot)``. Recorded per cycle: the row of a :class:`~dqlqr.loop.Trace` (at the
+arm's times), the compute time (after ``read`` to before ``command``), the period (from the
+cycle before's start) and the lateness (start minus scheduled start). A cycle whose command
+goes out after its deadline (its slot's end) is a deadline miss: counted, never hidden; the
+slots it overran get no cycle (counted as ``skipped``), so the run keeps to the clock and ends
+at ``duration``.
+
+**Safety.** The run ends early, and safely, on Ctrl-C (SIGINT: the first sets a flag the loop
+checks every cycle, so a step is never cut in the middle; a second one raises), an exception
+from the arm (or the controller), a non-finite command (never sent), or ``max_missed``
+consecutive deadline misses. Then, as at a normal end: ``arm.command(zeros)``, ``arm.stop()``,
+and the trace recorded so far is written (``out``, atomically) with ``meta["interrupted"]``
+the reason. :class:`LiveRun` says what happened; its ``exit_code`` is 0, 130 (Ctrl-C) or 1.
+
+**Real-time hygiene.** No garbage collection inside the loop (``gc.collect``, ``gc.freeze``,
+``gc.disable``; restored after), the records preallocated, the reference sampled ahead
+(:class:`~dqlqr.live.reference.ReferenceTable`), the controller's law evaluated at the time by
+a few small products (:class:`~dqlqr.planner.spline.ScheduleSpline`), and optionally the
+real-time scheduler (``SCHED_FIFO``) where the OS allows it (``meta["realtime"]`` says whether
+it was granted, and why not). The wait is a sleep to ``spin`` seconds before the start, then
+a spin on the clock. numpy still allocates a few small arrays per cycle.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import math
+import os
+import signal
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dqlqr import dualquat as dq
+from dqlqr import sign as signs
+from dqlqr.control import Controller
+from dqlqr.dualquat import hminus_c8
+from dqlqr.errors import InputError
+from dqlqr.live.arm import Arm
+from dqlqr.live.reference import ReferenceTable
+from dqlqr.loop.batch import joint_stage, run_step
+from dqlqr.loop.trace import Trace
+
+Array = NDArray[np.float64]
+
+
+#: Exit codes of a live run: finished, failed (arm, command, misses), interrupted (Ctrl-C).
+EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED = 0, 1, 130
+
+
+@dataclass
+class LiveRun:
+    """The outcome of :func:`run`: the trace (cycles done), timing, and why it ended early."""
+
+    trace: Trace
+    timing: dict[str, Any]
+    interrupted: str | None = None
+    exit_code: int = EXIT_OK
+    error: BaseException | None = None
+    out: Path | None = None
+    safety: dict[str, Any] = field(default_factory=dict)
+
+
+def timing_summary(
+    compute_ns: NDArray[Any], period_ns: NDArray[Any], lateness_ns: NDArray[Any], missed: int
+) -> dict[str, Any]:
+    """``{"cycles", "missed", "compute_p50_us", "compute_p99_us", "compute_max_us",
+    "period_p99_us", ...}`` of the per-cycle records (nanoseconds)."""
+    n = int(compute_ns.size)
+    out: dict[str, Any] = {"cycles": n, "missed": int(missed)}
+    if n == 0:
+        return out
+    c = compute_ns / 1e3
+    out["compute_p50_us"] = float(np.percentile(c, 50))
+    out["compute_p99_us"] = float(np.percentile(c, 99))
+    out["compute_max_us"] = float(c.max())
+    if n > 1:
+        p = period_ns[1:] / 1e3
+        out["period_p50_us"] = float(np.percentile(p, 50))
+        out["period_p99_us"] = float(np.percentile(p, 99))
+        out["period_max_us"] = float(p.max())
+    late = lateness_ns / 1e3
+    out["lateness_p99_us"] = float(np.percentile(late, 99))
+    out["lateness_max_us"] = float(late.max())
+    return out
+
+
+@contextlib.contextmanager
+def no_gc() -> Iterator[None]:
+    """No garbage collection in the block: collect, freeze what is alive, disable; restored."""
+    was = gc.isenabled()
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+        if was:
+            gc.enable()
+
+
+@contextlib.contextmanager
+def realtime_priority(requested: bool, report: dict[str, Any]) -> Iterator[None]:
+    """``SCHED_FIFO`` at a middle priority for this process in the block, if ``requested`` and
+    the OS allows it; ``report`` gets ``requested``, ``granted`` and, if not, ``reason``."""
+    report.update(requested=requested, granted=False)
+    setter = getattr(os, "sched_setscheduler", None)
+    if not requested:
+        yield
+        return
+    if setter is None:
+        report["reason"] = "this OS has no sched_setscheduler"
+        yield
+        return
+    before = os.sched_getscheduler(0)
+    before_param = os.sched_getparam(0)
+    try:
+        prio = (
+            os.sched_get_priority_min(os.SCHED_FIFO) + os.sched_get_priority_max(os.SCHED_FIFO)
+        ) // 2
+        setter(0, os.SCHED_FIFO, os.sched_param(prio))
+        report.update(granted=True, policy="SCHED_FIFO", priority=prio)
+    except OSError as exc:
+        report["reason"] = (
+            f"SCHED_FIFO refused ({exc.strerror or exc}): needs CAP_SYS_NICE or an rtprio limit "
+            "(ulimit -r)"
+        )
+    try:
+        yield
+    finally:
+        if report["granted"]:
+            with contextlib.suppress(OSError):
+                setter(0, before, before_param)
+
+
+@contextlib.contextmanager
+def sigint_flag(flag: list[bool]) -> Iterator[None]:
+    """The first SIGINT sets ``flag[0]``; a second raises KeyboardInterrupt. Restored after."""
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        if flag[0]:
+            raise KeyboardInterrupt
+        flag[0] = True
+
+    try:
+        old = signal.signal(signal.SIGINT, handler)
+    except ValueError:  # not the main thread: Ctrl-C stays what it was
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def wait_until(target: float, spin: float, clock: Callable[[], float] = time.monotonic) -> float:
+    """Sleep until ``spin`` s before ``target`` (monotonic), spin to it; the time of waking."""
+    now = clock()
+    if target - now > spin:
+        time.sleep(target - now - spin)
+    now = clock()
+    while now < target:
+        now = clock()
+    return now
+
+
+class _Cycle:
+    """One cycle's computation from ``(t, q)``: the offline loop's step at the time ``t``."""
+
+    def __init__(self, scenario: Any, controller: Controller, duration: float, period: float):
+        self.robot = scenario.robot
+        self.fk_prev: Array | None = None
+        self.controller = controller
+        self.pinv = controller.pinv
+        self.posture, self.limits = scenario.posture, scenario.limits
+        self.period = period
+        self.horizon = float(scenario.horizon)
+        self.base = scenario.disturbance
+        h0 = self.robot.pose(scenario.q0)
+        if self.base is not None:
+            h0 = dq.mul(self.base.pose(0.0), h0)
+        hd0, dhd0 = scenario.trajectory.sample(0.0)
+        self.sign = float(signs.reference_sign(h0[None], hd0, dhd0)[0])
+        self.reference = ReferenceTable(
+            scenario.trajectory, min(duration, self.horizon), scenario.step
+        )
+        self.end = min(duration, self.horizon)
+        # everything computed on first use (the law's slopes, Pinocchio's first call) now,
+        # before the loop; then the first pose's sign by the chain product, as offline
+        self(0.0, scenario.q0)
+        self.fk_prev = None
+
+    def __call__(self, t: float, q: Array) -> tuple[Any, Array, Array, int]:
+        tc = min(max(t, 0.0), self.end)  # a last cycle late past the end is asked at the end
+        h_d, dh_d = self.reference.one(tc)
+        s = self.sign
+        GF, f = self.controller.law_at(tc, s * h_d, s * dh_d)
+        h_base = None if self.base is None else self.base.pose(tc)
+        r = run_step(self.robot, self.pinv, q, self.fk_prev, hminus_c8(h_d), s, GF, f, h_base)
+        self.fk_prev = r.fk
+        qdot, flag = joint_stage(self.robot, q, r.qdot, r.J, self.posture, self.limits, self.period)
+        return r, qdot, h_d, flag
+
+
+def run(
+    scenario: Any,
+    arm: Arm,
+    *,
+    rate: float,
+    duration: float,
+    controller: Controller | None = None,
+    max_missed: int | None = None,
+    out: str | os.PathLike[str] | None = None,
+    realtime: bool = False,
+    spin: float = 2e-4,
+    on_cycle: Callable[[int, float, Array], None] | None = None,
+) -> LiveRun:
+    """Run ``scenario``'s controller on ``arm`` at ``rate`` Hz for ``duration`` s (module
+    docstring).
+
+    Parameters
+    ----------
+    scenario
+        A :class:`dqlqr.scenario.Scenario`: robot, reference, controller, posture, limits.
+    arm
+        Anything with ``read``, ``command``, ``stop`` (:mod:`dqlqr.live.arm`).
+    rate, duration
+        Cycles per second and seconds; ``round(duration * rate) + 1`` cycles, the last at
+        ``duration`` (at most the scenario's horizon).
+    controller
+        Default: the scenario's (an LQR one is planned first, outside the loop).
+    max_missed
+        End the run after this many consecutive deadline misses (None: never).
+    out
+        Write the trace there (``.npz``, atomically) at the end, early or not.
+    realtime
+        Ask for ``SCHED_FIFO`` (reported in ``meta["realtime"]``).
+    spin
+        Seconds before a cycle's start spent spinning on the clock instead of sleeping.
+    on_cycle
+        Called as ``on_cycle(i, t, q)`` after each command (a viewer's hook: keep it cheap).
+
+    Raises
+    ------
+    InputError
+        Before the loop: a rate, duration or max_missed out of range.
+    """
+    if not (isinstance(rate, int | float) and math.isfinite(rate) and rate > 0):
+        raise InputError.about("rate", f"expected cycles per second > 0, got {rate!r}")
+    horizon = float(scenario.horizon)
+    if not (isinstance(duration, int | float) and math.isfinite(duration) and duration > 0):
+        raise InputError.about("duration", f"expected seconds > 0, got {duration!r}")
+    if duration > horizon * (1 + 1e-9):
+        raise InputError.about(
+            "duration",
+            f"{duration:g} s is longer than the scenario's horizon {horizon:g} s (the controller "
+            "answers only inside it); use --duration <= the horizon or a longer [time] horizon",
+        )
+    if max_missed is not None and not (isinstance(max_missed, int) and max_missed >= 1):
+        raise InputError.about("max_missed", f"expected a whole number >= 1, got {max_missed!r}")
+    ctrl = scenario.controller() if controller is None else controller
+    period = 1.0 / float(rate)
+    n = round(duration * rate) + 1
+    cycle = _Cycle(scenario, ctrl, float(duration), period)
+    robot = scenario.robot
+    nq, nv = robot.nq, robot.nv
+    rec_t = np.zeros(n)
+    rec_q, rec_qdot = np.zeros((n, nq)), np.zeros((n, nv))
+    rec_h, rec_hd, rec_e, rec_u = (np.zeros((n, 8)) for _ in range(4))
+    rec_smin = np.zeros(n)
+    rec_flags = np.zeros(n, dtype=np.int8)
+    compute = np.zeros(n, dtype=np.int64)
+    periods = np.zeros(n, dtype=np.int64)
+    lateness = np.zeros(n, dtype=np.int64)
+    zeros = np.zeros(nv)
+    flag = [False]
+    reason: str | None = None
+    code = EXIT_OK
+    error: BaseException | None = None
+    missed = run_of_misses = skipped = 0
+    done = 0
+    rt: dict[str, Any] = {}
+    clock, ns = time.monotonic, time.perf_counter_ns
+    last_command: Array = zeros
+    with sigint_flag(flag), realtime_priority(realtime, rt), no_gc():
+        start = clock()
+        prev_wake = 0
+        slot = 0  # cycle i runs in the slot [start + slot period, + period)
+        for i in range(n):
+            if slot >= n:
+                break
+            sched = start + slot * period
+            wake = wait_until(sched, spin, clock)
+            wake_ns = int(wake * 1e9)
+            if flag[0]:
+                reason, code = "interrupted by Ctrl-C (SIGINT)", EXIT_INTERRUPTED
+                break
+            try:
+                t, q = arm.read()
+            except Exception as exc:  # the arm's failure ends the run safely
+                reason, code, error = f"the arm's read() raised {_describe(exc)}", EXIT_FAILED, exc
+                break
+            c0 = ns()
+            try:
+                r, qdot, h_d, lim = cycle(float(t), q)
+            except Exception as exc:
+                reason, code, error = f"the controller raised {_describe(exc)}", EXIT_FAILED, exc
+                break
+            c1 = ns()
+            if not math.isfinite(float(np.add.reduce(qdot))):
+                reason = f"non-finite command at t = {float(t):.6g} s (not sent)"
+                code = EXIT_FAILED
+                break
+            try:
+                arm.command(qdot)
+            except Exception as exc:
+                reason = f"the arm's command() raised {_describe(exc)}"
+                code, error = EXIT_FAILED, exc
+                break
+            last_command = qdot
+            sent = clock()
+            rec_t[i] = t
+            rec_q[i] = q
+            rec_qdot[i] = qdot
+            rec_h[i] = r.h
+            rec_hd[i] = h_d
+            rec_e[i] = r.e
+            np.negative(r.b, out=rec_u[i])
+            rec_smin[i] = r.sigma_min
+            rec_flags[i] = lim
+            compute[i] = c1 - c0
+            periods[i] = wake_ns - prev_wake if i else 0
+            lateness[i] = int((wake - sched) * 1e9)
+            prev_wake = wake_ns
+            done = i + 1
+            if on_cycle is not None:
+                on_cycle(i, float(t), q)
+            deadline = sched + period
+            slot += 1
+            if sent > deadline:
+                missed += 1
+                run_of_misses += 1
+                # the slots the late command overran get no cycle (the next one starts at the
+                # next slot, so the run keeps to its clock): counted, as skipped
+                late_slots = int((sent - start) / period) + 1 - slot
+                skipped += late_slots
+                slot += late_slots
+                if max_missed is not None and run_of_misses >= max_missed:
+                    reason = (
+                        f"{run_of_misses} consecutive deadline misses (max_missed = {max_missed})"
+                        f" at t = {float(t):.6g} s"
+                    )
+                    code = EXIT_FAILED
+                    break
+            else:
+                run_of_misses = 0
+        safety = _stop(arm, zeros, last_command)
+    timing = timing_summary(compute[:done], periods[:done], lateness[:done], missed)
+    timing["skipped"] = skipped
+    meta: dict[str, Any] = {
+        "robot": robot.spec(),
+        "controller": ctrl.describe(),
+        "trajectory": scenario.trajectory.describe(),
+        "scenario": scenario.name,
+        "clock": {"kind": "live", "rate": float(rate), "period": period, "duration": duration},
+        "timing": timing,
+        "realtime": rt,
+        "safety": safety,
+        "reference_sign": cycle.sign,
+        "arm": type(arm).__name__,
+    }
+    if reason is not None:
+        meta["interrupted"] = reason
+    trace = Trace(
+        rec_t[:done].copy(),
+        rec_q[:done].copy(),
+        rec_qdot[:done].copy(),
+        rec_h[:done].copy(),
+        rec_hd[:done].copy(),
+        rec_e[:done].copy(),
+        rec_u[:done].copy(),
+        rec_smin[:done].copy(),
+        meta,
+        limit_flags=rec_flags[:done].copy(),
+        records={
+            "compute_ns": compute[:done].copy(),
+            "period_ns": periods[:done].copy(),
+            "lateness_ns": lateness[:done].copy(),
+        },
+    )
+    if done >= 2:
+        from dqlqr.metrics import metrics
+
+        trace.meta["metrics"] = metrics(trace)
+    written = None
+    if out is not None:
+        written = Path(out)
+        trace.save(written)
+    return LiveRun(trace, timing, reason, code, error, written, safety)
+
+
+def _stop(arm: Arm, zeros: Array, last: Array) -> dict[str, Any]:
+    """Command zero, then ``stop()``; each attempted whatever the other did. What happened."""
+    out: dict[str, Any] = {"commanded_zero": False, "stop_called": False}
+    try:
+        arm.command(zeros)
+        out["commanded_zero"] = True
+        last = zeros
+    except Exception as exc:
+        out["command_error"] = _describe(exc)
+    try:
+        arm.stop()
+        out["stop_called"] = True
+    except Exception as exc:
+        out["stop_error"] = _describe(exc)
+    out["last_command"] = [float(x) for x in last]
+    return out
+
+
+def _describe(exc: BaseException) -> str:
+    text = str(exc)
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__

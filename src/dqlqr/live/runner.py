@@ -296,7 +296,9 @@ def run(
     rt: dict[str, Any] = {}
     clock, ns = time.monotonic, time.perf_counter_ns
     last_command: Array = zeros
-    with sigint_flag(flag), realtime_priority(realtime, rt), no_gc():
+    # a non-finite command is refused below, not warned about on the way
+    errstate = np.errstate(over="ignore", invalid="ignore")
+    with sigint_flag(flag), realtime_priority(realtime, rt), no_gc(), errstate:
         start = clock()
         prev_wake = 0
         slot = 0  # cycle i runs in the slot [start + slot period, + period)
@@ -356,7 +358,7 @@ def run(
                 run_of_misses += 1
                 # the slots the late command overran get no cycle (the next one starts at the
                 # next slot, so the run keeps to its clock): counted, as skipped
-                late_slots = int((sent - start) / period) + 1 - slot
+                late_slots = min(int((sent - start) / period) + 1, n) - slot
                 skipped += late_slots
                 slot += late_slots
                 if max_missed is not None and run_of_misses >= max_missed:

@@ -138,7 +138,7 @@ def simulate(
         schedule = load_schedule(schedule_path, scn) if schedule_path is not None else None
         scn.check_memory()
         with Progress(quiet) as bar:
-            if scn.controller_kind == "lqr" and schedule is None:
+            if scn.controller_kind == "lqr" and schedule is None and scn.window is None:
                 schedule = plan_with_progress(scn, bar)
             ctrl = scn.controller(schedule)
             trace = scn.simulate(ctrl, progress=bar.bind("simulate"))

@@ -53,6 +53,7 @@ _LAZY = {
     "SweepTable": "dqlqr.studies.results",
     "TrackingCost": "dqlqr.cost",
     "Optimality": "dqlqr.optimality",
+    "StreamingReference": "dqlqr.streaming",
 }
 _SUBMODULES = {
     "dualquat",
@@ -72,6 +73,9 @@ _SUBMODULES = {
     "errors",
     "studies",
     "viz",
+    "live",
+    "streaming",
+    "hermite",
 }
 
 __all__ = ["DqlqrError", "__version__", "cost", "metrics", "optimality", "simulate", *_LAZY]
@@ -94,6 +98,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports
     from dqlqr.planner import plan_many as plan_many
     from dqlqr.robot import Robot as Robot
     from dqlqr.robot import load_robot as load_robot
+    from dqlqr.streaming import StreamingReference as StreamingReference
     from dqlqr.studies.results import SweepTable as SweepTable
     from dqlqr.studies.sweep import sweep as sweep
     from dqlqr.trajectory import PaperTrajectory as PaperTrajectory

@@ -196,6 +196,74 @@ def plan(
         )[0]
 
 
+def plan_window(
+    trajectory: Trajectory,
+    weights: Weights,
+    start: float,
+    end: float,
+    step: float,
+    solver: str = "euler",
+    disturbance: ModelledDisturbance | None = None,
+) -> Schedule:
+    r"""Eq. (13) backwards over the window ``[start, end]``, from ``P(end) = S``, ``xi(end) = 0``.
+
+    The receding horizon's replan (:mod:`dqlqr.planner.receding`): the grid is
+    ``start + k step``, ``k = 0..M``, ``M = round((end - start) / step)``, and the schedule's
+    times are relative to ``start`` (its ``t_0 = 0``; ``meta["window"]`` is ``[start, end]``).
+    ``"euler"`` and ``"rk4"`` only (the lsoda solver's interpolant of ``A, c`` is built for
+    ``[0, t_f]``). Nothing is hashed: a window is planned and played in the same run. With the
+    same grid points, a window ending at the horizon is the tail of :func:`plan`'s schedule
+    (to rounding: ``start + k step`` and ``(j + k) step`` may differ in the last bit).
+
+    Raises
+    ------
+    InputError
+        For another solver, or a window of less than one step.
+    RunError
+        If the solution is not finite.
+    """
+    if solver not in ("euler", "rk4"):
+        raise InputError.about(
+            "solver", f"a receding-horizon window is planned with 'euler' or 'rk4', got {solver!r}"
+        )
+    m = round((end - start) / step)
+    if m < 1:
+        raise InputError.about(
+            "window", f"[{start:g}, {end:g}] s is shorter than one step of {step:g} s"
+        )
+    t: Array = np.asarray(start + np.arange(m + 1) * step, dtype=np.float64)
+    h_d, dh_d = trajectory.sample(t)
+    with np.errstate(over="ignore", invalid="ignore"):
+        if solver == "euler":
+            P_up, xis = _euler(h_d, dh_d, t, disturbance, [weights], step)
+            P_up, xi = P_up[0], xis[0]
+        else:
+            A, c = error_dynamics_on(t, h_d, dh_d, disturbance)
+            tm = t[:-1] + 0.5 * step
+            _, _, Am, cm = dynamics_on(trajectory, disturbance, tm)
+            Q, Rinv = weights.q.at(t), _inverse(weights.r.at(t))
+            P, xi = _rk4(A, c, Q, Rinv, Am, cm, weights.q.at(tm), _inverse(weights.r.at(tm)),
+                         weights.S, step)  # fmt: skip
+            P_up = P[:, IU0, IU1]
+    if not (np.isfinite(P_up).all() and np.isfinite(xi).all()):
+        raise RunError(
+            f"solver {solver!r} diverged in the window [{start:g}, {end:g}] s: P or xi is not "
+            f"finite; the Riccati equation is too stiff for this step ({step:g} s)"
+        )
+    meta = {
+        "format_version": FORMAT_VERSION,
+        "solver": solver,
+        "step": step,
+        "horizon": m * step,
+        "n_steps": m,
+        "window": [float(start), float(end)],
+        "weights": weights.describe(),
+    }
+    rinv_const, rinv_up = _rinv_parts(weights, t)
+    rel = np.asarray(t - start, dtype=np.float64)
+    return Schedule.from_upper(rel, P_up, xi, rinv_const, rinv_up, meta)
+
+
 def plan_many(
     trajectory: Trajectory,
     weights: Sequence[Weights],

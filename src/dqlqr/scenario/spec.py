@@ -69,7 +69,16 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     "time": ("horizon", "step"),
     "trajectory": ("kind", "path", "sign", "center", "amplitude", "orientation_offset"),
     "weights": ("s", "q", "r"),
-    "controller": ("kind", "k", "solver", "feedforward", "threshold", "damping"),
+    "controller": (
+        "kind",
+        "k",
+        "solver",
+        "feedforward",
+        "threshold",
+        "damping",
+        "window",
+        "replan",
+    ),
     "disturbance": ("linear", "angular", "modelled"),
     "limits": ("enforce", "velocity", "velocity_scale", "position", "lower", "upper"),
     "posture": ("gain", "q_home"),
@@ -132,6 +141,9 @@ class Scenario:
     plant
         The dynamic plant the commands drive (:class:`~dqlqr.loop.plant.DynamicPlant`), or None
         for the paper's kinematic one.
+    window, replan
+        LQR only: plan over a window of ``window`` s replanned every ``replan`` s
+        (:mod:`dqlqr.planner.receding`), or None (the full horizon, planned once).
     """
 
     robot: Robot
@@ -153,6 +165,8 @@ class Scenario:
     limits: JointLimits | None = None
     posture: NullspacePosture | None = None
     plant: DynamicPlant | None = None
+    window: float | None = None
+    replan: float | None = None
 
     def __post_init__(self) -> None:
         # q0 as given: nv joint angles or nq coordinates (Robot.check_q); stored as nq
@@ -310,6 +324,13 @@ class Scenario:
         planned on another step of the horizon). An LQR controller answers at any time of the
         horizon (:class:`~dqlqr.planner.spline.ScheduleSpline`).
         """
+        if self.controller_kind == "lqr" and self.window is not None:
+            if schedule is not None:
+                raise ScheduleError(
+                    "schedule: a receding-horizon controller ([controller] window) plans its "
+                    "own windows; it plays no schedule"
+                )
+            return self.receding_controller()
         if self.controller_kind == "lqr":
             from dqlqr.planner.spline import ScheduleSpline
 
@@ -331,6 +352,24 @@ class Scenario:
         return FeedforwardController(
             self.k, feedforward=self.feedforward, pinv=self.pseudoinverse()
         )
+
+    def receding_controller(self) -> Controller:
+        """The receding-horizon DQ-LQR controller of ``[controller] window`` and ``replan``
+        (``replan`` defaults to the step: a replan every period)."""
+        from dqlqr.planner.receding import RecedingHorizon, RecedingLQRController
+
+        assert self.window is not None
+        receding = RecedingHorizon(
+            self.trajectory,
+            self.weights,
+            window=min(self.window, self.horizon),
+            replan=self.step if self.replan is None else self.replan,
+            step=self.step,
+            horizon=self.horizon,
+            solver=self.solver,
+            disturbance=self.modelled_disturbance,
+        )
+        return RecedingLQRController(receding, pinv=self.pseudoinverse())
 
     def pseudoinverse(self) -> Pseudoinverse:
         """The pseudo-inverse of ``N`` with this scenario's threshold and damping."""
@@ -449,6 +488,8 @@ class Scenario:
             "limits": None if self.limits is None else self.limits.describe(),
             "posture": None if self.posture is None else self.posture.describe(),
             "plant": {"kind": "kinematic"} if self.plant is None else self.plant.describe(),
+            "window": self.window,
+            "replan": self.replan,
         }
 
 

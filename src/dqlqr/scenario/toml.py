@@ -27,6 +27,8 @@ defaults to the paper's value::
     k = 10.0
     solver = "euler"              # "euler" | "rk4" | "lsoda"
     feedforward = "current"       # kff: vec(h* dh_d) ("current", the paper's) or h_d ("desired")
+    window = 0.5                  # lqr, optional: receding horizon, plan over [t, t + window] s
+    replan = 0.01                 #   every replan s (default: the step); multiples of the step
     threshold = 0.01              # damped least squares below this smallest singular value of N
     damping = 0.01                #   (0: never), reaching this damping at a singularity
     [disturbance]                 # optional: the base drifts with a known twist (world axes)
@@ -361,6 +363,7 @@ class _Reader:
             key: self.number("controller", key, ctl.get(key, 1e-2), "a number >= 0", strict=False)
             for key in ("threshold", "damping")
         }
+        receding = self.receding(ctl, kind, solver, step)
         disturbance, modelled = self.disturbance()
         limits = self.limits(robot, q0)
         posture = self.posture(robot, q0)
@@ -383,8 +386,51 @@ class _Reader:
             limits=limits,
             posture=posture,
             plant=plant,
+            window=receding["window"],
+            replan=receding["replan"],
             **pinv,
         )
+
+    def receding(
+        self, ctl: dict[str, Any], kind: str, solver: str, step: float
+    ) -> dict[str, float | None]:
+        """``[controller] window`` and ``replan``: seconds > 0, multiples of the step, lqr only."""
+        out: dict[str, float | None] = {"window": None, "replan": None}
+        for key in ("window", "replan"):
+            if key not in ctl:
+                continue
+            value = self.number("controller", key, ctl[key], "seconds > 0")
+            n = round(value / step)
+            if n < 1 or abs(n * step - value) > 1e-9 * max(1.0, value):
+                raise self.error(
+                    f"[controller] {key}",
+                    f"expected a whole number of steps of {step:g} s ([time] step), got "
+                    f"{show_value(ctl[key])}",
+                )
+            out[key] = value
+        if out["replan"] is not None and out["window"] is None:
+            raise self.error(
+                "[controller] replan", "only used with a window (add [controller] window = W)"
+            )
+        if out["window"] is not None:
+            if kind != "lqr":
+                raise self.error(
+                    "[controller] window",
+                    f'a receding horizon is an lqr controller, this one is kind = "{kind}"',
+                )
+            if solver not in ("euler", "rk4"):
+                raise self.error(
+                    "[controller] window",
+                    f'a receding horizon plans its windows with "euler" or "rk4", not "{solver}"',
+                )
+            replan = out["replan"] if out["replan"] is not None else step
+            if replan > out["window"] * (1 + 1e-9):
+                raise self.error(
+                    "[controller] replan",
+                    f"{replan:g} s is longer than the window {out['window']:g} s; expected "
+                    "replan <= window",
+                )
+        return out
 
     def robot(self) -> Robot:
         t = self.table("robot")

@@ -23,6 +23,8 @@ from dqlqr.errors import InputError
 CONTROLLER_KEYS: dict[str, frozenset[str]] = {
     "weights.": frozenset({"lqr"}),
     "controller.solver": frozenset({"lqr"}),
+    "controller.window": frozenset({"lqr"}),
+    "controller.replan": frozenset({"lqr"}),
     "disturbance.modelled": frozenset({"lqr"}),
     "controller.k": frozenset({"k", "kff"}),
     "controller.feedforward": frozenset({"kff"}),

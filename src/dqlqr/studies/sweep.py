@@ -61,6 +61,8 @@ SWEEP_FORMAT = 1
 #: The per-run fields of a :class:`~dqlqr.scenario.Scenario` (the rest is the group's).
 RUN_FIELDS = (
     "weights",
+    "window",
+    "replan",
     "controller_kind",
     "k",
     "solver",
@@ -302,7 +304,7 @@ def _run_batch(batch: Batch) -> list[RunResult]:
     controllers: dict[int, Any] = {}
     plans: dict[str, list[int]] = {}
     for i, s in enumerate(scns):
-        if s.controller_kind == "lqr":
+        if s.controller_kind == "lqr" and s.window is None:
             dist = s.modelled_disturbance
             key = json.dumps([s.solver, None if dist is None else dist.describe()])
             plans.setdefault(key, []).append(i)

@@ -1,0 +1,145 @@
+r"""A reference that arrives as it goes: pose samples appended, served through the CSV spline.
+
+:class:`StreamingReference` takes ``(t, position, orientation)`` samples as they arrive (a
+teleoperator's hand, an online planner, a moving target) and serves ``h_d(t)``, ``dh_d/dt`` by
+the same splines as a CSV reference (:class:`dqlqr.trajectory.SampledTrajectory`: a not-a-knot
+cubic through positions, scipy's ``RotationSpline`` through orientations) over the samples it
+keeps. It refuses to be asked beyond its newest sample (or before its oldest kept one): a
+receding-horizon plan (:mod:`dqlqr.planner.receding`) asks only ``W`` ahead, so the samples need
+only be ``W`` ahead of the arm.
+
+Near the newest sample the spline's end condition is not the one the full recording would
+give, so the reference there moves a little as samples arrive (measured in
+``tests/test_streaming.py``); ``margin`` samples ahead of the asked time make it negligible.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dqlqr import sign
+from dqlqr.errors import TrajectoryError
+from dqlqr.trajectory import MIN_ROWS, SampledTrajectory, Trajectory
+
+Array = NDArray[np.float64]
+
+
+class StreamingReference(Trajectory):
+    """Pose samples appended as they arrive (module docstring).
+
+    Parameters
+    ----------
+    keep
+        The most samples kept (the oldest are dropped); None keeps them all.
+    source
+        A name for messages and :meth:`describe`.
+    sign_reference
+        A quaternion (4,) or pose (8,) whose side the first sample is put on, as a CSV
+        reference's ``sign = "start"``; None: its first component of magnitude > 1e-9 positive.
+
+    Attributes
+    ----------
+    duration
+        The newest sample's time (the reference covers ``[oldest kept, duration]``); None before
+        :data:`~dqlqr.trajectory.MIN_ROWS` samples.
+    """
+
+    def __init__(
+        self,
+        *,
+        keep: int | None = None,
+        source: str = "stream",
+        sign_reference: ArrayLike | None = None,
+    ) -> None:
+        if keep is not None and not (isinstance(keep, int) and keep >= MIN_ROWS):
+            raise TrajectoryError.about("keep", f"expected a whole number >= {MIN_ROWS}")
+        self.keep, self.source = keep, source
+        self._sign_reference = sign_reference
+        self._t: list[float] = []
+        self._p: list[Array] = []
+        self._q: list[Array] = []
+        self._spline: SampledTrajectory | None = None
+        self._t0 = 0.0
+        self.duration = None
+
+    def __len__(self) -> int:
+        return len(self._t)
+
+    def append(self, t: float, position: ArrayLike, orientation: ArrayLike) -> None:
+        """Add the sample at time ``t`` (s, later than the last): position (3,) m, unit
+        quaternion (4,) ``[qw, qx, qy, qz]`` (put on the side of the previous sample).
+
+        Raises
+        ------
+        TrajectoryError
+            For a time not after the last one, or a sample that is not finite.
+        """
+        tt = float(t)
+        p = np.array(position, dtype=np.float64).reshape(3)
+        q = np.array(orientation, dtype=np.float64).reshape(4)
+        if not (np.isfinite(tt) and np.isfinite(p).all() and np.isfinite(q).all()):
+            raise TrajectoryError(f"{self.source}: sample at t = {tt!r} s is not finite")
+        if self._t and tt <= self._t[-1]:
+            raise TrajectoryError(
+                f"{self.source}: sample at t = {tt!r} s is not after the last one "
+                f"({self._t[-1]!r} s); expected increasing times"
+            )
+        if self._q and float(np.dot(q, self._q[-1])) < 0.0:
+            q = -q  # sign-continuous, so that the kept window's first sign never flips
+        elif not self._q:  # the first: as a CSV's first row (sign.continuous_rows)
+            q = sign.continuous_rows(q[None], self._sign_reference)[0]
+        self._t.append(tt)
+        self._p.append(p)
+        self._q.append(q)
+        if self.keep is not None and len(self._t) > self.keep:
+            del self._t[0], self._p[0], self._q[0]
+        self._spline = None
+        if len(self._t) >= MIN_ROWS:
+            self.duration = self._t[-1]
+
+    def _current(self) -> SampledTrajectory:
+        if self._spline is None:
+            if len(self._t) < MIN_ROWS:
+                raise TrajectoryError(
+                    f"{self.source}: {len(self._t)} samples so far, the spline needs {MIN_ROWS}"
+                )
+            t = np.array(self._t)
+            q = sign.continuous_rows(np.array(self._q), self._q[0])
+            self._t0 = float(t[0])
+            # the CSV spline on times from the first kept sample (it starts at 0)
+            self._spline = SampledTrajectory(
+                t - self._t0, np.array(self._p), q, source=self.source, sign_reference=q[0]
+            )
+        return self._spline
+
+    def sample(self, t: ArrayLike) -> tuple[Array, Array]:
+        """``h_d(t)``, ``dh_d/dt(t)`` inside ``[oldest kept, newest]``.
+
+        Raises
+        ------
+        TrajectoryError
+            Naming the newest (or oldest) sample, for a time outside.
+        """
+        spline = self._current()
+        tt = np.asarray(t, dtype=np.float64)
+        lo, hi = self._t[0], self._t[-1]
+        if tt.size and (float(tt.max()) > hi + 1e-9 * max(1.0, hi) or float(tt.min()) < lo - 1e-9):
+            raise TrajectoryError.about(
+                "t",
+                f"{self.source} has samples for [{lo:g}, {hi:g}] s, asked for "
+                f"[{float(tt.min()):g}, {float(tt.max()):g}] s (not arrived yet, or dropped)",
+            )
+        return spline.sample(np.clip(tt - self._t0, 0.0, hi - self._t0))
+
+    def describe(self) -> dict[str, Any]:
+        """``{"kind": "stream", "source", "samples", "first", "last"}``."""
+        return {
+            "kind": "stream",
+            "source": self.source,
+            "samples": len(self._t),
+            "first": self._t[0] if self._t else None,
+            "last": self._t[-1] if self._t else None,
+        }

@@ -1,0 +1,191 @@
+"""Receding-horizon DQ-LQR (dqlqr.planner.receding) and the streaming reference."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+import dqlqr
+from dqlqr.errors import InputError, ScenarioError, TrajectoryError
+from dqlqr.planner.receding import RecedingHorizon, RecedingLQRController
+from dqlqr.planner.solvers import plan_window
+from dqlqr.streaming import StreamingReference
+from dqlqr.trajectory import SampledTrajectory
+
+
+@pytest.fixture(scope="module")
+def short():
+    return dqlqr.load_scenario("paper").with_overrides(horizon=1.0)
+
+
+def _receding(scn, window, replan, solver="euler"):
+    rh = RecedingHorizon(
+        scn.trajectory, scn.weights, window=window, replan=replan, step=scn.step,
+        horizon=scn.horizon, solver=solver,
+    )  # fmt: skip
+    return RecedingLQRController(rh, pinv=scn.pseudoinverse())
+
+
+def test_a_window_ending_at_the_horizon_is_the_tail_of_the_full_plan(short):
+    full = short.plan()
+    for solver in ("euler", "rk4"):
+        ref = short.with_overrides(solver=solver).plan() if solver != "euler" else full
+        tail = plan_window(short.trajectory, short.weights, 0.4, 1.0, 0.001, solver)
+        assert tail.n_steps == 600 and tail.meta["window"] == [0.4, 1.0]
+        np.testing.assert_allclose(tail.P, ref.P[400:], rtol=0, atol=1e-9 * np.abs(ref.P).max())
+        np.testing.assert_allclose(tail.xi, ref.xi[400:], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("window", [1.0, 5.0])
+def test_window_at_least_the_horizon_reproduces_the_full_run(short, window):
+    full = short.simulate()
+    ctrl = _receding(short, window, 0.05)
+    run = short.simulate(ctrl)
+    np.testing.assert_allclose(run.u, full.u, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(run.q, full.q, rtol=0, atol=1e-9)
+    assert ctrl.receding.replans == 20  # every 0.05 s of 1 s, each the full problem's tail
+
+
+def test_windows_never_reach_past_the_horizon(short):
+    rh = _receding(short, 0.3, 0.1).receding
+    for j in range(10):
+        s = rh.plan(j)
+        start, end = s.meta["window"]
+        assert start == pytest.approx(0.1 * j) and end == pytest.approx(min(0.1 * j + 0.3, 1.0))
+    assert rh.index(0.999) == 9 and rh.index(1.0) == 9 and rh.index(0.35) == 3
+
+
+def test_a_shorter_window_costs_error(short):
+    errs = {
+        w: short.simulate(_receding(short, w, 0.01)).meta["metrics"]["error"] for w in (0.1, 0.5)
+    }
+    full = short.simulate().meta["metrics"]["error"]
+    # the paper's S = 0: a short window's gains have not grown yet
+    assert errs[0.1] > errs[0.5] > full * 0.999
+
+
+def test_the_live_law_is_the_window_spline(short):
+    ctrl = _receding(short, 0.5, 0.01)
+    rh = ctrl.receding
+    s = rh.window_of(3)
+    h_d, dh_d = short.trajectory.sample(0.035)
+    G, f = ctrl.law_at(0.035, h_d, dh_d)
+    np.testing.assert_allclose(G, s.gains(slice(5, 6))[0], rtol=1e-12)  # a knot: t = 0.03 + 5 ms
+    np.testing.assert_allclose(f, s.feedforward[5], rtol=1e-9, atol=1e-15)
+
+
+def test_bad_windows(short):
+    with pytest.raises(InputError, match=r"replan: 0.2 s is longer than the window 0.1 s"):
+        _receding(short, 0.1, 0.2)
+    with pytest.raises(InputError, match=r"window: 0.0005 s is not a whole number of steps"):
+        _receding(short, 0.0005, 0.001)
+    with pytest.raises(InputError, match="solver"):
+        _receding(short, 0.5, 0.01, solver="lsoda")
+
+
+def _scenario(tmp_path, controller, horizon=1.0):
+    p = tmp_path / "s.toml"
+    p.write_text(f'[robot]\nname = "comau_smart_six"\n[time]\nhorizon = {horizon}\n' + controller)
+    return p
+
+
+def test_scenario_keys(tmp_path):
+    scn = dqlqr.load_scenario(_scenario(tmp_path, "[controller]\nwindow = 0.5\nreplan = 0.01\n"))
+    assert (scn.window, scn.replan) == (0.5, 0.01)
+    ctrl = scn.controller()
+    assert isinstance(ctrl, RecedingLQRController)
+    assert ctrl.describe()["window"] == 0.5
+    for text, message in [
+        ("window = 0.0005\n", r"\[controller\] window: expected a whole number of steps"),
+        ("replan = 0.01\n", r"\[controller\] replan: only used with a window"),
+        ('kind = "k"\nwindow = 0.5\n', "a receding horizon is an lqr controller"),
+        ('solver = "lsoda"\nwindow = 0.5\n', 'with "euler" or "rk4"'),
+        ("window = 0.1\nreplan = 0.2\n", "longer than the window"),
+        ("window = -1\n", r"window: expected seconds > 0"),
+    ]:
+        with pytest.raises(ScenarioError, match=message):
+            dqlqr.load_scenario(_scenario(tmp_path, "[controller]\n" + text))
+
+
+def test_simulate_and_sweep_take_the_keys(tmp_path):
+    from cli_runner import run_cli
+
+    path = _scenario(tmp_path, "[controller]\nwindow = 0.2\nreplan = 0.05\n", horizon=0.5)
+    code, out, err = run_cli(["simulate", str(path), "--json"], tmp_path)
+    assert code == 0, err
+    scn = dqlqr.load_scenario(path)
+    want = scn.simulate().meta["metrics"]["error"]
+    assert json.loads(out)["metrics"]["error"] == pytest.approx(want, rel=1e-12)
+    code, out, err = run_cli(
+        ["sweep", str(path), "--over", "controller.window=0.1,1.0", "-o", "r.csv", "--quiet"],
+        tmp_path,
+    )
+    assert code == 0, err
+    rows = (tmp_path / "r.csv").read_text().splitlines()
+    assert rows[0].startswith("run,controller.window,")
+    errors = [float(r.split(",")[3]) for r in rows[1:]]
+    full = dataclasses.replace(scn, window=None, replan=None).simulate().meta["metrics"]["error"]
+    assert errors[1] == pytest.approx(full, rel=1e-9)  # W = horizon: the full-horizon run
+    assert errors[0] > errors[1]
+
+
+# ----------------------------------------------------------------------- streaming reference
+
+
+def _samples(n=301, step=0.01):
+    t = np.arange(n) * step
+    p = np.stack([0.5 + 0.1 * np.sin(t), 0.1 * np.cos(t), 1.0 + 0.0 * t], axis=1)
+    a = 0.3 * np.sin(t)
+    q = np.stack([np.cos(a / 2), np.sin(a / 2), 0 * t, 0 * t], axis=1)
+    return t, p, q
+
+
+def test_streaming_equals_the_csv_spline_on_the_same_samples():
+    t, p, q = _samples()
+    stream = StreamingReference()
+    for i in range(t.size):
+        stream.append(t[i], p[i], -q[i] if i % 3 == 0 else q[i])  # any signs
+    csv = SampledTrajectory(t, p, q)
+    x = np.linspace(0.0, 3.0, 777)
+    for a, b in zip(stream.sample(x), csv.sample(x), strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+    assert stream.duration == pytest.approx(3.0)
+
+
+def test_streaming_refuses_what_it_does_not_have():
+    t, p, q = _samples(50)
+    stream = StreamingReference(keep=20)
+    with pytest.raises(TrajectoryError, match="0 samples so far"):
+        stream.sample(0.0)
+    for i in range(50):
+        stream.append(t[i], p[i], q[i])
+    with pytest.raises(TrajectoryError, match=r"samples for \[0.3, 0.49\] s, asked for"):
+        stream.sample(0.5)
+    with pytest.raises(TrajectoryError, match="not arrived yet, or dropped"):
+        stream.sample(0.1)
+    with pytest.raises(TrajectoryError, match="not after the last one"):
+        stream.append(0.2, p[0], q[0])
+
+
+def test_a_receding_plan_on_a_stream_fed_ahead():
+    # windows planned while the samples arrive, W + 0.1 s ahead, against the whole recording
+    t, p, q = _samples()
+    weights = dqlqr.Weights(s=0.0, q=1.0, r=0.001)
+    csv = SampledTrajectory(t, p, q)
+    whole = RecedingHorizon(csv, weights, window=0.5, replan=0.1, step=0.001, horizon=2.0)
+    stream = StreamingReference()
+    fed = 0
+    streamed = RecedingHorizon(stream, weights, window=0.5, replan=0.1, step=0.001, horizon=2.0)
+    worst = 0.0
+    for j in range(12):
+        while fed < t.size and t[fed] <= 0.1 * j + 0.5 + 0.1:
+            stream.append(t[fed], p[fed], q[fed])
+            fed += 1
+        a, b = streamed.plan(j), whole.plan(j)
+        worst = max(worst, float(np.abs(a.xi - b.xi).max() / np.abs(b.xi).max()))
+    assert worst < 1e-6  # measured 7.7e-10: the spline's end condition, 0.1 s past the window
+    with pytest.raises(TrajectoryError, match="not arrived yet"):
+        streamed.plan(13)  # [1.3, 1.8] s, samples up to 1.7 s

@@ -9,8 +9,9 @@ receding-horizon plan (:mod:`dqlqr.planner.receding`) asks only ``W`` ahead, so 
 only be ``W`` ahead of the arm.
 
 Near the newest sample the spline's end condition is not the one the full recording would
-give, so the reference there moves a little as samples arrive (measured in
-``tests/test_streaming.py``); ``margin`` samples ahead of the asked time make it negligible.
+give, so the reference there moves a little as samples arrive; samples 0.1 s ahead of a
+window's end make it negligible (``tests/test_receding.py``: windows of 0.5 s planned on a
+stream fed 0.1 s ahead are within 7.7e-10 of those planned on the whole recording).
 """
 
 from __future__ import annotations

@@ -471,16 +471,31 @@ def _euler(
             half_rinv_c = np.stack(
                 [0.5 * step * _inverse(w.r.at(tc)) for w in weights], axis=1
             )  # (m, B, 8, 8)
-        for j in range(m - 1, -1, -1):
-            if rinv_rows is not None:
-                np.multiply(rinv_rows, p[:, :8, :], out=top)
-            else:
-                np.matmul(half_rinv if r_const else half_rinv_c[j], p[:, :8, :], out=top)
-            np.subtract(aa[j], top, out=top)
-            np.matmul(p, mat, out=y)
-            p = buf[j]
-            np.add(y, y.transpose(0, 2, 1), out=p)
-            p += qa[0, j] if shared_q else qa[j]
+        if nb == 1:
+            # one weight (a plan, a receding-horizon window): the same arithmetic on 2-d views,
+            # the same bits, without the batched matmul's fixed cost (a third of a step here)
+            p1, top1, mat1, y1 = p[0], top[0], mat[0], y[0]
+            for j in range(m - 1, -1, -1):
+                if rinv_rows is not None:
+                    np.multiply(rinv_rows[0], p1[:8], out=top1)
+                else:
+                    np.matmul(half_rinv[0] if r_const else half_rinv_c[j, 0], p1[:8], out=top1)
+                np.subtract(aa[j], top1, out=top1)
+                np.matmul(p1, mat1, out=y1)
+                p1 = buf[j, 0]
+                np.add(y1, y1.T, out=p1)
+                p1 += qa[0, j]
+        else:
+            for j in range(m - 1, -1, -1):
+                if rinv_rows is not None:
+                    np.multiply(rinv_rows, p[:, :8, :], out=top)
+                else:
+                    np.matmul(half_rinv if r_const else half_rinv_c[j], p[:, :8, :], out=top)
+                np.subtract(aa[j], top, out=top)
+                np.matmul(p, mat, out=y)
+                p = buf[j]
+                np.add(y, y.transpose(0, 2, 1), out=p)
+                p += qa[0, j] if shared_q else qa[j]
         P_up[:, lo:hi] = np.swapaxes(buf[:m, :, IU0, IU1], 0, 1)
         xis[:, lo:hi] = np.swapaxes(buf[:m, :, :8, 8], 0, 1)
         state[:] = buf[0]

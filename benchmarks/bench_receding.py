@@ -1,0 +1,70 @@
+"""Issue 22: the replan of a receding-horizon window, 0.5 s at 1 ms, against its 5 ms budget.
+
+Run: ``python benchmarks/bench_receding.py [--window 0.5] [--replans 60] [--repeats 5]``
+
+Each replan is :meth:`dqlqr.planner.receding.RecedingHorizon.plan` (the reference sampled on
+the window's 501 points, the paper's Euler recursion backwards over it, the schedule built),
+at windows spread over the paper's 3 s horizon, BLAS on one thread. Taking turns with it, the
+full-horizon plan of the same scenario (3000 steps), so that a loaded machine shows as both
+slowing down together. Printed: median, p99 and max of the replans, and the share of a replan
+period of 10 ms and of 1 ms (a replan every cycle) one median replan takes.
+
+Target: median replan <= 5 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from common import machine, pin_blas, verdict
+from dqlqr.planner.receding import RecedingHorizon
+from dqlqr.scenario import load_scenario
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--window", type=float, default=0.5)
+    parser.add_argument("--replans", type=int, default=60)
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    print(machine())
+    with pin_blas():
+        scn = load_scenario("paper")
+        rh = RecedingHorizon(
+            scn.trajectory, scn.weights, window=args.window, replan=scn.step, step=scn.step,
+            horizon=scn.horizon,
+        )  # fmt: skip
+        starts = np.linspace(0, scn.n_steps - 1, args.replans).astype(int)
+        rh.plan(0)
+        scn.plan()
+        replans: list[float] = []
+        fulls: list[float] = []
+        for _ in range(args.repeats):
+            for j in starts:
+                t0 = time.perf_counter()
+                rh.plan(int(j))
+                replans.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            scn.plan()
+            fulls.append(time.perf_counter() - t0)
+    med = statistics.median(replans) * 1e3
+    p99 = float(np.percentile(replans, 99)) * 1e3
+    full = statistics.median(fulls) * 1e3
+    n = round(args.window / scn.step)
+    print(f"replan of a {args.window:g} s window at {scn.step * 1e3:g} ms ({n} steps): median "
+          f"{med:.2f} ms, p99 {p99:.2f} ms, max {max(replans) * 1e3:.2f} ms "
+          f"({len(replans)} replans)")  # fmt: skip
+    print(
+        f"full-horizon plan, {scn.n_steps} steps, taking turns: median {full:.2f} ms "
+        f"({full / scn.n_steps * 1e3:.2f} us a step; the replan {med / n * 1e3:.2f} us a step)"
+    )
+    print(f"share of the replan period: {med / 10:.0%} of 10 ms, {med / 1:.0%} of 1 ms")
+    print(verdict(med / 5.0, 1.0, "median replan / 5 ms"))
+
+
+if __name__ == "__main__":
+    main()

@@ -46,6 +46,7 @@ from numpy.typing import NDArray
 
 from dqlqr import dualquat as dq
 from dqlqr import sign as signs
+from dqlqr.constraints import ConstraintStage, check_start
 from dqlqr.control import Controller
 from dqlqr.dualquat import hminus_c8
 from dqlqr.errors import InputError
@@ -181,12 +182,23 @@ def wait_until(target: float, spin: float, clock: Callable[[], float] = time.mon
 class _Cycle:
     """One cycle's computation from ``(t, q)``: the offline loop's step at the time ``t``."""
 
-    def __init__(self, scenario: Any, controller: Controller, duration: float, period: float):
+    def __init__(
+        self, scenario: Any, controller: Controller, duration: float, period: float, n: int
+    ) -> None:
         self.robot = scenario.robot
         self.fk_prev: Array | None = None
         self.controller = controller
         self.pinv = controller.pinv
-        self.posture, self.limits = scenario.posture, scenario.limits
+        self.posture = scenario.posture
+        obstacles = list(getattr(scenario, "obstacles", ()))
+        self.constraints = None
+        if scenario.limits is not None or obstacles:
+            # the offline loop's stage, a batch of one with a record row per cycle
+            check_start(self.robot, scenario.q0, obstacles)
+            self.constraints = ConstraintStage(
+                self.robot, scenario.limits, obstacles, 1, n + 1, period
+            )
+        self.flags = np.zeros(1, dtype=np.int8)
         self.period = period
         self.horizon = float(scenario.horizon)
         self.base = scenario.disturbance
@@ -201,10 +213,12 @@ class _Cycle:
         self.end = min(duration, self.horizon)
         # everything computed on first use (the law's slopes, Pinocchio's first call) now,
         # before the loop; then the first pose's sign by the chain product, as offline
-        self(0.0, scenario.q0)
+        self(n, 0.0, scenario.q0)  # record row n: spare, never part of the trace
         self.fk_prev = None
+        if self.constraints is not None:
+            self.constraints.qdot_prev[:] = 0.0
 
-    def __call__(self, t: float, q: Array) -> tuple[Any, Array, Array, int]:
+    def __call__(self, i: int, t: float, q: Array) -> tuple[Any, Array, Array, int]:
         tc = min(max(t, 0.0), self.end)  # a last cycle late past the end is asked at the end
         h_d, dh_d = self.reference.one(tc)
         s = self.sign
@@ -212,8 +226,13 @@ class _Cycle:
         h_base = None if self.base is None else self.base.pose(tc)
         r = run_step(self.robot, self.pinv, q, self.fk_prev, hminus_c8(h_d), s, GF, f, h_base)
         self.fk_prev = r.fk
-        qdot, flag = joint_stage(self.robot, q, r.qdot, r.J, self.posture, self.limits, self.period)
-        return r, qdot, h_d, flag
+        qdot = r.qdot
+        if self.posture is not None or self.constraints is not None:
+            qdot = joint_stage(
+                self.robot, i, q[None], qdot[None], r.J[None], r.N[None], r.b[None],
+                self.posture, self.constraints, self.flags,
+            )[0]  # fmt: skip
+        return r, qdot, h_d, int(self.flags[0])
 
 
 def run(
@@ -275,7 +294,7 @@ def run(
     ctrl = scenario.controller() if controller is None else controller
     period = 1.0 / float(rate)
     n = round(duration * rate) + 1
-    cycle = _Cycle(scenario, ctrl, float(duration), period)
+    cycle = _Cycle(scenario, ctrl, float(duration), period, n)
     robot = scenario.robot
     nq, nv = robot.nq, robot.nv
     rec_t = np.zeros(n)
@@ -318,7 +337,7 @@ def run(
                 break
             c0 = ns()
             try:
-                r, qdot, h_d, lim = cycle(float(t), q)
+                r, qdot, h_d, lim = cycle(i, float(t), q)
             except Exception as exc:
                 reason, code, error = f"the controller raised {_describe(exc)}", EXIT_FAILED, exc
                 break
@@ -385,6 +404,14 @@ def run(
         "reference_sign": cycle.sign,
         "arm": type(arm).__name__,
     }
+    records: dict[str, NDArray[Any]] = {
+        "compute_ns": compute[:done].copy(),
+        "period_ns": periods[:done].copy(),
+        "lateness_ns": lateness[:done].copy(),
+    }
+    if cycle.constraints is not None:
+        meta["constraints"] = cycle.constraints.report(0, rec_flags[:done])
+        records.update({k: v[:done].copy() for k, v in cycle.constraints.records(0).items()})
     if reason is not None:
         meta["interrupted"] = reason
     trace = Trace(
@@ -398,11 +425,7 @@ def run(
         rec_smin[:done].copy(),
         meta,
         limit_flags=rec_flags[:done].copy(),
-        records={
-            "compute_ns": compute[:done].copy(),
-            "period_ns": periods[:done].copy(),
-            "lateness_ns": lateness[:done].copy(),
-        },
+        records=records,
     )
     if done >= 2:
         from dqlqr.metrics import metrics

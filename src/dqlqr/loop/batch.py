@@ -33,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from dqlqr import dualquat as dq
 from dqlqr import rows, sign
+from dqlqr.constraints import ConstraintStage, Obstacle, check_start
 from dqlqr.control import AffineLaw, BatchPseudoinverse, Controller, Pseudoinverse
 from dqlqr.disturbance import BaseDrift
 from dqlqr.dualquat import HMC, ONE
@@ -61,7 +62,7 @@ def simulate(
     """One closed-loop run: :func:`simulate_many` with a batch of one.
 
     ``options`` are :func:`simulate_many`'s (``disturbance``, ``progress``, ``limits``,
-    ``posture``, ``align_reference``, ``plant``).
+    ``obstacles``, ``posture``, ``align_reference``, ``plant``).
 
     Raises
     ------
@@ -86,6 +87,7 @@ def simulate_many(
     disturbance: BaseDrift | None = None,
     progress: Callable[[int, int], None] | None = None,
     limits: JointLimits | None = None,
+    obstacles: Sequence[Obstacle] = (),
     posture: NullspacePosture | None = None,
     align_reference: bool = True,
     plant: Plant | None = None,
@@ -115,7 +117,12 @@ def simulate_many(
     limits
         Joint limits to enforce (:meth:`dqlqr.limits.JointLimits.from_robot`), or None (the
         paper's simulation has none). How often each engaged goes to ``meta["limits"]`` and
-        :attr:`Trace.limit_flags`.
+        :attr:`Trace.limit_flags`; with ``method = "qp"`` (and with obstacles) the constraint
+        stage of :mod:`dqlqr.constraints` (its report in ``meta["constraints"]``, the distances
+        and active rows in the trace's records).
+    obstacles
+        Planes and spheres (:class:`dqlqr.constraints.Plane`, ...): the avoided ones are rows of
+        the constraint stage, every one's distances are recorded.
     posture
         A null-space posture term for redundant arms, or None.
     align_reference
@@ -149,6 +156,8 @@ def simulate_many(
     if limits is not None:
         for i, q in enumerate(starts):
             limits.check_start(q, "q0" if len(starts) == 1 else f"q0[{i}]")
+    for q in starts:
+        check_start(robot, q, list(obstacles))
     failed: list[RunError | None] = [None] * len(controllers)
     for i, c in enumerate(controllers):
         try:
@@ -158,7 +167,10 @@ def simulate_many(
                 raise
             failed[i] = exc
     h_base = disturbance.pose(t) if disturbance is not None and not disturbance.is_zero else None
-    loop = _Loop(robot, controllers, trajectory, t, h_base, limits, posture, plant, failed)
+    stage = None
+    if limits is not None or obstacles:
+        stage = ConstraintStage(robot, limits, list(obstacles), len(controllers), t.size, step)
+    loop = _Loop(robot, controllers, trajectory, t, h_base, stage, posture, plant, failed)
     loop.start(starts, align_reference)
     n = len(t) - 1
     # small matrices: one BLAS thread (a thread hand-off costs more than the arithmetic, and
@@ -261,14 +273,15 @@ class _Loop:
         trajectory: Trajectory,
         t: Array,
         h_base: Array | None,
-        limits: JointLimits | None,
+        constraints: ConstraintStage | None,
         posture: NullspacePosture | None,
         plant: Plant | None,
         failed: list[RunError | None],
     ) -> None:
         self.robot, self.controllers, self.t = robot, controllers, t
         self.step_s = float(t[1] - t[0])
-        self.h_base, self.limits, self.posture = h_base, limits, posture
+        self.h_base, self.constraints, self.posture = h_base, constraints, posture
+        self.limits = constraints.limits if constraints is not None else None
         self.plant = plant if plant is not None else KinematicPlant()
         self.failed = failed
         self.first_failure: RunError | None = next((f for f in failed if f is not None), None)
@@ -365,11 +378,9 @@ class _Loop:
             e, h, J, N, b, qdot, smin = self._many(k, j, q)
         if not math.isfinite(_ADD(qdot, axis=None)):  # any NaN or infinity makes it one
             self._fail(k, qdot)
-        if self.posture is not None or self.limits is not None:
-            for i in range(q.shape[0]):
-                qdot[i], self.flags[i, k] = joint_stage(
-                    robot, q[i], qdot[i], J[i], self.posture, self.limits, self.step_s
-                )
+        qdot = joint_stage(
+            robot, k, q, qdot, J, N, b, self.posture, self.constraints, self.flags[:, k]
+        )
         if self.any_failed:
             qdot[~self.alive] = 0.0  # a failed run stays where it stopped
         self.q_rec[k] = q
@@ -477,6 +488,9 @@ class _Loop:
                 "limits": limits_report(
                     self.robot, self.limits, self.flags[i], self.qdot_rec[:, i]
                 ),
+                "constraints": None
+                if self.constraints is None
+                else self.constraints.report(i, self.flags[i]),
             }
             trace = Trace(
                 self.t,
@@ -489,7 +503,10 @@ class _Loop:
                 self.smin_rec[:, i],
                 meta,
                 limit_flags=self.flags[i],
-                records={name: a[i] for name, a in records.items()},
+                records={
+                    **{name: a[i] for name, a in records.items()},
+                    **(self.constraints.records(i) if self.constraints is not None else {}),
+                },
                 u_arm=self.uarm_rec[:, i],
             )
             trace.meta["metrics"] = metrics(trace)
@@ -558,21 +575,26 @@ def run_step(
 
 def joint_stage(
     robot: Robot,
+    k: int,
     q: Array,
     qdot: Array,
     J: Array,
+    N: Array,
+    b: Array,
     posture: NullspacePosture | None,
-    limits: JointLimits | None,
-    step: float,
-) -> tuple[Array, int]:
-    """What follows the pseudo-inverse in one run's step, before the plant: the null-space
-    posture term, then the joint limits over the period ``step``; ``(qdot, limit flags)``."""
-    flag = 0
+    constraints: ConstraintStage | None,
+    flags: NDArray[np.int8],
+) -> Array:
+    """What follows the pseudo-inverse in a step, before the plant, for ``m`` runs (rows): the
+    null-space posture term, then the constraint stage (limits and obstacles,
+    :class:`dqlqr.constraints.ConstraintStage`, at its record row ``k``; ``flags (m,)`` gets
+    each run's bits). The offline loop's and the live loop's (a batch of one); ``qdot (m, nv)``.
+    """
     if posture is not None:
-        qdot = qdot + posture.velocity(robot, q, J)
-    if limits is not None:
-        qdot, flag = limits.apply(q, qdot, step)
-    return qdot, flag
+        qdot = qdot + np.array([posture.velocity(robot, q[i], J[i]) for i in range(q.shape[0])])
+    if constraints is not None:
+        qdot = constraints.apply(k, q, qdot, N, b, flags)
+    return qdot
 
 
 def limits_report(

@@ -19,6 +19,8 @@ from numpy.typing import NDArray
 
 from dqlqr import dualquat as dq
 from dqlqr import section4
+from dqlqr.constraints import Obstacle
+from dqlqr.constraints.obstacles import COMMON_KEYS, KIND_KEYS
 from dqlqr.control import (
     Controller,
     FeedforwardController,
@@ -63,6 +65,10 @@ TRAJECTORIES: tuple[str, ...] = ("paper", "csv", "npz")
 PLANTS: tuple[str, ...] = ("kinematic", "dynamic")
 
 
+#: The keys of an ``[[obstacles]]`` table.
+OBSTACLE_KEYS: tuple[str, ...] = COMMON_KEYS + tuple(k for ks in KIND_KEYS.values() for k in ks)
+
+
 #: Every table of a scenario file and its keys.
 SCHEMA: dict[str, tuple[str, ...]] = {
     "robot": ("name", "urdf", "frame", "package_dirs", "locked_joints", "q0"),
@@ -80,9 +86,22 @@ SCHEMA: dict[str, tuple[str, ...]] = {
         "replan",
     ),
     "disturbance": ("linear", "angular", "modelled"),
-    "limits": ("enforce", "velocity", "velocity_scale", "position", "lower", "upper"),
+    "limits": (
+        "enforce",
+        "method",
+        "solver",
+        "position_gain",
+        "acceleration",
+        "velocity",
+        "velocity_scale",
+        "position",
+        "lower",
+        "upper",
+    ),
     "posture": ("gain", "q_home"),
     "plant": ("kind", "step", "inner", "bandwidth", "torque_limits", "latency", "noise", "seed"),
+    # an array of tables, [[obstacles]]: the keys of every kind (each kind checks its own)
+    "obstacles": OBSTACLE_KEYS,
 }
 
 
@@ -144,6 +163,10 @@ class Scenario:
     window, replan
         LQR only: plan over a window of ``window`` s replanned every ``replan`` s
         (:mod:`dqlqr.planner.receding`), or None (the full horizon, planned once).
+    obstacles
+        The ``[[obstacles]]`` (:class:`~dqlqr.constraints.Plane`,
+        :class:`~dqlqr.constraints.Sphere`),
+        their arm spheres resolved (the tool frame by default); none in the paper's.
     """
 
     robot: Robot
@@ -167,6 +190,7 @@ class Scenario:
     plant: DynamicPlant | None = None
     window: float | None = None
     replan: float | None = None
+    obstacles: tuple[Obstacle, ...] = ()
 
     def __post_init__(self) -> None:
         # q0 as given: nv joint angles or nq coordinates (Robot.check_q); stored as nq
@@ -490,6 +514,7 @@ class Scenario:
             "plant": {"kind": "kinematic"} if self.plant is None else self.plant.describe(),
             "window": self.window,
             "replan": self.replan,
+            "obstacles": [o.describe() for o in self.obstacles],
         }
 
 

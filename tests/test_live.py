@@ -244,3 +244,23 @@ def test_cli_json(short, tmp_path):
     assert code == 2 and "--arm: expected one of sim" in err
     code, _, err = run_cli(["run", "paper", "--duration", "5"], tmp_path)
     assert code == 2 and "--duration: 5 s is longer" in err
+
+
+def test_the_live_loop_runs_the_constraint_stage(short):
+    # the URDF's velocity limits at a quarter: the paper's run goes over them, the stage holds it
+    scn = short.with_overrides(limits=True)
+    import dataclasses
+
+    from dqlqr.limits import JointLimits
+
+    limits = JointLimits.from_robot(scn.robot, velocity_scale=0.25)
+    scn = dataclasses.replace(scn, limits=limits)
+    res = live.run(scn, live.make_arm("sim", scn), rate=500, duration=1.0)
+    assert res.exit_code == 0
+    vmax = 0.25 * scn.robot.velocity_limits
+    assert np.all(np.abs(res.trace.qdot) <= vmax * (1 + 1e-9))
+    report = res.trace.meta["constraints"]
+    assert report["active_steps"] > 10
+    offline = scn.simulate()
+    assert offline.meta["constraints"]["active_steps"] > 10
+    assert "constraint_joints" in res.trace.records

@@ -410,6 +410,8 @@ def run(
         "lateness_ns": lateness[:done].copy(),
     }
     if cycle.constraints is not None:
+        # the active rows worked out after the run, as offline (flags updated in place)
+        cycle.constraints.finish(rec_q[:done, None], rec_qdot[:done, None], rec_flags[None, :done])
         meta["constraints"] = cycle.constraints.report(0, rec_flags[:done])
         records.update({k: v[:done].copy() for k, v in cycle.constraints.records(0).items()})
     if reason is not None:

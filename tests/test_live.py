@@ -264,3 +264,15 @@ def test_the_live_loop_runs_the_constraint_stage(short):
     offline = scn.simulate()
     assert offline.meta["constraints"]["active_steps"] > 10
     assert "constraint_joints" in res.trace.records
+
+
+def test_view_shows_the_arm_from_another_process(tmp_path):
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    proc = subprocess.run(
+        [sys.executable, "-m", "dqlqr_cli.app", "run", "paper", "--horizon", "0.5",
+         "--rate", "100", "--view", "--json"],
+        capture_output=True, env=env, text=True, cwd=tmp_path, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "meshcat: http://127.0.0.1:" in proc.stderr
+    assert json.loads(proc.stdout)["timing"]["cycles"] > 10

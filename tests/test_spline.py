@@ -114,3 +114,20 @@ def test_cli_simulate_plays_a_schedule_of_another_step(tmp_path, paper):
     base = paper.simulate().meta["metrics"]
     assert abs(got["metrics"]["error"] / base["error"] - 1) < 0.01
     assert got["steps"] == 3000
+
+
+def test_command_at_a_knot_is_the_grid_command(paper):
+    ctrl = paper.controller()
+    q = paper.q0
+    h, J = paper.robot.pose_and_jacobian(q)
+    k = 1234
+    h_d, dh_d = paper.trajectory.sample(k * paper.step)
+    on_grid = ctrl.command(k, h, J, h_d, dh_d)
+    at_time = ctrl.command_at(k * paper.step, h, J, h_d, dh_d)
+    np.testing.assert_allclose(at_time.u, on_grid.u, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(at_time.qdot, on_grid.qdot, rtol=1e-12, atol=1e-15)
+    # between knots: between the two neighbours' commands
+    mid = ctrl.command_at((k + 0.5) * paper.step, h, J, h_d, dh_d)
+    nxt = ctrl.command(k + 1, h, J, h_d, dh_d)
+    lo, hi = np.minimum(on_grid.u, nxt.u), np.maximum(on_grid.u, nxt.u)
+    assert np.all(mid.u >= lo - 1e-9) and np.all(mid.u <= hi + 1e-9)

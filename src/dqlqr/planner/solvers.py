@@ -196,6 +196,74 @@ def plan(
         )[0]
 
 
+def plan_window(
+    trajectory: Trajectory,
+    weights: Weights,
+    start: float,
+    end: float,
+    step: float,
+    solver: str = "euler",
+    disturbance: ModelledDisturbance | None = None,
+) -> Schedule:
+    r"""Eq. (13) backwards over the window ``[start, end]``, from ``P(end) = S``, ``xi(end) = 0``.
+
+    The receding horizon's replan (:mod:`dqlqr.planner.receding`): the grid is
+    ``start + k step``, ``k = 0..M``, ``M = round((end - start) / step)``, and the schedule's
+    times are relative to ``start`` (its ``t_0 = 0``; ``meta["window"]`` is ``[start, end]``).
+    ``"euler"`` and ``"rk4"`` only (the lsoda solver's interpolant of ``A, c`` is built for
+    ``[0, t_f]``). Nothing is hashed: a window is planned and played in the same run. With the
+    same grid points, a window ending at the horizon is the tail of :func:`plan`'s schedule
+    (to rounding: ``start + k step`` and ``(j + k) step`` may differ in the last bit).
+
+    Raises
+    ------
+    InputError
+        For another solver, or a window of less than one step.
+    RunError
+        If the solution is not finite.
+    """
+    if solver not in ("euler", "rk4"):
+        raise InputError.about(
+            "solver", f"a receding-horizon window is planned with 'euler' or 'rk4', got {solver!r}"
+        )
+    m = round((end - start) / step)
+    if m < 1:
+        raise InputError.about(
+            "window", f"[{start:g}, {end:g}] s is shorter than one step of {step:g} s"
+        )
+    t: Array = np.asarray(start + np.arange(m + 1) * step, dtype=np.float64)
+    h_d, dh_d = trajectory.sample(t)
+    with np.errstate(over="ignore", invalid="ignore"):
+        if solver == "euler":
+            P_up, xis = _euler(h_d, dh_d, t, disturbance, [weights], step)
+            P_up, xi = P_up[0], xis[0]
+        else:
+            A, c = error_dynamics_on(t, h_d, dh_d, disturbance)
+            tm = t[:-1] + 0.5 * step
+            _, _, Am, cm = dynamics_on(trajectory, disturbance, tm)
+            Q, Rinv = weights.q.at(t), _inverse(weights.r.at(t))
+            P, xi = _rk4(A, c, Q, Rinv, Am, cm, weights.q.at(tm), _inverse(weights.r.at(tm)),
+                         weights.S, step)  # fmt: skip
+            P_up = P[:, IU0, IU1]
+    if not (np.isfinite(P_up).all() and np.isfinite(xi).all()):
+        raise RunError(
+            f"solver {solver!r} diverged in the window [{start:g}, {end:g}] s: P or xi is not "
+            f"finite; the Riccati equation is too stiff for this step ({step:g} s)"
+        )
+    meta = {
+        "format_version": FORMAT_VERSION,
+        "solver": solver,
+        "step": step,
+        "horizon": m * step,
+        "n_steps": m,
+        "window": [float(start), float(end)],
+        "weights": weights.describe(),
+    }
+    rinv_const, rinv_up = _rinv_parts(weights, t)
+    rel = np.asarray(t - start, dtype=np.float64)
+    return Schedule.from_upper(rel, P_up, xi, rinv_const, rinv_up, meta)
+
+
 def plan_many(
     trajectory: Trajectory,
     weights: Sequence[Weights],
@@ -403,16 +471,31 @@ def _euler(
             half_rinv_c = np.stack(
                 [0.5 * step * _inverse(w.r.at(tc)) for w in weights], axis=1
             )  # (m, B, 8, 8)
-        for j in range(m - 1, -1, -1):
-            if rinv_rows is not None:
-                np.multiply(rinv_rows, p[:, :8, :], out=top)
-            else:
-                np.matmul(half_rinv if r_const else half_rinv_c[j], p[:, :8, :], out=top)
-            np.subtract(aa[j], top, out=top)
-            np.matmul(p, mat, out=y)
-            p = buf[j]
-            np.add(y, y.transpose(0, 2, 1), out=p)
-            p += qa[0, j] if shared_q else qa[j]
+        if nb == 1:
+            # one weight (a plan, a receding-horizon window): the same arithmetic on 2-d views,
+            # the same bits, without the batched matmul's fixed cost (a third of a step here)
+            p1, top1, mat1, y1 = p[0], top[0], mat[0], y[0]
+            for j in range(m - 1, -1, -1):
+                if rinv_rows is not None:
+                    np.multiply(rinv_rows[0], p1[:8], out=top1)
+                else:
+                    np.matmul(half_rinv[0] if r_const else half_rinv_c[j, 0], p1[:8], out=top1)
+                np.subtract(aa[j], top1, out=top1)
+                np.matmul(p1, mat1, out=y1)
+                p1 = buf[j, 0]
+                np.add(y1, y1.T, out=p1)
+                p1 += qa[0, j]
+        else:
+            for j in range(m - 1, -1, -1):
+                if rinv_rows is not None:
+                    np.multiply(rinv_rows, p[:, :8, :], out=top)
+                else:
+                    np.matmul(half_rinv if r_const else half_rinv_c[j], p[:, :8, :], out=top)
+                np.subtract(aa[j], top, out=top)
+                np.matmul(p, mat, out=y)
+                p = buf[j]
+                np.add(y, y.transpose(0, 2, 1), out=p)
+                p += qa[0, j] if shared_q else qa[j]
         P_up[:, lo:hi] = np.swapaxes(buf[:m, :, IU0, IU1], 0, 1)
         xis[:, lo:hi] = np.swapaxes(buf[:m, :, :8, 8], 0, 1)
         state[:] = buf[0]

@@ -75,7 +75,16 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     "time": ("horizon", "step"),
     "trajectory": ("kind", "path", "sign", "center", "amplitude", "orientation_offset"),
     "weights": ("s", "q", "r"),
-    "controller": ("kind", "k", "solver", "feedforward", "threshold", "damping"),
+    "controller": (
+        "kind",
+        "k",
+        "solver",
+        "feedforward",
+        "threshold",
+        "damping",
+        "window",
+        "replan",
+    ),
     "disturbance": ("linear", "angular", "modelled"),
     "limits": (
         "enforce",
@@ -163,6 +172,9 @@ class Scenario:
         The dynamic plant the commands drive (:class:`~dqlqr.loop.plant.DynamicPlant`, or its
         MuJoCo sibling :class:`~dqlqr.loop.mujoco.MujocoPlant`), or None for the paper's
         kinematic one.
+    window, replan
+        LQR only: plan over a window of ``window`` s replanned every ``replan`` s
+        (:mod:`dqlqr.planner.receding`), or None (the full horizon, planned once).
     obstacles
         The ``[[obstacles]]`` (:class:`~dqlqr.constraints.Plane`,
         :class:`~dqlqr.constraints.Sphere`),
@@ -188,6 +200,8 @@ class Scenario:
     limits: JointLimits | None = None
     posture: NullspacePosture | None = None
     plant: DynamicPlant | None = None
+    window: float | None = None
+    replan: float | None = None
     obstacles: tuple[Obstacle, ...] = ()
 
     def __post_init__(self) -> None:
@@ -333,15 +347,17 @@ class Scenario:
             disturbance=self.modelled_disturbance,
         )
 
-    def check_schedule(self, schedule: Schedule) -> None:
+    def check_schedule(self, schedule: Schedule, *, any_step: bool = False) -> None:
         """Raise :class:`ScheduleError` unless ``schedule`` was planned for this scenario.
 
         The message says which part differs: step, horizon, reference, weights, disturbance.
+        With ``any_step``, a schedule planned on another step of the same horizon passes (the
+        controller then plays it between its knots, :mod:`dqlqr.planner.spline`).
         """
         schedule.check_matches(
             self.trajectory,
             self.weights,
-            step=self.step,
+            step=schedule.step if any_step else self.step,
             horizon=self.horizon,
             disturbance=self.modelled_disturbance,
         )
@@ -349,14 +365,28 @@ class Scenario:
     def controller(self, schedule: Schedule | None = None) -> Controller:
         """The scenario's controller; an LQR one plans its schedule unless one is given.
 
-        A given schedule is checked against the scenario (:meth:`check_schedule`).
+        A given schedule is checked against the scenario (:meth:`check_schedule`; it may be
+        planned on another step of the horizon). An LQR controller answers at any time of the
+        horizon (:class:`~dqlqr.planner.spline.ScheduleSpline`).
         """
+        if self.controller_kind == "lqr" and self.window is not None:
+            if schedule is not None:
+                raise ScheduleError(
+                    "schedule: a receding-horizon controller ([controller] window) plans its "
+                    "own windows; it plays no schedule"
+                )
+            return self.receding_controller()
         if self.controller_kind == "lqr":
+            from dqlqr.planner.spline import ScheduleSpline
+
             if schedule is None:
                 schedule = self.plan()
             else:
-                self.check_schedule(schedule)
-            return LQRController(schedule, pinv=self.pseudoinverse())
+                self.check_schedule(schedule, any_step=True)
+            spline = ScheduleSpline(
+                schedule, self.trajectory, self.weights, self.modelled_disturbance
+            )
+            return LQRController(schedule, pinv=self.pseudoinverse(), spline=spline)
         if schedule is not None:
             raise ScheduleError(
                 f"schedule: only the lqr controller plays a schedule, this scenario's "
@@ -367,6 +397,24 @@ class Scenario:
         return FeedforwardController(
             self.k, feedforward=self.feedforward, pinv=self.pseudoinverse()
         )
+
+    def receding_controller(self) -> Controller:
+        """The receding-horizon DQ-LQR controller of ``[controller] window`` and ``replan``
+        (``replan`` defaults to the step: a replan every period)."""
+        from dqlqr.planner.receding import RecedingHorizon, RecedingLQRController
+
+        assert self.window is not None
+        receding = RecedingHorizon(
+            self.trajectory,
+            self.weights,
+            window=min(self.window, self.horizon),
+            replan=self.step if self.replan is None else self.replan,
+            step=self.step,
+            horizon=self.horizon,
+            solver=self.solver,
+            disturbance=self.modelled_disturbance,
+        )
+        return RecedingLQRController(receding, pinv=self.pseudoinverse())
 
     def pseudoinverse(self) -> Pseudoinverse:
         """The pseudo-inverse of ``N`` with this scenario's threshold and damping."""
@@ -486,6 +534,8 @@ class Scenario:
             "limits": None if self.limits is None else self.limits.describe(),
             "posture": None if self.posture is None else self.posture.describe(),
             "plant": {"kind": "kinematic"} if self.plant is None else self.plant.describe(),
+            "window": self.window,
+            "replan": self.replan,
             "obstacles": [o.describe() for o in self.obstacles],
         }
 

@@ -28,7 +28,12 @@ from dqlqr_cli.outputs import Outputs
 def run(
     scenario: ScenarioArg = "paper",
     arm: Annotated[
-        str, typer.Option("--arm", help="The arm: sim (the scenario's plant on the wall clock).")
+        str,
+        typer.Option(
+            "--arm",
+            help="The arm: sim (the scenario's plant on the wall clock) or mujoco (the arm in "
+            "MuJoCo stepped to the wall clock: pip install dqlqr[mujoco]).",
+        ),
     ] = "sim",
     rate: Annotated[float, typer.Option("--rate", help="Control cycles per second (Hz).")] = 1000.0,
     duration: Annotated[

@@ -401,6 +401,14 @@ class MujocoPlant(DynamicPlant):
         self._rec["contacts"] = np.zeros((m, K), dtype=np.int64)
         self._rec["penetration"] = np.zeros((m, K))
         self._pairs: list[dict[str, int]] = [{} for _ in range(m)]
+        # per geom, for the pair table: its link's name, or an obstacle's own (world geoms)
+        obj = mujoco.mjtObj
+        self._geom_name = [
+            str(mujoco.mj_id2name(model, obj.mjOBJ_GEOM, g) or "world")
+            if model.geom_bodyid[g] == 0
+            else str(mujoco.mj_id2name(model, obj.mjOBJ_BODY, model.geom_bodyid[g]))
+            for g in range(model.ngeom)
+        ]
         self._measure()
 
     def apply(self, qdot: Array, step: float) -> None:
@@ -428,15 +436,15 @@ class MujocoPlant(DynamicPlant):
         return out
 
     def describe(self, run: int | None = None) -> dict[str, Any]:
-        """The dynamic plant's description with MuJoCo's integrator and the obstacles; after
-        a run, for run ``run``, its contact summary (:func:`dqlqr.metrics.contact_summary`)."""
+        """The dynamic plant's description with MuJoCo's integrator, whether contacts are
+        modelled and the obstacles' names; after a run, for run ``run``, its contact summary
+        (``contacts``, :func:`dqlqr.metrics.contact_summary`) and the touching pairs with the
+        number of plant steps each touched (``contact_pairs``)."""
         out = super().describe(run)
         out["integrator"] = f"MuJoCo {self.integrator}"
         out["engine"] = f"mujoco {_mujoco().__version__}"
         out["contacts_modelled"] = self.contacts
-        out["obstacles"] = [
-            o.describe() if hasattr(o, "describe") else str(o) for o in self.obstacles
-        ]
+        out["obstacles"] = [str(getattr(o, "name", o)) for o in self.obstacles]
         if run is not None and hasattr(self, "_datas"):
             from dqlqr.metrics import contact_summary
 
@@ -448,9 +456,6 @@ class MujocoPlant(DynamicPlant):
         return out
 
     # ------------------------------------------------------------------ the arm
-
-    def true_state(self) -> tuple[Array, Array]:
-        return self.q.copy(), self.v.copy()
 
     def advance_with_torque(self, tau: Array, n_substeps: int) -> None:
         """Integrate the arm under the joint torques ``tau (m, nv)`` (no inner loop, no
@@ -524,21 +529,17 @@ class MujocoPlant(DynamicPlant):
 
     def _contacts(self, r: int, d: Any) -> tuple[int, float]:
         """The contacts of run ``r`` now: how many, the deepest penetration (m), and each
-        touching pair counted once per plant step into the run's pair table."""
+        touching pair (``"link/link"``, ``"obstacle/link"``) counted once into the run's pair
+        table."""
         n = int(d.ncon)
         if n == 0:
             return 0, 0.0
-        contact = d.contact
-        model, mujoco = self._model, self._mj
+        contact, names = d.contact, self._geom_name
         pairs = self._pairs[r]
-        for g1, g2 in zip(contact.geom1[:n], contact.geom2[:n], strict=True):
-            a = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, model.geom_bodyid[g1])
-            b = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, model.geom_bodyid[g2])
-            if model.geom_bodyid[g1] == 0:
-                a = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g1) or "world"
-            if model.geom_bodyid[g2] == 0:
-                b = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g2) or "world"
-            key = f"{a}/{b}"
+        for key in {
+            f"{names[g1]}/{names[g2]}"
+            for g1, g2 in zip(contact.geom1[:n], contact.geom2[:n], strict=True)
+        }:
             pairs[key] = pairs.get(key, 0) + 1
         return n, max(0.0, -float(np.min(contact.dist[:n])))
 

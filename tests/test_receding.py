@@ -189,3 +189,19 @@ def test_a_receding_plan_on_a_stream_fed_ahead():
     assert worst < 1e-6  # measured 7.7e-10: the spline's end condition, 0.1 s past the window
     with pytest.raises(TrajectoryError, match="not arrived yet"):
         streamed.plan(13)  # [1.3, 1.8] s, samples up to 1.7 s
+
+
+def test_the_live_law_plans_each_window_once_the_next_one_ahead(short):
+    ctrl = _receding(short, 0.2, 0.05)
+    rh = ctrl.receding
+    h_d, dh_d = short.trajectory.sample(0.0)
+    times = np.arange(0.0, 1.0, 0.004)
+    laws = [ctrl.law_at(float(t), h_d, dh_d) for t in times]
+    rh.window_of(19)  # the last, prefetched: waited for
+    assert rh.replans == 20
+    fresh = _receding(short, 0.2, 0.05)  # no prefetch: each window planned when asked
+    for t, (G, f) in zip(times[::25], laws[::25], strict=True):
+        j = fresh.receding.index(float(t))
+        G2, f2 = fresh.receding.spline_of(j).law_at_one(float(t))
+        np.testing.assert_array_equal(G, G2)
+        np.testing.assert_array_equal(f, f2)

@@ -34,6 +34,7 @@ import gc
 import math
 import os
 import signal
+import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -146,6 +147,19 @@ def realtime_priority(requested: bool, report: dict[str, Any]) -> Iterator[None]
         if report["granted"]:
             with contextlib.suppress(OSError):
                 setter(0, before, before_param)
+
+
+@contextlib.contextmanager
+def short_switch(interval: float = 1e-4) -> Iterator[None]:
+    """The interpreter's thread switch interval at ``interval`` s in the block (default 5 ms):
+    a worker thread (a receding-horizon replan) then hands the loop the GIL within 0.1 ms of
+    its wake-up instead of 5 ms."""
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(interval)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(old)
 
 
 @contextlib.contextmanager
@@ -317,7 +331,7 @@ def run(
     last_command: Array = zeros
     # a non-finite command is refused below, not warned about on the way
     errstate = np.errstate(over="ignore", invalid="ignore")
-    with sigint_flag(flag), realtime_priority(realtime, rt), no_gc(), errstate:
+    with sigint_flag(flag), realtime_priority(realtime, rt), no_gc(), errstate, short_switch():
         start = clock()
         prev_wake = 0
         slot = 0  # cycle i runs in the slot [start + slot period, + period)

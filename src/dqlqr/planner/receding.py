@@ -22,6 +22,8 @@ window's knots exactly) and in the live loop (at any time, the window's
 from __future__ import annotations
 
 import math
+import threading
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -106,11 +108,15 @@ class RecedingHorizon:
         check_step(solver, weights, float(horizon), float(step))
         self.replans = 0
         self._cache: dict[int, tuple[Schedule, ScheduleSpline | None]] = {}
+        self._lock = threading.Lock()
+        self._pending: dict[int, Future[tuple[Schedule, ScheduleSpline | None]]] = {}
+        self._pool: ThreadPoolExecutor | None = None
+        self.last = (self.n_horizon - 1) // self.n_replan
 
     def index(self, t: float) -> int:
         """The replan ``j`` whose window plays at time ``t``: ``floor(t / R)``."""
         j = math.floor(t / self.replan + 1e-9)
-        return min(max(j, 0), (self.n_horizon - 1) // self.n_replan)
+        return min(max(j, 0), self.last)
 
     def plan(self, j: int) -> Schedule:
         """Window ``j``: Eq. (13) over ``[j R, min(j R + W, t_f)]`` (grid steps, exactly)."""
@@ -127,30 +133,62 @@ class RecedingHorizon:
             self.disturbance,
         )
 
+    def _keep(self, j: int, hit: tuple[Schedule, ScheduleSpline | None]) -> None:
+        with self._lock:
+            self._cache[j] = hit
+            for old in [k for k in self._cache if k < j - 1]:
+                del self._cache[old]
+
     def window_of(self, j: int) -> Schedule:
         """Window ``j``'s schedule, planned on first use (the last two are kept)."""
         hit = self._cache.get(j)
         if hit is None:
-            hit = (self.plan(j), None)
-            self._cache[j] = hit
-            for old in [k for k in self._cache if k < j - 1]:
-                del self._cache[old]
+            hit = self._waited(j) or (self.plan(j), None)
+            self._keep(j, hit)
         return hit[0]
+
+    def _spline(self, j: int, schedule: Schedule) -> ScheduleSpline:
+        spline = ScheduleSpline(
+            schedule,
+            self.trajectory,
+            self.weights,
+            self.disturbance,
+            offset=j * self.n_replan * self.step,
+        )
+        spline.law_at_one(j * self.n_replan * self.step)  # its slopes, now
+        return spline
 
     def spline_of(self, j: int) -> ScheduleSpline:
         """Window ``j`` at any time (its :class:`ScheduleSpline`, on the loop's clock)."""
-        schedule = self.window_of(j)
-        spline = self._cache[j][1]
-        if spline is None:
-            spline = ScheduleSpline(
-                schedule,
-                self.trajectory,
-                self.weights,
-                self.disturbance,
-                offset=j * self.n_replan * self.step,
-            )
-            self._cache[j] = (schedule, spline)
-        return spline
+        hit = self._cache.get(j)
+        if hit is None or hit[1] is None:
+            got = hit or self._waited(j)
+            schedule = got[0] if got is not None else self.plan(j)
+            spline = got[1] if got is not None else None
+            hit = (schedule, spline if spline is not None else self._spline(j, schedule))
+            self._keep(j, hit)
+        assert hit[1] is not None
+        return hit[1]
+
+    def prefetch(self, j: int) -> None:
+        """Plan window ``j`` (and its spline's slopes) on a worker thread, unless it is planned
+        or under way: a live loop asks for the next window while it plays this one, so that
+        the replan runs in the periods' idle time instead of inside the cycle that needs it."""
+        if j > self.last or j in self._cache or j in self._pending:
+            return
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="dqlqr-replan")
+
+        def build() -> tuple[Schedule, ScheduleSpline | None]:
+            schedule = self.plan(j)
+            return schedule, self._spline(j, schedule)
+
+        self._pending[j] = self._pool.submit(build)
+
+    def _waited(self, j: int) -> tuple[Schedule, ScheduleSpline | None] | None:
+        """A prefetched window ``j``, waited for; None if none was asked for."""
+        future = self._pending.pop(j, None)
+        return None if future is None else future.result()
 
     def describe(self) -> dict[str, Any]:
         return {
@@ -195,7 +233,7 @@ class RecedingLQRController(Controller):
         f = np.empty((c, 8))
         on_grid = abs(self._play_step - r.step) <= 1e-12 * r.step
         if on_grid:
-            j = np.minimum(k // r.n_replan, (r.n_horizon - 1) // r.n_replan)
+            j = np.minimum(k // r.n_replan, r.last)
             for jj in np.unique(j):
                 rows = np.flatnonzero(j == jj)
                 local = k[rows] - int(jj) * r.n_replan
@@ -209,9 +247,13 @@ class RecedingLQRController(Controller):
         return AffineLaw(G, None, f)
 
     def law_at(self, t: float, h_d: Array, dh_d: Array) -> tuple[Array, Array]:
-        """The law of the window playing at ``t``, between its knots by its spline."""
+        """The law of the window playing at ``t``, between its knots by its spline; the next
+        window is planned meanwhile on a worker thread (:meth:`RecedingHorizon.prefetch`)."""
         r = self.receding
-        return r.spline_of(r.index(t)).law_at_one(t)
+        j = r.index(t)
+        spline = r.spline_of(j)
+        r.prefetch(j + 1)
+        return spline.law_at_one(t)
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), **self.receding.describe(), "replans": self.receding.replans}

@@ -10,8 +10,9 @@ and a side's cost is the median step of the round, the median over rounds.
 
 - ours, the closed loop's step for one run (what ``Controller.command`` does, with ``N`` kept
   for the stage as the loop keeps it): ``robot.pose_and_jacobian``, the error, the K law,
-  ``N = H8-(h_d) C8 J``, the pseudo-inverse, the constraint stage (the rows checked, and the QP
-  with the default solver where one is violated), ``pin.integrate``. "Active": the median over
+  ``N = H8-(h_d) C8 J``, the pseudo-inverse, the constraint stage for one arm
+  (``ConstraintStage.step_one``: the rows checked, and the QP with the default solver where one
+  is violated), ``pin.integrate``. "Active": the median over
   the steps where the stage solved the QP.
 - ours, inactive: the same with the obstacles far away and the URDF's limits (the stage checks
   every row every step and never solves), against today's unconstrained step (no stage).
@@ -79,7 +80,6 @@ def our_loop(
     hc = hminus_c8(target)
     q = Q0.copy()
     h = robot.pose(q)
-    flags = np.zeros(1, dtype=np.int8)
     times, solved, states = [], [], []
     clock = time.perf_counter
     for k in range(n):
@@ -88,11 +88,12 @@ def our_loop(
         b = K_GAIN * (ONE - hc.dot(h))  # -u = k e, Eq. (4) e = 1 - h* h_d
         N = hc.dot(J)
         qdot, _ = pinv.solve(N, b)
+        flag = 0
         if stage is not None:
-            qdot = stage.apply(k, q[None], qdot[None], N[None], b[None], flags)[0]
+            qdot, flag = stage.step_one(k, q, qdot, N, b)
         q_next = pin.integrate(model, q, qdot * step)
         times.append(clock() - start)
-        active = bool(flags[0] & SOLVED)
+        active = bool(flag & SOLVED)
         solved.append(active)
         if active:
             states.append((q, N, b, qdot.copy()))

@@ -176,6 +176,9 @@ class ObstacleRows:
         joint speed (the length of the chain from the joint to the point; infinite past a joint
         that is not revolute), so that ``|J_d qdot| <= reach |qdot|`` without a Jacobian
         (:meth:`surely_hold` uses its largest entry).
+    checks
+        Per avoided pair, ``(pair index, eta, margin, largest reach)``: what
+        :meth:`surely_hold` tests.
     """
 
     def __init__(self, robot: Any, obstacles: tuple[Obstacle, ...] | list[Obstacle]) -> None:
@@ -219,7 +222,7 @@ class ObstacleRows:
         self.reach = np.array(
             [self._reach(self.frame_ids[self._frame_of_pair[j]]) for j in self.avoided]
         ).reshape(-1, self.model.nv)
-        self._checks = [
+        self.checks = [
             (int(j), o.gain, o.margin, float(self.reach[r].max()))
             for r, (j, o) in enumerate(zip(self.avoided, avoid, strict=True))
         ]
@@ -300,7 +303,7 @@ class ObstacleRows:
         :attr:`reach`, ``|J_d qdot| <= R speed`` and ``d(q) >= d(q_e) - R moved``; the row
         holds if ``R speed <= eta (d(q_e) - R moved - margin)``.
         """
-        for j, gain, margin, top in self._checks:
+        for j, gain, margin, top in self.checks:
             if top * speed > gain * (d[j] - top * moved - margin):
                 return False
         return True
@@ -318,14 +321,14 @@ class ObstacleRows:
             points.append(data.oMf[fid].translation.tolist())
         fp = self._frame_of_pair
         d = [self._distance(j, points[n]) for j, n in enumerate(fp)]
-        if not self._checks:
+        if not self.checks:
             return d, None
         # -J_d = -grad' J_p: the rows of the pairs on one frame in one product
-        grads = [self._gradient(j, points[fp[j]]) for j, _, _, _ in self._checks]
-        c = [gain * (d[j] - margin) for j, gain, margin, _ in self._checks]
+        grads = [self._gradient(j, points[fp[j]]) for j, _, _, _ in self.checks]
+        c = [gain * (d[j] - margin) for j, gain, margin, _ in self.checks]
         if len(jacobians) == 1:
             A = np.dot(grads, jacobians[0])
         else:
-            frames = [jacobians[fp[j]] for j, _, _, _ in self._checks]
+            frames = [jacobians[fp[j]] for j, _, _, _ in self.checks]
             A = np.array([np.dot(g, J) for g, J in zip(grads, frames, strict=True)])
         return d, Rows(np.negative(A, out=A), np.array(c))

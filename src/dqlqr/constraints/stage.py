@@ -25,6 +25,7 @@ into the box. The command is never NaN, and the position box always holds.
 from __future__ import annotations
 
 import math
+from operator import le, sub
 from typing import Any
 
 import numpy as np
@@ -128,8 +129,9 @@ class ConstraintStage:
         self.joint_rows = np.zeros((n1, m, robot.nv), dtype=np.int8)
         self.obstacle_rows = np.zeros((n1, m, Pa), dtype=np.int8)
         self.scale = self.method == "scale" and limits is not None
-        # per run, (q, distances) at the last configuration whose distances were computed
-        self._known: list[tuple[list[float], list[float]] | None] = [None] * m
+        # per run, a configuration where every row held: (q, its smallest distance to a
+        # position limit, its obstacle distances), for :meth:`_surely_hold`
+        self._ref: list[tuple[list[float], float, list[float] | None] | None] = [None] * m
         # the check's constants as floats (class notes)
         pos = self.position
         self._pos = (
@@ -155,6 +157,9 @@ class ConstraintStage:
             if self.acceleration is not None
             else None
         )
+        # the bounds of :meth:`_surely_hold` need q to be the joint angles, and no rows that
+        # depend on the step before (acceleration) or come after the scaling
+        self._quick = self._fused and self._da is None and not self.scale
 
     # ------------------------------------------------------------------ the step
 
@@ -166,40 +171,49 @@ class ConstraintStage:
         where that happened. ``N (m, 8, nv)``, ``b (m, 8)``: the task (``b = -u``)."""
         Q, V = q.tolist(), qdot.tolist()
         for i in range(len(Q)):
-            out = self._one(k, i, Q[i], V[i], q, qdot, N, b)
+            out = self._one(k, i, Q[i], V[i], q, qdot, N, b, True)
             if out is not None:
                 qdot[i], flags[i] = out
         return qdot
 
+    def step_one(
+        self, k: int, q: Array, qdot: Array, N: Array, b: Array, run: int = 0
+    ) -> tuple[Array, int]:
+        """:meth:`apply` for one run (a real-time loop's arm): ``q (nq,)``, ``qdot (nv,)``,
+        ``N (8, nv)``, ``b (8,)``; returns ``(qdot, flag bits)``, ``qdot`` itself (and 0) when
+        it satisfies every row."""
+        ql, vl = q.tolist(), qdot.tolist()
+        if self._quick:  # the common step, without a call more
+            ref = self._ref[run]
+            if ref is not None and self._surely_hold(ref, ql, vl):
+                return qdot, 0
+        out = self._one(k, run, ql, vl, q, qdot, N, b, False, checked=True)
+        return (qdot, 0) if out is None else out
+
     def _joints_hold(
-        self, ql: list[float], vl: list[float], prev: list[float], qe: list[float]
-    ) -> tuple[bool, float, float]:
-        """``(hold, speed, moved)``: whether ``qdot`` satisfies the position, velocity and
-        acceleration rows (the same float operations as :meth:`PositionLimit.bounds`, ...),
-        ``sum |qdot_i|`` and ``sum |q_i - qe_i|`` (for :meth:`ObstacleRows.surely_hold`)."""
-        speed = moved = 0.0
+        self, ql: list[float], vl: list[float], prev: list[float]
+    ) -> tuple[bool, float]:
+        """``(hold, speed)``: whether ``qdot`` satisfies the position, velocity and acceleration
+        rows (the same float operations as :meth:`PositionLimit.bounds`, ...), and
+        ``sum |qdot_i|`` (for :meth:`ObstacleRows.surely_hold`)."""
         g = self._g
         if self._fused:  # every joint one coordinate: one pass (the common arm)
-            for x, v, lo, hi, top, e in zip(ql, vl, self._lo, self._hi, self._top, qe, strict=True):
+            for x, v, lo, hi, top in zip(ql, vl, self._lo, self._hi, self._top, strict=True):
                 if v > top or v < -top or v > (hi - x) * g or v < (lo - x) * g:
-                    return False, 0.0, 0.0
-                speed += abs(v)
-                moved += abs(x - e)
+                    return False, 0.0
         else:
             for v, top in zip(vl, self._top, strict=True):
                 if v > top or v < -top:
-                    return False, 0.0, 0.0
-                speed += abs(v)
+                    return False, 0.0
             for iq, iv, lo, hi in self._pos:
                 x, v = ql[iq], vl[iv]
                 if v > (hi - x) * g or v < (lo - x) * g:
-                    return False, 0.0, 0.0
-            moved = sum(abs(x - e) for x, e in zip(ql, qe, strict=True))
+                    return False, 0.0
         if self._da is not None:
             for v, p, da in zip(vl, prev, self._da, strict=True):
                 if v > p + da or v < p - da:
-                    return False, 0.0, 0.0
-        return True, speed, moved
+                    return False, 0.0
+        return True, sum(map(abs, vl))
 
     def objective(self, N: Array, b: Array) -> tuple[Array, Array]:
         """``(H, f)`` of :mod:`dqlqr.constraints.solve`: ``N'N + lambda I`` and ``-N'b``."""
@@ -259,35 +273,49 @@ class ConstraintStage:
         qdot: Array,
         N: Array,
         b: Array,
+        batched: bool,
+        checked: bool = False,
     ) -> tuple[Array, int] | None:
-        """Run ``i`` at step ``k`` (``ql``, ``vl``: its ``q`` and ``qdot`` as floats): None if
-        ``qdot`` satisfies every row (it is used as it is), else ``(qdot, flag bits)``."""
+        """Run ``i`` at step ``k`` (``ql``, ``vl``: its ``q`` and ``qdot`` as floats; ``q``,
+        ``qdot``, ``N``, ``b`` the batch's arrays if ``batched``, else run ``i``'s own;
+        ``checked``: :meth:`_surely_hold` was asked already): None if ``qdot`` satisfies every
+        row (it is used as it is), else ``(qdot, flag bits)``."""
         flag = 0
-        x0 = qdot[i]
+        if batched:  # the run's rows of the batch's arrays
+            q, qdot, N, b = q[i], qdot[i], N[i], b[i]
+        x0 = qdot
         if self.scale:
             assert self.limits is not None
-            x0, flag = self.limits.apply(q[i], x0, self.step)
+            x0, flag = self.limits.apply(q, x0, self.step)
             vl = x0.tolist()
+        if self._quick and not checked:
+            ref = self._ref[i]
+            if ref is not None and self._surely_hold(ref, ql, vl):
+                return None
         prev = self.qdot_prev[i].tolist() if self._da is not None else vl
-        known = self._known[i]
-        qe = known[0] if known is not None else ql
-        hold, speed, moved = self._joints_hold(ql, vl, prev, qe)
+        hold, speed = self._joints_hold(ql, vl, prev)
         hold = hold or self.scale
         rows: Rows | None = None
+        d: list[float] | None = None
         if self.avoids:
             assert self.obstacles is not None
-            if hold and not self._obstacles_hold(i, q[i], ql, speed, moved):
-                rows = self.obstacles.evaluate(q[i])[1]  # not settled: the exact rows
-                assert rows is not None
-                hold = not np.any(rows.A.dot(x0) > rows.c)
-            elif not hold:
-                rows = self.obstacles.evaluate(q[i])[1]
+            if hold:
+                d = self.obstacles.distances(q)
+                if not self.obstacles.surely_hold(d, speed):  # not settled: the exact rows
+                    rows = self.obstacles.evaluate(q)[1]
+                    assert rows is not None
+                    hold = not np.any(rows.A.dot(x0) > rows.c)
+            else:
+                rows = self.obstacles.evaluate(q)[1]
+        if hold and self._quick:
+            slack = min(min(map(sub, self._hi, ql)), min(map(sub, ql, self._lo)))
+            self._ref[i] = (ql, slack, d)
         if hold:
             if self._da is not None:
                 self.qdot_prev[i] = x0
             return (x0, flag) if flag else None
         lo, hi, relaxed = self._box(ql, prev)
-        H, f = self.objective(N[i], b[i])
+        H, f = self.objective(N, b)
         A, c = (rows.A, rows.c) if rows is not None else (None, None)
         x = self.solver.solve(H, f, lo, hi, A, c)
         if x is None:
@@ -304,20 +332,30 @@ class ConstraintStage:
             self.qdot_prev[i] = out_x
         return out_x, flag | SOLVED | relaxed
 
-    def _obstacles_hold(
-        self, i: int, q: Array, ql: list[float], speed: float, moved: float
+    def _surely_hold(
+        self, ref: tuple[list[float], float, list[float] | None], ql: list[float], vl: list[float]
     ) -> bool:
-        """Whether every obstacle row surely holds (:meth:`ObstacleRows.surely_hold`): from the
-        distances last computed for run ``i`` and the joints' way since (``moved``), else from
-        new ones."""
-        assert self.obstacles is not None
-        known = self._known[i]
-        if known is not None and self.obstacles.surely_hold(known[1], speed, moved):
-            return True
-        d = self.obstacles.distances(q)
-        # the joints' way bounds the points' way only where q is the joints' angles
-        self._known[i] = (ql, d) if self._fused else None
-        return self.obstacles.surely_hold(d, speed)
+        """Whether every row surely holds, by bounds from the reference ``ref = (q_e, slack,
+        d)`` (a configuration where every row held, its smallest distance to a position limit
+        and its obstacle distances) and the joints' way since, ``moved = sum |q_i - q_e,i|``:
+        a position row holds if ``max |qdot_i| <= gamma (slack - moved) / tau``, an obstacle
+        row as :meth:`ObstacleRows.surely_hold` says; the velocity rows are checked exactly.
+        Builtins over the joints, no Python loop: the step where nothing is near stays cheap.
+        """
+        qe, slack, d = ref
+        speeds = list(map(abs, vl))
+        if not all(map(le, speeds, self._top)):
+            return False
+        moved = sum(map(abs, map(sub, ql, qe)))
+        if max(speeds) > self._g * (slack - moved):
+            return False
+        if d is not None:
+            assert self.obstacles is not None
+            speed = sum(speeds)
+            for j, gain, margin, top in self.obstacles.checks:  # ObstacleRows.surely_hold
+                if top * speed > gain * (d[j] - top * moved - margin):
+                    return False
+        return True
 
     # ------------------------------------------------------------------ after the run
 

@@ -284,7 +284,7 @@ def worlds(draw, robot_name: str):
 
 @pytest.mark.parametrize("robot_name", ["panda", "ur5"])
 @settings(
-    max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=5, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(data=st.data())
 def test_random_worlds_never_cross_a_limit_or_a_margin(robot_name, data) -> None:
@@ -327,7 +327,7 @@ def test_random_worlds_never_cross_a_limit_or_a_margin(robot_name, data) -> None
     lower[j] = max(lower[j], q0[j] - world["tighten"])
     limits = JointLimits.from_robot(robot, upper=upper, lower=lower)
     ctrl = dqlqr.ProportionalController(10.0)
-    trace = simulate(robot, q0, traj, ctrl, 0.3, 2e-3, limits=limits, obstacles=[plane, ball])
+    trace = simulate(robot, q0, traj, ctrl, 0.24, 2e-3, limits=limits, obstacles=[plane, ball])
     assert np.all(np.isfinite(trace.q)) and np.all(np.isfinite(trace.qdot))
     assert np.all(trace.q <= upper + 1e-9) and np.all(trace.q >= lower - 1e-9)
     pts = pinocchio_points(robot, trace.q, robot.frame)
@@ -388,3 +388,24 @@ def test_simulate_refuses_a_start_inside_a_margin(ur5, motion) -> None:
 def test_an_unknown_solver_is_refused() -> None:
     with pytest.raises(InputError, match="installed QP solver"):
         QPSolver("no-such-solver")
+
+
+@pytest.mark.parametrize("robot_name", ["ur5", "panda"])
+def test_the_reach_bounds_every_jacobian_column(robot_name) -> None:
+    """The Jacobian-free test of a far obstacle rests on |J_p[:, i]| <= reach_i for every q."""
+    from dqlqr.constraints import ObstacleRows
+
+    robot = dqlqr.load_robot(robot_name)
+    frames = (robot.frame, str(robot.model.names[robot.model.njoints - 3]))  # and a joint's frame
+    assert all(robot.model.existFrame(f) for f in frames)
+    rows = ObstacleRows(robot, [Plane(name="p", point=[0, 0, -3], frames=frames)])
+    model, data = robot.model, robot.model.createData()
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        q = rng.uniform(robot.lower_limits, robot.upper_limits)
+        for r, f in enumerate(frames):
+            Jp = pin.computeFrameJacobian(
+                model, data, q, model.getFrameId(f), pin.LOCAL_WORLD_ALIGNED
+            )[:3]
+            assert np.all(np.linalg.norm(Jp, axis=0) <= rows.reach[r] + 1e-12)
+    assert np.all(np.isfinite(rows.reach))

@@ -85,6 +85,7 @@ def test_simulate_json_reports_the_constraints(result: dict[str, Any], folder: P
     c = result["constraints"]
     assert (c["method"], c["solver"]) == ("qp", "daqp")
     assert c["active_steps"] > 50 and c["infeasible_steps"] == 0
+    assert c["position_crossing"] == 0.0  # the kinematic arm
     wall, ball = c["obstacles"]
     assert (wall["name"], wall["margin"], ball["name"], ball["avoid"]) == (
         "wall",
@@ -211,6 +212,7 @@ def test_on_the_dynamic_plant_position_limits_hold_to_the_lag(tmp_path: Path) ->
     # 200 rad/s, 0.1 ms plant steps; 3.3e-3 rad with a latency of 2 periods): the velocity
     # loop's lag carries the joint on after its command drops to the limit's row
     assert 0.0 < over < 2e-3
+    assert trace.meta["constraints"]["position_crossing"] == pytest.approx(over)  # not silent
     assert trace.meta["constraints"]["active_steps"] > 0
 
 

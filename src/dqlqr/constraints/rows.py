@@ -304,7 +304,8 @@ class ObstacleRows:
         holds if ``R speed <= eta (d(q_e) - R moved - margin)``.
         """
         for j, gain, margin, top in self.checks:
-            if top * speed > gain * (d[j] - top * moved - margin):
+            # "not <=": an infinite reach times 0 is NaN, which must not pass
+            if not top * speed <= gain * (d[j] - top * moved - margin):
                 return False
         return True
 

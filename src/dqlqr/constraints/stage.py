@@ -129,6 +129,7 @@ class ConstraintStage:
         self.joint_rows = np.zeros((n1, m, robot.nv), dtype=np.int8)
         self.obstacle_rows = np.zeros((n1, m, Pa), dtype=np.int8)
         self.scale = self.method == "scale" and limits is not None
+        self.crossing = np.zeros(m)  # per run, the largest position crossing (:meth:`finish`)
         # per run, a configuration where every row held: (q, its smallest distance to a
         # position limit, its obstacle distances), for :meth:`_surely_hold`
         self._ref: list[tuple[list[float], float, list[float] | None] | None] = [None] * m
@@ -353,7 +354,8 @@ class ConstraintStage:
             assert self.obstacles is not None
             speed = sum(speeds)
             for j, gain, margin, top in self.obstacles.checks:  # ObstacleRows.surely_hold
-                if top * speed > gain * (d[j] - top * moved - margin):
+                # "not <=": an infinite reach times 0 is NaN, which must not pass
+                if not top * speed <= gain * (d[j] - top * moved - margin):
                     return False
         return True
 
@@ -364,6 +366,10 @@ class ConstraintStage:
         ``q (K, m, nq)`` and ``qdot (K, m, nv)``: the records of :meth:`records` and the flag
         bits of their kinds (:data:`~dqlqr.limits.POSITION`, ...) in ``flags (m, K)``."""
         zero = np.zeros(self.nv)
+        if self.position is not None:  # how far a measured q went past a limit (a lagging plant)
+            x = q[:, :, self.position.idx_q]
+            past = np.maximum(x - self.position.upper, self.position.lower - x)
+            self.crossing = np.maximum(past.max(axis=(0, 2)), 0.0)
         if self.obstacles is not None:
             for k in range(q.shape[0]):
                 for i in range(q.shape[1]):
@@ -428,6 +434,8 @@ class ConstraintStage:
                 self.acceleration.acceleration.tolist() if self.acceleration is not None else None
             ),
             "active_steps": int(np.count_nonzero(f & (SOLVED | VELOCITY | POSITION))),
+            # 0 on the kinematic arm; a dynamic plant's lag can carry a joint past (rad or m)
+            "position_crossing": float(self.crossing[i]),
             "infeasible_steps": int(np.count_nonzero(f & RELAXED)),
             "obstacles": [],
             "pairs": [],

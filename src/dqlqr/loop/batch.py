@@ -7,14 +7,16 @@ every step of every run does the whole control step:
     run, :meth:`dqlqr.robot.Robot.pose_and_jacobian_many`) -> ``e_k = 1 - h_k* h_d(t_k)``,
     ``N_k = H8-(h_d) C8 J_k`` -> the run's law ``-u_k = G_k e_k + F_k h_k + f_k``
     (:class:`dqlqr.control.AffineLaw`, a chunk of steps at a time) -> ``qdot_k = N_k^+ (-u_k)``
-    (batched, :class:`dqlqr.control.BatchPseudoinverse`) -> posture term, joint limits -> the
+    (batched, :class:`dqlqr.control.BatchPseudoinverse`) -> posture term -> the constraint
+    stage (:class:`dqlqr.constraints.ConstraintStage`: joint limits and obstacles) -> the
     plant follows ``qdot_k`` over ``[t_k, t_{k+1})`` (:mod:`dqlqr.loop.plant`; the paper's
     kinematic arm: ``q_{k+1} = integrate(q_k, qdot_k step)``).
 
 ``h_b`` is the base pose of a drifting base (:class:`dqlqr.disturbance.BaseDrift`), the identity
 without one; the Jacobian is then ``H8+(h_b) J``. The row ``k = N`` records the state reached and
-the command computed there. A posture term (:class:`dqlqr.posture.NullspacePosture`) and joint
-limits (:class:`dqlqr.limits.JointLimits`) are options, off in the paper's experiment; the trace
+the command computed there. A posture term (:class:`dqlqr.posture.NullspacePosture`), joint
+limits (:class:`dqlqr.limits.JointLimits`) and obstacles (:mod:`dqlqr.constraints`) are
+options, off in the paper's experiment; the trace
 records the ``qdot`` the joints really followed, ``u`` stays the controller's command.
 
 Signs (:mod:`dqlqr.sign`): each run's reference is negated when it starts on the far side of that

@@ -33,8 +33,10 @@ class Trace:
     ``sigma_min`` (K,) (smallest singular value of ``N``; the 6th for arms with more joints),
     ``meta`` (robot, controller,
     trajectory, step, horizon, metrics, limits), and ``limit_flags`` (K,): per step, bit 1
-    (:data:`dqlqr.limits.VELOCITY`) when a velocity limit scaled ``qdot``, bit 2
-    (:data:`dqlqr.limits.POSITION`) when a joint was stopped at a position limit.
+    (:data:`dqlqr.limits.VELOCITY`) when a velocity limit scaled ``qdot`` (or, with the QP,
+    a velocity row was active), bit 2 (:data:`dqlqr.limits.POSITION`) when a joint was stopped
+    at a position limit (a position row was active), and the constraint stage's bits 4
+    (acceleration row), 8 (obstacle row), 16 (the QP was solved), 32 (rows relaxed).
     ``records``: the plant's per-step records (:meth:`dqlqr.loop.plant.Plant.records`, this run's
     ``(K, ...)`` arrays: the dynamic plant's ``tau``, ``qddot``, ``q_true``, ...), empty for
     the kinematic plant; saved in the ``.npz`` under their names. ``u_arm`` (K, 8): the

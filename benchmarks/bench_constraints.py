@@ -28,7 +28,9 @@ Also: each QP backend on the recorded active problems (direct API calls, and daq
 (``compute_objective_function_*`` fed our ``N`` and ``b``, their ``DQ_QuadprogSolver``) against our
 ``qdot``: the objectives agree, so the ``qdot`` must be the same (1e-6).
 
-Targets: active step <= 0.8x the peer's; inactive step <= 1.15x the unconstrained step.
+Targets: active step <= 0.8x the peer's; inactive step <= 1.15x the unconstrained step. Also
+printed: the inactive step with joint limits only, and the floor of the active ratio (our
+unconstrained step plus the QP call alone, over the peer's step).
 """
 
 from __future__ import annotations
@@ -204,12 +206,19 @@ def main() -> None:
 
         peer_loop = peer_setup(robot, prob, step, vmax)
         target = prob["target"]
-        rounds: dict[str, list[float]] = {"free": [], "inactive": [], "active": [], "peer": []}
+        rounds: dict[str, list[float]] = {
+            "free": [],
+            "inactive": [],
+            "inactive_limits": [],
+            "active": [],
+            "peer": [],
+        }
         active_share: list[float] = []
         states: list[Any] = []
         for r in range(args.repeats + 1):  # round 0 warms up
             t_free, _, _ = our_loop(robot, None, target, n, step)
             t_in, s_in, _ = our_loop(robot, stage(inactive_limits, far), target, n, step)
+            t_lim, _, _ = our_loop(robot, stage(inactive_limits, []), target, n, step)
             t_act, s_act, st_act = our_loop(robot, stage(active_limits, obstacles), target, n, step)
             t_peer = peer_loop(n)
             if any(s_in):
@@ -219,6 +228,7 @@ def main() -> None:
                 continue
             rounds["free"].append(statistics.median(t_free))
             rounds["inactive"].append(statistics.median(t_in))
+            rounds["inactive_limits"].append(statistics.median(t_lim))
             rounds["active"].append(
                 statistics.median([t for t, s in zip(t_act, s_act, strict=True) if s])
             )
@@ -272,6 +282,7 @@ def main() -> None:
     )
     print(row("unconstrained step (pose, J, command, integrate)", us["free"], "us"))
     print(row("constraints on, inactive (rows checked, no QP)", us["inactive"], "us"))
+    print(row("  the same, joint limits only (no obstacles)", us["inactive_limits"], "us"))
     print(row("constraints on, active (QP solved, daqp)", us["active"], "us"))
     print(row("DQ Robotics ClassicQP step (quadprog), same rows", us["peer"], "us"))
     for name, ts in solver_times.items():
@@ -288,6 +299,15 @@ def main() -> None:
     )
     print(verdict(ratio_active, 0.8, "active constrained step vs DQ Robotics ClassicQP"))
     print(verdict(ratio_inactive, 1.15, "inactive constrained step vs the unconstrained step"))
+    ratio_limits = statistics.median(
+        [a / p for a, p in zip(rounds["inactive_limits"], rounds["free"], strict=True)]
+    )
+    print(f"  joint limits only: ratio {ratio_limits:.3f}")
+    floor = (us["free"] + statistics.median(solver_times["daqp"]) * 1e6) / us["peer"]
+    print(
+        f"floor of the active ratio: (unconstrained step + daqp alone) / peer = {floor:.3f}, "
+        f"of which the unconstrained step {us['free'] / us['peer']:.3f}"
+    )
 
 
 if __name__ == "__main__":

@@ -146,6 +146,7 @@ class ConstraintStage:
         self._g = pos.gain / self.step if pos is not None else 1.0
         self._vmax = self.velocity.upper.tolist() if self.velocity is not None else None
         self._top = self._vmax if self._vmax is not None else [math.inf] * robot.nv
+        self._vmin = min(self._top)
         # every joint one coordinate, q the joint angles: one fused pass (:meth:`_joints_hold`)
         self._fused = robot.nq == robot.nv and all(
             j.nq == 1 and j.nv == 1 for j in list(robot.model.joints)[1:]
@@ -344,15 +345,16 @@ class ConstraintStage:
         Builtins over the joints, no Python loop: the step where nothing is near stays cheap.
         """
         qe, slack, d = ref
-        speeds = list(map(abs, vl))
-        if not all(map(le, speeds, self._top)):
+        fastest = max(map(abs, vl))
+        # the velocity rows: at once below the smallest limit, else joint by joint
+        if fastest > self._vmin and not all(map(le, map(abs, vl), self._top)):
             return False
         moved = sum(map(abs, map(sub, ql, qe)))
-        if max(speeds) > self._g * (slack - moved):
+        if fastest > self._g * (slack - moved):
             return False
         if d is not None:
             assert self.obstacles is not None
-            speed = sum(speeds)
+            speed = sum(map(abs, vl))
             for j, gain, margin, top in self.obstacles.checks:  # ObstacleRows.surely_hold
                 # "not <=": an infinite reach times 0 is NaN, which must not pass
                 if not top * speed <= gain * (d[j] - top * moved - margin):

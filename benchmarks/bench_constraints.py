@@ -10,8 +10,10 @@ and a side's cost is the median step of the round, the median over rounds.
 
 - ours, the closed loop's step for one run (what ``Controller.command`` does, with ``N`` kept
   for the stage as the loop keeps it): ``robot.pose_and_jacobian``, the error, the K law,
-  ``N = H8-(h_d) C8 J``, the pseudo-inverse, the constraint stage (the rows checked, and the QP
-  with the default solver where one is violated), ``pin.integrate``. "Active": the median over the steps where the stage solved the QP.
+  ``N = H8-(h_d) C8 J``, the pseudo-inverse, the constraint stage for one arm
+  (``ConstraintStage.step_one``: the rows checked, and the QP with the default solver where one
+  is violated), ``pin.integrate``. "Active": the median over
+  the steps where the stage solved the QP.
 - ours, inactive: the same with the obstacles far away and the URDF's limits (the stage checks
   every row every step and never solves), against today's unconstrained step (no stage).
 - the peer, as a DQ Robotics user writes it (their VFI example): ``fkm``, ``pose_jacobian``,
@@ -26,7 +28,9 @@ Also: each QP backend on the recorded active problems (direct API calls, and daq
 (``compute_objective_function_*`` fed our ``N`` and ``b``, their ``DQ_QuadprogSolver``) against our
 ``qdot``: the objectives agree, so the ``qdot`` must be the same (1e-6).
 
-Targets: active step <= 0.8x the peer's; inactive step <= 1.15x the unconstrained step.
+Targets: active step <= 0.8x the peer's; inactive step <= 1.15x the unconstrained step. Also
+printed: the inactive step with joint limits only, and the floor of the active ratio (our
+unconstrained step plus the QP call alone, over the peer's step).
 """
 
 from __future__ import annotations
@@ -78,7 +82,6 @@ def our_loop(
     hc = hminus_c8(target)
     q = Q0.copy()
     h = robot.pose(q)
-    flags = np.zeros(1, dtype=np.int8)
     times, solved, states = [], [], []
     clock = time.perf_counter
     for k in range(n):
@@ -87,11 +90,12 @@ def our_loop(
         b = K_GAIN * (ONE - hc.dot(h))  # -u = k e, Eq. (4) e = 1 - h* h_d
         N = hc.dot(J)
         qdot, _ = pinv.solve(N, b)
+        flag = 0
         if stage is not None:
-            qdot = stage.apply(k, q[None], qdot[None], N[None], b[None], flags)[0]
+            qdot, flag = stage.step_one(k, q, qdot, N, b)
         q_next = pin.integrate(model, q, qdot * step)
         times.append(clock() - start)
-        active = bool(flags[0] & SOLVED)
+        active = bool(flag & SOLVED)
         solved.append(active)
         if active:
             states.append((q, N, b, qdot.copy()))
@@ -202,12 +206,19 @@ def main() -> None:
 
         peer_loop = peer_setup(robot, prob, step, vmax)
         target = prob["target"]
-        rounds: dict[str, list[float]] = {"free": [], "inactive": [], "active": [], "peer": []}
+        rounds: dict[str, list[float]] = {
+            "free": [],
+            "inactive": [],
+            "inactive_limits": [],
+            "active": [],
+            "peer": [],
+        }
         active_share: list[float] = []
         states: list[Any] = []
         for r in range(args.repeats + 1):  # round 0 warms up
             t_free, _, _ = our_loop(robot, None, target, n, step)
             t_in, s_in, _ = our_loop(robot, stage(inactive_limits, far), target, n, step)
+            t_lim, _, _ = our_loop(robot, stage(inactive_limits, []), target, n, step)
             t_act, s_act, st_act = our_loop(robot, stage(active_limits, obstacles), target, n, step)
             t_peer = peer_loop(n)
             if any(s_in):
@@ -217,6 +228,7 @@ def main() -> None:
                 continue
             rounds["free"].append(statistics.median(t_free))
             rounds["inactive"].append(statistics.median(t_in))
+            rounds["inactive_limits"].append(statistics.median(t_lim))
             rounds["active"].append(
                 statistics.median([t for t, s in zip(t_act, s_act, strict=True) if s])
             )
@@ -270,6 +282,7 @@ def main() -> None:
     )
     print(row("unconstrained step (pose, J, command, integrate)", us["free"], "us"))
     print(row("constraints on, inactive (rows checked, no QP)", us["inactive"], "us"))
+    print(row("  the same, joint limits only (no obstacles)", us["inactive_limits"], "us"))
     print(row("constraints on, active (QP solved, daqp)", us["active"], "us"))
     print(row("DQ Robotics ClassicQP step (quadprog), same rows", us["peer"], "us"))
     for name, ts in solver_times.items():
@@ -286,6 +299,15 @@ def main() -> None:
     )
     print(verdict(ratio_active, 0.8, "active constrained step vs DQ Robotics ClassicQP"))
     print(verdict(ratio_inactive, 1.15, "inactive constrained step vs the unconstrained step"))
+    ratio_limits = statistics.median(
+        [a / p for a, p in zip(rounds["inactive_limits"], rounds["free"], strict=True)]
+    )
+    print(f"  joint limits only: ratio {ratio_limits:.3f}")
+    floor = (us["free"] + statistics.median(solver_times["daqp"]) * 1e6) / us["peer"]
+    print(
+        f"floor of the active ratio: (unconstrained step + daqp alone) / peer = {floor:.3f}, "
+        f"of which the unconstrained step {us['free'] / us['peer']:.3f}"
+    )
 
 
 if __name__ == "__main__":

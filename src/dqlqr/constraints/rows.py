@@ -84,6 +84,15 @@ class PositionLimit:
         self.lower = np.asarray(lower, dtype=np.float64)[self.idx_q]
         self.upper = np.asarray(upper, dtype=np.float64)[self.idx_q]
         self.nv = nv
+        self._joints = list(
+            zip(
+                self.idx_q.tolist(),
+                self.idx_v.tolist(),
+                self.lower.tolist(),
+                self.upper.tolist(),
+                strict=True,
+            )
+        )
 
     def bounds(self, q: Array, step: float) -> tuple[Array, Array]:
         """``(lower, upper)`` bounds ``(nv,)`` on ``qdot`` (infinite on unlimited joints)."""
@@ -103,13 +112,7 @@ class PositionLimit:
         """``qdot`` (floats, changed in place and returned) with each joint that the step
         ``q + step qdot`` (as :func:`pinocchio.integrate` computes it for these joints) would
         carry past a limit by rounding moved back onto it."""
-        for iq, iv, lo, hi in zip(
-            self.idx_q.tolist(),
-            self.idx_v.tolist(),
-            self.lower.tolist(),
-            self.upper.tolist(),
-            strict=True,
-        ):
+        for iq, iv, lo, hi in self._joints:
             x, v = q[iq], qdot[iv]
             nxt = x + v * step
             if lo <= nxt <= hi:
@@ -173,6 +176,9 @@ class ObstacleRows:
         joint speed (the length of the chain from the joint to the point; infinite past a joint
         that is not revolute), so that ``|J_d qdot| <= reach |qdot|`` without a Jacobian
         (:meth:`surely_hold` uses its largest entry).
+    checks
+        Per avoided pair, ``(pair index, eta, margin, largest reach)``: what
+        :meth:`surely_hold` tests.
     """
 
     def __init__(self, robot: Any, obstacles: tuple[Obstacle, ...] | list[Obstacle]) -> None:
@@ -216,7 +222,7 @@ class ObstacleRows:
         self.reach = np.array(
             [self._reach(self.frame_ids[self._frame_of_pair[j]]) for j in self.avoided]
         ).reshape(-1, self.model.nv)
-        self._checks = [
+        self.checks = [
             (int(j), o.gain, o.margin, float(self.reach[r].max()))
             for r, (j, o) in enumerate(zip(self.avoided, avoid, strict=True))
         ]
@@ -297,8 +303,9 @@ class ObstacleRows:
         :attr:`reach`, ``|J_d qdot| <= R speed`` and ``d(q) >= d(q_e) - R moved``; the row
         holds if ``R speed <= eta (d(q_e) - R moved - margin)``.
         """
-        for j, gain, margin, top in self._checks:
-            if top * speed > gain * (d[j] - top * moved - margin):
+        for j, gain, margin, top in self.checks:
+            # "not <=": an infinite reach times 0 is NaN, which must not pass
+            if not top * speed <= gain * (d[j] - top * moved - margin):
                 return False
         return True
 
@@ -315,11 +322,14 @@ class ObstacleRows:
             points.append(data.oMf[fid].translation.tolist())
         fp = self._frame_of_pair
         d = [self._distance(j, points[n]) for j, n in enumerate(fp)]
-        if not self._checks:
+        if not self.checks:
             return d, None
-        A = np.empty((len(self._checks), model.nv))
-        c = []
-        for r, (j, gain, margin, _) in enumerate(self._checks):
-            np.negative(np.dot(self._gradient(j, points[fp[j]]), jacobians[fp[j]]), out=A[r])
-            c.append(gain * (d[j] - margin))
-        return d, Rows(A, np.array(c))
+        # -J_d = -grad' J_p: the rows of the pairs on one frame in one product
+        grads = [self._gradient(j, points[fp[j]]) for j, _, _, _ in self.checks]
+        c = [gain * (d[j] - margin) for j, gain, margin, _ in self.checks]
+        if len(jacobians) == 1:
+            A = np.dot(grads, jacobians[0])
+        else:
+            frames = [jacobians[fp[j]] for j, _, _, _ in self.checks]
+            A = np.array([np.dot(g, J) for g, J in zip(grads, frames, strict=True)])
+        return d, Rows(np.negative(A, out=A), np.array(c))

@@ -11,6 +11,12 @@ function): its time per step is the machine's state at that moment (README: 23 u
 machine), so a loaded machine shows as both slowing down together. Printed per run: the
 timing JSON of ``dqlqr run --json`` and the offline step.
 
+Then, without the clock (no sleeping, the machine's load alone): the cycle's computation
+(:class:`dqlqr.live.runner.Cycle`) at 3001 times, taking turns with the offline control step of
+``benchmarks/bench_control_step.py`` (``pose_and_jacobian(q, side_of=h)`` + ``command``; README:
+20.2 us on a quiet machine), each 3001 calls a round: the ratio carries the cycle's cost to a
+quiet machine.
+
 Target: compute p99 <= 100 us.
 """
 
@@ -20,8 +26,9 @@ import argparse
 import json
 import time
 
-from common import machine, pin_blas, verdict
+from common import interleaved, machine, med, pin_blas, verdict
 from dqlqr import live
+from dqlqr.live.runner import Cycle
 from dqlqr.loop import simulate
 from dqlqr.scenario import load_scenario
 
@@ -57,6 +64,29 @@ def main() -> None:
           f"{best['missed']} misses, {best['skipped']} skipped slots of {best['cycles']} cycles; "
           f"the offline step beside it {best['offline_step_us']:.1f} us")  # fmt: skip
     print(verdict(best["compute_p99_us"] / 100.0, 1.0, "compute p99 / 100 us"))
+    with pin_blas():
+        cycle = Cycle(scn, ctrl, scn.horizon, scn.step, scn.n_steps + 1)
+        q = scn.q0.copy()
+        h_d, dh_d = scn.trajectory.sample(0.0)
+        state = {"h": scn.robot.pose(q)}
+
+        def cycles() -> None:
+            for i in range(scn.n_steps + 1):
+                cycle(i, i * scn.step, q)
+
+        def steps() -> None:
+            for k in range(scn.n_steps + 1):
+                h, J = scn.robot.pose_and_jacobian(q, side_of=state["h"])
+                ctrl.command(k, h, J, h_d, dh_d)
+                state["h"] = h
+
+        times = interleaved({"cycle": cycles, "step": steps}, args.repeats * 2)
+        n = scn.n_steps + 1
+        c, s = med(times["cycle"]) / n * 1e6, med(times["step"]) / n * 1e6
+        print(
+            f"without the clock: the live cycle {c:.1f} us, the offline control step {s:.1f} us "
+            f"(ratio {c / s:.2f}; at the README's 20.2 us a step: {20.2 * c / s:.1f} us)"
+        )
 
 
 if __name__ == "__main__":

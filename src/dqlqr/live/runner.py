@@ -193,8 +193,11 @@ def wait_until(target: float, spin: float, clock: Callable[[], float] = time.mon
     return now
 
 
-class _Cycle:
-    """One cycle's computation from ``(t, q)``: the offline loop's step at the time ``t``."""
+class Cycle:
+    """One cycle's computation, ``cycle(i, t, q) -> (step, qdot, h_d, flags)``: the offline
+    loop's step (:func:`~dqlqr.loop.batch.run_step`, :func:`~dqlqr.loop.batch.joint_stage`)
+    with the reference and the law at the arm's time ``t``; ``i`` is the record row of the
+    constraint stage. Made (and warmed up) by :func:`run`; public for benchmarks."""
 
     def __init__(
         self, scenario: Any, controller: Controller, duration: float, period: float, n: int
@@ -308,7 +311,7 @@ def run(
     ctrl = scenario.controller() if controller is None else controller
     period = 1.0 / float(rate)
     n = round(duration * rate) + 1
-    cycle = _Cycle(scenario, ctrl, float(duration), period, n)
+    cycle = Cycle(scenario, ctrl, float(duration), period, n)
     robot = scenario.robot
     nq, nv = robot.nq, robot.nv
     rec_t = np.zeros(n)

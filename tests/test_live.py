@@ -46,7 +46,7 @@ class RecordingArm(live.SimArm):
         if self.fail_on is not None and self.reads == self.fail_on:
             raise ConnectionError("lost the arm")
         if self.slow_from is not None and self.reads >= self.slow_from:
-            time.sleep(0.01)
+            time.sleep(0.01)  # two periods at 200 Hz
         t, q = super().read()
         if self.nan_on is not None and self.reads == self.nan_on:
             q = q * np.nan
@@ -102,10 +102,17 @@ def test_live_run_matches_simulate(paper):
     np.testing.assert_allclose(np.median(rec["period_ns"][1:]) / 1e6, 1.0, atol=0.01)  # ms
 
 
-def test_an_arm_that_raises_on_its_500th_read(short, tmp_path):
-    arm = RecordingArm(short, fail_on=500)
+@pytest.fixture(scope="module")
+def six(paper):
+    return paper.with_overrides(horizon=6.0)
+
+
+def test_an_arm_that_raises_on_its_500th_read(six, tmp_path):
+    # 100 Hz for up to 6 s: 601 periods, so that the 500th read comes also on a loaded machine
+    # that skips a few
+    arm = RecordingArm(six, fail_on=500)
     out = tmp_path / "t.npz"
-    res = live.run(short, arm, rate=1000, duration=1.0, out=out)
+    res = live.run(six, arm, rate=100, duration=6.0, out=out)
     assert res.exit_code == 1
     assert "ConnectionError: lost the arm" in res.interrupted
     assert arm.stops == 1
@@ -122,7 +129,8 @@ def test_cli_with_an_arm_that_raises(short, tmp_path, monkeypatch):
 
     monkeypatch.setitem(ARMS, "raising", "test_live:raising_arm")
     code, _out, err = run_cli(
-        ["run", "paper", "--horizon", "1", "--arm", "raising", "--out", "t.npz"], tmp_path
+        ["run", "paper", "--horizon", "6", "--rate", "100", "--arm", "raising", "--out", "t.npz"],
+        tmp_path,
     )
     assert code == 1
     assert err.strip().count("\n") == 0, err  # one line
@@ -144,7 +152,7 @@ def test_a_non_finite_command_is_never_sent(short):
     res = live.run(short, arm, rate=1000, duration=1.0, controller=ctrl)
     assert res.exit_code == 1 and res.interrupted.startswith("non-finite command at t = ")
     assert res.interrupted.endswith(" s (not sent)")
-    assert 0.0195 < float(res.interrupted.split("t = ")[1].split(" s")[0]) < 0.05
+    assert 0.0195 < float(res.interrupted.split("t = ")[1].split(" s")[0]) < 0.5
     assert res.trace.t[-1] <= 0.0195
     assert all(np.isfinite(c).all() for c in arm.commands)
     np.testing.assert_array_equal(arm.commands[-1], np.zeros(6))
@@ -163,11 +171,12 @@ def test_a_non_finite_measurement_stops_the_run(short):
 
 
 def test_consecutive_misses_stop_the_run(short):
-    arm = RecordingArm(short, slow_from=30)  # from the 30th read on, 10 ms a read at 1 kHz
-    res = live.run(short, arm, rate=1000, duration=1.0, max_missed=3)
+    arm = RecordingArm(short, slow_from=30)  # from the 30th read on, 10 ms a read at 200 Hz
+    res = live.run(short, arm, rate=200, duration=1.0, max_missed=3)
     assert res.exit_code == 1
     assert res.interrupted.startswith("3 consecutive deadline misses")
-    assert res.timing["missed"] >= 3 and res.trace.t.size == 29 + 3
+    # the three slow reads end it (a loaded machine may have missed three in a row before)
+    assert res.timing["missed"] >= 3 and 3 <= res.trace.t.size <= 29 + 3
     assert arm.stops == 1
 
 

@@ -34,6 +34,7 @@ import gc
 import math
 import os
 import signal
+import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -149,6 +150,19 @@ def realtime_priority(requested: bool, report: dict[str, Any]) -> Iterator[None]
 
 
 @contextlib.contextmanager
+def short_switch(interval: float = 1e-4) -> Iterator[None]:
+    """The interpreter's thread switch interval at ``interval`` s in the block (default 5 ms):
+    a worker thread (a receding-horizon replan) then hands the loop the GIL within 0.1 ms of
+    its wake-up instead of 5 ms."""
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(interval)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(old)
+
+
+@contextlib.contextmanager
 def sigint_flag(flag: list[bool]) -> Iterator[None]:
     """The first SIGINT sets ``flag[0]``; a second raises KeyboardInterrupt. Restored after."""
 
@@ -179,8 +193,11 @@ def wait_until(target: float, spin: float, clock: Callable[[], float] = time.mon
     return now
 
 
-class _Cycle:
-    """One cycle's computation from ``(t, q)``: the offline loop's step at the time ``t``."""
+class Cycle:
+    """One cycle's computation, ``cycle(i, t, q) -> (step, qdot, h_d, flags)``: the offline
+    loop's step (:func:`~dqlqr.loop.batch.run_step`, :func:`~dqlqr.loop.batch.joint_stage`)
+    with the reference and the law at the arm's time ``t``; ``i`` is the record row of the
+    constraint stage. Made (and warmed up) by :func:`run`; public for benchmarks."""
 
     def __init__(
         self, scenario: Any, controller: Controller, duration: float, period: float, n: int
@@ -294,7 +311,7 @@ def run(
     ctrl = scenario.controller() if controller is None else controller
     period = 1.0 / float(rate)
     n = round(duration * rate) + 1
-    cycle = _Cycle(scenario, ctrl, float(duration), period, n)
+    cycle = Cycle(scenario, ctrl, float(duration), period, n)
     robot = scenario.robot
     nq, nv = robot.nq, robot.nv
     rec_t = np.zeros(n)
@@ -317,7 +334,7 @@ def run(
     last_command: Array = zeros
     # a non-finite command is refused below, not warned about on the way
     errstate = np.errstate(over="ignore", invalid="ignore")
-    with sigint_flag(flag), realtime_priority(realtime, rt), no_gc(), errstate:
+    with sigint_flag(flag), realtime_priority(realtime, rt), no_gc(), errstate, short_switch():
         start = clock()
         prev_wake = 0
         slot = 0  # cycle i runs in the slot [start + slot period, + period)

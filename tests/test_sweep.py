@@ -108,7 +108,8 @@ def simulate_json(args: list[str], cwd: Path) -> dict:
     code, out, err = cli(["simulate", *args, "--json", "-q"], cwd)
     assert code == 0, err
     result = json.loads(out)
-    return {**result["metrics"], "cost": result["cost"]}
+    counts = {f"limits.{k}": v for k, v in result["limits"].items() if type(v) in (int, float)}
+    return {**result["metrics"], "cost": result["cost"], **counts}
 
 
 def test_rows_equal_the_runs_done_one_by_one_with_simulate(short: Path) -> None:
@@ -329,3 +330,197 @@ def test_frontier_marks_exactly_the_non_dominated_points(tmp_path: Path) -> None
     assert "LQR r=0.1 (paper)" in labels and "K+FF k=10 (paper)" in labels
     assert any(t.startswith("r=") for t in labels) and any(t.startswith("k=") for t in labels)
     assert math.isclose(fig.axes[0].collections[0].get_offsets()[0][0], points[0].velocity)
+
+
+# ------------------------------------------- every key of the scenario file, swept (issue 24)
+
+UR5_START = [0.1, -1.3, 1.7, -1.8, -1.67, 0.4]
+PANDA_START = [0.0, -0.5, 0.0, -2.0, 0.0, 1.6, 0.8]
+COMAU_URDF = Path(__file__).resolve().parents[1] / "urdf" / "comau_smart_six.urdf"
+THETA0 = [0.0, 0.0, -1.5707963267948966, 0.0, 1.5707963267948966, 0.0]
+
+
+def comau(**tables: dict) -> dict:
+    return {"robot": {"name": "comau_smart_six"}, **tables}
+
+
+def ur5(**tables: dict) -> dict:
+    return {"robot": {"name": "ur5", "q0": UR5_START}, **tables}
+
+
+def panda(**tables: dict) -> dict:
+    return {"robot": {"name": "panda", "q0": PANDA_START}, **tables}
+
+
+def comau_urdf(**robot: object) -> dict:
+    return {"robot": {"urdf": str(COMAU_URDF), "frame": "tool", "q0": THETA0, **robot}}
+
+
+DYNAMIC = {"kind": "dynamic", "noise": 0.001}
+CSV = {"kind": "csv", "path": "ref.csv"}
+#: Per key: the scenario's tables (besides [time] horizon = 0.02) and a value to sweep it to.
+#: The value changes the run, but for the keys of SAME_RUN. A key not here (one added to the
+#: reader since) is swept to the value its line in the reader's docstring shows. The COMAU
+#: where it will do (it loads in milliseconds; the example-robot-data arms take a second).
+KEY_CASES: dict[str, tuple[dict, object]] = {
+    "robot.name": (ur5(), "ur3"),
+    "robot.urdf": (comau_urdf(), str(COMAU_URDF)),
+    "robot.frame": (comau(), "link_6"),
+    "robot.package_dirs": (comau_urdf(), ["."]),
+    "robot.locked_joints": (comau_urdf(locked_joints=["joint_1"], q0=THETA0[1:]), ["joint_6"]),
+    "robot.q0": (comau(), [0.1, 0.0, -1.5, 0.0, 1.5, 0.0]),
+    "time.horizon": (comau(), 0.03),
+    "time.step": (comau(), 0.002),
+    "trajectory.kind": (comau(trajectory=CSV), "csv"),
+    "trajectory.path": (comau(trajectory=CSV), "ref2.csv"),
+    "trajectory.sign": (comau(trajectory=CSV), "data"),
+    "trajectory.center": (comau(), [1.0, 0.1, 1.5]),
+    "trajectory.amplitude": (comau(), 0.05),
+    "trajectory.orientation_offset": (comau(), [0.0, 1.0, 0.0, 0.0]),
+    "weights.s": (comau(), 0.5),
+    "weights.q": (comau(), 3.0),
+    "weights.r": (comau(), 0.02),
+    "controller.kind": (comau(), "kff"),
+    "controller.k": (comau(controller={"kind": "k"}), 3.0),
+    "controller.solver": (comau(weights={"r": 1e-4}), "rk4"),
+    "controller.feedforward": (comau(controller={"kind": "kff"}), "desired"),
+    "controller.threshold": (comau(), 0.5),
+    "controller.damping": (comau(controller={"threshold": 0.5}), 0.2),
+    "disturbance.linear": (comau(), [0.05, 0.0, 0.0]),
+    "disturbance.angular": (comau(), [0.0, 0.0, 0.3]),
+    "disturbance.modelled": (comau(disturbance={"linear": [0.05, 0.0, 0.0]}), False),
+    "limits.enforce": (comau(limits={"enforce": False, "velocity": [0.005] * 6}), True),
+    "limits.velocity": (comau(limits={}), [0.005] * 6),
+    "limits.velocity_scale": (comau(limits={"velocity": [0.01] * 6}), 0.3),
+    "limits.position": (comau(limits={"position": False, "upper": [6, 6, 6, 0, 6, 6]}), True),
+    "limits.lower": (comau(limits={}), [-6, -6, -6, -6, -6, 0.0]),
+    "limits.upper": (comau(limits={}), [6, 6, 6, 0.0, 6, 6]),
+    "posture.gain": (panda(posture={"q_home": [0.5, -0.5, 0, -2, 0, 1.6, 0]}), 5.0),
+    "posture.q_home": (panda(posture={"gain": 5.0}), [0.5, -0.5, 0.0, -2.0, 0.0, 1.6, 0.0]),
+    "plant.kind": (ur5(), "dynamic"),
+    "plant.step": (ur5(plant=DYNAMIC), 0.0005),
+    "plant.inner": (ur5(plant=DYNAMIC), "pd"),
+    "plant.bandwidth": (ur5(plant=DYNAMIC), 20.0),
+    "plant.torque_limits": (ur5(plant={**DYNAMIC, "torque_limits": False}), True),
+    "plant.latency": (ur5(plant=DYNAMIC), 3),
+    "plant.noise": (ur5(plant=DYNAMIC), 0.01),
+    "plant.seed": (ur5(plant=DYNAMIC), 7),
+}
+#: Keys whose case above gives the same run as the scenario without it (still compared):
+#: the same file named again, a package folder the URDF does not use, the default kind, a
+#: sign the closed loop would choose anyway (it aligns the reference to each start), torque
+#: limits the UR5 does not reach in 20 ms.
+SAME_RUN = {
+    "robot.urdf",
+    "robot.package_dirs",
+    "trajectory.kind",
+    "trajectory.sign",
+    "plant.torque_limits",
+}
+
+
+def documented_case(table: str, key: str) -> tuple[dict, object]:
+    """``[table] key``'s example value in :mod:`dqlqr.scenario.toml`'s docstring, on the
+    paper's scenario."""
+    import tomllib
+
+    from dqlqr.scenario import toml as reader
+
+    tables: dict[str, dict] = {}
+    current = None
+    for line in (reader.__doc__ or "").splitlines():
+        head = re.match(r"\s*\[\[?(\w+)\]\]?", line)
+        if head:
+            current = tables.setdefault(head.group(1), {})
+            continue
+        item = re.match(r"\s*(\w+) = (.+?)(\s+#.*)?$", line)
+        if item and current is not None:
+            try:
+                current[item.group(1)] = tomllib.loads(f"v = {item.group(2)}")["v"]
+            except tomllib.TOMLDecodeError:
+                continue
+    assert key in tables.get(table, {}), (
+        f"[{table}] {key}: not in the reader's docstring with an example value; document it "
+        "there (or give it a case in KEY_CASES)"
+    )
+    return comau(), tables[table][key]
+
+
+def write_scenario(path: Path, tables: dict) -> Path:
+    from test_fuzz import toml_table
+
+    text = ""
+    for name, table in tables.items():
+        if isinstance(table, list):
+            text += "".join(f"[[{name}]]\n" + toml_table(t) for t in table)
+        else:
+            text += f"[{name}]\n" + toml_table(table)
+    path.write_text(text)
+    return path
+
+
+def single_run(path: Path) -> dict[str, float] | str:
+    """The numbers ``dqlqr simulate`` reports for the scenario file, or its refusal."""
+    from dqlqr.errors import InputError
+    from dqlqr.scenario import load_scenario, reported_metrics
+
+    try:
+        scn = load_scenario(path)
+    except InputError as exc:
+        return str(exc)
+    return reported_metrics(scn.simulate())
+
+
+@pytest.fixture(scope="module")
+def key_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from dqlqr.trajectory import PaperTrajectory
+    from reference_motion import samples, write_csv
+
+    folder = tmp_path_factory.mktemp("keys")
+    write_csv(folder / "ref.csv", samples(PaperTrajectory(), 0.05))  # type: ignore[arg-type]
+    moved = PaperTrajectory(center=np.array([1.0, 0.1, 1.5]))
+    write_csv(folder / "ref2.csv", samples(moved, 0.05, flip_seed=3))  # type: ignore[arg-type]
+    return folder
+
+
+def scenario_keys() -> list[str]:
+    from dqlqr.scenario import SCHEMA
+
+    return [f"{table}.{key}" for table, keys in SCHEMA.items() for key in keys]
+
+
+@pytest.mark.parametrize("key", scenario_keys())
+def test_a_sweeps_row_is_the_single_run_of_its_values_for_every_key(
+    key_folder: Path, key: str
+) -> None:
+    """Every key of the reader (SCHEMA), swept, gives the row ``dqlqr simulate`` gives of the
+    scenario file with that value (or the sweep refuses it, as an input error, before any
+    run): no table or key is dropped."""
+    table, _, name = key.partition(".")
+    known = key in KEY_CASES
+    tables, value = KEY_CASES[key] if known else documented_case(table, name)
+    tables = {**tables, "time": {"horizon": 0.02, **tables.get("time", {})}}
+    base = write_scenario(key_folder / f"{key}.toml", tables)
+    edited = json.loads(json.dumps(tables))
+    if isinstance(edited.get(table), list):
+        with pytest.raises(SweepError, match=rf"^{re.escape(key)}: .*array of tables"):
+            dqlqr.sweep(base, over={key: [value]})
+        return
+    edited.setdefault(table, {})[name] = value
+    alone = single_run(write_scenario(key_folder / f"{key}.alone.toml", edited))
+    if isinstance(alone, str):
+        assert not known, f"{key}: the case's scenario is refused: {alone}"
+        with pytest.raises(SweepError, match=rf"^{re.escape(key)} = "):
+            dqlqr.sweep(base, over={key: [value]})
+        return
+    row = dqlqr.sweep(base, over={key: [value]})
+    assert list(row["status"]) == ["ok"]
+    assert set(row.metric_names) == set(alone), key
+    for metric, number in alone.items():
+        assert row[metric][0] == pytest.approx(number, rel=1e-9, abs=1e-12), (key, metric)
+    if known and key not in SAME_RUN:
+        without = single_run(base)
+        assert isinstance(without, dict)
+        assert any(without.get(m) != pytest.approx(alone[m], rel=1e-6, abs=1e-12) for m in alone), (
+            f"{key}: the case's value does not change the run; pick one that does"
+        )

@@ -36,7 +36,7 @@ from dqlqr.errors import (
 )
 from dqlqr.grid import time_grid
 from dqlqr.limits import JointLimits
-from dqlqr.loop import Trace, simulate
+from dqlqr.loop import Trace, simulate_many
 from dqlqr.loop.plant import DynamicPlant
 from dqlqr.planner import SOLVERS, Schedule, plan
 from dqlqr.posture import NullspacePosture
@@ -311,7 +311,7 @@ class Scenario:
                 schedule = self.plan()
             else:
                 self.check_schedule(schedule)
-            return LQRController(schedule, pinv=self.pseudoinverse())
+            return self.lqr_controller(schedule)
         if schedule is not None:
             raise ScheduleError(
                 f"schedule: only the lqr controller plays a schedule, this scenario's "
@@ -322,6 +322,11 @@ class Scenario:
         return FeedforwardController(
             self.k, feedforward=self.feedforward, pinv=self.pseudoinverse()
         )
+
+    def lqr_controller(self, schedule: Schedule) -> LQRController:
+        """The LQR controller of this scenario playing ``schedule``, which the caller planned
+        for it (not checked: :meth:`controller` checks a schedule it is given)."""
+        return LQRController(schedule, pinv=self.pseudoinverse())
 
     def pseudoinverse(self) -> Pseudoinverse:
         """The pseudo-inverse of ``N`` with this scenario's threshold and damping."""
@@ -342,20 +347,40 @@ class Scenario:
         ctrl = self.controller() if controller is None else controller
         # overflow is reported below, as a failed run, not as numpy warnings on the way
         with np.errstate(over="ignore", invalid="ignore"):
-            trace = simulate(
-                self.robot,
-                self.q0,
-                self.trajectory,
-                ctrl,
-                horizon=self.horizon,
-                step=self.step,
-                disturbance=self.disturbance,
-                progress=progress,
-                limits=self.limits,
-                posture=self.posture,
-                plant=self.plant,
-            )
+            (trace,) = self.simulate_many(self.q0, [ctrl], progress=progress)
         return self.finish(trace)
+
+    def simulate_many(
+        self,
+        q0: Array,
+        controllers: list[Controller],
+        *,
+        progress: Any = None,
+        errors: str = "raise",
+    ) -> list[Any]:
+        """Closed-loop runs of this scenario from the starts ``q0`` (``(nq,)`` or one per run)
+        with ``controllers``: :func:`dqlqr.loop.simulate_many` given everything of the
+        scenario the loop uses (robot, reference, grid, disturbance, limits, posture, plant).
+
+        The one call of the loop for a scenario: :meth:`simulate` and the sweep's batches
+        (:mod:`dqlqr.studies.sweep`) both go through it, so a run of a sweep is the run
+        ``dqlqr simulate`` makes of the same scenario. The traces are not finished
+        (:meth:`finish`).
+        """
+        return simulate_many(
+            self.robot,
+            q0,
+            self.trajectory,
+            controllers,
+            horizon=self.horizon,
+            step=self.step,
+            disturbance=self.disturbance,
+            progress=progress,
+            limits=self.limits,
+            posture=self.posture,
+            plant=self.plant,
+            errors=errors,
+        )
 
     def finish(self, trace: Trace) -> Trace:
         """Complete a closed-loop run of this scenario: refuse it if a metric is not finite
@@ -461,8 +486,14 @@ def check_finite_metrics(trace: Trace) -> None:
 def reported_metrics(trace: Trace) -> dict[str, float]:
     """The numbers ``dqlqr simulate --json`` reports for a run finished by
     :meth:`Scenario.finish`, by the names it reports them under: every metric of
-    ``meta["metrics"]`` (:func:`dqlqr.metrics.metrics`) and ``cost``."""
-    return {**trace.meta["metrics"], "cost": float(trace.meta["cost"])}
+    ``meta["metrics"]`` (:func:`dqlqr.metrics.metrics`, the dynamic plant's among them),
+    ``cost``, and the counts of its ``limits`` entry as ``limits.<name>``."""
+    counts = {
+        f"limits.{name}": float(value)
+        for name, value in trace.meta.get("limits", {}).items()
+        if is_number(value)
+    }
+    return {**trace.meta["metrics"], "cost": float(trace.meta["cost"]), **counts}
 
 
 def paper_scenario() -> Scenario:

@@ -153,17 +153,22 @@ def load_scenario(
     return _Reader(Path(text)).scenario(run_horizon)
 
 
-def scenario_data(name_or_path: str | os.PathLike[str]) -> tuple[dict[str, Any], Path, str]:
+def scenario_data(
+    name_or_path: str | os.PathLike[str], *, check: bool = True
+) -> tuple[dict[str, Any], Path, str]:
     """A scenario as its TOML tables: ``(data, folder, label)`` for :func:`scenario_from_data`.
 
     A file's tables as read (unchecked until built); the built-in ``"paper"`` is
     ``{"robot": {"name": "comau_smart_six"}}`` (every other key defaults to the paper's).
     ``folder`` is where relative paths resolve; ``label`` names the scenario in messages.
+    ``check=False`` skips the file's own checks (:func:`load_scenario`), for a caller that
+    has just loaded it.
     """
     text = os.fspath(name_or_path)
     if text in BUILTIN_SCENARIOS and not Path(text).is_file():
         return {"robot": {"name": "comau_smart_six"}}, Path.cwd(), text
-    load_scenario(name_or_path)  # the file's own errors first, as load_scenario gives them
+    if check:
+        load_scenario(name_or_path)  # the file's own errors first, as load_scenario gives them
     reader = _Reader(Path(text))
     return reader.data, reader.base, reader.label
 

@@ -15,20 +15,27 @@ with ``u_j`` uniform on ``[0, 1]^nq`` from ``numpy.random.default_rng(seed)`` (t
 ``u_j`` at every grid point), so the starts are uniform within ``+-spread`` of ``q0`` and
 inside the joint limits.
 
-Runs of one robot on one time grid (same reference, disturbance, limits, posture) form a
-group; each group is cut into batches of ``batch_size`` runs, and a batch is one call of
-:func:`dqlqr.simulate_many` (``errors="return"``) after one :func:`dqlqr.plan_many` for its
-LQR runs (per solver). A run that cannot be planned, is refused or diverges is a row whose
-``status`` says why; the sweep goes on.
+Every key of the scenario file applies to every run, as ``dqlqr simulate`` of the same
+scenario with the same values would read it: each grid point's scenario is read from the
+file's tables with the point's values set (a value the file's reader refuses is refused before
+any run; a key of an array of tables, ``[[table]]``, is refused), and runs through
+:meth:`~dqlqr.scenario.Scenario.simulate_many`, the call ``dqlqr simulate`` makes. Runs whose
+tables differ only in the keys of :data:`RUN_KEYS` (the weights, the controller's keys,
+``disturbance.modelled``) form a group; each group is cut into batches of ``batch_size``
+runs, and a batch is one call of the closed loop (``errors="return"``) after one
+:func:`dqlqr.plan_many` for its LQR runs (per solver). A run that cannot be planned, is
+refused or diverges is a row whose ``status`` says why; the sweep goes on.
 
 The results file is CSV, one row per run, columns ``run``, the swept keys as given, ``start``,
-every metric of :func:`dqlqr.metrics.metrics` under its name (the ones ``dqlqr simulate
---json`` reports), and ``status``. Floats are written with ``repr`` (they read back to the same
-bits), and a run gives the same bits whatever runs share its batch (the batched loop's
-arithmetic is row by row the same for any batch), so the file is the same bit for bit whatever
-the batch size and wherever and in whatever order the batches ran (one process, a local
-cluster, a scheduler, interrupted and resumed). The file is rewritten, atomically, after each
-completed batch; beside it ``<file>.sweep.json`` records which sweep it holds.
+every number ``dqlqr simulate --json`` reports for the run under its name (the metrics of
+:func:`dqlqr.metrics.metrics`, the dynamic plant's among them, ``cost``, and the limit counts
+as ``limits.<name>``: :func:`dqlqr.scenario.reported_metrics`), and ``status``. Floats are
+written with ``repr`` (they read back to the same bits), and a run gives the same bits
+whatever runs share its batch (the batched loop's arithmetic is row by row the same for any
+batch), so the file is the same bit for bit whatever the batch size and wherever and in
+whatever order the batches ran (one process, a local cluster, a scheduler, interrupted and
+resumed). The file is rewritten, atomically, after each completed batch; beside it
+``<file>.sweep.json`` records which sweep it holds.
 Running the same sweep again with the same output resumes it (only the missing runs run, and
 the file ends as an uninterrupted sweep's); a file of a different sweep is refused.
 """
@@ -58,22 +65,24 @@ Array = NDArray[np.float64]
 
 #: Results-file format (recorded in the ``.sweep.json`` beside it).
 SWEEP_FORMAT = 1
-#: The per-run fields of a :class:`~dqlqr.scenario.Scenario` (the rest is the group's).
-RUN_FIELDS = (
-    "weights",
-    "controller_kind",
-    "k",
-    "solver",
-    "feedforward",
-    "threshold",
-    "damping",
-    "disturbance_modelled",
-)
-_GROUP_SKIP = {"name", "path", "q0", "weights", "controller", "k", "solver"} | {
-    "threshold",
-    "damping",
-    "disturbance_modelled",
+#: The keys that may differ between the runs of one batch, and the :class:`~dqlqr.scenario.
+#: Scenario` fields they make (replaced per run on the batch's scenario). Runs whose
+#: scenarios differ in any other key (every other table of the file, ``robot.q0`` among them:
+#: it places a sampled reference and a posture's home) are in different batches, so a key
+#: added to the scenario file applies to its runs without being listed here.
+RUN_KEYS: dict[str, str] = {
+    "weights.s": "weights",
+    "weights.q": "weights",
+    "weights.r": "weights",
+    "controller.kind": "controller_kind",
+    "controller.k": "k",
+    "controller.solver": "solver",
+    "controller.feedforward": "feedforward",
+    "controller.threshold": "threshold",
+    "controller.damping": "damping",
+    "disturbance.modelled": "disturbance_modelled",
 }
+RUN_FIELDS = tuple(dict.fromkeys(RUN_KEYS.values()))
 
 __all__ = ["Axis", "Batch", "RunResult", "Study", "SweepError", "SweepTable", "sweep"]
 
@@ -92,8 +101,8 @@ class RunSpec:
 
 @dataclass(frozen=True)
 class Batch:
-    """Runs of one group: ``scenario`` gives the robot, grid, reference, disturbance, limits
-    and posture; each run replaces :data:`RUN_FIELDS` and ``q0``."""
+    """Runs of one group: ``scenario`` is every run's scenario but for :data:`RUN_FIELDS`
+    and ``q0``, which each run replaces."""
 
     scenario: Any
     runs: tuple[RunSpec, ...]
@@ -121,6 +130,7 @@ class Study:
     points: list[dict[str, Any]] = field(default_factory=list)
     scenarios: list[Any] = field(default_factory=list)
     start_q: list[Array] = field(default_factory=list)
+    groups: list[str] = field(default_factory=list)
 
     @property
     def n_runs(self) -> int:
@@ -162,9 +172,8 @@ class Study:
         anyway: a lone run is run beside a copy of itself, see ``_simulate``).
         """
         groups: dict[str, list[int]] = {}
-        keys = [_group_key(s) for s in self.scenarios]
         for run in range(self.n_runs):
-            groups.setdefault(keys[run // (self.starts + 1)], []).append(run)
+            groups.setdefault(self.groups[run // (self.starts + 1)], []).append(run)
         out = []
         for members in groups.values():
             for i in range(0, len(members), batch_size):
@@ -182,9 +191,47 @@ class Study:
         return RunSpec(run, self.start_q[point][start], settings)
 
 
-def _group_key(scn: Any) -> str:
-    desc = {k: v for k, v in scn.describe().items() if k not in _GROUP_SKIP}
-    return json.dumps(desc, sort_keys=True, default=str) + f"#{id(scn.robot)}"
+def group_key(data: Mapping[str, Any]) -> str:
+    """What runs of one batch share: a point's scenario tables without :data:`RUN_KEYS`.
+
+    A table all of whose keys are run keys (``[weights]``) reads the same absent and empty, so
+    an emptied one is left out; any other table's presence counts (a ``[disturbance]`` table
+    drifts the base, an empty ``[limits]`` enforces the URDF's).
+    """
+    from dqlqr.scenario import SCHEMA
+
+    tables: dict[str, Any] = {}
+    for table, keys in data.items():
+        if isinstance(keys, Mapping):
+            kept = {k: v for k, v in keys.items() if f"{table}.{k}" not in RUN_KEYS}
+            per_run = all(f"{table}.{k}" in RUN_KEYS for k in SCHEMA.get(table, ()))
+            if kept or not per_run:
+                tables[table] = kept
+        else:
+            tables[table] = keys
+    return json.dumps(tables, sort_keys=True, default=str)
+
+
+def with_values(data: dict[str, Any], values: Mapping[str, Any], label: str) -> dict[str, Any]:
+    """A copy of a scenario's tables with ``{"table.key": value}`` set (None: left as is).
+
+    Raises
+    ------
+    SweepError
+        For a key of an array of tables (``[[table]]``): which entry to set is not said.
+    """
+    out = copy.deepcopy(data)
+    for key, value in values.items():
+        if value is None:
+            continue
+        table, _, name = key.partition(".")
+        if isinstance(out.get(table), list):
+            raise SweepError(
+                f"{key}: {label} has an array of tables [[{table}]]; a sweep cannot say "
+                f"which entry's {name} to set (sweep a scenario file per value instead)"
+            )
+        out.setdefault(table, {})[name] = value
+    return out
 
 
 def build_study(
@@ -211,9 +258,14 @@ def build_study(
     if not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
         raise SweepError(f"seed: expected a whole number >= 0, got {seed!r}")
     base = load_scenario(scenario)
-    data, folder, label = scenario_data(scenario)
+    data, folder, label = scenario_data(scenario, check=False)
     study = Study(label, list(axes), starts, float(spread), seed, base)
-    robots: dict[str, Any] = {}
+
+    def robot_key(tables: dict[str, Any]) -> str:
+        robot = {k: v for k, v in tables.get("robot", {}).items() if k != "q0"}
+        return json.dumps(robot, sort_keys=True, default=str)
+
+    robots: dict[str, Any] = {robot_key(data): base.robot}  # loaded once per robot
     seen: set[str] = set()
     for combo in itertools.product(*(a.values for a in axes)):
         values = dict(zip((a.key for a in axes), combo, strict=True))
@@ -223,23 +275,14 @@ def build_study(
         if ident in seen:
             continue
         seen.add(ident)
-        point_data = copy.deepcopy(data)
-        for key, value in values.items():
-            if value is not None:
-                table, _, name = key.partition(".")
-                point_data.setdefault(table, {})[name] = value
-        robot_key = json.dumps(
-            {k: v for k, v in point_data.get("robot", {}).items() if k != "q0"},
-            sort_keys=True,
-            default=str,
-        )
+        point_data = with_values(data, values, label)
         try:
             scn = scenario_from_data(
                 point_data,
                 folder=folder,
                 label=label,
                 path=base.path,
-                robot=robots.get(robot_key),
+                robot=robots.get(robot_key(point_data)),
             )
         except ScenarioError as exc:
             given = ", ".join(
@@ -247,10 +290,11 @@ def build_study(
             )
             given = given or "the scenario"
             raise SweepError(f"{given}: {exc}") from None
-        robots.setdefault(robot_key, scn.robot)
+        robots.setdefault(robot_key(point_data), scn.robot)
         study.points.append(values)
         study.scenarios.append(scn)
         study.start_q.append(start_configurations(scn, starts, spread, seed))
+        study.groups.append(group_key(point_data))
     return study
 
 
@@ -292,7 +336,6 @@ def run_batch(batch: Batch) -> list[RunResult]:
 
 
 def _run_batch(batch: Batch) -> list[RunResult]:
-    from dqlqr.control import LQRController
     from dqlqr.planner import plan_many
     from dqlqr.scenario import reported_metrics
 
@@ -333,7 +376,7 @@ def _run_batch(batch: Batch) -> list[RunResult]:
                     status[i] = one_line(str(exc))
         for i, schedule in zip(idx, schedules, strict=True):
             if schedule is not None:
-                controllers[i] = LQRController(schedule, pinv=scns[i].pseudoinverse())
+                controllers[i] = scns[i].lqr_controller(schedule)
     live = sorted(controllers)
     traces = dict(zip(live, _simulate(base, batch, live, controllers), strict=True))
     out = []
@@ -354,23 +397,14 @@ def _run_batch(batch: Batch) -> list[RunResult]:
 
 
 def _simulate(base: Any, batch: Batch, live: list[int], controllers: dict[int, Any]) -> list[Any]:
-    from dqlqr.loop import simulate_many
-
     def many(idx: list[int]) -> list[Any]:
         # a batch of one rounds differently from batches of two and more (it takes the
         # single-system calls): a lone run runs beside a copy of itself, so that its row has the
         # same bits whatever the batch size
         runs = idx if len(idx) > 1 else idx * 2
-        return simulate_many(
-            base.robot,
+        return base.simulate_many(
             np.array([batch.runs[i].q0 for i in runs]),
-            base.trajectory,
             [controllers[i] for i in runs],
-            base.horizon,
-            base.step,
-            disturbance=base.disturbance,
-            limits=base.limits,
-            posture=base.posture,
             errors="return",
         )[: len(idx)]
 

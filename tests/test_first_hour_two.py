@@ -55,3 +55,40 @@ def test_a_sweep_runs_every_table_of_its_scenario(tmp_path: Path) -> None:
         assert set(numbers) <= set(row), set(numbers) - set(row)
         for name, value in numbers.items():
             assert float(row[name]) == pytest.approx(value, rel=1e-9, abs=1e-12), name
+
+
+# ------------------------------------------------- class 2: every gain is checked against the step
+
+XARM_START = [0.0, -0.3, 0.0, 0.6, 0.0, 0.9, 0.0]
+
+
+def test_gains_the_step_cannot_follow_are_refused_by_their_key(tmp_path: Path) -> None:
+    """An xArm 7's posture gain and a UR3's K gain: ``step * gain < 2`` or exit 2 naming the
+    table and key, the bound and the largest gain allowed; a gain just inside runs."""
+    xarm = f'[robot]\nname = "xarm7"\nq0 = {XARM_START}\n[time]\nhorizon = 0.02\n'
+    (tmp_path / "xarm.toml").write_text(xarm + "[posture]\ngain = 2100\n")
+    code, out, err = run_script(["simulate", "xarm.toml"], tmp_path)
+    assert (code, out) == (2, "")
+    assert err.startswith("dqlqr: error: xarm.toml: [posture] gain: 2100 1/s cannot be")
+    assert "step * gain < 2" in err and "below 2000 1/s" in err
+    # the same gain at a step it can follow: --step, as the message says
+    code, out, err = run_script(["simulate", "xarm.toml", "--step", "0.0005", "--json"], tmp_path)
+    assert code == 0, err
+    # a sweep refuses the value before any run, naming it
+    (tmp_path / "ok.toml").write_text(xarm + "[posture]\ngain = 1900\n")
+    code, out, err = run_script(
+        ["sweep", "ok.toml", "--over", "posture.gain=1900,4000", "-o", "r.csv", "--workers", "1"],
+        tmp_path,
+    )
+    assert (code, out) == (2, "") and not (tmp_path / "r.csv").exists()
+    assert err.startswith("dqlqr: error: posture.gain = 4000: ok.toml: [posture] gain: 4000 1/s")
+    ur3 = '[robot]\nname = "ur3"\nq0 = [0.2, -1.4, 1.6, -1.7, -1.6, 0.3]\n[time]\nstep = 0.004\n'
+    (tmp_path / "ur3.toml").write_text(ur3 + '[controller]\nkind = "kff"\nk = 500\n')
+    code, out, err = run_script(["simulate", "ur3.toml"], tmp_path)
+    assert (code, out) == (2, "")
+    assert err.startswith("dqlqr: error: ur3.toml: [controller] k: 500 1/s cannot be followed")
+    assert "expected k below 500" in err
+    code, out, err = run_script(
+        ["simulate", "ur3.toml", "--k", "499", "--horizon", "0.02"], tmp_path
+    )
+    assert code == 0, err

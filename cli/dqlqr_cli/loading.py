@@ -30,7 +30,9 @@ def scenario_with_overrides(
     from dqlqr.errors import DqlqrError
     from dqlqr.scenario import load_scenario
 
-    scn = load_scenario(name, run_horizon=horizon)
+    # the gains are checked against the step once the options apply (with_overrides)
+    overridden = any(v is not None for v in (k, step, controller))
+    scn = load_scenario(name, run_horizon=horizon, check_gains=not overridden)
     try:
         return scn.with_overrides(
             r=r,

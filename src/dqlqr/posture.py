@@ -65,6 +65,32 @@ class NullspacePosture:
         V_range = Vt[:rank]
         return np.asarray(pull - V_range.T @ (V_range @ pull), dtype=np.float64)
 
+    def check_step(self, step: float) -> None:
+        """Refuse a gain the sampled loop cannot follow at the control step ``step``.
+
+        The joints follow each command for ``step`` s, so in the null space the distance to
+        ``q_home`` obeys ``d_{k+1} = (1 - step k_posture) d_k``: a first-order loop as K's, stable
+        only for ``step k_posture < 2`` (:data:`~dqlqr.planner.stiffness.CLOSED_LOOP_LIMIT`).
+
+        Raises
+        ------
+        InputError
+            With ``key = "gain"``, the bound and the largest gain this step allows.
+        """
+        from dqlqr.planner.stiffness import CLOSED_LOOP_LIMIT
+
+        if step * self.gain < CLOSED_LOOP_LIMIT:
+            return
+        raise InputError.about(
+            "gain",
+            f"{self.gain:g} 1/s cannot be followed at the step {step:g} s: the null-space "
+            f"distance to q_home is multiplied by 1 - step * gain = {1 - step * self.gain:.3g} "
+            f"each step, which needs step * gain < {CLOSED_LOOP_LIMIT:g}; expected a gain below "
+            f"{CLOSED_LOOP_LIMIT / step:.4g} 1/s (or a smaller step)",
+            value=self.gain,
+            expected=f"< {CLOSED_LOOP_LIMIT / step:.4g}",
+        )
+
     def describe(self) -> dict[str, Any]:
         """JSON-able description."""
         return {"q_home": [float(x) for x in self.q_home], "gain": self.gain}

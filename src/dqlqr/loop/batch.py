@@ -149,6 +149,8 @@ def simulate_many(
     if limits is not None:
         for i, q in enumerate(starts):
             limits.check_start(q, "q0" if len(starts) == 1 else f"q0[{i}]")
+    if posture is not None:
+        posture.check_step(step)
     failed: list[RunError | None] = [None] * len(controllers)
     for i, c in enumerate(controllers):
         try:

@@ -262,6 +262,13 @@ class Scenario:
                 key = PLANT_OPTIONS.get(exc.key or "", "plant")
                 raise ScenarioError(f"{key}: {exc.reason}") from None
         out = dataclasses.replace(self, **changes)
+        try:
+            out.check_gains()
+        except DqlqrError as exc:
+            given = {"k": k, "step": step, "controller": controller}
+            key = next((name for name, v in given.items() if v is not None), "k")
+            table, _, name = (exc.key or "").partition(".")
+            raise ScenarioError(f"{key}: [{table}] {name} = {exc.reason}") from None
         if horizon is not None or step is not None:
             key = "step" if horizon is None else "horizon"
             try:
@@ -276,6 +283,36 @@ class Scenario:
                     f"horizon {out.horizon:g} s"
                 )
         return out
+
+    def check_gains(self) -> None:
+        """Refuse a gain of the scenario that the sampled loop cannot follow at its step.
+
+        K's and K+FF's ``k`` and the posture gain each make a first-order loop,
+        ``e_{k+1} = (1 - step g) e_k``, stable only for ``step g < 2``
+        (:data:`~dqlqr.planner.stiffness.CLOSED_LOOP_LIMIT`). (LQR's gain ``R^-1 P`` comes from
+        the plan; its run checks it, :meth:`LQRController.check_grid`.)
+
+        Raises
+        ------
+        InputError
+            Whose ``key`` is the scenario key, ``"controller.k"`` or ``"posture.gain"``.
+        """
+        from dqlqr.errors import InputError
+        from dqlqr.planner.stiffness import CLOSED_LOOP_LIMIT
+
+        if self.controller_kind != "lqr" and self.step * self.k >= CLOSED_LOOP_LIMIT:
+            raise InputError.about(
+                "controller.k",
+                f"{self.k:g} 1/s cannot be followed at the step {self.step:g} s: the error is "
+                f"multiplied by 1 - step * k = {1 - self.step * self.k:.3g} each step, which "
+                f"needs step * k < {CLOSED_LOOP_LIMIT:g}; expected k below "
+                f"{CLOSED_LOOP_LIMIT / self.step:.4g} (or a smaller step)",
+            )
+        if self.posture is not None:
+            try:
+                self.posture.check_step(self.step)
+            except InputError as exc:
+                raise InputError.about("posture.gain", exc.reason) from None
 
     def plan(self) -> Schedule:
         """Solve Eq. (13) for this scenario's reference, weights, grid, solver (and drift)."""

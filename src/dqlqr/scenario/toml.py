@@ -121,7 +121,10 @@ Array = NDArray[np.float64]
 
 
 def load_scenario(
-    name_or_path: str | os.PathLike[str], *, run_horizon: float | None = None
+    name_or_path: str | os.PathLike[str],
+    *,
+    run_horizon: float | None = None,
+    check_gains: bool = True,
 ) -> Scenario:
     """A scenario from a TOML file, or the built-in ``"paper"``.
 
@@ -129,6 +132,9 @@ def load_scenario(
     else is a file path. ``run_horizon``: the horizon the scenario will run with when the
     caller overrides ``[time] horizon`` (``--horizon``); a sampled reference must cover that
     one rather than the file's (apply it with :meth:`Scenario.with_overrides`).
+    ``check_gains=False`` leaves the gains' check against the step
+    (:meth:`Scenario.check_gains`) to the caller that overrides the step or a gain
+    (``with_overrides`` makes it).
 
     Raises
     ------
@@ -150,7 +156,7 @@ def load_scenario(
             f"{text}: no such scenario file, and not a built-in scenario{hint}; built-in "
             f"scenarios: {', '.join(BUILTIN_SCENARIOS)}"
         )
-    return _Reader(Path(text)).scenario(run_horizon)
+    return _Reader(Path(text)).scenario(run_horizon, check_gains=check_gains)
 
 
 def scenario_data(
@@ -342,7 +348,12 @@ class _Reader:
 
     # ------------------------------------------------------------------ the tables
 
-    def scenario(self, run_horizon: float | None = None, robot: Robot | None = None) -> Scenario:
+    def scenario(
+        self,
+        run_horizon: float | None = None,
+        robot: Robot | None = None,
+        check_gains: bool = True,
+    ) -> Scenario:
         if "robot" not in self.data:
             raise ScenarioError(
                 f"{self.label}: [robot]: missing; expected a [robot] table with "
@@ -370,7 +381,7 @@ class _Reader:
         limits = self.limits(robot, q0)
         posture = self.posture(robot, q0)
         plant = self.plant(robot, step)
-        return Scenario(
+        scn = Scenario(
             robot=robot,
             q0=q0,
             trajectory=trajectory,
@@ -390,6 +401,13 @@ class _Reader:
             plant=plant,
             **pinv,
         )
+        try:
+            if check_gains:
+                scn.check_gains()
+        except DqlqrError as exc:
+            table, _, key = (exc.key or "").partition(".")
+            raise self.error(f"[{table}] {key}", exc.reason) from None
+        return scn
 
     def robot(self) -> Robot:
         t = self.table("robot")

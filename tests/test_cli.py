@@ -462,10 +462,11 @@ def test_html_outputs(tmp_path: Path) -> None:
 
 
 FAILED_RUNS = [
-    # refused before the loop: at 1 ms the joints cannot follow a gain of 3000 1/s (issue 7)
-    (["--k", "3000"], "the closed loop would diverge: the joints follow each command for "
-     "0.001 s, and the feedback gain k = 3000 1/s needs step * gain < 2, got 3; use a step "
-     "below 0.000667 s or a smaller gain"),
+    # refused before the loop: at 1 ms the joints cannot follow the gain of 3162 1/s that
+    # r = 1e-10 plans (issue 7); a gain the scenario sets itself, as k, is bad input (issue 24)
+    (["--r", "1e-10", "--solver", "lsoda"], "the closed loop would diverge: the joints follow "
+     "each command for 0.001 s, and the feedback gain lambda_max(R^-1 P) at t = 0.097 s = 3162 "
+     "1/s needs step * gain < 2, got 3.16; use a step below 0.000632 s or a smaller gain"),
 ]  # fmt: skip
 
 
@@ -474,7 +475,7 @@ FAILED_RUNS = [
 def test_failed_run_exits_1_and_writes_nothing(
     tmp_path: Path, via: str, gain: list[str], message: str
 ) -> None:
-    args = ["simulate", "--controller", "k", *gain, "--horizon", "0.1", "--out", "t.npz"]
+    args = ["simulate", *gain, "--horizon", "0.1", "--out", "t.npz"]
     code, out, err = RUN[via]([*args, "--csv", "t.csv", "--plot", "f.png"], tmp_path)
     assert code == 1
     assert out == ""

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from cli_runner import run_cli
 from test_cli import run_script
 
 UR10_START = [0.3, -1.2, 1.5, -1.9, -1.5, 0.2]
@@ -92,3 +93,84 @@ def test_gains_the_step_cannot_follow_are_refused_by_their_key(tmp_path: Path) -
         ["simulate", "ur3.toml", "--k", "499", "--horizon", "0.02"], tmp_path
     )
     assert code == 0, err
+
+
+# --------------------------------------------------- class 3: values read the same way everywhere
+
+COMAU = '[robot]\nname = "comau_smart_six"\n[time]\nhorizon = 0.02\n'
+UR3 = '[robot]\nname = "ur3"\nq0 = [0.2, -1.4, 1.6, -1.7, -1.6, 0.3]\n[time]\nhorizon = 0.02\n'
+
+
+def test_values_read_the_same_in_files_options_and_sweeps(tmp_path: Path) -> None:
+    """Seeds below 0 (file, option) are exit 2; a flat array after ``--over`` is one value;
+    choice keys read in any case; messages name the options typed, and the step for a grid
+    too fine."""
+    (tmp_path / "ur3.toml").write_text(UR3 + '[plant]\nkind = "Dynamic"\nseed = -4\n')
+    code, out, err = run_script(["simulate", "ur3.toml"], tmp_path)
+    assert (code, out) == (2, "")
+    assert (
+        err
+        == "dqlqr: error: ur3.toml: [plant] seed: expected a whole number >= 0 (a seed), got -4\n"
+    )
+    (tmp_path / "ur3.toml").write_text(UR3 + '[plant]\nkind = "Dynamic"\n')
+    code, out, err = run_script(
+        ["simulate", "ur3.toml", "--seed", "-2", "--noise", "0.01"], tmp_path
+    )
+    assert (code, out) == (2, "") and err.startswith(
+        "dqlqr: error: --seed: expected a whole number >= 0"
+    )
+    # choices in any case: the same run as in lower case
+    (tmp_path / "upper.toml").write_text(
+        COMAU + '[controller]\nkind = "KFF"\nfeedforward = "Desired"\n'
+    )
+    (tmp_path / "lower.toml").write_text(
+        COMAU + '[controller]\nkind = "kff"\nfeedforward = "desired"\n'
+    )
+    runs = [
+        run_script(["simulate", name, "--json"], tmp_path) for name in ("upper.toml", "lower.toml")
+    ]
+    assert [r[0] for r in runs] == [0, 0], runs
+    upper, lower = (json.loads(r[1]) for r in runs)
+    assert upper["controller"] == "kff" and upper["metrics"] == lower["metrics"]
+    code, out, err = run_cli(
+        ["simulate", "lower.toml", "--controller", "LQR", "--solver", "RK4", "--json"], tmp_path
+    )
+    assert code == 0, err
+    assert json.loads(out)["controller"] == "lqr" and json.loads(out)["solver"] == "rk4"
+    # --over: a flat array is one value, an array of arrays one value each
+    q = "[0.0, 0.0, -1.5, 0.0, 1.5, 0.0]"
+    for run, spec, rows in (
+        (run_script, q, 1),
+        (run_cli, f"[{q}, {q.replace('0.0', '0.1', 1)}]", 2),
+    ):
+        code, out, err = run(
+            ["sweep", "lower.toml", "--over", f"robot.q0={spec}", "-o", "q.csv", "--overwrite",
+             "--workers", "1", "--json"],
+            tmp_path,
+        )  # fmt: skip
+        assert code == 0, err
+        assert json.loads(out)["runs"] == rows
+    # the options as typed
+    for args, start in (
+        (["--batch-size", "0"], "dqlqr: error: --batch-size: expected a whole number >= 1"),
+        (["--starts", "-1"], "dqlqr: error: --starts: expected a whole number >= 0"),
+        (["--starts", "2", "--spread", "-1"], "dqlqr: error: --spread: expected an angle > 0"),
+        ([], "dqlqr: error: --out q.csv: exists, a results file of a different sweep; remove it, "
+             "choose another -o, or pass --overwrite to start again\n"),
+    ):  # fmt: skip
+        run = run_script if not args else run_cli  # in this process but for one
+        code, out, err = run(
+            ["sweep", "lower.toml", "--over", "weights.r=0.1", "-o", "q.csv", "--workers", "1",
+             *args],
+            tmp_path,
+        )  # fmt: skip
+        assert (code, out) == (2, "") and err.startswith(start), err
+        assert "=True" not in err and "_size" not in err
+    code, out, err = run_script(
+        ["simulate", "lower.toml", "--step", "1e-9", "--horizon", "0.1"], tmp_path
+    )
+    assert (code, out) == (2, "") and err.startswith(
+        "dqlqr: error: --step: 1e-09 s makes 1e+08 steps"
+    )
+    code, out, err = run_cli(["reproduce", "--step", "1e-9"], tmp_path)
+    assert (code, out) == (2, "") and err.startswith("dqlqr: error: --step: 1e-09 s makes")

@@ -33,18 +33,24 @@ def _one_line(text: str) -> str:
 
 
 @contextlib.contextmanager
-def guarded() -> Iterator[None]:
+def guarded(options: dict[str, str] | None = None) -> Iterator[None]:
     """Turn dqlqr errors into one line on stderr and exit 2 (bad input) or 1 (failed run).
 
-    Errors of the machine, not of dqlqr (a full disk, an allocation that fails), are one line
-    and exit 1 too, never a traceback.
+    ``options`` maps the library's parameter names to the command's options
+    (``{"batch_size": "--batch-size"}``): an error about such a parameter (its ``key``) names
+    the option the user typed instead. Errors of the machine, not of dqlqr (a full disk, an
+    allocation that fails), are one line and exit 1 too, never a traceback.
     """
     from dqlqr.errors import DqlqrError
 
     try:
         yield
     except DqlqrError as exc:
-        raise fail(str(exc), exc.exit_code) from None
+        option = (options or {}).get(exc.key or "")
+        message = str(exc)
+        if option is not None and message.startswith(f"{exc.key}: "):
+            message = f"{option}: {exc.reason}"
+        raise fail(message, exc.exit_code) from None
     except KeyboardInterrupt:
         typer.echo("dqlqr: interrupted", err=True)
         raise typer.Exit(code=130) from None

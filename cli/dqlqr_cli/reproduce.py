@@ -54,7 +54,7 @@ def reproduce(
     Example: dqlqr reproduce --plot figs --html figs; the first reading: dqlqr reproduce
     --step 0.001 --feedforward current
     """
-    with guarded():
+    with guarded({"step": "--step", "feedforward": "--feedforward", "solver": "--solver"}):
         for folder, flag in ((plot, "--plot"), (html, "--html")):
             if folder is not None and not folder.is_dir():
                 raise fail(f"{flag} {folder}: the output folder does not exist")

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -145,7 +147,7 @@ def sweep(
                         --over controller.k=lin:1:40:40 --plot f.png -o r.csv
       dqlqr sweep paper --over weights.r=0.1,0.01,0.001 --starts 20 --spread 0.2 -o s.csv
     """
-    with guarded():
+    with guarded(SWEEP_OPTIONS):
         from dqlqr.scenario import load_scenario
         from dqlqr.studies.sweep import sweep as run_sweep
 
@@ -155,7 +157,7 @@ def sweep(
         cluster = _cluster_args(workers, scheduler, tls_ca_file, tls_cert, tls_key)
         begin = time.perf_counter()
         try:
-            with SweepProgress(quiet) as bar:
+            with SweepProgress(quiet) as bar, _overwrite_named():
                 table = run_sweep(
                     scenario,
                     over or [],
@@ -201,6 +203,31 @@ def sweep(
             typer.echo(f"  {p['controller']:4s}{gain:14s} {p['error']:10.5f} {p['velocity']:10.5f}")
         if plot is not None:
             typer.echo(f"wrote {plot} (--plot)")
+
+
+#: The library's parameters as this command's options, for its messages.
+SWEEP_OPTIONS = {
+    "starts": "--starts",
+    "spread": "--spread",
+    "seed": "--seed",
+    "batch_size": "--batch-size",
+    "workers": "--workers",
+}
+
+
+@contextlib.contextmanager
+def _overwrite_named() -> Iterator[None]:
+    """A results file of another sweep, refused in this command's words (-o, --overwrite)."""
+    from dqlqr.errors import DqlqrError
+
+    try:
+        yield
+    except DqlqrError as exc:
+        if exc.key != "overwrite":
+            raise
+        raise fail(
+            f"--out {exc.reason}; remove it, choose another -o, or pass --overwrite to start again"
+        ) from None
 
 
 def _cluster_args(

@@ -203,9 +203,14 @@ class DynamicPlant(Plant):
                 "noise", f"expected a standard deviation >= 0 in rad, got {noise!r}"
             )
         seeds = np.atleast_1d(np.asarray(seed))
-        if seeds.ndim != 1 or seeds.dtype.kind not in "iu" or isinstance(seed, bool):
+        if (
+            seeds.ndim != 1
+            or seeds.dtype.kind not in "iu"
+            or isinstance(seed, bool)
+            or np.any(seeds < 0)
+        ):
             raise InputError.about(
-                "seed", f"expected a whole number (or one per run), got {seed!r}"
+                "seed", f"expected a whole number >= 0 (or one per run), got {seed!r}"
             )
         self.settings: dict[str, Any] = {
             "step": step,

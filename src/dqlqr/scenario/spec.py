@@ -225,10 +225,12 @@ class Scenario:
                     raise ScenarioError(f"{key}: expected a number of seconds > 0, got {value!r}")
                 changes[key] = float(value)
         if solver is not None:
+            solver = choice_of(solver, SOLVERS)
             if solver not in SOLVERS:
                 raise ScenarioError(f"solver: expected one of {', '.join(SOLVERS)}, got {solver!r}")
             changes["solver"] = solver
         if controller is not None:
+            controller = choice_of(controller, CONTROLLERS)
             if controller not in CONTROLLERS:
                 raise ScenarioError(
                     f"controller: expected one of {', '.join(CONTROLLERS)}, got {controller!r}"
@@ -244,6 +246,7 @@ class Scenario:
                 raise ScenarioError(f"limits: {exc}") from None
             changes["limits"] = urdf
         options = {k: v for k, v in (plant_options or {}).items() if v is not None}
+        plant = None if plant is None else choice_of(plant, PLANTS)
         if plant is not None and plant not in PLANTS:
             raise ScenarioError(f"plant: expected one of {', '.join(PLANTS)}, got {plant!r}")
         kind = plant or ("dynamic" if self.plant is not None else "kinematic")
@@ -270,11 +273,14 @@ class Scenario:
             table, _, name = (exc.key or "").partition(".")
             raise ScenarioError(f"{key}: [{table}] {name} = {exc.reason}") from None
         if horizon is not None or step is not None:
-            key = "step" if horizon is None else "horizon"
+            # the grid's size is the step's doing when it was given; the reference's coverage
+            # the horizon's
+            key = "step" if step is not None else "horizon"
             try:
                 time_grid(out.horizon, out.step)
             except DqlqrError as exc:
                 raise ScenarioError(f"{key}: {exc.reason}") from None
+            key = "horizon" if horizon is not None else "step"
             duration = out.trajectory.duration
             if duration is not None and out.horizon > duration * (1 + 1e-9) + 1e-12:
                 source = getattr(out.trajectory, "source", out.trajectory.describe().get("kind"))
@@ -581,6 +587,12 @@ def build_plant(settings: dict[str, Any], robot: Robot, step: float) -> DynamicP
             raise
         raise InputError.about("kind", str(exc)) from None
     return plant
+
+
+def choice_of(value: str, choices: tuple[str, ...]) -> str:
+    """``value`` as the choice it names in any case (``"LQR"`` is ``"lqr"``), else as is."""
+    folded = {c.casefold(): c for c in choices}
+    return folded.get(value.casefold(), value)
 
 
 def is_number(x: object) -> bool:

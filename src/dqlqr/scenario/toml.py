@@ -109,6 +109,7 @@ from dqlqr.scenario.spec import (
     WEIGHT_FORMS,
     Scenario,
     build_plant,
+    choice_of,
     is_number,
     paper_scenario,
     show_value,
@@ -304,9 +305,12 @@ class _Reader:
         return float(value)
 
     def string(self, table: str, key: str, value: Any, choices: tuple[str, ...] = ()) -> str:
+        """A string; one of ``choices`` in any case (as robot and scenario names), if given."""
         if not isinstance(value, str):
             want = "one of " + ", ".join(f'"{c}"' for c in choices) if choices else "a string"
             raise self.error(f"[{table}] {key}", f"expected {want}, got {show_value(value)}")
+        if choices:
+            value = choice_of(value, choices)
         if choices and value not in choices:
             raise self.error(
                 f"[{table}] {key}",
@@ -687,13 +691,11 @@ class _Reader:
                     )
                 settings[key] = value
             elif key in ("latency", "seed"):
-                if not (isinstance(value, int) and not isinstance(value, bool)) or (
-                    key == "latency" and value < 0
-                ):
-                    what = "control periods >= 0" if key == "latency" else "seed"
+                if not (isinstance(value, int) and not isinstance(value, bool)) or value < 0:
+                    what = "control periods" if key == "latency" else "a seed"
                     raise self.error(
                         f"[plant] {key}",
-                        f"expected a whole number ({what}), got {show_value(value)}",
+                        f"expected a whole number >= 0 ({what}), got {show_value(value)}",
                     )
                 settings[key] = value
             else:

@@ -3,7 +3,9 @@ r"""The axes of a sweep: ``KEY=VALUES`` parsed and checked, and which keys a con
 ``VALUES`` is a comma list of TOML values (``0.1,0.05``, ``true``; bare words are strings:
 ``lqr,k,kff``), a TOML array (``[[0, 0, ...], [...]]`` for vector values), or a range
 ``log:a:b:n`` / ``lin:a:b:n`` (``n`` values from ``a`` to ``b``, both included, geometric or
-evenly spaced). A key is ``table.key`` of a scenario file (:data:`dqlqr.scenario.SCHEMA`).
+evenly spaced). An array of arrays is one value per inner array; an array of numbers or
+strings is one value (``robot.q0=[0,0,-1.57,0,1.57,0]``), as the same text reads in a file.
+A key is ``table.key`` of a scenario file (:data:`dqlqr.scenario.SCHEMA`).
 """
 
 from __future__ import annotations
@@ -45,9 +47,9 @@ def parse_values(key: str, spec: str) -> tuple[Any, ...]:
     """The values of ``--over KEY=SPEC``.
 
     ``log:a:b:n`` is ``n`` numbers from ``a`` to ``b`` (both included, geometric), ``lin:a:b:n``
-    the same evenly spaced; ``[...]`` is a TOML array (for vector values: ``robot.q0=[[...],
-    [...]]``); anything else a comma list whose items are TOML values (``0.1``, ``true``) or,
-    failing that, strings (``lqr``).
+    the same evenly spaced; ``[[...], [...]]`` is a TOML array of values (vector values:
+    ``robot.q0=[[...], [...]]``), a flat ``[...]`` one vector value; anything else a comma list
+    whose items are TOML values (``0.1``, ``true``) or, failing that, strings (``lqr``).
     """
     text = spec.strip()
     if text.startswith(("log:", "lin:")):
@@ -59,7 +61,9 @@ def parse_values(key: str, spec: str) -> tuple[Any, ...]:
             raise SweepError(f"{key}: {text!r} is not a TOML array ({exc})") from None
         if not values:
             raise SweepError(f"{key}: expected at least one value, got an empty array")
-        return tuple(values)
+        if all(isinstance(v, list) for v in values):
+            return tuple(values)
+        return (values,)  # one value, as `key = [...]` reads in a scenario file
     items = [item.strip() for item in text.split(",")]
     if not text or any(not item for item in items):
         raise SweepError(
@@ -162,6 +166,7 @@ def plain(v: Any) -> Any:
 def used_by(key: str, kind: str) -> bool:
     """Whether the controller ``kind`` uses the scenario key ``key`` (module docstring)."""
     for prefix, kinds in CONTROLLER_KEYS.items():
+        kind = kind.casefold() if isinstance(kind, str) else kind
         if (key.startswith(prefix) if prefix.endswith(".") else key == prefix) and kind in (
             "lqr",
             "k",

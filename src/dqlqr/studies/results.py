@@ -72,8 +72,9 @@ class SweepTable(dict[str, np.ndarray]):
 
     def controller_kinds(self) -> NDArray[Any]:
         """Each run's controller kind (the swept ``controller.kind``, else the scenario's)."""
-        if "controller.kind" in self:
-            return np.asarray(self["controller.kind"], dtype=object)
+        if "controller.kind" in self:  # kinds read in any case, as the scenario reads them
+            kinds = [k.casefold() if isinstance(k, str) else k for k in self["controller.kind"]]
+            return np.array(kinds, dtype=object)
         return np.full(self.n_runs, self.meta.get("controller", "lqr"), dtype=object)
 
     def gains(self) -> Array:
@@ -223,9 +224,13 @@ class ResultRows:
                 digest = None
             if digest != ident["sweep"]:
                 why = "of a different sweep" if digest else f"without {self.sidecar.name}"
+                found = f"{self.path}: exists, a results file {why}"
                 raise SweepError(
-                    f"{self.path}: exists, a results file {why}; remove it, choose another "
-                    "output, or pass --overwrite (overwrite=True) to start again"
+                    f"{found}; remove it, choose another output, or start again over it "
+                    "(overwrite=True)",
+                    key="overwrite",
+                    value=str(self.path),
+                    reason=found,
                 )
             self._read()
         elif self.path.exists():

@@ -252,11 +252,11 @@ def build_study(
     from dqlqr.scenario import load_scenario, scenario_data, scenario_from_data
 
     if not (isinstance(starts, int) and not isinstance(starts, bool) and starts >= 0):
-        raise SweepError(f"starts: expected a whole number >= 0, got {starts!r}")
+        raise SweepError.about("starts", f"expected a whole number >= 0, got {starts!r}")
     if starts and not (isinstance(spread, int | float) and math.isfinite(spread) and spread > 0):
-        raise SweepError(f"spread: expected an angle > 0 (rad), got {spread!r}")
+        raise SweepError.about("spread", f"expected an angle > 0 (rad), got {spread!r}")
     if not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
-        raise SweepError(f"seed: expected a whole number >= 0, got {seed!r}")
+        raise SweepError.about("seed", f"expected a whole number >= 0, got {seed!r}")
     base = load_scenario(scenario)
     data, folder, label = scenario_data(scenario, check=False)
     study = Study(label, list(axes), starts, float(spread), seed, base)
@@ -471,9 +471,9 @@ def sweep(
     >>> pandas.DataFrame(table)  # doctest: +SKIP
     """
     if not (isinstance(batch_size, int) and batch_size >= 1):
-        raise SweepError(f"batch_size: expected a whole number >= 1, got {batch_size!r}")
+        raise SweepError.about("batch_size", f"expected a whole number >= 1, got {batch_size!r}")
     if not (isinstance(workers, int) and workers >= 1):
-        raise SweepError(f"workers: expected a whole number >= 1, got {workers!r}")
+        raise SweepError.about("workers", f"expected a whole number >= 1, got {workers!r}")
     begin = time.perf_counter()
     study = build_study(scenario, axes_from(over), starts=starts, spread=spread, seed=seed)
     rows = ResultRows(study, out, batch_size)

@@ -174,3 +174,32 @@ def test_values_read_the_same_in_files_options_and_sweeps(tmp_path: Path) -> Non
     )
     code, out, err = run_cli(["reproduce", "--step", "1e-9"], tmp_path)
     assert (code, out) == (2, "") and err.startswith("dqlqr: error: --step: 1e-09 s makes")
+
+
+# ------------------------------------------------------------------- class 7: pipes
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["robots", "--json"],
+        ["simulate", "short.toml", "--controller", "kff"],
+        ["sweep", "short.toml", "--over", "weights.r=0.1,0.01", "-o", "r.csv", "--workers", "1"],
+    ],
+)
+def test_a_closed_stdout_ends_the_command_quietly(tmp_path: Path, args: list[str]) -> None:
+    """Whatever the command, a reader that has gone (``| head -1``) ends it with the status of
+    a command killed by SIGPIPE (141, as ``yes | head -1``) and nothing on stderr."""
+    import subprocess
+
+    from test_cli import DQLQR
+
+    assert DQLQR is not None
+    (tmp_path / "short.toml").write_text(COMAU)
+    proc = subprocess.Popen(
+        [DQLQR, *args], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    assert proc.stdout is not None
+    proc.stdout.close()  # the reader has gone before the first line
+    _, err = proc.communicate(timeout=120)
+    assert (proc.returncode, err.decode()) == (141, "")

@@ -60,8 +60,28 @@ def guarded(options: dict[str, str] | None = None) -> Iterator[None]:
             "horizon or a coarser step",
             1,
         ) from None
+    except BrokenPipeError:
+        raise _stdout_closed() from None
     except OSError as exc:  # a full disk, a vanished folder, an I/O error: not a dqlqr bug
         raise fail(os_error_text(exc), 1) from None
+
+
+#: The exit status of a command whose output pipe closed: killed by SIGPIPE (128 + 13), as
+#: `yes | head -1` and other command-line tools end.
+SIGPIPE_EXIT = 141
+
+
+def _stdout_closed() -> typer.Exit:
+    """End quietly when the reader of stdout has gone (``dqlqr reproduce | head -1``): what is
+    still buffered goes to /dev/null, so that flushing at exit does not fail again."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # stdout not a real file (a test runner's buffer)
+        pass
+    return typer.Exit(code=SIGPIPE_EXIT)
 
 
 def os_error_text(exc: OSError) -> str:

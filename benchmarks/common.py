@@ -11,7 +11,6 @@ writes ``DQ([1.0]) - x``.
 
 from __future__ import annotations
 
-import math
 import os
 import platform
 import statistics
@@ -24,11 +23,19 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+# the DQ Robotics peer (its COMAU, the paper's reference in DQ objects) lives in the test suite,
+# which checks Table I against it (tests/dqrobotics_peer.py); the benchmarks time it
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-#: The paper's start configuration (rad).
-THETA0 = np.array([0.0, 0.0, -math.pi / 2, 0.0, math.pi / 2, 0.0])
-#: Our pose at THETA0, from the reading notes.
-POSE_THETA0 = np.array([0.0, 0.0, 1.0, 0.0, 0.0, -0.5375, 0.0, 0.398535])
+from dqrobotics_peer import (
+    POSE_THETA0,
+    THETA0,
+    check_peer_model,
+    comau_dqrobotics,
+    peer_reference,
+)
+
+__all__ = ["POSE_THETA0", "THETA0", "check_peer_model", "comau_dqrobotics", "peer_reference"]
 
 
 def pin_blas() -> Any:
@@ -108,46 +115,6 @@ def verdict(ratio: float, target: float, what: str) -> str:
 # ------------------------------------------------------------------------ DQ Robotics
 
 
-def comau_dqrobotics() -> Any:
-    """The COMAU Smart Six in DQ Robotics: modified DH table plus the tool ``Rx(pi) Rz(pi)``."""
-    from dqrobotics import i_, k_
-    from dqrobotics.robot_modeling import DQ_SerialManipulatorMDH
-
-    pi = math.pi
-    table = np.array(
-        [
-            [0.0, -pi / 2, pi / 2, 0.0, 0.0, 0.0],  # theta offset
-            [-0.45, 0.0, 0.0, -0.64707, 0.0, -0.095],  # d
-            [0.0, 0.150, 0.590, 0.13, 0.0, 0.0],  # a
-            [pi, pi / 2, pi, -pi / 2, -pi / 2, pi / 2],  # alpha
-            [0.0] * 6,  # joint types: all revolute
-        ]
-    )
-    robot = DQ_SerialManipulatorMDH(table)
-    rx = math.cos(pi / 2) + i_ * math.sin(pi / 2)
-    rz = math.cos(pi / 2) + k_ * math.sin(pi / 2)
-    robot.set_effector(rx * rz)
-    return robot
-
-
-def check_peer_model(peer: Any, robot: Any, samples: int = 50) -> None:
-    """Raise unless the peer's fkm at theta0 is our documented pose and both models agree."""
-    from dqrobotics import vec8
-
-    h0 = vec8(peer.fkm(THETA0))
-    if np.abs(h0 - POSE_THETA0).max() > 1e-12:
-        raise SystemExit(f"DQ Robotics COMAU: fkm(theta0) = {h0}, expected {POSE_THETA0}")
-    rng = np.random.default_rng(1)
-    for _ in range(samples):
-        q = rng.uniform(-math.pi, math.pi, 6)
-        h, J = robot.pose_and_jacobian(q)
-        if (
-            np.abs(vec8(peer.fkm(q)) - h).max() > 1e-12
-            or np.abs(peer.pose_jacobian(q) - J).max() > 1e-12
-        ):
-            raise SystemExit(f"DQ Robotics and dqlqr disagree at q = {q.tolist()}")
-
-
 def peer_kff_loop(
     peer: Any,
     theta0: np.ndarray,
@@ -185,35 +152,6 @@ def peer_kff_loop(
     if record:
         return np.array(es), np.array(us)
     return theta
-
-
-def peer_reference(t: float) -> tuple[Any, Any]:
-    """The paper's reference ``h_d(t)`` and ``dh_d/dt`` as DQ objects, from its formulas.
-
-    What a DQ Robotics user writes: ``r_d = cos(phi/2) + sin(phi/2) n``, ``h_d = r_d + eps
-    (1/2) t_d r_d`` and the derivative by the product rule (as :class:`PaperTrajectory`).
-    """
-    from dqrobotics import DQ, E_, i_, j_, k_
-
-    w = math.pi
-    ct, st = math.cos(w * t), math.sin(w * t)
-    a = 0.1
-    td = (0.99707 + a * ct) * i_ + (0.1 + a * ct) * j_ + (1.075 + a * st) * k_
-    dtd = (-a * w * st) * i_ + (-a * w * st) * j_ + (a * w * ct) * k_
-    half = 0.5 * (0.25 * st + math.pi)
-    dhalf = 0.5 * 0.25 * w * ct
-    v = np.array([ct, st, st - 2.0])
-    dv = w * np.array([-st, ct, ct])
-    nv = float(np.linalg.norm(v))
-    n_ = v / nv
-    dn_ = (dv - n_ * float(n_ @ dv)) / nv
-    n = n_[0] * i_ + n_[1] * j_ + n_[2] * k_
-    dn = dn_[0] * i_ + dn_[1] * j_ + dn_[2] * k_
-    r = DQ([math.cos(half)]) + math.sin(half) * n
-    dr = DQ([-math.sin(half) * dhalf]) + (math.cos(half) * dhalf) * n + math.sin(half) * dn
-    h_d = r + E_ * 0.5 * td * r
-    dh_d = dr + E_ * 0.5 * (dtd * r + td * dr)
-    return h_d, dh_d
 
 
 def peer_kff_loop_dq_reference(

@@ -24,11 +24,12 @@ import time
 
 import numpy as np
 
-from common import THETA0, check_peer_model, comau_dqrobotics, machine, peer_reference, pin_blas
+from common import machine, pin_blas
 from dqlqr import paper
 from dqlqr.planner.stiffness import max_feedback_gain, riccati_rate
 from dqlqr.robot import load_robot
 from dqlqr.weights import Weights
+from dqrobotics_peer import peer_rows
 
 KEYS = ("error", "velocity", "acceleration")
 NAMES = {"error": "Err.", "velocity": "Vel.", "acceleration": "Acc."}
@@ -79,53 +80,6 @@ def acc_neighbours(traces) -> dict[str, list[float]]:
         ]
         for name, kw in variants.items()
     }
-
-
-def peer_rows(robot, step: float = paper.STEP) -> list[dict]:
-    """Section IV on DQ Robotics' kinematics (item 4 of the module docstring)."""
-    from dqrobotics import C8, DQ, conj, haminus8, vec8
-
-    peer = comau_dqrobotics()
-    check_peer_model(peer, robot)
-    controllers = paper.controllers_for(paper.CASES, step=step)
-    n = round(paper.HORIZON / step)
-    refs = [peer_reference(i * step) for i in range(n)]
-    one, c8 = DQ([1.0]), C8()
-    rows = []
-    for case, ctrl in zip(paper.CASES, controllers, strict=True):
-        theta = np.array(THETA0, dtype=float)
-        es, us = [], []
-        for i, (hd, dhd) in enumerate(refs):
-            x = peer.fkm(theta)
-            e = vec8(one - conj(x) * hd)
-            if case.controller == "lqr":
-                s = ctrl.schedule
-                u = -(s.Rinv[i] @ (s.P[i] @ e + s.xi[i]))
-            elif case.controller == "k":
-                u = -case.gain * e
-            else:
-                u = -(case.gain * e - vec8(conj(hd) * dhd))
-            N = haminus8(hd) @ c8 @ peer.pose_jacobian(theta)
-            qdot = np.linalg.pinv(N) @ (-u)
-            es.append(e)
-            us.append(u)
-            theta = theta + step * qdot
-        e_norm = np.linalg.norm(es, axis=1)
-        u_norm = np.linalg.norm(us, axis=1)
-        vals = {
-            "error": step * e_norm.sum(),
-            "velocity": step * u_norm.sum(),
-            "acceleration": step * np.abs(np.diff(u_norm)).sum(),
-        }
-        pub = paper.TABLE_I[(case.controller, case.gain)]
-        rows.append(
-            {
-                "label": case.label,
-                **vals,
-                "relative_difference": {k: vals[k] / pub[k] - 1 for k in KEYS},
-            }
-        )
-    return rows
 
 
 def main() -> None:

@@ -229,3 +229,50 @@ def test_pseudoinverse_of_a_non_finite_system_is_nan_not_an_error():
     x, s_min = Pseudoinverse().solve(N, b)
     np.testing.assert_allclose(x, np.linalg.lstsq(N, b, rcond=None)[0], rtol=1e-12, atol=1e-14)
     assert s_min == pytest.approx(np.linalg.svd(N, compute_uv=False)[-1], rel=1e-12)
+
+
+@pytest.mark.parametrize("s_min", [0.0, 1e-7, 0.003, 0.0099])
+def test_damped_pseudoinverse_is_s_over_s2_plus_lambda2(s_min):
+    """Below the threshold, ``N^+ = V diag(s_i / (s_i^2 + lambda^2)) U^T`` with
+    ``lambda^2 = (1 - (s_min / threshold)^2) damping^2``, written out here on an ``N`` of known
+    singular values: one system, a batch, and the SVD path all give it. (``damping`` where
+    ``damping^2`` belongs damps ``1 / damping`` = 30 times too much here.)"""
+    rng = np.random.default_rng(4)
+    U, _ = np.linalg.qr(rng.normal(size=(8, 6)))
+    V, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    s = np.array([2.0, 1.1, 0.6, 0.2, 0.05, s_min])
+    N = U @ np.diag(s) @ V.T
+    b = rng.normal(size=8)
+    threshold, damping = 0.01, 1.0 / 30.0
+    lam2 = (1.0 - (s_min / threshold) ** 2) * damping**2
+    want = V @ ((s / (s**2 + lam2)) * (U.T @ b))
+    pinv = Pseudoinverse(threshold=threshold, damping=damping)
+    for x, got_min in (
+        pinv.solve(N, b),
+        pinv.solve_svd(N, b),
+        tuple(
+            a[0] for a in BatchPseudoinverse([pinv, pinv]).solve(np.stack([N, N]), np.stack([b, b]))
+        ),
+    ):
+        np.testing.assert_allclose(x, want, rtol=1e-9, atol=1e-12 * np.abs(want).max())
+        assert got_min == pytest.approx(s_min, abs=1e-12)
+    # above the threshold: the exact pseudo-inverse, no damping
+    s[-1] = 0.02
+    N = U @ np.diag(s) @ V.T
+    x, _ = pinv.solve(N, b)
+    np.testing.assert_allclose(x, V @ ((1.0 / s) * (U.T @ b)), rtol=1e-10)
+
+
+def test_lqr_controller_takes_a_schedule_only(comau):
+    """A schedule is a :class:`dqlqr.planner.Schedule`: anything else (a function, the arrays
+    of one, a path) is refused when the controller is made, naming what came."""
+    with pytest.raises(
+        InputError, match=r"^schedule: expected a dqlqr\.planner\.Schedule .*got function"
+    ):
+        LQRController(test_lqr_controller_takes_a_schedule_only)  # type: ignore[arg-type]
+    with pytest.raises(InputError, match=r"^schedule: expected .*got str"):
+        LQRController("schedule.npz")  # type: ignore[arg-type]
+    with pytest.raises(InputError, match=r"^pinv: expected a dqlqr\.control\.Pseudoinverse"):
+        LQRController(plan(PaperTrajectory(), Weights.paper(), 0.01, 0.001), pinv=0.01)  # type: ignore[arg-type]
+    with pytest.raises(InputError, match=r"^pinv: expected"):
+        ProportionalController(10.0, pinv="svd")  # type: ignore[arg-type]

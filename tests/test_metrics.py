@@ -77,3 +77,95 @@ def test_speed_variation_is_the_matlab_expression_not_a_vector_acceleration():
 def test_short_runs_have_no_late_error():
     tr = synthetic(n=100)
     assert "error_after_1_5s" not in metrics(tr)
+
+
+def random_trace(n: int = 47, step: float = 0.03, seed: int = 5) -> SimpleNamespace:
+    """A trace of random samples (no closed form to hide a summation range in)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n + 1) * step
+    tr = SimpleNamespace(
+        t=t,
+        e=rng.normal(size=(n + 1, 8)),
+        u=rng.normal(size=(n + 1, 8)),
+        qdot=rng.normal(size=(n + 1, 6)),
+        sigma_min=rng.uniform(0.1, 1.0, n + 1),
+        meta={},
+    )
+    for name in ("e", "u", "qdot"):  # the final sample, in no sum but the final error: huge
+        getattr(tr, name)[-1] *= 1e3
+    return tr
+
+
+def norm(v) -> float:
+    return sum(float(x) ** 2 for x in v) ** 0.5
+
+
+def test_each_metric_is_its_formula_over_its_summation_range():
+    """Every metric against its definition written out here, sample by sample, on random data:
+    a sum over one sample more or less (``k = 0..N`` instead of ``0..N-1``, ``1..N-1`` instead
+    of ``0..N-1``) changes it by a whole random term, far beyond these tolerances."""
+    tr = random_trace()
+    n, tau = len(tr.t) - 1, float(tr.t[1] - tr.t[0])
+    e, u, qdot = tr.e, tr.u, tr.qdot
+    want = {
+        # Err. = tau sum_{k=0}^{N-1} ||e_k||
+        "error": tau * sum(norm(e[k]) for k in range(n)),
+        # Vel. = tau sum_{k=0}^{N-1} ||u_k||
+        "velocity": tau * sum(norm(u[k]) for k in range(n)),
+        # Acc. = tau sum_{k=1}^{N-1} | ||u_k|| - ||u_{k-1}|| | (sum(abs(diff(norm_u))) tau)
+        "speed_variation": tau * sum(abs(norm(u[k]) - norm(u[k - 1])) for k in range(1, n)),
+        # sum_{k=0}^{N-1} ||u_k - u_{k-1}||, u_{-1} = 0
+        "command_variation": norm(u[0]) + sum(norm(u[k] - u[k - 1]) for k in range(1, n)),
+        "final_error": norm(e[n]),
+        "peak_joint_speed": max(abs(float(x)) for k in range(n) for x in qdot[k]),
+        "min_sigma": min(float(s) for s in tr.sigma_min),
+    }
+    got = metrics(tr)
+    assert set(got) == set(want)  # 1.41 s: no late error
+    for key, value in want.items():
+        assert got[key] == pytest.approx(value, rel=1e-13), key
+    # the late error: max ||e_k|| over t_k >= 1.5 s, on a run that long
+    long = random_trace(n=80, step=0.025)
+    long.e[60] *= 1e4  # t_60 = 1.5 s counts; t_59 does not
+    long.e[59] *= 1e5
+    late = max(norm(long.e[k]) for k in range(81) if long.t[k] >= 1.5 - 1e-12)
+    assert late == norm(long.e[60])
+    assert metrics(long)["error_after_1_5s"] == pytest.approx(late, rel=1e-15)
+
+
+def test_each_dynamic_metric_is_its_formula_over_its_summation_range():
+    """The dynamic plant's metrics from their records, by their definitions written out here:
+    integrals over the periods ``k = 0..N-1`` (the last sample, ``k = N``, starts no period)."""
+    from dqlqr.metrics import dynamic_metrics
+
+    rng = np.random.default_rng(9)
+    n, tau = 41, 0.02
+    t = np.arange(n + 1) * tau
+    records = {
+        "tau": rng.normal(size=(n + 1, 6)) * 30,
+        "qddot": rng.normal(size=(n + 1, 6)),
+        "tau_peak": rng.uniform(0, 40, size=(n + 1, 6)),
+        "tau_variation": rng.uniform(0, 5, size=n + 1),
+        "saturated": rng.random(n + 1) < 0.3,
+    }
+    effort = rng.uniform(20, 60, 6)
+    want = {
+        "torque": tau * sum(norm(records["tau"][k]) for k in range(n)),
+        "saturated_fraction": sum(bool(records["saturated"][k]) for k in range(n)) / n,
+        "torque_variation": sum(float(records["tau_variation"][k]) for k in range(n)),
+        "joint_acceleration": tau * sum(norm(records["qddot"][k]) for k in range(n)),
+        "peak_joint_acceleration": max(
+            abs(float(x)) for k in range(n) for x in records["qddot"][k]
+        ),
+        "peak_torque_ratio": max(
+            float(records["tau_peak"][k][i]) / effort[i] for k in range(n) for i in range(6)
+        ),
+    }
+    got = dynamic_metrics(t, records, effort)
+    assert set(got) == set(want)
+    for key, value in want.items():
+        assert got[key] == pytest.approx(value, rel=1e-13), key
+    # the last sample is not a period's: records that differ there only give the same metrics
+    for name in records:
+        records[name][-1] = records[name][-1] * 0 + 1e6
+    assert dynamic_metrics(t, records, effort) == pytest.approx(got, rel=1e-15)

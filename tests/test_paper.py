@@ -221,3 +221,20 @@ def test_readme_table_is_the_commands_output():
         [sys.executable, str(script), "--check"], capture_output=True, text=True, timeout=600
     )
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_table_i_rests_on_a_second_implementation_dq_robotics(table, comau):
+    """The 10 ms rows from DQ Robotics' kinematics and closed loops, the rows computed from its
+    ``e`` and ``u`` by Table I's formulas (tests/dqrobotics_peer.py): every row equals ours to
+    rounding, and the paper's within 3%, so Table I does not rest on a golden recorded from
+    this code alone."""
+    from dqrobotics_peer import KEYS, check_peer_model, comau_dqrobotics, peer_rows
+
+    check_peer_model(comau_dqrobotics(), comau)
+    peer = peer_rows(comau)
+    assert len(peer) == len(table) == 5
+    for row in peer:
+        ours = next(r for r in table.values() if r["label"] == row["label"])
+        for key in KEYS:
+            assert row[key] == pytest.approx(ours[key], rel=1e-12), (row["label"], key)
+            assert abs(row["relative_difference"][key]) < 0.03, (row["label"], key)

@@ -86,6 +86,11 @@ class Controller:
     kind: str = "controller"
 
     def __init__(self, pinv: Pseudoinverse | None = None) -> None:
+        if pinv is not None and not isinstance(pinv, Pseudoinverse):
+            raise InputError.about(
+                "pinv",
+                f"expected a dqlqr.control.Pseudoinverse (or None), got {type(pinv).__name__}",
+            )
         self.pinv = pinv if pinv is not None else Pseudoinverse()
 
     def law(self, steps: slice, h_d: Array, dh_d: Array) -> AffineLaw | None:
@@ -200,6 +205,14 @@ class LQRController(Controller):
     kind = "lqr"
 
     def __init__(self, schedule: Schedule, pinv: Pseudoinverse | None = None) -> None:
+        from dqlqr.planner import Schedule
+
+        if not isinstance(schedule, Schedule):
+            raise InputError.about(
+                "schedule",
+                "expected a dqlqr.planner.Schedule (from dqlqr.plan or Schedule.load), got "
+                f"{type(schedule).__name__}",
+            )
         super().__init__(pinv)
         self.schedule = schedule
 

@@ -116,12 +116,13 @@ def ur5_scenario(folder: Path, reference: str, extra: str = "") -> Path:
 def with_row_defect(cols: dict[str, np.ndarray], edit: str) -> dict[str, np.ndarray]:
     """A copy of the columns with one of the defects a reference file gets refused for:
     ``"nonincreasing"`` (row 5 repeats row 4's t), ``"short"`` (3 rows), ``"nonunit"`` (row 9's
-    quaternion off unit norm by about 1e-4); any other ``edit`` leaves them as they are."""
+    quaternion off unit norm by about 1e-2, beyond what rounding does); any other ``edit`` leaves
+    them as they are."""
     cols = {k: v.copy() for k, v in cols.items()}
     if edit == "nonincreasing":
         cols["t"][5] = cols["t"][4]
     elif edit == "short":
         cols = {k: v[:3] for k, v in cols.items()}
     elif edit == "nonunit":
-        cols["qw"][9] += 0.01
+        cols["qw"][9] += 0.1
     return cols

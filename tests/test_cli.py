@@ -217,7 +217,8 @@ CASES = [
          steps(reference("short"), csv_scenario())),
     Case("CSV with a non-unit quaternion", SIM,
          ["scenario.toml: [trajectory] path: ref.csv: row 10, line 11: quaternion [qw, qx, qy, "
-          "qz] = [", "has norm 1.00", "expected a unit quaternion (norm within 1e-06 of 1)"],
+          "qz] = [", "has norm 1.00", "expected a unit quaternion (norm within 0.001 of 1, as "
+          "rounded values have it: those are normalised)"],
          steps(reference("nonunit"), csv_scenario())),
     Case("CSV with inf", SIM, ["ref.csv: row 3, line 4: x, y, z must be finite numbers"],
          steps(reference("nan"), csv_scenario()), listed=False),

@@ -203,3 +203,59 @@ def test_a_closed_stdout_ends_the_command_quietly(tmp_path: Path, args: list[str
     proc.stdout.close()  # the reader has gone before the first line
     _, err = proc.communicate(timeout=120)
     assert (proc.returncode, err.decode()) == (141, "")
+
+
+# ------------------------------------------------------- class 4: units a file probably got wrong
+
+
+def test_reference_files_in_other_units_warn_and_rounded_quaternions_are_normalised(
+    tmp_path: Path,
+) -> None:
+    """A UR3 on a wobble about its start pose: times in milliseconds and positions in
+    millimetres each warn, naming the likely unit; quaternions rounded to 4 decimals run (the
+    same run as the exact file's, to the rounding) with one warning; off by more is refused."""
+    import numpy as np
+
+    import dqlqr
+    from reference_motion import samples, wobble, write_csv
+
+    start = [0.2, -1.4, 1.6, -1.7, -1.6, 0.3]
+    h = dqlqr.load_robot("ur3").pose(np.array(start))
+    cols = samples(wobble(h[:4], dqlqr.dualquat.translation(h), radius=0.03), 0.3)
+    variants = {
+        "exact": cols,
+        "ms": {**cols, "t": cols["t"] * 1000},
+        "mm": {**cols, **{k: cols[k] * 1000 for k in "xyz"}},
+        "rounded": {k: np.round(v, 4) if k.startswith("q") else v for k, v in cols.items()},
+        "off": {**cols, **{k: cols[k] * 1.003 for k in ("qw", "qx", "qy", "qz")}},
+    }
+    for name, c in variants.items():
+        write_csv(tmp_path / f"{name}.csv", c)
+        (tmp_path / f"{name}.toml").write_text(
+            f'[robot]\nname = "ur3"\nq0 = {start}\n[time]\nhorizon = 0.3\n'
+            f'[trajectory]\nkind = "csv"\npath = "{name}.csv"\n'
+        )
+    runs = {  # through the script for one, in this process for the others
+        name: (run_script if name == "rounded" else run_cli)(
+            ["simulate", f"{name}.toml", "--json"], tmp_path
+        )
+        for name in ("exact", "ms", "mm", "rounded")
+    }
+    assert all(code == 0 for code, _, _ in runs.values()), runs
+    kinds = {
+        name: [w["kind"] for w in json.loads(out)["warnings"]] for name, (_, out, _) in runs.items()
+    }
+    assert kinds["exact"] == [] and kinds["rounded"] == ["renormalised"]
+    assert kinds["ms"][0] == "time_unit" and kinds["mm"][0] == "position_unit"
+    err = {name: e for name, (_, _, e) in runs.items()}
+    assert (
+        "ms.csv: the times run to 300 s, samples 1 s apart, against a horizon of 0.3 s: if "
+        "they are in milliseconds, divide them by 1000 (dqlqr reads seconds)" in err["ms"]
+    )
+    assert "if they are in millimetres, divide them by 1000 (dqlqr reads metres)" in err["mm"]
+    assert err["rounded"].count("normalised") == 1 and "more than 1e-06" in err["rounded"]
+    exact, rounded = (json.loads(runs[n][1])["metrics"] for n in ("exact", "rounded"))
+    assert rounded["error"] == pytest.approx(exact["error"], rel=2e-3)
+    code, out, err_off = run_cli(["simulate", "off.toml"], tmp_path)
+    assert (code, out) == (2, "")
+    assert "expected a unit quaternion (norm within 0.001 of 1" in err_off

@@ -440,7 +440,7 @@ def test_csv_refusals(
         SampledTrajectory.from_file("ref.csv")
     assert message in str(err.value)
     if edit == "nonunit":
-        assert "has norm 1.0" in str(err.value) and "within 1e-06 of 1" in str(err.value)
+        assert "has norm 1.0" in str(err.value) and "within 0.001 of 1" in str(err.value)
 
 
 def test_npz_refusals(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from dqlqr_cli.common import Progress, fail
+from dqlqr_cli.common import Progress, fail, warn
 
 if TYPE_CHECKING:
     from dqlqr.loop import Trace
@@ -34,7 +34,7 @@ def scenario_with_overrides(
     overridden = any(v is not None for v in (k, step, controller))
     scn = load_scenario(name, run_horizon=horizon, check_gains=not overridden)
     try:
-        return scn.with_overrides(
+        scn = scn.with_overrides(
             r=r,
             k=k,
             horizon=horizon,
@@ -47,6 +47,17 @@ def scenario_with_overrides(
         )
     except DqlqrError as exc:
         raise fail(f"--{exc}") from None
+    warn_scenario(scn)
+    return scn
+
+
+def warn_scenario(scn: Scenario) -> None:
+    """Say on stderr what looks wrong in the scenario before any run (a reference file's
+    units, rounded quaternions: :func:`dqlqr.feasibility.scenario_warnings`)."""
+    from dqlqr.feasibility import scenario_warnings
+
+    for w in scenario_warnings(scn):
+        warn(w["message"])
 
 
 def load_schedule(path: Path, scn: Scenario) -> Schedule:

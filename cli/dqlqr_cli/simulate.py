@@ -130,6 +130,9 @@ def simulate(
                 "torque_limits": torque_limits,
             },
         )
+        from dqlqr.feasibility import reference_warnings, scenario_warnings
+
+        before = scenario_warnings(scn)  # said on loading (scenario_with_overrides)
         outputs = Outputs({**scn.files(), "the --schedule": schedule_path})
         outputs.add("--out", out)
         outputs.add("--csv", csv)
@@ -144,11 +147,10 @@ def simulate(
             trace = scn.simulate(ctrl, progress=bar.bind("simulate"))
         _write_trace(outputs, scn, trace)
         result = _result(scn, trace, schedule_path, schedule, outputs)
-        from dqlqr.feasibility import reference_warnings
-
-        result["warnings"] = reference_warnings(trace, scn.robot, sigma_threshold=scn.threshold)
-        for w in result["warnings"]:
+        after = reference_warnings(trace, scn.robot, sigma_threshold=scn.threshold)
+        for w in after:
             warn(w["message"])
+        result["warnings"] = before + after
         if json_out:
             emit_json(result)
         else:

@@ -12,6 +12,7 @@ from typing import Annotated, Any
 import typer
 
 from dqlqr_cli.common import emit_json, fail, guarded
+from dqlqr_cli.loading import warn_scenario
 from dqlqr_cli.outputs import Outputs
 
 
@@ -151,7 +152,9 @@ def sweep(
         from dqlqr.scenario import load_scenario
         from dqlqr.studies.sweep import sweep as run_sweep
 
-        outputs = Outputs(load_scenario(scenario).files())
+        base = load_scenario(scenario)
+        warn_scenario(base)
+        outputs = Outputs(base.files())
         outputs.add("--out", out, (".csv",))
         outputs.add("--plot", plot)
         cluster = _cluster_args(workers, scheduler, tls_ca_file, tls_cert, tls_key)

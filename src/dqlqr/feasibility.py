@@ -79,3 +79,89 @@ def reference_warnings(
                 }
             )
     return out
+
+
+#: A sampled reference whose times run this many horizons (or whose positions lie this many
+#: reaches from the base) is out of scale: a unit was probably wrong.
+SCALE_FACTOR = 20.0
+#: Units a file may have used instead of seconds and metres, by their factor to them.
+UNITS = {"milli": 1e-3, "centi": 1e-2}
+
+
+def tool_reach(robot: Robot) -> float:
+    """An upper bound on the tool's distance from the world origin (m): the lengths of the
+    joint placements from the base to the tool frame, and the frame's own offset."""
+    model = robot.model
+    frame = model.frames[robot.frame_id]
+    joint = int(frame.parentJoint)
+    reach = float(np.linalg.norm(frame.placement.translation))
+    while joint > 0:
+        reach += float(np.linalg.norm(model.jointPlacements[joint].translation))
+        joint = int(model.parents[joint])
+    return reach
+
+
+def scenario_warnings(scn: Any) -> list[dict[str, Any]]:
+    """Warnings about a scenario's sampled reference before any run, each ``{"kind",
+    "message", ...}``:
+
+    - ``"renormalised"``: quaternions further than 1e-6 from unit norm (within 1e-3, as rounded
+      files have them) were normalised; once, with how many rows and the worst;
+    - ``"time_unit"``: the times run to more than :data:`SCALE_FACTOR` horizons, samples at
+      least 0.5 s apart: probably milliseconds (dqlqr reads seconds);
+    - ``"position_unit"``: positions lie more than :data:`SCALE_FACTOR` times the arm's reach
+      (:func:`tool_reach`) from its base: probably millimetres or centimetres (dqlqr reads
+      metres).
+    """
+    from dqlqr.trajectory import NORM_TOLERANCE, SampledTrajectory
+
+    traj = scn.trajectory
+    if not isinstance(traj, SampledTrajectory):
+        return []
+    out: list[dict[str, Any]] = []
+    if traj.renormalised is not None:
+        rows, worst, norm = traj.renormalised
+        out.append(
+            {
+                "kind": "renormalised",
+                "rows": rows,
+                "message": (
+                    f"{traj.source}: {rows} quaternion{'s' if rows != 1 else ''} off unit norm by "
+                    f"more than {NORM_TOLERANCE:g} normalised (worst: row {worst + 1}, norm "
+                    f"{norm:.9g}), as values rounded to a few decimals have them"
+                ),
+            }
+        )
+    t = traj.times
+    spacing = float(np.median(np.diff(t)))
+    if t[-1] > SCALE_FACTOR * scn.horizon and spacing >= 0.5:
+        out.append(
+            {
+                "kind": "time_unit",
+                "value": float(t[-1]),
+                "message": (
+                    f"{traj.source}: the times run to {t[-1]:g} s, samples {spacing:g} s apart, "
+                    f"against a horizon of {scn.horizon:g} s: if they are in milliseconds, "
+                    "divide them by 1000 (dqlqr reads seconds)"
+                ),
+            }
+        )
+    reach = tool_reach(scn.robot)
+    far = float(np.linalg.norm(traj.positions, axis=1).max())
+    if reach > 0 and far > SCALE_FACTOR * reach:
+        # the unit that brings the farthest sample nearest the reach
+        unit = min(UNITS, key=lambda u: abs(math.log(far * UNITS[u] / reach)))
+        out.append(
+            {
+                "kind": "position_unit",
+                "value": far,
+                "limit": reach,
+                "message": (
+                    f"{traj.source}: positions lie up to {far:.4g} m from the base, "
+                    f"{far / reach:.0f} times the reach of {scn.robot.name!r} ({reach:.3g} m): if "
+                    f"they are in {unit}metres, divide them by {1 / UNITS[unit]:g} (dqlqr reads "
+                    "metres)"
+                ),
+            }
+        )
+    return out

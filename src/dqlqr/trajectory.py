@@ -281,8 +281,11 @@ class FunctionTrajectory(Trajectory):
 
 #: The columns of a sampled reference file, in the order of :meth:`SampledTrajectory.from_file`.
 SAMPLE_COLUMNS: tuple[str, ...] = ("t", "x", "y", "z", "qw", "qx", "qy", "qz")
-#: Quaternion norms within this of one are normalised; further off is an error.
+#: Quaternion norms within this of one are normalised silently.
 NORM_TOLERANCE = 1e-6
+#: Norms within this of one (a file written with 3 or 4 decimals: 0.99996) are normalised too,
+#: and :attr:`SampledTrajectory.renormalised` says how many and how far; further off is an error.
+ROUNDED_NORM_TOLERANCE = 1e-3
 #: The fewest rows: a not-a-knot cubic spline is a genuine cubic only from four points on (with
 #: three it degenerates to one parabola, with two to a line), and ``dh_d/dt`` must be smooth.
 MIN_ROWS = 4
@@ -321,7 +324,8 @@ class SampledTrajectory(Trajectory):
         Tool positions ``(n, 3)`` in metres.
     orientation
         Unit quaternions ``(n, 4)`` ``[qw, qx, qy, qz]`` (scalar first); norms within ``1e-6`` of
-        one are normalised.
+        one are normalised, and so are norms within ``1e-3`` (rounded files), which
+        :attr:`renormalised` records ``(rows, worst row index, its norm)``; others are refused.
     source
         Where the samples come from (a file name), for :meth:`describe` and error messages.
     sign_reference
@@ -386,13 +390,23 @@ class SampledTrajectory(Trajectory):
                 "the reference covers [0, horizon]"
             )
         norms = np.linalg.norm(q, axis=1)
-        off = np.abs(norms - 1.0) > NORM_TOLERANCE
+        deviation = np.abs(norms - 1.0)
+        off = deviation > ROUNDED_NORM_TOLERANCE
         if off.any():
             i = int(np.flatnonzero(off)[0])
             raise TrajectoryError(
                 f"{self._row(i)}: quaternion [qw, qx, qy, qz] = {_fmt_row(q[i])} has norm "
-                f"{norms[i]:.9g}, expected a unit quaternion (norm within {NORM_TOLERANCE:g} of 1)"
+                f"{norms[i]:.9g}, expected a unit quaternion (norm within "
+                f"{ROUNDED_NORM_TOLERANCE:g} of 1, as rounded values have it: those are "
+                "normalised)"
             )
+        rounded = deviation > NORM_TOLERANCE
+        worst = int(np.argmax(deviation))
+        #: ``(rows, worst row, its norm)`` of the quaternions normalised from further than
+        #: :data:`NORM_TOLERANCE` off, or None.
+        self.renormalised: tuple[int, int, float] | None = (
+            (int(rounded.sum()), worst, float(norms[worst])) if rounded.any() else None
+        )
         q = q / norms[:, None]
         q = sign.continuous_rows(q, sign_reference)
 

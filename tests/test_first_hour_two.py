@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -259,3 +260,48 @@ def test_reference_files_in_other_units_warn_and_rounded_quaternions_are_normali
     code, out, err_off = run_cli(["simulate", "off.toml"], tmp_path)
     assert (code, out) == (2, "")
     assert "expected a unit quaternion (norm within 0.001 of 1" in err_off
+
+
+# ---------------------------------------------------------------------- class 6: honest headers
+
+
+def test_headers_say_what_was_run_and_compared(tmp_path: Path) -> None:
+    """``optimality`` of a joint-limited COMAU says that the optimum is of the kinematic,
+    unconstrained problem and that the run had limits; ``simulate``'s header of a UR3 on the
+    dynamic plant gives its latency, noise and bandwidth, ``--json`` its posture, and the
+    limits line counts of how many steps; a sweep's frontier draws Table I only beside the
+    paper's own runs."""
+    from dqlqr.studies.sweep import sweep
+    from dqlqr.viz.frontier import plot_frontier
+
+    (tmp_path / "limited.toml").write_text(COMAU + "[limits]\nvelocity = [0.005, 1, 1, 1, 1, 1]\n")
+    code, out, err = run_script(["optimality", "limited.toml"], tmp_path)
+    assert code == 0, err
+    assert (
+        "the optimum is of the kinematic, unconstrained problem (qdot as controls, no "
+        "limits, no plant)\n" in out
+    )
+    assert "the run had joint limits, which the optimum has not" in out
+    code, out, err = run_cli(["optimality", "limited.toml", "--json"], tmp_path)
+    assert json.loads(out)["compared"]["run_only"] == ["joint limits"]
+    (tmp_path / "ur3.toml").write_text(
+        UR3 + "[posture]\ngain = 3.0\n[limits]\nvelocity_scale = 0.5\n"
+        '[plant]\nkind = "dynamic"\nlatency = 2\nnoise = 0.001\nbandwidth = 150.0\n'
+    )
+    code, out, err = run_script(["simulate", "ur3.toml"], tmp_path)
+    assert code == 0, err
+    lines = out.splitlines()
+    assert lines[1].startswith("  plant: dynamic (step 0.0001 s, ")
+    assert "bandwidth 150.0 rad/s" in lines[1] and "latency 2 periods, noise 0.001 rad" in lines[1]
+    assert lines[2] == "  posture: gain 3 1/s towards q_home"
+    assert re.search(r"position limit on \d+ of 20 steps$", out.splitlines()[-1])
+    code, out, err = run_cli(["simulate", "ur3.toml", "--json"], tmp_path)
+    assert json.loads(out)["posture"]["gain"] == 3.0
+
+    # Table I's stars: beside the paper's runs, not beside runs of another horizon
+    def stars(over: dict) -> bool:
+        fig = plot_frontier(sweep("paper", over=over))
+        return "paper, Table I" in [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+
+    assert stars({"weights.r": [0.1, 0.001]}) is True
+    assert stars({"weights.r": [0.1, 0.001], "time.horizon": [0.5]}) is False

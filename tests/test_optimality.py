@@ -330,10 +330,14 @@ def test_cli_json_is_exactly_the_documented_object():
     code, out, err = cli(["optimality", "--step", "0.01", "--horizon", "1", "--json"])
     assert code == 0, err
     report = json.loads(out)
-    assert set(report) == {"run", "optimum", "gap", "seconds"}
+    assert set(report) == {"run", "optimum", "gap", "seconds", "compared"}
     assert set(report["run"]) == {"cost", "error", "velocity"}
     assert set(report["optimum"]) == {"cost", "error", "velocity", "iterations", "converged"}
     assert report["optimum"]["converged"] is True
+    assert report["compared"] == {
+        "optimum": "the kinematic, unconstrained problem (qdot as controls, no limits, no plant)",
+        "run_only": [],  # the paper's run is of that problem
+    }
     assert report["optimum"]["cost"] <= report["run"]["cost"]
     gap = (report["run"]["cost"] - report["optimum"]["cost"]) / report["run"]["cost"]
     assert report["gap"] == pytest.approx(gap, rel=1e-12)

@@ -324,7 +324,10 @@ def test_frontier_marks_exactly_the_non_dominated_points(tmp_path: Path) -> None
     )
     from dqlqr.viz.frontier import plot_frontier
 
+    # runs of another horizon than the paper's: Table I is drawn only when asked for
     fig = plot_frontier(table, tmp_path / "f.png")
+    assert not any("(paper)" in t.get_text() for t in fig.axes[0].texts)
+    fig = plot_frontier(table, tmp_path / "f.png", paper_points=True)
     assert (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     labels = [t.get_text() for t in fig.axes[0].texts]
     assert "LQR r=0.1 (paper)" in labels and "K+FF k=10 (paper)" in labels

@@ -135,7 +135,20 @@ def _print_optimality(
     ):
         typer.echo(f"  {key:22s} {run[key]:12.6g} {opt[key]:12.6g}  {note}")
     typer.echo(f"  gap (J_run - J_opt) / J_run = {100 * report['gap']:.4g}%")
-    state = "converged" if opt["converged"] else "did NOT converge"
-    typer.echo(f"  solver: {state} in {opt['iterations']} iterations, {report['seconds']:.2f} s")
+    compared = report["compared"]
+    typer.echo(f"  the optimum is of {compared['optimum']}")
+    if compared["run_only"]:
+        typer.echo(
+            f"  the run had {' and '.join(compared['run_only'])}, which the optimum has not: the "
+            "gap counts their cost with the controller's"
+        )
+    if not opt["converged"]:
+        state = f"did NOT converge in {opt['iterations']} iterations"
+    elif opt["iterations"] == 0:
+        start = "rest at q0" if result.cold else "the run"
+        state = f"its start ({start}) already met the stopping test: no iteration"
+    else:
+        state = f"converged in {opt['iterations']} iterations"
+    typer.echo(f"  solver: {state}, {report['seconds']:.2f} s")
     if plot is not None and opt["converged"]:
         typer.echo(f"wrote {plot} (--plot)")

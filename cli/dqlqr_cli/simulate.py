@@ -203,6 +203,7 @@ def _result(
         "step": scn.step,
         "schedule": str(schedule_path) if schedule_path is not None else None,
         "limits": trace.meta["limits"],
+        "posture": scn.posture.describe() if scn.posture is not None else None,
         "plant": trace.meta.get("plant", {"kind": "kinematic"}),
         "outputs": {option.lstrip("-"): str(path) for option, path in outputs.items()},
     }
@@ -237,6 +238,9 @@ def _print_result(result: dict[str, Any]) -> None:
         f"{result['scenario']}: {result['robot']}, {ctrl} ({what}), "
         f"{result['steps']} steps of {result['step']:g} s"
     )
+    typer.echo(f"  {_plant_text(result['plant'])}")
+    if result["posture"] is not None:
+        typer.echo(f"  posture: gain {result['posture']['gain']:g} 1/s towards q_home")
     for key, value in result["metrics"].items():
         typer.echo(f"  {key:18s} {value:12.6f}  {_METRIC_NOTES.get(key, '')}".rstrip())
     typer.echo(f"  {'cost':18s} {result['cost']:12.6g}  {_COST_NOTE}")
@@ -245,11 +249,27 @@ def _print_result(result: dict[str, Any]) -> None:
         typer.echo(f"wrote {path} (--{option})")
 
 
+def _plant_text(plant: dict[str, Any]) -> str:
+    """The plant the run drove: the kinematic one, or every setting of another."""
+    if plant.get("kind") == "kinematic":
+        return "plant: kinematic (the joints follow each command exactly)"
+    units = {"step": " s", "bandwidth": " rad/s", "latency": " periods", "noise": " rad"}
+    shown = []
+    for key, value in plant.items():
+        if key in ("kind", "effort") or isinstance(value, list | dict):
+            continue
+        if isinstance(value, bool):
+            value = "on" if value else "off"
+        shown.append(f"{key.replace('_', ' ')} {value}{units.get(key, '')}")
+    return f"plant: {plant.get('kind')} ({', '.join(shown)})"
+
+
 def _limits_text(limits: dict[str, Any], steps: int) -> str:
     if limits["enforced"]:
         return (
             f"joint limits: velocity scaled on {limits['velocity_limited_steps']} of {steps} "
-            f"steps, a joint stopped at a position limit on {limits['position_limited_steps']}"
+            f"steps, a joint stopped at a position limit on {limits['position_limited_steps']} "
+            f"of {steps} steps"
         )
     over = limits["steps_over_urdf_velocity_limits"]
     return f"joint limits: not enforced (--limits); above the URDF's speeds on {over} steps"

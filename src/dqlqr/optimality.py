@@ -133,6 +133,11 @@ class Optimality:
     eps, cold, objective
         The regulariser, whether the solve started cold, and the solver's final objective
         (``J_opt`` plus the ``eps`` term).
+    run_only
+        What the run had that the optimum's problem has not (``"the dynamic plant"``, ``"joint
+        limits"``, ``"the posture term"``): the optimum is always of the kinematic,
+        unconstrained problem (joint velocities as the controls, ``qdot`` followed exactly, no
+        limits), so with any of these the gap is partly their cost, not the controller's.
     """
 
     run: Trace
@@ -146,6 +151,10 @@ class Optimality:
     cold: bool
     objective: float
     run_realised: Trace = field(repr=False)
+    run_only: tuple[str, ...] = ()
+
+    #: The problem the optimum solves, as reports name it.
+    PROBLEM = "the kinematic, unconstrained problem (qdot as controls, no limits, no plant)"
 
     @property
     def gap(self) -> float:
@@ -176,6 +185,7 @@ class Optimality:
             },
             "gap": self.gap,
             "seconds": self.seconds,
+            "compared": {"optimum": self.PROBLEM, "run_only": list(self.run_only)},
         }
 
     def plot(self, path: str | Path, *, title: str | None = None) -> Path:
@@ -281,7 +291,19 @@ def optimality(
         cold=cold,
         objective=float(solver.cost),
         run_realised=run_realised,
+        run_only=run_only(scenario),
     )
+
+
+def run_only(scenario: Scenario) -> tuple[str, ...]:
+    """What ``scenario``'s run has that the optimum's problem has not (:class:`Optimality`)."""
+    plant = scenario.plant
+    parts = (
+        (plant is not None, f"the {(plant.describe() if plant else {}).get('kind')} plant"),
+        (scenario.limits is not None, "joint limits"),
+        (scenario.posture is not None, "the posture term"),
+    )
+    return tuple(text for present, text in parts if present)
 
 
 def _as_trace(

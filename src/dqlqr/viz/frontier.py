@@ -30,6 +30,20 @@ GAIN_SYMBOLS = {"lqr": "r", "k": "k", "kff": "k"}
 LABEL_GAP = 0.09
 
 
+#: The keys Table I varies: a sweep of the paper's scenario over these only is of its runs.
+PAPER_AXES = frozenset({"weights.r", "controller.kind", "controller.k"})
+
+
+def runs_are_the_papers(table: SweepTable) -> bool:
+    """Whether ``table``'s runs are the paper's (Table I's points belong beside them): the
+    built-in ``"paper"`` scenario, from ``theta0`` only, sweeping only :data:`PAPER_AXES`."""
+    return (
+        table.meta.get("scenario") == "paper"
+        and table.meta.get("starts", 0) == 0
+        and set(table.swept) <= PAPER_AXES
+    )
+
+
 def plot_frontier(
     table: SweepTable,
     path: str | Path | None = None,
@@ -41,8 +55,9 @@ def plot_frontier(
 ) -> Any:
     """Draw the frontier of ``table`` (module docstring); write it to ``path`` if given.
 
-    ``paper_points``: draw Table I's five points (default: when the sweep's scenario is the
-    built-in ``"paper"``). Returns the matplotlib ``Figure``. The format follows the suffix
+    ``paper_points``: draw Table I's five points (default: when the runs are the paper's, the
+    built-in ``"paper"`` scenario from its own start, sweeping only what Table I varies:
+    :data:`PAPER_AXES`). Returns the matplotlib ``Figure``. The format follows the suffix
     (``.png``, ``.pdf``, ``.svg``); the file is written atomically.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -68,7 +83,7 @@ def plot_frontier(
             zorder=5,
             label="non-dominated",
         )
-    if paper_points or (paper_points is None and table.meta.get("scenario") == "paper"):
+    if paper_points or (paper_points is None and runs_are_the_papers(table)):
         _draw_paper(ax)
     if points and all(p.velocity > 0 and p.error > 0 for p in points):
         ax.set_xscale("log")

@@ -41,6 +41,7 @@ from reference_motion import (
 )
 
 DQLQR = shutil.which("dqlqr")
+KINOVA_URDF = Path(__file__).resolve().parents[1] / "examples" / "kinova" / "kinova.urdf"
 README = Path(__file__).resolve().parents[1] / "README.md"
 COMAU = '[robot]\nname = "comau_smart_six"\n[time]\nhorizon = 0.2\n'
 
@@ -199,8 +200,9 @@ CASES = [
           "but entry 3 is NaN or infinity"],
          text("scenario.toml", COMAU.replace("[time]", "q0 = [0, 0, 0, nan, 0, 0]\n[time]"))),
     Case("q0 missing (no home)", SIM,
-         ["scenario.toml: [robot] q0: missing; robot 'ur5' has no home configuration"],
-         text("scenario.toml", '[robot]\nname = "ur5"\n'), listed=False),
+         ["scenario.toml: [robot] q0: missing; robot 'kinova' has no home configuration"],
+         text("scenario.toml", f'[robot]\nurdf = "{KINOVA_URDF}"\nframe = '
+              '"j2s6s200_end_effector"\n'), listed=False),
     Case("non-SPD R", SIM,
          ["scenario.toml: [weights] r: expected a symmetric positive definite matrix (R(t) > 0 "
           "in Eq. (6), e.g. r = 0.001), but its smallest eigenvalue is 0"],

@@ -305,3 +305,61 @@ def test_headers_say_what_was_run_and_compared(tmp_path: Path) -> None:
 
     assert stars({"weights.r": [0.1, 0.001]}) is True
     assert stars({"weights.r": [0.1, 0.001], "time.horizon": [0.5]}) is False
+
+
+# ---------------------------------------------------------------- class 8: other arms, other starts
+
+
+def test_the_papers_reference_on_another_arm_and_random_starts_of_continuous_joints(
+    tmp_path: Path,
+) -> None:
+    """``simulate paper --robot ur10`` starts the UR10 at its home with the paper's reference
+    placed at its pose there, as ``[trajectory] at = "start"`` does in a file; a sweep with
+    random starts of the Kinova (three continuous joints) draws their angles."""
+    import shutil
+
+    import numpy as np
+
+    import dqlqr
+    from dqlqr.loop import Trace
+    from dqlqr.studies.sweep import start_configurations
+
+    code, out, err = run_script(
+        ["simulate", "paper", "--robot", "ur10", "--horizon", "1", "--json", "--out", "t.npz"],
+        tmp_path,
+    )
+    assert code == 0, err
+    trace = Trace.load(tmp_path / "t.npz")
+    ur10 = dqlqr.load_robot("ur10")
+    home = np.array(dqlqr.robot.BUILTINS["ur10"].home)
+    np.testing.assert_allclose(trace.q[0], home, atol=0)
+    h0 = ur10.pose(home)
+    np.testing.assert_allclose(trace.h_d[0] * np.sign(trace.h_d[0] @ h0), h0, atol=1e-12)
+    flag = json.loads(out)
+    assert np.linalg.norm(trace.e[0]) < 1e-12  # it starts on the reference ...
+    assert flag["robot"] == "ur10" and flag["metrics"]["final_error"] < 0.1  # ... and stays near
+    (tmp_path / "ur10.toml").write_text(
+        '[robot]\nname = "ur10"\n[time]\nhorizon = 1.0\n[trajectory]\nat = "start"\n'
+    )
+    code, out, err = run_cli(["simulate", "ur10.toml", "--json"], tmp_path)
+    assert code == 0, err
+    assert json.loads(out)["metrics"] == flag["metrics"]
+    # the Kinova's random starts: angles within the spread, as (cos, sin) pairs
+    for name in ("kinova.urdf", "kinova.toml", "ref.csv"):
+        shutil.copy(Path(__file__).parents[1] / "examples" / "kinova" / name, tmp_path / name)
+    text = (tmp_path / "kinova.toml").read_text().replace("horizon = 2.0", "horizon = 0.05")
+    (tmp_path / "kinova.toml").write_text(text)
+    code, out, err = run_script(
+        ["sweep", "kinova.toml", "--starts", "3", "--spread", "0.2", "-o", "k.csv",
+         "--workers", "1", "--json"],
+        tmp_path,
+    )  # fmt: skip
+    assert code == 0, err
+    assert (json.loads(out)["runs"], json.loads(out)["ok"]) == (4, 4)
+    scn = dqlqr.load_scenario(tmp_path / "kinova.toml")
+    q = start_configurations(scn, 3, 0.2, 0)
+    angles = np.array([scn.robot.angles(qi) for qi in q])
+    assert q.shape == (4, 9) and np.abs(angles - angles[0]).max() <= 0.2 + 1e-12
+    assert np.abs(angles[1:] - angles[0]).max() > 0.05  # they do move
+    pairs = q[:, [0, 1]]  # joint 1 is continuous: cos, sin
+    np.testing.assert_allclose(np.hypot(pairs[:, 0], pairs[:, 1]), 1.0, atol=1e-12)

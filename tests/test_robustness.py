@@ -339,14 +339,13 @@ HOMES = {
 
 def paper_reference_at(h, amplitude):
     """The paper's reference moved and turned so that it starts at the pose ``h``."""
-    r0 = PaperTrajectory().sample(0.0)[0][:4]
-    offset = dq.qmul(h[:4], dq.qconj(r0))
-    center = dq.translation(h) - amplitude * np.array([1.0, 1.0, 0.0])
-    return PaperTrajectory(center, amplitude, offset / np.linalg.norm(offset))
+    return PaperTrajectory.starting_at(h, amplitude)
 
 
 def test_every_builtin_robot_has_a_comfortable_home_here():
     assert set(HOMES) == set(dqlqr.robot.BUILTINS)
+    for name, home in HOMES.items():  # the homes the robots carry (--robot NAME starts there)
+        assert dqlqr.robot.BUILTINS[name].home == home
 
 
 @pytest.mark.parametrize("name", list(HOMES))

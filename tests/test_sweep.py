@@ -380,6 +380,7 @@ KEY_CASES: dict[str, tuple[dict, object]] = {
     "trajectory.center": (comau(), [1.0, 0.1, 1.5]),
     "trajectory.amplitude": (comau(), 0.05),
     "trajectory.orientation_offset": (comau(), [0.0, 1.0, 0.0, 0.0]),
+    "trajectory.at": (comau(), "start"),
     "weights.s": (comau(), 0.5),
     "weights.q": (comau(), 3.0),
     "weights.r": (comau(), 0.02),

@@ -25,6 +25,7 @@ def scenario_with_overrides(
     limits: bool | None = None,
     plant: str | None = None,
     plant_options: dict[str, Any] | None = None,
+    robot: str | None = None,
 ) -> Scenario:
     """Load the scenario and apply the command line's overrides (errors name the option)."""
     from dqlqr.errors import DqlqrError
@@ -44,6 +45,7 @@ def scenario_with_overrides(
             limits=limits,
             plant=plant,
             plant_options=plant_options,
+            robot=robot,
         )
     except DqlqrError as exc:
         raise fail(f"--{exc}") from None

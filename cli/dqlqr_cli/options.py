@@ -30,6 +30,14 @@ ROpt = Annotated[float | None, typer.Option("--r", help="Override [weights] r: R
 KOpt = Annotated[
     float | None, typer.Option("--k", help="Override [controller] k, the gain of K and K+FF.")
 ]
+RobotOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--robot",
+        help="Run on this built-in arm instead (dqlqr robots), from its home, with the "
+        "paper's reference placed at its pose there.",
+    ),
+]
 HorizonOpt = Annotated[float | None, typer.Option("--horizon", help="Override [time] horizon (s).")]
 StepOpt = Annotated[
     float | None,

@@ -29,6 +29,7 @@ from dqlqr_cli.options import (
     PlantOpt,
     PlantStepOpt,
     QuietOpt,
+    RobotOpt,
     ROpt,
     ScenarioArg,
     SeedOpt,
@@ -54,6 +55,7 @@ def simulate(
         ),
     ] = None,
     controller: ControllerOpt = None,
+    robot: RobotOpt = None,
     r: ROpt = None,
     k: KOpt = None,
     horizon: HorizonOpt = None,
@@ -108,6 +110,7 @@ def simulate(
       dqlqr simulate paper --schedule schedule.npz --json
       dqlqr simulate scenario.toml --controller kff --out trace.npz --plot fig.png
       dqlqr simulate ur5.toml --plant dynamic --latency 2 --json
+      dqlqr simulate paper --robot panda
     """
     with guarded():
         scn = scenario_with_overrides(
@@ -120,6 +123,7 @@ def simulate(
             controller=controller,
             limits=limits,
             plant=plant,
+            robot=robot,
             plant_options={
                 "step": plant_step,
                 "inner": inner,

@@ -156,6 +156,24 @@ class PaperTrajectory(Trajectory):
         self.orientation_offset: Array = ro
         self._offset = not np.array_equal(ro, dq.ONE[:4])
 
+    @classmethod
+    def starting_at(cls, pose: ArrayLike, amplitude: float = PAPER_AMPLITUDE) -> PaperTrajectory:
+        r"""The paper's motion moved and turned so that it starts at ``pose`` (8,): another
+        arm's home, say (``dqlqr simulate paper --robot NAME``).
+
+        ``r_o = r_p r_d(0)^*`` turns the start orientation onto the pose's rotation ``r_p``, and
+        ``c = t_p - a (1, 1, 0)`` puts ``t_d(0) = c + a (1, 1, 0)`` at its position ``t_p``.
+        """
+        h = np.asarray(pose, dtype=np.float64)
+        if h.shape != (8,) or not np.all(np.isfinite(h)) or not dq.is_unit(h, atol=1e-9):
+            raise TrajectoryError.about(
+                "pose", f"expected a unit dual quaternion of shape (8,), got {h!r}"
+            )
+        r0 = cls().sample(0.0)[0][:4]
+        offset = dq.qmul(h[:4], dq.qconj(r0))
+        center = dq.translation(h) - amplitude * np.array([1.0, 1.0, 0.0])
+        return cls(center, amplitude, offset / np.linalg.norm(offset))
+
     def sample(self, t: ArrayLike) -> tuple[Array, Array]:
         r"""``h_d(t)`` and its exact derivative, differentiating the formulas of the class.
 

@@ -49,14 +49,18 @@ BUILTINS: dict[str, BuiltinRobot] = {
             urdf="comau_smart_six.urdf",
             home=section4.THETA0,
         ),
-        BuiltinRobot(
-            "ur3", "tool0", "example-robot-data", "Universal Robots UR3", erd_loader="UR3Loader"
-        ),
-        BuiltinRobot(
-            "ur5", "tool0", "example-robot-data", "Universal Robots UR5", erd_loader="UR5Loader"
-        ),
-        BuiltinRobot(
-            "ur10", "tool0", "example-robot-data", "Universal Robots UR10", erd_loader="UR10Loader"
+        # the other arms' homes: comfortable poses, away from singularities and limits, from
+        # which each tracks the paper's reference placed there (tests/test_robustness.py)
+        *(
+            BuiltinRobot(
+                name,
+                "tool0",
+                "example-robot-data",
+                f"Universal Robots {name.upper()}",
+                erd_loader=f"{name.upper()}Loader",
+                home=(0.0, -1.2, 1.6, -1.9, -1.57, 0.3),
+            )
+            for name in ("ur3", "ur5", "ur10")
         ),
         BuiltinRobot(
             "panda",
@@ -65,9 +69,15 @@ BUILTINS: dict[str, BuiltinRobot] = {
             "Franka Emika Panda, 7-joint arm (fingers locked)",
             erd_loader="PandaLoader",
             locked_joints=("panda_finger_joint1", "panda_finger_joint2"),
+            home=(0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785),
         ),
         BuiltinRobot(
-            "xarm7", "link_eef", "example-robot-data", "UFactory xArm 7", erd_loader="xArm7Loader"
+            "xarm7",
+            "link_eef",
+            "example-robot-data",
+            "UFactory xArm 7",
+            erd_loader="xArm7Loader",
+            home=(0.0, -0.3, 0.0, 0.8, 0.0, 1.1, 0.0),
         ),
     ]
 }

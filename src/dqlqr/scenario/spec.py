@@ -67,7 +67,7 @@ PLANTS: tuple[str, ...] = ("kinematic", "dynamic")
 SCHEMA: dict[str, tuple[str, ...]] = {
     "robot": ("name", "urdf", "frame", "package_dirs", "locked_joints", "q0"),
     "time": ("horizon", "step"),
-    "trajectory": ("kind", "path", "sign", "center", "amplitude", "orientation_offset"),
+    "trajectory": ("kind", "path", "sign", "center", "amplitude", "orientation_offset", "at"),
     "weights": ("s", "q", "r"),
     "controller": ("kind", "k", "solver", "feedforward", "threshold", "damping"),
     "disturbance": ("linear", "angular", "modelled"),
@@ -92,7 +92,7 @@ PAPER_STEP = section4.STEP_1MS
 PAPER_K = section4.K_GAIN
 
 
-PAPER_KEYS = ("center", "amplitude", "orientation_offset")
+PAPER_KEYS = ("center", "amplitude", "orientation_offset", "at")
 
 
 WEIGHT_FORMS = {
@@ -192,8 +192,14 @@ class Scenario:
         limits: bool | None = None,
         plant: str | None = None,
         plant_options: dict[str, Any] | None = None,
+        robot: str | None = None,
     ) -> Scenario:
         """A copy with some scalars replaced (the command line's ``--r``, ``--k``, ...).
+
+        ``robot`` (a built-in's name) replaces the arm: it starts at its home, and the
+        paper's reference is placed there (:meth:`PaperTrajectory.starting_at`, as
+        ``[trajectory] at = "start"``); only a scenario on the paper's reference without
+        robot-specific tables (``[limits]``, ``[posture]``, ``[plant]``) can change arm.
 
         Each argument left ``None`` keeps the scenario's value; ``r`` replaces ``R(t)`` (any
         spec of :func:`dqlqr.weights.as_weight`), keeping ``S`` and ``Q(t)``. ``limits=True``
@@ -207,6 +213,18 @@ class Scenario:
         ScenarioError
             Whose message starts with the argument's name, e.g. ``"r: expected ..."``.
         """
+        if robot is not None:
+            return self.on_robot(robot).with_overrides(
+                r=r,
+                k=k,
+                horizon=horizon,
+                step=step,
+                solver=solver,
+                controller=controller,
+                limits=limits,
+                plant=plant,
+                plant_options=plant_options,
+            )
         changes: dict[str, Any] = {}
         if r is not None:
             if is_number(r) and not float(r) > 0:  # type: ignore[arg-type]
@@ -289,6 +307,41 @@ class Scenario:
                     f"horizon {out.horizon:g} s"
                 )
         return out
+
+    def on_robot(self, name: str) -> Scenario:
+        """This scenario on the built-in arm ``name``, from its home, the paper's reference
+        placed at its pose there (:meth:`with_overrides`' ``robot``).
+
+        Raises
+        ------
+        ScenarioError
+            ``"robot: ..."``: an unknown arm, one without a home, a sampled reference (it is in
+            its own arm's workspace), or robot-specific tables.
+        """
+        if not isinstance(self.trajectory, PaperTrajectory):
+            raise ScenarioError(
+                "robot: another arm takes the paper's reference only ([trajectory] kind = "
+                '"paper"); a sampled reference lies in the workspace of the arm it was made for'
+            )
+        for table, present in (("limits", self.limits), ("posture", self.posture)):
+            if present is not None:
+                raise ScenarioError(
+                    f"robot: the scenario's [{table}] is for robot {self.robot.name!r}; drop it "
+                    "or write a scenario for the other arm"
+                )
+        if self.plant is not None:
+            raise ScenarioError(
+                f"robot: the scenario's [plant] is for robot {self.robot.name!r}; use --plant"
+            )
+        try:
+            arm = load_robot(name)
+        except DqlqrError as exc:
+            raise ScenarioError(f"robot: {exc.reason}") from None
+        if arm.home is None:
+            raise ScenarioError(f"robot: {name!r} has no home configuration to start from")
+        home = np.array(arm.home, dtype=np.float64)
+        trajectory = PaperTrajectory.starting_at(arm.pose(home), self.trajectory.amplitude)
+        return dataclasses.replace(self, robot=arm, q0=home, trajectory=trajectory)
 
     def check_gains(self) -> None:
         """Refuse a gain of the scenario that the sampled loop cannot follow at its step.

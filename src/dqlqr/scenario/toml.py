@@ -9,13 +9,15 @@ defaults to the paper's value::
     name = "comau_smart_six"      # built-in; or: urdf = "arm.urdf", frame = "tool0",
                                   #   package_dirs = ["..."], locked_joints = ["..."]
     q0 = [0.0, 0.0, -1.5707963267948966, 0.0, 1.5707963267948966, 0.0]
-                                  # default: the built-in's home (only the COMAU has one)
+                                  # default: the built-in's home (a URDF robot has none)
     [time]
     horizon = 3.0                 # s
     step = 0.001                  # s, must divide the horizon
     [trajectory]
-    kind = "paper"                # "paper" (center, amplitude, orientation_offset)
+    kind = "paper"                # "paper" (center, amplitude, orientation_offset, at)
                                   # | "csv" | "npz" (path; header t,x,y,z,qw,qx,qy,qz)
+    at = "paper"                  # paper: where the paper has it (the COMAU's workspace), or
+                                  #   "start": moved and turned to start at the arm's pose at q0
     sign = "start"                # csv/npz: the first sample on the side of h(q0) ("start")
                                   # or with its first component > 0 ("data")
     [weights]
@@ -529,6 +531,17 @@ class _Reader:
                     "a length in metres >= 0",
                     strict=False,
                 )
+            at = self.string("trajectory", "at", t.get("at", "paper"), ("paper", "start"))
+            if at == "start":
+                for key in ("center", "orientation_offset"):
+                    if key in t:
+                        raise self.error(
+                            f"[trajectory] {key}",
+                            'not used with at = "start" (the reference starts at the arm\'s '
+                            'pose at q0); remove it, or place the motion with at = "paper"',
+                        )
+                amplitude = args.get("amplitude", PaperTrajectory().amplitude)
+                return PaperTrajectory.starting_at(robot.pose(q0), amplitude)
             if "orientation_offset" in t:
                 args["orientation_offset"] = self.vector(
                     "trajectory",

@@ -13,7 +13,8 @@ slowest); start 0 is the scenario's ``q0`` itself, start ``j >= 1`` is
 
 with ``u_j`` uniform on ``[0, 1]^nq`` from ``numpy.random.default_rng(seed)`` (the same
 ``u_j`` at every grid point), so the starts are uniform within ``+-spread`` of ``q0`` and
-inside the joint limits.
+inside the joint limits. An arm with continuous joints (``nq > nv``: a (cos, sin) pair each)
+draws its ``nv`` joint angles the same way, its continuous joints unbounded.
 
 Every key of the scenario file applies to every run, as ``dqlqr simulate`` of the same
 scenario with the same values would read it: each grid point's scenario is read from the
@@ -305,10 +306,7 @@ def start_configurations(scn: Any, starts: int, spread: float, seed: int) -> Arr
         return q0[None, :].copy()
     robot = scn.robot
     if robot.nq != robot.nv:
-        raise SweepError(
-            f"starts: robot {robot.name!r} has nq = {robot.nq} != nv = {robot.nv} "
-            "(continuous joints); random starts need one coordinate per joint"
-        )
+        return _angle_starts(scn, starts, spread, seed)
     lower, upper = robot.lower_limits, robot.upper_limits
     if scn.limits is not None and scn.limits.lower is not None:
         lower = np.maximum(lower, scn.limits.lower)
@@ -317,6 +315,24 @@ def start_configurations(scn: Any, starts: int, spread: float, seed: int) -> Arr
     lo, hi = np.maximum(q0 - spread, lower), np.minimum(q0 + spread, upper)
     u = np.random.default_rng(seed).random((starts, q0.size))
     return np.vstack([q0, lo + u * (hi - lo)])
+
+
+def _angle_starts(scn: Any, starts: int, spread: float, seed: int) -> Array:
+    """The starts of an arm with continuous joints (``nq > nv``, a (cos, sin) pair each): the
+    same draw in joint angles, ``a_j = lo + u_j (hi - lo)`` within ``+-spread`` of ``q0``'s
+    angles and, for the joints that have them, the position limits; then as coordinates."""
+    robot = scn.robot
+    a0 = robot.angles(scn.q0)
+    lower, upper = np.full(robot.nv, -np.inf), np.full(robot.nv, np.inf)
+    for joint in robot.describe_joints():  # angles of a revolute joint are its coordinate
+        if joint["lower"] is not None:
+            lower[joint["v_index"]] = joint["lower"]
+        if joint["upper"] is not None:
+            upper[joint["v_index"]] = joint["upper"]
+    lo, hi = np.maximum(a0 - spread, lower), np.minimum(a0 + spread, upper)
+    u = np.random.default_rng(seed).random((starts, robot.nv))
+    angles = lo + u * (hi - lo)
+    return np.vstack([scn.q0, *(robot.configuration(a) for a in angles)])
 
 
 # --------------------------------------------------------------------- one batch

@@ -363,3 +363,100 @@ def test_the_papers_reference_on_another_arm_and_random_starts_of_continuous_joi
     assert np.abs(angles[1:] - angles[0]).max() > 0.05  # they do move
     pairs = q[:, [0, 1]]  # joint 1 is continuous: cos, sin
     np.testing.assert_allclose(np.hypot(pairs[:, 0], pairs[:, 1]), 1.0, atol=1e-12)
+
+
+# ------------------------------------------------------------- class 5: playback shows the arm
+
+
+def test_playback_shows_the_arm_its_meshes_and_the_floor_in_view(tmp_path: Path) -> None:
+    """A UR3 on the dynamic plant with noise is played from the arm's joints (``q_true``), the
+    measurement on request; a URDF whose meshes are in the installed example-robot-data finds
+    them, one whose package is nowhere says so; the grid lies in the floor under the base, and
+    the camera sees every link of the arm."""
+    import numpy as np
+    import pinocchio as pin
+
+    import dqlqr
+    from dqlqr.loop import Trace
+    from dqlqr.viz import playback
+    from test_playback import clips, recording_visualizer
+
+    (tmp_path / "ur3.toml").write_text(UR3 + '[plant]\nkind = "dynamic"\nnoise = 0.02\n')
+    code, _, err = run_script(["simulate", "ur3.toml", "--out", "t.npz"], tmp_path)
+    assert code == 0, err
+    for args in (["--html", "arm.html"], ["--measured", "--html", "measured.html"]):
+        code, _, err = run_script(["view", "t.npz", *args], tmp_path)
+        assert code == 0 and "warning" not in err, err
+    assert (tmp_path / "arm.html").read_bytes() != (tmp_path / "measured.html").read_bytes()
+    trace = Trace.load(tmp_path / "t.npz")
+    robot = dqlqr.load_robot("ur3")
+    for measured, q in ((False, trace.records["q_true"]), (True, trace.q)):
+        vis, window = recording_visualizer()
+        scene = playback.build_scene(vis, robot, trace, measured=measured)
+        idx = np.searchsorted(trace.t, scene.times + trace.t[0] - 1e-9)
+        tool = clips(window)[f"/meshcat/{playback.ACTUAL_FRAME_NODE}"]
+        drawn = np.array([k["value"] for k in tool[".position"]])
+        want = [dqlqr.dualquat.translation(robot.pose(q[k])) for k in idx]
+        np.testing.assert_allclose(drawn, want, atol=1e-9)
+    assert np.abs(trace.records["q_true"] - trace.q).max() > 0.01  # the two differ
+    # the floor: meshcat's grid (a GridHelper, normal y) turned so that its normal is z
+    grid = [c for c in window.commands if c["type"] == "set_transform" and c["path"] == "/Grid"]
+    R = np.array(grid[-1]["matrix"]).reshape(4, 4).T[:3, :3]
+    np.testing.assert_allclose(R @ [0, 1, 0], [0, 0, 1], atol=1e-12)
+    # every link origin of the xArm 7 (with meshes) over the motion inside the camera's view
+    xarm = dqlqr.load_robot("xarm7")
+    xtrace = types_trace(xarm)
+    vis, window = recording_visualizer()
+    scene = playback.build_scene(vis, xarm, xtrace)
+    (camera,) = [
+        c
+        for c in window.commands
+        if c["type"] == "set_property" and c["path"] == "/Cameras/default/rotated/<object>"
+    ]
+    x, z, minus_y = camera["value"]
+    eye = np.array([x, -minus_y, z])
+    data = xarm.model.createData()
+    vdata = pin.GeometryData(xarm.visual_model)
+    half = np.radians(75.0 / 2)
+    for qk in xtrace.q[::10]:
+        pin.forwardKinematics(xarm.model, data, qk)
+        pin.updateGeometryPlacements(xarm.model, data, xarm.visual_model, vdata)
+        for m in vdata.oMg:
+            p = np.asarray(m.translation) - scene.center - eye
+            angle = np.arccos(p @ -eye / np.linalg.norm(p) / np.linalg.norm(eye))
+            assert angle < half * 0.9, angle
+    # meshes in the installed example-robot-data, found without --package-dir
+    import example_robot_data as erd
+
+    src = (
+        Path(erd.getModelPath("ur_description/urdf/ur5_robot.urdf"))
+        / "ur_description/urdf/ur5_robot.urdf"
+    )
+    (tmp_path / "ur5.urdf").write_text(src.read_text())
+    (tmp_path / "lost.urdf").write_text(
+        src.read_text().replace("package://example-robot-data/", "package://lost-package/")
+    )
+    for name in ("ur5", "lost"):
+        (tmp_path / f"{name}.toml").write_text(
+            f'[robot]\nurdf = "{name}.urdf"\nframe = "tool0"\n'
+            "q0 = [0.2, -1.4, 1.6, -1.7, -1.6, 0.3]\n[time]\nhorizon = 0.02\n"
+        )
+    code, _, err = run_script(["simulate", "ur5.toml", "--html", "ur5.html"], tmp_path)
+    assert code == 0 and "meshes were not found" not in err, err
+    assert (tmp_path / "ur5.html").stat().st_size > 1_000_000  # the meshes are in the page
+    code, _, err = run_cli(["simulate", "lost.toml", "--html", "lost.html"], tmp_path)
+    assert code == 0
+    assert "dqlqr: warning: lost.urdf: its meshes were not found" in err
+    assert "give their package's folder with --package-dir; the arm is drawn as joint frames" in err
+
+
+def types_trace(robot):
+    """A trace-like swing of every joint by up to 1 rad about the arm's home, 1 s at 10 ms."""
+    import types
+
+    import numpy as np
+
+    t = np.arange(101) * 0.01
+    q = np.array(robot.home) + np.sin(np.pi * t)[:, None] * np.linspace(1.0, 0.4, robot.nq)
+    h = np.array([robot.pose(x) for x in q])
+    return types.SimpleNamespace(t=t, q=q, h=h, h_d=h, meta={"robot": robot.spec()})

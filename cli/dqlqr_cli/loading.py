@@ -53,6 +53,13 @@ def scenario_with_overrides(
     return scn
 
 
+def warn_meshes(robot: Any) -> None:
+    """Say on stderr that playback draws joint frames, and why, when the URDF's meshes were not
+    found."""
+    if robot is not None and robot.visual_model is None and robot.visual_error:
+        warn(f"{robot.visual_error}; the arm is drawn as joint frames")
+
+
 def warn_scenario(scn: Scenario) -> None:
     """Say on stderr what looks wrong in the scenario before any run (a reference file's
     units, rounded quaternions: :func:`dqlqr.feasibility.scenario_warnings`)."""

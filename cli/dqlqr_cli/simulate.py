@@ -15,6 +15,7 @@ from dqlqr_cli.loading import (
     plan_with_progress,
     run_label,
     scenario_with_overrides,
+    warn_meshes,
 )
 from dqlqr_cli.options import (
     BandwidthOpt,
@@ -163,6 +164,7 @@ def simulate(
             from dqlqr.viz import playback
 
             warn_host(host)
+            warn_meshes(scn.robot)
             playback.serve(scn.robot, trace, out=sys.stderr if json_out else None, host=host)
 
 
@@ -181,6 +183,7 @@ def _write_trace(outputs: Outputs, scn: Scenario, trace: Trace) -> None:
         if "--html" in outputs:
             from dqlqr.viz import playback
 
+            warn_meshes(scn.robot)
             playback.write_html(staged("--html"), scn.robot, trace)
 
 

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from dqlqr_cli.common import guarded
-from dqlqr_cli.loading import load_trace
+from dqlqr_cli.loading import load_trace, warn_meshes
 from dqlqr_cli.options import HostOpt, warn_host
 from dqlqr_cli.outputs import Outputs
 
@@ -35,6 +35,14 @@ def view(
             help="Where the trace's URDF and its meshes are now, if they moved (repeatable).",
         ),
     ] = None,
+    measured: Annotated[
+        bool,
+        typer.Option(
+            "--measured",
+            help="Play the joints the controller measured (with the plant's noise), not the "
+            "arm's: a dynamic run's trace holds both.",
+        ),
+    ] = False,
 ) -> None:
     """Play a saved trace in meshcat: live in the browser until Ctrl-C, or as one HTML file.
 
@@ -53,10 +61,13 @@ def view(
 
         spec = trace.meta.get("robot")
         robot = robot_from_spec(spec, package_dirs=package_dir or None) if spec else None
+        warn_meshes(robot)
         if html is not None:
             with outputs.writing() as staged:
-                playback.write_html(staged("--html"), robot, trace)
+                playback.write_html(staged("--html"), robot, trace, measured=measured)
             typer.echo(f"wrote {html}")
             return
         warn_host(host)
-        playback.serve(robot, trace, open_browser=open_browser, port=port, host=host)
+        playback.serve(
+            robot, trace, open_browser=open_browser, port=port, host=host, measured=measured
+        )

@@ -62,7 +62,8 @@ class Robot:
     """A Pinocchio model with a tool frame: the pose and pose Jacobian of the paper.
 
     Build one with :func:`load_robot`. ``model``/``data`` are Pinocchio's; ``visual_model`` and
-    ``collision_model`` (may be ``None``) are used for playback.
+    ``collision_model`` (may be ``None``) are used for playback; ``visual_error`` says why a
+    URDF's meshes could not be loaded (playback then draws joint frames).
     """
 
     model: Any
@@ -75,6 +76,7 @@ class Robot:
     home: Array | None = None
     locked_joints: tuple[str, ...] = ()
     builtin: bool = False  # loaded by name: spec() then records the name, not the file
+    visual_error: str | None = None
     data: Any = field(init=False, repr=False)
     frame_id: int = field(init=False)
     _chain: list[_ChainLink] = field(init=False, repr=False)

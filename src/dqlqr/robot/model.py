@@ -316,15 +316,22 @@ def _load_urdf(
     import pinocchio as pin
 
     model = _urdf_model(path)
-    dirs = [str(Path(p)) for p in package_dirs] or [str(p) for p in path.resolve().parents][:5]
+    given = [str(Path(p)) for p in package_dirs]
+    dirs = given + [d for d in default_package_dirs(path) if d not in given]
     visual = collision = None
+    visual_error = None
     try:
         visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL, package_dirs=dirs)
         collision = pin.buildGeomFromUrdf(
             model, str(path), pin.GeometryType.COLLISION, package_dirs=dirs
         )
-    except (RuntimeError, ValueError):
-        visual = collision = None  # kinematics works without meshes; playback draws frames only
+    except (RuntimeError, ValueError) as exc:
+        # kinematics works without meshes; playback draws frames only, and says why
+        visual = collision = None
+        visual_error = (
+            f"{path.name}: its meshes were not found ({_first_line(exc)}); looked in "
+            f"{', '.join(dirs)}; give their package's folder with --package-dir"
+        )
     if locked:
         model, visual, collision = _reduce(
             model, visual, collision, locked, np.asarray(pin.neutral(model)), name
@@ -338,7 +345,37 @@ def _load_urdf(
         visual_model=visual,
         collision_model=collision,
         locked_joints=tuple(locked),
+        visual_error=visual_error,
     )
+
+
+def default_package_dirs(urdf: Path) -> list[str]:
+    """Where a URDF's ``package://`` meshes are looked for, as Pinocchio's own loaders would:
+    the URDF's folder and four above it, ``ROS_PACKAGE_PATH``, the ``share`` folders of
+    ``AMENT_PREFIX_PATH``, and, for ``package://example-robot-data/...``, the installed
+    example-robot-data's ``share`` folder."""
+    import os
+
+    dirs = [str(p) for p in urdf.resolve().parents][:5]
+    dirs += [d for d in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if d]
+    dirs += [
+        str(Path(d) / "share")
+        for d in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)
+        if d
+    ]
+    try:
+        names_erd = "package://example-robot-data" in urdf.read_text(errors="replace")
+    except OSError:
+        names_erd = False
+    if names_erd:
+        try:
+            import example_robot_data as erd
+
+            robots = erd.getModelPath("ur_description/urdf/ur5_robot.urdf")
+            dirs.append(_erd_package_dir(Path(robots)))
+        except (ImportError, OSError, ValueError):
+            pass
+    return [d for d in dict.fromkeys(dirs) if Path(d).is_dir()]
 
 
 def _reduce(

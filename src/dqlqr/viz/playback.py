@@ -10,9 +10,15 @@ A scene (:func:`build_scene`) holds, under the visualizer's root:
 - a meshcat animation of all of it, the 1 kHz trace decimated to about ``fps`` frames per
   second and played in real time (looping).
 
+The arm shown is the arm as it is: a run on the dynamic plant records the arm's true joints
+(``records["q_true"]``) beside the measured ``q`` the controller saw (with the plant's noise);
+the true ones are played, and the actual path and frame are their tool's (``measured=True``
+plays the measurement instead).
+
 The scene is framed on the task: meshcat 0.3.2 always aims its camera at the world origin, so
-the whole world (scene, grid and axes) is shifted to put the centre of the task there, and
-the camera sits back far enough to see the arm and both paths.
+the whole world (scene, grid and axes) is shifted to put the centre of the task there (the
+grid keeps its own rotation into the floor plane ``z = 0``, under the arm's base), and the
+camera sits back far enough to see the arm's links, both paths and the frames.
 
 :class:`LiveViewer` runs a meshcat server on loopback as a child process; :func:`serve` plays
 a trace there until Ctrl-C, :func:`write_html` saves one self-contained HTML file that plays
@@ -93,7 +99,13 @@ class Scene:
 
 
 def build_scene(
-    vis: Any, robot: Any, trace: Any, *, fps: float = DEFAULT_FPS, loop: bool = True
+    vis: Any,
+    robot: Any,
+    trace: Any,
+    *,
+    fps: float = DEFAULT_FPS,
+    loop: bool = True,
+    measured: bool = False,
 ) -> Scene:
     """Draw ``trace`` in the meshcat visualizer ``vis`` and set it as an animation.
 
@@ -101,7 +113,8 @@ def build_scene(
     load the one ``trace.meta["robot"]`` describes. ``trace`` needs ``t`` (K,), ``q`` (K, nq),
     ``h`` and ``h_d`` (K, 8). The trace is sampled every ``stride`` steps, ``stride =
     round(1 / (fps step))``, so the animation runs in real time at ``1 / (stride step)`` frames
-    per second; ``loop`` repeats it forever, otherwise it plays once.
+    per second; ``loop`` repeats it forever, otherwise it plays once. ``measured`` plays the
+    measured ``q`` of a dynamic run rather than the arm's (module docstring).
     """
     mc = _meshcat()
     g = mc.geometry
@@ -109,6 +122,7 @@ def build_scene(
 
     robot = _resolve_robot(robot, trace)
     t, q, h, h_d = _check_trace(robot, trace)
+    q, h = played_joints(robot, trace, q, h, measured=measured)
     fps = _check_fps(fps)
     idx, frame_rate = _frame_indices(t, fps)
     times = t[idx] - t[0]
@@ -167,6 +181,7 @@ def build_scene(
         with anim.at_frame(vis, float(times[f] * frame_rate)) as frame:
             if visual_data is not None:
                 pin.updateGeometryPlacements(model, data, visual_model, visual_data)
+                origins.append(np.array([m.translation for m in visual_data.oMg]))
                 for node, gid, scale in geoms:
                     frame[node].set_transform(np.asarray(visual_data.oMg[gid].homogeneous))
                     if scale is not None:
@@ -177,7 +192,7 @@ def build_scene(
             frame[ACTUAL_FRAME_NODE].set_transform(T[f])
     vis.set_animation(anim, play=True, repetitions=math.inf if loop else 1)
 
-    center = _frame_camera(vis, np.concatenate([p_d, p, *origins]))
+    center = _frame_camera(vis, np.concatenate([p_d, p, *origins]), pad=_link_pad(visual_model))
     animated = tuple([n for n, _, _ in geoms] + [n for n, _ in joints])
     return Scene(
         robot_node=ROBOT_NODE,
@@ -188,17 +203,47 @@ def build_scene(
     )
 
 
-def _frame_camera(vis: Any, points: Array) -> Array:
-    """Shift the world so the task's centre is at the origin and back the camera off to see it."""
+def played_joints(
+    robot: Any, trace: Any, q: Array, h: Array, *, measured: bool = False
+) -> tuple[Array, Array]:
+    """The joints to play and their tool poses: the arm's true ``q`` of a dynamic run
+    (``records["q_true"]``, poses by the robot's kinematics), else (or with ``measured``) the
+    trace's ``q`` and ``h``."""
+    true = (getattr(trace, "records", None) or {}).get("q_true")
+    if measured or true is None:
+        return q, h
+    q_true = np.asarray(true, dtype=np.float64)
+    if q_true.shape != q.shape or not np.all(np.isfinite(q_true)):
+        raise InputError(f"trace.records['q_true']: expected finite {q.shape}, got {q_true.shape}")
+    # the trace's h is the measured joints' tool pose, times the drifting base's pose if any:
+    # h_true = (h FK(q)^*) FK(q_true) keeps the base and swaps the joints
+    fk, fk_true = (np.array([robot.pose(qk) for qk in qs]) for qs in (q, q_true))
+    return q_true, dq.mul(dq.mul(h, dq.conj(fk)), fk_true)
+
+
+def _link_pad(visual_model: Any) -> float:
+    """How far a link's mesh may reach past the origins the camera frames (m)."""
+    return TOOL_TRIAD_M if visual_model is None else 2 * TOOL_TRIAD_M
+
+
+#: meshcat's grid (a three.js GridHelper, in its x-z plane) is turned into the floor by this.
+_GRID_TO_FLOOR = np.array([[1, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]], dtype=float)
+
+
+def _frame_camera(vis: Any, points: Array, pad: float = TOOL_TRIAD_M) -> Array:
+    """Shift the world so the task's centre is at the origin and back the camera off to see it
+    (``pad``: what the framed points leave out, the meshes' reach past their origins)."""
     lo, hi = points.min(axis=0), points.max(axis=0)
     center = 0.5 * (lo + hi)
-    radius = max(0.5 * float(np.linalg.norm(hi - lo)), 0.25)
+    radius = max(0.5 * float(np.linalg.norm(hi - lo)), 0.25) + pad
     shift = np.eye(4)
     shift[:3, 3] = -center
     # The camera's orbit controls aim at the world origin whatever the camera node's transform,
-    # so move the world (scene, grid, axes) rather than the camera.
-    for node in (vis, vis["/Grid"], vis["/Axes"]):
-        node.set_transform(shift)
+    # so move the world (scene, grid, axes) rather than the camera. A transform replaces the
+    # node's own: the grid's turn into the floor plane is kept by composing it.
+    vis.set_transform(shift)
+    vis["/Axes"].set_transform(shift)
+    vis["/Grid"].set_transform(shift @ _GRID_TO_FLOOR)
     distance = 1.1 * radius / math.tan(math.radians(_CAMERA_FOV_DEG / 2))
     x, y, z = distance * _CAMERA_DIRECTION / np.linalg.norm(_CAMERA_DIRECTION)
     # meshcat's camera lives in a y-up frame: world (x, y, z) is (x, z, -y) there
@@ -538,6 +583,7 @@ def serve(
     fps: float = DEFAULT_FPS,
     out: TextIO | None = None,
     host: str = HOST,
+    measured: bool = False,
 ) -> None:
     """Play ``trace`` in a meshcat server on loopback until Ctrl-C (or SIGTERM), then stop it.
 
@@ -546,7 +592,8 @@ def serve(
 
     Prints the URL to ``out`` (default stdout; pass ``sys.stderr`` when stdout carries JSON),
     opens it in the default browser if ``open_browser``. ``robot`` may be ``None`` (loaded from
-    ``trace.meta["robot"]``). Returns once the server has exited.
+    ``trace.meta["robot"]``). ``measured``: play the measured joints (:func:`build_scene`).
+    Returns once the server has exited.
     """
     robot = _resolve_robot(robot, trace)
     _check_trace(robot, trace)
@@ -555,7 +602,7 @@ def serve(
         # Ctrl-C from here on is the normal way to stop, wherever it lands (a loaded machine
         # can deschedule this thread between printing the URL and the wait loop)
         try:
-            build_scene(live.vis, robot, trace, fps=fps)
+            build_scene(live.vis, robot, trace, fps=fps, measured=measured)
             print(f"meshcat: {live.url}  (Ctrl-C to stop)", file=stream, flush=True)
             if open_browser:
                 webbrowser.open(live.url, new=2)
@@ -585,7 +632,7 @@ def _interrupt_on_term() -> Iterator[None]:
             signal.signal(getattr(signal, n), h)
 
 
-def render_html(robot: Any, trace: Any, *, fps: float = DEFAULT_FPS) -> str:
+def render_html(robot: Any, trace: Any, *, fps: float = DEFAULT_FPS, measured: bool = False) -> str:
     """The scene of ``trace`` as one self-contained HTML page (meshcat's ``static_html``).
 
     Starts a meshcat server for the purpose and stops it before returning.
@@ -593,17 +640,24 @@ def render_html(robot: Any, trace: Any, *, fps: float = DEFAULT_FPS) -> str:
     robot = _resolve_robot(robot, trace)
     _check_trace(robot, trace)
     with LiveViewer() as live:
-        build_scene(live.vis, robot, trace, fps=fps)
+        build_scene(live.vis, robot, trace, fps=fps, measured=measured)
         return str(live.vis.static_html())
 
 
-def write_html(path: str | Path, robot: Any, trace: Any, *, fps: float = DEFAULT_FPS) -> Path:
+def write_html(
+    path: str | Path,
+    robot: Any,
+    trace: Any,
+    *,
+    fps: float = DEFAULT_FPS,
+    measured: bool = False,
+) -> Path:
     """Write the animation of ``trace`` as one HTML file that plays offline; returns the path.
 
     The file is written atomically (a temporary file in the same folder, then renamed). A
     missing output folder raises :class:`InputError`.
     """
     path = check_output_path(path, example="play.html")
-    html = render_html(robot, trace, fps=fps)
+    html = render_html(robot, trace, fps=fps, measured=measured)
     atomic_write_bytes(path, html.encode("utf-8"))
     return path

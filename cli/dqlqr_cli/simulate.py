@@ -245,7 +245,8 @@ def _print_result(result: dict[str, Any]) -> None:
         f"{result['scenario']}: {result['robot']}, {ctrl} ({what}), "
         f"{result['steps']} steps of {result['step']:g} s"
     )
-    typer.echo(f"  {_plant_text(result['plant'])}")
+    if result["plant"].get("kind") != "kinematic":  # the paper's plant goes without saying
+        typer.echo(f"  {_plant_text(result['plant'])}")
     if result["posture"] is not None:
         typer.echo(f"  posture: gain {result['posture']['gain']:g} 1/s towards q_home")
     for key, value in result["metrics"].items():
@@ -257,9 +258,7 @@ def _print_result(result: dict[str, Any]) -> None:
 
 
 def _plant_text(plant: dict[str, Any]) -> str:
-    """The plant the run drove: the kinematic one, or every setting of another."""
-    if plant.get("kind") == "kinematic":
-        return "plant: kinematic (the joints follow each command exactly)"
+    """The plant the run drove, with every setting (a plant other than the kinematic one)."""
     units = {"step": " s", "bandwidth": " rad/s", "latency": " periods", "noise": " rad"}
     shown = []
     for key, value in plant.items():

@@ -210,7 +210,7 @@ def test_cli_reproduce_bad_feedforward_exits_2():
     )
     assert out.returncode == 2
     assert out.stderr.strip() == (
-        "dqlqr: error: feedforward: expected 'current' (the paper's) or 'desired', got 'h'"
+        "dqlqr: error: --feedforward: expected 'current' (the paper's) or 'desired', got 'h'"
     )
 
 

@@ -167,9 +167,10 @@ def test_latency_applies_the_command_of_l_periods_ago(ur5) -> None:
     at each period's first sub-step, zero command before the first one arrives."""
     bw, lat = 150.0, 3
     plant = DynamicPlant(bandwidth=bw, latency=lat, torque_limits=False)
-    out = run_plant(
-        ur5, np.array(UR5_Q0), ur5_motion(), controllers(schedule)[1:2], 0.2, STEP, plant
-    )
+    # K (the controller this test used, from a list built around the fixture function
+    # itself: LQRController now refuses what is not a Schedule)
+    k = [dqlqr.ProportionalController(10.0)]
+    out = run_plant(ur5, np.array(UR5_Q0), ur5_motion(), k, 0.2, STEP, plant)
     cmd = np.vstack([np.zeros((lat, ur5.nv)), out["qdot"][0, :-lat]])
     np.testing.assert_allclose(
         out["qddot"][0, :-1], bw * (cmd - out["qdot_true"][0])[:-1], atol=1e-8

@@ -126,11 +126,15 @@ def test_relative_paths_resolve_against_the_scenario_folder(
 def test_q0_defaults_to_the_builtin_home_and_is_required_otherwise(tmp_path: Path) -> None:
     scn = load_scenario(write(tmp_path, COMAU))
     np.testing.assert_array_equal(scn.q0, THETA0)
+    ur5 = load_scenario(write(tmp_path, '[robot]\nname = "ur5"\n'))  # every built-in has one
+    np.testing.assert_array_equal(ur5.q0, [0.0, -1.2, 1.6, -1.9, -1.57, 0.3])
+    urdf = Path(__file__).resolve().parents[1] / "urdf" / "comau_smart_six.urdf"
     with pytest.raises(ScenarioError) as err:
-        load_scenario(write(tmp_path, '[robot]\nname = "ur5"\n'))
+        load_scenario(write(tmp_path, f'[robot]\nurdf = "{urdf}"\nframe = "tool"\n'))
     assert str(err.value) == (
-        f"{tmp_path / 'scenario.toml'}: [robot] q0: missing; robot 'ur5' has no home "
-        "configuration, expected 6 joint values (rad) for robot 'ur5', e.g. q0 = [0, 0, 0, 0, 0, 0]"
+        f"{tmp_path / 'scenario.toml'}: [robot] q0: missing; robot 'comau_smart_six' has no "
+        "home configuration, expected 6 joint values (rad) for robot 'comau_smart_six', e.g. "
+        "q0 = [0, 0, 0, 0, 0, 0]"
     )
 
 

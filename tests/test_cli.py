@@ -41,6 +41,7 @@ from reference_motion import (
 )
 
 DQLQR = shutil.which("dqlqr")
+KINOVA_URDF = Path(__file__).resolve().parents[1] / "examples" / "kinova" / "kinova.urdf"
 README = Path(__file__).resolve().parents[1] / "README.md"
 COMAU = '[robot]\nname = "comau_smart_six"\n[time]\nhorizon = 0.2\n'
 
@@ -199,8 +200,9 @@ CASES = [
           "but entry 3 is NaN or infinity"],
          text("scenario.toml", COMAU.replace("[time]", "q0 = [0, 0, 0, nan, 0, 0]\n[time]"))),
     Case("q0 missing (no home)", SIM,
-         ["scenario.toml: [robot] q0: missing; robot 'ur5' has no home configuration"],
-         text("scenario.toml", '[robot]\nname = "ur5"\n'), listed=False),
+         ["scenario.toml: [robot] q0: missing; robot 'kinova' has no home configuration"],
+         text("scenario.toml", f'[robot]\nurdf = "{KINOVA_URDF}"\nframe = '
+              '"j2s6s200_end_effector"\n'), listed=False),
     Case("non-SPD R", SIM,
          ["scenario.toml: [weights] r: expected a symmetric positive definite matrix (R(t) > 0 "
           "in Eq. (6), e.g. r = 0.001), but its smallest eigenvalue is 0"],
@@ -217,7 +219,8 @@ CASES = [
          steps(reference("short"), csv_scenario())),
     Case("CSV with a non-unit quaternion", SIM,
          ["scenario.toml: [trajectory] path: ref.csv: row 10, line 11: quaternion [qw, qx, qy, "
-          "qz] = [", "has norm 1.00", "expected a unit quaternion (norm within 1e-06 of 1)"],
+          "qz] = [", "has norm 1.00", "expected a unit quaternion (norm within 0.001 of 1, as "
+          "rounded values have it: those are normalised)"],
          steps(reference("nonunit"), csv_scenario())),
     Case("CSV with inf", SIM, ["ref.csv: row 3, line 4: x, y, z must be finite numbers"],
          steps(reference("nan"), csv_scenario()), listed=False),
@@ -462,10 +465,11 @@ def test_html_outputs(tmp_path: Path) -> None:
 
 
 FAILED_RUNS = [
-    # refused before the loop: at 1 ms the joints cannot follow a gain of 3000 1/s (issue 7)
-    (["--k", "3000"], "the closed loop would diverge: the joints follow each command for "
-     "0.001 s, and the feedback gain k = 3000 1/s needs step * gain < 2, got 3; use a step "
-     "below 0.000667 s or a smaller gain"),
+    # refused before the loop: at 1 ms the joints cannot follow the gain of 3162 1/s that
+    # r = 1e-10 plans (issue 7); a gain the scenario sets itself, as k, is bad input (issue 24)
+    (["--r", "1e-10", "--solver", "lsoda"], "the closed loop would diverge: the joints follow "
+     "each command for 0.001 s, and the feedback gain lambda_max(R^-1 P) at t = 0.097 s = 3162 "
+     "1/s needs step * gain < 2, got 3.16; use a step below 0.000632 s or a smaller gain"),
 ]  # fmt: skip
 
 
@@ -474,7 +478,7 @@ FAILED_RUNS = [
 def test_failed_run_exits_1_and_writes_nothing(
     tmp_path: Path, via: str, gain: list[str], message: str
 ) -> None:
-    args = ["simulate", "--controller", "k", *gain, "--horizon", "0.1", "--out", "t.npz"]
+    args = ["simulate", *gain, "--horizon", "0.1", "--out", "t.npz"]
     code, out, err = RUN[via]([*args, "--csv", "t.csv", "--plot", "f.png"], tmp_path)
     assert code == 1
     assert out == ""

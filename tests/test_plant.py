@@ -167,9 +167,10 @@ def test_latency_applies_the_command_of_l_periods_ago(ur5) -> None:
     at each period's first sub-step, zero command before the first one arrives."""
     bw, lat = 150.0, 3
     plant = DynamicPlant(bandwidth=bw, latency=lat, torque_limits=False)
-    out = run_plant(
-        ur5, np.array(UR5_Q0), ur5_motion(), controllers(schedule)[1:2], 0.2, STEP, plant
-    )
+    # K (the controller this test used, from a list built around the fixture function
+    # itself: LQRController now refuses what is not a Schedule)
+    k = [dqlqr.ProportionalController(10.0)]
+    out = run_plant(ur5, np.array(UR5_Q0), ur5_motion(), k, 0.2, STEP, plant)
     cmd = np.vstack([np.zeros((lat, ur5.nv)), out["qdot"][0, :-lat]])
     np.testing.assert_allclose(
         out["qddot"][0, :-1], bw * (cmd - out["qdot_true"][0])[:-1], atol=1e-8
@@ -284,10 +285,11 @@ def test_plant_table_builds_the_dynamic_plant(tmp_path: Path) -> None:
         ("step = 0", r"\[plant\] step: expected a plant step in seconds > 0, got 0"),
         ("bandwidth = -5.0", r"\[plant\] bandwidth: expected a bandwidth >= 0 in rad/s, got -5.0"),
         ("bandwidth = 50000.0", r"\[plant\] bandwidth: 50000 rad/s is too fast for the plant step"),
-        ("latency = 1.5", r"\[plant\] latency: expected a whole number \(control periods >= 0\)"),
+        ("latency = 1.5", r"\[plant\] latency: expected a whole number >= 0 \(control periods\)"),
         ("latency = -1", r"\[plant\] latency: expected a whole number"),
         ("noise = -0.1", r"\[plant\] noise: expected a standard deviation >= 0 in rad, got -0.1"),
-        ('seed = "a"', r"\[plant\] seed: expected a whole number \(seed\)"),
+        ('seed = "a"', r"\[plant\] seed: expected a whole number >= 0 \(a seed\)"),
+        ("seed = -1", r"\[plant\] seed: expected a whole number >= 0 \(a seed\)"),
         ('inner = "pid"', r'\[plant\] inner: expected one of "computed_torque", "pd", got "pid"'),
         ("torque_limits = 1", r"\[plant\] torque_limits: expected true or false, got 1"),
         ("bandwith = 100.0", r'\[plant\] bandwith: unknown key, .*did you mean "bandwidth"\?'),

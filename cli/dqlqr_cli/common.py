@@ -33,18 +33,24 @@ def _one_line(text: str) -> str:
 
 
 @contextlib.contextmanager
-def guarded() -> Iterator[None]:
+def guarded(options: dict[str, str] | None = None) -> Iterator[None]:
     """Turn dqlqr errors into one line on stderr and exit 2 (bad input) or 1 (failed run).
 
-    Errors of the machine, not of dqlqr (a full disk, an allocation that fails), are one line
-    and exit 1 too, never a traceback.
+    ``options`` maps the library's parameter names to the command's options
+    (``{"batch_size": "--batch-size"}``): an error about such a parameter (its ``key``) names
+    the option the user typed instead. Errors of the machine, not of dqlqr (a full disk, an
+    allocation that fails), are one line and exit 1 too, never a traceback.
     """
     from dqlqr.errors import DqlqrError
 
     try:
         yield
     except DqlqrError as exc:
-        raise fail(str(exc), exc.exit_code) from None
+        option = (options or {}).get(exc.key or "")
+        message = str(exc)
+        if option is not None and message.startswith(f"{exc.key}: "):
+            message = f"{option}: {exc.reason}"
+        raise fail(message, exc.exit_code) from None
     except KeyboardInterrupt:
         typer.echo("dqlqr: interrupted", err=True)
         raise typer.Exit(code=130) from None
@@ -54,8 +60,28 @@ def guarded() -> Iterator[None]:
             "horizon or a coarser step",
             1,
         ) from None
+    except BrokenPipeError:
+        raise _stdout_closed() from None
     except OSError as exc:  # a full disk, a vanished folder, an I/O error: not a dqlqr bug
         raise fail(os_error_text(exc), 1) from None
+
+
+#: The exit status of a command whose output pipe closed: killed by SIGPIPE (128 + 13), as
+#: `yes | head -1` and other command-line tools end.
+SIGPIPE_EXIT = 141
+
+
+def _stdout_closed() -> typer.Exit:
+    """End quietly when the reader of stdout has gone (``dqlqr reproduce | head -1``): what is
+    still buffered goes to /dev/null, so that flushing at exit does not fail again."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # stdout not a real file (a test runner's buffer)
+        pass
+    return typer.Exit(code=SIGPIPE_EXIT)
 
 
 def os_error_text(exc: OSError) -> str:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from dqlqr_cli.common import Progress, fail
+from dqlqr_cli.common import Progress, fail, warn
 
 if TYPE_CHECKING:
     from dqlqr.loop import Trace
@@ -25,14 +25,17 @@ def scenario_with_overrides(
     limits: bool | None = None,
     plant: str | None = None,
     plant_options: dict[str, Any] | None = None,
+    robot: str | None = None,
 ) -> Scenario:
     """Load the scenario and apply the command line's overrides (errors name the option)."""
     from dqlqr.errors import DqlqrError
     from dqlqr.scenario import load_scenario
 
-    scn = load_scenario(name, run_horizon=horizon)
+    # the gains are checked against the step once the options apply (with_overrides)
+    overridden = any(v is not None for v in (k, step, controller))
+    scn = load_scenario(name, run_horizon=horizon, check_gains=not overridden)
     try:
-        return scn.with_overrides(
+        scn = scn.with_overrides(
             r=r,
             k=k,
             horizon=horizon,
@@ -42,9 +45,28 @@ def scenario_with_overrides(
             limits=limits,
             plant=plant,
             plant_options=plant_options,
+            robot=robot,
         )
     except DqlqrError as exc:
         raise fail(f"--{exc}") from None
+    warn_scenario(scn)
+    return scn
+
+
+def warn_meshes(robot: Any) -> None:
+    """Say on stderr that playback draws joint frames, and why, when the URDF's meshes were not
+    found."""
+    if robot is not None and robot.visual_model is None and robot.visual_error:
+        warn(f"{robot.visual_error}; the arm is drawn as joint frames")
+
+
+def warn_scenario(scn: Scenario) -> None:
+    """Say on stderr what looks wrong in the scenario before any run (a reference file's
+    units, rounded quaternions: :func:`dqlqr.feasibility.scenario_warnings`)."""
+    from dqlqr.feasibility import scenario_warnings
+
+    for w in scenario_warnings(scn):
+        warn(w["message"])
 
 
 def load_schedule(path: Path, scn: Scenario) -> Schedule:

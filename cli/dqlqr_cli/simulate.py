@@ -15,6 +15,7 @@ from dqlqr_cli.loading import (
     plan_with_progress,
     run_label,
     scenario_with_overrides,
+    warn_meshes,
 )
 from dqlqr_cli.options import (
     BandwidthOpt,
@@ -30,6 +31,7 @@ from dqlqr_cli.options import (
     PlantOpt,
     PlantStepOpt,
     QuietOpt,
+    RobotOpt,
     ROpt,
     ScenarioArg,
     SeedOpt,
@@ -55,6 +57,7 @@ def simulate(
         ),
     ] = None,
     controller: ControllerOpt = None,
+    robot: RobotOpt = None,
     r: ROpt = None,
     k: KOpt = None,
     horizon: HorizonOpt = None,
@@ -111,6 +114,7 @@ def simulate(
       dqlqr simulate scenario.toml --controller kff --out trace.npz --plot fig.png
       dqlqr simulate ur5.toml --plant dynamic --latency 2 --json
       dqlqr simulate ur5.toml --plant mujoco --json
+      dqlqr simulate paper --robot panda
     """
     with guarded():
         scn = scenario_with_overrides(
@@ -123,6 +127,7 @@ def simulate(
             controller=controller,
             limits=limits,
             plant=plant,
+            robot=robot,
             plant_options={
                 "step": plant_step,
                 "inner": inner,
@@ -134,6 +139,9 @@ def simulate(
                 "integrator": integrator,
             },
         )
+        from dqlqr.feasibility import reference_warnings, scenario_warnings
+
+        before = scenario_warnings(scn)  # said on loading (scenario_with_overrides)
         outputs = Outputs({**scn.files(), "the --schedule": schedule_path})
         outputs.add("--out", out)
         outputs.add("--csv", csv)
@@ -148,11 +156,10 @@ def simulate(
             trace = scn.simulate(ctrl, progress=bar.bind("simulate"))
         _write_trace(outputs, scn, trace)
         result = _result(scn, trace, schedule_path, schedule, outputs)
-        from dqlqr.feasibility import reference_warnings
-
-        result["warnings"] = reference_warnings(trace, scn.robot, sigma_threshold=scn.threshold)
-        for w in result["warnings"]:
+        after = reference_warnings(trace, scn.robot, sigma_threshold=scn.threshold)
+        for w in after:
             warn(w["message"])
+        result["warnings"] = before + after
         if json_out:
             emit_json(result)
         else:
@@ -161,6 +168,7 @@ def simulate(
             from dqlqr.viz import playback
 
             warn_host(host)
+            warn_meshes(scn.robot)
             playback.serve(scn.robot, trace, out=sys.stderr if json_out else None, host=host)
 
 
@@ -179,6 +187,7 @@ def _write_trace(outputs: Outputs, scn: Scenario, trace: Trace) -> None:
         if "--html" in outputs:
             from dqlqr.viz import playback
 
+            warn_meshes(scn.robot)
             playback.write_html(staged("--html"), scn.robot, trace)
 
 
@@ -206,6 +215,7 @@ def _result(
         "schedule": str(schedule_path) if schedule_path is not None else None,
         "limits": trace.meta["limits"],
         "constraints": trace.meta.get("constraints"),
+        "posture": scn.posture.describe() if scn.posture is not None else None,
         "plant": trace.meta.get("plant", {"kind": "kinematic"}),
         **_contacts(trace),
         "outputs": {option.lstrip("-"): str(path) for option, path in outputs.items()},
@@ -249,6 +259,10 @@ def _print_result(result: dict[str, Any]) -> None:
         f"{result['scenario']}: {result['robot']}, {ctrl} ({what}), "
         f"{result['steps']} steps of {result['step']:g} s"
     )
+    if result["plant"].get("kind") != "kinematic":  # the paper's plant goes without saying
+        typer.echo(f"  {_plant_text(result['plant'])}")
+    if result["posture"] is not None:
+        typer.echo(f"  posture: gain {result['posture']['gain']:g} 1/s towards q_home")
     for key, value in result["metrics"].items():
         typer.echo(f"  {key:18s} {value:12.6f}  {_METRIC_NOTES.get(key, '')}".rstrip())
     typer.echo(f"  {'cost':18s} {result['cost']:12.6g}  {_COST_NOTE}")
@@ -279,6 +293,19 @@ def _constraints_text(report: dict[str, Any], steps: int) -> str:
     return f"{text}; {obstacles}" if obstacles else text
 
 
+def _plant_text(plant: dict[str, Any]) -> str:
+    """The plant the run drove, with every setting (a plant other than the kinematic one)."""
+    units = {"step": " s", "bandwidth": " rad/s", "latency": " periods", "noise": " rad"}
+    shown = []
+    for key, value in plant.items():
+        if key in ("kind", "effort") or isinstance(value, list | dict):
+            continue
+        if isinstance(value, bool):
+            value = "on" if value else "off"
+        shown.append(f"{key.replace('_', ' ')} {value}{units.get(key, '')}")
+    return f"plant: {plant.get('kind')} ({', '.join(shown)})"
+
+
 def _limits_text(limits: dict[str, Any], steps: int) -> str:
     if limits["enforced"] and limits.get("method") == "qp":
         return (
@@ -289,7 +316,8 @@ def _limits_text(limits: dict[str, Any], steps: int) -> str:
     if limits["enforced"]:
         return (
             f"joint limits: velocity scaled on {limits['velocity_limited_steps']} of {steps} "
-            f"steps, a joint stopped at a position limit on {limits['position_limited_steps']}"
+            f"steps, a joint stopped at a position limit on {limits['position_limited_steps']} "
+            f"of {steps} steps"
         )
     over = limits["steps_over_urdf_velocity_limits"]
     return f"joint limits: not enforced (--limits); above the URDF's speeds on {over} steps"

@@ -156,6 +156,24 @@ class PaperTrajectory(Trajectory):
         self.orientation_offset: Array = ro
         self._offset = not np.array_equal(ro, dq.ONE[:4])
 
+    @classmethod
+    def starting_at(cls, pose: ArrayLike, amplitude: float = PAPER_AMPLITUDE) -> PaperTrajectory:
+        r"""The paper's motion moved and turned so that it starts at ``pose`` (8,): another
+        arm's home, say (``dqlqr simulate paper --robot NAME``).
+
+        ``r_o = r_p r_d(0)^*`` turns the start orientation onto the pose's rotation ``r_p``, and
+        ``c = t_p - a (1, 1, 0)`` puts ``t_d(0) = c + a (1, 1, 0)`` at its position ``t_p``.
+        """
+        h = np.asarray(pose, dtype=np.float64)
+        if h.shape != (8,) or not np.all(np.isfinite(h)) or not dq.is_unit(h, atol=1e-9):
+            raise TrajectoryError.about(
+                "pose", f"expected a unit dual quaternion of shape (8,), got {h!r}"
+            )
+        r0 = cls().sample(0.0)[0][:4]
+        offset = dq.qmul(h[:4], dq.qconj(r0))
+        center = dq.translation(h) - amplitude * np.array([1.0, 1.0, 0.0])
+        return cls(center, amplitude, offset / np.linalg.norm(offset))
+
     def sample(self, t: ArrayLike) -> tuple[Array, Array]:
         r"""``h_d(t)`` and its exact derivative, differentiating the formulas of the class.
 
@@ -281,8 +299,11 @@ class FunctionTrajectory(Trajectory):
 
 #: The columns of a sampled reference file, in the order of :meth:`SampledTrajectory.from_file`.
 SAMPLE_COLUMNS: tuple[str, ...] = ("t", "x", "y", "z", "qw", "qx", "qy", "qz")
-#: Quaternion norms within this of one are normalised; further off is an error.
+#: Quaternion norms within this of one are normalised silently.
 NORM_TOLERANCE = 1e-6
+#: Norms within this of one (a file written with 3 or 4 decimals: 0.99996) are normalised too,
+#: and :attr:`SampledTrajectory.renormalised` says how many and how far; further off is an error.
+ROUNDED_NORM_TOLERANCE = 1e-3
 #: The fewest rows: a not-a-knot cubic spline is a genuine cubic only from four points on (with
 #: three it degenerates to one parabola, with two to a line), and ``dh_d/dt`` must be smooth.
 MIN_ROWS = 4
@@ -321,7 +342,8 @@ class SampledTrajectory(Trajectory):
         Tool positions ``(n, 3)`` in metres.
     orientation
         Unit quaternions ``(n, 4)`` ``[qw, qx, qy, qz]`` (scalar first); norms within ``1e-6`` of
-        one are normalised.
+        one are normalised, and so are norms within ``1e-3`` (rounded files), which
+        :attr:`renormalised` records ``(rows, worst row index, its norm)``; others are refused.
     source
         Where the samples come from (a file name), for :meth:`describe` and error messages.
     sign_reference
@@ -386,13 +408,23 @@ class SampledTrajectory(Trajectory):
                 "the reference covers [0, horizon]"
             )
         norms = np.linalg.norm(q, axis=1)
-        off = np.abs(norms - 1.0) > NORM_TOLERANCE
+        deviation = np.abs(norms - 1.0)
+        off = deviation > ROUNDED_NORM_TOLERANCE
         if off.any():
             i = int(np.flatnonzero(off)[0])
             raise TrajectoryError(
                 f"{self._row(i)}: quaternion [qw, qx, qy, qz] = {_fmt_row(q[i])} has norm "
-                f"{norms[i]:.9g}, expected a unit quaternion (norm within {NORM_TOLERANCE:g} of 1)"
+                f"{norms[i]:.9g}, expected a unit quaternion (norm within "
+                f"{ROUNDED_NORM_TOLERANCE:g} of 1, as rounded values have it: those are "
+                "normalised)"
             )
+        rounded = deviation > NORM_TOLERANCE
+        worst = int(np.argmax(deviation))
+        #: ``(rows, worst row, its norm)`` of the quaternions normalised from further than
+        #: :data:`NORM_TOLERANCE` off, or None.
+        self.renormalised: tuple[int, int, float] | None = (
+            (int(rounded.sum()), worst, float(norms[worst])) if rounded.any() else None
+        )
         q = q / norms[:, None]
         q = sign.continuous_rows(q, sign_reference)
 

@@ -160,6 +160,8 @@ def simulate_many(
             limits.check_start(q, "q0" if len(starts) == 1 else f"q0[{i}]")
     for q in starts:
         check_start(robot, q, list(obstacles))
+    if posture is not None:
+        posture.check_step(step)
     failed: list[RunError | None] = [None] * len(controllers)
     for i, c in enumerate(controllers):
         try:

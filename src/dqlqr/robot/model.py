@@ -49,14 +49,18 @@ BUILTINS: dict[str, BuiltinRobot] = {
             urdf="comau_smart_six.urdf",
             home=section4.THETA0,
         ),
-        BuiltinRobot(
-            "ur3", "tool0", "example-robot-data", "Universal Robots UR3", erd_loader="UR3Loader"
-        ),
-        BuiltinRobot(
-            "ur5", "tool0", "example-robot-data", "Universal Robots UR5", erd_loader="UR5Loader"
-        ),
-        BuiltinRobot(
-            "ur10", "tool0", "example-robot-data", "Universal Robots UR10", erd_loader="UR10Loader"
+        # the other arms' homes: comfortable poses, away from singularities and limits, from
+        # which each tracks the paper's reference placed there (tests/test_robustness.py)
+        *(
+            BuiltinRobot(
+                name,
+                "tool0",
+                "example-robot-data",
+                f"Universal Robots {name.upper()}",
+                erd_loader=f"{name.upper()}Loader",
+                home=(0.0, -1.2, 1.6, -1.9, -1.57, 0.3),
+            )
+            for name in ("ur3", "ur5", "ur10")
         ),
         BuiltinRobot(
             "panda",
@@ -65,9 +69,15 @@ BUILTINS: dict[str, BuiltinRobot] = {
             "Franka Emika Panda, 7-joint arm (fingers locked)",
             erd_loader="PandaLoader",
             locked_joints=("panda_finger_joint1", "panda_finger_joint2"),
+            home=(0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785),
         ),
         BuiltinRobot(
-            "xarm7", "link_eef", "example-robot-data", "UFactory xArm 7", erd_loader="xArm7Loader"
+            "xarm7",
+            "link_eef",
+            "example-robot-data",
+            "UFactory xArm 7",
+            erd_loader="xArm7Loader",
+            home=(0.0, -0.3, 0.0, 0.8, 0.0, 1.1, 0.0),
         ),
     ]
 }
@@ -306,15 +316,22 @@ def _load_urdf(
     import pinocchio as pin
 
     model = _urdf_model(path)
-    dirs = [str(Path(p)) for p in package_dirs] or [str(p) for p in path.resolve().parents][:5]
+    given = [str(Path(p)) for p in package_dirs]
+    dirs = given + [d for d in default_package_dirs(path) if d not in given]
     visual = collision = None
+    visual_error = None
     try:
         visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL, package_dirs=dirs)
         collision = pin.buildGeomFromUrdf(
             model, str(path), pin.GeometryType.COLLISION, package_dirs=dirs
         )
-    except (RuntimeError, ValueError):
-        visual = collision = None  # kinematics works without meshes; playback draws frames only
+    except (RuntimeError, ValueError) as exc:
+        # kinematics works without meshes; playback draws frames only, and says why
+        visual = collision = None
+        visual_error = (
+            f"{path.name}: its meshes were not found ({_first_line(exc)}); looked in "
+            f"{', '.join(dirs)}; give their package's folder with --package-dir"
+        )
     if locked:
         model, visual, collision = _reduce(
             model, visual, collision, locked, np.asarray(pin.neutral(model)), name
@@ -328,7 +345,37 @@ def _load_urdf(
         visual_model=visual,
         collision_model=collision,
         locked_joints=tuple(locked),
+        visual_error=visual_error,
     )
+
+
+def default_package_dirs(urdf: Path) -> list[str]:
+    """Where a URDF's ``package://`` meshes are looked for, as Pinocchio's own loaders would:
+    the URDF's folder and four above it, ``ROS_PACKAGE_PATH``, the ``share`` folders of
+    ``AMENT_PREFIX_PATH``, and, for ``package://example-robot-data/...``, the installed
+    example-robot-data's ``share`` folder."""
+    import os
+
+    dirs = [str(p) for p in urdf.resolve().parents][:5]
+    dirs += [d for d in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if d]
+    dirs += [
+        str(Path(d) / "share")
+        for d in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)
+        if d
+    ]
+    try:
+        names_erd = "package://example-robot-data" in urdf.read_text(errors="replace")
+    except OSError:
+        names_erd = False
+    if names_erd:
+        try:
+            import example_robot_data as erd
+
+            robots = erd.getModelPath("ur_description/urdf/ur5_robot.urdf")
+            dirs.append(_erd_package_dir(Path(robots)))
+        except (ImportError, OSError, ValueError):
+            pass
+    return [d for d in dict.fromkeys(dirs) if Path(d).is_dir()]
 
 
 def _reduce(

@@ -38,7 +38,7 @@ from dqlqr.errors import (
 )
 from dqlqr.grid import time_grid
 from dqlqr.limits import JointLimits
-from dqlqr.loop import Trace, simulate
+from dqlqr.loop import Trace, simulate_many
 from dqlqr.loop.plant import DynamicPlant
 from dqlqr.planner import SOLVERS, Schedule, plan
 from dqlqr.posture import NullspacePosture
@@ -73,7 +73,7 @@ OBSTACLE_KEYS: tuple[str, ...] = COMMON_KEYS + tuple(k for ks in KIND_KEYS.value
 SCHEMA: dict[str, tuple[str, ...]] = {
     "robot": ("name", "urdf", "frame", "package_dirs", "locked_joints", "q0"),
     "time": ("horizon", "step"),
-    "trajectory": ("kind", "path", "sign", "center", "amplitude", "orientation_offset"),
+    "trajectory": ("kind", "path", "sign", "center", "amplitude", "orientation_offset", "at"),
     "weights": ("s", "q", "r"),
     "controller": (
         "kind",
@@ -131,7 +131,7 @@ PAPER_STEP = section4.STEP_1MS
 PAPER_K = section4.K_GAIN
 
 
-PAPER_KEYS = ("center", "amplitude", "orientation_offset")
+PAPER_KEYS = ("center", "amplitude", "orientation_offset", "at")
 
 
 WEIGHT_FORMS = {
@@ -242,8 +242,14 @@ class Scenario:
         limits: bool | None = None,
         plant: str | None = None,
         plant_options: dict[str, Any] | None = None,
+        robot: str | None = None,
     ) -> Scenario:
         """A copy with some scalars replaced (the command line's ``--r``, ``--k``, ...).
+
+        ``robot`` (a built-in's name) replaces the arm: it starts at its home, and the
+        paper's reference is placed there (:meth:`PaperTrajectory.starting_at`, as
+        ``[trajectory] at = "start"``); only a scenario on the paper's reference without
+        robot-specific tables (``[limits]``, ``[posture]``, ``[plant]``) can change arm.
 
         Each argument left ``None`` keeps the scenario's value; ``r`` replaces ``R(t)`` (any
         spec of :func:`dqlqr.weights.as_weight`), keeping ``S`` and ``Q(t)``. ``limits=True``
@@ -257,6 +263,18 @@ class Scenario:
         ScenarioError
             Whose message starts with the argument's name, e.g. ``"r: expected ..."``.
         """
+        if robot is not None:
+            return self.on_robot(robot).with_overrides(
+                r=r,
+                k=k,
+                horizon=horizon,
+                step=step,
+                solver=solver,
+                controller=controller,
+                limits=limits,
+                plant=plant,
+                plant_options=plant_options,
+            )
         changes: dict[str, Any] = {}
         if r is not None:
             if is_number(r) and not float(r) > 0:  # type: ignore[arg-type]
@@ -275,10 +293,12 @@ class Scenario:
                     raise ScenarioError(f"{key}: expected a number of seconds > 0, got {value!r}")
                 changes[key] = float(value)
         if solver is not None:
+            solver = choice_of(solver, SOLVERS)
             if solver not in SOLVERS:
                 raise ScenarioError(f"solver: expected one of {', '.join(SOLVERS)}, got {solver!r}")
             changes["solver"] = solver
         if controller is not None:
+            controller = choice_of(controller, CONTROLLERS)
             if controller not in CONTROLLERS:
                 raise ScenarioError(
                     f"controller: expected one of {', '.join(CONTROLLERS)}, got {controller!r}"
@@ -294,6 +314,7 @@ class Scenario:
                 raise ScenarioError(f"limits: {exc}") from None
             changes["limits"] = urdf
         options = {k: v for k, v in (plant_options or {}).items() if v is not None}
+        plant = None if plant is None else choice_of(plant, PLANTS)
         if plant is not None and plant not in PLANTS:
             raise ScenarioError(f"plant: expected one of {', '.join(PLANTS)}, got {plant!r}")
         kind = plant or (self.plant.kind if self.plant is not None else "kinematic")
@@ -321,12 +342,22 @@ class Scenario:
                 key = PLANT_OPTIONS.get(exc.key or "", "plant")
                 raise ScenarioError(f"{key}: {exc.reason}") from None
         out = dataclasses.replace(self, **changes)
+        try:
+            out.check_gains()
+        except DqlqrError as exc:
+            given = {"k": k, "step": step, "controller": controller}
+            key = next((name for name, v in given.items() if v is not None), "k")
+            table, _, name = (exc.key or "").partition(".")
+            raise ScenarioError(f"{key}: [{table}] {name} = {exc.reason}") from None
         if horizon is not None or step is not None:
-            key = "step" if horizon is None else "horizon"
+            # the grid's size is the step's doing when it was given; the reference's coverage
+            # the horizon's
+            key = "step" if step is not None else "horizon"
             try:
                 time_grid(out.horizon, out.step)
             except DqlqrError as exc:
                 raise ScenarioError(f"{key}: {exc.reason}") from None
+            key = "horizon" if horizon is not None else "step"
             duration = out.trajectory.duration
             if duration is not None and out.horizon > duration * (1 + 1e-9) + 1e-12:
                 source = getattr(out.trajectory, "source", out.trajectory.describe().get("kind"))
@@ -335,6 +366,71 @@ class Scenario:
                     f"horizon {out.horizon:g} s"
                 )
         return out
+
+    def on_robot(self, name: str) -> Scenario:
+        """This scenario on the built-in arm ``name``, from its home, the paper's reference
+        placed at its pose there (:meth:`with_overrides`' ``robot``).
+
+        Raises
+        ------
+        ScenarioError
+            ``"robot: ..."``: an unknown arm, one without a home, a sampled reference (it is in
+            its own arm's workspace), or robot-specific tables.
+        """
+        if not isinstance(self.trajectory, PaperTrajectory):
+            raise ScenarioError(
+                "robot: another arm takes the paper's reference only ([trajectory] kind = "
+                '"paper"); a sampled reference lies in the workspace of the arm it was made for'
+            )
+        for table, present in (("limits", self.limits), ("posture", self.posture)):
+            if present is not None:
+                raise ScenarioError(
+                    f"robot: the scenario's [{table}] is for robot {self.robot.name!r}; drop it "
+                    "or write a scenario for the other arm"
+                )
+        if self.plant is not None:
+            raise ScenarioError(
+                f"robot: the scenario's [plant] is for robot {self.robot.name!r}; use --plant"
+            )
+        try:
+            arm = load_robot(name)
+        except DqlqrError as exc:
+            raise ScenarioError(f"robot: {exc.reason}") from None
+        if arm.home is None:
+            raise ScenarioError(f"robot: {name!r} has no home configuration to start from")
+        home = np.array(arm.home, dtype=np.float64)
+        trajectory = PaperTrajectory.starting_at(arm.pose(home), self.trajectory.amplitude)
+        return dataclasses.replace(self, robot=arm, q0=home, trajectory=trajectory)
+
+    def check_gains(self) -> None:
+        """Refuse a gain of the scenario that the sampled loop cannot follow at its step.
+
+        K's and K+FF's ``k`` and the posture gain each make a first-order loop,
+        ``e_{k+1} = (1 - step g) e_k``, stable only for ``step g < 2``
+        (:data:`~dqlqr.planner.stiffness.CLOSED_LOOP_LIMIT`). (LQR's gain ``R^-1 P`` comes from
+        the plan; its run checks it, :meth:`LQRController.check_grid`.)
+
+        Raises
+        ------
+        InputError
+            Whose ``key`` is the scenario key, ``"controller.k"`` or ``"posture.gain"``.
+        """
+        from dqlqr.errors import InputError
+        from dqlqr.planner.stiffness import CLOSED_LOOP_LIMIT
+
+        if self.controller_kind != "lqr" and self.step * self.k >= CLOSED_LOOP_LIMIT:
+            raise InputError.about(
+                "controller.k",
+                f"{self.k:g} 1/s cannot be followed at the step {self.step:g} s: the error is "
+                f"multiplied by 1 - step * k = {1 - self.step * self.k:.3g} each step, which "
+                f"needs step * k < {CLOSED_LOOP_LIMIT:g}; expected k below "
+                f"{CLOSED_LOOP_LIMIT / self.step:.4g} (or a smaller step)",
+            )
+        if self.posture is not None:
+            try:
+                self.posture.check_step(self.step)
+            except InputError as exc:
+                raise InputError.about("posture.gain", exc.reason) from None
 
     def plan(self) -> Schedule:
         """Solve Eq. (13) for this scenario's reference, weights, grid, solver (and drift)."""
@@ -377,16 +473,11 @@ class Scenario:
                 )
             return self.receding_controller()
         if self.controller_kind == "lqr":
-            from dqlqr.planner.spline import ScheduleSpline
-
             if schedule is None:
                 schedule = self.plan()
             else:
                 self.check_schedule(schedule, any_step=True)
-            spline = ScheduleSpline(
-                schedule, self.trajectory, self.weights, self.modelled_disturbance
-            )
-            return LQRController(schedule, pinv=self.pseudoinverse(), spline=spline)
+            return self.lqr_controller(schedule)
         if schedule is not None:
             raise ScheduleError(
                 f"schedule: only the lqr controller plays a schedule, this scenario's "
@@ -416,6 +507,15 @@ class Scenario:
         )
         return RecedingLQRController(receding, pinv=self.pseudoinverse())
 
+    def lqr_controller(self, schedule: Schedule) -> LQRController:
+        """The LQR controller of this scenario playing ``schedule``, which the caller planned
+        for it (not checked: :meth:`controller` checks a schedule it is given), with its spline
+        (:class:`dqlqr.planner.spline.ScheduleSpline`) so that it answers at any time."""
+        from dqlqr.planner.spline import ScheduleSpline
+
+        spline = ScheduleSpline(schedule, self.trajectory, self.weights, self.modelled_disturbance)
+        return LQRController(schedule, pinv=self.pseudoinverse(), spline=spline)
+
     def pseudoinverse(self) -> Pseudoinverse:
         """The pseudo-inverse of ``N`` with this scenario's threshold and damping."""
         return Pseudoinverse(threshold=self.threshold, damping=self.damping)
@@ -435,21 +535,41 @@ class Scenario:
         ctrl = self.controller() if controller is None else controller
         # overflow is reported below, as a failed run, not as numpy warnings on the way
         with np.errstate(over="ignore", invalid="ignore"):
-            trace = simulate(
-                self.robot,
-                self.q0,
-                self.trajectory,
-                ctrl,
-                horizon=self.horizon,
-                step=self.step,
-                disturbance=self.disturbance,
-                progress=progress,
-                limits=self.limits,
-                obstacles=self.obstacles,
-                posture=self.posture,
-                plant=self.plant,
-            )
+            (trace,) = self.simulate_many(self.q0, [ctrl], progress=progress)
         return self.finish(trace)
+
+    def simulate_many(
+        self,
+        q0: Array,
+        controllers: list[Controller],
+        *,
+        progress: Any = None,
+        errors: str = "raise",
+    ) -> list[Any]:
+        """Closed-loop runs of this scenario from the starts ``q0`` (``(nq,)`` or one per run)
+        with ``controllers``: :func:`dqlqr.loop.simulate_many` given everything of the
+        scenario the loop uses (robot, reference, grid, disturbance, limits, posture, plant).
+
+        The one call of the loop for a scenario: :meth:`simulate` and the sweep's batches
+        (:mod:`dqlqr.studies.sweep`) both go through it, so a run of a sweep is the run
+        ``dqlqr simulate`` makes of the same scenario. The traces are not finished
+        (:meth:`finish`).
+        """
+        return simulate_many(
+            self.robot,
+            q0,
+            self.trajectory,
+            controllers,
+            horizon=self.horizon,
+            step=self.step,
+            disturbance=self.disturbance,
+            progress=progress,
+            limits=self.limits,
+            obstacles=self.obstacles,
+            posture=self.posture,
+            plant=self.plant,
+            errors=errors,
+        )
 
     def finish(self, trace: Trace) -> Trace:
         """Complete a closed-loop run of this scenario: refuse it if a metric is not finite
@@ -558,10 +678,16 @@ def check_finite_metrics(trace: Trace) -> None:
 def reported_metrics(trace: Trace) -> dict[str, float]:
     """The numbers ``dqlqr simulate --json`` reports for a run finished by
     :meth:`Scenario.finish`, by the names it reports them under: every metric of
-    ``meta["metrics"]`` (:func:`dqlqr.metrics.metrics`) and ``cost``; with constraints
-    (:mod:`dqlqr.constraints`), also ``active_steps``, ``infeasible_steps`` and each obstacle's
+    ``meta["metrics"]`` (:func:`dqlqr.metrics.metrics`, the dynamic plant's among them),
+    ``cost``, the counts of its ``limits`` entry as ``limits.<name>``, and with constraints
+    (:mod:`dqlqr.constraints`) ``active_steps``, ``infeasible_steps`` and each obstacle's
     ``min_distance[<name>]``."""
-    out = {**trace.meta["metrics"], "cost": float(trace.meta["cost"])}
+    counts = {
+        f"limits.{name}": float(value)
+        for name, value in trace.meta.get("limits", {}).items()
+        if is_number(value)
+    }
+    out = {**trace.meta["metrics"], "cost": float(trace.meta["cost"]), **counts}
     report = trace.meta.get("constraints")
     if report:
         out["active_steps"] = float(report["active_steps"])
@@ -638,6 +764,12 @@ def build_plant(
             raise
         raise InputError.about("kind", str(exc)) from None
     return plant
+
+
+def choice_of(value: str, choices: tuple[str, ...]) -> str:
+    """``value`` as the choice it names in any case (``"LQR"`` is ``"lqr"``), else as is."""
+    folded = {c.casefold(): c for c in choices}
+    return folded.get(value.casefold(), value)
 
 
 def is_number(x: object) -> bool:

@@ -9,13 +9,15 @@ defaults to the paper's value::
     name = "comau_smart_six"      # built-in; or: urdf = "arm.urdf", frame = "tool0",
                                   #   package_dirs = ["..."], locked_joints = ["..."]
     q0 = [0.0, 0.0, -1.5707963267948966, 0.0, 1.5707963267948966, 0.0]
-                                  # default: the built-in's home (only the COMAU has one)
+                                  # default: the built-in's home (a URDF robot has none)
     [time]
     horizon = 3.0                 # s
     step = 0.001                  # s, must divide the horizon
     [trajectory]
-    kind = "paper"                # "paper" (center, amplitude, orientation_offset)
+    kind = "paper"                # "paper" (center, amplitude, orientation_offset, at)
                                   # | "csv" | "npz" (path; header t,x,y,z,qw,qx,qy,qz)
+    at = "paper"                  # paper: where the paper has it (the COMAU's workspace), or
+                                  #   "start": moved and turned to start at the arm's pose at q0
     sign = "start"                # csv/npz: the first sample on the side of h(q0) ("start")
                                   # or with its first component > 0 ("data")
     [weights]
@@ -134,6 +136,7 @@ from dqlqr.scenario.spec import (
     WEIGHT_FORMS,
     Scenario,
     build_plant,
+    choice_of,
     is_number,
     paper_scenario,
     show_value,
@@ -146,7 +149,10 @@ Array = NDArray[np.float64]
 
 
 def load_scenario(
-    name_or_path: str | os.PathLike[str], *, run_horizon: float | None = None
+    name_or_path: str | os.PathLike[str],
+    *,
+    run_horizon: float | None = None,
+    check_gains: bool = True,
 ) -> Scenario:
     """A scenario from a TOML file, or the built-in ``"paper"``.
 
@@ -154,6 +160,9 @@ def load_scenario(
     else is a file path. ``run_horizon``: the horizon the scenario will run with when the
     caller overrides ``[time] horizon`` (``--horizon``); a sampled reference must cover that
     one rather than the file's (apply it with :meth:`Scenario.with_overrides`).
+    ``check_gains=False`` leaves the gains' check against the step
+    (:meth:`Scenario.check_gains`) to the caller that overrides the step or a gain
+    (``with_overrides`` makes it).
 
     Raises
     ------
@@ -175,20 +184,25 @@ def load_scenario(
             f"{text}: no such scenario file, and not a built-in scenario{hint}; built-in "
             f"scenarios: {', '.join(BUILTIN_SCENARIOS)}"
         )
-    return _Reader(Path(text)).scenario(run_horizon)
+    return _Reader(Path(text)).scenario(run_horizon, check_gains=check_gains)
 
 
-def scenario_data(name_or_path: str | os.PathLike[str]) -> tuple[dict[str, Any], Path, str]:
+def scenario_data(
+    name_or_path: str | os.PathLike[str], *, check: bool = True
+) -> tuple[dict[str, Any], Path, str]:
     """A scenario as its TOML tables: ``(data, folder, label)`` for :func:`scenario_from_data`.
 
     A file's tables as read (unchecked until built); the built-in ``"paper"`` is
     ``{"robot": {"name": "comau_smart_six"}}`` (every other key defaults to the paper's).
     ``folder`` is where relative paths resolve; ``label`` names the scenario in messages.
+    ``check=False`` skips the file's own checks (:func:`load_scenario`), for a caller that
+    has just loaded it.
     """
     text = os.fspath(name_or_path)
     if text in BUILTIN_SCENARIOS and not Path(text).is_file():
         return {"robot": {"name": "comau_smart_six"}}, Path.cwd(), text
-    load_scenario(name_or_path)  # the file's own errors first, as load_scenario gives them
+    if check:
+        load_scenario(name_or_path)  # the file's own errors first, as load_scenario gives them
     reader = _Reader(Path(text))
     return reader.data, reader.base, reader.label
 
@@ -344,9 +358,12 @@ class _Reader:
         return float(value)
 
     def string(self, table: str, key: str, value: Any, choices: tuple[str, ...] = ()) -> str:
+        """A string; one of ``choices`` in any case (as robot and scenario names), if given."""
         if not isinstance(value, str):
             want = "one of " + ", ".join(f'"{c}"' for c in choices) if choices else "a string"
             raise self.error(f"[{table}] {key}", f"expected {want}, got {show_value(value)}")
+        if choices:
+            value = choice_of(value, choices)
         if choices and value not in choices:
             raise self.error(
                 f"[{table}] {key}",
@@ -388,7 +405,12 @@ class _Reader:
 
     # ------------------------------------------------------------------ the tables
 
-    def scenario(self, run_horizon: float | None = None, robot: Robot | None = None) -> Scenario:
+    def scenario(
+        self,
+        run_horizon: float | None = None,
+        robot: Robot | None = None,
+        check_gains: bool = True,
+    ) -> Scenario:
         if "robot" not in self.data:
             raise ScenarioError(
                 f"{self.label}: [robot]: missing; expected a [robot] table with "
@@ -418,7 +440,7 @@ class _Reader:
         posture = self.posture(robot, q0)
         obstacles = self.obstacles(robot, q0)
         plant = self.plant(robot, step, obstacles)
-        return Scenario(
+        scn = Scenario(
             robot=robot,
             q0=q0,
             trajectory=trajectory,
@@ -441,6 +463,13 @@ class _Reader:
             obstacles=obstacles,
             **pinv,
         )
+        try:
+            if check_gains:
+                scn.check_gains()
+        except DqlqrError as exc:
+            table, _, key = (exc.key or "").partition(".")
+            raise self.error(f"[{table}] {key}", exc.reason) from None
+        return scn
 
     def receding(
         self, ctl: dict[str, Any], kind: str, solver: str, step: float
@@ -599,6 +628,17 @@ class _Reader:
                     "a length in metres >= 0",
                     strict=False,
                 )
+            at = self.string("trajectory", "at", t.get("at", "paper"), ("paper", "start"))
+            if at == "start":
+                for key in ("center", "orientation_offset"):
+                    if key in t:
+                        raise self.error(
+                            f"[trajectory] {key}",
+                            'not used with at = "start" (the reference starts at the arm\'s '
+                            'pose at q0); remove it, or place the motion with at = "paper"',
+                        )
+                amplitude = args.get("amplitude", PaperTrajectory().amplitude)
+                return PaperTrajectory.starting_at(robot.pose(q0), amplitude)
             if "orientation_offset" in t:
                 args["orientation_offset"] = self.vector(
                     "trajectory",
@@ -872,13 +912,11 @@ class _Reader:
                     )
                 settings[key] = value
             elif key in ("latency", "seed"):
-                if not (isinstance(value, int) and not isinstance(value, bool)) or (
-                    key == "latency" and value < 0
-                ):
-                    what = "control periods >= 0" if key == "latency" else "seed"
+                if not (isinstance(value, int) and not isinstance(value, bool)) or value < 0:
+                    what = "control periods" if key == "latency" else "a seed"
                     raise self.error(
                         f"[plant] {key}",
-                        f"expected a whole number ({what}), got {show_value(value)}",
+                        f"expected a whole number >= 0 ({what}), got {show_value(value)}",
                     )
                 settings[key] = value
             else:

@@ -13,22 +13,30 @@ slowest); start 0 is the scenario's ``q0`` itself, start ``j >= 1`` is
 
 with ``u_j`` uniform on ``[0, 1]^nq`` from ``numpy.random.default_rng(seed)`` (the same
 ``u_j`` at every grid point), so the starts are uniform within ``+-spread`` of ``q0`` and
-inside the joint limits.
+inside the joint limits. An arm with continuous joints (``nq > nv``: a (cos, sin) pair each)
+draws its ``nv`` joint angles the same way, its continuous joints unbounded.
 
-Runs of one robot on one time grid (same reference, disturbance, limits, posture) form a
-group; each group is cut into batches of ``batch_size`` runs, and a batch is one call of
-:func:`dqlqr.simulate_many` (``errors="return"``) after one :func:`dqlqr.plan_many` for its
-LQR runs (per solver). A run that cannot be planned, is refused or diverges is a row whose
-``status`` says why; the sweep goes on.
+Every key of the scenario file applies to every run, as ``dqlqr simulate`` of the same
+scenario with the same values would read it: each grid point's scenario is read from the
+file's tables with the point's values set (a value the file's reader refuses is refused before
+any run; a key of an array of tables, ``[[table]]``, is refused), and runs through
+:meth:`~dqlqr.scenario.Scenario.simulate_many`, the call ``dqlqr simulate`` makes. Runs whose
+tables differ only in the keys of :data:`RUN_KEYS` (the weights, the controller's keys,
+``disturbance.modelled``) form a group; each group is cut into batches of ``batch_size``
+runs, and a batch is one call of the closed loop (``errors="return"``) after one
+:func:`dqlqr.plan_many` for its LQR runs (per solver). A run that cannot be planned, is
+refused or diverges is a row whose ``status`` says why; the sweep goes on.
 
 The results file is CSV, one row per run, columns ``run``, the swept keys as given, ``start``,
-every metric of :func:`dqlqr.metrics.metrics` under its name (the ones ``dqlqr simulate
---json`` reports), and ``status``. Floats are written with ``repr`` (they read back to the same
-bits), and a run gives the same bits whatever runs share its batch (the batched loop's
-arithmetic is row by row the same for any batch), so the file is the same bit for bit whatever
-the batch size and wherever and in whatever order the batches ran (one process, a local
-cluster, a scheduler, interrupted and resumed). The file is rewritten, atomically, after each
-completed batch; beside it ``<file>.sweep.json`` records which sweep it holds.
+every number ``dqlqr simulate --json`` reports for the run under its name (the metrics of
+:func:`dqlqr.metrics.metrics`, the dynamic plant's among them, ``cost``, and the limit counts
+as ``limits.<name>``: :func:`dqlqr.scenario.reported_metrics`), and ``status``. Floats are
+written with ``repr`` (they read back to the same bits), and a run gives the same bits
+whatever runs share its batch (the batched loop's arithmetic is row by row the same for any
+batch), so the file is the same bit for bit whatever the batch size and wherever and in
+whatever order the batches ran (one process, a local cluster, a scheduler, interrupted and
+resumed). The file is rewritten, atomically, after each completed batch; beside it
+``<file>.sweep.json`` records which sweep it holds.
 Running the same sweep again with the same output resumes it (only the missing runs run, and
 the file ends as an uninterrupted sweep's); a file of a different sweep is refused.
 """
@@ -58,24 +66,24 @@ Array = NDArray[np.float64]
 
 #: Results-file format (recorded in the ``.sweep.json`` beside it).
 SWEEP_FORMAT = 1
-#: The per-run fields of a :class:`~dqlqr.scenario.Scenario` (the rest is the group's).
-RUN_FIELDS = (
-    "weights",
-    "window",
-    "replan",
-    "controller_kind",
-    "k",
-    "solver",
-    "feedforward",
-    "threshold",
-    "damping",
-    "disturbance_modelled",
-)
-_GROUP_SKIP = {"name", "path", "q0", "weights", "controller", "k", "solver"} | {
-    "threshold",
-    "damping",
-    "disturbance_modelled",
+#: The keys that may differ between the runs of one batch, and the :class:`~dqlqr.scenario.
+#: Scenario` fields they make (replaced per run on the batch's scenario). Runs whose
+#: scenarios differ in any other key (every other table of the file, ``robot.q0`` among them:
+#: it places a sampled reference and a posture's home) are in different batches, so a key
+#: added to the scenario file applies to its runs without being listed here.
+RUN_KEYS: dict[str, str] = {
+    "weights.s": "weights",
+    "weights.q": "weights",
+    "weights.r": "weights",
+    "controller.kind": "controller_kind",
+    "controller.k": "k",
+    "controller.solver": "solver",
+    "controller.feedforward": "feedforward",
+    "controller.threshold": "threshold",
+    "controller.damping": "damping",
+    "disturbance.modelled": "disturbance_modelled",
 }
+RUN_FIELDS = tuple(dict.fromkeys(RUN_KEYS.values()))
 
 __all__ = ["Axis", "Batch", "RunResult", "Study", "SweepError", "SweepTable", "sweep"]
 
@@ -94,8 +102,8 @@ class RunSpec:
 
 @dataclass(frozen=True)
 class Batch:
-    """Runs of one group: ``scenario`` gives the robot, grid, reference, disturbance, limits
-    and posture; each run replaces :data:`RUN_FIELDS` and ``q0``."""
+    """Runs of one group: ``scenario`` is every run's scenario but for :data:`RUN_FIELDS`
+    and ``q0``, which each run replaces."""
 
     scenario: Any
     runs: tuple[RunSpec, ...]
@@ -123,6 +131,7 @@ class Study:
     points: list[dict[str, Any]] = field(default_factory=list)
     scenarios: list[Any] = field(default_factory=list)
     start_q: list[Array] = field(default_factory=list)
+    groups: list[str] = field(default_factory=list)
 
     @property
     def n_runs(self) -> int:
@@ -164,9 +173,8 @@ class Study:
         anyway: a lone run is run beside a copy of itself, see ``_simulate``).
         """
         groups: dict[str, list[int]] = {}
-        keys = [_group_key(s) for s in self.scenarios]
         for run in range(self.n_runs):
-            groups.setdefault(keys[run // (self.starts + 1)], []).append(run)
+            groups.setdefault(self.groups[run // (self.starts + 1)], []).append(run)
         out = []
         for members in groups.values():
             for i in range(0, len(members), batch_size):
@@ -184,9 +192,47 @@ class Study:
         return RunSpec(run, self.start_q[point][start], settings)
 
 
-def _group_key(scn: Any) -> str:
-    desc = {k: v for k, v in scn.describe().items() if k not in _GROUP_SKIP}
-    return json.dumps(desc, sort_keys=True, default=str) + f"#{id(scn.robot)}"
+def group_key(data: Mapping[str, Any]) -> str:
+    """What runs of one batch share: a point's scenario tables without :data:`RUN_KEYS`.
+
+    A table all of whose keys are run keys (``[weights]``) reads the same absent and empty, so
+    an emptied one is left out; any other table's presence counts (a ``[disturbance]`` table
+    drifts the base, an empty ``[limits]`` enforces the URDF's).
+    """
+    from dqlqr.scenario import SCHEMA
+
+    tables: dict[str, Any] = {}
+    for table, keys in data.items():
+        if isinstance(keys, Mapping):
+            kept = {k: v for k, v in keys.items() if f"{table}.{k}" not in RUN_KEYS}
+            per_run = all(f"{table}.{k}" in RUN_KEYS for k in SCHEMA.get(table, ()))
+            if kept or not per_run:
+                tables[table] = kept
+        else:
+            tables[table] = keys
+    return json.dumps(tables, sort_keys=True, default=str)
+
+
+def with_values(data: dict[str, Any], values: Mapping[str, Any], label: str) -> dict[str, Any]:
+    """A copy of a scenario's tables with ``{"table.key": value}`` set (None: left as is).
+
+    Raises
+    ------
+    SweepError
+        For a key of an array of tables (``[[table]]``): which entry to set is not said.
+    """
+    out = copy.deepcopy(data)
+    for key, value in values.items():
+        if value is None:
+            continue
+        table, _, name = key.partition(".")
+        if isinstance(out.get(table), list):
+            raise SweepError(
+                f"{key}: {label} has an array of tables [[{table}]]; a sweep cannot say "
+                f"which entry's {name} to set (sweep a scenario file per value instead)"
+            )
+        out.setdefault(table, {})[name] = value
+    return out
 
 
 def build_study(
@@ -207,15 +253,20 @@ def build_study(
     from dqlqr.scenario import load_scenario, scenario_data, scenario_from_data
 
     if not (isinstance(starts, int) and not isinstance(starts, bool) and starts >= 0):
-        raise SweepError(f"starts: expected a whole number >= 0, got {starts!r}")
+        raise SweepError.about("starts", f"expected a whole number >= 0, got {starts!r}")
     if starts and not (isinstance(spread, int | float) and math.isfinite(spread) and spread > 0):
-        raise SweepError(f"spread: expected an angle > 0 (rad), got {spread!r}")
+        raise SweepError.about("spread", f"expected an angle > 0 (rad), got {spread!r}")
     if not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
-        raise SweepError(f"seed: expected a whole number >= 0, got {seed!r}")
+        raise SweepError.about("seed", f"expected a whole number >= 0, got {seed!r}")
     base = load_scenario(scenario)
-    data, folder, label = scenario_data(scenario)
+    data, folder, label = scenario_data(scenario, check=False)
     study = Study(label, list(axes), starts, float(spread), seed, base)
-    robots: dict[str, Any] = {}
+
+    def robot_key(tables: dict[str, Any]) -> str:
+        robot = {k: v for k, v in tables.get("robot", {}).items() if k != "q0"}
+        return json.dumps(robot, sort_keys=True, default=str)
+
+    robots: dict[str, Any] = {robot_key(data): base.robot}  # loaded once per robot
     seen: set[str] = set()
     for combo in itertools.product(*(a.values for a in axes)):
         values = dict(zip((a.key for a in axes), combo, strict=True))
@@ -225,23 +276,14 @@ def build_study(
         if ident in seen:
             continue
         seen.add(ident)
-        point_data = copy.deepcopy(data)
-        for key, value in values.items():
-            if value is not None:
-                table, _, name = key.partition(".")
-                point_data.setdefault(table, {})[name] = value
-        robot_key = json.dumps(
-            {k: v for k, v in point_data.get("robot", {}).items() if k != "q0"},
-            sort_keys=True,
-            default=str,
-        )
+        point_data = with_values(data, values, label)
         try:
             scn = scenario_from_data(
                 point_data,
                 folder=folder,
                 label=label,
                 path=base.path,
-                robot=robots.get(robot_key),
+                robot=robots.get(robot_key(point_data)),
             )
         except ScenarioError as exc:
             given = ", ".join(
@@ -249,10 +291,11 @@ def build_study(
             )
             given = given or "the scenario"
             raise SweepError(f"{given}: {exc}") from None
-        robots.setdefault(robot_key, scn.robot)
+        robots.setdefault(robot_key(point_data), scn.robot)
         study.points.append(values)
         study.scenarios.append(scn)
         study.start_q.append(start_configurations(scn, starts, spread, seed))
+        study.groups.append(group_key(point_data))
     return study
 
 
@@ -263,10 +306,7 @@ def start_configurations(scn: Any, starts: int, spread: float, seed: int) -> Arr
         return q0[None, :].copy()
     robot = scn.robot
     if robot.nq != robot.nv:
-        raise SweepError(
-            f"starts: robot {robot.name!r} has nq = {robot.nq} != nv = {robot.nv} "
-            "(continuous joints); random starts need one coordinate per joint"
-        )
+        return _angle_starts(scn, starts, spread, seed)
     lower, upper = robot.lower_limits, robot.upper_limits
     if scn.limits is not None and scn.limits.lower is not None:
         lower = np.maximum(lower, scn.limits.lower)
@@ -275,6 +315,24 @@ def start_configurations(scn: Any, starts: int, spread: float, seed: int) -> Arr
     lo, hi = np.maximum(q0 - spread, lower), np.minimum(q0 + spread, upper)
     u = np.random.default_rng(seed).random((starts, q0.size))
     return np.vstack([q0, lo + u * (hi - lo)])
+
+
+def _angle_starts(scn: Any, starts: int, spread: float, seed: int) -> Array:
+    """The starts of an arm with continuous joints (``nq > nv``, a (cos, sin) pair each): the
+    same draw in joint angles, ``a_j = lo + u_j (hi - lo)`` within ``+-spread`` of ``q0``'s
+    angles and, for the joints that have them, the position limits; then as coordinates."""
+    robot = scn.robot
+    a0 = robot.angles(scn.q0)
+    lower, upper = np.full(robot.nv, -np.inf), np.full(robot.nv, np.inf)
+    for joint in robot.describe_joints():  # angles of a revolute joint are its coordinate
+        if joint["lower"] is not None:
+            lower[joint["v_index"]] = joint["lower"]
+        if joint["upper"] is not None:
+            upper[joint["v_index"]] = joint["upper"]
+    lo, hi = np.maximum(a0 - spread, lower), np.minimum(a0 + spread, upper)
+    u = np.random.default_rng(seed).random((starts, robot.nv))
+    angles = lo + u * (hi - lo)
+    return np.vstack([scn.q0, *(robot.configuration(a) for a in angles)])
 
 
 # --------------------------------------------------------------------- one batch
@@ -294,7 +352,6 @@ def run_batch(batch: Batch) -> list[RunResult]:
 
 
 def _run_batch(batch: Batch) -> list[RunResult]:
-    from dqlqr.control import LQRController
     from dqlqr.planner import plan_many
     from dqlqr.scenario import reported_metrics
 
@@ -335,7 +392,7 @@ def _run_batch(batch: Batch) -> list[RunResult]:
                     status[i] = one_line(str(exc))
         for i, schedule in zip(idx, schedules, strict=True):
             if schedule is not None:
-                controllers[i] = LQRController(schedule, pinv=scns[i].pseudoinverse())
+                controllers[i] = scns[i].lqr_controller(schedule)
     live = sorted(controllers)
     traces = dict(zip(live, _simulate(base, batch, live, controllers), strict=True))
     out = []
@@ -356,24 +413,14 @@ def _run_batch(batch: Batch) -> list[RunResult]:
 
 
 def _simulate(base: Any, batch: Batch, live: list[int], controllers: dict[int, Any]) -> list[Any]:
-    from dqlqr.loop import simulate_many
-
     def many(idx: list[int]) -> list[Any]:
         # a batch of one rounds differently from batches of two and more (it takes the
         # single-system calls): a lone run runs beside a copy of itself, so that its row has the
         # same bits whatever the batch size
         runs = idx if len(idx) > 1 else idx * 2
-        return simulate_many(
-            base.robot,
+        return base.simulate_many(
             np.array([batch.runs[i].q0 for i in runs]),
-            base.trajectory,
             [controllers[i] for i in runs],
-            base.horizon,
-            base.step,
-            disturbance=base.disturbance,
-            limits=base.limits,
-            obstacles=base.obstacles,
-            posture=base.posture,
             errors="return",
         )[: len(idx)]
 
@@ -440,9 +487,9 @@ def sweep(
     >>> pandas.DataFrame(table)  # doctest: +SKIP
     """
     if not (isinstance(batch_size, int) and batch_size >= 1):
-        raise SweepError(f"batch_size: expected a whole number >= 1, got {batch_size!r}")
+        raise SweepError.about("batch_size", f"expected a whole number >= 1, got {batch_size!r}")
     if not (isinstance(workers, int) and workers >= 1):
-        raise SweepError(f"workers: expected a whole number >= 1, got {workers!r}")
+        raise SweepError.about("workers", f"expected a whole number >= 1, got {workers!r}")
     begin = time.perf_counter()
     study = build_study(scenario, axes_from(over), starts=starts, spread=spread, seed=seed)
     rows = ResultRows(study, out, batch_size)

@@ -25,8 +25,7 @@ from dqlqr.errors import DqlqrError
 from dqlqr.loop import simulate
 from dqlqr.metrics import metrics
 from dqlqr.optimality import optimality
-
-__version__ = "0.1.0"
+from dqlqr.version import __version__
 
 _LAZY = {
     "load_robot": "dqlqr.robot",

@@ -43,6 +43,23 @@ if TYPE_CHECKING:
 Array = NDArray[np.float64]
 
 
+#: The joint-speed regulariser ``eps`` the nonlinear problem of this cost adds (:mod:`dqlqr.ocp`;
+#: why ``1e-6``: its docstring). Here, with the problem's other Crocoddyl-free parts, so that
+#: reading it needs no Crocoddyl.
+DEFAULT_EPS = 1e-6
+
+
+def check_one_coordinate_joints(robot: Robot) -> None:
+    """Raise :class:`~dqlqr.errors.InputError` unless every joint of ``robot`` has one
+    coordinate (``nq == nv``: revolute, prismatic), as the nonlinear problem's state ``q`` with
+    ``q_{k+1} = q_k + tau qdot_k`` (:mod:`dqlqr.ocp`) needs."""
+    if robot.nq != robot.nv:
+        raise InputError(
+            f"robot {robot.name!r}: the optimality study needs joints of one coordinate each "
+            f"(nq == nv: revolute, prismatic), this arm has nq = {robot.nq}, nv = {robot.nv}"
+        )
+
+
 def task_maps(h_d: ArrayLike, h_base: ArrayLike | None = None) -> Array:
     """``M_k = H8-(h_d,k) C8 H8+(h_b,k)`` (K, 8, 8): ``vec(h_k* h_d,k) = M_k vec FK(q_k)``.
 

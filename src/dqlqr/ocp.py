@@ -18,7 +18,7 @@ of joints 4 and 6) a joint motion costs nothing, so a solver started far from th
 into a minimum through a near-singular configuration. On the paper scenario at 10 ms a cold
 start with ``eps = 0`` converges to such a minimum, 1.45% *above* the LQR run (the smallest
 singular value of ``N`` 0.005 against the run's 0.053); with the default
-:data:`dqlqr.optimality.DEFAULT_EPS` (``1e-6``, a thousandth of the paper's smallest ``r``) it
+:data:`dqlqr.cost.DEFAULT_EPS` (``1e-6``, a thousandth of the paper's smallest ``r``) it
 finds the warm start's optimum, and the warm-started gap of the paper's 1 ms run moves by 0.001
 points (0.0814% to 0.0805%).
 
@@ -56,9 +56,8 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from dqlqr import dualquat as dq
-from dqlqr.cost import TrackingCost
+from dqlqr.cost import DEFAULT_EPS, TrackingCost, check_one_coordinate_joints
 from dqlqr.errors import InputError
-from dqlqr.optimality import DEFAULT_EPS, check_robot
 from dqlqr.robot import Robot
 
 Array = NDArray[np.float64]
@@ -204,7 +203,7 @@ def problem(
     InputError
         If the arm has joints with more than one coordinate (``nq != nv``), or ``eps < 0``.
     """
-    check_robot(robot)
+    check_one_coordinate_joints(robot)
     if not (isinstance(eps, int | float) and np.isfinite(eps) and eps >= 0.0):
         raise InputError(f"eps: expected a number >= 0, got {eps!r}")
     tau = tracking.step

@@ -32,20 +32,16 @@ from numpy.typing import NDArray
 
 from dqlqr import dualquat as dq
 from dqlqr import sign
-from dqlqr.cost import TrackingCost, kinematics
+from dqlqr.cost import DEFAULT_EPS, TrackingCost, check_one_coordinate_joints, kinematics
 from dqlqr.errors import InputError, MissingExtra
 
 if TYPE_CHECKING:
     from dqlqr.control import Controller
     from dqlqr.loop import Trace
-    from dqlqr.robot import Robot
     from dqlqr.scenario import Scenario
 
 Array = NDArray[np.float64]
 
-#: The joint-speed regulariser ``eps`` of :mod:`dqlqr.ocp` (why ``1e-6``: its docstring). Here,
-#: so that reading it needs no Crocoddyl.
-DEFAULT_EPS = 1e-6
 #: FDDP's iteration budgets: a warm start from a tracking run needs a handful, a cold one
 #: hundreds.
 MAX_ITERATIONS_WARM = 100
@@ -96,17 +92,6 @@ def check_options(
     for key, value, expected, ok in checks:
         if not ok:
             raise InputError(f"{names.get(key, key)}: expected {expected}, got {value!r}")
-
-
-def check_robot(robot: Robot) -> None:
-    """Raise :class:`InputError` unless every joint of ``robot`` has one coordinate
-    (``nq == nv``: revolute, prismatic), as :mod:`dqlqr.ocp`'s state ``q`` with
-    ``q_{k+1} = q_k + tau qdot_k`` needs."""
-    if robot.nq != robot.nv:
-        raise InputError(
-            f"robot {robot.name!r}: the optimality study needs joints of one coordinate each "
-            f"(nq == nv: revolute, prismatic), this arm has nq = {robot.nq}, nv = {robot.nv}"
-        )
 
 
 def _is_real(x: Any) -> bool:
@@ -216,7 +201,7 @@ def optimality(
     cold
         Start FDDP from rest at ``q_0`` (``qdot = 0``) instead of the run.
     eps
-        The joint-speed regulariser ``eps >= 0`` (:data:`DEFAULT_EPS`).
+        The joint-speed regulariser ``eps >= 0`` (:data:`dqlqr.cost.DEFAULT_EPS`).
     max_iterations
         FDDP's budget (default :data:`MAX_ITERATIONS_WARM`, or :data:`MAX_ITERATIONS_COLD`).
     tolerance
@@ -241,7 +226,7 @@ def optimality(
         max_iterations = MAX_ITERATIONS_COLD if cold else MAX_ITERATIONS_WARM
     check_options(eps=eps, max_iterations=max_iterations, tolerance=tolerance)
     robot = scenario.robot
-    check_robot(robot)
+    check_one_coordinate_joints(robot)
     sim_progress = None if progress is None else (lambda k, n: progress("simulate", k, n))
     trace = scenario.simulate(controller, progress=sim_progress)
     fk, J = kinematics(robot, trace.q)

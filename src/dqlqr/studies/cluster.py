@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from dqlqr.studies.axes import SweepError
-from dqlqr.studies.sweep import Batch, RunResult, RunSpec, run_batch
+from dqlqr.studies.study import Batch, RunResult, RunSpec, run_batch
 
 INSTALL_HINT = 'pip install "dqlqr[cluster]" (Dask\'s distributed scheduler)'
 
@@ -138,7 +138,7 @@ def portable(batch: Batch) -> tuple[dict[str, Any], dict[str, Any], tuple[RunSpe
 def run_portable(
     recipe: dict[str, Any], fields: dict[str, Any], runs: tuple[RunSpec, ...]
 ) -> list[RunResult]:
-    """:func:`~dqlqr.studies.sweep.run_batch` on a worker: the robot from its recipe."""
+    """:func:`~dqlqr.studies.study.run_batch` on a worker: the robot from its recipe."""
     from dqlqr.scenario import Scenario
 
     return run_batch(Batch(Scenario(robot=robot_from_recipe(recipe), **fields), runs))
@@ -146,14 +146,14 @@ def run_portable(
 
 def check_workers(client: Any, timeout: float = 60.0) -> None:
     """Raise :class:`SweepError` unless every worker has this dqlqr version."""
-    from dqlqr import __version__
+    from dqlqr.version import __version__
 
     def version() -> str | None:  # pickled by value: runs even where dqlqr is missing
         try:
-            import dqlqr
+            from dqlqr.version import __version__ as theirs
         except ImportError:
             return None
-        return str(dqlqr.__version__)
+        return str(theirs)
 
     try:
         client.wait_for_workers(1, timeout=timeout)

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from dqlqr.studies.axes import SweepError, format_value, plain, toml_value
 
 if TYPE_CHECKING:
-    from dqlqr.studies.sweep import RunResult, Study
+    from dqlqr.studies.study import RunResult, Study
 
 Array = NDArray[np.float64]
 

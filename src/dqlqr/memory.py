@@ -34,6 +34,7 @@ BASELINE = 160 * 2**20
 #: built a chunk at a time, the peak grows by about 1.0 kB a step with LQR and 0.6 kB with K
 #: on the 6-joint COMAU; re-measure when the loop changes).
 OVERHEAD = 1.4
+#: The closed loop's own bytes per step beyond the per-step arrays (see :data:`OVERHEAD`).
 LOOP_BYTES = 0
 #: Pinocchio's models of :meth:`dqlqr.robot.Robot.pose_and_jacobian_many` (forests of at most 80
 #: degrees of freedom, whose ``Data`` hold ``n^3``-sized tensors: about 32 MB in all, measured),

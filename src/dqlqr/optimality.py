@@ -45,6 +45,7 @@ Array = NDArray[np.float64]
 #: FDDP's iteration budgets: a warm start from a tracking run needs a handful, a cold one
 #: hundreds.
 MAX_ITERATIONS_WARM = 100
+#: FDDP's iteration budget from a cold start (from rest at ``q0``).
 MAX_ITERATIONS_COLD = 1000
 #: FDDP's stopping threshold on its ``stoppingCriteria()`` (Crocoddyl's default).
 TOLERANCE = 1e-9

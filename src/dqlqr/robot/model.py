@@ -38,6 +38,7 @@ class BuiltinRobot:
     home: tuple[float, ...] | None = None
 
 
+#: The built-in robots by name (``dqlqr robots`` lists them).
 BUILTINS: dict[str, BuiltinRobot] = {
     b.name: b
     for b in [

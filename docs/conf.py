@@ -1,0 +1,84 @@
+"""Sphinx configuration of dqlqr's documentation site.
+
+Build (from the repository's root; warnings are errors, cross-references nitpicky):
+
+    pip install -e ".[docs]"
+    sphinx-build -W --keep-going -n -b html docs docs/_build/html
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+DOCS = Path(__file__).resolve().parent
+ROOT = DOCS.parent
+# the checkout's code, also when another dqlqr is installed; and the local extensions
+sys.path[:0] = [str(ROOT / "src"), str(ROOT / "cli"), str(DOCS / "_ext")]
+os.environ.setdefault("MPLBACKEND", "Agg")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # small matrices: BLAS threads only cost
+
+import dqlqr  # noqa: E402
+
+project = "dqlqr"
+author = "the dqlqr authors"
+copyright = "the dqlqr authors, BSD-3-Clause"  # noqa: A001
+release = version = dqlqr.__version__
+
+extensions = [
+    "sphinx.ext.autodoc",
+    "sphinx.ext.mathjax",
+    "numpydoc",
+    "myst_nb",  # MyST Markdown pages and the notebooks (it includes myst_parser)
+    "sphinx_click",
+    "typer_click",  # _ext/typer_click.py: sphinx-click on Typer's own click
+    "api_aliases",  # _ext/api_aliases.py: dqlqr.plan and dqlqr.planner.plan are one object
+]
+
+# Four kinds of page; the how-to and explanation folders are globbed by their index pages, so a
+# new page there appears without editing an index.
+root_doc = "index"
+exclude_patterns = ["_build", "Thumbs.db", ".DS_Store", "**.ipynb_checkpoints", "_ext"]
+source_suffix = {".md": "myst-nb", ".ipynb": "myst-nb"}
+
+myst_enable_extensions = ["colon_fence", "dollarmath", "deflist"]
+myst_heading_anchors = 3
+
+# Notebooks: executed at build time (see reference/notebooks.md for why); an error fails the build.
+nb_execution_mode = "force"
+nb_execution_timeout = 600
+nb_execution_raise_on_error = True
+nb_execution_show_tb = True
+
+# API: numpydoc for the docstrings as they are
+autodoc_member_order = "bysource"
+autodoc_inherit_docstrings = False  # not Crocoddyl's C++ docstrings on dqlqr.ocp's overrides
+autodoc_typehints = "none"  # the numpydoc sections carry the types, with their shapes and units
+numpydoc_show_class_members = False
+numpydoc_class_members_toctree = False
+numpydoc_validation_checks: set[str] = set()
+numpydoc_xref_param_type = False
+
+# Cross-references outside this site (no network at build time: no intersphinx inventories).
+nitpicky = True
+nitpick_ignore_regex = [
+    (r"py:.*", r"(numpy|np|scipy|pinocchio|pin|crocoddyl|distributed|dask|matplotlib|meshcat|"
+     r"mujoco|pandas|typer|click|pathlib|os|typing|collections|dataclasses|json|tomllib|abc)(\..*)?"),
+    # a private name (``_euler``) is the source's, not the documentation's
+    (r"py:.*", r"(.*\.)?_[A-Za-z].*"),
+    (r"py:class", r"(Array|ArrayLike|NDArray|Path|PathLike|Any|Callable|Sequence|Mapping|"
+     r"Iterable|Iterator|optional|callable|array|array_like|ndarray|float|int|str|bool|dict|"
+     r"list|tuple|None|object)"),
+]
+
+html_theme = "pydata_sphinx_theme"
+html_title = f"dqlqr {release}"
+html_static_path: list[str] = []
+html_theme_options = {
+    "navigation_with_keys": False,
+    "show_toc_level": 2,
+    "footer_start": ["copyright"],
+    "footer_end": [],
+}
+html_show_sourcelink = False

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import sys
+import tempfile
 from pathlib import Path
 
 DOCS = Path(__file__).resolve().parent
@@ -23,7 +24,7 @@ import dqlqr  # noqa: E402
 
 project = "dqlqr"
 author = "the dqlqr authors"
-copyright = "the dqlqr authors, BSD-3-Clause"  # noqa: A001
+copyright = "the dqlqr authors, BSD-3-Clause"
 release = version = dqlqr.__version__
 
 extensions = [
@@ -40,6 +41,8 @@ extensions = [
 # new page there appears without editing an index.
 root_doc = "index"
 exclude_patterns = ["_build", "Thumbs.db", ".DS_Store", "**.ipynb_checkpoints", "_ext"]
+# the globs may match nothing today (every page is listed by name before them): not an error
+suppress_warnings = ["toc.empty_glob"]
 source_suffix = {".md": "myst-nb", ".ipynb": "myst-nb"}
 
 myst_enable_extensions = ["colon_fence", "dollarmath", "deflist"]
@@ -47,9 +50,19 @@ myst_heading_anchors = 3
 
 # Notebooks: executed at build time (see reference/notebooks.md for why); an error fails the build.
 nb_execution_mode = "force"
+nb_execution_in_temp = True  # a fresh folder each: the build writes nothing into the repository
 nb_execution_timeout = 600
 nb_execution_raise_on_error = True
 nb_execution_show_tb = True
+# The notebooks' kernels log a warning of their own on startup (the loopback TCP transport
+# jupyter_client uses is unencrypted), which is not the build's: they run with a config of their
+# own (an IPython directory made for the build) that logs errors only.
+_IPYTHONDIR = Path(tempfile.mkdtemp(prefix="dqlqr-docs-ipython-"))
+(_IPYTHONDIR / "profile_default").mkdir()
+(_IPYTHONDIR / "profile_default" / "ipython_kernel_config.py").write_text(
+    'c.IPKernelApp.log_level = "ERROR"\n'
+)
+os.environ["IPYTHONDIR"] = str(_IPYTHONDIR)
 
 # API: numpydoc for the docstrings as they are
 autodoc_member_order = "bysource"
@@ -63,13 +76,19 @@ numpydoc_xref_param_type = False
 # Cross-references outside this site (no network at build time: no intersphinx inventories).
 nitpicky = True
 nitpick_ignore_regex = [
-    (r"py:.*", r"(numpy|np|scipy|pinocchio|pin|crocoddyl|distributed|dask|matplotlib|meshcat|"
-     r"mujoco|pandas|typer|click|pathlib|os|typing|collections|dataclasses|json|tomllib|abc)(\..*)?"),
+    (
+        r"py:.*",
+        r"(numpy|np|scipy|pinocchio|pin|crocoddyl|distributed|dask|matplotlib|meshcat|"
+        r"mujoco|pandas|typer|click|pathlib|os|typing|collections|dataclasses|json|tomllib|abc)(\..*)?",
+    ),
     # a private name (``_euler``) is the source's, not the documentation's
     (r"py:.*", r"(.*\.)?_[A-Za-z].*"),
-    (r"py:class", r"(Array|ArrayLike|NDArray|Path|PathLike|Any|Callable|Sequence|Mapping|"
-     r"Iterable|Iterator|optional|callable|array|array_like|ndarray|float|int|str|bool|dict|"
-     r"list|tuple|None|object)"),
+    (
+        r"py:class",
+        r"(Array|ArrayLike|NDArray|Path|PathLike|Any|Callable|Sequence|Mapping|"
+        r"Iterable|Iterator|optional|callable|array|array_like|ndarray|float|int|str|bool|dict|"
+        r"list|tuple|None|object)",
+    ),
 ]
 
 html_theme = "pydata_sphinx_theme"

@@ -10,7 +10,7 @@ radians about a fixed axis of the tool,
 sampled every ``step`` seconds into ``t,x,y,z,qw,qx,qy,qz`` rows, each written with ``qw >= 0``
 (as most tools write quaternions; dqlqr puts the samples on the side of the start pose).
 
-- ``ur5/ref.csv``: the README's UR5 example, 2001 rows at 1 ms (0.1 m circle, +-0.3 rad).
+- ``ur5/ref.csv``: the tutorial's UR5 example, 2001 rows at 1 ms (0.1 m circle, +-0.3 rad).
 - ``kinova/ref.csv``: a Kinova Jaco (j2s6s200, from example-robot-data; three continuous
   joints), 201 rows at 10 ms (3 cm circle, +-0.15 rad), within its 0.63 rad/s joint speeds.
 """

@@ -42,6 +42,8 @@ from reference_motion import (
 
 DQLQR = shutil.which("dqlqr")
 README = Path(__file__).resolve().parents[1] / "README.md"
+#: The catalogue of error messages (docs/reference/errors.md, between <!-- errors --> markers).
+ERRORS = Path(__file__).resolve().parents[1] / "docs" / "reference" / "errors.md"
 COMAU = '[robot]\nname = "comau_smart_six"\n[time]\nhorizon = 0.2\n'
 
 
@@ -318,9 +320,8 @@ def check_bad_input(folder: Path, case: Case, via: str) -> None:
 
 
 def test_readme_catalogues_every_case(tmp_path: Path) -> None:
-    """The README's error table shows the real message of each case (regenerate: see below)."""
-    readme = README.read_text()
-    block = readme.split("<!-- errors -->")[1].split("<!-- /errors -->")[0]
+    """The error catalogue shows the real message of each case (regenerate: see below)."""
+    block = ERRORS.read_text().split("<!-- errors -->")[1].split("<!-- /errors -->")[0]
     missing = []
     for i, case in enumerate(CASES):
         folder = tmp_path / str(i)
@@ -332,7 +333,7 @@ def test_readme_catalogues_every_case(tmp_path: Path) -> None:
             missing.append(
                 f"| {case.id} | `dqlqr {' '.join(case.args)}` | {markdown_cell(message)} |"
             )
-    assert not missing, "README <!-- errors --> lacks these rows:\n" + "\n".join(missing)
+    assert not missing, f"{ERRORS.name} <!-- errors --> lacks these rows:\n" + "\n".join(missing)
 
 
 def markdown_cell(message: str) -> str:
@@ -480,7 +481,7 @@ def test_failed_run_exits_1_and_writes_nothing(
     assert out == ""
     assert err.splitlines() == [f"dqlqr: error: {message}"]
     assert listing(tmp_path) == []
-    assert message in README.read_text().split("<!-- errors -->")[1]
+    assert message in ERRORS.read_text().split("<!-- errors -->")[1]
 
 
 def test_ctrl_c_exits_130_and_writes_nothing(tmp_path: Path) -> None:

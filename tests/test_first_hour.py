@@ -2,7 +2,8 @@
 
 Each bad input runs through the ``dqlqr`` script in a subprocess (and in-process), must exit 2
 (or 1 for a run that cannot work) with one line on stderr, print nothing on stdout, and leave
-every file as it was, inputs byte for byte. The README's error catalogue lists each message.
+every file as it was, inputs byte for byte. The error catalogue (docs/reference/errors.md)
+lists each message.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import pytest
 
 import dqlqr
 from dqlqr import dualquat as dq
-from test_cli import DQLQR, README, Case, listing, markdown_cell, run_runner, run_script
+from test_cli import DQLQR, ERRORS, README, Case, listing, markdown_cell, run_runner, run_script
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
@@ -50,7 +51,7 @@ def kinova_folder(folder: Path, *, horizon: float = 0.2, extra: str = "", q0: st
 
 
 def ur5_folder(folder: Path, *, horizon: float = 0.2, q0: list[float] | None = None) -> Path:
-    """The README's UR5 example (its reference written by the examples' script), shortened."""
+    """The tutorial's UR5 example (its reference written by the examples' script), shortened."""
     sys.path.insert(0, str(EXAMPLES))
     try:
         import make_references
@@ -277,7 +278,7 @@ def test_bad_input_in_process(tmp_path: Path, case: Case) -> None:
 
 
 def test_readme_catalogues_every_case(tmp_path: Path) -> None:
-    block = README.read_text().split("<!-- errors -->")[1].split("<!-- /errors -->")[0]
+    block = ERRORS.read_text().split("<!-- errors -->")[1].split("<!-- /errors -->")[0]
     missing = []
     for i, case in enumerate(CASES):
         folder = tmp_path / str(i)
@@ -290,7 +291,7 @@ def test_readme_catalogues_every_case(tmp_path: Path) -> None:
         if markdown_cell(message) not in block:
             shown = " ".join(case.args)
             missing.append(f"| {case.id} | `dqlqr {shown}` | {markdown_cell(message)} |")
-    assert not missing, "README <!-- errors --> lacks these rows:\n" + "\n".join(missing)
+    assert not missing, f"{ERRORS.name} <!-- errors --> lacks these rows:\n" + "\n".join(missing)
 
 
 # ------------------------------------------------------------------- 1. no lost files
@@ -695,7 +696,7 @@ def test_the_readme_python_snippet_runs_verbatim(tmp_path: Path) -> None:
 
 
 def test_the_readme_ur5_example_runs_as_shown(tmp_path: Path) -> None:
-    """examples/ur5: the command in its scenario writes ref.csv; the run prints the README's."""
+    """examples/ur5: the command in its scenario writes ref.csv; the run prints the tutorial's."""
     folder = tmp_path / "ur5"
     shutil.copytree(EXAMPLES / "ur5", folder, ignore=shutil.ignore_patterns("ref.csv"))
     shutil.copy(EXAMPLES / "make_references.py", tmp_path)
@@ -704,8 +705,8 @@ def test_the_readme_ur5_example_runs_as_shown(tmp_path: Path) -> None:
     assert (folder / "ref.csv").read_bytes() == (EXAMPLES / "ur5" / "ref.csv").read_bytes()
     code, out, err = run_script(["simulate", "ur5.toml"], folder)
     assert code == 0, err
-    readme = README.read_text()
-    shown = readme.split("$ dqlqr simulate ur5.toml\n")[1].split("```")[0]
+    tutorial = (ERRORS.parents[1] / "tutorials" / "own-arm.md").read_text()
+    shown = tutorial.split("$ dqlqr simulate ur5.toml\n")[1].split("```")[0]
     assert out.startswith(shown), (out, shown)
 
 

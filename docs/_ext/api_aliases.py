@@ -132,7 +132,9 @@ def resolve(
     return None
 
 
-def skip_public(app: Sphinx, what: str, name: str, obj: Any, skip: bool, options: Any) -> bool | None:
+def skip_public(
+    app: Sphinx, what: str, name: str, obj: Any, skip: bool, options: Any
+) -> bool | None:
     """On a module's page, leave out the public names (the Python API page documents them),
     but for those whose public name is also a module's (``dqlqr.cost``, ``dqlqr.metrics``,
     ``dqlqr.optimality``): one name cannot have two entries, so these keep theirs here."""

@@ -6,8 +6,8 @@ against the ``click`` package never match Typer's command. This extension points
 ``click`` name at Typer's classes; everything else sphinx-click does is unchanged.
 
 ``dqlqr_command`` is the command to document: ``typer.main.get_command(app)`` of
-:mod:`dqlqr_cli.app` (``.. click:: typer_click:dqlqr_command``). Two facts of click that Typer's classes lack are
-filled in for sphinx-click (see :func:`setup`).
+:mod:`dqlqr_cli.app` (``.. click:: typer_click:dqlqr_command``). Two facts of click that Typer's
+classes lack are filled in for sphinx-click (see :func:`setup`).
 """
 
 from __future__ import annotations

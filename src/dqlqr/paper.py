@@ -3,7 +3,8 @@ r"""The paper's Section IV experiment and its Table I.
 The COMAU Smart Six starts at ``theta0 = [0, 0, -pi/2, 0, pi/2, 0]`` (0.36 m and 180 degrees
 from the reference) and tracks the paper's reference for ``t_f = 3 s``. Five controllers:
 DQ-LQR with ``S = 0``, the ``q`` ramp and ``r = 0.1, 0.05, 0.001`` (the table header's ``0.05``;
-the text's ``0.01`` is a typo, see ``shared/notes``), and K and K+FF with ``k = 10``.
+the text's ``0.01`` is a typo, see ``docs/explanation/paper-gaps.md``), and K and K+FF with
+``k = 10``.
 
 The paper prints neither its step nor its "Acc." row's definition. Two readings are offered:
 

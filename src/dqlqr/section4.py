@@ -2,7 +2,8 @@
 
 Every module that needs one of these numbers (the COMAU's home, the paper scenario's defaults,
 ``Weights.paper``, the Table I reproduction) reads it here. What the paper does not print, and
-how it was read, is in ``shared/notes/reading-the-paper.md`` and the README.
+how it was read, is in the documentation's "What the paper leaves out"
+(``docs/explanation/paper-gaps.md``).
 """
 
 from __future__ import annotations

@@ -138,8 +138,10 @@ def describe_object(obj: object) -> Any:
 class Schedule:
     r"""The solution of Eq. (13) on the grid ``t_k = k \tau``, ready for the controller.
 
-    Parameters and attributes
-    -------------------------
+    Each parameter is also the attribute of the same name.
+
+    Parameters
+    ----------
     t
         Grid times ``(N + 1,)``, ``t_k = k * step``.
     P

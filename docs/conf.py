@@ -17,6 +17,10 @@ DOCS = Path(__file__).resolve().parent
 ROOT = DOCS.parent
 # the checkout's code, also when another dqlqr is installed; and the local extensions
 sys.path[:0] = [str(ROOT / "src"), str(ROOT / "cli"), str(DOCS / "_ext")]
+# ... and in the notebooks' kernels, which are processes of their own
+os.environ["PYTHONPATH"] = os.pathsep.join(
+    [str(ROOT / "src"), str(ROOT / "cli"), *filter(None, [os.environ.get("PYTHONPATH")])]
+)
 os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # small matrices: BLAS threads only cost
 

@@ -44,6 +44,8 @@ extensions = [
 # Four kinds of page; the how-to and explanation folders are globbed by their index pages, so a
 # new page there appears without editing an index.
 root_doc = "index"
+# "--cold" stays two hyphens (options are everywhere in these pages), quotes stay straight
+smartquotes = False
 exclude_patterns = ["_build", "Thumbs.db", ".DS_Store", "**.ipynb_checkpoints", "_ext"]
 # the globs may match nothing today (every page is listed by name before them): not an error
 suppress_warnings = ["toc.empty_glob"]
@@ -97,7 +99,8 @@ nitpick_ignore_regex = [
 
 html_theme = "pydata_sphinx_theme"
 html_title = f"dqlqr {release}"
-html_static_path: list[str] = []
+# figures of the pages may live in docs/_static (or beside their page)
+html_static_path = ["_static"] if (DOCS / "_static").is_dir() else []
 html_theme_options = {
     "navigation_with_keys": False,
     "show_toc_level": 2,

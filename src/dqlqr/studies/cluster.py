@@ -22,7 +22,6 @@ from pathlib import Path
 from typing import Any
 
 from dqlqr.studies.axes import SweepError
-from dqlqr.studies.study import Batch, RunResult, RunSpec, run_batch
 
 INSTALL_HINT = 'pip install "dqlqr[cluster]" (Dask\'s distributed scheduler)'
 
@@ -127,21 +126,23 @@ def robot_from_recipe(recipe: dict[str, Any]) -> Any:
     return _ROBOTS[digest]
 
 
-def portable(batch: Batch) -> tuple[dict[str, Any], dict[str, Any], tuple[RunSpec, ...]]:
-    """``(recipe, scenario fields but the robot, runs)``: what a worker gets (plain data)."""
+def portable(batch: Any) -> tuple[dict[str, Any], dict[str, Any], Any]:
+    """``(recipe, scenario fields but the robot, the batch without its scenario)``: what a
+    worker gets (plain data; the batch is a :class:`~dqlqr.studies.sweep.Batch`)."""
     scn = batch.scenario
     fields = {f.name: getattr(scn, f.name) for f in dataclasses.fields(scn) if f.init}
     del fields["robot"]
-    return robot_recipe(scn.robot), fields, batch.runs
+    return robot_recipe(scn.robot), fields, dataclasses.replace(batch, scenario=None)
 
 
-def run_portable(
-    recipe: dict[str, Any], fields: dict[str, Any], runs: tuple[RunSpec, ...]
-) -> list[RunResult]:
-    """:func:`~dqlqr.studies.study.run_batch` on a worker: the robot from its recipe."""
+def run_portable(recipe: dict[str, Any], fields: dict[str, Any], shell: Any) -> list[Any]:
+    """:meth:`Batch.run <dqlqr.studies.sweep.Batch.run>` on a worker: the batch's scenario
+    rebuilt around the robot of its recipe. (This module does not import the sweep's: the
+    batch brings its class, and so its :func:`~dqlqr.studies.sweep.run_batch`, along.)"""
     from dqlqr.scenario import Scenario
 
-    return run_batch(Batch(Scenario(robot=robot_from_recipe(recipe), **fields), runs))
+    scenario = Scenario(robot=robot_from_recipe(recipe), **fields)
+    return dataclasses.replace(shell, scenario=scenario).run()
 
 
 def check_workers(client: Any, timeout: float = 60.0) -> None:
@@ -173,8 +174,8 @@ def check_workers(client: Any, timeout: float = 60.0) -> None:
 
 
 def run_on_dask(
-    batches: Sequence[Batch],
-    done: Callable[[list[RunResult]], None],
+    batches: Sequence[Any],
+    done: Callable[[list[Any]], None],
     *,
     workers: int = 2,
     client: Any = None,
@@ -186,7 +187,7 @@ def run_on_dask(
     """
     if client is None and len(batches) <= 1:
         for batch in batches:
-            done(run_batch(batch))
+            done(batch.run())
         return
     distributed = _distributed()
     if client is not None:
@@ -235,8 +236,8 @@ def local_cluster(workers: int) -> Iterator[Any]:
 def _submit_all(
     distributed: Any,
     client: Any,
-    batches: Sequence[Batch],
-    done: Callable[[list[RunResult]], None],
+    batches: Sequence[Any],
+    done: Callable[[list[Any]], None],
 ) -> None:
     futures = [client.submit(run_portable, *portable(batch), pure=False) for batch in batches]
     try:

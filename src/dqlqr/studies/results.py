@@ -16,15 +16,12 @@ import os
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from dqlqr.studies.axes import SweepError, format_value, plain, toml_value
-
-if TYPE_CHECKING:
-    from dqlqr.studies.study import RunResult, Study
 
 Array = NDArray[np.float64]
 
@@ -176,10 +173,15 @@ def _cell(v: Any) -> Any:
 
 
 class ResultRows:
-    """A sweep's completed rows as CSV cells, and the file that keeps them."""
+    """A sweep's completed rows as CSV cells, and the file that keeps them.
+
+    ``study`` is the sweep's :class:`~dqlqr.studies.sweep.Study`, and :meth:`add` takes its
+    :class:`~dqlqr.studies.sweep.RunResult` rows (typed ``Any`` here: this module is imported by
+    :mod:`~dqlqr.studies.sweep`, not the other way round).
+    """
 
     def __init__(
-        self, study: Study, path: str | os.PathLike[str] | None = None, batch_size: int = 64
+        self, study: Any, path: str | os.PathLike[str] | None = None, batch_size: int = 64
     ) -> None:
         self.study = study
         self.batch_size = batch_size
@@ -256,7 +258,7 @@ class ResultRows:
             metrics = {k: v for k, v in zip(names, cells[len(head) : -1], strict=True) if v}
             self.rows[run] = (metrics, cells[-1])
 
-    def add(self, results: Iterable[RunResult]) -> None:
+    def add(self, results: Iterable[Any]) -> None:
         """Record completed runs (metrics as ``repr`` of their floats)."""
         for r in results:
             self.rows[r.run] = ({k: repr(float(v)) for k, v in r.metrics.items()}, r.status)

@@ -8,6 +8,7 @@ Build (from the repository's root; warnings are errors, cross-references nitpick
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import sys
 import tempfile
@@ -72,6 +73,10 @@ os.environ["IPYTHONDIR"] = str(_IPYTHONDIR)
 
 # API: numpydoc for the docstrings as they are
 autodoc_member_order = "bysource"
+# the optional extras' modules (Crocoddyl, Dask, MuJoCo) are documented where they are not installed
+autodoc_mock_imports = [
+    m for m in ("crocoddyl", "distributed", "dask", "mujoco") if importlib.util.find_spec(m) is None
+]
 autodoc_inherit_docstrings = False  # not Crocoddyl's C++ docstrings on dqlqr.ocp's overrides
 autodoc_typehints = "none"  # the numpydoc sections carry the types, with their shapes and units
 numpydoc_show_class_members = False

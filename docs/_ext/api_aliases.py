@@ -148,6 +148,31 @@ def skip_public(
     return None
 
 
+#: The marker of the modules page that :func:`modules_page` replaces.
+MODULES_MARKER = "<!-- every module of dqlqr, made at build time -->"
+
+
+def module_names() -> list[str]:
+    """Every module of the dqlqr package but the package itself, in the order of their names."""
+    import pkgutil
+
+    import dqlqr
+
+    return sorted(m.name for m in pkgutil.walk_packages(dqlqr.__path__, "dqlqr."))
+
+
+def modules_page(app: Sphinx, docname: str, source: list[str]) -> None:
+    """The modules page's sections: one per module, its docstring and its members."""
+    if MODULES_MARKER not in source[0]:
+        return
+    sections = "".join(
+        f"## `{name}`\n\n```{{eval-rst}}\n.. automodule:: {name}\n   :members:\n"
+        "   :undoc-members:\n   :ignore-module-all:\n```\n\n"
+        for name in module_names()
+    )
+    source[0] = source[0].replace(MODULES_MARKER, sections)
+
+
 def forget(app: Sphinx, env: BuildEnvironment, *args: Any) -> None:
     env.__dict__.pop("_dqlqr_alias_index", None)
 
@@ -156,4 +181,5 @@ def setup(app: Sphinx) -> dict[str, Any]:
     app.connect("missing-reference", resolve)
     app.connect("autodoc-skip-member", skip_public)
     app.connect("env-updated", forget)
+    app.connect("source-read", modules_page)
     return {"parallel_read_safe": True, "parallel_write_safe": True}

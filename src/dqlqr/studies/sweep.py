@@ -436,8 +436,8 @@ def sweep(
         ``1`` runs in this process; more runs the batches on a local Dask cluster of that
         many processes; a ``distributed.Client`` sends them to its cluster.
 
-    Example
-    -------
+    Examples
+    --------
     >>> table = dqlqr.sweep("paper", over={"weights.r": "log:1e-3:1e-1:5"})  # doctest: +SKIP
     >>> pandas.DataFrame(table)  # doctest: +SKIP
     """

@@ -86,13 +86,10 @@ numpydoc_xref_param_type = False
 
 # Cross-references outside this site (no network at build time: no intersphinx inventories).
 nitpicky = True
+# Another project's names (numpy.ndarray, :mod:`qpsolvers`) are shown as written, without a link
+# (no network at build time, so no intersphinx inventories): docs/_ext/api_aliases.py. These are
+# the unqualified type names of the docstrings and signatures, and private names (the source's).
 nitpick_ignore_regex = [
-    (
-        r"py:.*",
-        r"(numpy|np|scipy|pinocchio|pin|crocoddyl|distributed|dask|matplotlib|meshcat|"
-        r"mujoco|pandas|typer|click|pathlib|os|typing|collections|dataclasses|json|tomllib|abc)(\..*)?",
-    ),
-    # a private name (``_euler``) is the source's, not the documentation's
     (r"py:.*", r"(.*\.)?_[A-Za-z].*"),
     (
         r"py:class",

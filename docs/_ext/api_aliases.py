@@ -49,7 +49,7 @@ def find(name: str) -> Any:
 def _attributes(module: str, attrs: list[str]) -> Any:
     try:
         obj: Any = importlib.import_module(module)
-    except ImportError:
+    except (ImportError, ValueError):  # ValueError: an empty name
         return _MISSING
     for attr in attrs:
         obj = getattr(obj, attr, _MISSING)
@@ -79,23 +79,20 @@ class Index:
         if name in self.objects:
             return name
         obj = find(name)
-        if obj is _MISSING:
-            return None
-        if _identifies(obj) and id(obj) in self.by_id:
+        if obj is not _MISSING and _identifies(obj) and id(obj) in self.by_id:
             return self.by_id[id(obj)]
         owner, _, attr = name.rpartition(".")
         parent = find(owner)
-        if parent is _MISSING:
-            return None
-        if isinstance(parent, type):  # an attribute without its own entry: its class's
-            real = self.by_id.get(id(parent))
+        if isinstance(parent, type) and _has(parent, attr):  # a field or attribute without an
+            real = self.by_id.get(id(parent))  # entry of its own: its class's
             if real is not None and f"{real}.{attr}" in self.objects:
                 return f"{real}.{attr}"
             return real
-        if isinstance(parent, ModuleType):  # a module's constant, documented at its definition
-            for documented in self.objects:
+        if isinstance(parent, ModuleType) and obj is not _MISSING:
+            for documented in self.objects:  # a module's constant, at its definition
                 if documented.endswith(f".{attr}") and find(documented) is obj:
                     return documented
+            return self.by_id.get(id(parent))  # ... or without an entry of its own: its module
         return None
 
 
@@ -120,7 +117,18 @@ def resolve(
     if index is None:
         index = Index(env)
         env._dqlqr_alias_index = index  # type: ignore[attr-defined]
-    for name in [target, *(f"{s}.{target}" for s in reversed(scopes) if s)]:
+    names = [target, *(f"{s}.{target}" for s in reversed(scopes) if s)]
+    if "." not in target:  # a member named without its class, in its module's docstring: the
+        for scope in scopes:  # member of the one class of that module that has it
+            module = find(scope)
+            if isinstance(module, ModuleType):
+                owners = [
+                    f"{scope}.{n}.{target}"
+                    for n, c in vars(module).items()
+                    if isinstance(c, type) and c.__module__ == scope and _has(c, target)
+                ]
+                names += owners if len(owners) == 1 else []
+    for name in names:
         if not name.startswith("dqlqr"):
             continue
         documented = index.lookup(name)
@@ -129,7 +137,31 @@ def resolve(
             return make_refnode(
                 app.builder, node["refdoc"], entry.docname, entry.node_id, contnode, documented
             )
+    if _external(target, node.get("reftype", "")):
+        return contnode  # another project's name: shown as written, no link (no inventories)
     return None
+
+
+def _has(cls: type, name: str) -> bool:
+    """Whether ``cls`` has ``name``: an attribute, a dataclass field or an annotated field."""
+    fields = getattr(cls, "__dataclass_fields__", {})
+    return hasattr(cls, name) or name in fields or name in getattr(cls, "__annotations__", {})
+
+
+def _external(target: str, reftype: str) -> bool:
+    """Whether a reference names another project's module or something in it (``numpy.ndarray``,
+    ``:mod:`qpsolvers```): importable, and not dqlqr's."""
+    import importlib.util
+
+    top = target.split(".")[0]
+    if top.startswith("dqlqr") or not top.isidentifier():
+        return False
+    if "." not in target and reftype != "mod":  # an unqualified name: ours, or a typo
+        return False
+    try:
+        return importlib.util.find_spec(top) is not None
+    except (ImportError, ValueError):
+        return False
 
 
 def skip_public(

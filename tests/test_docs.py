@@ -144,7 +144,9 @@ def test_every_public_name_has_its_entry() -> None:
     text = (DOCS / "reference" / "api.md").read_text(encoding="utf-8")
     directive = r"^\.\. (?:autofunction|autoclass|autoexception|py:data):: dqlqr\.(\w+)"
     documented = re.findall(directive, text, flags=re.M)
-    assert sorted(documented) == sorted(dqlqr.__all__)
+    missing = sorted(set(dqlqr.__all__) - set(documented))
+    assert not missing, f"api.md: no entry for these names of dqlqr.__all__: {missing}"
+    assert sorted(documented) == sorted(dqlqr.__all__)  # and none for a name not public
     assert len(documented) == len(set(documented))
 
 

@@ -15,6 +15,8 @@ stays a warning (an error, with ``-W``).
 from __future__ import annotations
 
 import importlib
+import inspect
+import re
 from types import ModuleType
 from typing import Any
 
@@ -143,9 +145,15 @@ def resolve(
 
 
 def _has(cls: type, name: str) -> bool:
-    """Whether ``cls`` has ``name``: an attribute, a dataclass field or an annotated field."""
+    """Whether ``cls`` has ``name``: an attribute, a dataclass or annotated field, or one its
+    docstring's ``Attributes`` section lists (set in ``__init__``)."""
     fields = getattr(cls, "__dataclass_fields__", {})
-    return hasattr(cls, name) or name in fields or name in getattr(cls, "__annotations__", {})
+    if hasattr(cls, name) or name in fields or name in getattr(cls, "__annotations__", {}):
+        return True
+    doc = inspect.cleandoc(cls.__doc__ or "")
+    section = re.search(r"^Attributes\n-+\n(.*?)(?=^\w[^\n]*\n-+\n|\Z)", doc, flags=re.M | re.S)
+    names = re.findall(r"^(\w[\w, ]*?)(?: :.*)?$", section.group(1), flags=re.M) if section else []
+    return any(name in [n.strip() for n in line.split(",")] for line in names)
 
 
 def _external(target: str, reftype: str) -> bool:

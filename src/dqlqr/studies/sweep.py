@@ -108,6 +108,11 @@ class Batch:
     scenario: Any
     runs: tuple[RunSpec, ...]
 
+    def run(self) -> list[RunResult]:
+        """:func:`run_batch` of this batch (what a Dask worker calls: :mod:`dqlqr.studies.cluster`
+        runs batches without importing this module)."""
+        return run_batch(self)
+
 
 @dataclass(frozen=True)
 class RunResult:
@@ -146,7 +151,7 @@ class Study:
 
     def identity(self) -> dict[str, Any]:
         """What makes a sweep this sweep (stored beside the results file)."""
-        from dqlqr import __version__
+        from dqlqr.version import __version__
 
         return {
             "format": SWEEP_FORMAT,
@@ -481,8 +486,8 @@ def sweep(
         ``1`` runs in this process; more runs the batches on a local Dask cluster of that
         many processes; a ``distributed.Client`` sends them to its cluster.
 
-    Example
-    -------
+    Examples
+    --------
     >>> table = dqlqr.sweep("paper", over={"weights.r": "log:1e-3:1e-1:5"})  # doctest: +SKIP
     >>> pandas.DataFrame(table)  # doctest: +SKIP
     """

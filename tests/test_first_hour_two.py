@@ -294,7 +294,8 @@ def test_headers_say_what_was_run_and_compared(tmp_path: Path) -> None:
     assert lines[1].startswith("  plant: dynamic (step 0.0001 s, ")
     assert "bandwidth 150.0 rad/s" in lines[1] and "latency 2 periods, noise 0.001 rad" in lines[1]
     assert lines[2] == "  posture: gain 3 1/s towards q_home"
-    assert re.search(r"position limit on \d+ of 20 steps$", out.splitlines()[-1])
+    (limits_line,) = (line for line in out.splitlines() if line.startswith("  joint limits"))
+    assert re.search(r"position row on \d+ of 20, an acceleration row on \d+ of 20$", limits_line)
     code, out, err = run_cli(["simulate", "ur3.toml", "--json"], tmp_path)
     assert json.loads(out)["posture"]["gain"] == 3.0
 

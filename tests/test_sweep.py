@@ -500,7 +500,13 @@ def test_a_sweeps_row_is_the_single_run_of_its_values_for_every_key(
     """Every key of the reader (SCHEMA), swept, gives the row ``dqlqr simulate`` gives of the
     scenario file with that value (or the sweep refuses it, as an input error, before any
     run): no table or key is dropped."""
+    from dqlqr.scenario.spec import ARRAY_TABLES
+
     table, _, name = key.partition(".")
+    if table in ARRAY_TABLES:  # which entry's key to set, a sweep cannot say
+        with pytest.raises(SweepError, match=rf"^{re.escape(key)}: .*array of tables"):
+            dqlqr.sweep("paper", over={key: [1.0]})
+        return
     known = key in KEY_CASES
     tables, value = KEY_CASES[key] if known else documented_case(table, name)
     tables = {**tables, "time": {"horizon": 0.02, **tables.get("time", {})}}

@@ -310,8 +310,8 @@ def _limits_text(limits: dict[str, Any], steps: int) -> str:
     if limits["enforced"] and limits.get("method") == "qp":
         return (
             f"joint limits (qp): a velocity row active on {limits['velocity_limited_steps']} of "
-            f"{steps} steps, a position row on {limits['position_limited_steps']}, an "
-            f"acceleration row on {limits['acceleration_limited_steps']}"
+            f"{steps} steps, a position row on {limits['position_limited_steps']} of {steps}, an "
+            f"acceleration row on {limits['acceleration_limited_steps']} of {steps}"
         )
     if limits["enforced"]:
         return (

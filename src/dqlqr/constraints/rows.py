@@ -2,8 +2,8 @@ r"""The rows ``A qdot <= c`` of what the arm may not do, one class per kind of l
 
 Each class returns its rows for a state, as pink's and mink's limits do. Joint limits are
 boxes on ``qdot`` (``lower <= qdot <= upper``, i.e. the rows ``[I; -I] qdot <= [upper; -lower]``):
-:meth:`bounds` gives them in that form, which the solver takes as simple bounds, and
-:meth:`rows` in the general one. With ``tau`` the control step:
+their ``bounds`` method (:meth:`PositionLimit.bounds`, ...) gives them in that form, which the
+solver takes as simple bounds, and ``rows`` in the general one. With ``tau`` the control step:
 
 - :class:`PositionLimit`, ``qdot_i <= gamma (q_max,i - q_i) / tau`` and
   ``-qdot_i <= gamma (q_i - q_min,i) / tau``, ``gamma`` in (0, 1]: the next sample

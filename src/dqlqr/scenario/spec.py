@@ -116,6 +116,10 @@ SCHEMA: dict[str, tuple[str, ...]] = {
 }
 
 
+#: The tables of :data:`SCHEMA` that are arrays of tables (``[[name]]``, any number of them).
+ARRAY_TABLES: frozenset[str] = frozenset({"obstacles"})
+
+
 PAPER_Q = [list(k) for k in section4.Q_KNOTS]
 
 

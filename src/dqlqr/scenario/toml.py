@@ -42,7 +42,9 @@ defaults to the paper's value::
     method = "qp"                 # the QP of dqlqr.constraints; "scale": scale and stop
     solver = "daqp"               # the QP backend: daqp, quadprog, proxqp or any qpsolvers one
     position_gain = 1.0           # gamma in (0, 1]: qdot_i <= gamma (q_max,i - q_i) / step
-    acceleration = [...]          # optional (qp), nv numbers (rad/s^2): |qdot - qdot_prev| <= a tau
+    acceleration = [50.0, 50.0, 50.0, 50.0, 50.0, 50.0]
+                                  # optional (qp), nv numbers (rad/s^2): |qdot - qdot_prev|
+                                  #   <= a tau
     velocity = true               # the URDF's velocity limits, false, or nv numbers (rad/s)
     velocity_scale = 1.0          # a factor > 0 on them
     position = true               # the URDF's position limits; lower, upper (nq numbers)

@@ -119,10 +119,15 @@ def check_key(key: str) -> None:
     """Raise :class:`SweepError` unless ``key`` is ``table.key`` of a scenario file."""
     import difflib
 
-    from dqlqr.scenario import SCHEMA
+    from dqlqr.scenario.spec import ARRAY_TABLES, SCHEMA
 
-    # [[obstacles]] is an array of tables: no single table.key to vary
-    valid = [f"{t}.{k}" for t, keys in SCHEMA.items() for k in keys if t != "obstacles"]
+    table, _, name = key.partition(".")
+    if table in ARRAY_TABLES and name in SCHEMA[table]:
+        raise SweepError(
+            f"{key}: a key of the array of tables [[{table}]]; a sweep cannot say which "
+            f"entry's {name} to set (sweep a scenario file per value instead)"
+        )
+    valid = [f"{t}.{k}" for t, keys in SCHEMA.items() for k in keys if t not in ARRAY_TABLES]
     if key not in valid:
         close = difflib.get_close_matches(key, valid, n=1, cutoff=0.5)
         hint = f"; did you mean {close[0]}?" if close else ""

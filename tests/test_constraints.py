@@ -216,6 +216,47 @@ def test_active_steps_satisfy_every_row_and_match_a_second_solver(ur5, motion) -
     assert checked > 10
 
 
+def test_daqp_reads_a_strided_matrix_right() -> None:
+    """daqp reads its arrays as C-contiguous without checking (a block of a larger matrix gave
+    garbage with a success flag): the backend must hand it contiguous copies."""
+    rng = np.random.default_rng(3)
+    M = rng.normal(size=(8, 7))
+    G = M.T @ M + np.eye(7)
+    H, f = G[:6, :6], G[:6, 6]  # strided views
+    assert not H.flags.c_contiguous and not f.flags.c_contiguous
+    A = rng.normal(size=(2, 6))
+    lo, hi, c = -0.1 * np.ones(6), 0.1 * np.ones(6), np.array([0.05, 0.02])
+    x = QPSolver("daqp").solve(H, f, lo, hi, A, c)
+    y = QPSolver("quadprog").solve(np.ascontiguousarray(H), f.copy(), lo, hi, A, c)
+    assert x is not None and y is not None
+    np.testing.assert_allclose(x, y, atol=1e-9)
+
+
+def test_the_velocity_box_far_from_the_limits_is_the_general_box_bit_for_bit(ur5, motion) -> None:
+    """Far from every position limit the stage keeps the velocity box as it is instead of
+    making the box (class notes): the same bits as the general box, step by step."""
+    upper = ur5.upper_limits.copy()
+    upper[2] = 1.9  # near this one at some steps: both ways are taken
+    limits = JointLimits.from_robot(ur5, upper=upper, velocity_scale=0.8)
+    trace = run(ur5, motion, limits=limits, obstacles=[WALL, BALL])
+    solved = np.flatnonzero(trace.limit_flags[:-1] & SOLVED)
+    shortcut = ConstraintStage(ur5, limits, [WALL, BALL], 1, trace.q.shape[0], STEP)
+    general = ConstraintStage(ur5, limits, [WALL, BALL], 1, trace.q.shape[0], STEP)
+    general._velocity_box = False  # the general box at every step
+    far = 0
+    for k in solved:
+        q, b = trace.q[k], -trace.u[k]
+        _, J = ur5.pose_and_jacobian(q, side_of=trace.h[k])
+        N = dq.hminus(trace.h_d[k]) @ dq.C8 @ J
+        x0 = np.linalg.lstsq(N, b, rcond=None)[0]
+        xa, fa = shortcut.step_one(int(k), q, x0.copy(), N, b)
+        xb, fb = general.step_one(int(k), q, x0.copy(), N, b)
+        assert fa == fb
+        np.testing.assert_array_equal(xa, xb)
+        far += shortcut._box_is_velocity
+    assert 10 < far < solved.size  # both ways were taken
+
+
 @pytest.mark.parametrize("name", [s for s in installed_solvers() if s != "daqp"][:3])
 def test_every_installed_backend_gives_the_same_run(ur5, motion, name) -> None:
     base = run(ur5, motion, obstacles=[WALL])

@@ -226,6 +226,17 @@ class ObstacleRows:
             (int(j), o.gain, o.margin, float(self.reach[r].max()))
             for r, (j, o) in enumerate(zip(self.avoided, avoid, strict=True))
         ]
+        # the rows' -grad d per avoided pair (:meth:`rows_into`): a plane's is constant, the
+        # others' (``_curved``) are made at each call; the frame of each row
+        self._neg_grad = np.zeros((len(self.checks), 3))
+        self._curved: list[tuple[int, int]] = []
+        for r, (j, _, _, _) in enumerate(self.checks):
+            kind, v, _ = self._shapes[j]
+            if kind == "plane":
+                self._neg_grad[r] = np.negative(v)
+            else:
+                self._curved.append((r, j))
+        self._row_frame = [self._frame_of_pair[j] for j, _, _, _ in self.checks]
 
     def _reach(self, frame_id: int) -> list[float]:
         """Per velocity index, the bound of :attr:`reach` for the origin of ``frame_id``.
@@ -309,27 +320,49 @@ class ObstacleRows:
                 return False
         return True
 
-    def evaluate(self, q: Array) -> tuple[list[float], Rows | None]:
-        """``(d, rows)`` at ``q``: the signed distances of every pair, and the exact rows of the
-        avoided pairs (None if no obstacle is avoided), with Pinocchio's translational
-        Jacobians in the world frame."""
-        pin, model, data = self._pin, self.model, self.data
+    def _kinematics(self, q: Array) -> tuple[list[list[float]], list[Array]]:
+        """Per frame, its origin (floats) and its translational Jacobian ``(3, nv)`` in the
+        world frame (``LOCAL_WORLD_ALIGNED``) at ``q``: one Pinocchio pass for all frames (one
+        call for a single frame, the common case)."""
+        pin, model, data, local = self._pin, self.model, self.data, self._local
+        if len(self.frame_ids) == 1:
+            fid = self.frame_ids[0]
+            # a frame Jacobian runs the forward kinematics of the joints that carry the frame
+            J = pin.computeFrameJacobian(model, data, q, fid, local)
+            return [pin.updateFramePlacement(model, data, fid).translation.tolist()], [J[:3]]
         pin.computeJointJacobians(model, data, q)
         points, jacobians = [], []
         for fid in self.frame_ids:
             # getFrameJacobian places data.oMf[fid] from the joint placements it uses
-            jacobians.append(pin.getFrameJacobian(model, data, fid, self._local)[:3])
+            jacobians.append(pin.getFrameJacobian(model, data, fid, local)[:3])
             points.append(data.oMf[fid].translation.tolist())
+        return points, jacobians
+
+    def rows_into(self, q: Array, A: Array, c: Array) -> list[float]:
+        """The exact rows of the avoided pairs at ``q`` written into ``A (r, nv)`` and ``c
+        (r,)`` (the constraint stage's buffers: nothing allocated but the distances); returns
+        the signed distances of every pair (as :meth:`distances`)."""
+        points, jacobians = self._kinematics(q)
         fp = self._frame_of_pair
         d = [self._distance(j, points[n]) for j, n in enumerate(fp)]
-        if not self.checks:
-            return d, None
-        # -J_d = -grad' J_p: the rows of the pairs on one frame in one product
-        grads = [self._gradient(j, points[fp[j]]) for j, _, _, _ in self.checks]
-        c = [gain * (d[j] - margin) for j, gain, margin, _ in self.checks]
+        G = self._neg_grad  # -grad' J_p = -J_d: the row
+        for r, j in self._curved:
+            g = self._gradient(j, points[fp[j]])
+            G[r] = (-g[0], -g[1], -g[2])
         if len(jacobians) == 1:
-            A = np.dot(grads, jacobians[0])
+            np.dot(G, jacobians[0], out=A)
         else:
-            frames = [jacobians[fp[j]] for j, _, _, _ in self.checks]
-            A = np.array([np.dot(g, J) for g, J in zip(grads, frames, strict=True)])
-        return d, Rows(np.negative(A, out=A), np.array(c))
+            for r, n in enumerate(self._row_frame):
+                np.dot(G[r], jacobians[n], out=A[r])
+        for r, (j, gain, margin, _) in enumerate(self.checks):
+            c[r] = gain * (d[j] - margin)
+        return d
+
+    def evaluate(self, q: Array) -> tuple[list[float], Rows | None]:
+        """``(d, rows)`` at ``q``: the signed distances of every pair, and the exact rows of the
+        avoided pairs (None if no obstacle is avoided), with Pinocchio's translational
+        Jacobians in the world frame (:meth:`rows_into`, into new arrays)."""
+        r = len(self.checks)
+        A, c = np.empty((r, self.model.nv)), np.empty(r)
+        d = self.rows_into(q, A, c)
+        return d, (Rows(A, c) if r else None)

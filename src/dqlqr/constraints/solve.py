@@ -111,6 +111,8 @@ class QPSolver:
         self._solve: Callable[..., Array | None]
         # daqp's exit flag >= 1 means a finite solution; the others are checked
         self._finite = name == "daqp"
+        # daqp takes the stacked bounds of :meth:`solve_stacked`; the others box and rows apart
+        self._split = name != "daqp"
         if name == "daqp":
             self._solve = self._daqp()
         elif name == "quadprog":
@@ -135,7 +137,21 @@ class QPSolver:
         """
         if A is None or c is None:
             A, c = _NO_ROWS[H.shape[0]], _EMPTY
-        x = self._solve(H, f, lower, upper, A, c)
+        return self.solve_stacked(
+            H, f, A, np.concatenate((upper, c)), np.concatenate((lower, _MINUS[c.shape[0]]))
+        )
+
+    def solve_stacked(
+        self, H: Array, f: Array, A: Array, upper: Array, lower: Array
+    ) -> Array | None:
+        """:meth:`solve` with the bounds stacked as daqp takes them: ``upper = [u; c]``,
+        ``lower = [l; -1e30...]`` (``n + r``), the box first, then the rows ``A x <= c``
+        (``A (r, n)``); what the constraint stage calls, from buffers of its own."""
+        n = H.shape[0]
+        if self._split:
+            x = self._solve(H, f, lower[:n], upper[:n], A, upper[n:])
+        else:  # daqp: as they are (contiguous: its ``run``)
+            x = self._solve(H, f, A, np.ascontiguousarray(upper), np.ascontiguousarray(lower))
         if x is None or (not self._finite and not np.all(np.isfinite(x))):
             return None
         return x
@@ -168,16 +184,19 @@ class QPSolver:
             raise MissingExtra("the QP solver daqp is not installed: pip install daqp") from None
 
         senses: dict[int, NDArray[np.int32]] = {}
+        contiguous = np.ascontiguousarray
 
-        def run(H: Array, f: Array, lo: Any, hi: Any, A: Array, c: Array) -> Array | None:
+        def run(H: Array, f: Array, A: Array, upper: Array, lower: Array) -> Array | None:
             # the box as daqp's simple bounds (the first entries), the rows after them
-            n = H.shape[0] + c.shape[0]
-            upper = np.concatenate((hi, c))
-            lower = np.concatenate((lo, _MINUS[c.shape[0]]))
+            n = upper.shape[0]
             sense = senses.get(n)
             if sense is None:
                 sense = senses[n] = np.zeros(n, dtype=np.int32)
-            x, _, exitflag, _ = solve(H, f, A, upper, lower, sense)
+            # daqp reads its arrays as C-contiguous without checking: a strided view (a block
+            # of a larger matrix) gives a wrong x with a success flag
+            x, _, exitflag, _ = solve(
+                contiguous(H), contiguous(f), contiguous(A), upper, lower, sense
+            )
             return x if exitflag >= 1 else None
 
         return run

@@ -25,7 +25,7 @@ into the box. The command is never NaN, and the position box always holds.
 from __future__ import annotations
 
 import math
-from operator import le, sub
+from operator import gt, le, lt, sub
 from typing import Any
 
 import numpy as np
@@ -36,7 +36,6 @@ from dqlqr.constraints.rows import (
     AccelerationLimit,
     ObstacleRows,
     PositionLimit,
-    Rows,
     VelocityLimit,
 )
 from dqlqr.constraints.solve import DEFAULT_SOLVER, REGULARISATION, QPSolver
@@ -132,7 +131,9 @@ class ConstraintStage:
         self.crossing = np.zeros(m)  # per run, the largest position crossing (:meth:`finish`)
         # per run, a configuration where every row held: (q, its smallest distance to a
         # position limit, its obstacle distances), for :meth:`_surely_hold`
-        self._ref: list[tuple[list[float], float, list[float] | None] | None] = [None] * m
+        self._ref: list[tuple[list[float], float, list[tuple[float, float, float]]] | None] = [
+            None
+        ] * m
         # the check's constants as floats (class notes)
         pos = self.position
         self._pos = (
@@ -162,6 +163,37 @@ class ConstraintStage:
         # the bounds of :meth:`_surely_hold` need q to be the joint angles, and no rows that
         # depend on the step before (acceleration) or come after the scaling
         self._quick = self._fused and self._da is None and not self.scale
+        # every joint one coordinate with both position limits: the box in two passes
+        self._full_box = self._fused and len(self._pos) == robot.nv
+        self._neg_top = [-v for v in self._top]
+        # :meth:`_surely_hold`'s obstacle bound, ``a speed + top moved <= d - margin`` per row
+        self._ratios = (
+            [(j, top / gain, top, margin) for j, gain, margin, top in self.obstacles.checks]
+            if self.obstacles is not None
+            else []
+        )
+        # the QP's buffers, written in place each solved step: H, f and the stacked bounds of
+        # QPSolver.solve_stacked, [box; rows] (the rows' c a view of the upper bound), and A
+        nv = robot.nv
+        self._H, self._f = np.empty((nv, nv)), np.empty(nv)
+        self._upper = np.empty(nv + Pa)
+        self._lower = np.full(nv + Pa, -_NONE)
+        self._A = np.zeros((Pa, nv))
+        self._c = self._upper[nv:]
+        self._box_lower, self._box_upper = self._lower[:nv], self._upper[:nv]
+        # far from every position limit (each joint more than 2 qdot_max,i tau / gamma inside
+        # both), the box is the velocity box alone, exactly: (q_max,i - q_i) gamma / tau >=
+        # 2 qdot_max,i (1 - 3 eps) > qdot_max,i, and the next sample stays inside, so nothing
+        # lands on a limit; the common solved step then neither makes nor writes the box
+        self._velocity_box = (
+            self._full_box
+            and self._vmax is not None
+            and self._da is None
+            and all(map(math.isfinite, self._vmax))
+        )
+        self._far_lo = [low + 2.0 * v / self._g for low, v in zip(self._lo, self._top, strict=True)]
+        self._far_hi = [top - 2.0 * v / self._g for top, v in zip(self._hi, self._top, strict=True)]
+        self._box_is_velocity = False  # whether the stacked bounds hold the velocity box now
 
     # ------------------------------------------------------------------ the step
 
@@ -217,11 +249,18 @@ class ConstraintStage:
                     return False, 0.0
         return True, sum(map(abs, vl))
 
-    def objective(self, N: Array, b: Array) -> tuple[Array, Array]:
-        """``(H, f)`` of :mod:`dqlqr.constraints.solve`: ``N'N + lambda I`` and ``-N'b``."""
-        H = N.T.dot(N)
+    def objective(
+        self, N: Array, b: Array, out: tuple[Array, Array] | None = None
+    ) -> tuple[Array, Array]:
+        """``(H, f)`` of :mod:`dqlqr.constraints.solve`: ``N'N + lambda I`` and ``-N'b`` (into
+        ``out``, two arrays ``(nv, nv)`` and ``(nv,)``, if given)."""
+        if out is None:
+            H, f = N.T.dot(N), N.T.dot(b)
+        else:
+            H, f = out
+            np.dot(N.T, N, out=H)
+            np.dot(N.T, b, out=f)
         H += self.lam_eye
-        f = N.T.dot(b)
         return H, np.negative(f, out=f)
 
     def problem(
@@ -242,15 +281,20 @@ class ConstraintStage:
         """The bounds ``(lower, upper)`` on ``qdot`` (floats, ``-+1e30`` where none) and the
         relaxed bit (module docstring); the same float operations as the rows' classes."""
         nv = self.nv
-        lo, hi = [-_NONE] * nv, [_NONE] * nv
         g = self._g
-        for iq, iv, low, top in self._pos:
-            x = ql[iq]
-            lo[iv], hi[iv] = (low - x) * g, (top - x) * g
-        pos_lo, pos_hi = lo[:], hi[:]
+        if self._full_box:  # the common arm: a pass per side, no index
+            pos_lo = [(low - x) * g for x, low in zip(ql, self._lo, strict=True)]
+            pos_hi = [(top - x) * g for x, top in zip(ql, self._hi, strict=True)]
+        else:
+            pos_lo, pos_hi = [-_NONE] * nv, [_NONE] * nv
+            for iq, iv, low, top in self._pos:
+                x = ql[iq]
+                pos_lo[iv], pos_hi[iv] = (low - x) * g, (top - x) * g
         if self._vmax is not None:
-            for j, top in enumerate(self._vmax):
-                lo[j], hi[j] = max(lo[j], -top), min(hi[j], top)
+            lo = list(map(max, pos_lo, self._neg_top))
+            hi = list(map(min, pos_hi, self._vmax))
+        else:
+            lo, hi = pos_lo[:], pos_hi[:]
         relaxed = 0
         if self._da is not None:
             for j, (p, da) in enumerate(zip(prev, self._da, strict=True)):
@@ -259,10 +303,11 @@ class ConstraintStage:
                     relaxed = RELAXED
                 else:
                     lo[j], hi[j] = a, b
-        for j in range(nv):
-            if lo[j] > hi[j]:  # q beyond a position limit: the velocity bound gives way
-                lo[j], hi[j] = pos_lo[j], pos_hi[j]
-                relaxed = RELAXED
+        if any(map(gt, lo, hi)):
+            for j in range(nv):
+                if lo[j] > hi[j]:  # q beyond a position limit: the velocity bound gives way
+                    lo[j], hi[j] = pos_lo[j], pos_hi[j]
+                    relaxed = RELAXED
         return lo, hi, relaxed
 
     def _one(
@@ -297,68 +342,90 @@ class ConstraintStage:
         prev = self.qdot_prev[i].tolist() if self._da is not None else vl
         hold, speed = self._joints_hold(ql, vl, prev)
         hold = hold or self.scale
-        rows: Rows | None = None
+        A, c = self._A, self._c  # the rows, made below where they are needed
         d: list[float] | None = None
         if self.avoids:
             assert self.obstacles is not None
             if hold:
                 d = self.obstacles.distances(q)
                 if not self.obstacles.surely_hold(d, speed):  # not settled: the exact rows
-                    rows = self.obstacles.evaluate(q)[1]
-                    assert rows is not None
-                    hold = not np.any(rows.A.dot(x0) > rows.c)
+                    self.obstacles.rows_into(q, A, c)
+                    hold = not (A.dot(x0) > c).any()
             else:
-                rows = self.obstacles.evaluate(q)[1]
+                self.obstacles.rows_into(q, A, c)
         if hold and self._quick:
             slack = min(min(map(sub, self._hi, ql)), min(map(sub, ql, self._lo)))
-            self._ref[i] = (ql, slack, d)
+            self._ref[i] = self._reference(ql, slack, d)
         if hold:
             if self._da is not None:
                 self.qdot_prev[i] = x0
             return (x0, flag) if flag else None
-        lo, hi, relaxed = self._box(ql, prev)
-        H, f = self.objective(N, b)
-        A, c = (rows.A, rows.c) if rows is not None else (None, None)
-        x = self.solver.solve(H, f, lo, hi, A, c)
+        # the QP, on the stage's buffers: the box first in the stacked bounds, then the rows
+        box_lower, box_upper = self._box_lower, self._box_upper
+        near = not (
+            self._velocity_box and all(map(gt, ql, self._far_lo)) and all(map(lt, ql, self._far_hi))
+        )
+        if near:
+            lo, hi, relaxed = self._box(ql, prev)
+            box_lower[:], box_upper[:] = lo, hi
+            self._box_is_velocity = False
+        else:
+            relaxed = 0
+            if not self._box_is_velocity:
+                box_lower[:], box_upper[:] = self._neg_top, self._vmax
+                self._box_is_velocity = True
+        H, f = self.objective(N, b, (self._H, self._f))
+        x = self.solver.solve_stacked(H, f, A, self._upper, self._lower)
         if x is None:
             relaxed = RELAXED
             out = None
-            if A is not None and c is not None:
-                out = self.solver.solve_relaxed(H, f, np.array(lo), np.array(hi), A, c)
-            x = out[0] if out is not None else x0
-        xl = [min(max(v, low), top) for v, low, top in zip(x.tolist(), lo, hi, strict=True)]
-        if self.position is not None:
-            self.position.land(ql, xl, self.step)
-        out_x = np.array(xl)
+            if self.avoids:
+                out = self.solver.solve_relaxed(H, f, box_lower.copy(), box_upper.copy(), A, c)
+            x = out[0] if out is not None else x0.copy()
+        # into the box (a solver's tolerance), then landed exactly on a position limit
+        np.maximum(x, box_lower, out=x)
+        np.minimum(x, box_upper, out=x)
+        if near and self.position is not None:
+            x = np.array(self.position.land(ql, x.tolist(), self.step))
         if self._da is not None:
-            self.qdot_prev[i] = out_x
-        return out_x, flag | SOLVED | relaxed
+            self.qdot_prev[i] = x
+        return x, flag | SOLVED | relaxed
+
+    def _reference(
+        self, ql: list[float], slack: float, d: list[float] | None
+    ) -> tuple[list[float], float, list[tuple[float, float, float]]]:
+        """What :meth:`_surely_hold` compares against: the configuration ``q_e`` where every
+        row held, its smallest distance to a position limit and per avoided row ``(R / eta, R,
+        d - margin)`` (``R`` the row's largest reach, ``d`` its distance at ``q_e``)."""
+        rows = [] if d is None else [(a, top, d[j] - m) for j, a, top, m in self._ratios]
+        return ql, slack, rows
 
     def _surely_hold(
-        self, ref: tuple[list[float], float, list[float] | None], ql: list[float], vl: list[float]
+        self,
+        ref: tuple[list[float], float, list[tuple[float, float, float]]],
+        ql: list[float],
+        vl: list[float],
     ) -> bool:
-        """Whether every row surely holds, by bounds from the reference ``ref = (q_e, slack,
-        d)`` (a configuration where every row held, its smallest distance to a position limit
-        and its obstacle distances) and the joints' way since, ``moved = sum |q_i - q_e,i|``:
-        a position row holds if ``max |qdot_i| <= gamma (slack - moved) / tau``, an obstacle
-        row as :meth:`ObstacleRows.surely_hold` says; the velocity rows are checked exactly.
-        Builtins over the joints, no Python loop: the step where nothing is near stays cheap.
+        """Whether every row surely holds, by bounds from the reference ``ref`` of
+        :meth:`_reference` (a configuration ``q_e`` where every row held) and the joints' way
+        since, ``moved = sum |q_i - q_e,i|``, with ``speed = sum |qdot_i|`` (at least the
+        fastest joint's speed): a position row holds if ``speed <= gamma (slack - moved) /
+        tau``, an obstacle row if ``R speed <= eta (d - R moved - margin)``
+        (:meth:`ObstacleRows.surely_hold`), the velocity rows if ``speed`` is below the smallest
+        limit, else joint by joint. Builtins over the joints, no Python loop over them: the step
+        where nothing is near stays cheap (class notes).
         """
-        qe, slack, d = ref
-        fastest = max(map(abs, vl))
-        # the velocity rows: at once below the smallest limit, else joint by joint
-        if fastest > self._vmin and not all(map(le, map(abs, vl), self._top)):
+        qe, slack, rows = ref
+        speed = sum(map(abs, vl))
+        if speed > self._vmin and not all(map(le, map(abs, vl), self._top)):
             return False
         moved = sum(map(abs, map(sub, ql, qe)))
-        if fastest > self._g * (slack - moved):
+        if speed > self._g * (slack - moved):
             return False
-        if d is not None:
-            assert self.obstacles is not None
-            speed = sum(map(abs, vl))
-            for j, gain, margin, top in self.obstacles.checks:  # ObstacleRows.surely_hold
-                # "not <=": an infinite reach times 0 is NaN, which must not pass
-                if not top * speed <= gain * (d[j] - top * moved - margin):
-                    return False
+        for a, top, room in rows:
+            # "not <=": an infinite reach times 0 is NaN, which must not pass
+            if not a * speed + top * moved <= room:
+                return False
         return True
 
     # ------------------------------------------------------------------ after the run

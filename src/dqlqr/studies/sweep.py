@@ -67,10 +67,11 @@ Array = NDArray[np.float64]
 #: Results-file format (recorded in the ``.sweep.json`` beside it).
 SWEEP_FORMAT = 1
 #: The keys that may differ between the runs of one batch, and the
-#: :class:`~dqlqr.scenario.Scenario` fields they make (replaced per run on the batch's scenario). Runs whose
-#: scenarios differ in any other key (every other table of the file, ``robot.q0`` among them:
-#: it places a sampled reference and a posture's home) are in different batches, so a key
-#: added to the scenario file applies to its runs without being listed here.
+#: :class:`~dqlqr.scenario.Scenario` fields they make (replaced per run on the batch's
+#: scenario). Runs whose scenarios differ in any other key (every other table of the file,
+#: ``robot.q0`` among them: it places a sampled reference and a posture's home) are in
+#: different batches, so a key added to the scenario file applies to its runs without being
+#: listed here.
 RUN_KEYS: dict[str, str] = {
     "weights.s": "weights",
     "weights.q": "weights",

@@ -389,6 +389,8 @@ class ConstraintStage:
             x = np.array(self.position.land(ql, x.tolist(), self.step))
         if self._da is not None:
             self.qdot_prev[i] = x
+        # a row is near: the next step's bounds from the reference would fail too, and cost
+        self._ref[i] = None
         return x, flag | SOLVED | relaxed
 
     def _reference(

@@ -218,6 +218,7 @@ class ObstacleRows:
                 self._shapes.append(("sphere", obs.center.tolist(), obs.radius + r))
             else:
                 self._shapes.append(("other", [], r))
+        self._pair_shapes = list(zip(self._shapes, self._frame_of_pair, strict=True))
         avoid = [self.obstacles[self.pairs[j][0]] for j in self.avoided]
         self.reach = np.array(
             [self._reach(self.frame_ids[self._frame_of_pair[j]]) for j in self.avoided]
@@ -273,16 +274,21 @@ class ObstacleRows:
             {"obstacle": self.obstacles[i].name, "frame": f, "radius": r} for i, f, r in self.pairs
         ]
 
-    def _distance(self, j: int, p: list[float]) -> float:
-        """The signed distance of pair ``j`` with its point at ``p`` (floats)."""
-        kind, v, off = self._shapes[j]
-        if kind == "plane":
-            return v[0] * p[0] + v[1] * p[1] + v[2] * p[2] - off
-        if kind == "sphere":
-            dx, dy, dz = p[0] - v[0], p[1] - v[1], p[2] - v[2]
-            return math.sqrt(dx * dx + dy * dy + dz * dz) - off
-        i, _, r = self.pairs[j]
-        return float(self.obstacles[i].surface_distance(np.array(p))) - r
+    def _distances(self, points: list[list[float]]) -> list[float]:
+        """The signed distance of every pair, its frame's origin at ``points[frame]`` (floats;
+        one pass over the pairs)."""
+        out = []
+        for j, ((kind, v, off), n) in enumerate(self._pair_shapes):
+            p = points[n]
+            if kind == "plane":
+                out.append(v[0] * p[0] + v[1] * p[1] + v[2] * p[2] - off)
+            elif kind == "sphere":
+                dx, dy, dz = p[0] - v[0], p[1] - v[1], p[2] - v[2]
+                out.append(math.sqrt(dx * dx + dy * dy + dz * dz) - off)
+            else:
+                i, _, r = self.pairs[j]
+                out.append(float(self.obstacles[i].surface_distance(np.array(p))) - r)
+        return out
 
     def _gradient(self, j: int, p: list[float]) -> list[float]:
         """The unit gradient of pair ``j``'s distance at ``p`` (floats)."""
@@ -304,7 +310,7 @@ class ObstacleRows:
         points = [
             pin.updateFramePlacement(model, data, f).translation.tolist() for f in self.frame_ids
         ]
-        return [self._distance(j, points[n]) for j, n in enumerate(self._frame_of_pair)]
+        return self._distances(points)
 
     def surely_hold(self, d: list[float], speed: float, moved: float = 0.0) -> bool:
         """Whether every avoided row holds by a bound alone (no Jacobian, no kinematics).
@@ -344,7 +350,7 @@ class ObstacleRows:
         the signed distances of every pair (as :meth:`distances`)."""
         points, jacobians = self._kinematics(q)
         fp = self._frame_of_pair
-        d = [self._distance(j, points[n]) for j, n in enumerate(fp)]
+        d = self._distances(points)
         G = self._neg_grad  # -grad' J_p = -J_d: the row
         for r, j in self._curved:
             g = self._gradient(j, points[fp[j]])

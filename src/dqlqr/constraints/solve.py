@@ -99,6 +99,40 @@ def installed_solvers() -> list[str]:
     return names
 
 
+class QPProblem:
+    """The arrays of one QP, ``n`` variables and ``r`` rows, made once and written in place:
+    ``H (n, n)``, ``f (n,)``, ``A (r, n)`` and the bounds stacked as daqp takes them,
+    ``upper = [u; c]`` and ``lower = [l; -1e30...]`` (``n + r``, the box first); ``box_lower``,
+    ``box_upper`` (``l``, ``u``) and ``c`` are views of them. All are C-contiguous (daqp reads
+    its arrays so without checking), which writing into them (``problem.H[:] = ...``, ``out=``)
+    keeps: they are never to be rebound.
+    """
+
+    def __init__(self, n: int, r: int) -> None:
+        self.H, self.f = np.zeros((n, n)), np.zeros(n)
+        self.A = np.zeros((r, n))
+        self.upper = np.full(n + r, _INF)
+        self.lower = np.full(n + r, -_INF)
+        self.box_lower, self.box_upper = self.lower[:n], self.upper[:n]
+        self.c = self.upper[n:]
+
+    @classmethod
+    def of(
+        cls, H: Array, f: Array, lower: ArrayLike, upper: ArrayLike, A: Array, c: Array
+    ) -> QPProblem:
+        """The problem of these arrays (as :meth:`QPSolver.solve` takes them), in arrays of its
+        own where they are not C-contiguous: a strided view (a block of a larger matrix) gave
+        daqp a wrong ``x`` with a success flag."""
+        problem = cls.__new__(cls)
+        problem.H, problem.f, problem.A = (np.ascontiguousarray(v) for v in (H, f, A))
+        problem.upper = np.concatenate((upper, c))
+        problem.lower = np.concatenate((lower, _MINUS[c.shape[0]]))
+        n = problem.H.shape[0]
+        problem.box_lower, problem.box_upper = problem.lower[:n], problem.upper[:n]
+        problem.c = problem.upper[n:]
+        return problem
+
+
 class QPSolver:
     """One backend, called as :meth:`solve` ``(H, f, lower, upper, A, c) -> qdot or None``.
 
@@ -111,7 +145,7 @@ class QPSolver:
         self._solve: Callable[..., Array | None]
         # daqp's exit flag >= 1 means a finite solution; the others are checked
         self._finite = name == "daqp"
-        # daqp takes the stacked bounds of :meth:`solve_stacked`; the others box and rows apart
+        # daqp takes the stacked bounds of :class:`QPProblem`; the others box and rows apart
         self._split = name != "daqp"
         if name == "daqp":
             self._solve = self._daqp()
@@ -137,21 +171,17 @@ class QPSolver:
         """
         if A is None or c is None:
             A, c = _NO_ROWS[H.shape[0]], _EMPTY
-        return self.solve_stacked(
-            H, f, A, np.concatenate((upper, c)), np.concatenate((lower, _MINUS[c.shape[0]]))
-        )
+        return self.solve_problem(QPProblem.of(H, f, lower, upper, A, c))
 
-    def solve_stacked(
-        self, H: Array, f: Array, A: Array, upper: Array, lower: Array
-    ) -> Array | None:
-        """:meth:`solve` with the bounds stacked as daqp takes them: ``upper = [u; c]``,
-        ``lower = [l; -1e30...]`` (``n + r``), the box first, then the rows ``A x <= c``
-        (``A (r, n)``); what the constraint stage calls, from buffers of its own."""
-        n = H.shape[0]
+    def solve_problem(self, problem: QPProblem) -> Array | None:
+        """:meth:`solve` of the problem held in ``problem``'s arrays (:class:`QPProblem`: what
+        the constraint stage writes in place each solved step, nothing allocated)."""
+        H, f, A, upper, lower = problem.H, problem.f, problem.A, problem.upper, problem.lower
         if self._split:
+            n = H.shape[0]
             x = self._solve(H, f, lower[:n], upper[:n], A, upper[n:])
-        else:  # daqp: as they are (contiguous: its ``run``)
-            x = self._solve(H, f, A, np.ascontiguousarray(upper), np.ascontiguousarray(lower))
+        else:
+            x = self._solve(H, f, A, upper, lower)
         if x is None or (not self._finite and not np.all(np.isfinite(x))):
             return None
         return x
@@ -184,7 +214,6 @@ class QPSolver:
             raise MissingExtra("the QP solver daqp is not installed: pip install daqp") from None
 
         senses: dict[int, NDArray[np.int32]] = {}
-        contiguous = np.ascontiguousarray
 
         def run(H: Array, f: Array, A: Array, upper: Array, lower: Array) -> Array | None:
             # the box as daqp's simple bounds (the first entries), the rows after them
@@ -192,11 +221,8 @@ class QPSolver:
             sense = senses.get(n)
             if sense is None:
                 sense = senses[n] = np.zeros(n, dtype=np.int32)
-            # daqp reads its arrays as C-contiguous without checking: a strided view (a block
-            # of a larger matrix) gives a wrong x with a success flag
-            x, _, exitflag, _ = solve(
-                contiguous(H), contiguous(f), contiguous(A), upper, lower, sense
-            )
+            # C-contiguous arrays (QPProblem's own, or made so by solve)
+            x, _, exitflag, _ = solve(H, f, A, upper, lower, sense)
             return x if exitflag >= 1 else None
 
         return run

@@ -38,7 +38,7 @@ from dqlqr.constraints.rows import (
     PositionLimit,
     VelocityLimit,
 )
-from dqlqr.constraints.solve import DEFAULT_SOLVER, REGULARISATION, QPSolver
+from dqlqr.constraints.solve import DEFAULT_SOLVER, REGULARISATION, QPProblem, QPSolver
 from dqlqr.limits import (
     ACCELERATION,
     OBSTACLE,
@@ -172,15 +172,8 @@ class ConstraintStage:
             if self.obstacles is not None
             else []
         )
-        # the QP's buffers, written in place each solved step: H, f and the stacked bounds of
-        # QPSolver.solve_stacked, [box; rows] (the rows' c a view of the upper bound), and A
-        nv = robot.nv
-        self._H, self._f = np.empty((nv, nv)), np.empty(nv)
-        self._upper = np.empty(nv + Pa)
-        self._lower = np.full(nv + Pa, -_NONE)
-        self._A = np.zeros((Pa, nv))
-        self._c = self._upper[nv:]
-        self._box_lower, self._box_upper = self._lower[:nv], self._upper[:nv]
+        # the QP's arrays, written in place each solved step (the rows where they are made)
+        self._qp = QPProblem(robot.nv, Pa)
         # far from every position limit (each joint more than 2 qdot_max,i tau / gamma inside
         # both), the box is the velocity box alone, exactly: (q_max,i - q_i) gamma / tau >=
         # 2 qdot_max,i (1 - 3 eps) > qdot_max,i, and the next sample stays inside, so nothing
@@ -342,7 +335,8 @@ class ConstraintStage:
         prev = self.qdot_prev[i].tolist() if self._da is not None else vl
         hold, speed = self._joints_hold(ql, vl, prev)
         hold = hold or self.scale
-        A, c = self._A, self._c  # the rows, made below where they are needed
+        qp = self._qp
+        A, c = qp.A, qp.c  # the rows, made below where they are needed
         d: list[float] | None = None
         if self.avoids:
             assert self.obstacles is not None
@@ -361,7 +355,7 @@ class ConstraintStage:
                 self.qdot_prev[i] = x0
             return (x0, flag) if flag else None
         # the QP, on the stage's buffers: the box first in the stacked bounds, then the rows
-        box_lower, box_upper = self._box_lower, self._box_upper
+        box_lower, box_upper = qp.box_lower, qp.box_upper
         near = not (
             self._velocity_box and all(map(gt, ql, self._far_lo)) and all(map(lt, ql, self._far_hi))
         )
@@ -374,8 +368,8 @@ class ConstraintStage:
             if not self._box_is_velocity:
                 box_lower[:], box_upper[:] = self._neg_top, self._vmax
                 self._box_is_velocity = True
-        H, f = self.objective(N, b, (self._H, self._f))
-        x = self.solver.solve_stacked(H, f, A, self._upper, self._lower)
+        H, f = self.objective(N, b, (qp.H, qp.f))
+        x = self.solver.solve_problem(qp)
         if x is None:
             relaxed = RELAXED
             out = None

@@ -25,7 +25,7 @@ into the box. The command is never NaN, and the position box always holds.
 from __future__ import annotations
 
 import math
-from operator import gt, le, lt, sub
+from operator import gt, le, sub
 from typing import Any
 
 import numpy as np
@@ -186,6 +186,7 @@ class ConstraintStage:
         )
         self._far_lo = [low + 2.0 * v / self._g for low, v in zip(self._lo, self._top, strict=True)]
         self._far_hi = [top - 2.0 * v / self._g for top, v in zip(self._hi, self._top, strict=True)]
+        self._far = list(zip(self._far_lo, self._far_hi, strict=True))
         self._box_is_velocity = False  # whether the stacked bounds hold the velocity box now
 
     # ------------------------------------------------------------------ the step
@@ -270,11 +271,28 @@ class ConstraintStage:
         H, f = self.objective(N, b)
         return H, f, low, top, *((rows.A, rows.c) if rows is not None else (None, None))
 
-    def _box(self, ql: list[float], prev: list[float]) -> tuple[list[float], list[float], int]:
+    def _box(
+        self, ql: list[float], prev: list[float], near: list[int] | None = None
+    ) -> tuple[list[float], list[float], int]:
         """The bounds ``(lower, upper)`` on ``qdot`` (floats, ``-+1e30`` where none) and the
-        relaxed bit (module docstring); the same float operations as the rows' classes."""
+        relaxed bit (module docstring); the same float operations as the rows' classes.
+
+        ``near``: with the velocity box (``_velocity_box``), the joints near a position limit;
+        the others' bounds are their velocity limits exactly (``__init__``), so only these are
+        made."""
         nv = self.nv
         g = self._g
+        if near is not None:  # the velocity box, and the position rows of the joints near
+            lo, hi = self._neg_top[:], self._vmax[:]  # type: ignore[index]
+            relaxed = 0
+            for j in near:
+                x = ql[j]
+                pl, ph = (self._lo[j] - x) * g, (self._hi[j] - x) * g
+                a, b = max(pl, lo[j]), min(ph, hi[j])
+                if a > b:  # q beyond a position limit: the velocity bound gives way
+                    a, b, relaxed = pl, ph, RELAXED
+                lo[j], hi[j] = a, b
+            return lo, hi, relaxed
         if self._full_box:  # the common arm: a pass per side, no index
             pos_lo = [(low - x) * g for x, low in zip(ql, self._lo, strict=True)]
             pos_hi = [(top - x) * g for x, top in zip(ql, self._hi, strict=True)]
@@ -356,11 +374,14 @@ class ConstraintStage:
             return (x0, flag) if flag else None
         # the QP, on the stage's buffers: the box first in the stacked bounds, then the rows
         box_lower, box_upper = qp.box_lower, qp.box_upper
-        near = not (
-            self._velocity_box and all(map(gt, ql, self._far_lo)) and all(map(lt, ql, self._far_hi))
+        joints = (
+            [j for j, (x, (a, z)) in enumerate(zip(ql, self._far, strict=True)) if not a < x < z]
+            if self._velocity_box
+            else None
         )
+        near = joints is None or len(joints) > 0
         if near:
-            lo, hi, relaxed = self._box(ql, prev)
+            lo, hi, relaxed = self._box(ql, prev, joints)
             box_lower[:], box_upper[:] = lo, hi
             self._box_is_velocity = False
         else:

@@ -28,7 +28,7 @@ from dqlqr.errors import InputError, ScenarioError
 from dqlqr.limits import RELAXED, SOLVED, JointLimits
 from dqlqr.loop import Trace, simulate, simulate_many
 from dqlqr.scenario import load_scenario
-from reference_motion import UR5_Q0, ur5_motion
+from reference_motion import UR5_Q0, ur5_motion, wobble
 
 HORIZON, STEP = 1.0, 1e-3
 MARGIN = 0.02
@@ -214,6 +214,40 @@ def test_active_steps_satisfy_every_row_and_match_a_second_solver(ur5, motion) -
         assert r_ours == pytest.approx(r_theirs, rel=1e-6)
         checked += 1
     assert checked > 10
+
+
+def test_a_solved_step_keeps_the_posture_term_on_a_redundant_arm() -> None:
+    """With a [posture], the QP's regularisation pulls towards the posture's null-space
+    velocity p (f = -N'b - lambda p): quadprog on that objective, rows from Pinocchio, gives
+    the recorded qdot; and the posture moves the arm at solved steps, unlike a QP without it."""
+    from dqlqr.posture import NullspacePosture
+
+    panda = dqlqr.load_robot("panda")
+    home = np.asarray(panda.home, dtype=float)
+    h = panda.pose(home)
+    motion = wobble(h[:4], dq.translation(h), radius=0.1)
+    p0 = dq.translation(h)
+    wall = Plane(name="wall", point=p0 + [0.0, 0.06, 0.0], normal=[0.0, -1.0, 0.0], margin=0.02)
+    posture = NullspacePosture(q_home=home + 0.3, gain=5.0)
+    ctrl = FeedforwardController(20.0)
+    trace = simulate(panda, home, motion, ctrl, 1.0, STEP, posture=posture, obstacles=[wall])
+    solved = np.flatnonzero(trace.limit_flags[:-1] & SOLVED)
+    assert solved.size > 100
+    stage = ConstraintStage(panda, None, [wall], 1, 2, STEP)
+    pulled = 0.0
+    for k in solved[::9]:
+        q, x, b = trace.q[k], trace.qdot[k], -trace.u[k]
+        _, J = panda.pose_and_jacobian(q, side_of=trace.h[k])
+        N = dq.hminus(trace.h_d[k]) @ dq.C8 @ J
+        p = posture.velocity(panda, q, J)
+        _, _, _, _, A, c = stage.problem(q, N, b)  # no limits: the obstacle row alone
+        H = N.T @ N + REGULARISATION * np.eye(panda.nv)
+        C = -A.T  # quadprog: C'x >= b0, min 1/2 x'Hx - a'x, a = N'b + lambda p
+        y = quadprog.solve_qp(H, N.T @ b + REGULARISATION * p, C, -c, 0)[0]
+        np.testing.assert_allclose(x, y, atol=1e-7 * (1.0 + np.abs(y).max()))
+        z = quadprog.solve_qp(H, N.T @ b, C, -c, 0)[0]  # the QP without the posture
+        pulled = max(pulled, float(p @ (y - z)) / float(p @ p))
+    assert pulled > 0.5  # the posture's motion is taken at solved steps
 
 
 def test_daqp_reads_a_strided_matrix_right() -> None:

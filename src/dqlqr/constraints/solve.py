@@ -19,6 +19,13 @@ where the pseudo-inverse is undamped) the QP's unconstrained minimiser is within
 ``lambda / s_min^2 <= 1e-2`` relative of ``N^+ b``, and typically ``1e-6``; the loop never uses
 it there, since a ``qdot`` that satisfies every row is used as the pseudo-inverse gave it.
 
+**The posture term.** With a ``[posture]`` (:class:`dqlqr.posture.NullspacePosture`), whose
+null-space velocity ``p`` the unconstrained ``qdot`` carries, the regularisation pulls towards
+it instead of towards zero, ``1/2 lambda ||qdot - p||^2`` (``f = -N'b - lambda p``): on a
+redundant arm the QP then takes the posture's motion in the task's null space, as the
+unconstrained step does (the null-space part of its unconstrained minimiser is ``p`` exactly,
+``N'N`` being zero there), and a solved step does not drop it. Without a posture ``p = 0``.
+
 **Solvers.** ``"daqp"`` (the default: a dual active-set solver for small dense problems; its
 own ``daqp.solve`` is called, the box as its simple bounds), ``"quadprog"`` and ``"proxqp"``
 (also called through their own APIs), or any other backend :mod:`qpsolvers` has installed, by

@@ -192,30 +192,47 @@ class ConstraintStage:
     # ------------------------------------------------------------------ the step
 
     def apply(
-        self, k: int, q: Array, qdot: Array, N: Array, b: Array, flags: NDArray[Any]
+        self,
+        k: int,
+        q: Array,
+        qdot: Array,
+        N: Array,
+        b: Array,
+        flags: NDArray[Any],
+        posture: Array | None = None,
     ) -> Array:
         """``qdot (m, nv)`` kept within the rows at step ``k`` (changed in place where a row
         was violated); ``flags[i]`` gets run ``i``'s bits (:data:`dqlqr.limits.SOLVED`, ...)
-        where that happened. ``N (m, 8, nv)``, ``b (m, 8)``: the task (``b = -u``)."""
+        where that happened. ``N (m, 8, nv)``, ``b (m, 8)``: the task (``b = -u``);
+        ``posture (m, nv)``: the null-space posture velocities in ``qdot``, kept by the QP
+        (:meth:`objective`), or None."""
         Q, V = q.tolist(), qdot.tolist()
         for i in range(len(Q)):
-            out = self._one(k, i, Q[i], V[i], q, qdot, N, b, True)
+            p = posture[i] if posture is not None else None
+            out = self._one(k, i, Q[i], V[i], q, qdot, N, b, True, posture=p)
             if out is not None:
                 qdot[i], flags[i] = out
         return qdot
 
     def step_one(
-        self, k: int, q: Array, qdot: Array, N: Array, b: Array, run: int = 0
+        self,
+        k: int,
+        q: Array,
+        qdot: Array,
+        N: Array,
+        b: Array,
+        run: int = 0,
+        posture: Array | None = None,
     ) -> tuple[Array, int]:
         """:meth:`apply` for one run (a real-time loop's arm): ``q (nq,)``, ``qdot (nv,)``,
-        ``N (8, nv)``, ``b (8,)``; returns ``(qdot, flag bits)``, ``qdot`` itself (and 0) when
-        it satisfies every row."""
+        ``N (8, nv)``, ``b (8,)``, ``posture (nv,)`` or None; returns ``(qdot, flag bits)``,
+        ``qdot`` itself (and 0) when it satisfies every row."""
         ql, vl = q.tolist(), qdot.tolist()
         if self._quick:  # the common step, without a call more
             ref = self._ref[run]
             if ref is not None and self._surely_hold(ref, ql, vl):
                 return qdot, 0
-        out = self._one(k, run, ql, vl, q, qdot, N, b, False, checked=True)
+        out = self._one(k, run, ql, vl, q, qdot, N, b, False, checked=True, posture=posture)
         return (qdot, 0) if out is None else out
 
     def _joints_hold(
@@ -244,10 +261,15 @@ class ConstraintStage:
         return True, sum(map(abs, vl))
 
     def objective(
-        self, N: Array, b: Array, out: tuple[Array, Array] | None = None
+        self,
+        N: Array,
+        b: Array,
+        out: tuple[Array, Array] | None = None,
+        posture: Array | None = None,
     ) -> tuple[Array, Array]:
-        """``(H, f)`` of :mod:`dqlqr.constraints.solve`: ``N'N + lambda I`` and ``-N'b`` (into
-        ``out``, two arrays ``(nv, nv)`` and ``(nv,)``, if given)."""
+        """``(H, f)`` of :mod:`dqlqr.constraints.solve`: ``N'N + lambda I`` and ``-N'b - lambda
+        p`` (into ``out``, two arrays ``(nv, nv)`` and ``(nv,)``, if given), ``p`` the posture's
+        null-space velocity (zero if None)."""
         if out is None:
             H, f = N.T.dot(N), N.T.dot(b)
         else:
@@ -255,20 +277,28 @@ class ConstraintStage:
             np.dot(N.T, N, out=H)
             np.dot(N.T, b, out=f)
         H += self.lam_eye
-        return H, np.negative(f, out=f)
+        np.negative(f, out=f)
+        if posture is not None:
+            f -= REGULARISATION * posture
+        return H, f
 
     def problem(
-        self, q: Array, N: Array, b: Array, qdot_prev: Array | None = None
+        self,
+        q: Array,
+        N: Array,
+        b: Array,
+        qdot_prev: Array | None = None,
+        posture: Array | None = None,
     ) -> tuple[Array, Array, Array, Array, Array | None, Array | None]:
         """The QP of one step: ``(H, f, lower, upper, A, c)`` at ``q`` (``A``, ``c`` None
         without avoided obstacles; infinite bounds where none); ``qdot_prev`` for the
-        acceleration rows (zeros)."""
+        acceleration rows (zeros), ``posture`` the posture's velocity (:meth:`objective`)."""
         prev = [0.0] * self.nv if qdot_prev is None else qdot_prev.tolist()
         lo, hi, _ = self._box(q.tolist(), prev)
         low, top = np.array(lo), np.array(hi)
         low[low <= -_NONE], top[top >= _NONE] = -np.inf, np.inf
         rows = self.obstacles.evaluate(q)[1] if self.avoids and self.obstacles else None
-        H, f = self.objective(N, b)
+        H, f = self.objective(N, b, posture=posture)
         return H, f, low, top, *((rows.A, rows.c) if rows is not None else (None, None))
 
     def _box(
@@ -333,6 +363,7 @@ class ConstraintStage:
         b: Array,
         batched: bool,
         checked: bool = False,
+        posture: Array | None = None,
     ) -> tuple[Array, int] | None:
         """Run ``i`` at step ``k`` (``ql``, ``vl``: its ``q`` and ``qdot`` as floats; ``q``,
         ``qdot``, ``N``, ``b`` the batch's arrays if ``batched``, else run ``i``'s own;
@@ -389,7 +420,7 @@ class ConstraintStage:
             if not self._box_is_velocity:
                 box_lower[:], box_upper[:] = self._neg_top, self._vmax
                 self._box_is_velocity = True
-        H, f = self.objective(N, b, (qp.H, qp.f))
+        H, f = self.objective(N, b, (qp.H, qp.f), posture)
         x = self.solver.solve_problem(qp)
         if x is None:
             relaxed = RELAXED

@@ -596,10 +596,12 @@ def joint_stage(
     :class:`dqlqr.constraints.ConstraintStage`, at its record row ``k``; ``flags (m,)`` gets
     each run's bits). The offline loop's and the live loop's (a batch of one); ``qdot (m, nv)``.
     """
+    terms = None
     if posture is not None:
-        qdot = qdot + np.array([posture.velocity(robot, q[i], J[i]) for i in range(q.shape[0])])
-    if constraints is not None:
-        qdot = constraints.apply(k, q, qdot, N, b, flags)
+        terms = np.array([posture.velocity(robot, q[i], J[i]) for i in range(q.shape[0])])
+        qdot = qdot + terms
+    if constraints is not None:  # a solved step keeps the posture term in its objective
+        qdot = constraints.apply(k, q, qdot, N, b, flags, terms)
     return qdot
 
 

@@ -287,7 +287,7 @@ def test_the_velocity_box_far_from_the_limits_is_the_general_box_bit_for_bit(ur5
         xb, fb = general.step_one(int(k), q, x0.copy(), N, b)
         assert fa == fb
         np.testing.assert_array_equal(xa, xb)
-        far += shortcut._box_is_velocity
+        far += shortcut._box_is_velocity[0]
     assert 10 < far < solved.size  # both ways were taken
 
 

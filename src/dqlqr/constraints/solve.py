@@ -112,7 +112,9 @@ class QPProblem:
     ``upper = [u; c]`` and ``lower = [l; -1e30...]`` (``n + r``, the box first); ``box_lower``,
     ``box_upper`` (``l``, ``u``) and ``c`` are views of them. All are C-contiguous (daqp reads
     its arrays so without checking), which writing into them (``problem.H[:] = ...``, ``out=``)
-    keeps: they are never to be rebound.
+    keeps: they are never to be rebound. A problem belongs to one run: a solver's workspace
+    kept in it (``workspace``) starts each solve from the last one's active set, so a run's
+    numbers depend on its own steps only.
     """
 
     def __init__(self, n: int, r: int) -> None:
@@ -122,6 +124,10 @@ class QPProblem:
         self.lower = np.full(n + r, -_INF)
         self.box_lower, self.box_upper = self.lower[:n], self.upper[:n]
         self.c = self.upper[n:]
+        # solved again and again (a run's steps): a solver may keep a workspace here (daqp's
+        # Model, set up once and updated, about a third cheaper a call than daqp.solve)
+        self.reuse = True
+        self.workspace: Any = None
 
     @classmethod
     def of(
@@ -137,6 +143,7 @@ class QPProblem:
         n = problem.H.shape[0]
         problem.box_lower, problem.box_upper = problem.lower[:n], problem.upper[:n]
         problem.c = problem.upper[n:]
+        problem.reuse, problem.workspace = False, None  # solved once
         return problem
 
 
@@ -188,7 +195,7 @@ class QPSolver:
             n = H.shape[0]
             x = self._solve(H, f, lower[:n], upper[:n], A, upper[n:])
         else:
-            x = self._solve(H, f, A, upper, lower)
+            x = self._solve(problem)
         if x is None or (not self._finite and not np.all(np.isfinite(x))):
             return None
         return x
@@ -216,20 +223,30 @@ class QPSolver:
     @staticmethod
     def _daqp() -> Callable[..., Array | None]:
         try:
-            from daqp import solve
+            from daqp import Model, solve
         except ImportError:  # pragma: no cover - daqp is a dependency
             raise MissingExtra("the QP solver daqp is not installed: pip install daqp") from None
 
         senses: dict[int, NDArray[np.int32]] = {}
 
-        def run(H: Array, f: Array, A: Array, upper: Array, lower: Array) -> Array | None:
-            # the box as daqp's simple bounds (the first entries), the rows after them
+        def run(problem: QPProblem) -> Array | None:
+            # the box as daqp's simple bounds (the first entries), the rows after them; the
+            # arrays C-contiguous (QPProblem's own, or made so by QPProblem.of)
+            H, f, A, upper, lower = problem.H, problem.f, problem.A, problem.upper, problem.lower
             n = upper.shape[0]
             sense = senses.get(n)
             if sense is None:
                 sense = senses[n] = np.zeros(n, dtype=np.int32)
-            # C-contiguous arrays (QPProblem's own, or made so by solve)
-            x, _, exitflag, _ = solve(H, f, A, upper, lower, sense)
+            if not problem.reuse:
+                x, _, exitflag, _ = solve(H, f, A, upper, lower, sense)
+                return x if exitflag >= 1 else None
+            model = problem.workspace
+            if model is None:  # the problem's own daqp workspace, set up once
+                model = problem.workspace = Model()
+                model.setup(H, f, A, upper, lower, sense)
+            else:  # daqp's update takes no empty A: None keeps it
+                model.update(H, f, A if A.shape[0] else None, upper, lower)
+            x, _, exitflag, _ = model.solve()
             return x if exitflag >= 1 else None
 
         return run

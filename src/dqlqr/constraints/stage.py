@@ -173,7 +173,10 @@ class ConstraintStage:
             else []
         )
         # the QP's arrays, written in place each solved step (the rows where they are made)
-        self._qp = QPProblem(robot.nv, Pa)
+        # per run (a solver's workspace in it follows that run's steps alone), made when
+        # first solved
+        self._qps: list[QPProblem | None] = [None] * m
+        self._Pa = Pa
         # far from every position limit (each joint more than 2 qdot_max,i tau / gamma inside
         # both), the box is the velocity box alone, exactly: (q_max,i - q_i) gamma / tau >=
         # 2 qdot_max,i (1 - 3 eps) > qdot_max,i, and the next sample stays inside, so nothing
@@ -187,7 +190,8 @@ class ConstraintStage:
         self._far_lo = [low + 2.0 * v / self._g for low, v in zip(self._lo, self._top, strict=True)]
         self._far_hi = [top - 2.0 * v / self._g for top, v in zip(self._hi, self._top, strict=True)]
         self._far = list(zip(self._far_lo, self._far_hi, strict=True))
-        self._box_is_velocity = False  # whether the stacked bounds hold the velocity box now
+        # per run, whether its problem's stacked bounds hold the velocity box now
+        self._box_is_velocity = [False] * m
 
     # ------------------------------------------------------------------ the step
 
@@ -384,7 +388,10 @@ class ConstraintStage:
         prev = self.qdot_prev[i].tolist() if self._da is not None else vl
         hold, speed = self._joints_hold(ql, vl, prev)
         hold = hold or self.scale
-        qp = self._qp
+        qp = self._qps[i]
+        if qp is None:
+            qp = self._qps[i] = QPProblem(self.nv, self._Pa)
+            self._box_is_velocity[i] = False
         A, c = qp.A, qp.c  # the rows, made below where they are needed
         d: list[float] | None = None
         if self.avoids:
@@ -414,12 +421,12 @@ class ConstraintStage:
         if near:
             lo, hi, relaxed = self._box(ql, prev, joints)
             box_lower[:], box_upper[:] = lo, hi
-            self._box_is_velocity = False
+            self._box_is_velocity[i] = False
         else:
             relaxed = 0
-            if not self._box_is_velocity:
+            if not self._box_is_velocity[i]:
                 box_lower[:], box_upper[:] = self._neg_top, self._vmax
-                self._box_is_velocity = True
+                self._box_is_velocity[i] = True
         H, f = self.objective(N, b, (qp.H, qp.f), posture)
         x = self.solver.solve_problem(qp)
         if x is None:

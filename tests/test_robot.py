@@ -591,3 +591,25 @@ def test_batched_rows_do_not_depend_on_their_batch_mates(robot: Robot) -> None:
     h5, J5 = robot.pose_and_jacobian_many(Q[30:35])
     np.testing.assert_array_equal(h5, H[30:35])
     np.testing.assert_array_equal(J5, J[30:35])
+
+
+def test_a_pickled_robot_keeps_its_kinematics_not_its_meshes() -> None:
+    """Pickling (multiprocessing, joblib) leaves the geometry models out: the UR5's were 187 MB
+    and 10 s; the kinematics are the same bits, and the spec loads the meshes again."""
+    import pickle
+
+    robot = load_robot("ur5")
+    assert robot.visual_model is not None and int(robot.visual_model.ngeoms) > 0
+    blob = pickle.dumps(robot)
+    assert len(blob) < 1_000_000
+    back = pickle.loads(blob)
+    assert back.visual_model is None and back.collision_model is None
+    assert "not pickled" in (back.visual_error or "")
+    q = np.random.default_rng(5).uniform(-2.0, 2.0, (9, robot.nq))
+    for qi in q:
+        for a, b in zip(robot.pose_and_jacobian(qi), back.pose_and_jacobian(qi), strict=True):
+            np.testing.assert_array_equal(a, b)
+    for a, b in zip(robot.pose_and_jacobian_many(q), back.pose_and_jacobian_many(q), strict=True):
+        np.testing.assert_array_equal(a, b)
+    again = robot_from_spec(back.spec())
+    assert int(again.visual_model.ngeoms) == int(robot.visual_model.ngeoms)

@@ -64,6 +64,12 @@ class Robot:
     Build one with :func:`load_robot`. ``model``/``data`` are Pinocchio's; ``visual_model`` and
     ``collision_model`` (may be ``None``) are used for playback; ``visual_error`` says why a
     URDF's meshes could not be loaded (playback then draws joint frames).
+
+    **Pickling** (``multiprocessing``, joblib, a Dask task of your own) keeps everything but
+    the meshes: Pinocchio's geometry models of an example-robot-data arm pickle to 187 MB (UR5)
+    and 255 MB (Panda) in 10-16 s, the rest to about 0.2 MB. An unpickled robot computes the
+    same kinematics, bit for bit, with ``visual_model`` and ``collision_model`` None and
+    ``visual_error`` saying so; ``robot_from_spec(robot.spec())`` loads them again.
     """
 
     model: Any
@@ -116,6 +122,22 @@ class Robot:
             for d in range(self.model.joints[j].nv)
         }
         self._off_chain = np.array([v for v in range(self.nv) if v not in carried], dtype=np.intp)
+
+    def __getstate__(self) -> dict[str, Any]:
+        """What a pickle keeps: all but the geometry models (class docstring), and none of the
+        caches (the batched kinematics' forests are built again when first used)."""
+        state = dict(self.__dict__)
+        if state.get("visual_model") is not None or state.get("collision_model") is not None:
+            state["visual_model"] = state["collision_model"] = None
+            state["visual_error"] = (
+                "the meshes are not pickled with the robot (hundreds of MB); "
+                "dqlqr.robot.robot_from_spec(robot.spec()) loads them again"
+            )
+        state["_forests"] = {}
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
 
     # ----------------------------------------------------------------- description
 

@@ -35,6 +35,7 @@ release = version = dqlqr.__version__
 extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.mathjax",
+    "sphinx-mathjax-offline",  # MathJax copied into the site: equations render offline too
     "numpydoc",
     "myst_nb",  # MyST Markdown pages and the notebooks (it includes myst_parser)
     "sphinx_click",

@@ -33,9 +33,10 @@ from dqlqr.control import AffineLaw, Controller, Pseudoinverse
 from dqlqr.errors import InputError
 from dqlqr.planner.dynamics import ModelledDisturbance
 from dqlqr.planner.schedule import Schedule
-from dqlqr.planner.solvers import plan_window
+from dqlqr.planner.solvers import WindowTerms, plan_window
 from dqlqr.planner.spline import ScheduleSpline
 from dqlqr.planner.stiffness import check_step
+from dqlqr.streaming import StreamingReference
 from dqlqr.trajectory import Trajectory
 from dqlqr.weights import Weights
 
@@ -112,6 +113,13 @@ class RecedingHorizon:
         self._pending: dict[int, Future[tuple[Schedule, ScheduleSpline | None]]] = {}
         self._pool: ThreadPoolExecutor | None = None
         self.last = (self.n_horizon - 1) // self.n_replan
+        # the euler data of the grid points, shared by the overlapping windows (not for a
+        # stream, whose samples move as more arrive; nor for a reference that ends before
+        # the horizon, whose windows fail where they reach past its end)
+        self._terms: WindowTerms | None = None
+        covers = trajectory.duration is None or self.horizon <= trajectory.duration * (1 + 1e-9)
+        if solver == "euler" and covers and not isinstance(trajectory, StreamingReference):
+            self._terms = WindowTerms(trajectory, weights, self.step, self.n_horizon, disturbance)
 
     def index(self, t: float) -> int:
         """The replan ``j`` whose window plays at time ``t``: ``floor(t / R)``."""
@@ -119,10 +127,13 @@ class RecedingHorizon:
         return min(max(j, 0), self.last)
 
     def plan(self, j: int) -> Schedule:
-        """Window ``j``: Eq. (13) over ``[j R, min(j R + W, t_f)]`` (grid steps, exactly)."""
+        """Window ``j``: Eq. (13) over ``[j R, min(j R + W, t_f)]`` (grid steps, exactly); with
+        euler from the data the windows share (:class:`~dqlqr.planner.solvers.WindowTerms`)."""
         first = j * self.n_replan
         last = min(first + self.n_window, self.n_horizon)
         self.replans += 1
+        if self._terms is not None:
+            return self._terms.plan(first, last)
         return plan_window(
             self.trajectory,
             self.weights,

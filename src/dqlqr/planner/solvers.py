@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import math
+import threading
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
@@ -235,7 +236,7 @@ def plan_window(
     h_d, dh_d = trajectory.sample(t)
     with np.errstate(over="ignore", invalid="ignore"):
         if solver == "euler":
-            P_up, xis = _euler(h_d, dh_d, t, disturbance, [weights], step)
+            P_up, xis = _euler(m, _sampled(t, h_d, dh_d, disturbance, step), [weights], step)
             P_up, xi = P_up[0], xis[0]
         else:
             A, c = error_dynamics_on(t, h_d, dh_d, disturbance)
@@ -245,11 +246,31 @@ def plan_window(
             P, xi = _rk4(A, c, Q, Rinv, Am, cm, weights.q.at(tm), _inverse(weights.r.at(tm)),
                          weights.S, step)  # fmt: skip
             P_up = P[:, IU0, IU1]
+    rinv_const, rinv_up = _rinv_parts(weights, t)
+    return _window_schedule(
+        t, start, end, P_up, xi, solver, step, weights.describe(), rinv_const, rinv_up
+    )
+
+
+def _window_schedule(
+    t: Array,
+    start: float,
+    end: float,
+    P_up: Array,
+    xi: Array,
+    solver: str,
+    step: float,
+    weights_meta: Any,
+    rinv_const: Array | None,
+    rinv_up: Array | None,
+) -> Schedule:
+    """The schedule of a window on the grid ``t`` (checked finite), its times from ``start``."""
     if not (np.isfinite(P_up).all() and np.isfinite(xi).all()):
         raise RunError(
             f"solver {solver!r} diverged in the window [{start:g}, {end:g}] s: P or xi is not "
             f"finite; the Riccati equation is too stiff for this step ({step:g} s)"
         )
+    m = t.size - 1
     meta = {
         "format_version": FORMAT_VERSION,
         "solver": solver,
@@ -257,11 +278,97 @@ def plan_window(
         "horizon": m * step,
         "n_steps": m,
         "window": [float(start), float(end)],
-        "weights": weights.describe(),
+        "weights": weights_meta,
     }
-    rinv_const, rinv_up = _rinv_parts(weights, t)
     rel = np.asarray(t - start, dtype=np.float64)
     return Schedule.from_upper(rel, P_up, xi, rinv_const, rinv_up, meta)
+
+
+class WindowTerms:
+    r"""What the receding-horizon windows on one grid share, computed once per grid point.
+
+    Windows replanned every ``R`` overlap in all but ``R`` of their steps, and the euler
+    recursion's data at a grid point ``i`` (``t_i = i step``) do not depend on the window:
+    the first eight rows of ``tau A_a(t_i) + I/2`` (from the reference and the disturbance)
+    and ``tau Q(t_i)``. They are computed :attr:`chunk` points at a time when a window first
+    asks for them (never past the horizon point ``n``) and dropped once they are behind the
+    window asked for; the weights' description and a constant ``R^{-1}`` once. :meth:`plan` is
+    then :func:`plan_window` (``"euler"``) over the grid points ``first .. last``, with the
+    times ``t_i = i step`` of the full-horizon grid (:func:`plan_window`'s ``start + k step``
+    may differ from them in the last bit). Safe to call from several threads.
+
+    Only for a reference whose samples do not change: a
+    :class:`~dqlqr.streaming.StreamingReference`'s spline moves near its newest sample as
+    samples arrive, so its windows are planned by :func:`plan_window` from fresh samples.
+    """
+
+    #: Grid points computed at once.
+    chunk = 256
+
+    def __init__(
+        self,
+        trajectory: Trajectory,
+        weights: Weights,
+        step: float,
+        n: int,
+        disturbance: ModelledDisturbance | None = None,
+    ) -> None:
+        self.trajectory, self.weights, self.disturbance = trajectory, weights, disturbance
+        self.step, self.n = float(step), int(n)
+        self._meta = weights.describe()
+        self._rinv_const = _inverse(weights.r.values[0]) if weights.r.is_constant else None
+        self._chunks: dict[int, tuple[Array, Array, Array]] = {}
+        self._lock = threading.Lock()
+
+    def _chunk(self, c: int) -> tuple[Array, Array, Array]:
+        """Grid points ``c chunk .. (c + 1) chunk - 1`` (up to ``n``): ``t``, rows, ``tau Q``."""
+        if c not in self._chunks:
+            lo = c * self.chunk
+            t: Array = np.asarray(
+                np.arange(lo, min(lo + self.chunk, self.n + 1)) * self.step, dtype=np.float64
+            )
+            h_d, dh_d = self.trajectory.sample(t)
+            A, cc = error_dynamics_on(t, h_d, dh_d, self.disturbance)
+            tq: Array = np.multiply(self.weights.q.at(t), self.step)
+            self._chunks[c] = (t, euler_rows(A, cc, self.step), tq)
+        return self._chunks[c]
+
+    def window(self, first: int, last: int) -> tuple[Array, Array, Array]:
+        """``t``, rows and ``tau Q`` at the grid points ``first .. last`` (new arrays)."""
+        if not 0 <= first < last <= self.n:
+            raise InputError.about(
+                "window", f"expected grid points 0 <= first < last <= {self.n}, got {first}, {last}"
+            )
+        k = self.chunk
+        with self._lock:
+            for old in [c for c in self._chunks if (c + 1) * k <= first]:
+                del self._chunks[old]
+            parts = [self._chunk(c) for c in range(first // k, last // k + 1)]
+        lo = first - (first // k) * k
+        out = tuple(
+            np.concatenate([p[i] for p in parts])[lo : lo + last - first + 1] for i in range(3)
+        )
+        return out[0], out[1], out[2]
+
+    def plan(self, first: int, last: int) -> Schedule:
+        """Eq. (13) by euler over the grid points ``first .. last`` from ``P = S``, ``xi = 0``."""
+        t, rows, tq = self.window(first, last)
+
+        def data(lo: int, hi: int) -> tuple[Array, Array, Array | None]:
+            return rows[lo + 1 : hi + 1], t[lo + 1 : hi + 1], tq[lo + 1 : hi + 1]
+
+        m = last - first
+        with np.errstate(over="ignore", invalid="ignore"):
+            P_up, xis = _euler(m, data, [self.weights], self.step)
+        rinv_const, rinv_up = (
+            (self._rinv_const, None)
+            if self._rinv_const is not None
+            else _rinv_parts(self.weights, t)
+        )
+        return _window_schedule(
+            t, first * self.step, last * self.step, P_up[0], xis[0], "euler", self.step,
+            self._meta, rinv_const, rinv_up,
+        )  # fmt: skip
 
 
 def plan_many(
@@ -330,7 +437,7 @@ def _plan_many(
     results: list[tuple[Array, Array]] = []
     with np.errstate(over="ignore", invalid="ignore"):
         if solver == "euler":
-            P_up, xis = _euler(h_d, dh_d, t, disturbance, weights, step)
+            P_up, xis = _euler(n, _sampled(t, h_d, dh_d, disturbance, step), weights, step)
             results = [(P_up[i], xis[i]) for i in range(len(weights))]
         elif solver == "rk4":
             A, c = error_dynamics_on(t, h_d, dh_d, disturbance)
@@ -384,11 +491,39 @@ def _rinv_parts(w: Weights, t: Array) -> tuple[Array | None, Array | None]:
     return None, out
 
 
+#: The data of the euler steps ``k = lo .. hi - 1`` of a grid (the points ``k + 1``), asked for a
+#: block at a time as ``data(lo, hi)``: the first eight rows of ``tau A_a + I/2`` ``(m, 8, 9)``,
+#: the times ``(m,)`` and, for a single weight when known, ``tau Q`` there ``(m, 8, 8)`` (else
+#: None: evaluated from the weights).
+EulerData = Callable[[int, int], tuple[Array, Array, Array | None]]
+
+
+def euler_rows(A: Array, c: Array, step: float) -> Array:
+    """The first eight rows of ``tau A_a + I/2`` ``(m, 8, 9)`` from ``A`` ``(m, 8, 8)``, ``c``
+    ``(m, 8)`` (:func:`_euler`)."""
+    aa = np.empty((A.shape[0], 8, 9))
+    np.multiply(A, step, out=aa[:, :, :8])
+    aa[:, :, :8] += _HALF_EYE8
+    np.multiply(c, step, out=aa[:, :, 8])
+    return aa
+
+
+def _sampled(
+    t: Array, h_d: Array, dh_d: Array, disturbance: ModelledDisturbance | None, step: float
+) -> EulerData:
+    """:data:`EulerData` from the reference samples on the grid ``t``."""
+
+    def data(lo: int, hi: int) -> tuple[Array, Array, Array | None]:
+        sl = slice(lo + 1, hi + 1)
+        A, c = error_dynamics_on(t[sl], h_d[sl], dh_d[sl], disturbance)
+        return euler_rows(A, c, step), t[sl], None
+
+    return data
+
+
 def _euler(
-    h_d: Array,
-    dh_d: Array,
-    t: Array,
-    disturbance: ModelledDisturbance | None,
+    n: int,
+    data: EulerData,
     weights: list[Weights],
     step: float,
 ) -> tuple[Array, Array]:
@@ -408,12 +543,12 @@ def _euler(
     one 9x9 product a step. The weights run side by side (a leading batch
     axis), each run's arithmetic its own: a schedule does not depend on the weights beside it
     (a diagonal ``R^{-1}`` scales rows, which is what the product with it gives, bit for bit).
-    The reference and weights enter a block of steps at a time, the block short enough that
-    the per-run data of a block stay within :data:`_EULER_BLOCK_BYTES`.
+    The grid has ``n`` steps; its data (:data:`EulerData`) enter a block of steps at a time,
+    the block short enough that the per-run data of a block stay within
+    :data:`_EULER_BLOCK_BYTES`.
 
-    Returns ``P`` upper triangles ``(B, N + 1, 36)`` and ``xi`` ``(B, N + 1, 8)``.
+    Returns ``P`` upper triangles ``(B, n + 1, 36)`` and ``xi`` ``(B, n + 1, 8)``.
     """
-    n = t.size - 1
     nb = len(weights)
     P_up = np.empty((nb, n + 1, 36))
     xis = np.empty((nb, n + 1, 8))
@@ -451,20 +586,18 @@ def _euler(
     mat[:, 8, 8] = 0.5
     top = mat[:, :8, :]
     y = np.empty((nb, 9, 9))
+    mul, sub, add, dot = np.multiply, np.subtract, np.add, np.dot
     hi = n
     while hi > 0:
         lo = max(hi - block, 0)
         m = hi - lo
-        data = slice(lo + 1, hi + 1)  # the data at k + 1 for P_k, k = lo .. hi - 1
-        tc = t[data]
-        A, c = error_dynamics_on(tc, h_d[data], dh_d[data], disturbance)
-        aa = np.empty((m, 8, 9))  # the first eight rows of tau Aa + I/2
-        np.multiply(A, step, out=aa[:, :, :8])
-        aa[:, :, :8] += _HALF_EYE8
-        np.multiply(c, step, out=aa[:, :, 8])
+        aa, tc, tq = data(lo, hi)  # aa[j]: the first eight rows of tau Aa + I/2 for P_{lo + j}
         qa = np.zeros((len(q_list), m, 9, 9))  # tau Qa of each distinct Q
-        for u, v in enumerate(q_list):
-            np.multiply(v.q.at(tc), step, out=qa[u, :, :8, :8])
+        if tq is not None and shared_q:
+            qa[0, :, :8, :8] = tq
+        else:
+            for u, v in enumerate(q_list):
+                np.multiply(v.q.at(tc), step, out=qa[u, :, :8, :8])
         if not shared_q:
             qa = np.ascontiguousarray(np.swapaxes(qa[q_of], 0, 1))  # (m, B, 9, 9)
         if not r_const:
@@ -473,18 +606,31 @@ def _euler(
             )  # (m, B, 8, 8)
         if nb == 1:
             # one weight (a plan, a receding-horizon window): the same arithmetic on 2-d views,
-            # the same bits, without the batched matmul's fixed cost (a third of a step here)
+            # the same bits, without the batched matmul's fixed cost (a third of a step here);
+            # the views of each step made by iterating (in C), the products by np.dot
             p1, top1, mat1, y1 = p[0], top[0], mat[0], y[0]
-            for j in range(m - 1, -1, -1):
-                if rinv_rows is not None:
-                    np.multiply(rinv_rows[0], p1[:8], out=top1)
-                else:
-                    np.matmul(half_rinv[0] if r_const else half_rinv_c[j, 0], p1[:8], out=top1)
-                np.subtract(aa[j], top1, out=top1)
-                np.matmul(p1, mat1, out=y1)
-                p1 = buf[j, 0]
-                np.add(y1, y1.T, out=p1)
-                p1 += qa[0, j]
+            y1t, p8 = y1.T, p1[:8]
+            steps = zip(
+                aa[::-1], qa[0, ::-1], buf[m - 1 :: -1, 0], buf[m - 1 :: -1, 0, :8], strict=True
+            )
+            if rinv_rows is not None:
+                rows = rinv_rows[0]
+                for a_j, q_j, out, out8 in steps:
+                    mul(rows, p8, out=top1)
+                    sub(a_j, top1, out=top1)
+                    dot(p1, mat1, out=y1)
+                    add(y1, y1t, out=out)
+                    out += q_j
+                    p1, p8 = out, out8
+            else:
+                hr = itertools.repeat(half_rinv[0], m) if r_const else half_rinv_c[::-1, 0]
+                for (a_j, q_j, out, out8), r_j in zip(steps, hr, strict=True):
+                    dot(r_j, p8, out=top1)
+                    sub(a_j, top1, out=top1)
+                    dot(p1, mat1, out=y1)
+                    add(y1, y1t, out=out)
+                    out += q_j
+                    p1, p8 = out, out8
         else:
             for j in range(m - 1, -1, -1):
                 if rinv_rows is not None:

@@ -7,7 +7,12 @@ the window's 501 points, the paper's Euler recursion backwards over it, the sche
 at windows spread over the paper's 3 s horizon, BLAS on one thread. Taking turns with it, the
 full-horizon plan of the same scenario (3000 steps), so that a loaded machine shows as both
 slowing down together. Printed: median, p99 and max of the replans, and the share of a replan
-period of 10 ms and of 1 ms (a replan every cycle) one median replan takes.
+period of 10 ms and of 1 ms (a replan every cycle) one median replan takes; then the pieces of
+a replan: the views of the grid-point data the windows share (``RecedingHorizon.terms``), a
+fill of :attr:`~dqlqr.planner.solvers.WindowTerms.chunk` new points (windows 50 steps apart,
+as here, need one every fifth window or so; replanned every step, every 256th), and the floor
+of the recursion: the four numpy calls of one euler step on 9x9 arrays, timed alone, times the
+steps.
 
 Target: median replan <= 5 ms.
 """
@@ -63,7 +68,63 @@ def main() -> None:
         f"({full / scn.n_steps * 1e3:.2f} us a step; the replan {med / n * 1e3:.2f} us a step)"
     )
     print(f"share of the replan period: {med / 10:.0%} of 10 ms, {med / 1:.0%} of 1 ms")
+    pieces(rh, starts, n)
     print(verdict(med / 5.0, 1.0, "median replan / 5 ms"))
+
+
+def pieces(rh: RecedingHorizon, starts: np.ndarray, n: int) -> None:
+    """Print the shared data's share of a replan and the numpy floor of its recursion."""
+    terms = rh.terms
+    if terms is None:
+        return
+    with pin_blas():
+        views = []
+        for j in starts:
+            first = int(j) * rh.n_replan
+            t0 = time.perf_counter()
+            terms.window(first, min(first + rh.n_window, rh.n_horizon))
+            views.append(time.perf_counter() - t0)
+        fills = []
+        for _ in range(5):
+            fresh = type(terms)(rh.trajectory, rh.weights, rh.step, rh.n_horizon)
+            t0 = time.perf_counter()
+            fresh.window(0, 1)
+            fills.append(time.perf_counter() - t0)
+        # one euler step of the scaled recursion (dqlqr.planner.solvers._euler): 4 calls
+        rng = np.random.default_rng(0)
+        z, mat, q = rng.normal(size=(3, 9, 9))
+        a, top, y, out = (
+            rng.normal(size=(8, 9)),
+            np.empty((8, 9)),
+            np.empty((9, 9)),
+            np.empty((9, 9)),
+        )
+        yt, z8 = y.T, z[:8]
+        calls = {
+            "subtract": lambda: np.subtract(a, z8, out=top),
+            "dot": lambda: np.dot(z, mat, out=y),
+            "add Y + Y^T": lambda: np.add(y, yt, out=out),
+            "+= Q": lambda: out.__iadd__(q),
+        }
+        floor = {}
+        for name, call in calls.items():
+            best = []
+            for _ in range(5):
+                t0 = time.perf_counter()
+                for _ in range(2000):
+                    call()
+                best.append((time.perf_counter() - t0) / 2000)
+            floor[name] = min(best) * 1e6
+    step_us = sum(floor.values())
+    print(
+        f"pieces: the shared data's views {statistics.median(views) * 1e3:.3f} ms a window; a fill "
+        f"of {terms.chunk} new points {statistics.median(fills) * 1e3:.2f} ms"
+    )
+    print(
+        "floor of the recursion: "
+        + ", ".join(f"{k} {v:.2f}" for k, v in floor.items())
+        + f" us: {step_us:.2f} us a step, {step_us * n / 1e3:.2f} ms for {n} steps"
+    )
 
 
 if __name__ == "__main__":

@@ -75,6 +75,10 @@ class RecedingHorizon:
     ----------
     replans
         How many windows were planned.
+    terms
+        The euler data the windows share (:class:`~dqlqr.planner.solvers.WindowTerms`), or
+        None (``"rk4"``, a :class:`~dqlqr.streaming.StreamingReference`, or a reference that
+        ends before the horizon: each window samples its own).
     """
 
     def __init__(
@@ -116,10 +120,10 @@ class RecedingHorizon:
         # the euler data of the grid points, shared by the overlapping windows (not for a
         # stream, whose samples move as more arrive; nor for a reference that ends before
         # the horizon, whose windows fail where they reach past its end)
-        self._terms: WindowTerms | None = None
+        self.terms: WindowTerms | None = None
         covers = trajectory.duration is None or self.horizon <= trajectory.duration * (1 + 1e-9)
         if solver == "euler" and covers and not isinstance(trajectory, StreamingReference):
-            self._terms = WindowTerms(trajectory, weights, self.step, self.n_horizon, disturbance)
+            self.terms = WindowTerms(trajectory, weights, self.step, self.n_horizon, disturbance)
 
     def index(self, t: float) -> int:
         """The replan ``j`` whose window plays at time ``t``: ``floor(t / R)``."""
@@ -132,8 +136,8 @@ class RecedingHorizon:
         first = j * self.n_replan
         last = min(first + self.n_window, self.n_horizon)
         self.replans += 1
-        if self._terms is not None:
-            return self._terms.plan(first, last)
+        if self.terms is not None:
+            return self.terms.plan(first, last)
         return plan_window(
             self.trajectory,
             self.weights,

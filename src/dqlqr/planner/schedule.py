@@ -221,10 +221,13 @@ class Schedule:
                 self._rinv_scalar = rho
         self._rinv_upper = rinv_upper
         self.meta = meta
-        # k_k = R_k^-1 xi_k, so that a command is one matvec and one add
-        self._ff = np.empty_like(self.xi)
-        for sl in chunks(self.t.size):
-            self._ff[sl] = (self._rinv(sl) @ self.xi[sl, :, None])[..., 0]
+        # k_k = R_k^-1 xi_k, so that a command is one matvec and one add (rho xi: the same bits)
+        if self._rinv_scalar is not None:
+            self._ff = self._rinv_scalar * self.xi
+        else:
+            self._ff = np.empty_like(self.xi)
+            for sl in chunks(self.t.size):
+                self._ff[sl] = (self._rinv(sl) @ self.xi[sl, :, None])[..., 0]
         for a in (self.t, self._P_upper, self.xi, self._ff, self._rinv_const, self._rinv_upper):
             if a is not None:
                 a.setflags(write=False)

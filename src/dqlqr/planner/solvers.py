@@ -290,12 +290,13 @@ class WindowTerms:
     Windows replanned every ``R`` overlap in all but ``R`` of their steps, and the euler
     recursion's data at a grid point ``i`` (``t_i = i step``) do not depend on the window:
     the first eight rows of ``tau A_a(t_i) + I/2`` (from the reference and the disturbance)
-    and ``tau Q(t_i)``. They are computed :attr:`chunk` points at a time when a window first
-    asks for them (never past the horizon point ``n``) and dropped once they are behind the
-    window asked for; the weights' description and a constant ``R^{-1}`` once. :meth:`plan` is
-    then :func:`plan_window` (``"euler"``) over the grid points ``first .. last``, with the
-    times ``t_i = i step`` of the full-horizon grid (:func:`plan_window`'s ``start + k step``
-    may differ from them in the last bit). Safe to call from several threads.
+    and ``tau Q(t_i)``. They are computed when a window first asks for them, at least
+    :attr:`chunk` points at a time (never past the horizon point ``n``), and dropped once they
+    are behind the window asked for; the weights' description and a constant ``R^{-1}`` once.
+    :meth:`plan` is then :func:`plan_window` (``"euler"``) over the grid points
+    ``first .. last``, with the times ``t_i = i step`` of the full-horizon grid
+    (:func:`plan_window`'s ``start + k step`` may differ from them in the last bit). Safe to
+    call from several threads.
 
     Only for a reference whose samples do not change: a
     :class:`~dqlqr.streaming.StreamingReference`'s spline moves near its newest sample as
@@ -317,38 +318,43 @@ class WindowTerms:
         self.step, self.n = float(step), int(n)
         self._meta = weights.describe()
         self._rinv_const = _inverse(weights.r.values[0]) if weights.r.is_constant else None
-        self._chunks: dict[int, tuple[Array, Array, Array]] = {}
+        # the grid points base .. base + len - 1 computed so far: t, rows, tau Q; replaced,
+        # never written, so that a window planned meanwhile keeps its views
+        empty = np.empty(0)
+        self._have: tuple[int, Array, Array, Array] = (0, empty, empty.reshape(0, 8, 9),
+                                                        empty.reshape(0, 8, 8))  # fmt: skip
         self._lock = threading.Lock()
 
-    def _chunk(self, c: int) -> tuple[Array, Array, Array]:
-        """Grid points ``c chunk .. (c + 1) chunk - 1`` (up to ``n``): ``t``, rows, ``tau Q``."""
-        if c not in self._chunks:
-            lo = c * self.chunk
-            t: Array = np.asarray(
-                np.arange(lo, min(lo + self.chunk, self.n + 1)) * self.step, dtype=np.float64
-            )
-            h_d, dh_d = self.trajectory.sample(t)
-            A, cc = error_dynamics_on(t, h_d, dh_d, self.disturbance)
-            tq: Array = np.multiply(self.weights.q.at(t), self.step)
-            self._chunks[c] = (t, euler_rows(A, cc, self.step), tq)
-        return self._chunks[c]
+    def _points(self, lo: int, hi: int) -> tuple[Array, Array, Array]:
+        """``t``, rows and ``tau Q`` at the grid points ``lo .. hi - 1``."""
+        t: Array = np.asarray(np.arange(lo, hi) * self.step, dtype=np.float64)
+        h_d, dh_d = self.trajectory.sample(t)
+        A, c = error_dynamics_on(t, h_d, dh_d, self.disturbance)
+        tq: Array = np.multiply(self.weights.q.at(t), self.step)
+        return t, euler_rows(A, c, self.step), tq
 
     def window(self, first: int, last: int) -> tuple[Array, Array, Array]:
-        """``t``, rows and ``tau Q`` at the grid points ``first .. last`` (new arrays)."""
+        """``t``, rows and ``tau Q`` at the grid points ``first .. last`` (read-only views)."""
         if not 0 <= first < last <= self.n:
             raise InputError.about(
                 "window", f"expected grid points 0 <= first < last <= {self.n}, got {first}, {last}"
             )
-        k = self.chunk
         with self._lock:
-            for old in [c for c in self._chunks if (c + 1) * k <= first]:
-                del self._chunks[old]
-            parts = [self._chunk(c) for c in range(first // k, last // k + 1)]
-        lo = first - (first // k) * k
-        out = tuple(
-            np.concatenate([p[i] for p in parts])[lo : lo + last - first + 1] for i in range(3)
-        )
-        return out[0], out[1], out[2]
+            base, *arrays = self._have
+            end = base + arrays[0].size
+            if first < base or last >= end:
+                if first < base or first >= end:  # a jump: start afresh from the window
+                    base, end, arrays = first, first, [a[:0] for a in arrays]
+                else:  # drop what is behind the window, add chunks up to its end
+                    arrays = [a[first - base :] for a in arrays]
+                    base = first
+                new = self._points(end, min(max(last + 1, end + self.chunk), self.n + 1))
+                arrays = [np.concatenate([a, b]) for a, b in zip(arrays, new, strict=True)]
+                for a in arrays:
+                    a.setflags(write=False)
+                self._have = (base, arrays[0], arrays[1], arrays[2])
+        sl = slice(first - base, last + 1 - base)
+        return arrays[0][sl], arrays[1][sl], arrays[2][sl]
 
     def plan(self, first: int, last: int) -> Schedule:
         """Eq. (13) by euler over the grid points ``first .. last`` from ``P = S``, ``xi = 0``."""
@@ -540,11 +546,20 @@ def _euler(
 
     .. math:: Y = P_a \bigl(\tau A_a + I/2 - \tfrac{\tau}{2} M P_a\bigr),
 
-    one 9x9 product a step. The weights run side by side (a leading batch
-    axis), each run's arithmetic its own: a schedule does not depend on the weights beside it
-    (a diagonal ``R^{-1}`` scales rows, which is what the product with it gives, bit for bit).
-    The grid has ``n`` steps; its data (:data:`EulerData`) enter a block of steps at a time,
-    the block short enough that the per-run data of a block stay within
+    one 9x9 product a step. With a constant diagonal ``R^{-1}`` (the paper's weights) the
+    recursion runs on the scaled ``Z = G P_a G``, ``G = diag(g)``, ``g_i^2 = (tau/2) R^{-1}_ii``
+    (``g_8^2 = g_0^2``), whose step needs no product with ``M``:
+
+    .. math:: Y_Z = Z \bigl(G^{-1} (\tau A_a + I/2) G - E Z\bigr), \qquad
+              Z_k = Y_Z + Y_Z^T + G \tau Q_a G, \qquad E = \mathrm{diag}(1, \dots, 1, 0),
+
+    and ``P_a = G^{-1} Z G^{-1}`` at the end (``G Y G = Y_Z``: the same recursion, rounded
+    differently; with ``R^{-1} = rho I`` the scale is one number ``tau rho / 2`` and
+    ``G^{-1} A_a G = A_a``). The weights run side by side (a leading batch axis), each run's
+    arithmetic its own: a schedule does not depend on the weights beside it (beside a run
+    that needs the product with ``M``, a scaled run's is with the identity, which gives its
+    rows, bit for bit). The grid has ``n`` steps; its data (:data:`EulerData`) enter a block of
+    steps at a time, the block short enough that the per-run data of a block stay within
     :data:`_EULER_BLOCK_BYTES`.
 
     Returns ``P`` upper triangles ``(B, n + 1, 36)`` and ``xi`` ``(B, n + 1, 8)``.
@@ -563,61 +578,81 @@ def _euler(
         else:
             q_of[i] = len(q_list)
             q_list.append(w)
-    shared_q = len(q_list) == 1
     r_const = all(w.r.is_constant for w in weights)
-    half_rinv = np.empty((0, 8, 8))
-    rinv_rows: Array | None = None  # a diagonal tau/2 R^-1, repeated along the rows it scales
-    if r_const:
-        half_rinv = np.stack([0.5 * step * _inverse(w.r.values[0]) for w in weights])
-        if not np.any(half_rinv[:, ~_EYE8]):
-            diagonal = np.diagonal(half_rinv, axis1=1, axis2=2)[:, :, None]
-            rinv_rows = np.ascontiguousarray(np.broadcast_to(diagonal, (nb, 8, 9)))
-    per_run = 1 + (0 if shared_q else 1) + (0 if r_const else 1)
+    # per run: the scale G G^T (ones when not scaled), G^-1 (.) G on the rows of tau Aa + I/2,
+    # and the tau/2 R^-1 of the runs that are not scaled (the identity for those that are)
+    sigma = np.ones((nb, 9, 9))
+    ratio = np.ones((nb, 8, 9))
+    half_rinv = np.empty((nb, 8, 8))
+    scaled = np.zeros(nb, dtype=bool)
+    for i, w in enumerate(weights):
+        if not w.r.is_constant:
+            continue
+        half_rinv[i] = 0.5 * step * _inverse(w.r.values[0])
+        if not np.any(half_rinv[i][~_EYE8]):
+            scaled[i] = True
+            g2 = np.append(np.diagonal(half_rinv[i]), half_rinv[i, 0, 0])
+            sigma[i] = np.sqrt(np.multiply.outer(g2, g2))  # exactly rho where all are rho
+            ratio[i] = np.sqrt(g2[None, :] / g2[:8, None])  # exactly 1 where all are equal
+            half_rinv[i] = np.eye(8)
+    product = not scaled.all()  # some run needs tau/2 R^-1 Pa (the others: I Z)
+    shared_rows = bool(np.all(ratio == 1.0))
+    shared_q = len(q_list) == 1 and bool(np.all(sigma == sigma[0]))
+    per_run = 1 + (0 if shared_q else 1) + (0 if r_const else 1) + (0 if shared_rows else 1)
     fits = _EULER_BLOCK_BYTES // (648 * (nb * per_run + len(q_list) + 1))
     block = min(CHUNK, n, max(16, fits))  # 16 steps at least: a block's own work is amortised
     buf = np.empty((block, nb, 9, 9))
-    state = np.zeros((nb, 9, 9))  # Pa at the end of the block being integrated
+    state = np.zeros((nb, 9, 9))  # Z at the end of the block being integrated
     for i, w in enumerate(weights):
         state[i, :8, :8] = w.S
     P_up[:, n] = state[:, IU0, IU1]
     xis[:, n] = 0.0
+    state *= sigma
     p = state
-    mat = np.zeros((nb, 9, 9))  # tau Aa + I/2 - tau/2 M Pa; its last row is (0, ..., 0, 1/2)
+    mat = np.zeros((nb, 9, 9))  # G^-1 (tau Aa + I/2) G - tau/2 G^-1 M G^-1 Z; last row (0, .., 1/2)
     mat[:, 8, 8] = 0.5
     top = mat[:, :8, :]
     y = np.empty((nb, 9, 9))
-    mul, sub, add, dot = np.multiply, np.subtract, np.add, np.dot
+    sigma_up, sigma_xi = sigma[:, IU0, IU1], sigma[:, :8, 8]
+    sub, add, dot = np.subtract, np.add, np.dot
     hi = n
     while hi > 0:
         lo = max(hi - block, 0)
         m = hi - lo
         aa, tc, tq = data(lo, hi)  # aa[j]: the first eight rows of tau Aa + I/2 for P_{lo + j}
-        qa = np.zeros((len(q_list), m, 9, 9))  # tau Qa of each distinct Q
-        if tq is not None and shared_q:
-            qa[0, :, :8, :8] = tq
+        if not shared_rows:
+            aa = aa[:, None] * ratio  # (m, B, 8, 9)
+        # G tau Qa G: (m, 9, 9) when the runs share it, else (m, B, 9, 9)
+        if shared_q:
+            qz = np.zeros((m, 9, 9))
+            if tq is None:
+                tq = np.multiply(q_list[0].q.at(tc), step)
+            np.multiply(tq, sigma[0, :8, :8], out=qz[:, :8, :8])
         else:
+            qa = np.zeros((len(q_list), m, 9, 9))  # tau Qa of each distinct Q
             for u, v in enumerate(q_list):
-                np.multiply(v.q.at(tc), step, out=qa[u, :, :8, :8])
-        if not shared_q:
-            qa = np.ascontiguousarray(np.swapaxes(qa[q_of], 0, 1))  # (m, B, 9, 9)
+                if tq is not None and len(q_list) == 1:
+                    qa[0, :, :8, :8] = tq
+                else:
+                    np.multiply(v.q.at(tc), step, out=qa[u, :, :8, :8])
+            qz = np.swapaxes(qa[q_of], 0, 1) * sigma
         if not r_const:
-            half_rinv_c = np.stack(
-                [0.5 * step * _inverse(w.r.at(tc)) for w in weights], axis=1
-            )  # (m, B, 8, 8)
+            half_rinv_c = np.empty((m, nb, 8, 8))
+            for i, w in enumerate(weights):
+                half_rinv_c[:, i] = np.eye(8) if scaled[i] else 0.5 * step * _inverse(w.r.at(tc))
         if nb == 1:
             # one weight (a plan, a receding-horizon window): the same arithmetic on 2-d views,
             # the same bits, without the batched matmul's fixed cost (a third of a step here);
             # the views of each step made by iterating (in C), the products by np.dot
             p1, top1, mat1, y1 = p[0], top[0], mat[0], y[0]
             y1t, p8 = y1.T, p1[:8]
+            aa = aa if aa.ndim == 3 else aa[:, 0]
             steps = zip(
-                aa[::-1], qa[0, ::-1], buf[m - 1 :: -1, 0], buf[m - 1 :: -1, 0, :8], strict=True
+                aa[::-1], qz[::-1], buf[m - 1 :: -1, 0], buf[m - 1 :: -1, 0, :8], strict=True
             )
-            if rinv_rows is not None:
-                rows = rinv_rows[0]
+            if not product:
                 for a_j, q_j, out, out8 in steps:
-                    mul(rows, p8, out=top1)
-                    sub(a_j, top1, out=top1)
+                    sub(a_j, p8, out=top1)
                     dot(p1, mat1, out=y1)
                     add(y1, y1t, out=out)
                     out += q_j
@@ -633,17 +668,20 @@ def _euler(
                     p1, p8 = out, out8
         else:
             for j in range(m - 1, -1, -1):
-                if rinv_rows is not None:
-                    np.multiply(rinv_rows, p[:, :8, :], out=top)
+                if not product:
+                    np.subtract(aa[j], p[:, :8, :], out=top)
                 else:
                     np.matmul(half_rinv if r_const else half_rinv_c[j], p[:, :8, :], out=top)
-                np.subtract(aa[j], top, out=top)
+                    np.subtract(aa[j], top, out=top)
                 np.matmul(p, mat, out=y)
                 p = buf[j]
                 np.add(y, y.transpose(0, 2, 1), out=p)
-                p += qa[0, j] if shared_q else qa[j]
+                p += qz[j]
         P_up[:, lo:hi] = np.swapaxes(buf[:m, :, IU0, IU1], 0, 1)
         xis[:, lo:hi] = np.swapaxes(buf[:m, :, :8, 8], 0, 1)
+        if scaled.any():  # P = Z / (g g^T)
+            P_up[:, lo:hi] /= sigma_up[:, None]
+            xis[:, lo:hi] /= sigma_xi[:, None]
         state[:] = buf[0]
         p = state
         hi = lo

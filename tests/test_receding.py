@@ -10,6 +10,7 @@ import pytest
 
 import dqlqr
 from dqlqr.errors import InputError, ScenarioError, TrajectoryError
+from dqlqr.planner.dynamics import error_dynamics
 from dqlqr.planner.receding import RecedingHorizon, RecedingLQRController
 from dqlqr.planner.solvers import plan_window
 from dqlqr.streaming import StreamingReference
@@ -205,3 +206,50 @@ def test_the_live_law_plans_each_window_once_the_next_one_ahead(short):
         G2, f2 = fresh.receding.spline_of(j).law_at_one(float(t))
         np.testing.assert_array_equal(G, G2)
         np.testing.assert_array_equal(f, f2)
+
+
+# ------------------------------------------------- the data the windows share (WindowTerms)
+
+
+def test_shared_window_data_give_the_windows_plan_window_gives(short):
+    """Each window from the grid points' shared data is plan_window's own (its times i step,
+    plan_window's start + k step, may differ in the last bit): to 1e-13, with the same meta;
+    going back and jumping ahead start the data afresh, and what is behind is dropped."""
+    rh = _receding(short, 0.5, 0.001).receding
+    assert rh.terms is not None
+    worst = 0.0
+    for j in (0, 1, 2, 37, 300, 301, 999, 10, 620, 500):
+        a = rh.plan(j)
+        first, last = j, min(j + 500, 1000)
+        b = plan_window(short.trajectory, short.weights, first * 0.001, last * 0.001, 0.001)
+        assert a.meta == b.meta and a.n_steps == b.n_steps == last - first
+        np.testing.assert_allclose(a.t, b.t, rtol=0, atol=1e-15)
+        for x, y in ((a.P_upper, b.P_upper), (a.xi, b.xi)):
+            worst = max(worst, float(np.abs(x - y).max() / max(np.abs(y).max(), 1e-300)))
+        t, rows, tq = rh.terms.window(first, last)
+        np.testing.assert_array_equal(t, np.arange(first, last + 1) * 0.001)
+        A, c = error_dynamics(*short.trajectory.sample(t))  # the rows of tau A_a + I/2
+        np.testing.assert_allclose(rows[:, :, :8], 0.001 * A + 0.5 * np.eye(8), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(rows[:, :, 8], 0.001 * c, rtol=0, atol=1e-18)
+        np.testing.assert_array_equal(tq, 0.001 * short.weights.q.at(t))
+        lo, hi = rh.terms.held
+        assert lo <= first and last <= hi <= 1000 and hi - lo <= 500 + 256, (j, lo, hi)
+    assert worst < 1e-13  # measured 1.7e-15 on the paper's 3 s
+
+
+def test_a_receding_run_from_the_shared_data_is_the_run_sampled_per_window(short):
+    shared = _receding(short, 0.25, 0.01)
+    alone = _receding(short, 0.25, 0.01)
+    alone.receding.terms = None  # each window samples its own reference (plan_window)
+    a, b = short.simulate(shared), short.simulate(alone)
+    np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a.q, b.q, rtol=0, atol=1e-12)
+    assert shared.receding.replans == alone.receding.replans == 100
+
+
+def test_no_shared_data_for_a_stream_or_rk4(short):
+    stream = StreamingReference()
+    w = dqlqr.Weights(s=0.0, q=1.0, r=0.001)
+    rh = RecedingHorizon(stream, w, window=0.5, replan=0.1, step=0.001, horizon=2.0)
+    assert rh.terms is None  # a stream's spline moves as samples arrive: sampled per window
+    assert _receding(short, 0.5, 0.01, solver="rk4").receding.terms is None

@@ -325,6 +325,12 @@ class WindowTerms:
                                                         empty.reshape(0, 8, 8))  # fmt: skip
         self._lock = threading.Lock()
 
+    @property
+    def held(self) -> tuple[int, int]:
+        """The grid points whose data are held, ``(first, last)`` (``last < first``: none)."""
+        base, t = self._have[:2]
+        return base, base + t.size - 1
+
     def _points(self, lo: int, hi: int) -> tuple[Array, Array, Array]:
         """``t``, rows and ``tau Q`` at the grid points ``lo .. hi - 1``."""
         t: Array = np.asarray(np.arange(lo, hi) * self.step, dtype=np.float64)

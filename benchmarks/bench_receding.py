@@ -7,7 +7,8 @@ the window's 501 points, the paper's Euler recursion backwards over it, the sche
 at windows spread over the paper's 3 s horizon, BLAS on one thread. Taking turns with it, the
 full-horizon plan of the same scenario (3000 steps), so that a loaded machine shows as both
 slowing down together. Printed: median, p99 and max of the replans, and the share of a replan
-period of 10 ms and of 1 ms (a replan every cycle) one median replan takes; then the pieces of
+period of 10 ms and of 1 ms (a replan every cycle) one median replan takes, and the replans'
+CPU time (``time.thread_time``: a loaded machine's waits left out); then the pieces of
 a replan: the views of the grid-point data the windows share (``RecedingHorizon.terms``), a
 fill of :attr:`~dqlqr.planner.solvers.WindowTerms.chunk` new points (windows 50 steps apart,
 as here, need one every fifth window or so; replanned every step, every 256th), and the floor
@@ -47,12 +48,14 @@ def main() -> None:
         rh.plan(0)
         scn.plan()
         replans: list[float] = []
+        cpus: list[float] = []
         fulls: list[float] = []
         for _ in range(args.repeats):
             for j in starts:
-                t0 = time.perf_counter()
+                c0, t0 = time.thread_time(), time.perf_counter()
                 rh.plan(int(j))
                 replans.append(time.perf_counter() - t0)
+                cpus.append(time.thread_time() - c0)
             t0 = time.perf_counter()
             scn.plan()
             fulls.append(time.perf_counter() - t0)
@@ -68,6 +71,11 @@ def main() -> None:
         f"({full / scn.n_steps * 1e3:.2f} us a step; the replan {med / n * 1e3:.2f} us a step)"
     )
     print(f"share of the replan period: {med / 10:.0%} of 10 ms, {med / 1:.0%} of 1 ms")
+    cpu = statistics.median(cpus) * 1e3
+    print(
+        f"its CPU time (the thread's, without the waits of a loaded machine): median {cpu:.2f} ms, "
+        f"p99 {float(np.percentile(cpus, 99)) * 1e3:.2f} ms ({cpu / 10:.0%} of 10 ms)"
+    )
     pieces(rh, starts, n)
     print(verdict(med / 5.0, 1.0, "median replan / 5 ms"))
 

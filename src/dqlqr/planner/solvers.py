@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import math
+import threading
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
@@ -235,7 +236,7 @@ def plan_window(
     h_d, dh_d = trajectory.sample(t)
     with np.errstate(over="ignore", invalid="ignore"):
         if solver == "euler":
-            P_up, xis = _euler(h_d, dh_d, t, disturbance, [weights], step)
+            P_up, xis = _euler(m, _sampled(t, h_d, dh_d, disturbance, step), [weights], step)
             P_up, xi = P_up[0], xis[0]
         else:
             A, c = error_dynamics_on(t, h_d, dh_d, disturbance)
@@ -245,11 +246,31 @@ def plan_window(
             P, xi = _rk4(A, c, Q, Rinv, Am, cm, weights.q.at(tm), _inverse(weights.r.at(tm)),
                          weights.S, step)  # fmt: skip
             P_up = P[:, IU0, IU1]
+    rinv_const, rinv_up = _rinv_parts(weights, t)
+    return _window_schedule(
+        t, start, end, P_up, xi, solver, step, weights.describe(), rinv_const, rinv_up
+    )
+
+
+def _window_schedule(
+    t: Array,
+    start: float,
+    end: float,
+    P_up: Array,
+    xi: Array,
+    solver: str,
+    step: float,
+    weights_meta: Any,
+    rinv_const: Array | None,
+    rinv_up: Array | None,
+) -> Schedule:
+    """The schedule of a window on the grid ``t`` (checked finite), its times from ``start``."""
     if not (np.isfinite(P_up).all() and np.isfinite(xi).all()):
         raise RunError(
             f"solver {solver!r} diverged in the window [{start:g}, {end:g}] s: P or xi is not "
             f"finite; the Riccati equation is too stiff for this step ({step:g} s)"
         )
+    m = t.size - 1
     meta = {
         "format_version": FORMAT_VERSION,
         "solver": solver,
@@ -257,11 +278,109 @@ def plan_window(
         "horizon": m * step,
         "n_steps": m,
         "window": [float(start), float(end)],
-        "weights": weights.describe(),
+        "weights": weights_meta,
     }
-    rinv_const, rinv_up = _rinv_parts(weights, t)
     rel = np.asarray(t - start, dtype=np.float64)
     return Schedule.from_upper(rel, P_up, xi, rinv_const, rinv_up, meta)
+
+
+class WindowTerms:
+    r"""What the receding-horizon windows on one grid share, computed once per grid point.
+
+    Windows replanned every ``R`` overlap in all but ``R`` of their steps, and the euler
+    recursion's data at a grid point ``i`` (``t_i = i step``) do not depend on the window:
+    the first eight rows of ``tau A_a(t_i) + I/2`` (from the reference and the disturbance)
+    and ``tau Q(t_i)``. They are computed when a window first asks for them, at least
+    :attr:`chunk` points at a time (never past the horizon point ``n``), and dropped once they
+    are behind the window asked for; the weights' description and a constant ``R^{-1}`` once.
+    :meth:`plan` is then :func:`plan_window` (``"euler"``) over the grid points
+    ``first .. last``, with the times ``t_i = i step`` of the full-horizon grid
+    (:func:`plan_window`'s ``start + k step`` may differ from them in the last bit). Safe to
+    call from several threads.
+
+    Only for a reference whose samples do not change: a
+    :class:`~dqlqr.streaming.StreamingReference`'s spline moves near its newest sample as
+    samples arrive, so its windows are planned by :func:`plan_window` from fresh samples.
+    """
+
+    #: Grid points computed at once.
+    chunk = 256
+
+    def __init__(
+        self,
+        trajectory: Trajectory,
+        weights: Weights,
+        step: float,
+        n: int,
+        disturbance: ModelledDisturbance | None = None,
+    ) -> None:
+        self.trajectory, self.weights, self.disturbance = trajectory, weights, disturbance
+        self.step, self.n = float(step), int(n)
+        self._meta = weights.describe()
+        self._rinv_const = _inverse(weights.r.values[0]) if weights.r.is_constant else None
+        # the grid points base .. base + len - 1 computed so far: t, rows, tau Q; replaced,
+        # never written, so that a window planned meanwhile keeps its views
+        empty = np.empty(0)
+        self._have: tuple[int, Array, Array, Array] = (0, empty, empty.reshape(0, 8, 9),
+                                                        empty.reshape(0, 8, 8))  # fmt: skip
+        self._lock = threading.Lock()
+
+    @property
+    def held(self) -> tuple[int, int]:
+        """The grid points whose data are held, ``(first, last)`` (``last < first``: none)."""
+        base, t = self._have[:2]
+        return base, base + t.size - 1
+
+    def _points(self, lo: int, hi: int) -> tuple[Array, Array, Array]:
+        """``t``, rows and ``tau Q`` at the grid points ``lo .. hi - 1``."""
+        t: Array = np.asarray(np.arange(lo, hi) * self.step, dtype=np.float64)
+        h_d, dh_d = self.trajectory.sample(t)
+        A, c = error_dynamics_on(t, h_d, dh_d, self.disturbance)
+        tq: Array = np.multiply(self.weights.q.at(t), self.step)
+        return t, euler_rows(A, c, self.step), tq
+
+    def window(self, first: int, last: int) -> tuple[Array, Array, Array]:
+        """``t``, rows and ``tau Q`` at the grid points ``first .. last`` (read-only views)."""
+        if not 0 <= first < last <= self.n:
+            raise InputError.about(
+                "window", f"expected grid points 0 <= first < last <= {self.n}, got {first}, {last}"
+            )
+        with self._lock:
+            base, *arrays = self._have
+            end = base + arrays[0].size
+            if first < base or last >= end:
+                if first < base or first >= end:  # a jump: start afresh from the window
+                    base, end, arrays = first, first, [a[:0] for a in arrays]
+                else:  # drop what is behind the window, add chunks up to its end
+                    arrays = [a[first - base :] for a in arrays]
+                    base = first
+                new = self._points(end, min(max(last + 1, end + self.chunk), self.n + 1))
+                arrays = [np.concatenate([a, b]) for a, b in zip(arrays, new, strict=True)]
+                for a in arrays:
+                    a.setflags(write=False)
+                self._have = (base, arrays[0], arrays[1], arrays[2])
+        sl = slice(first - base, last + 1 - base)
+        return arrays[0][sl], arrays[1][sl], arrays[2][sl]
+
+    def plan(self, first: int, last: int) -> Schedule:
+        """Eq. (13) by euler over the grid points ``first .. last`` from ``P = S``, ``xi = 0``."""
+        t, rows, tq = self.window(first, last)
+
+        def data(lo: int, hi: int) -> tuple[Array, Array, Array | None]:
+            return rows[lo + 1 : hi + 1], t[lo + 1 : hi + 1], tq[lo + 1 : hi + 1]
+
+        m = last - first
+        with np.errstate(over="ignore", invalid="ignore"):
+            P_up, xis = _euler(m, data, [self.weights], self.step)
+        rinv_const, rinv_up = (
+            (self._rinv_const, None)
+            if self._rinv_const is not None
+            else _rinv_parts(self.weights, t)
+        )
+        return _window_schedule(
+            t, first * self.step, last * self.step, P_up[0], xis[0], "euler", self.step,
+            self._meta, rinv_const, rinv_up,
+        )  # fmt: skip
 
 
 def plan_many(
@@ -330,7 +449,7 @@ def _plan_many(
     results: list[tuple[Array, Array]] = []
     with np.errstate(over="ignore", invalid="ignore"):
         if solver == "euler":
-            P_up, xis = _euler(h_d, dh_d, t, disturbance, weights, step)
+            P_up, xis = _euler(n, _sampled(t, h_d, dh_d, disturbance, step), weights, step)
             results = [(P_up[i], xis[i]) for i in range(len(weights))]
         elif solver == "rk4":
             A, c = error_dynamics_on(t, h_d, dh_d, disturbance)
@@ -384,11 +503,39 @@ def _rinv_parts(w: Weights, t: Array) -> tuple[Array | None, Array | None]:
     return None, out
 
 
+#: The data of the euler steps ``k = lo .. hi - 1`` of a grid (the points ``k + 1``), asked for a
+#: block at a time as ``data(lo, hi)``: the first eight rows of ``tau A_a + I/2`` ``(m, 8, 9)``,
+#: the times ``(m,)`` and, for a single weight when known, ``tau Q`` there ``(m, 8, 8)`` (else
+#: None: evaluated from the weights).
+EulerData = Callable[[int, int], tuple[Array, Array, Array | None]]
+
+
+def euler_rows(A: Array, c: Array, step: float) -> Array:
+    """The first eight rows of ``tau A_a + I/2`` ``(m, 8, 9)`` from ``A`` ``(m, 8, 8)``, ``c``
+    ``(m, 8)`` (:func:`_euler`)."""
+    aa = np.empty((A.shape[0], 8, 9))
+    np.multiply(A, step, out=aa[:, :, :8])
+    aa[:, :, :8] += _HALF_EYE8
+    np.multiply(c, step, out=aa[:, :, 8])
+    return aa
+
+
+def _sampled(
+    t: Array, h_d: Array, dh_d: Array, disturbance: ModelledDisturbance | None, step: float
+) -> EulerData:
+    """:data:`EulerData` from the reference samples on the grid ``t``."""
+
+    def data(lo: int, hi: int) -> tuple[Array, Array, Array | None]:
+        sl = slice(lo + 1, hi + 1)
+        A, c = error_dynamics_on(t[sl], h_d[sl], dh_d[sl], disturbance)
+        return euler_rows(A, c, step), t[sl], None
+
+    return data
+
+
 def _euler(
-    h_d: Array,
-    dh_d: Array,
-    t: Array,
-    disturbance: ModelledDisturbance | None,
+    n: int,
+    data: EulerData,
     weights: list[Weights],
     step: float,
 ) -> tuple[Array, Array]:
@@ -405,15 +552,24 @@ def _euler(
 
     .. math:: Y = P_a \bigl(\tau A_a + I/2 - \tfrac{\tau}{2} M P_a\bigr),
 
-    one 9x9 product a step. The weights run side by side (a leading batch
-    axis), each run's arithmetic its own: a schedule does not depend on the weights beside it
-    (a diagonal ``R^{-1}`` scales rows, which is what the product with it gives, bit for bit).
-    The reference and weights enter a block of steps at a time, the block short enough that
-    the per-run data of a block stay within :data:`_EULER_BLOCK_BYTES`.
+    one 9x9 product a step. With a constant diagonal ``R^{-1}`` (the paper's weights) the
+    recursion runs on the scaled ``Z = G P_a G``, ``G = diag(g)``, ``g_i^2 = (tau/2) R^{-1}_ii``
+    (``g_8^2 = g_0^2``), whose step needs no product with ``M``:
 
-    Returns ``P`` upper triangles ``(B, N + 1, 36)`` and ``xi`` ``(B, N + 1, 8)``.
+    .. math:: Y_Z = Z \bigl(G^{-1} (\tau A_a + I/2) G - E Z\bigr), \qquad
+              Z_k = Y_Z + Y_Z^T + G \tau Q_a G, \qquad E = \mathrm{diag}(1, \dots, 1, 0),
+
+    and ``P_a = G^{-1} Z G^{-1}`` at the end (``G Y G = Y_Z``: the same recursion, rounded
+    differently; with ``R^{-1} = rho I`` the scale is one number ``tau rho / 2`` and
+    ``G^{-1} A_a G = A_a``). The weights run side by side (a leading batch axis), each run's
+    arithmetic its own: a schedule does not depend on the weights beside it (beside a run
+    that needs the product with ``M``, a scaled run's is with the identity, which gives its
+    rows, bit for bit). The grid has ``n`` steps; its data (:data:`EulerData`) enter a block of
+    steps at a time, the block short enough that the per-run data of a block stay within
+    :data:`_EULER_BLOCK_BYTES`.
+
+    Returns ``P`` upper triangles ``(B, n + 1, 36)`` and ``xi`` ``(B, n + 1, 8)``.
     """
-    n = t.size - 1
     nb = len(weights)
     P_up = np.empty((nb, n + 1, 36))
     xis = np.empty((nb, n + 1, 8))
@@ -428,76 +584,110 @@ def _euler(
         else:
             q_of[i] = len(q_list)
             q_list.append(w)
-    shared_q = len(q_list) == 1
     r_const = all(w.r.is_constant for w in weights)
-    half_rinv = np.empty((0, 8, 8))
-    rinv_rows: Array | None = None  # a diagonal tau/2 R^-1, repeated along the rows it scales
-    if r_const:
-        half_rinv = np.stack([0.5 * step * _inverse(w.r.values[0]) for w in weights])
-        if not np.any(half_rinv[:, ~_EYE8]):
-            diagonal = np.diagonal(half_rinv, axis1=1, axis2=2)[:, :, None]
-            rinv_rows = np.ascontiguousarray(np.broadcast_to(diagonal, (nb, 8, 9)))
-    per_run = 1 + (0 if shared_q else 1) + (0 if r_const else 1)
+    # per run: the scale G G^T (ones when not scaled), G^-1 (.) G on the rows of tau Aa + I/2,
+    # and the tau/2 R^-1 of the runs that are not scaled (the identity for those that are)
+    sigma = np.ones((nb, 9, 9))
+    ratio = np.ones((nb, 8, 9))
+    half_rinv = np.empty((nb, 8, 8))
+    scaled = np.zeros(nb, dtype=bool)
+    for i, w in enumerate(weights):
+        if not w.r.is_constant:
+            continue
+        half_rinv[i] = 0.5 * step * _inverse(w.r.values[0])
+        if not np.any(half_rinv[i][~_EYE8]):
+            scaled[i] = True
+            g2 = np.append(np.diagonal(half_rinv[i]), half_rinv[i, 0, 0])
+            sigma[i] = np.sqrt(np.multiply.outer(g2, g2))  # exactly rho where all are rho
+            ratio[i] = np.sqrt(g2[None, :] / g2[:8, None])  # exactly 1 where all are equal
+            half_rinv[i] = np.eye(8)
+    product = not scaled.all()  # some run needs tau/2 R^-1 Pa (the others: I Z)
+    shared_rows = bool(np.all(ratio == 1.0))
+    shared_q = len(q_list) == 1 and bool(np.all(sigma == sigma[0]))
+    per_run = 1 + (0 if shared_q else 1) + (0 if r_const else 1) + (0 if shared_rows else 1)
     fits = _EULER_BLOCK_BYTES // (648 * (nb * per_run + len(q_list) + 1))
     block = min(CHUNK, n, max(16, fits))  # 16 steps at least: a block's own work is amortised
     buf = np.empty((block, nb, 9, 9))
-    state = np.zeros((nb, 9, 9))  # Pa at the end of the block being integrated
+    state = np.zeros((nb, 9, 9))  # Z at the end of the block being integrated
     for i, w in enumerate(weights):
         state[i, :8, :8] = w.S
     P_up[:, n] = state[:, IU0, IU1]
     xis[:, n] = 0.0
+    state *= sigma
     p = state
-    mat = np.zeros((nb, 9, 9))  # tau Aa + I/2 - tau/2 M Pa; its last row is (0, ..., 0, 1/2)
+    mat = np.zeros((nb, 9, 9))  # G^-1 (tau Aa + I/2) G - tau/2 G^-1 M G^-1 Z; last row (0, .., 1/2)
     mat[:, 8, 8] = 0.5
     top = mat[:, :8, :]
     y = np.empty((nb, 9, 9))
+    sigma_up, sigma_xi = sigma[:, IU0, IU1], sigma[:, :8, 8]
+    sub, add, dot = np.subtract, np.add, np.dot
     hi = n
     while hi > 0:
         lo = max(hi - block, 0)
         m = hi - lo
-        data = slice(lo + 1, hi + 1)  # the data at k + 1 for P_k, k = lo .. hi - 1
-        tc = t[data]
-        A, c = error_dynamics_on(tc, h_d[data], dh_d[data], disturbance)
-        aa = np.empty((m, 8, 9))  # the first eight rows of tau Aa + I/2
-        np.multiply(A, step, out=aa[:, :, :8])
-        aa[:, :, :8] += _HALF_EYE8
-        np.multiply(c, step, out=aa[:, :, 8])
-        qa = np.zeros((len(q_list), m, 9, 9))  # tau Qa of each distinct Q
-        for u, v in enumerate(q_list):
-            np.multiply(v.q.at(tc), step, out=qa[u, :, :8, :8])
-        if not shared_q:
-            qa = np.ascontiguousarray(np.swapaxes(qa[q_of], 0, 1))  # (m, B, 9, 9)
+        aa, tc, tq = data(lo, hi)  # aa[j]: the first eight rows of tau Aa + I/2 for P_{lo + j}
+        if not shared_rows:
+            aa = aa[:, None] * ratio  # (m, B, 8, 9)
+        # G tau Qa G: (m, 9, 9) when the runs share it, else (m, B, 9, 9)
+        if shared_q:
+            qz = np.zeros((m, 9, 9))
+            if tq is None:
+                tq = np.multiply(q_list[0].q.at(tc), step)
+            np.multiply(tq, sigma[0, :8, :8], out=qz[:, :8, :8])
+        else:
+            qa = np.zeros((len(q_list), m, 9, 9))  # tau Qa of each distinct Q
+            for u, v in enumerate(q_list):
+                if tq is not None and len(q_list) == 1:
+                    qa[0, :, :8, :8] = tq
+                else:
+                    np.multiply(v.q.at(tc), step, out=qa[u, :, :8, :8])
+            qz = np.swapaxes(qa[q_of], 0, 1) * sigma
         if not r_const:
-            half_rinv_c = np.stack(
-                [0.5 * step * _inverse(w.r.at(tc)) for w in weights], axis=1
-            )  # (m, B, 8, 8)
+            half_rinv_c = np.empty((m, nb, 8, 8))
+            for i, w in enumerate(weights):
+                half_rinv_c[:, i] = np.eye(8) if scaled[i] else 0.5 * step * _inverse(w.r.at(tc))
         if nb == 1:
             # one weight (a plan, a receding-horizon window): the same arithmetic on 2-d views,
-            # the same bits, without the batched matmul's fixed cost (a third of a step here)
+            # the same bits, without the batched matmul's fixed cost (a third of a step here);
+            # the views of each step made by iterating (in C), the products by np.dot
             p1, top1, mat1, y1 = p[0], top[0], mat[0], y[0]
-            for j in range(m - 1, -1, -1):
-                if rinv_rows is not None:
-                    np.multiply(rinv_rows[0], p1[:8], out=top1)
-                else:
-                    np.matmul(half_rinv[0] if r_const else half_rinv_c[j, 0], p1[:8], out=top1)
-                np.subtract(aa[j], top1, out=top1)
-                np.matmul(p1, mat1, out=y1)
-                p1 = buf[j, 0]
-                np.add(y1, y1.T, out=p1)
-                p1 += qa[0, j]
+            y1t, p8 = y1.T, p1[:8]
+            aa = aa if aa.ndim == 3 else aa[:, 0]
+            steps = zip(
+                aa[::-1], qz[::-1], buf[m - 1 :: -1, 0], buf[m - 1 :: -1, 0, :8], strict=True
+            )
+            if not product:
+                for a_j, q_j, out, out8 in steps:
+                    sub(a_j, p8, out=top1)
+                    dot(p1, mat1, out=y1)
+                    add(y1, y1t, out=out)
+                    out += q_j
+                    p1, p8 = out, out8
+            else:
+                hr = itertools.repeat(half_rinv[0], m) if r_const else half_rinv_c[::-1, 0]
+                for (a_j, q_j, out, out8), r_j in zip(steps, hr, strict=True):
+                    dot(r_j, p8, out=top1)
+                    sub(a_j, top1, out=top1)
+                    dot(p1, mat1, out=y1)
+                    add(y1, y1t, out=out)
+                    out += q_j
+                    p1, p8 = out, out8
         else:
             for j in range(m - 1, -1, -1):
-                if rinv_rows is not None:
-                    np.multiply(rinv_rows, p[:, :8, :], out=top)
+                if not product:
+                    np.subtract(aa[j], p[:, :8, :], out=top)
                 else:
                     np.matmul(half_rinv if r_const else half_rinv_c[j], p[:, :8, :], out=top)
-                np.subtract(aa[j], top, out=top)
+                    np.subtract(aa[j], top, out=top)
                 np.matmul(p, mat, out=y)
                 p = buf[j]
                 np.add(y, y.transpose(0, 2, 1), out=p)
-                p += qa[0, j] if shared_q else qa[j]
+                p += qz[j]
         P_up[:, lo:hi] = np.swapaxes(buf[:m, :, IU0, IU1], 0, 1)
         xis[:, lo:hi] = np.swapaxes(buf[:m, :, :8, 8], 0, 1)
+        if scaled.any():  # P = Z / (g g^T)
+            P_up[:, lo:hi] /= sigma_up[:, None]
+            xis[:, lo:hi] /= sigma_xi[:, None]
         state[:] = buf[0]
         p = state
         hi = lo

@@ -13,44 +13,43 @@ if TYPE_CHECKING:
     from dqlqr.scenario import Scenario
 
 
-def scenario_with_overrides(
-    name: str,
-    *,
-    r: float | None = None,
-    k: float | None = None,
-    horizon: float | None = None,
-    step: float | None = None,
-    solver: str | None = None,
-    controller: str | None = None,
-    limits: bool | None = None,
-    plant: str | None = None,
-    plant_options: dict[str, Any] | None = None,
-    robot: str | None = None,
-) -> Scenario:
-    """Load the scenario and apply the command line's overrides (errors name the option)."""
+def scenario_with_overrides(name: str, options: dict[str, Any]) -> Scenario:
+    """Load the scenario and apply the command line's overrides (errors name the option).
+
+    ``options`` are a command's scenario options (:func:`dqlqr_cli.options.scenario_options`),
+    by their parameter names: :func:`override_keywords` turns them into the keyword arguments of
+    :meth:`~dqlqr.scenario.Scenario.with_overrides`.
+    """
     from dqlqr.errors import DqlqrError
     from dqlqr.scenario import load_scenario
 
     # the gains are checked against the step once the options apply (with_overrides)
-    overridden = any(v is not None for v in (k, step, controller))
-    scn = load_scenario(name, run_horizon=horizon, check_gains=not overridden)
+    overridden = any(options.get(key) is not None for key in ("k", "step", "controller"))
+    scn = load_scenario(name, run_horizon=options.get("horizon"), check_gains=not overridden)
     try:
-        scn = scn.with_overrides(
-            r=r,
-            k=k,
-            horizon=horizon,
-            step=step,
-            solver=solver,
-            controller=controller,
-            limits=limits,
-            plant=plant,
-            plant_options=plant_options,
-            robot=robot,
-        )
+        scn = scn.with_overrides(**override_keywords(options))
     except DqlqrError as exc:
         raise fail(f"--{exc}") from None
     warn_scenario(scn)
     return scn
+
+
+def override_keywords(options: dict[str, Any]) -> dict[str, Any]:
+    """The keyword arguments of :meth:`~dqlqr.scenario.Scenario.with_overrides` for a
+    command's scenario options: each under its own name, but the ``[plant]`` keys (the
+    options :data:`dqlqr.scenario.spec.PLANT_OPTIONS` names, ``--plant-step`` for ``step``,
+    ...) gathered into ``plant_options``, as that method takes them."""
+    from dqlqr.scenario.spec import PLANT_OPTIONS
+
+    kwargs = dict(options)
+    plant = {
+        key: kwargs.pop(param)
+        for key, option in PLANT_OPTIONS.items()
+        if (param := option.replace("-", "_")) in kwargs
+    }
+    if plant:
+        kwargs["plant_options"] = plant
+    return kwargs
 
 
 def warn_meshes(robot: Any) -> None:

@@ -9,31 +9,16 @@ import typer
 
 from dqlqr_cli.common import Progress, emit_json, fail, guarded
 from dqlqr_cli.loading import run_label, scenario_with_overrides
-from dqlqr_cli.options import (
-    ControllerOpt,
-    HorizonOpt,
-    JsonOpt,
-    KOpt,
-    QuietOpt,
-    ROpt,
-    ScenarioArg,
-    SolverOpt,
-    StepOpt,
-)
+from dqlqr_cli.options import CONTROL, JsonOpt, QuietOpt, ScenarioArg, scenario_options
 from dqlqr_cli.outputs import Outputs
 
 if TYPE_CHECKING:
     from dqlqr.scenario import Scenario
 
 
+@scenario_options(*CONTROL)
 def optimality(
     scenario: ScenarioArg = "paper",
-    controller: ControllerOpt = None,
-    r: ROpt = None,
-    k: KOpt = None,
-    horizon: HorizonOpt = None,
-    step: StepOpt = None,
-    solver: SolverOpt = None,
     cold: Annotated[
         bool,
         typer.Option("--cold", help="Start the solver from rest at q0, not from the run."),
@@ -56,6 +41,8 @@ def optimality(
         typer.Option("--plot", help="Draw the run's and the optimum's error and effort (.png)."),
     ] = None,
     quiet: QuietOpt = False,
+    *,
+    overrides: dict[str, Any],
 ) -> None:
     """How far from optimal is the run? Solve the nonlinear problem of the same cost.
 
@@ -82,15 +69,7 @@ def optimality(
             max_iterations=1 if max_iterations is None else max_iterations,
             names={"eps": "--eps", "max_iterations": "--max-iterations"},
         )
-        scn = scenario_with_overrides(
-            scenario,
-            r=r,
-            k=k,
-            horizon=horizon,
-            step=step,
-            solver=solver,
-            controller=controller,
-        )
+        scn = scenario_with_overrides(scenario, overrides)
         outputs = Outputs(scn.files())
         outputs.add("--plot", plot)
         with Progress(quiet) as bar:

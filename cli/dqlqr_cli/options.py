@@ -1,12 +1,38 @@
-"""The options several commands share (their types and help texts)."""
+"""The options several commands share (their types and help texts), and the decorator that
+gives a command the options overriding keys of its scenario (:func:`scenario_options`)."""
 
 from __future__ import annotations
 
-from typing import Annotated
+import functools
+import importlib
+import inspect
+from collections.abc import Callable
+from typing import Annotated, Any
 
 import typer
 
 from dqlqr_cli.common import warn
+
+
+def any_case(choices: str) -> Callable[[str | None], str | None]:
+    """The callback of an option that takes one of the names ``choices`` in any case.
+
+    It gives the value as the name it matches in any case (``RK4`` is ``rk4``:
+    :func:`dqlqr.scenario.spec.choice_of`), else as typed, for the library's message of what
+    is expected. ``choices`` is ``"module:NAME"``, a tuple of names imported only when the
+    option is given (``--help`` imports none of the library).
+    """
+
+    def fold(value: str | None) -> str | None:
+        if value is None:
+            return None
+        from dqlqr.scenario.spec import choice_of
+
+        module, _, name = choices.partition(":")
+        return choice_of(value, tuple(getattr(importlib.import_module(module), name)))
+
+    return fold
+
 
 HostOpt = Annotated[
     str,
@@ -46,18 +72,25 @@ StepOpt = Annotated[
 SolverOpt = Annotated[
     str | None,
     typer.Option(
-        "--solver", help="Override [controller] solver: euler (the paper's), rk4 or lsoda."
+        "--solver",
+        callback=any_case("dqlqr.planner:SOLVERS"),
+        help="Override [controller] solver: euler (the paper's), rk4 or lsoda.",
     ),
 ]
 ControllerOpt = Annotated[
     str | None,
-    typer.Option("--controller", help="Override [controller] kind: lqr, k or kff."),
+    typer.Option(
+        "--controller",
+        callback=any_case("dqlqr.scenario.spec:CONTROLLERS"),
+        help="Override [controller] kind: lqr, k or kff.",
+    ),
 ]
 
 PlantOpt = Annotated[
     str | None,
     typer.Option(
         "--plant",
+        callback=any_case("dqlqr.scenario.spec:PLANTS"),
         help="Override [plant] kind: kinematic (the paper's: the joints follow the command "
         "exactly), dynamic (a rigid-body arm behind a joint-velocity loop; needs inertias) or "
         "mujoco (the same loop, the arm's URDF in MuJoCo: pip install dqlqr[mujoco]).",
@@ -67,6 +100,7 @@ IntegratorOpt = Annotated[
     str | None,
     typer.Option(
         "--integrator",
+        callback=any_case("dqlqr.loop.mujoco:INTEGRATORS"),
         help="Override [plant] integrator (mujoco): euler, implicitfast, implicit or rk4.",
     ),
 ]
@@ -76,7 +110,11 @@ PlantStepOpt = Annotated[
 ]
 InnerOpt = Annotated[
     str | None,
-    typer.Option("--inner", help="Override [plant] inner: computed_torque or pd."),
+    typer.Option(
+        "--inner",
+        callback=any_case("dqlqr.loop.plant:INNER_LOOPS"),
+        help="Override [plant] inner: computed_torque or pd.",
+    ),
 ]
 BandwidthOpt = Annotated[
     float | None,
@@ -98,6 +136,97 @@ TorqueLimitsOpt = Annotated[
         help="Override [plant] torque_limits: clip the torques to the URDF's effort, or not.",
     ),
 ]
+LimitsOpt = Annotated[
+    bool | None,
+    typer.Option(
+        "--limits/--no-limits",
+        help="Enforce the joint limits ([limits], else the URDF's), or none. The paper's "
+        "experiment has none.",
+    ),
+]
+
+
+#: The options that override a key of the scenario, by the name of their parameter, in the
+#: order the help lists them. Each defaults to None: the scenario's value. A command takes the
+#: ones it reads (:func:`scenario_options`) and hands them, as they came, to
+#: :func:`dqlqr_cli.loading.scenario_with_overrides`; a new override is one entry here (and its
+#: keyword of :meth:`dqlqr.scenario.Scenario.with_overrides`).
+SCENARIO_OPTIONS: dict[str, Any] = {
+    "controller": ControllerOpt,
+    "robot": RobotOpt,
+    "r": ROpt,
+    "k": KOpt,
+    "horizon": HorizonOpt,
+    "step": StepOpt,
+    "solver": SolverOpt,
+    "limits": LimitsOpt,
+    "plant": PlantOpt,
+    "plant_step": PlantStepOpt,
+    "inner": InnerOpt,
+    "bandwidth": BandwidthOpt,
+    "latency": LatencyOpt,
+    "noise": NoiseOpt,
+    "seed": SeedOpt,
+    "torque_limits": TorqueLimitsOpt,
+    "integrator": IntegratorOpt,
+}
+
+#: The overrides of a run of the scenario's controller (``run``, ``optimality``).
+CONTROL = ("controller", "r", "k", "horizon", "step", "solver")
+
+#: The overrides of the plant a simulated run drives (``simulate``).
+PLANT = (
+    "limits",
+    "plant",
+    "plant_step",
+    "inner",
+    "bandwidth",
+    "latency",
+    "noise",
+    "seed",
+    "torque_limits",
+    "integrator",
+)
+
+
+def scenario_options(*names: str) -> Callable[[Callable[..., None]], Callable[..., None]]:
+    """Give a command the scenario options ``names`` (keys of :data:`SCENARIO_OPTIONS`).
+
+    The command takes a keyword-only parameter ``overrides``, and receives the options in it
+    as one dict, ``{name: value}`` (None for an option not given), for
+    :func:`~dqlqr_cli.loading.scenario_with_overrides`. Typer reads a command's options from its
+    signature: the decorated command's has the options in place of ``overrides``, right after
+    its first parameter (the SCENARIO argument), in the order of :data:`SCENARIO_OPTIONS`, and
+    so has its help.
+    """
+    unknown = set(names) - set(SCENARIO_OPTIONS)
+    assert not unknown, f"not scenario options: {sorted(unknown)}"
+
+    def decorate(command: Callable[..., None]) -> Callable[..., None]:
+        signature = inspect.signature(command, eval_str=True)
+        params = [p for p in signature.parameters.values() if p.name != "overrides"]
+        shared = [
+            inspect.Parameter(
+                name,
+                inspect.Parameter.POSITIONAL_OR_KEYWORD,
+                default=None,
+                annotation=SCENARIO_OPTIONS[name],
+            )
+            for name in SCENARIO_OPTIONS
+            if name in names
+        ]
+        params[1:1] = shared
+
+        @functools.wraps(command)
+        def with_options(**kwargs: Any) -> None:
+            overrides = {name: kwargs.pop(name) for name in names}
+            command(**kwargs, overrides=overrides)
+
+        with_options.__signature__ = signature.replace(parameters=params)  # type: ignore[attr-defined]
+        with_options.__annotations__ = {p.name: p.annotation for p in params}
+        return with_options
+
+    return decorate
 
 
 def warn_host(host: str) -> None:

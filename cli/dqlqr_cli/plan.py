@@ -3,28 +3,27 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
 from dqlqr_cli.common import Progress, emit_json, guarded
 from dqlqr_cli.loading import gain_text, plan_with_progress, scenario_with_overrides
-from dqlqr_cli.options import HorizonOpt, JsonOpt, QuietOpt, ROpt, ScenarioArg, SolverOpt, StepOpt
+from dqlqr_cli.options import JsonOpt, QuietOpt, ScenarioArg, scenario_options
 from dqlqr_cli.outputs import Outputs
 
 
+@scenario_options("r", "horizon", "step", "solver")
 def plan(
     scenario: ScenarioArg = "paper",
     out: Annotated[
         Path,
         typer.Option("--out", "-o", help="The schedule file to write (.npz)."),
     ] = ...,  # type: ignore[assignment]
-    r: ROpt = None,
-    horizon: HorizonOpt = None,
-    step: StepOpt = None,
-    solver: SolverOpt = None,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
+    *,
+    overrides: dict[str, Any],
 ) -> None:
     """Solve the Riccati and feed-forward equations (Eq. (13)) into a schedule file.
 
@@ -38,7 +37,7 @@ def plan(
       dqlqr plan scenario.toml -o schedule.npz --r 0.05 --solver lsoda
     """
     with guarded():
-        scn = scenario_with_overrides(scenario, r=r, horizon=horizon, step=step, solver=solver)
+        scn = scenario_with_overrides(scenario, overrides)
         outputs = Outputs(scn.files())
         outputs.add("--out", out)
         scn.check_memory(plan_only=True)

@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 
 from dqlqr_cli.common import Progress, emit_json, fail, guarded
-from dqlqr_cli.options import JsonOpt, QuietOpt
+from dqlqr_cli.options import JsonOpt, QuietOpt, any_case
 
 
 def reproduce(
@@ -32,6 +32,7 @@ def reproduce(
         str,
         typer.Option(
             "--feedforward",
+            callback=any_case("dqlqr.scenario.spec:FEEDFORWARDS"),
             help="K+FF's feed-forward vec(x* dh_d): desired (x = h_d) or current (x = h, the "
             "literal formula).",
         ),
@@ -39,8 +40,9 @@ def reproduce(
     solver: Annotated[
         str | None,
         typer.Option(
+            callback=any_case("dqlqr.planner:SOLVERS"),
             help="Riccati integration: euler, rk4 or lsoda; default rk4 above 1 ms, euler "
-            "(the paper's finite difference) at 1 ms and finer."
+            "(the paper's finite difference) at 1 ms and finer.",
         ),
     ] = None,
     quiet: QuietOpt = False,

@@ -11,26 +11,25 @@ import typer
 from dqlqr_cli.common import emit_json, fail, guarded, warn
 from dqlqr_cli.loading import scenario_with_overrides
 from dqlqr_cli.options import (
-    ControllerOpt,
-    HorizonOpt,
+    CONTROL,
     HostOpt,
     JsonOpt,
-    KOpt,
-    ROpt,
     ScenarioArg,
-    SolverOpt,
-    StepOpt,
+    any_case,
+    scenario_options,
     warn_host,
 )
 from dqlqr_cli.outputs import Outputs
 
 
+@scenario_options(*CONTROL)
 def run(
     scenario: ScenarioArg = "paper",
     arm: Annotated[
         str,
         typer.Option(
             "--arm",
+            callback=any_case("dqlqr.live.arm:ARMS"),
             help="The arm: sim (the scenario's plant on the wall clock) or mujoco (the arm in "
             "MuJoCo stepped to the wall clock: pip install dqlqr[mujoco]).",
         ),
@@ -53,12 +52,6 @@ def run(
             "--realtime", help="Ask for the real-time scheduler (SCHED_FIFO) where allowed."
         ),
     ] = False,
-    controller: ControllerOpt = None,
-    r: ROpt = None,
-    k: KOpt = None,
-    horizon: HorizonOpt = None,
-    step: StepOpt = None,
-    solver: SolverOpt = None,
     json_out: JsonOpt = False,
     out: Annotated[
         Path | None,
@@ -68,6 +61,8 @@ def run(
         bool, typer.Option("--view", help="Show the arm live in meshcat (10 frames a second).")
     ] = False,
     host: HostOpt = "127.0.0.1",
+    *,
+    overrides: dict[str, Any],
 ) -> None:
     """Run the controller live: read, compute, command, once per period on the monotonic clock.
 
@@ -84,9 +79,7 @@ def run(
         from dqlqr import live
         from dqlqr.errors import InputError
 
-        scn = scenario_with_overrides(
-            scenario, r=r, k=k, horizon=horizon, step=step, solver=solver, controller=controller
-        )
+        scn = scenario_with_overrides(scenario, overrides)
         outputs = Outputs(scn.files())
         outputs.add("--out", out)
         seconds = scn.horizon if duration is None else duration

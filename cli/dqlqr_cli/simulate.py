@@ -18,26 +18,13 @@ from dqlqr_cli.loading import (
     warn_meshes,
 )
 from dqlqr_cli.options import (
-    BandwidthOpt,
-    ControllerOpt,
-    HorizonOpt,
+    CONTROL,
+    PLANT,
     HostOpt,
-    InnerOpt,
-    IntegratorOpt,
     JsonOpt,
-    KOpt,
-    LatencyOpt,
-    NoiseOpt,
-    PlantOpt,
-    PlantStepOpt,
     QuietOpt,
-    RobotOpt,
-    ROpt,
     ScenarioArg,
-    SeedOpt,
-    SolverOpt,
-    StepOpt,
-    TorqueLimitsOpt,
+    scenario_options,
     warn_host,
 )
 from dqlqr_cli.outputs import Outputs
@@ -48,6 +35,7 @@ if TYPE_CHECKING:
     from dqlqr.scenario import Scenario
 
 
+@scenario_options(*CONTROL, "robot", *PLANT)
 def simulate(
     scenario: ScenarioArg = "paper",
     schedule_path: Annotated[
@@ -56,13 +44,6 @@ def simulate(
             "--schedule", help="Play this schedule (from `dqlqr plan`) instead of planning."
         ),
     ] = None,
-    controller: ControllerOpt = None,
-    robot: RobotOpt = None,
-    r: ROpt = None,
-    k: KOpt = None,
-    horizon: HorizonOpt = None,
-    step: StepOpt = None,
-    solver: SolverOpt = None,
     json_out: JsonOpt = False,
     out: Annotated[
         Path | None, typer.Option("--out", help="Write the trace as .npz (for `dqlqr view`).")
@@ -82,25 +63,10 @@ def simulate(
         bool,
         typer.Option("--view", help="Play the run in meshcat in the browser until Ctrl-C."),
     ] = False,
-    limits: Annotated[
-        bool | None,
-        typer.Option(
-            "--limits/--no-limits",
-            help="Enforce the joint limits ([limits], else the URDF's), or none. The paper's "
-            "experiment has none.",
-        ),
-    ] = None,
-    plant: PlantOpt = None,
-    plant_step: PlantStepOpt = None,
-    inner: InnerOpt = None,
-    bandwidth: BandwidthOpt = None,
-    latency: LatencyOpt = None,
-    noise: NoiseOpt = None,
-    seed: SeedOpt = None,
-    torque_limits: TorqueLimitsOpt = None,
-    integrator: IntegratorOpt = None,
     host: HostOpt = "127.0.0.1",
     quiet: QuietOpt = False,
+    *,
+    overrides: dict[str, Any],
 ) -> None:
     """Simulate the closed loop of a scenario and print its Table I metrics.
 
@@ -117,28 +83,7 @@ def simulate(
       dqlqr simulate paper --robot panda
     """
     with guarded():
-        scn = scenario_with_overrides(
-            scenario,
-            r=r,
-            k=k,
-            horizon=horizon,
-            step=step,
-            solver=solver,
-            controller=controller,
-            limits=limits,
-            plant=plant,
-            robot=robot,
-            plant_options={
-                "step": plant_step,
-                "inner": inner,
-                "bandwidth": bandwidth,
-                "latency": latency,
-                "noise": noise,
-                "seed": seed,
-                "torque_limits": torque_limits,
-                "integrator": integrator,
-            },
-        )
+        scn = scenario_with_overrides(scenario, overrides)
         from dqlqr.feasibility import reference_warnings, scenario_warnings
 
         before = scenario_warnings(scn)  # said on loading (scenario_with_overrides)

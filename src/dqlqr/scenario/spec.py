@@ -57,6 +57,10 @@ BUILTIN_SCENARIOS: tuple[str, ...] = ("paper",)
 CONTROLLERS: tuple[str, ...] = ("lqr", "k", "kff")
 
 
+#: K+FF's feed-forward variants (``[controller] feedforward``).
+FEEDFORWARDS: tuple[str, ...] = ("current", "desired")
+
+
 #: Trajectory kinds.
 TRAJECTORIES: tuple[str, ...] = ("paper", "csv", "npz")
 
@@ -267,24 +271,13 @@ class Scenario:
         ScenarioError
             Whose message starts with the argument's name, e.g. ``"r: expected ..."``.
         """
-        if robot is not None:
-            return self.on_robot(robot).with_overrides(
-                r=r,
-                k=k,
-                horizon=horizon,
-                step=step,
-                solver=solver,
-                controller=controller,
-                limits=limits,
-                plant=plant,
-                plant_options=plant_options,
-            )
+        scn = self if robot is None else self.on_robot(robot)
         changes: dict[str, Any] = {}
         if r is not None:
             if is_number(r) and not float(r) > 0:  # type: ignore[arg-type]
                 raise ScenarioError(f"r: expected a number > 0 (R = r I8 > 0), got {r!r}")
             try:
-                changes["weights"] = Weights(s=self.weights.s, q=self.weights.q, r=r)
+                changes["weights"] = Weights(s=scn.weights.s, q=scn.weights.q, r=r)
             except DqlqrError as exc:
                 raise ScenarioError(str(exc)) from None
         if k is not None:
@@ -310,10 +303,10 @@ class Scenario:
             changes["controller_kind"] = controller
         if limits is False:
             changes["limits"] = None
-        elif limits and self.limits is None:
-            urdf = JointLimits.from_robot(self.robot)
+        elif limits and scn.limits is None:
+            urdf = JointLimits.from_robot(scn.robot)
             try:
-                urdf.check_start(self.q0, "q0")
+                urdf.check_start(scn.q0, "q0")
             except DqlqrError as exc:
                 raise ScenarioError(f"limits: {exc}") from None
             changes["limits"] = urdf
@@ -321,7 +314,7 @@ class Scenario:
         plant = None if plant is None else choice_of(plant, PLANTS)
         if plant is not None and plant not in PLANTS:
             raise ScenarioError(f"plant: expected one of {', '.join(PLANTS)}, got {plant!r}")
-        kind = plant or (self.plant.kind if self.plant is not None else "kinematic")
+        kind = plant or (scn.plant.kind if scn.plant is not None else "kinematic")
         if "integrator" in options and kind != "mujoco":
             raise ScenarioError("integrator: only used with the mujoco plant (--plant mujoco)")
         if options and kind == "kinematic":
@@ -330,22 +323,22 @@ class Scenario:
         if kind == "kinematic":
             changes["plant"] = None
         elif options or step is not None or plant is not None:
-            base = dict(self.plant.settings) if self.plant is not None else {}
+            base = dict(scn.plant.settings) if scn.plant is not None else {}
             if kind != "mujoco":
                 for key in MUJOCO_ONLY:
                     base.pop(key, None)
             try:
                 changes["plant"] = build_plant(
                     {**base, **options},
-                    self.robot,
-                    self.step if step is None else float(step),
+                    scn.robot,
+                    scn.step if step is None else float(step),
                     kind=kind,
-                    obstacles=self.obstacles,
+                    obstacles=scn.obstacles,
                 )
             except DqlqrError as exc:
                 key = PLANT_OPTIONS.get(exc.key or "", "plant")
                 raise ScenarioError(f"{key}: {exc.reason}") from None
-        out = dataclasses.replace(self, **changes)
+        out = dataclasses.replace(scn, **changes)
         try:
             out.check_gains()
         except DqlqrError as exc:

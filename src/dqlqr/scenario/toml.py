@@ -124,6 +124,7 @@ from dqlqr.robot import BUILTINS, Robot, load_robot
 from dqlqr.scenario.spec import (
     BUILTIN_SCENARIOS,
     CONTROLLERS,
+    FEEDFORWARDS,
     MUJOCO_ONLY,
     OBSTACLE_KEYS,
     PAPER_HORIZON,
@@ -430,7 +431,7 @@ class _Reader:
         k = self.number("controller", "k", ctl.get("k", PAPER_K), "a gain > 0")
         solver = self.string("controller", "solver", ctl.get("solver", "euler"), SOLVERS)
         feedforward = self.string(
-            "controller", "feedforward", ctl.get("feedforward", "current"), ("current", "desired")
+            "controller", "feedforward", ctl.get("feedforward", "current"), FEEDFORWARDS
         )
         pinv = {
             key: self.number("controller", key, ctl.get(key, 1e-2), "a number >= 0", strict=False)

@@ -30,8 +30,7 @@ import numpy as np
 
 from common import (
     THETA0,
-    check_peer_model,
-    comau_dqrobotics,
+    checked_peer,
     interleaved,
     machine,
     med,
@@ -113,8 +112,7 @@ def per_run_step(sizes: list[int], repeats: int) -> None:
     import dqlqr
 
     robot = dqlqr.load_robot("comau_smart_six")
-    peer = comau_dqrobotics()
-    check_peer_model(peer, robot)
+    peer = checked_peer(robot)
     n1 = round(HORIZON / STEP) + 1
     peer_steps = 300  # the peer's step cost from a 0.3 s loop (the cost per step is flat)
     fns = {"peer": lambda: peer_kff_loop_dq_reference(peer, THETA0, peer_steps - 1, STEP)}

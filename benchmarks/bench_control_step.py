@@ -27,8 +27,7 @@ import pinocchio as pin
 
 from common import (
     THETA0,
-    check_peer_model,
-    comau_dqrobotics,
+    checked_peer,
     interleaved,
     machine,
     med,
@@ -54,8 +53,7 @@ def main() -> None:
 
     with pin_blas():
         robot = load_robot("comau_smart_six")
-        peer = comau_dqrobotics()
-        check_peer_model(peer, robot)
+        peer = checked_peer(robot)
         trajectory = PaperTrajectory()
         horizon = n * step
         controller = LQRController(plan(trajectory, Weights.paper(r=0.001), horizon, step))

@@ -25,8 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from common import (
-    check_peer_model,
-    comau_dqrobotics,
+    checked_peer,
     interleaved,
     machine,
     med,
@@ -45,8 +44,7 @@ def main() -> None:
 
     with pin_blas():
         robot = load_robot("comau_smart_six")
-        peer = comau_dqrobotics()
-        check_peer_model(peer, robot)
+        peer = checked_peer(robot)
         rng = np.random.default_rng(0)
         qs = [robot.random_configuration(rng) for _ in range(args.calls)]
         path = [np.asarray(robot.home) + 0.001 * k * np.ones(6) for k in range(args.calls)]

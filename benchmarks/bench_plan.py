@@ -14,7 +14,8 @@ pair (issue 6, target 4a). BLAS on one thread, taking turns, medians. Targets: l
 
 Accuracy: ``P`` and ``xi`` of ours and of the plain solve against a tight reference solve
 (``solve_ivp`` LSODA at ``rtol = 1e-13``, ``atol = 1e-16`` on the full 72 unknowns, the exact
-derivative of the reference, restarted at the knots of ``Q``), as the largest error relative to
+derivative of the reference, restarted at the knots of ``Q``: the tests' ``full_solve`` of
+``tests/riccati_reference.py``), as the largest error relative to
 ``max |P|`` and ``max |xi|``; "exact" is that solve at the pair's tolerances (the plain solve
 with the exact ``dh_d``, not timed). The central difference moves the plain solve's error by up
 to a factor 2 either way as ``DELTA`` changes (the step sequence changes): compare ours with
@@ -24,7 +25,6 @@ to a factor 2 either way as ``DELTA`` changes (the step sequence changes): compa
 from __future__ import annotations
 
 import argparse
-import itertools
 import math
 
 import numpy as np
@@ -34,6 +34,7 @@ from dqlqr import dualquat as dq
 from dqlqr.planner import plan
 from dqlqr.trajectory import PaperTrajectory
 from dqlqr.weights import Weights
+from riccati_reference import full_solve
 
 R = 0.001
 HORIZON, STEP = 3.0, 0.001
@@ -109,35 +110,6 @@ def plain_lsoda(rtol: float, atol: float) -> tuple[np.ndarray, np.ndarray]:
     return ys[:, :64].reshape(-1, 8, 8), ys[:, 64:]
 
 
-def exact_solve(
-    trajectory: PaperTrajectory, rtol: float = 1e-13, atol: float = 1e-16
-) -> tuple[np.ndarray, np.ndarray]:
-    """Eq. (13) on the full 72 unknowns with the exact ``dh_d``, restarted at the knots of q."""
-    from scipy.integrate import solve_ivp
-
-    weights = Weights.paper(r=R)
-    rinv = np.eye(8) / R
-
-    def rhs(t: float, y: np.ndarray) -> np.ndarray:
-        h_d, dh_d = trajectory.sample(t)
-        g = dq.mul(dq.conj(h_d), dh_d)
-        A, c = dq.hminus(g), -g
-        P, xi = y[:64].reshape(8, 8), y[64:]
-        dP = -P @ A - A.T @ P + P @ rinv @ P - weights.q.at(t)
-        return np.concatenate([dP.ravel(), -A.T @ xi + P @ rinv @ xi - P @ c])
-
-    t = np.arange(round(HORIZON / STEP) + 1) * STEP
-    ys = np.empty((t.size, 72))
-    y = np.zeros(72)
-    for t0, t1 in itertools.pairwise([HORIZON, 1.0, 0.5, 0.0]):
-        sel = np.flatnonzero((t <= t0) & (t >= t1))[::-1]
-        sol = solve_ivp(rhs, (t0, t1), y, method="LSODA", t_eval=t[sel], rtol=rtol, atol=atol)
-        ys[sel] = sol.y.T
-        ys[sel[0]] = y
-        y = sol.y[:, -1]
-    return ys[:, :64].reshape(-1, 8, 8), ys[:, 64:]
-
-
 def check_plain_model(trajectory: PaperTrajectory) -> None:
     """Raise unless the plain solve's reference and ``H8-`` are ours (before timing anything)."""
     for t in np.linspace(0.0, HORIZON, 31):
@@ -187,9 +159,9 @@ def main() -> None:
     fns["euler"] = euler
     with pin_blas():
         times = interleaved(fns, args.repeats)
-        ref = exact_solve(trajectory)
+        ref = full_solve(weights, HORIZON, STEP, 1e-13, 1e-16, trajectory)
         for rtol, atol in TOLERANCES:
-            out[f"exact {rtol:g}"] = exact_solve(trajectory, rtol, atol)
+            out[f"exact {rtol:g}"] = full_solve(weights, HORIZON, STEP, rtol, atol, trajectory)
 
     def ratio(a: str, b: str) -> float:
         return med([x / y for x, y in zip(times[a], times[b], strict=True)])

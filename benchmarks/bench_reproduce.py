@@ -29,8 +29,7 @@ from pathlib import Path
 
 from common import (
     THETA0,
-    check_peer_model,
-    comau_dqrobotics,
+    checked_peer,
     interleaved,
     machine,
     med,
@@ -84,8 +83,7 @@ def main() -> None:
 
     with pin_blas():
         robot = load_robot("comau_smart_six")
-        peer = comau_dqrobotics()
-        check_peer_model(peer, robot)
+        peer = checked_peer(robot)
         rows: list = []
 
         def ours() -> None:

@@ -31,8 +31,7 @@ from typing import Any
 
 from common import (
     THETA0,
-    check_peer_model,
-    comau_dqrobotics,
+    checked_peer,
     machine,
     med,
     peer_kff_loop_dq_reference,
@@ -133,8 +132,7 @@ def main() -> None:
     from dqlqr.robot import load_robot
 
     with pin_blas():
-        peer = comau_dqrobotics()
-        check_peer_model(peer, load_robot("comau_smart_six"))
+        peer = checked_peer(load_robot("comau_smart_six"))
         peer_times = []
         for _ in range(args.repeats):
             start = time.perf_counter()

@@ -115,6 +115,14 @@ def verdict(ratio: float, target: float, what: str) -> str:
 # ------------------------------------------------------------------------ DQ Robotics
 
 
+def checked_peer(robot: Any) -> Any:
+    """The DQ Robotics COMAU Smart Six, checked against ``robot`` (ours) before any timing:
+    :func:`comau_dqrobotics`, then :func:`check_peer_model`."""
+    peer = comau_dqrobotics()
+    check_peer_model(peer, robot)
+    return peer
+
+
 def peer_kff_loop(
     peer: Any,
     theta0: np.ndarray,
@@ -124,21 +132,46 @@ def peer_kff_loop(
     k: float = 10.0,
     record: bool = False,
 ) -> Any:
-    """The K+FF closed loop as a DQ Robotics user writes it, ``len(h_d)`` steps.
+    """The K+FF closed loop as a DQ Robotics user writes it, ``len(h_d)`` steps, the reference
+    arriving as samples, wrapped in DQ objects each step (:func:`_peer_kff`).
 
-    ``qdot = pinv(N) (K e - vec(x* dh_d))`` with ``e = 1 - x* h_d``, ``N = H8-(h_d) C8 J``; the
-    reference arrives as samples, wrapped in DQ objects each step. With ``record`` it returns
-    the errors and task commands (to check it computes what ours does), else the final joints.
+    With ``record`` it returns the errors and task commands (to check it computes what ours
+    does), else the final joints.
     """
+    from dqrobotics import DQ
+
+    return _peer_kff(peer, theta0, lambda i: (DQ(h_d[i]), DQ(dh_d[i])), len(h_d), step, k, record)
+
+
+def peer_kff_loop_dq_reference(
+    peer: Any, theta0: np.ndarray, n_steps: int, step: float, k: float = 10.0
+) -> np.ndarray:
+    """:func:`peer_kff_loop` with the reference built from DQ objects each step (the issue's peer).
+
+    Returns the final joints.
+    """
+    return _peer_kff(peer, theta0, lambda i: peer_reference(i * step), n_steps + 1, step, k)
+
+
+def _peer_kff(
+    peer: Any,
+    theta0: np.ndarray,
+    reference: Callable[[int], tuple[Any, Any]],
+    n: int,
+    step: float,
+    k: float,
+    record: bool = False,
+) -> Any:
+    """``n`` steps of ``qdot = pinv(N) (K e - vec(x* dh_d))`` with ``e = 1 - x* h_d``,
+    ``N = H8-(h_d) C8 J``, ``(h_d, dh_d) = reference(i)`` as DQ objects at step ``i``."""
     from dqrobotics import C8, DQ, conj, haminus8, vec8
 
     theta = np.array(theta0, dtype=float)
     one = DQ([1.0])
     c8 = C8()
     es, us = [], []
-    for i in range(len(h_d)):
-        hd = DQ(h_d[i])
-        dhd = DQ(dh_d[i])
+    for i in range(n):
+        hd, dhd = reference(i)
         x = peer.fkm(theta)
         J = peer.pose_jacobian(theta)
         e = vec8(one - conj(x) * hd)
@@ -151,30 +184,6 @@ def peer_kff_loop(
         theta = theta + step * qdot
     if record:
         return np.array(es), np.array(us)
-    return theta
-
-
-def peer_kff_loop_dq_reference(
-    peer: Any, theta0: np.ndarray, n_steps: int, step: float, k: float = 10.0
-) -> np.ndarray:
-    """:func:`peer_kff_loop` with the reference built from DQ objects each step (the issue's peer).
-
-    Returns the final joints.
-    """
-    from dqrobotics import C8, DQ, conj, haminus8, vec8
-
-    theta = np.array(theta0, dtype=float)
-    one = DQ([1.0])
-    c8 = C8()
-    for i in range(n_steps + 1):
-        hd, dhd = peer_reference(i * step)
-        x = peer.fkm(theta)
-        J = peer.pose_jacobian(theta)
-        e = vec8(one - conj(x) * hd)
-        N = haminus8(hd) @ c8 @ J
-        b = k * e - vec8(conj(x) * dhd)
-        qdot = np.linalg.pinv(N) @ b
-        theta = theta + step * qdot
     return theta
 
 

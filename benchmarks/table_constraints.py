@@ -2,16 +2,17 @@
 
 Run: ``python benchmarks/table_constraints.py``
 
-Two arms (UR5, Panda), each tracking a circle of radius 0.1 m (turning back and forth by 0.3 rad)
-from its start, 1 s at 1 ms, K+FF (``k = 20``). A wall (plane, normal +x, margin 2 cm) stands
-5.6 cm inside the circle's far side, and the joint that travels furthest has a limit at half its
-travel. Three runs each: unconstrained, ``method = "scale"``, ``method = "qp"`` (velocity limits
-the URDF's). Per run: Err. and Vel. (Table I), the worst limit crossing (position, rad; velocity,
-relative), the smallest wall distance (recomputed from the trace's q by Pinocchio); the step
-times are ``benchmarks/bench_constraints.py``'s. Then, at the qp run's active steps,
-DQ Robotics' ``DQ_ClassicQPController`` objective (``compute_objective_function_*`` fed our
-``N``, ``b``, damping lambda) and its ``DQ_QuadprogSolver`` on the same rows: the largest
-``|qdot_theirs - qdot_ours|``.
+Two arms (UR5, Panda), each tracking a circle of radius 0.1 m (turning back and forth by 0.3
+rad: the tests' ``wobble`` of ``tests/reference_motion.py``) from its start, 1 s at 1 ms, K+FF
+(``k = 20``). A wall (plane, normal +x, margin 2 cm) stands 5.6 cm inside the circle's far side,
+and the joint that travels furthest has a limit at half its travel. Three runs each:
+unconstrained, ``method = "scale"``, ``method = "qp"`` (velocity limits the URDF's). Per run:
+Err. and Vel. (Table I), the worst limit crossing (position, rad; velocity, relative), the
+smallest wall distance (recomputed from the trace's q by Pinocchio); the step times are
+``benchmarks/bench_constraints.py``'s. Then, at the qp run's active steps, DQ Robotics'
+``DQ_ClassicQPController`` objective (``compute_objective_function_*`` fed our ``N``, ``b``,
+damping lambda) and its ``DQ_QuadprogSolver`` on the same rows: the largest ``|qdot_theirs -
+qdot_ours|``.
 """
 
 from __future__ import annotations
@@ -28,35 +29,13 @@ from dqlqr.control import FeedforwardController
 from dqlqr.limits import SOLVED, JointLimits
 from dqlqr.loop import simulate
 from dqlqr.robot import load_robot
-from dqlqr.trajectory import FunctionTrajectory
+from reference_motion import wobble
 
 STARTS = {
     "ur5": np.array([0.0, -1.2, 1.6, -1.9, -1.57, 0.3]),
     "panda": np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]),
 }
 HORIZON, STEP, MARGIN = 1.0, 1e-3, 0.02
-
-
-def circle(r0: np.ndarray, p0: np.ndarray, radius: float = 0.1, swing: float = 0.3) -> Any:
-    """``p(t) = p0 + radius (cos(pi t) - 1, sin(pi t), 0)``, turning by ``swing sin(pi t)``."""
-    n = np.ones(3) / np.sqrt(3.0)
-    w = np.pi
-
-    def parts(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        t = np.asarray(t, dtype=float)
-        a, da = swing * np.sin(w * t), swing * w * np.cos(w * t)
-        c, s = np.cos(a / 2)[..., None], np.sin(a / 2)[..., None]
-        r = dq.qmul(r0, np.concatenate([c, s * n], -1))
-        dr = dq.qmul(r0, 0.5 * da[..., None] * np.concatenate([-s, c * n], -1))
-        z = np.zeros_like(t)
-        p = np.stack([z, p0[0] + radius * (np.cos(w * t) - 1), p0[1] + radius * np.sin(w * t),
-                      p0[2] + z], -1)  # fmt: skip
-        dp = np.stack([z, -radius * w * np.sin(w * t), radius * w * np.cos(w * t), z], -1)
-        h = np.concatenate([r, 0.5 * dq.qmul(p, r)], -1)
-        dh = np.concatenate([dr, 0.5 * (dq.qmul(dp, r) + dq.qmul(p, dr))], -1)
-        return h, dh
-
-    return FunctionTrajectory(lambda t: parts(t)[0], lambda t: parts(t)[1], name="circle")
 
 
 def tool_points(robot: Any, q: np.ndarray) -> np.ndarray:
@@ -101,7 +80,7 @@ def main() -> None:
             robot = load_robot(name)
             h = robot.pose(target)
             p0 = dq.translation(h)
-            ref = circle(h[:4], p0)
+            ref = wobble(h[:4], p0)
             q0 = target + 0.05
             ctrl_law = FeedforwardController(20.0)
             free = simulate(robot, q0, ref, ctrl_law, HORIZON, STEP)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import itertools
 import json
 import os
 import zipfile
@@ -35,6 +34,7 @@ from dqlqr.trajectory import (
     Trajectory,
 )
 from dqlqr.weights import Weights
+from riccati_reference import full_solve
 
 PAPER = PaperTrajectory()
 
@@ -217,44 +217,6 @@ def test_euler_refuses_tiny_r_and_lsoda_does_not() -> None:
 # ------------------------------------------------------- lsoda against independent solves
 
 TIGHT_HORIZON, TIGHT_STEP = 1.5, 0.01  # past the q ramp (0.5 to 1 s), on a 10 ms grid
-
-
-def full_solve(
-    weights: Weights,
-    horizon: float,
-    step: float,
-    rtol: float,
-    atol: float,
-    trajectory: Trajectory = PAPER,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Eq. (13) on all 64 + 8 entries of ``P``, ``xi`` with scipy's ``solve_ivp`` LSODA, as a
-    user writes it: the reference and ``A, c`` evaluated inside the right-hand side; restarted
-    at the knots of ``Q`` (constant ``R``). Independent of dqlqr's solver code."""
-    from scipy.integrate import solve_ivp
-
-    rinv = np.linalg.inv(weights.r.at(0.0))
-
-    def rhs(t: float, y: np.ndarray) -> np.ndarray:
-        h_d, dh_d = trajectory.sample(t)
-        g = dq.mul(dq.conj(h_d), dh_d)
-        A, c = dq.hminus(g), -g
-        P, xi = y[:64].reshape(8, 8), y[64:]
-        dP = -P @ A - A.T @ P + P @ rinv @ P - weights.q.at(t)
-        return np.concatenate([dP.ravel(), -A.T @ xi + P @ rinv @ xi - P @ c])
-
-    n = round(horizon / step)
-    t = np.arange(n + 1) * step
-    ys = np.empty((n + 1, 72))
-    y = np.concatenate([weights.S.ravel(), np.zeros(8)])
-    knots = weights.q.times[(weights.q.times > 0) & (weights.q.times < horizon)]
-    breaks = [horizon, *sorted(knots, reverse=True), 0.0]
-    for t0, t1 in itertools.pairwise(breaks):
-        sel = np.flatnonzero((t <= t0 + 1e-12) & (t >= t1 - 1e-12))[::-1]
-        sol = solve_ivp(rhs, (t0, t1), y, method="LSODA", t_eval=t[sel], rtol=rtol, atol=atol)
-        assert sol.success
-        ys[sel] = sol.y.T
-        y = sol.y[:, -1]
-    return ys[:, :64].reshape(-1, 8, 8), ys[:, 64:]
 
 
 @pytest.fixture(scope="module")

@@ -335,6 +335,32 @@ def test_frontier_marks_exactly_the_non_dominated_points(tmp_path: Path) -> None
     assert math.isclose(fig.axes[0].collections[0].get_offsets()[0][0], points[0].velocity)
 
 
+def test_frontier_names_the_window_of_a_receding_horizon_lqr(tmp_path: Path) -> None:
+    """A receding-horizon LQR ([controller] window, replan) is not the LQR of the whole
+    horizon: its curve's legend names the window and the replanning period, or the swept key's
+    values where they are swept; the LQR of the whole horizon's names neither."""
+    from dqlqr.viz.frontier import plot_frontier
+
+    def legend(scenario: str | Path, over: dict[str, list[float]]) -> list[str]:
+        table = dqlqr.sweep(scenario, over=over)
+        assert table.ok.all()
+        texts = plot_frontier(table).axes[0].get_legend().get_texts()
+        return [t.get_text() for t in texts if t.get_text() != "non-dominated"]
+
+    path = tmp_path / "receding.toml"
+    path.write_text(SHORT.replace("0.2", "0.05") + "[controller]\nwindow = 0.02\nreplan = 0.01\n")
+    assert legend(path, {"weights.r": [0.1, 0.01]}) == [
+        "LQR, window 0.02 s, replanned every 0.01 s"
+    ]
+    assert legend(path, {"controller.window": [0.02, 0.04]}) == [
+        "LQR, replanned every 0.01 s (controller.window=0.02)",
+        "LQR, replanned every 0.01 s (controller.window=0.04)",
+    ]
+    assert legend("paper", {"time.horizon": [0.05], "weights.r": [0.1, 0.01]}) == [
+        "LQR (time.horizon=0.05)"
+    ]
+
+
 # ------------------------------------------- every key of the scenario file, swept (issue 24)
 
 UR5_START = [0.1, -1.3, 1.7, -1.8, -1.67, 0.4]

@@ -343,6 +343,8 @@ class ResultRows:
             "controller": base.controller_kind,
             "r": base.weights.r.describe(),
             "k": base.k,
+            "window": base.window,
+            "replan": base.replan,
             "starts": study.starts,
             "seconds": seconds,
         }

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import io
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -70,7 +70,8 @@ def plot_frontier(
     points = frontier_points(table)
     families = _families(points, table.swept)
     for (kind, others), curve in families.items():
-        _draw_curve(ax, kind, others, curve, table.meta.get("starts", 0) > 0)
+        label = curve_label(kind, others, table.meta)
+        _draw_curve(ax, kind, label, curve, table.meta.get("starts", 0) > 0)
     best = [p for p in points if p.nondominated]
     if best:
         ax.scatter(
@@ -114,17 +115,36 @@ def _families(
     return out
 
 
+def curve_label(kind: str, others: tuple[tuple[str, str], ...], meta: Mapping[str, Any]) -> str:
+    """The legend of a curve: its family (``LQR``, ``K``, ``K+FF``), and the values of the other
+    swept keys that make it (``others``, :meth:`FrontierPoint.family`) in parentheses.
+
+    An LQR curve of a receding horizon (``[controller] window``: the scenario's, the table's
+    ``meta["window"]``, or swept) is not the LQR of the whole horizon: its legend names its
+    window and how often it replans (``replan``, by default every step), each unless swept
+    (then it is among ``others``).
+    """
+    label = FAMILY_NAMES.get(kind, kind)
+    swept = {key for key, _ in others}
+    window, replan = meta.get("window"), meta.get("replan")
+    receding = kind == "lqr" and (window is not None or "controller.window" in swept)
+    if receding and "controller.window" not in swept:
+        label += f", window {window:g} s"
+    if receding and "controller.replan" not in swept:
+        label += ", replanned every " + ("step" if replan is None else f"{replan:g} s")
+    if others:
+        label += " (" + ", ".join(f"{k}={v}" for k, v in others) + ")"
+    return label
+
+
 def _draw_curve(
     ax: Any,
     kind: str,
-    others: tuple[tuple[str, str], ...],
+    label: str,
     curve: list[FrontierPoint],
     band: bool,
 ) -> None:
     color = FAMILY_COLORS.get(kind, "C7")
-    label = FAMILY_NAMES.get(kind, kind)
-    if others:
-        label += " (" + ", ".join(f"{k}={v}" for k, v in others) + ")"
     x = np.array([p.velocity for p in curve])
     y = np.array([p.error for p in curve])
     ax.plot(x, y, "o-", color=color, markersize=3.5, linewidth=1.3, label=label)

@@ -52,10 +52,23 @@ def run_runner(args: list[str], cwd: Path) -> tuple[int, str, str]:
     return run_cli(args, cwd)
 
 
-def run_script(args: list[str], cwd: Path, timeout: float = 120) -> tuple[int, str, str]:
+def run_script(
+    args: list[str],
+    cwd: Path,
+    timeout: float = 120,
+    preexec_fn: Callable[[], None] | None = None,
+) -> tuple[int, str, str]:
+    """``dqlqr ARGS`` through the installed script, in ``cwd``: ``(exit code, stdout, stderr)``;
+    ``preexec_fn`` runs in the child before the script (a resource limit, say)."""
     assert DQLQR is not None, "the dqlqr script is not installed (pip install -e .)"
     out = subprocess.run(
-        [DQLQR, *args], cwd=cwd, capture_output=True, text=True, timeout=timeout, check=False
+        [DQLQR, *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+        preexec_fn=preexec_fn,
     )
     return out.returncode, out.stdout, out.stderr
 
@@ -311,32 +324,48 @@ def test_bad_input_through_the_script(tmp_path: Path, case: Case) -> None:
 def check_bad_input(folder: Path, case: Case, via: str) -> None:
     case.setup(folder)
     before = listing(folder)
-    code, out, err = RUN[via](case.args, folder)
+    assert_refused(*RUN[via](case.args, folder), case.expect)
+    assert listing(folder) == before
+
+
+def assert_refused(code: int, out: str, err: str, expect: list[str]) -> None:
+    """A refused input: exit 2, nothing on stdout, one line ``dqlqr: error: ...`` on stderr
+    holding each of ``expect``."""
     assert code == 2, (code, out, err)
     assert out == ""
     lines = err.splitlines()
     assert len(lines) == 1, err
     assert lines[0].startswith("dqlqr: error: ")
-    for want in case.expect:
+    for want in expect:
         assert want in lines[0], lines[0]
-    assert listing(folder) == before
 
 
 def test_readme_catalogues_every_case(tmp_path: Path) -> None:
     """The error catalogue shows the real message of each case (regenerate: see below)."""
+    missing = uncatalogued(CASES, tmp_path)
+    assert not missing, f"{ERRORS.name} <!-- errors --> lacks these rows:\n" + "\n".join(missing)
+
+
+def uncatalogued(
+    cases: list[Case], tmp_path: Path, shown: Callable[[str, Path], str] = lambda m, _: m
+) -> list[str]:
+    """The rows of the error catalogue (``<!-- errors -->`` of :data:`ERRORS`) that ``cases``
+    lack, as they would read: each case run in a folder of its own (``ABS`` in its arguments is
+    that folder), its message as ``shown(message, folder)`` writes it."""
     block = ERRORS.read_text().split("<!-- errors -->")[1].split("<!-- /errors -->")[0]
     missing = []
-    for i, case in enumerate(CASES):
+    for i, case in enumerate(cases):
         folder = tmp_path / str(i)
         folder.mkdir()
         case.setup(folder)
-        _, _, err = run_runner(case.args, folder)
-        message = err.strip().removeprefix("dqlqr: error: ")
+        args = [a.replace("ABS", str(folder)) for a in case.args]
+        _, _, err = run_runner(args, folder)
+        message = shown(err.strip().removeprefix("dqlqr: error: "), folder)
         if markdown_cell(message) not in block:
             missing.append(
                 f"| {case.id} | `dqlqr {' '.join(case.args)}` | {markdown_cell(message)} |"
             )
-    assert not missing, f"{ERRORS.name} <!-- errors --> lacks these rows:\n" + "\n".join(missing)
+    return missing
 
 
 def markdown_cell(message: str) -> str:
@@ -550,6 +579,37 @@ def test_every_command_has_help_with_an_example(command: str) -> None:
     assert result.exit_code == 0
     assert "Example" in result.stdout
     assert "dqlqr " + command in result.stdout.split("Example")[1]
+
+
+#: Choice options typed in other cases than their choices' names (which are lower case).
+ANY_CASE = [
+    ["simulate", "--horizon", "0.02", "--controller", "KFF", "--json"],
+    ["simulate", "--horizon", "0.02", "--solver", "RK4", "--json"],
+    ["simulate", "--horizon", "0.02", "--robot", "ur5", "--plant", "Dynamic", "--inner", "PD"],
+    ["plan", "--horizon", "0.02", "--solver", "LSODA", "-o", "s.npz", "--json"],
+    ["reproduce", "--solver", "Euler", "--feedforward", "CURRENT", "--json"],
+    ["run", "--horizon", "0.02", "--arm", "SIM", "--controller", "K", "--json"],
+]
+CHOICE_NAMES = {"kff", "k", "rk4", "lsoda", "euler", "dynamic", "pd", "current", "sim"}
+
+
+@pytest.mark.parametrize("args", ANY_CASE, ids=[" ".join(a[:1] + a[-3:]) for a in ANY_CASE])
+def test_choice_options_take_any_case(tmp_path: Path, args: list[str]) -> None:
+    """``--solver RK4`` is ``--solver rk4`` in every command, as ``[controller] solver = "RK4"``
+    is in a file: the same output (for ``run``, on the wall clock, the same controller and arm)."""
+    named = [a.casefold() if a.casefold() in CHOICE_NAMES else a for a in args]
+    assert named != args
+    (tmp_path / "typed").mkdir()
+    (tmp_path / "named").mkdir()
+    code, out, err = run_runner(args, tmp_path / "typed")
+    assert code == 0, err
+    code, want, err = run_runner(named, tmp_path / "named")
+    assert code == 0, err
+    if args[0] == "run":
+        got, expected = json.loads(out), json.loads(want)
+        assert (got["arm"], got["controller"]) == (expected["arm"], expected["controller"])
+    else:
+        assert out == want
 
 
 def test_simulate_help_lists_every_option() -> None:

@@ -26,7 +26,17 @@ import pytest
 
 import dqlqr
 from dqlqr import dualquat as dq
-from test_cli import DQLQR, ERRORS, README, Case, listing, markdown_cell, run_runner, run_script
+from test_cli import (
+    DQLQR,
+    ERRORS,
+    README,
+    Case,
+    assert_refused,
+    listing,
+    run_runner,
+    run_script,
+    uncatalogued,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
@@ -254,14 +264,7 @@ def run_case(folder: Path, case: Case, via: str) -> None:
     args = [a.replace("ABS", str(folder)) for a in case.args]
     before = {p: p.read_bytes() for p in folder.rglob("*") if p.is_file()}
     names = listing(folder)
-    code, out, err = (run_script if via == "script" else run_runner)(args, folder)
-    assert code == 2, (code, out, err)
-    assert out == ""
-    lines = err.splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("dqlqr: error: ")
-    for want in case.expect:
-        assert want in lines[0], lines[0]
+    assert_refused(*(run_script if via == "script" else run_runner)(args, folder), case.expect)
     assert listing(folder) == names
     for p, data in before.items():
         assert p.read_bytes() == data, f"{p} changed"
@@ -278,19 +281,10 @@ def test_bad_input_in_process(tmp_path: Path, case: Case) -> None:
 
 
 def test_readme_catalogues_every_case(tmp_path: Path) -> None:
-    block = ERRORS.read_text().split("<!-- errors -->")[1].split("<!-- /errors -->")[0]
-    missing = []
-    for i, case in enumerate(CASES):
-        folder = tmp_path / str(i)
-        folder.mkdir()
-        case.setup(folder)
-        args = [a.replace("ABS", str(folder)) for a in case.args]
-        _, _, err = run_runner(args, folder)
-        message = err.strip().removeprefix("dqlqr: error: ").replace(str(folder), "ABS")
-        message = re.sub(r"\(/[^)]*\)", "(...)", message)
-        if markdown_cell(message) not in block:
-            shown = " ".join(case.args)
-            missing.append(f"| {case.id} | `dqlqr {shown}` | {markdown_cell(message)} |")
+    def shown(message: str, folder: Path) -> str:  # the folder as ABS, other paths elided
+        return re.sub(r"\(/[^)]*\)", "(...)", message.replace(str(folder), "ABS"))
+
+    missing = uncatalogued(CASES, tmp_path, shown)
     assert not missing, f"{ERRORS.name} <!-- errors --> lacks these rows:\n" + "\n".join(missing)
 
 
@@ -511,15 +505,12 @@ def test_a_file_too_large_for_the_disk_is_one_line(tmp_path: Path) -> None:
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))
 
-    assert DQLQR is not None
-    out = subprocess.run(
-        [DQLQR, "simulate", "--horizon", "0.5", "--csv", "t.csv"],
-        cwd=tmp_path, capture_output=True, text=True, preexec_fn=small_files, timeout=120,
-        check=False,
-    )  # fmt: skip
-    assert out.returncode == 1, out.stderr
-    assert out.stdout == ""
-    assert out.stderr.splitlines() == [
+    code, out, err = run_script(
+        ["simulate", "--horizon", "0.5", "--csv", "t.csv"], tmp_path, preexec_fn=small_files
+    )
+    assert code == 1, err
+    assert out == ""
+    assert err.splitlines() == [
         "dqlqr: error: --csv t.csv: cannot write the file: File too large (errno 27, EFBIG)"
     ]
     assert listing(tmp_path) == []
@@ -529,15 +520,12 @@ def test_a_run_that_cannot_fit_in_memory_is_refused_with_the_estimate(tmp_path: 
     def little_memory() -> None:
         resource.setrlimit(resource.RLIMIT_AS, (2 * 2**30, 2 * 2**30))
 
-    assert DQLQR is not None
-    out = subprocess.run(
-        [DQLQR, "simulate", "--horizon", "3000", "--out", "t.npz"],
-        cwd=tmp_path, capture_output=True, text=True, preexec_fn=little_memory, timeout=120,
-        check=False,
-    )  # fmt: skip
-    assert out.returncode == 1, out.stderr
-    lines = out.stderr.splitlines()
-    assert len(lines) == 1 and "Traceback" not in out.stderr
+    code, _, err = run_script(
+        ["simulate", "--horizon", "3000", "--out", "t.npz"], tmp_path, preexec_fn=little_memory
+    )
+    assert code == 1, err
+    lines = err.splitlines()
+    assert len(lines) == 1 and "Traceback" not in err
     assert re.match(
         r"dqlqr: error: this run \(3000000 steps\) needs about \d+\.\d GiB of memory \(estimated "
         r"before starting\), but only \d+\.\d (GiB|MiB) is available; use a shorter horizon or "

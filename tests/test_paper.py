@@ -13,6 +13,16 @@ import pytest
 from dqlqr import paper
 
 
+def reproduce(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    """``dqlqr reproduce ARGS`` as a child process of this interpreter (stdout and stderr)."""
+    return subprocess.run(
+        [sys.executable, "-m", "dqlqr_cli.app", "reproduce", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
 @pytest.fixture(scope="module")
 def table(paper_traces):
     return {(r["controller"], r["gain"]): r for r in paper.rows(paper_traces)}
@@ -112,24 +122,8 @@ def test_format_table_shows_every_column(table):
 
 def test_cli_reproduce_json_plots_and_pages(table, tmp_path):
     """One `dqlqr reproduce --json --plot DIR --html DIR`: the rows, Fig. 1-2, a page per column."""
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "dqlqr_cli.app",
-            "reproduce",
-            "--json",
-            "--quiet",
-            "--plot",
-            str(tmp_path),
-            "--html",
-            str(tmp_path),
-        ],
-        capture_output=True,
-        text=True,
-        check=True,
-        timeout=600,
-    )
+    out = reproduce("--json", "--quiet", "--plot", str(tmp_path), "--html", str(tmp_path))
+    assert out.returncode == 0, out.stderr
     doc = json.loads(out.stdout)
     assert [r["controller"] for r in doc["rows"]] == ["lqr", "lqr", "lqr", "k", "kff"]
     for row in doc["rows"]:
@@ -153,20 +147,7 @@ def test_cli_reproduce_json_plots_and_pages(table, tmp_path):
 
 
 def test_cli_reproduce_into_a_missing_folder_exits_2_and_writes_nothing(tmp_path):
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "dqlqr_cli.app",
-            "reproduce",
-            "--quiet",
-            "--plot",
-            str(tmp_path / "missing"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    out = reproduce("--quiet", "--plot", str(tmp_path / "missing"), timeout=120)
     assert out.returncode == 2
     assert "missing" in out.stderr and "does not exist" in out.stderr
     assert "Traceback" not in out.stderr
@@ -176,24 +157,8 @@ def test_cli_reproduce_into_a_missing_folder_exits_2_and_writes_nothing(tmp_path
 def test_cli_reproduce_1ms_is_the_first_reading_exactly():
     """`dqlqr reproduce --step 0.001 --feedforward current`: the 1 ms golden rows to 1e-12."""
     golden = json.loads((Path(__file__).parent / "data" / "reproduce_golden.json").read_text())
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "dqlqr_cli.app",
-            "reproduce",
-            "--json",
-            "--quiet",
-            "--step",
-            "0.001",
-            "--feedforward",
-            "current",
-        ],
-        capture_output=True,
-        text=True,
-        check=True,
-        timeout=600,
-    )
+    out = reproduce("--json", "--quiet", "--step", "0.001", "--feedforward", "current")
+    assert out.returncode == 0, out.stderr
     doc = json.loads(out.stdout)
     assert (doc["step"], doc["feedforward"], doc["solver"]) == (0.001, "current", "euler")
     for row, want in zip(doc["rows"], golden["rows"], strict=True):
@@ -202,12 +167,7 @@ def test_cli_reproduce_1ms_is_the_first_reading_exactly():
 
 
 def test_cli_reproduce_bad_feedforward_exits_2():
-    out = subprocess.run(
-        [sys.executable, "-m", "dqlqr_cli.app", "reproduce", "--quiet", "--feedforward", "h"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    out = reproduce("--quiet", "--feedforward", "h", timeout=120)
     assert out.returncode == 2
     assert out.stderr.strip() == (
         "dqlqr: error: --feedforward: expected 'current' (the paper's) or 'desired', got 'h'"

@@ -21,14 +21,13 @@ Accuracy of the integrator (semi-implicit Euler on ``pin.aba``), against indepen
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 import pinocchio as pin
 from scipy.integrate import solve_ivp
 
 import dqlqr
-from common import machine, pin_blas
+from common import machine, pin_blas, wall_times
 from dqlqr.loop.plant import DynamicPlant
 from study_plant import Q_TARGET, WEIGHTS, placed_reference, start
 
@@ -38,12 +37,7 @@ HORIZON, STEP = 3.0, 1e-3
 def median_time(fn, repeats: int) -> float:
     """The median wall time of ``fn()`` over ``repeats`` (after one warm-up); the minimum too
     goes to ``FASTEST`` (on a shared machine the median moves with the load, the minimum less)."""
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
+    times = wall_times(fn, repeats)
     FASTEST.append(min(times))
     return float(np.median(times))
 

@@ -48,6 +48,11 @@ def pin_blas() -> Any:
 
 def median_seconds(fn: Callable[[], object], repeats: int, warmup: int = 1) -> float:
     """The median over ``repeats`` of the wall time of ``fn()`` in seconds (after warm-up)."""
+    return statistics.median(wall_times(fn, repeats, warmup))
+
+
+def wall_times(fn: Callable[[], object], repeats: int, warmup: int = 1) -> list[float]:
+    """The wall times (s) of ``repeats`` calls ``fn()``, after ``warmup`` calls."""
     for _ in range(warmup):
         fn()
     times = []
@@ -55,7 +60,7 @@ def median_seconds(fn: Callable[[], object], repeats: int, warmup: int = 1) -> f
         start = time.perf_counter()
         fn()
         times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    return times
 
 
 def interleaved(fns: dict[str, Callable[[], object]], repeats: int) -> dict[str, list[float]]:

@@ -305,6 +305,33 @@ CASES = [
     Case("truncated trace", ["view", "t.npz", "--html", "p.html"],
          ["trace file 't.npz' is not a valid .npz trace (corrupted or truncated?)"],
          trace(edit="truncated")),
+    # an option the command would not read is refused, never ignored
+    Case("--host without --view", ["simulate", *SHORT, "--host", "0.0.0.0"],
+         ["--host: the live viewer's address; it goes with --view"], listed=False),
+    Case("--host without --view (run)", ["run", *SHORT, "--host", "0.0.0.0"],
+         ["--host: the live viewer's address; it goes with --view"], listed=False),
+    Case("live view options with --html",
+         ["view", "t.npz", "--html", "p.html", "--port", "8000", "--open"],
+         ["--open, --port: the live view's; --html writes the file and serves nothing"], trace(),
+         listed=False),
+    Case("--spread without --starts",
+         ["sweep", "--over", "weights.r=0.1", "--spread", "0.2", "-o", "r.csv"],
+         ["--spread: the random starts'; they go with --starts N (N > 0)"], listed=False),
+    Case("--k with the lqr controller", ["simulate", *SHORT, "--k", "5"],
+         ["--k 5: the gain of the k and kff controllers; this run's controller is lqr, whose "
+          "gain comes from --r"], listed=False),
+    Case("--solver with the k controller",
+         ["run", *SHORT, "--controller", "k", "--solver", "rk4"],
+         ["--solver rk4: the Riccati solver of the lqr controller's plan; this run's controller "
+          "is k, which plans nothing"], listed=False),
+    Case("--solver with a --schedule", ["simulate", *SHORT, "--schedule", "s.npz", "--solver",
+                                        "RK4"],
+         ["--solver rk4: the --schedule s.npz was planned with euler, and a schedule played is "
+          "not planned again"], schedule(), listed=False),
+    Case("plan a receding horizon", ["plan", "scenario.toml", "-o", "s.npz"],
+         ["scenario.toml: [controller] window: a receding-horizon controller plans its own "
+          "windows as it runs and plays no schedule"],
+         text("scenario.toml", COMAU + "[controller]\nwindow = 0.1\n"), listed=False),
 ]  # fmt: skip
 
 

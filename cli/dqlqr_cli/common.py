@@ -23,6 +23,25 @@ def fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code=code)
 
 
+def refuse_typed(ctx: typer.Context, names: tuple[str, ...], reason: str) -> None:
+    """Refuse the options ``names`` (parameter names) typed on the command line, which the
+    command would not read this time: ``--open, --port: <reason>`` (exit 2). An option left at
+    its default passes."""
+    typed = [
+        param.opts[0]
+        for param in ctx.command.params
+        if param.name in names and _source(ctx, param.name) == "COMMANDLINE"
+    ]
+    if typed:
+        raise fail(f"{', '.join(typed)}: {reason}")
+
+
+def _source(ctx: typer.Context, name: str) -> str | None:
+    # by its name: typer bundles its own click, whose ParameterSource is not click's
+    source = ctx.get_parameter_source(name)
+    return None if source is None else source.name
+
+
 def warn(message: str) -> None:
     """Print ``dqlqr: warning: message`` on stderr (one line); the command goes on."""
     typer.echo(f"dqlqr: warning: {_one_line(message)}", err=True)

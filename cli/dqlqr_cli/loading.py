@@ -13,12 +13,15 @@ if TYPE_CHECKING:
     from dqlqr.scenario import Scenario
 
 
-def scenario_with_overrides(name: str, options: dict[str, Any]) -> Scenario:
+def scenario_with_overrides(
+    name: str, options: dict[str, Any], *, plan_only: bool = False
+) -> Scenario:
     """Load the scenario and apply the command line's overrides (errors name the option).
 
     ``options`` are a command's scenario options (:func:`dqlqr_cli.options.scenario_options`),
     by their parameter names: :func:`override_keywords` turns them into the keyword arguments of
-    :meth:`~dqlqr.scenario.Scenario.with_overrides`.
+    :meth:`~dqlqr.scenario.Scenario.with_overrides`. An option the scenario's controller would
+    not read is refused (:func:`refuse_unread`), unless the command only plans (``plan_only``).
     """
     from dqlqr.errors import DqlqrError
     from dqlqr.scenario import load_scenario
@@ -30,8 +33,26 @@ def scenario_with_overrides(name: str, options: dict[str, Any]) -> Scenario:
         scn = scn.with_overrides(**override_keywords(options))
     except DqlqrError as exc:
         raise fail(f"--{exc}") from None
+    if not plan_only:
+        refuse_unread(scn, options)
     warn_scenario(scn)
     return scn
+
+
+def refuse_unread(scn: Scenario, options: dict[str, Any]) -> None:
+    """Refuse an option that the run of ``scn``'s controller does not read: ``--k`` for LQR
+    (whose gain comes from ``--r``), ``--solver`` for K and K+FF (which plan nothing)."""
+    kind = scn.controller_kind
+    if options.get("k") is not None and kind == "lqr":
+        raise fail(
+            f"--k {options['k']:g}: the gain of the k and kff controllers; this run's controller "
+            "is lqr, whose gain comes from --r (or choose --controller k or kff)"
+        )
+    if options.get("solver") is not None and kind != "lqr":
+        raise fail(
+            f"--solver {options['solver']}: the Riccati solver of the lqr controller's plan; this "
+            f"run's controller is {kind}, which plans nothing"
+        )
 
 
 def override_keywords(options: dict[str, Any]) -> dict[str, Any]:
@@ -68,8 +89,9 @@ def warn_scenario(scn: Scenario) -> None:
         warn(w["message"])
 
 
-def load_schedule(path: Path, scn: Scenario) -> Schedule:
-    """Read ``--schedule`` and check that it was planned for this scenario."""
+def load_schedule(path: Path, scn: Scenario, solver: str | None = None) -> Schedule:
+    """Read ``--schedule`` and check that it was planned for this scenario (and with the
+    ``--solver`` typed, if one was: a schedule played is not planned again)."""
     from dqlqr.errors import ScheduleError
     from dqlqr.planner import Schedule
 
@@ -84,6 +106,12 @@ def load_schedule(path: Path, scn: Scenario) -> Schedule:
         scn.check_schedule(schedule, any_step=True)
     except ScheduleError as exc:
         raise fail(f"--schedule {path}: not planned for {scn.name}: {exc}") from None
+    planned = schedule.meta.get("solver")
+    if solver is not None and planned != scn.solver:
+        raise fail(
+            f"--solver {solver}: the --schedule {path} was planned with {planned}, and a schedule "
+            "played is not planned again; leave --solver out, or plan with it (dqlqr plan)"
+        )
     return schedule
 
 

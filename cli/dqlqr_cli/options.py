@@ -43,6 +43,8 @@ HostOpt = Annotated[
         "commands).",
     ),
 ]
+#: Why ``--host`` is refused without ``--view`` (:func:`dqlqr_cli.common.refuse_typed`).
+VIEWER_ONLY = "the live viewer's address; it goes with --view"
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="Hide the progress bar.")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
 ScenarioArg = Annotated[
@@ -196,8 +198,8 @@ def scenario_options(*names: str) -> Callable[[Callable[..., None]], Callable[..
     as one dict, ``{name: value}`` (None for an option not given), for
     :func:`~dqlqr_cli.loading.scenario_with_overrides`. Typer reads a command's options from its
     signature: the decorated command's has the options in place of ``overrides``, right after
-    its first parameter (the SCENARIO argument), in the order of :data:`SCENARIO_OPTIONS`, and
-    so has its help.
+    its parameter ``scenario`` (the SCENARIO argument), in the order of
+    :data:`SCENARIO_OPTIONS`, and so has its help.
     """
     unknown = set(names) - set(SCENARIO_OPTIONS)
     assert not unknown, f"not scenario options: {sorted(unknown)}"
@@ -215,7 +217,8 @@ def scenario_options(*names: str) -> Callable[[Callable[..., None]], Callable[..
             for name in SCENARIO_OPTIONS
             if name in names
         ]
-        params[1:1] = shared
+        at = [p.name for p in params].index("scenario") + 1
+        params[at:at] = shared
 
         @functools.wraps(command)
         def with_options(**kwargs: Any) -> None:

@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
-from dqlqr_cli.common import Progress, emit_json, guarded
+from dqlqr_cli.common import Progress, emit_json, fail, guarded
 from dqlqr_cli.loading import gain_text, plan_with_progress, scenario_with_overrides
 from dqlqr_cli.options import JsonOpt, QuietOpt, ScenarioArg, scenario_options
 from dqlqr_cli.outputs import Outputs
@@ -37,7 +37,13 @@ def plan(
       dqlqr plan scenario.toml -o schedule.npz --r 0.05 --solver lsoda
     """
     with guarded():
-        scn = scenario_with_overrides(scenario, overrides)
+        scn = scenario_with_overrides(scenario, overrides, plan_only=True)
+        if scn.window is not None:
+            raise fail(
+                f"{scn.name}: [controller] window: a receding-horizon controller plans its own "
+                "windows as it runs and plays no schedule; this command plans the whole horizon "
+                "(drop the window to plan it)"
+            )
         outputs = Outputs(scn.files())
         outputs.add("--out", out)
         scn.check_memory(plan_only=True)

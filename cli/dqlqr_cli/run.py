@@ -8,10 +8,11 @@ from typing import Annotated, Any
 
 import typer
 
-from dqlqr_cli.common import emit_json, fail, guarded, warn
+from dqlqr_cli.common import emit_json, fail, guarded, refuse_typed, warn
 from dqlqr_cli.loading import scenario_with_overrides
 from dqlqr_cli.options import (
     CONTROL,
+    VIEWER_ONLY,
     HostOpt,
     JsonOpt,
     ScenarioArg,
@@ -24,6 +25,7 @@ from dqlqr_cli.outputs import Outputs
 
 @scenario_options(*CONTROL)
 def run(
+    ctx: typer.Context,
     scenario: ScenarioArg = "paper",
     arm: Annotated[
         str,
@@ -79,6 +81,8 @@ def run(
         from dqlqr import live
         from dqlqr.errors import InputError
 
+        if not view:
+            refuse_typed(ctx, ("host",), VIEWER_ONLY)
         scn = scenario_with_overrides(scenario, overrides)
         outputs = Outputs(scn.files())
         outputs.add("--out", out)

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from dqlqr_cli.common import Progress, emit_json, guarded, warn
+from dqlqr_cli.common import Progress, emit_json, guarded, refuse_typed, warn
 from dqlqr_cli.loading import (
     gain_text,
     load_schedule,
@@ -20,6 +20,7 @@ from dqlqr_cli.loading import (
 from dqlqr_cli.options import (
     CONTROL,
     PLANT,
+    VIEWER_ONLY,
     HostOpt,
     JsonOpt,
     QuietOpt,
@@ -37,6 +38,7 @@ if TYPE_CHECKING:
 
 @scenario_options(*CONTROL, "robot", *PLANT)
 def simulate(
+    ctx: typer.Context,
     scenario: ScenarioArg = "paper",
     schedule_path: Annotated[
         Path | None,
@@ -83,6 +85,8 @@ def simulate(
       dqlqr simulate paper --robot panda
     """
     with guarded():
+        if not view:
+            refuse_typed(ctx, ("host",), VIEWER_ONLY)
         scn = scenario_with_overrides(scenario, overrides)
         from dqlqr.feasibility import reference_warnings, scenario_warnings
 
@@ -92,7 +96,9 @@ def simulate(
         outputs.add("--csv", csv)
         outputs.add("--plot", plot)
         outputs.add("--html", html)
-        schedule = load_schedule(schedule_path, scn) if schedule_path is not None else None
+        schedule = None
+        if schedule_path is not None:
+            schedule = load_schedule(schedule_path, scn, overrides.get("solver"))
         scn.check_memory()
         with Progress(quiet) as bar:
             if scn.controller_kind == "lqr" and schedule is None and scn.window is None:

@@ -11,7 +11,7 @@ from typing import Annotated, Any
 
 import typer
 
-from dqlqr_cli.common import emit_json, fail, guarded
+from dqlqr_cli.common import emit_json, fail, guarded, refuse_typed
 from dqlqr_cli.loading import warn_scenario
 from dqlqr_cli.outputs import Outputs
 
@@ -68,6 +68,7 @@ class SweepProgress:
 
 
 def sweep(
+    ctx: typer.Context,
     scenario: Annotated[
         str,
         typer.Argument(metavar="SCENARIO", help="A scenario TOML file or a built-in name."),
@@ -149,6 +150,10 @@ def sweep(
       dqlqr sweep paper --over weights.r=0.1,0.01,0.001 --starts 20 --spread 0.2 -o s.csv
     """
     with guarded(SWEEP_OPTIONS):
+        if starts == 0:
+            refuse_typed(
+                ctx, ("spread", "seed"), "the random starts'; they go with --starts N (N > 0)"
+            )
         from dqlqr.scenario import load_scenario
         from dqlqr.studies.sweep import sweep as run_sweep
 

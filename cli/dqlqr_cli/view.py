@@ -7,13 +7,14 @@ from typing import Annotated
 
 import typer
 
-from dqlqr_cli.common import guarded
+from dqlqr_cli.common import guarded, refuse_typed
 from dqlqr_cli.loading import load_trace, warn_meshes
 from dqlqr_cli.options import HostOpt, warn_host
 from dqlqr_cli.outputs import Outputs
 
 
 def view(
+    ctx: typer.Context,
     trace_path: Annotated[
         Path, typer.Argument(metavar="TRACE.npz", help="A trace written by simulate --out.")
     ],
@@ -53,6 +54,12 @@ def view(
       dqlqr view trace.npz --package-dir ~/robots/my_arm_description
     """
     with guarded():
+        if html is not None:
+            refuse_typed(
+                ctx,
+                ("open_browser", "port", "host"),
+                "the live view's; --html writes the file and serves nothing",
+            )
         outputs = Outputs({"the trace": trace_path})
         outputs.add("--html", html)
         trace = load_trace(trace_path)

@@ -608,6 +608,25 @@ def test_every_command_has_help_with_an_example(command: str) -> None:
     assert "dqlqr " + command in result.stdout.split("Example")[1]
 
 
+def test_every_scenario_option_reaches_with_overrides() -> None:
+    """The commands' scenario options are one table; each reaches ``Scenario.with_overrides``
+    under its name, or as the ``[plant]`` key it names in ``plant_options``, and none is lost."""
+    import inspect
+
+    from dqlqr.scenario import Scenario
+    from dqlqr.scenario.spec import SCHEMA
+    from dqlqr_cli.loading import override_keywords
+    from dqlqr_cli.options import SCENARIO_OPTIONS
+
+    given = {name: i for i, name in enumerate(SCENARIO_OPTIONS)}
+    keywords = override_keywords(given)
+    plant = keywords.pop("plant_options")
+    assert set(keywords) <= set(inspect.signature(Scenario.with_overrides).parameters)
+    assert set(plant) <= set(SCHEMA["plant"]) - {"kind"}
+    assert plant["step"] == given["plant_step"] and keywords["step"] == given["step"]
+    assert sorted([*keywords.values(), *plant.values()]) == sorted(given.values())
+
+
 #: Choice options typed in other cases than their choices' names (which are lower case).
 ANY_CASE = [
     ["simulate", "--horizon", "0.02", "--controller", "KFF", "--json"],

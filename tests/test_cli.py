@@ -52,10 +52,23 @@ def run_runner(args: list[str], cwd: Path) -> tuple[int, str, str]:
     return run_cli(args, cwd)
 
 
-def run_script(args: list[str], cwd: Path, timeout: float = 120) -> tuple[int, str, str]:
+def run_script(
+    args: list[str],
+    cwd: Path,
+    timeout: float = 120,
+    preexec_fn: Callable[[], None] | None = None,
+) -> tuple[int, str, str]:
+    """``dqlqr ARGS`` through the installed script, in ``cwd``: ``(exit code, stdout, stderr)``;
+    ``preexec_fn`` runs in the child before the script (a resource limit, say)."""
     assert DQLQR is not None, "the dqlqr script is not installed (pip install -e .)"
     out = subprocess.run(
-        [DQLQR, *args], cwd=cwd, capture_output=True, text=True, timeout=timeout, check=False
+        [DQLQR, *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+        preexec_fn=preexec_fn,
     )
     return out.returncode, out.stdout, out.stderr
 
@@ -292,6 +305,33 @@ CASES = [
     Case("truncated trace", ["view", "t.npz", "--html", "p.html"],
          ["trace file 't.npz' is not a valid .npz trace (corrupted or truncated?)"],
          trace(edit="truncated")),
+    # an option the command would not read is refused, never ignored
+    Case("--host without --view", ["simulate", *SHORT, "--host", "0.0.0.0"],
+         ["--host: the live viewer's address; it goes with --view"], listed=False),
+    Case("--host without --view (run)", ["run", *SHORT, "--host", "0.0.0.0"],
+         ["--host: the live viewer's address; it goes with --view"], listed=False),
+    Case("live view options with --html",
+         ["view", "t.npz", "--html", "p.html", "--port", "8000", "--open"],
+         ["--open, --port: the live view's; --html writes the file and serves nothing"], trace(),
+         listed=False),
+    Case("--spread without --starts",
+         ["sweep", "--over", "weights.r=0.1", "--spread", "0.2", "-o", "r.csv"],
+         ["--spread: the random starts'; they go with --starts N (N > 0)"], listed=False),
+    Case("--k with the lqr controller", ["simulate", *SHORT, "--k", "5"],
+         ["--k 5: the gain of the k and kff controllers; this run's controller is lqr, whose "
+          "gain comes from --r"], listed=False),
+    Case("--solver with the k controller",
+         ["run", *SHORT, "--controller", "k", "--solver", "rk4"],
+         ["--solver rk4: the Riccati solver of the lqr controller's plan; this run's controller "
+          "is k, which plans nothing"], listed=False),
+    Case("--solver with a --schedule", ["simulate", *SHORT, "--schedule", "s.npz", "--solver",
+                                        "RK4"],
+         ["--solver rk4: the --schedule s.npz was planned with euler, and a schedule played is "
+          "not planned again"], schedule(), listed=False),
+    Case("plan a receding horizon", ["plan", "scenario.toml", "-o", "s.npz"],
+         ["scenario.toml: [controller] window: a receding-horizon controller plans its own "
+          "windows as it runs and plays no schedule"],
+         text("scenario.toml", COMAU + "[controller]\nwindow = 0.1\n"), listed=False),
 ]  # fmt: skip
 
 
@@ -311,32 +351,48 @@ def test_bad_input_through_the_script(tmp_path: Path, case: Case) -> None:
 def check_bad_input(folder: Path, case: Case, via: str) -> None:
     case.setup(folder)
     before = listing(folder)
-    code, out, err = RUN[via](case.args, folder)
+    assert_refused(*RUN[via](case.args, folder), case.expect)
+    assert listing(folder) == before
+
+
+def assert_refused(code: int, out: str, err: str, expect: list[str]) -> None:
+    """A refused input: exit 2, nothing on stdout, one line ``dqlqr: error: ...`` on stderr
+    holding each of ``expect``."""
     assert code == 2, (code, out, err)
     assert out == ""
     lines = err.splitlines()
     assert len(lines) == 1, err
     assert lines[0].startswith("dqlqr: error: ")
-    for want in case.expect:
+    for want in expect:
         assert want in lines[0], lines[0]
-    assert listing(folder) == before
 
 
 def test_readme_catalogues_every_case(tmp_path: Path) -> None:
     """The error catalogue shows the real message of each case (regenerate: see below)."""
+    missing = uncatalogued(CASES, tmp_path)
+    assert not missing, f"{ERRORS.name} <!-- errors --> lacks these rows:\n" + "\n".join(missing)
+
+
+def uncatalogued(
+    cases: list[Case], tmp_path: Path, shown: Callable[[str, Path], str] = lambda m, _: m
+) -> list[str]:
+    """The rows of the error catalogue (``<!-- errors -->`` of :data:`ERRORS`) that ``cases``
+    lack, as they would read: each case run in a folder of its own (``ABS`` in its arguments is
+    that folder), its message as ``shown(message, folder)`` writes it."""
     block = ERRORS.read_text().split("<!-- errors -->")[1].split("<!-- /errors -->")[0]
     missing = []
-    for i, case in enumerate(CASES):
+    for i, case in enumerate(cases):
         folder = tmp_path / str(i)
         folder.mkdir()
         case.setup(folder)
-        _, _, err = run_runner(case.args, folder)
-        message = err.strip().removeprefix("dqlqr: error: ")
+        args = [a.replace("ABS", str(folder)) for a in case.args]
+        _, _, err = run_runner(args, folder)
+        message = shown(err.strip().removeprefix("dqlqr: error: "), folder)
         if markdown_cell(message) not in block:
             missing.append(
                 f"| {case.id} | `dqlqr {' '.join(case.args)}` | {markdown_cell(message)} |"
             )
-    assert not missing, f"{ERRORS.name} <!-- errors --> lacks these rows:\n" + "\n".join(missing)
+    return missing
 
 
 def markdown_cell(message: str) -> str:
@@ -550,6 +606,56 @@ def test_every_command_has_help_with_an_example(command: str) -> None:
     assert result.exit_code == 0
     assert "Example" in result.stdout
     assert "dqlqr " + command in result.stdout.split("Example")[1]
+
+
+def test_every_scenario_option_reaches_with_overrides() -> None:
+    """The commands' scenario options are one table; each reaches ``Scenario.with_overrides``
+    under its name, or as the ``[plant]`` key it names in ``plant_options``, and none is lost."""
+    import inspect
+
+    from dqlqr.scenario import Scenario
+    from dqlqr.scenario.spec import SCHEMA
+    from dqlqr_cli.loading import override_keywords
+    from dqlqr_cli.options import SCENARIO_OPTIONS
+
+    given = {name: i for i, name in enumerate(SCENARIO_OPTIONS)}
+    keywords = override_keywords(given)
+    plant = keywords.pop("plant_options")
+    assert set(keywords) <= set(inspect.signature(Scenario.with_overrides).parameters)
+    assert set(plant) <= set(SCHEMA["plant"]) - {"kind"}
+    assert plant["step"] == given["plant_step"] and keywords["step"] == given["step"]
+    assert sorted([*keywords.values(), *plant.values()]) == sorted(given.values())
+
+
+#: Choice options typed in other cases than their choices' names (which are lower case).
+ANY_CASE = [
+    ["simulate", "--horizon", "0.02", "--controller", "KFF", "--json"],
+    ["simulate", "--horizon", "0.02", "--solver", "RK4", "--json"],
+    ["simulate", "--horizon", "0.02", "--robot", "ur5", "--plant", "Dynamic", "--inner", "PD"],
+    ["plan", "--horizon", "0.02", "--solver", "LSODA", "-o", "s.npz", "--json"],
+    ["reproduce", "--solver", "Euler", "--feedforward", "CURRENT", "--json"],
+    ["run", "--horizon", "0.02", "--arm", "SIM", "--controller", "K", "--json"],
+]
+CHOICE_NAMES = {"kff", "k", "rk4", "lsoda", "euler", "dynamic", "pd", "current", "sim"}
+
+
+@pytest.mark.parametrize("args", ANY_CASE, ids=[" ".join(a[:1] + a[-3:]) for a in ANY_CASE])
+def test_choice_options_take_any_case(tmp_path: Path, args: list[str]) -> None:
+    """``--solver RK4`` is ``--solver rk4`` in every command, as ``[controller] solver = "RK4"``
+    is in a file: the same output (for ``run``, on the wall clock, the same controller and arm)."""
+    named = [a.casefold() if a.casefold() in CHOICE_NAMES else a for a in args]
+    assert named != args
+    (tmp_path / "typed").mkdir()
+    (tmp_path / "named").mkdir()
+    code, out, err = run_runner(args, tmp_path / "typed")
+    assert code == 0, err
+    code, want, err = run_runner(named, tmp_path / "named")
+    assert code == 0, err
+    if args[0] == "run":
+        got, expected = json.loads(out), json.loads(want)
+        assert (got["arm"], got["controller"]) == (expected["arm"], expected["controller"])
+    else:
+        assert out == want
 
 
 def test_simulate_help_lists_every_option() -> None:

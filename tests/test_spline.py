@@ -76,7 +76,10 @@ def test_law_at_one_is_law_at(paper, lsoda_pair):
         g1, f1 = spline.law_at_one(float(ti))
         np.testing.assert_allclose(g1, G[i], rtol=0, atol=1e-12)
         np.testing.assert_allclose(f1, f[i], rtol=0, atol=1e-12)
-        np.testing.assert_allclose(G[i], P[i] / paper.weights.r.values[0][0, 0], rtol=1e-12)
+        # the law is interpolated as R^-1 P (R^-1 times the knots): R^-1 times the spline of P,
+        # to rounding relative to the gains' largest entry
+        rP = P[i] / paper.weights.r.values[0][0, 0]
+        np.testing.assert_allclose(G[i], rP, rtol=1e-12, atol=1e-14 * np.abs(G).max())
     with pytest.raises(InputError, match=r"covers \[0, 3\] s"):
         spline.law_at_one(3.1)
 

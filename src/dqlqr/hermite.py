@@ -28,7 +28,8 @@ class Hermite:
     (n, d)`` at ``t_k = start + k tau``.
 
     Stored as per-interval power coefficients ``(n - 1, 4, d)`` of ``1, s, s^2, s^3``, so that
-    one time costs one small product (:meth:`one`).
+    one time costs one small product (:meth:`one`, :meth:`value`: a real-time loop's calls, the
+    basis filled in place).
     """
 
     def __init__(self, start: float, tau: float, values: ArrayLike, slopes: ArrayLike) -> None:
@@ -49,7 +50,15 @@ class Hermite:
         self._c = c
         self._last = c.shape[0] - 1
         self._slack = 1e-9 * max(1.0, abs(self.end))
+        self._lo, self._hi = self.start - self._slack, self.end + self._slack
+        self._inv = 1.0 / self.tau
+        # the bases of one time, filled in place by one() and value(): (1, s, s^2, s^3) and its
+        # derivative in t, (0, 1, 2 s, 3 s^2) / tau (the constant entries set once, here)
         self._basis = np.zeros((2, 4))
+        self._basis[0, 0] = 1.0
+        self._basis[1, 1] = self._inv
+        self._basis1 = np.zeros(4)
+        self._basis1[0] = 1.0
 
     def _check(self, lo: float, hi: float) -> None:
         if lo < self.start - self._slack or hi > self.end + self._slack:
@@ -59,23 +68,40 @@ class Hermite:
                 f"[{self.start:g}, {self.end:g}] s",
             )
 
-    def one(self, t: float) -> tuple[Array, Array]:
-        """``y(t)`` and ``dy/dt(t)``, ``(d,)`` each, at one time (a real-time loop's call)."""
-        if not self.start - self._slack <= t <= self.end + self._slack:
+    def _piece(self, t: float) -> tuple[int, float]:
+        """The piece holding ``t`` and ``s`` in it (a time outside the interpolant raises)."""
+        if not self._lo <= t <= self._hi:
             self._check(t, t)
-        x = (t - self.start) / self.tau
-        i = min(max(int(x), 0), self._last)
-        s = x - i
-        b = self._basis  # rows: (1, s, s^2, s^3) and its derivative in s, over tau
-        b[0, 0] = 1.0
+        x = (t - self.start) / self.tau  # as at(): the same piece
+        i = int(x)  # t >= start - slack: x > -1, so int(x) >= 0
+        if i > self._last:
+            i = self._last
+        return i, x - i
+
+    def one(self, t: float) -> tuple[Array, Array]:
+        """``y(t)`` and ``dy/dt(t)``, ``(d,)`` each, at one time (a real-time loop's call): one
+        product of the two bases with the piece's coefficients."""
+        i, s = self._piece(t)
+        b = self._basis
+        s2 = s * s
         b[0, 1] = s
-        b[0, 2] = s * s
-        b[0, 3] = s * s * s
-        b[1, 1] = 1.0 / self.tau
-        b[1, 2] = 2.0 * s / self.tau
-        b[1, 3] = 3.0 * s * s / self.tau
+        b[0, 2] = s2
+        b[0, 3] = s2 * s
+        b[1, 2] = 2.0 * s * self._inv
+        b[1, 3] = 3.0 * s2 * self._inv
         out = b.dot(self._c[i])
         return out[0], out[1]
+
+    def value(self, t: float) -> Array:
+        """``y(t)`` (d,) at one time: :meth:`one` without the derivative."""
+        i, s = self._piece(t)
+        b = self._basis1
+        s2 = s * s
+        b[1] = s
+        b[2] = s2
+        b[3] = s2 * s
+        out: Array = b.dot(self._c[i])
+        return out
 
     def at(self, t: ArrayLike) -> Array:
         """``y(t)`` at the times ``t`` (c,): ``(c, d)``."""

@@ -276,19 +276,30 @@ class BatchPseudoinverse:
 def _solve_one(N: Array, b: Array, threshold: float, damping: float) -> tuple[Array, float]:
     """One system ``N (8, nv <= 6)``, ``b (8,)``: the normal equations by LAPACK when far from
     singular (module docstring), else the SVD."""
-    lapack = _lapack()
+    syevd, posv = _ONE or _one()
     Nt = N.T
     G = Nt.dot(N)  # ndarray.dot, not @: the same product, less call overhead
-    eig = lapack.dsyevd(G, 0)[0]  # compute_v=0
+    eig = syevd(G, 0)[0]  # compute_v = 0 (positional: f2py parses it faster than a keyword)
     low = float(eig[0])
     if low >= (1.01 * threshold) ** 2 and low * _NORMAL_COND2 >= eig[-1]:
-        _, x, info = lapack.dposv(G, Nt.dot(b), overwrite_a=1, overwrite_b=1)
+        _, x, info = posv(G, Nt.dot(b), 0, 1, 1)  # lower = 0, overwrite_a, overwrite_b
         if info == 0:
             return x, math.sqrt(low)
     elif not math.isfinite(low):  # N is not finite (the SVD would raise): NaN, as a diverged run
         return np.full(N.shape[1], np.nan), math.nan
     xs, s_min = _solve_svd(N[None], b[None], np.array([threshold]), np.array([damping]))
     return xs[0], float(s_min[0])
+
+
+#: LAPACK's ``dsyevd`` and ``dposv`` (scipy's wrappers), looked up once (:func:`_one`).
+_ONE: tuple[Any, Any] | None = None
+
+
+def _one() -> tuple[Any, Any]:
+    global _ONE
+    lapack = _lapack()
+    _ONE = (lapack.dsyevd, lapack.dposv)
+    return _ONE
 
 
 def _solve_svd(N: Array, b: Array, thr: Array, damp: Array) -> tuple[Array, Array]:

@@ -49,7 +49,6 @@ from dqlqr import dualquat as dq
 from dqlqr import sign as signs
 from dqlqr.constraints import ConstraintStage, check_start
 from dqlqr.control import Controller
-from dqlqr.dualquat import hminus_c8
 from dqlqr.errors import InputError
 from dqlqr.live.arm import Arm
 from dqlqr.live.reference import ReferenceTable
@@ -224,8 +223,9 @@ class Cycle:
             h0 = dq.mul(self.base.pose(0.0), h0)
         hd0, dhd0 = scenario.trajectory.sample(0.0)
         self.sign = float(signs.reference_sign(h0[None], hd0, dhd0)[0])
+        # the reference and its H8-(h_d) C8 with the run's sign, as the offline loop records it
         self.reference = ReferenceTable(
-            scenario.trajectory, min(duration, self.horizon), scenario.step
+            scenario.trajectory, min(duration, self.horizon), scenario.step, self.sign
         )
         self.end = min(duration, self.horizon)
         # everything computed on first use (the law's slopes, Pinocchio's first call) now,
@@ -236,19 +236,19 @@ class Cycle:
             self.constraints.qdot_prev[:] = 0.0
 
     def __call__(self, i: int, t: float, q: Array) -> tuple[Any, Array, Array, int]:
-        tc = min(max(t, 0.0), self.end)  # a last cycle late past the end is asked at the end
-        h_d, dh_d = self.reference.one(tc)
-        s = self.sign
-        GF, f = self.controller.law_at(tc, s * h_d, s * dh_d)
+        # a last cycle late past the end is asked at the end
+        tc = t if 0.0 <= t <= self.end else min(max(t, 0.0), self.end)
+        h_d, dh_d, hc = self.reference.for_step(tc)  # signed: run_step's s is 1
+        GF, f = self.controller.law_at(tc, h_d, dh_d)
         h_base = None if self.base is None else self.base.pose(tc)
-        r = run_step(self.robot, self.pinv, q, self.fk_prev, hminus_c8(h_d), s, GF, f, h_base)
+        r = run_step(self.robot, self.pinv, q, self.fk_prev, hc, 1.0, GF, f, h_base)
         self.fk_prev = r.fk
-        qdot = r.qdot
-        if self.posture is not None or self.constraints is not None:
-            qdot = joint_stage(
-                self.robot, i, q[None], qdot[None], r.J[None], r.N[None], r.b[None],
-                self.posture, self.constraints, self.flags,
-            )[0]  # fmt: skip
+        if self.posture is None and self.constraints is None:
+            return r, r.qdot, h_d, 0
+        qdot = joint_stage(
+            self.robot, i, q[None], r.qdot[None], r.J[None], r.N[None], r.b[None],
+            self.posture, self.constraints, self.flags,
+        )[0]  # fmt: skip
         return r, qdot, h_d, int(self.flags[0])
 
 

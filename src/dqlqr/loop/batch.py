@@ -569,12 +569,14 @@ def run_step(
     if h_base is not None:
         h = dq.mul(h_base, h)
         J = dq.hplus(h_base).dot(J)
-    e = ONE - s * hc.dot(h)  # Eq. (4): e = 1 - h* (s h_d)
+    # Eq. (4): e = 1 - h* (s h_d); s = 1 (a live loop's hc is signed already) skips the
+    # product, which has the same bits
+    e = ONE - hc.dot(h) if s == 1.0 else ONE - s * hc.dot(h)
     if task is not None:
         b = -np.asarray(task(e, h), dtype=np.float64)
     else:
         b = GF.dot(np.concatenate((e, h)) if GF.shape[1] == 16 else e) + f  # -u
-    N = s * hc.dot(J)  # N = H8-(s h_d) C8 J
+    N = hc.dot(J) if s == 1.0 else s * hc.dot(J)  # N = H8-(s h_d) C8 J
     qdot, smin = pinv.solve(N, b)
     return Step(e, h, J, N, b, qdot, smin, fk)
 

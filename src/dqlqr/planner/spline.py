@@ -57,7 +57,9 @@ class ScheduleSpline:
         :meth:`law_at` takes times on the loop's clock.
 
     The slopes are computed on first use (one batched right-hand side over the grid: about
-    0.1 ms per 1000 knots), not when the object is made.
+    0.1 ms per 1000 knots), not when the object is made. With a constant ``R`` the law is
+    interpolated as such (``R^{-1}`` times the knots and slopes): :meth:`law_at_one` is then one
+    product of a basis of 4 with the piece's 4 x 72 coefficients (576 bytes of them a knot).
     """
 
     def __init__(
@@ -80,12 +82,15 @@ class ScheduleSpline:
         if rinv is not None and np.array_equal(rinv, rinv[0, 0] * np.eye(8)):
             self._rho = float(rinv[0, 0])
         self._rinv = rinv
+        self._y: tuple[Array, Array] | None = None
         self._spline: Hermite | None = None
+        self._law_spline: Hermite | None = None
 
-    def _hermite(self) -> Hermite:
-        """The interpolant of ``Y = [P upper (36), xi (8)]``, slopes Eq. (13)'s right-hand side."""
-        if self._spline is not None:
-            return self._spline
+    def _knots(self) -> tuple[Array, Array]:
+        """``Y = [P upper (36), xi (8)]`` at the knots and its slopes, Eq. (13)'s right-hand
+        side (computed once)."""
+        if self._y is not None:
+            return self._y
         s = self.schedule
         y = np.concatenate((s.P_upper, s.xi), axis=1)
         dy = np.empty_like(y)
@@ -97,8 +102,35 @@ class ScheduleSpline:
             dP, dxi = riccati_rhs(P, s.xi[sl], A, c, self.weights.q.at(t), s.Rinv[sl])
             dy[sl, :36] = dP[:, IU0, IU1]
             dy[sl, 36:] = dxi
-        self._spline = Hermite(self.offset, self._tau, y, dy)
+        self._y = (y, dy)
+        return self._y
+
+    def _hermite(self) -> Hermite:
+        """The interpolant of ``Y = [P upper (36), xi (8)]`` (:meth:`_knots`)."""
+        if self._spline is None:
+            self._spline = Hermite(self.offset, self._tau, *self._knots())
         return self._spline
+
+    def _law(self) -> Hermite | None:
+        r"""With a constant ``R``: the interpolant of the law ``[G = R^{-1} P (64, row-major),
+        f = R^{-1} xi (8)]`` through ``R^{-1}`` times the knots and their slopes, which is
+        ``R^{-1}`` times :meth:`_hermite` (the pieces are linear in the knots), so that the law
+        at a time is one product (:meth:`law_at_one`); None when ``R`` varies."""
+        if self._law_spline is not None or self._rinv is None:
+            return self._law_spline
+        y, dy = self._knots()
+        n = y.shape[0]
+        both = []
+        for z in (y, dy):
+            P = z[:, :36][:, PACK]
+            xi = z[:, 36:]
+            if self._rho is not None:
+                G, f = P * self._rho, xi * self._rho
+            else:
+                G, f = self._rinv @ P, xi @ self._rinv.T
+            both.append(np.concatenate((G.reshape(n, 64), f), axis=1))
+        self._law_spline = Hermite(self.offset, self._tau, both[0], both[1])
+        return self._law_spline
 
     def at(self, t: ArrayLike) -> tuple[Array, Array]:
         """``P(t) (c, 8, 8)`` and ``xi(t) (c, 8)`` at the loop times ``t`` (c,)."""
@@ -109,21 +141,24 @@ class ScheduleSpline:
         """The gains ``G = R^{-1}(t) P(t) (c, 8, 8)`` and ``f = R^{-1}(t) xi(t) (c, 8)``, so that
         ``u = -(G e + f)`` (Eqs. (8), (10), (14)), at the loop times ``t`` (c,)."""
         tt = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        law = self._law()
+        if law is not None:
+            y = law.at(tt)
+            return y[:, :64].reshape(tt.size, 8, 8), np.ascontiguousarray(y[:, 64:])
         P, xi = self.at(tt)
-        if self._rho is not None:
-            return P * self._rho, xi * self._rho
         rinv = self._rinv_at(tt)
         return rinv @ P, (rinv @ xi[..., None])[..., 0]
 
     def law_at_one(self, t: float) -> tuple[Array, Array]:
-        """:meth:`law_at` at one time, for a real-time loop: ``G (8, 8)``, ``f (8,)``."""
-        y = self._hermite().one(t)[0]
-        P = y[PACK]  # PACK < 36: the upper triangle, both halves
-        if self._rho is not None:
-            P *= self._rho
-            return P, y[36:] * self._rho
+        """:meth:`law_at` at one time, for a real-time loop: ``G (8, 8)``, ``f (8,)``; with a
+        constant ``R``, one product of the basis with a piece's coefficients."""
+        law = self._law_spline if self._law_spline is not None else self._law()
+        if law is not None:
+            y = law.value(t)
+            return y[:64].reshape(8, 8), y[64:]
+        y = self._hermite().value(t)
         rinv = self._rinv_at(np.array([t]))[0]
-        return rinv.dot(P), rinv.dot(y[36:])
+        return rinv.dot(y[PACK]), rinv.dot(y[36:])
 
     def _rinv_at(self, t: Array) -> Array:
         if self._rinv is not None:

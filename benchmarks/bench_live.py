@@ -1,6 +1,6 @@
 """Issue 22: the live loop's compute time per cycle, LQR on the COMAU, against 100 us at p99.
 
-Run: ``python benchmarks/bench_live.py [--rate 1000] [--duration 3] [--repeats 3]``
+Run: ``python benchmarks/bench_live.py [--rate 1000] [--duration 3] [--repeats 3] [--realtime]``
 
 ``dqlqr.live.run`` of the paper's scenario on the built-in sim arm (the kinematic plant on the
 wall clock), BLAS on one thread: per cycle the reference at the arm's time (sampled ahead),
@@ -16,6 +16,10 @@ Then, without the clock (no sleeping, the machine's load alone): the cycle's com
 ``benchmarks/bench_control_step.py`` (``pose_and_jacobian(q, side_of=h)`` + ``command``; README:
 20.2 us on a quiet machine), each 3001 calls a round: the ratio carries the cycle's cost to a
 quiet machine.
+
+``--realtime`` asks for ``SCHED_FIFO`` for the live runs (``dqlqr run --realtime``; printed:
+whether the OS granted it): the other processes on the machine then no longer preempt the loop.
+The issue's bar is without it.
 
 Target: compute p99 <= 100 us.
 """
@@ -38,6 +42,7 @@ def main() -> None:
     parser.add_argument("--rate", type=float, default=1000.0)
     parser.add_argument("--duration", type=float, default=3.0)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--realtime", action="store_true", help="ask for SCHED_FIFO")
     args = parser.parse_args()
     print(machine())
     with pin_blas():
@@ -50,8 +55,10 @@ def main() -> None:
             offline_us = (time.perf_counter() - t0) / (scn.n_steps + 1) * 1e6
             res = live.run(
                 scn, live.SimArm.from_scenario(scn), rate=args.rate, duration=args.duration,
-                controller=ctrl,
+                controller=ctrl, realtime=args.realtime,
             )  # fmt: skip
+            if args.realtime:
+                print(f"run {i}: realtime {res.trace.meta['realtime']}")
             t = res.timing
             print(f"run {i}: offline step {offline_us:.1f} us; live "
                   + json.dumps({k: round(v, 1) if isinstance(v, float) else v

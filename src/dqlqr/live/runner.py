@@ -5,8 +5,9 @@ cycle starts at its slot and does: ``t, q = arm.read()`` -> the step of the offl
 one (:func:`dqlqr.loop.batch.run_step` and :func:`~dqlqr.loop.batch.joint_stage`, with the
 reference and the law taken at the arm's time ``t`` instead of a grid row) ->
 ``arm.command(qdot)``. Recorded per cycle: the row of a :class:`~dqlqr.loop.Trace` (at the
-arm's times), the compute time (after ``read`` to before ``command``), the period (from the
-cycle before's start) and the lateness (start minus scheduled start). A cycle whose command
+arm's times), the compute time (after ``read`` returns to before ``command``: the step and the
+command's finiteness check), the period (from the cycle before's start) and the lateness (start
+minus scheduled start). A cycle whose command
 goes out after its deadline (its slot's end) is a deadline miss: counted, never hidden; the
 slots it overran get no cycle (counted as ``skipped``), so the run keeps to the clock and ends
 at ``duration``.
@@ -20,11 +21,13 @@ the reason. :class:`LiveRun` says what happened; its ``exit_code`` is 0, 130 (Ct
 
 **Real-time hygiene.** No garbage collection inside the loop (``gc.collect``, ``gc.freeze``,
 ``gc.disable``; restored after), the records preallocated, the reference sampled ahead
-(:class:`~dqlqr.live.reference.ReferenceTable`), the controller's law evaluated at the time by
-a few small products (:class:`~dqlqr.planner.spline.ScheduleSpline`), and optionally the
-real-time scheduler (``SCHED_FIFO``) where the OS allows it (``meta["realtime"]`` says whether
-it was granted, and why not). The wait is a sleep to ``spin`` seconds before the start, then
-a spin on the clock. numpy still allocates a few small arrays per cycle.
+(:class:`~dqlqr.live.reference.ReferenceTable`: ``h_d``, ``dh_d`` and ``H8-(h_d) C8`` at the time
+by one product), the LQR law at the time by one product
+(:class:`~dqlqr.planner.spline.ScheduleSpline`), and optionally the real-time scheduler
+(``SCHED_FIFO``) where the OS allows it (``meta["realtime"]`` says whether it was granted, and
+why not). The wait is a sleep to ``spin`` seconds before the start, then a spin on the clock.
+numpy still allocates a few small arrays per cycle, its results (``np.dot`` into a
+preallocated ``out=`` costs more than into a new small array: 1.5 against 1.2 us here).
 """
 
 from __future__ import annotations
@@ -358,8 +361,9 @@ def run(
             except Exception as exc:
                 reason, code, error = f"the controller raised {_describe(exc)}", EXIT_FAILED, exc
                 break
-            c1 = ns()
-            if not math.isfinite(float(np.add.reduce(qdot))):
+            finite = math.isfinite(sum(qdot.tolist()))  # a NaN or an infinity makes it one
+            c1 = ns()  # compute: the cycle's step and the command's check, all but read/command
+            if not finite:
                 reason = f"non-finite command at t = {float(t):.6g} s (not sent)"
                 code = EXIT_FAILED
                 break

@@ -134,3 +134,27 @@ def test_command_at_a_knot_is_the_grid_command(paper):
     nxt = ctrl.command(k + 1, h, J, h_d, dh_d)
     lo, hi = np.minimum(on_grid.u, nxt.u), np.maximum(on_grid.u, nxt.u)
     assert np.all(mid.u >= lo - 1e-9) and np.all(mid.u <= hi + 1e-9)
+
+
+_M = np.random.default_rng(7).normal(size=(8, 8))
+_R_FULL = (0.001 * (np.eye(8) + 0.1 * _M @ _M.T)).tolist()  # constant, symmetric, not diagonal
+
+
+@pytest.mark.parametrize("r", [_R_FULL, [[0.0, 0.001], [3.0, 0.004]]], ids=["full", "varying"])
+def test_law_at_one_with_other_r(paper, r):
+    # G = R^-1(t) P(t), f = R^-1(t) xi(t), against the spline of P, xi and R^-1 at t
+    scn = paper.with_overrides(step=0.01, solver="rk4", r=r)
+    weights = scn.weights
+    spline = ScheduleSpline(scn.plan(), paper.trajectory, weights)
+    t = np.array([0.0, 0.0137, 1.5, 2.99951, 3.0])
+    P, xi = spline.at(t)
+    rinv = np.linalg.inv(weights.r.at(t))
+    G, f = spline.law_at(t)
+    scale_G, scale_f = np.abs(G).max(), np.abs(f).max()
+    np.testing.assert_allclose(G, rinv @ P, rtol=0, atol=1e-13 * scale_G)
+    np.testing.assert_allclose(f, (rinv @ xi[..., None])[..., 0], rtol=0, atol=1e-13 * scale_f)
+    for i, ti in enumerate(t):
+        g1, f1 = spline.law_at_one(float(ti))
+        np.testing.assert_allclose(g1, G[i], rtol=0, atol=1e-13 * scale_G)
+        np.testing.assert_allclose(f1, f[i], rtol=0, atol=1e-13 * scale_f)
+    assert scale_G > 1.0 and scale_f > 0.0  # real gains

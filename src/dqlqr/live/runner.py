@@ -21,8 +21,8 @@ the reason. :class:`LiveRun` says what happened; its ``exit_code`` is 0, 130 (Ct
 
 **Real-time hygiene.** No garbage collection inside the loop (``gc.collect``, ``gc.freeze``,
 ``gc.disable``; restored after), the records preallocated, the reference sampled ahead
-(:class:`~dqlqr.live.reference.ReferenceTable`: ``h_d``, ``dh_d`` and ``H8-(h_d) C8`` at the time
-by one product), the LQR law at the time by one product
+(:class:`~dqlqr.live.reference.ReferenceTable`: ``h_d`` and ``dh_d`` at the time by one
+product, with the run's sign), the LQR law at the time by one product
 (:class:`~dqlqr.planner.spline.ScheduleSpline`), and optionally the real-time scheduler
 (``SCHED_FIFO``) where the OS allows it (``meta["realtime"]`` says whether it was granted, and
 why not). The wait is a sleep to ``spin`` seconds before the start, then a spin on the clock.
@@ -52,6 +52,7 @@ from dqlqr import dualquat as dq
 from dqlqr import sign as signs
 from dqlqr.constraints import ConstraintStage, check_start
 from dqlqr.control import Controller
+from dqlqr.dualquat import hminus_c8
 from dqlqr.errors import InputError
 from dqlqr.live.arm import Arm
 from dqlqr.live.reference import ReferenceTable
@@ -241,7 +242,8 @@ class Cycle:
     def __call__(self, i: int, t: float, q: Array) -> tuple[Any, Array, Array, int]:
         # a last cycle late past the end is asked at the end
         tc = t if 0.0 <= t <= self.end else min(max(t, 0.0), self.end)
-        h_d, dh_d, hc = self.reference.for_step(tc)  # signed: run_step's s is 1
+        h_d, dh_d = self.reference.one(tc)  # signed: run_step's s is 1
+        hc = hminus_c8(h_d)
         GF, f = self.controller.law_at(tc, h_d, dh_d)
         h_base = None if self.base is None else self.base.pose(tc)
         r = run_step(self.robot, self.pinv, q, self.fk_prev, hc, 1.0, GF, f, h_base)

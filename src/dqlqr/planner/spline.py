@@ -59,7 +59,8 @@ class ScheduleSpline:
     The slopes are computed on first use (one batched right-hand side over the grid: about
     0.1 ms per 1000 knots), not when the object is made. With a constant ``R`` the law is
     interpolated as such (``R^{-1}`` times the knots and slopes): :meth:`law_at_one` is then one
-    product of a basis of 4 with the piece's 4 x 72 coefficients (576 bytes of them a knot).
+    product of a basis of 4 with the piece's 4 x 44 coefficients (4 x 72 when ``R^{-1}`` is not a
+    multiple of the identity).
     """
 
     def __init__(
@@ -85,6 +86,7 @@ class ScheduleSpline:
         self._y: tuple[Array, Array] | None = None
         self._spline: Hermite | None = None
         self._law_spline: Hermite | None = None
+        self._nG = 36
 
     def _knots(self) -> tuple[Array, Array]:
         """``Y = [P upper (36), xi (8)]`` at the knots and its slopes, Eq. (13)'s right-hand
@@ -112,25 +114,31 @@ class ScheduleSpline:
         return self._spline
 
     def _law(self) -> Hermite | None:
-        r"""With a constant ``R``: the interpolant of the law ``[G = R^{-1} P (64, row-major),
-        f = R^{-1} xi (8)]`` through ``R^{-1}`` times the knots and their slopes, which is
-        ``R^{-1}`` times :meth:`_hermite` (the pieces are linear in the knots), so that the law
-        at a time is one product (:meth:`law_at_one`); None when ``R`` varies."""
+        r"""With a constant ``R``: the interpolant of the law ``[G = R^{-1} P, f = R^{-1} xi]``
+        through ``R^{-1}`` times the knots and their slopes, which is ``R^{-1}`` times
+        :meth:`_hermite` (the pieces are linear in the knots), so that the law at a time is one
+        product (:meth:`law_at_one`); None when ``R`` varies. ``G``'s columns: its upper
+        triangle (36, ``G`` is symmetric when ``R^{-1} = rho I``), else its 64 entries."""
         if self._law_spline is not None or self._rinv is None:
             return self._law_spline
         y, dy = self._knots()
-        n = y.shape[0]
         both = []
         for z in (y, dy):
-            P = z[:, :36][:, PACK]
-            xi = z[:, 36:]
             if self._rho is not None:
-                G, f = P * self._rho, xi * self._rho
+                both.append(z * self._rho)
             else:
-                G, f = self._rinv @ P, xi @ self._rinv.T
-            both.append(np.concatenate((G.reshape(n, 64), f), axis=1))
+                P, xi = z[:, :36][:, PACK], z[:, 36:]
+                G = (self._rinv @ P).reshape(z.shape[0], 64)
+                both.append(np.concatenate((G, xi @ self._rinv.T), axis=1))
         self._law_spline = Hermite(self.offset, self._tau, both[0], both[1])
+        self._nG = 36 if self._rho is not None else 64
         return self._law_spline
+
+    def _gains(self, y: Array) -> Array:
+        """``G`` (..., 8, 8) from the law interpolant's values ``y`` (..., 44 or 72)."""
+        if self._nG == 36:
+            return y[..., PACK]
+        return y[..., :64].reshape(*y.shape[:-1], 8, 8)
 
     def at(self, t: ArrayLike) -> tuple[Array, Array]:
         """``P(t) (c, 8, 8)`` and ``xi(t) (c, 8)`` at the loop times ``t`` (c,)."""
@@ -144,7 +152,7 @@ class ScheduleSpline:
         law = self._law()
         if law is not None:
             y = law.at(tt)
-            return y[:, :64].reshape(tt.size, 8, 8), np.ascontiguousarray(y[:, 64:])
+            return self._gains(y), np.ascontiguousarray(y[:, self._nG :])
         P, xi = self.at(tt)
         rinv = self._rinv_at(tt)
         return rinv @ P, (rinv @ xi[..., None])[..., 0]
@@ -155,7 +163,7 @@ class ScheduleSpline:
         law = self._law_spline if self._law_spline is not None else self._law()
         if law is not None:
             y = law.value(t)
-            return y[:64].reshape(8, 8), y[64:]
+            return self._gains(y), y[self._nG :]
         y = self._hermite().value(t)
         rinv = self._rinv_at(np.array([t]))[0]
         return rinv.dot(y[PACK]), rinv.dot(y[36:])

@@ -86,7 +86,7 @@ class ScheduleSpline:
         self._y: tuple[Array, Array] | None = None
         self._spline: Hermite | None = None
         self._law_spline: Hermite | None = None
-        self._nG = 36
+        self._gidx, self._nG = PACK, 36
 
     def _knots(self) -> tuple[Array, Array]:
         """``Y = [P upper (36), xi (8)]`` at the knots and its slopes, Eq. (13)'s right-hand
@@ -131,14 +131,10 @@ class ScheduleSpline:
                 G = (self._rinv @ P).reshape(z.shape[0], 64)
                 both.append(np.concatenate((G, xi @ self._rinv.T), axis=1))
         self._law_spline = Hermite(self.offset, self._tau, both[0], both[1])
+        # G = y[gidx] (8, 8) of the values y: the upper triangle both ways, or all 64 in order
+        self._gidx = PACK if self._rho is not None else np.arange(64).reshape(8, 8)
         self._nG = 36 if self._rho is not None else 64
         return self._law_spline
-
-    def _gains(self, y: Array) -> Array:
-        """``G`` (..., 8, 8) from the law interpolant's values ``y`` (..., 44 or 72)."""
-        if self._nG == 36:
-            return y[..., PACK]
-        return y[..., :64].reshape(*y.shape[:-1], 8, 8)
 
     def at(self, t: ArrayLike) -> tuple[Array, Array]:
         """``P(t) (c, 8, 8)`` and ``xi(t) (c, 8)`` at the loop times ``t`` (c,)."""
@@ -152,7 +148,7 @@ class ScheduleSpline:
         law = self._law()
         if law is not None:
             y = law.at(tt)
-            return self._gains(y), np.ascontiguousarray(y[:, self._nG :])
+            return y[:, self._gidx], np.ascontiguousarray(y[:, self._nG :])
         P, xi = self.at(tt)
         rinv = self._rinv_at(tt)
         return rinv @ P, (rinv @ xi[..., None])[..., 0]
@@ -163,7 +159,7 @@ class ScheduleSpline:
         law = self._law_spline if self._law_spline is not None else self._law()
         if law is not None:
             y = law.value(t)
-            return self._gains(y), y[self._nG :]
+            return y[self._gidx], y[self._nG :]
         y = self._hermite().value(t)
         rinv = self._rinv_at(np.array([t]))[0]
         return rinv.dot(y[PACK]), rinv.dot(y[36:])

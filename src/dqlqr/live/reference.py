@@ -5,9 +5,10 @@ A live loop asks for the reference at the arm's time, every period; a trajectory
 spline reference's more). :class:`ReferenceTable` samples it once, before the loop, on a
 uniform grid, and interpolates between the knots by cubic Hermite pieces
 (:mod:`dqlqr.hermite`) through ``h_d`` with the exact slopes ``dh_d``; ``dh_d/dt`` is the
-pieces' derivative. Measured on the paper's reference at 1 ms knots (2000 random times):
-``h_d`` within 9.4e-13 and ``dh_d`` within 1.2e-9 of the exact ones (relative to their largest
-entries).
+pieces' derivative: one product a cycle (:meth:`ReferenceTable.one`), and 256 bytes of
+coefficients a knot (0.92 GB for an hour at 1 ms knots). Measured on the paper's
+reference at 1 ms knots (2000 random times): ``h_d`` within 9.4e-13 and ``dh_d`` within 1.2e-9
+of the exact ones (relative to their largest entries).
 """
 
 from __future__ import annotations

@@ -5,8 +5,9 @@ cycle starts at its slot and does: ``t, q = arm.read()`` -> the step of the offl
 one (:func:`dqlqr.loop.batch.run_step` and :func:`~dqlqr.loop.batch.joint_stage`, with the
 reference and the law taken at the arm's time ``t`` instead of a grid row) ->
 ``arm.command(qdot)``. Recorded per cycle: the row of a :class:`~dqlqr.loop.Trace` (at the
-arm's times), the compute time (after ``read`` to before ``command``), the period (from the
-cycle before's start) and the lateness (start minus scheduled start). A cycle whose command
+arm's times), the compute time (after ``read`` returns to before ``command``: the step and the
+command's finiteness check), the period (from the cycle before's start) and the lateness (start
+minus scheduled start). A cycle whose command
 goes out after its deadline (its slot's end) is a deadline miss: counted, never hidden; the
 slots it overran get no cycle (counted as ``skipped``), so the run keeps to the clock and ends
 at ``duration``.
@@ -20,11 +21,13 @@ the reason. :class:`LiveRun` says what happened; its ``exit_code`` is 0, 130 (Ct
 
 **Real-time hygiene.** No garbage collection inside the loop (``gc.collect``, ``gc.freeze``,
 ``gc.disable``; restored after), the records preallocated, the reference sampled ahead
-(:class:`~dqlqr.live.reference.ReferenceTable`), the controller's law evaluated at the time by
-a few small products (:class:`~dqlqr.planner.spline.ScheduleSpline`), and optionally the
-real-time scheduler (``SCHED_FIFO``) where the OS allows it (``meta["realtime"]`` says whether
-it was granted, and why not). The wait is a sleep to ``spin`` seconds before the start, then
-a spin on the clock. numpy still allocates a few small arrays per cycle.
+(:class:`~dqlqr.live.reference.ReferenceTable`: ``h_d`` and ``dh_d`` at the time by one
+product, with the run's sign), the LQR law at the time by one product
+(:class:`~dqlqr.planner.spline.ScheduleSpline`), and optionally the real-time scheduler
+(``SCHED_FIFO``) where the OS allows it (``meta["realtime"]`` says whether it was granted, and
+why not). The wait is a sleep to ``spin`` seconds before the start, then a spin on the clock.
+numpy still allocates a few small arrays per cycle, its results (``np.dot`` into a
+preallocated ``out=`` costs more than into a new small array: 1.5 against 1.2 us here).
 """
 
 from __future__ import annotations
@@ -224,8 +227,9 @@ class Cycle:
             h0 = dq.mul(self.base.pose(0.0), h0)
         hd0, dhd0 = scenario.trajectory.sample(0.0)
         self.sign = float(signs.reference_sign(h0[None], hd0, dhd0)[0])
+        # the reference and its H8-(h_d) C8 with the run's sign, as the offline loop records it
         self.reference = ReferenceTable(
-            scenario.trajectory, min(duration, self.horizon), scenario.step
+            scenario.trajectory, min(duration, self.horizon), scenario.step, self.sign
         )
         self.end = min(duration, self.horizon)
         # everything computed on first use (the law's slopes, Pinocchio's first call) now,
@@ -236,19 +240,20 @@ class Cycle:
             self.constraints.qdot_prev[:] = 0.0
 
     def __call__(self, i: int, t: float, q: Array) -> tuple[Any, Array, Array, int]:
-        tc = min(max(t, 0.0), self.end)  # a last cycle late past the end is asked at the end
-        h_d, dh_d = self.reference.one(tc)
-        s = self.sign
-        GF, f = self.controller.law_at(tc, s * h_d, s * dh_d)
+        # a last cycle late past the end is asked at the end
+        tc = t if 0.0 <= t <= self.end else min(max(t, 0.0), self.end)
+        h_d, dh_d = self.reference.one(tc)  # signed: run_step's s is 1
+        hc = hminus_c8(h_d)
+        GF, f = self.controller.law_at(tc, h_d, dh_d)
         h_base = None if self.base is None else self.base.pose(tc)
-        r = run_step(self.robot, self.pinv, q, self.fk_prev, hminus_c8(h_d), s, GF, f, h_base)
+        r = run_step(self.robot, self.pinv, q, self.fk_prev, hc, 1.0, GF, f, h_base)
         self.fk_prev = r.fk
-        qdot = r.qdot
-        if self.posture is not None or self.constraints is not None:
-            qdot = joint_stage(
-                self.robot, i, q[None], qdot[None], r.J[None], r.N[None], r.b[None],
-                self.posture, self.constraints, self.flags,
-            )[0]  # fmt: skip
+        if self.posture is None and self.constraints is None:
+            return r, r.qdot, h_d, 0
+        qdot = joint_stage(
+            self.robot, i, q[None], r.qdot[None], r.J[None], r.N[None], r.b[None],
+            self.posture, self.constraints, self.flags,
+        )[0]  # fmt: skip
         return r, qdot, h_d, int(self.flags[0])
 
 
@@ -358,8 +363,9 @@ def run(
             except Exception as exc:
                 reason, code, error = f"the controller raised {_describe(exc)}", EXIT_FAILED, exc
                 break
-            c1 = ns()
-            if not math.isfinite(float(np.add.reduce(qdot))):
+            finite = math.isfinite(sum(qdot.tolist()))  # a NaN or an infinity makes it one
+            c1 = ns()  # compute: the cycle's step and the command's check, all but read/command
+            if not finite:
                 reason = f"non-finite command at t = {float(t):.6g} s (not sent)"
                 code = EXIT_FAILED
                 break

@@ -620,7 +620,7 @@ def _euler(
     top = mat[:, :8, :]
     y = np.empty((nb, 9, 9))
     sigma_up, sigma_xi = sigma[:, IU0, IU1], sigma[:, :8, 8]
-    sub, add, dot = np.subtract, np.add, np.dot
+    sub, add = np.subtract, np.add
     hi = n
     while hi > 0:
         lo = max(hi - block, 0)
@@ -656,19 +656,21 @@ def _euler(
             steps = zip(
                 aa[::-1], qz[::-1], buf[m - 1 :: -1, 0], buf[m - 1 :: -1, 0, :8], strict=True
             )
+            # ndarray.dot, not np.dot: the same BLAS product without np.dot's Python-level
+            # dispatcher (0.6 us of a step's 6.5 here)
             if not product:
                 for a_j, q_j, out, out8 in steps:
                     sub(a_j, p8, out=top1)
-                    dot(p1, mat1, out=y1)
+                    p1.dot(mat1, out=y1)
                     add(y1, y1t, out=out)
                     out += q_j
                     p1, p8 = out, out8
             else:
                 hr = itertools.repeat(half_rinv[0], m) if r_const else half_rinv_c[::-1, 0]
                 for (a_j, q_j, out, out8), r_j in zip(steps, hr, strict=True):
-                    dot(r_j, p8, out=top1)
+                    r_j.dot(p8, out=top1)
                     sub(a_j, top1, out=top1)
-                    dot(p1, mat1, out=y1)
+                    p1.dot(mat1, out=y1)
                     add(y1, y1t, out=out)
                     out += q_j
                     p1, p8 = out, out8

@@ -110,7 +110,7 @@ def pieces(rh: RecedingHorizon, starts: np.ndarray, n: int) -> None:
         yt, z8 = y.T, z[:8]
         calls = {
             "subtract": lambda: np.subtract(a, z8, out=top),
-            "dot": lambda: np.dot(z, mat, out=y),
+            "dot": lambda: z.dot(mat, out=y),  # as _euler calls it
             "add Y + Y^T": lambda: np.add(y, yt, out=out),
             "+= Q": lambda: out.__iadd__(q),
         }

@@ -9,6 +9,36 @@ from threadpoolctl import threadpool_limits
 
 THETA0 = (0.0, 0.0, -math.pi / 2, 0.0, math.pi / 2, 0.0)
 
+#: pyproject's ``-n 2 --dist loadgroup``: each test file runs whole on one pytest-xdist worker,
+#: in its own order (its module fixtures and files shared by its tests as in a serial run),
+#: and these files share a group, run one after another: the Dask tests count the machine's
+#: ``distributed`` processes (another worker's local cluster would be counted), and the live
+#: loops keep a wall clock (two at once would stall each other on two cores).
+XDIST_GROUPS = {
+    "test_cluster.py": "dask",
+    "test_live.py": "wall_clock",
+    "test_mujoco_live.py": "wall_clock",
+}
+#: The slowest files first (``--no-loadscope-reorder``: groups go to the workers in the order
+#: of the items), so that the two workers end together; the others follow in collection order.
+SLOWEST_FIRST = (
+    "test_first_hour.py",
+    "test_first_hour_two.py",
+    "test_robustness.py",
+    "test_sweep.py",
+    "test_mujoco.py",
+    "test_cluster.py",
+    "test_plant.py",
+)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        group = XDIST_GROUPS.get(item.path.name, item.path.name)
+        item.add_marker(pytest.mark.xdist_group(group))
+    rank = {name: i for i, name in enumerate(SLOWEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: files keep order
+
 
 @pytest.fixture(scope="session", autouse=True)
 def _one_blas_thread():

@@ -156,6 +156,7 @@ class _Window:
         self.commands.append(command.lower())
 
 
+@pytest.mark.usefixtures("result")  # writes trace.npz
 def test_playback_draws_the_obstacles(folder: Path) -> None:
     trace = Trace.load(folder / "trace.npz")
     window = _Window()
@@ -177,6 +178,7 @@ def test_playback_draws_the_obstacles(folder: Path) -> None:
     np.testing.assert_allclose(transforms[wall][:3, 3], [0.5, 0.0, 0.0])
 
 
+@pytest.mark.usefixtures("result")  # writes trace.npz
 def test_plot_adds_the_distances_panel(folder: Path) -> None:
     trace = Trace.load(folder / "trace.npz")
     arrays = figures.panel_arrays("run", trace)

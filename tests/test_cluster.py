@@ -4,6 +4,7 @@ dqlqr, a local cluster, and the messages without Dask."""
 
 from __future__ import annotations
 
+import ctypes
 import os
 import pickle
 import shutil
@@ -32,9 +33,26 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+#: Linux's prctl(2) option: the signal a process gets when the one that started it ends.
+PR_SET_PDEATHSIG = 1
+LIBC = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None
+
+
+def die_with_the_test_run() -> None:
+    """In a child process before it starts: SIGKILL from the kernel when this process (pytest
+    or its xdist worker) ends, also killed outright, so that no scheduler, worker or sweep
+    outlives an interrupted run (:meth:`Cluster.close` and the tests' ``finally`` are for every
+    other ending)."""
+    if LIBC is not None:
+        LIBC.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
 def dqlqr(args: list[str], cwd: Path, timeout: float = 240) -> subprocess.CompletedProcess:
     cmd = [sys.executable, "-m", "dqlqr_cli.app", *args]
-    return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        cmd, cwd=cwd, capture_output=True, text=True, timeout=timeout,
+        preexec_fn=die_with_the_test_run,
+    )  # fmt: skip
 
 
 def processes_naming(text: str) -> list[int]:
@@ -53,7 +71,7 @@ def processes_naming(text: str) -> list[int]:
 
 class Cluster:
     """A scheduler and its workers as child processes (``--no-nanny``: a killed worker stays
-    dead), all stopped by :meth:`close`."""
+    dead), all stopped by :meth:`close`, and by the kernel if this process dies first."""
 
     def __init__(self, tmp: Path, tls: list[str] | None = None) -> None:
         self.port = free_port()
@@ -73,7 +91,8 @@ class Cluster:
             env=env,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
-            start_new_session=True,
+            start_new_session=True,  # Ctrl-C is this process's to handle: close() stops them
+            preexec_fn=die_with_the_test_run,
         )
         self.procs.append(proc)
         return proc
@@ -83,15 +102,25 @@ class Cluster:
         self.workers.append(self.spawn([*args, *self.tls], env=env))
 
     def close(self) -> None:
+        """SIGTERM to every process group, SIGKILL to those still there after 20 s; each is
+        waited for, whatever happened to the others."""
         for proc in self.procs:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGTERM)
+            signal_group(proc, signal.SIGTERM)
         for proc in self.procs:
             try:
                 proc.wait(timeout=20)
             except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
+                signal_group(proc, signal.SIGKILL)
                 proc.wait(timeout=10)
+
+
+def signal_group(proc: subprocess.Popen, sig: int) -> None:
+    """``sig`` to the process group of ``proc`` (its session) if it is still running."""
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:  # it ended since poll()
+            pass
 
 
 @pytest.fixture()
@@ -135,17 +164,24 @@ def test_a_sweep_on_a_scheduler_writes_the_in_process_file_also_when_a_worker_di
     alone = in_process(scenario, 1, "long.toml")
     args[1] = "long.toml"
     cmd = [sys.executable, "-m", "dqlqr_cli.app", *args, "--batch-size", "1", "-o", "k.csv"]
-    sweep = subprocess.Popen(cmd, cwd=scenario, stderr=subprocess.PIPE, text=True)
-    path, deadline = scenario / "k.csv", time.monotonic() + 120
-    while time.monotonic() < deadline and sweep.poll() is None:
-        if path.exists() and len(path.read_text().splitlines()) > 3:
-            break
-        time.sleep(0.01)
-    assert sweep.poll() is None, "the sweep ended before a worker could be killed"
-    victim = cluster.workers[0]
-    os.killpg(victim.pid, signal.SIGKILL)
-    victim.wait(timeout=10)
-    _, err = sweep.communicate(timeout=180)
+    sweep = subprocess.Popen(
+        cmd, cwd=scenario, stderr=subprocess.PIPE, text=True, preexec_fn=die_with_the_test_run
+    )
+    try:
+        path, deadline = scenario / "k.csv", time.monotonic() + 120
+        while time.monotonic() < deadline and sweep.poll() is None:
+            if path.exists() and len(path.read_text().splitlines()) > 3:
+                break
+            time.sleep(0.01)
+        assert sweep.poll() is None, "the sweep ended before a worker could be killed"
+        victim = cluster.workers[0]
+        os.killpg(victim.pid, signal.SIGKILL)
+        victim.wait(timeout=10)
+        _, err = sweep.communicate(timeout=180)
+    finally:  # a failed assertion or Ctrl-C: the client goes too (the cluster's finaliser
+        if sweep.poll() is None:  # stops the scheduler and workers)
+            sweep.kill()
+            sweep.wait(timeout=10)
     assert sweep.returncode == 0, err
     assert len(path.read_text().splitlines()) == 65
     assert path.read_bytes() == alone

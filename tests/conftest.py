@@ -41,6 +41,25 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 
 
 @pytest.fixture(scope="session", autouse=True)
+def _ctrl_c_reaches_child_commands():
+    """Ctrl-C, as the tests that press it send it, must reach the child ``dqlqr``: a process
+    started with SIGINT ignored (a background job of a shell without job control, as CI may
+    start this suite) passes the ignoring on to its children, and Python then never raises
+    KeyboardInterrupt in them. With Python's own handler here, in pytest's process and in each
+    xdist worker, children start with SIGINT's default disposition whatever started pytest."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():  # pragma: no cover
+        yield
+        return
+    previous = signal.getsignal(signal.SIGINT)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+@pytest.fixture(scope="session", autouse=True)
 def _one_blas_thread():
     """Small-matrix numpy is 10-100x slower with OpenBLAS threads on this 2-core machine."""
     with threadpool_limits(1):

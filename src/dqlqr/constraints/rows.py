@@ -312,19 +312,28 @@ class ObstacleRows:
         ]
         return self._distances(points)
 
-    def surely_hold(self, d: list[float], speed: float, moved: float = 0.0) -> bool:
-        """Whether every avoided row holds by a bound alone (no Jacobian, no kinematics).
+    def bounds(self, d: list[float]) -> list[tuple[float, float, float]]:
+        """Per avoided row, ``(R / eta, R, d_j - margin)`` at the distances ``d`` of a
+        configuration ``q_e`` (``R`` the pair's largest :attr:`reach`): what :meth:`hold_by`
+        tests, made once for a reference the constraint stage keeps."""
+        return [(top / gain, top, d[j] - margin) for j, gain, margin, top in self.checks]
 
-        ``d``: the distances at a configuration ``q_e``; ``speed = sum |qdot_i|``; ``moved =
-        sum |q_i - q_e,i|`` (the joints' way since ``q_e``). With ``R`` the pair's largest
-        :attr:`reach`, ``|J_d qdot| <= R speed`` and ``d(q) >= d(q_e) - R moved``; the row
-        holds if ``R speed <= eta (d(q_e) - R moved - margin)``.
-        """
-        for j, gain, margin, top in self.checks:
+    @staticmethod
+    def hold_by(bounds: list[tuple[float, float, float]], speed: float, moved: float) -> bool:
+        """Whether every row of ``bounds`` (:meth:`bounds`) surely holds: ``speed = sum
+        |qdot_i|``, ``moved = sum |q_i - q_e,i|`` (the joints' way since ``q_e``). With ``|J_d
+        qdot| <= R speed`` and ``d(q) >= d(q_e) - R moved``, the row holds if ``R speed <= eta
+        (d(q_e) - R moved - margin)``, i.e. ``R / eta speed + R moved <= d(q_e) - margin``."""
+        for a, top, room in bounds:
             # "not <=": an infinite reach times 0 is NaN, which must not pass
-            if not top * speed <= gain * (d[j] - top * moved - margin):
+            if not a * speed + top * moved <= room:
                 return False
         return True
+
+    def surely_hold(self, d: list[float], speed: float, moved: float = 0.0) -> bool:
+        """Whether every avoided row holds by a bound alone (no Jacobian, no kinematics), at
+        the distances ``d`` of ``q_e`` (:meth:`hold_by`)."""
+        return self.hold_by(self.bounds(d), speed, moved)
 
     def _kinematics(self, q: Array) -> tuple[list[list[float]], list[Array]]:
         """Per frame, its origin (floats) and its translational Jacobian ``(3, nv)`` in the

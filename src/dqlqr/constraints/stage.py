@@ -166,12 +166,6 @@ class ConstraintStage:
         # every joint one coordinate with both position limits: the box in two passes
         self._full_box = self._fused and len(self._pos) == robot.nv
         self._neg_top = [-v for v in self._top]
-        # :meth:`_surely_hold`'s obstacle bound, ``a speed + top moved <= d - margin`` per row
-        self._ratios = (
-            [(j, top / gain, top, margin) for j, gain, margin, top in self.obstacles.checks]
-            if self.obstacles is not None
-            else []
-        )
         # the QP's arrays, written in place each solved step (the rows where they are made)
         # per run (a solver's workspace in it follows that run's steps alone), made when
         # first solved
@@ -187,9 +181,10 @@ class ConstraintStage:
             and self._da is None
             and all(map(math.isfinite, self._vmax))
         )
-        self._far_lo = [low + 2.0 * v / self._g for low, v in zip(self._lo, self._top, strict=True)]
-        self._far_hi = [top - 2.0 * v / self._g for top, v in zip(self._hi, self._top, strict=True)]
-        self._far = list(zip(self._far_lo, self._far_hi, strict=True))
+        self._far = [
+            (low + 2.0 * v / self._g, top - 2.0 * v / self._g)
+            for low, top, v in zip(self._lo, self._hi, self._top, strict=True)
+        ]
         # per run, whether its problem's stacked bounds hold the velocity box now
         self._box_is_velocity = [False] * m
 
@@ -451,8 +446,8 @@ class ConstraintStage:
     ) -> tuple[list[float], float, list[tuple[float, float, float]]]:
         """What :meth:`_surely_hold` compares against: the configuration ``q_e`` where every
         row held, its smallest distance to a position limit and per avoided row ``(R / eta, R,
-        d - margin)`` (``R`` the row's largest reach, ``d`` its distance at ``q_e``)."""
-        rows = [] if d is None else [(a, top, d[j] - m) for j, a, top, m in self._ratios]
+        d - margin)`` (:meth:`ObstacleRows.bounds`)."""
+        rows = [] if d is None or self.obstacles is None else self.obstacles.bounds(d)
         return ql, slack, rows
 
     def _surely_hold(
@@ -477,9 +472,9 @@ class ConstraintStage:
         moved = sum(map(abs, map(sub, ql, qe)))
         if speed > self._g * (slack - moved):
             return False
+        # ObstacleRows.hold_by, inlined: a call more is 1% of the inactive step (its 1.15 bar)
         for a, top, room in rows:
-            # "not <=": an infinite reach times 0 is NaN, which must not pass
-            if not a * speed + top * moved <= room:
+            if not a * speed + top * moved <= room:  # "not <=": NaN must not pass
                 return False
         return True
 

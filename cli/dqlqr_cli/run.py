@@ -32,8 +32,9 @@ def run(
         typer.Option(
             "--arm",
             callback=any_case("dqlqr.live.arm:ARMS"),
-            help="The arm: sim (the scenario's plant on the wall clock) or mujoco (the arm in "
-            "MuJoCo stepped to the wall clock: pip install dqlqr[mujoco]).",
+            help="The arm: sim (the scenario's plant on the wall clock), mujoco (the arm in "
+            "MuJoCo stepped to the wall clock: pip install dqlqr[mujoco]) or ros2 (a ROS 2 robot "
+            "over DDS, the scenario's [ros2] table: pip install dqlqr[ros2]).",
         ),
     ] = "sim",
     rate: Annotated[float, typer.Option("--rate", help="Control cycles per second (Hz).")] = 1000.0,
@@ -90,6 +91,8 @@ def run(
         try:
             the_arm = live.make_arm(arm, scn, duration=seconds)
         except InputError as exc:
+            if exc.key != "arm":  # the arm's own input (ROS_DOMAIN_ID, ...) names itself
+                raise
             raise fail(f"--{exc}") from None
         ctrl = scn.controller()
         viewer = None

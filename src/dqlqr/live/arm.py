@@ -55,6 +55,7 @@ class Arm(Protocol):
 ARMS: dict[str, str] = {
     "sim": "dqlqr.live.sim:SimArm.from_scenario",
     "mujoco": "dqlqr.loop.mujoco:live_arm",
+    "ros2": "dqlqr.live.ros2:live_arm",
 }
 
 

@@ -38,6 +38,8 @@ from dqlqr.errors import (
 )
 from dqlqr.grid import time_grid
 from dqlqr.limits import JointLimits
+from dqlqr.live.ros2 import KEYS as ROS2_KEYS
+from dqlqr.live.ros2 import Ros2Settings
 from dqlqr.loop import Trace, simulate_many
 from dqlqr.loop.plant import DynamicPlant
 from dqlqr.planner import SOLVERS, Schedule, plan
@@ -117,6 +119,7 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     ),
     # an array of tables, [[obstacles]]: the keys of every kind (each kind checks its own)
     "obstacles": OBSTACLE_KEYS,
+    "ros2": ROS2_KEYS,
 }
 
 
@@ -187,6 +190,9 @@ class Scenario:
         The ``[[obstacles]]`` (:class:`~dqlqr.constraints.Plane`,
         :class:`~dqlqr.constraints.Sphere`),
         their arm spheres resolved (the tool frame by default); none in the paper's.
+    ros2
+        The ``[ros2]`` table (:class:`~dqlqr.live.ros2.Ros2Settings`) for ``--arm ros2``, or
+        None (its defaults).
     """
 
     robot: Robot
@@ -211,6 +217,7 @@ class Scenario:
     window: float | None = None
     replan: float | None = None
     obstacles: tuple[Obstacle, ...] = ()
+    ros2: Ros2Settings | None = None
 
     def __post_init__(self) -> None:
         # q0 as given: nv joint angles or nq coordinates (Robot.check_q); stored as nq
@@ -654,6 +661,7 @@ class Scenario:
             "window": self.window,
             "replan": self.replan,
             "obstacles": [o.describe() for o in self.obstacles],
+            "ros2": None if self.ros2 is None else self.ros2.describe(),
         }
 
 

@@ -76,6 +76,15 @@ defaults to the paper's value::
     frames = ["tool0"]            # the arm's spheres: frame origins (default: the tool frame)
     radii = [0.0]                 # their radii, m (default zeros)
     avoid = true                  # false: only in the world (drawn, distances reported)
+    [ros2]                        # optional, for --arm ros2 (dqlqr.live.ros2)
+    joint_states = "/joint_states"   # sensor_msgs/JointState, read by joint name
+    command = "/forward_velocity_controller/commands"  # std_msgs/Float64MultiArray, rad/s
+    joints = [...]                # the command's joint order (default: the URDF's)
+    domain = 0                    # the DDS domain (default: ROS_DOMAIN_ID, else 0)
+    stale = 0.1                   # s: a joint state older than this stops the arm
+    timeout = 3.0                 # s to wait for the first joint state
+    convention = "ros2_control"   # or "sas": DQ Robotics' SmartArmStack topics,
+    prefix = "/arm1"              #   <prefix>/get/joint_states, <prefix>/set/target_joint_velocities
 
 Relative paths (``urdf``, ``package_dirs``, ``path``) resolve against the scenario file's
 folder. An unknown table or key is an error (with the nearest valid key suggested), never
@@ -110,12 +119,14 @@ from dqlqr.disturbance import BaseDrift
 from dqlqr.errors import (
     DqlqrError,
     FrameNotFound,
+    InputError,
     RobotError,
     ScenarioError,
     TrajectoryError,
 )
 from dqlqr.grid import time_grid
 from dqlqr.limits import METHODS, JointLimits
+from dqlqr.live.ros2 import Ros2Settings
 from dqlqr.loop.mujoco import INTEGRATORS
 from dqlqr.loop.plant import INNER_LOOPS, DynamicPlant
 from dqlqr.planner import SOLVERS
@@ -443,6 +454,7 @@ class _Reader:
         posture = self.posture(robot, q0)
         obstacles = self.obstacles(robot, q0)
         plant = self.plant(robot, step, obstacles)
+        ros2 = self.ros2(robot)
         scn = Scenario(
             robot=robot,
             q0=q0,
@@ -464,6 +476,7 @@ class _Reader:
             window=receding["window"],
             replan=receding["replan"],
             obstacles=obstacles,
+            ros2=ros2,
             **pinv,
         )
         try:
@@ -884,6 +897,16 @@ class _Reader:
         else:
             home = np.array(robot.home if robot.home is not None else q0, dtype=np.float64)
         return NullspacePosture(home, gain)
+
+    def ros2(self, robot: Robot) -> Ros2Settings | None:
+        """``[ros2]``: the ROS 2 arm's topics, joint order, domain and safety (``--arm ros2``);
+        None without the table. Checked here, whatever the arm, as every table is."""
+        if "ros2" not in self.data:
+            return None
+        try:
+            return Ros2Settings.from_table(self.table("ros2"), robot.joint_names)
+        except InputError as exc:
+            raise self.error(f"[ros2] {exc.key}", exc.reason) from None
 
     def plant(
         self, robot: Robot, step: float, obstacles: tuple[Obstacle, ...] = ()

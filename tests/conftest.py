@@ -18,6 +18,7 @@ XDIST_GROUPS = {
     "test_cluster.py": "dask",
     "test_live.py": "wall_clock",
     "test_mujoco_live.py": "wall_clock",
+    "test_ros2.py": "wall_clock",
 }
 #: The slowest files first (``--no-loadscope-reorder``: groups go to the workers in the order
 #: of the items), so that the two workers end together; the others follow in collection order.

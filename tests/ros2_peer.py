@@ -63,7 +63,9 @@ def main(argv: list[str] | None = None) -> int:
 
     dp = DomainParticipant(args.domain)
     # as ros2_control: joint_state_broadcaster and the forward command controller, reliable
-    reliable = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(10))
+    reliable = Qos(
+        Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(10)
+    )
     writer = DataWriter(dp, Topic(dp, "rt/joint_states", m.JointState), qos=reliable)
     commands = Topic(dp, "rt/forward_velocity_controller/commands", m.Float64MultiArray)
     reader = DataReader(

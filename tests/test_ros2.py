@@ -188,9 +188,9 @@ def test_ros2_table(tmp_path: Path) -> None:
     assert ros2.dds_topic("/joint_states") == "rt/joint_states"
     default = ros2.Ros2Settings()
     assert default.domain_id({}) == 0 and default.domain_id({"ROS_DOMAIN_ID": "42"}) == 42
-    with pytest.raises(InputError, match="^ROS_DOMAIN_ID: expected a DDS domain id"):
+    with pytest.raises(InputError, match=r"^ROS_DOMAIN_ID: expected a DDS domain id"):
         default.domain_id({"ROS_DOMAIN_ID": "233"})
-    with pytest.raises(InputError, match="^ROS_DOMAIN_ID: .*got 'x1'"):
+    with pytest.raises(InputError, match=r"^ROS_DOMAIN_ID: .*got 'x1'"):
         default.domain_id({"ROS_DOMAIN_ID": "x1"})
 
 
@@ -290,7 +290,7 @@ def test_stamps_back_and_sas(comau: Any, domain: int) -> None:
     arm.wait(2.0)
     assert arm.read()[1].tolist() == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
     pub.send([], [0.0] * 6, time.time() - 10.0)
-    with pytest.raises(RunError, match="went back in time .* two publishers on the topic"):
+    with pytest.raises(RunError, match=r"went back in time .* two publishers on the topic"):
         deadline = time.monotonic() + 2.0
         while time.monotonic() < deadline:
             arm.read()
@@ -324,11 +324,11 @@ def stop_peer(proc: subprocess.Popen[str], log: Path) -> Any:
     return np.load(log)
 
 
-def dqlqr_run(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "dqlqr_cli.app", "run", *args],
-        capture_output=True, text=True, env=env(), cwd=cwd, timeout=60,
-    )  # fmt: skip
+def dqlqr_run(*args: str, cwd: Path) -> tuple[int, str, str]:
+    """``dqlqr run ARGS`` in this process: ``(exit code, stdout, stderr)``."""
+    from cli_runner import run_cli
+
+    return run_cli(["run", *args], cwd)
 
 
 def test_tracks_as_the_sim_arm(comau: Any, domain: int, tmp_path: Path) -> None:
@@ -340,16 +340,17 @@ def test_tracks_as_the_sim_arm(comau: Any, domain: int, tmp_path: Path) -> None:
     log = tmp_path / "peer.npz"
     peer = start_peer(domain, log, [*reversed(URDF_JOINTS)], command_order)
     try:
-        run = dqlqr_run(str(path), "--arm", "ros2", "--rate", "500", "--duration", "1",
-                        "--json", "--out", str(tmp_path / "ros2.npz"), cwd=tmp_path)  # fmt: skip
+        code, out, err = dqlqr_run(str(path), "--arm", "ros2", "--rate", "500", "--duration",
+                                   "1", "--json", "--out", str(tmp_path / "ros2.npz"),
+                                   cwd=tmp_path)  # fmt: skip
     finally:
         got = stop_peer(peer, log)
-    assert run.returncode == 0, run.stderr
-    sim = dqlqr_run("paper", "--arm", "sim", "--rate", "500", "--duration", "1", "--json",
-                    cwd=tmp_path)  # fmt: skip
-    assert sim.returncode == 0, sim.stderr
-    err_ros2 = json.loads(run.stdout)["metrics"]["error"]
-    err_sim = json.loads(sim.stdout)["metrics"]["error"]
+    assert code == 0, err
+    code, sim, err = dqlqr_run("paper", "--arm", "sim", "--rate", "500", "--duration", "1",
+                               "--json", cwd=tmp_path)  # fmt: skip
+    assert code == 0, err
+    err_ros2 = json.loads(out)["metrics"]["error"]
+    err_sim = json.loads(sim)["metrics"]["error"]
     assert abs(err_ros2 - err_sim) <= 0.05 * err_sim, (err_ros2, err_sim)
     trace = dqlqr.Trace.load(tmp_path / "ros2.npz")
     assert trace.q[0].tolist() == THETA0  # read by name, as the peer started
@@ -369,15 +370,16 @@ def test_joint_states_that_stop(domain: int, tmp_path: Path) -> None:
     log = tmp_path / "peer.npz"
     peer = start_peer(domain, log, [*reversed(URDF_JOINTS)], URDF_JOINTS, "--stop-after", "0.3")
     try:
-        run = dqlqr_run("paper", "--arm", "ros2", "--rate", "500", "--duration", "1",
-                        "--out", str(tmp_path / "t.npz"), cwd=tmp_path)  # fmt: skip
+        code, _out, err = dqlqr_run("paper", "--arm", "ros2", "--rate", "500",
+                                    "--duration", "1", "--out", str(tmp_path / "t.npz"),
+                                    cwd=tmp_path)  # fmt: skip
     finally:
         got = stop_peer(peer, log)
-    assert run.returncode == 1, run.stderr
-    assert run.stderr.startswith(
+    assert code == 1, err
+    assert err.startswith(
         "dqlqr: error: the arm's read() raised RunError: the joint states on /joint_states "
         f"(DDS topic rt/joint_states, domain {domain}) stopped: the newest is "
-    ), run.stderr
+    ), err
     trace = dqlqr.Trace.load(tmp_path / "t.npz")
     assert "stopped" in trace.meta["interrupted"]
     # the last state came 0.3 s after the first command (its stamp the last time); the arm
@@ -393,26 +395,26 @@ def test_joint_states_that_stop(domain: int, tmp_path: Path) -> None:
 
 
 def test_no_publisher(domain: int, tmp_path: Path) -> None:
+    """No joint state: the arm gives up after ``timeout`` (1 s here; 3 s by default), sends
+    nothing, and says where it listened."""
     log = tmp_path / "peer.npz"
     listener = start_peer(domain, log, URDF_JOINTS, URDF_JOINTS, "--no-states")
+    path = scenario_file(tmp_path, "timeout = 1")
     try:
         start = time.monotonic()
-        run = dqlqr_run("paper", "--arm", "ros2", "--rate", "500", "--duration", "1",
-                        cwd=tmp_path)  # fmt: skip
+        code, _out, err = dqlqr_run(str(path), "--arm", "ros2", "--duration", "1", cwd=tmp_path)
         took = time.monotonic() - start
     finally:
         got = stop_peer(listener, log)
-    assert run.returncode == 1
-    assert run.stderr == (
+    assert code == 1
+    assert err == (
         "dqlqr: error: no joint state on /joint_states (DDS topic rt/joint_states, domain "
-        f"{domain}) within 3 s: is the robot's driver running (joint_state_broadcaster), on "
+        f"{domain}) within 1 s: is the robot's driver running (joint_state_broadcaster), on "
         "this ROS_DOMAIN_ID, reachable (CYCLONEDDS_URI: the network interface)?\n"
     )
-    assert took < 6.0
+    assert 1.0 <= took < 2.5
     assert got["commands"].shape == (0, 6)  # not one command
 
-
-# --------------------------------------------------------------------------- without cyclonedds
 
 WITHOUT = """
 import json, sys

@@ -282,7 +282,10 @@ def messages() -> SimpleNamespace:
     dds()
     from cyclonedds.idl import IdlStruct
     from cyclonedds.idl.annotations import final
-    from cyclonedds.idl.types import float64, int32, sequence, uint32
+    from cyclonedds.idl.types import float64, int32, uint32
+    from cyclonedds.idl.types import sequence as sequence_of
+
+    sequence: Any = sequence_of  # indexed as a type: sequence[float64]
 
     def struct(package: str, name: str, fields: dict[str, Any]) -> Any:
         # built with the field types as objects: this module's annotations are strings

@@ -83,8 +83,8 @@ defaults to the paper's value::
     domain = 0                    # the DDS domain (default: ROS_DOMAIN_ID, else 0)
     stale = 0.1                   # s: a joint state older than this stops the arm
     timeout = 3.0                 # s to wait for the first joint state
-    convention = "ros2_control"   # or "sas": DQ Robotics' SmartArmStack topics,
-    prefix = "/arm1"              #   <prefix>/get/joint_states, <prefix>/set/target_joint_velocities
+    convention = "ros2_control"   # or "sas": DQ Robotics' SmartArmStack topics, <prefix>/get/
+    prefix = "/arm1"              #   joint_states and <prefix>/set/target_joint_velocities
 
 Relative paths (``urdf``, ``package_dirs``, ``path``) resolve against the scenario file's
 folder. An unknown table or key is an error (with the nearest valid key suggested), never

@@ -12,8 +12,8 @@ joint states S s after the first command (a driver that died; commands are still
 It prints ``ready`` once it publishes; on SIGTERM (or after ``--lifetime`` s) it takes the
 commands still queued and writes ``--log`` (.npz: ``t`` arrival times on the monotonic clock,
 ``commands`` (m, n) in the command order, ``q`` the final positions in ``--state-joints``
-order). ``--echo`` instead answers each command at once with a joint state whose ``velocity``
-is the command (for the latency benchmark).
+order). ``--echo`` instead answers each command at once with a joint state whose positions
+are the command's values (benchmarks/bench_ros2_latency.py).
 
 It uses the message types of :mod:`dqlqr.live.ros2` (checked against rosbags' in
 tests/test_ros2.py), but none of the arm's code.
@@ -113,7 +113,8 @@ def main(argv: list[str] | None = None) -> int:
             got = reader.take(N=1000)
             for s in got:
                 if hasattr(s, "data"):
-                    publish(list(s.data))
+                    q[to_state] = s.data
+                    publish([])
             if not got:
                 time.sleep(2e-5)
             continue

@@ -362,6 +362,7 @@ def test_tracks_as_the_sim_arm(comau: Any, domain: int, tmp_path: Path) -> None:
     assert np.all(np.abs(commands) <= comau.velocity_limits[perm])
     assert np.all(commands[n:] == 0.0)
     assert trace.meta["safety"]["last_command"] == [0.0] * 6
+    assert trace.meta["safety"]["stop_called"], trace.meta["safety"]  # and acknowledged
     # the arm's time is the stamps': never back, the same when no new state came in a period
     assert np.all(np.diff(trace.t) >= 0) and trace.t[-1] == pytest.approx(1.0, abs=0.02)
 
@@ -392,6 +393,7 @@ def test_joint_states_that_stop(domain: int, tmp_path: Path) -> None:
     assert np.all(got["commands"][-(1 + ros2.ZERO_REPEATS) :] == 0.0)
     assert np.any(got["commands"][-(2 + ros2.ZERO_REPEATS)] != 0.0)
     assert trace.meta["safety"]["last_command"] == [0.0] * 6
+    assert trace.meta["safety"]["stop_called"], trace.meta["safety"]
 
 
 def test_no_publisher(domain: int, tmp_path: Path) -> None:

@@ -36,7 +36,8 @@ zero and :meth:`~Ros2Arm.stop` on every way out):
   (publisher gone, link down, or stamps that stopped), so the runner stops the arm. A stamp
   that goes back (two publishers on one topic) raises too.
 - :meth:`~Ros2Arm.stop` publishes the zero command :data:`ZERO_REPEATS` times and waits for the
-  subscribers' acknowledgements (a lossy link still gets one).
+  subscribers' acknowledgements (a lossy link still gets one); it raises, for the runner to
+  report, if they do not come or nobody subscribes.
 """
 
 from __future__ import annotations
@@ -77,6 +78,15 @@ KEYS: tuple[str, ...] = (
 
 #: How many times :meth:`Ros2Arm.stop` publishes the zero command.
 ZERO_REPEATS = 3
+
+#: How long :meth:`Ros2Arm.stop` waits for the zero command's acknowledgements, ns (Cyclone
+#: DDS asks a reliable reader for its acknowledgement by a heartbeat about every 0.1 s: 0.15
+#: to 0.17 s measured on loopback).
+ACK_TIMEOUT_NS = 1_000_000_000
+
+#: The time between two of :meth:`Ros2Arm.stop`'s zero commands, s (a burst lost on a lossy
+#: link does not take them all).
+ZERO_SPACING = 0.005
 
 #: DDS domain ids that map to valid ports (the DDS default port mapping: 0 to 232).
 MAX_DOMAIN = 232
@@ -437,6 +447,7 @@ class Ros2Arm:
         self._offset = math.inf  # min over states of (taken on our clock - stamp)
         self._t0: float | None = None  # stamp of the first state read() returned
         self.stopped = False
+        self.acked = False
         if wait:
             self.wait()
 
@@ -554,12 +565,39 @@ class Ros2Arm:
         self._writer.write(self._message)
 
     def stop(self) -> None:
-        """Publish zero :data:`ZERO_REPEATS` times and wait (0.1 s at most) for the acks."""
+        """Publish zero :data:`ZERO_REPEATS` times, :data:`ZERO_SPACING` s apart, and wait
+        (:data:`ACK_TIMEOUT_NS`) for the subscribers' acknowledgements.
+
+        Raises
+        ------
+        RunError
+            The command topic's subscribers did not acknowledge the zero in time, or it has
+            none (the zero was published all the same: the runner reports this).
+        """
         zero = command_message([0.0] * len(self.command_joints))
-        for _ in range(ZERO_REPEATS):
+        for i in range(ZERO_REPEATS):
+            if i:
+                time.sleep(ZERO_SPACING)
             self._writer.write(zero)
-        self._writer.wait_for_acks(100_000_000)
         self.stopped = True
+        try:
+            self.acked = bool(self._writer.wait_for_acks(ACK_TIMEOUT_NS))
+        except Exception:  # cyclonedds 11.0.1 raises AttributeError for its own timeout code
+            self.acked = False
+        count = self.subscribers()
+        if not self.acked or count == 0:
+            why = (
+                "no subscriber has the command topic (no controller got any command)"
+                if count == 0
+                else f"its {count} subscriber(s) did not acknowledge it within "
+                f"{ACK_TIMEOUT_NS * 1e-9:g} s"
+            )
+            raise RunError(
+                f"the zero command was published {ZERO_REPEATS} times on {self.command_topic} "
+                f"(domain {self.domain}), but {why}",
+                key="command",
+                value=self.command_topic,
+            )
 
     def subscribers(self) -> int:
         """How many subscribers the command topic has (a controller listening)."""

@@ -69,7 +69,7 @@ def raising_arm(scenario, **options):
 def test_the_arm_protocol():
     assert isinstance(live.SimArm(dqlqr.load_robot("ur5"), np.zeros(6)), live.Arm)
     assert not isinstance(object(), live.Arm)
-    with pytest.raises(InputError, match="expected one of mujoco, sim"):
+    with pytest.raises(InputError, match="expected one of mujoco, ros2, sim"):
         live.make_arm("nope", None)
 
 
@@ -250,7 +250,7 @@ def test_cli_json(short, tmp_path):
     assert got["interrupted"] is None and math.isfinite(got["metrics"]["error"])
     assert Path(tmp_path / "t.npz").exists()
     code, _, err = run_cli(["run", "paper", "--arm", "nope"], tmp_path)
-    assert code == 2 and "--arm: expected one of mujoco, sim" in err
+    assert code == 2 and "--arm: expected one of mujoco, ros2, sim" in err
     code, _, err = run_cli(["run", "paper", "--duration", "5"], tmp_path)
     assert code == 2 and "--duration: 5 s is longer" in err
 

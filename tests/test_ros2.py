@@ -272,6 +272,11 @@ def test_joint_states_by_name(comau: Any, domain: int) -> None:
     assert q2.tolist() == [0.5, 0.0, 0.0, 0.0, 0.0, -0.5]
     # the arm's time: the stamps' difference
     assert t2 == ros2.stamp_seconds(ros2.stamp_of(now)) - ros2.stamp_seconds(ros2.stamp_of(first))
+    pub.send(URDF_JOINTS, [0.0, 0.0, float("nan"), 0.0, 0.0, 0.0], time.time())
+    with pytest.raises(RunError, match=r"has a non-finite position for joint_3$"):
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            arm.read()
     pub.send(["joint_1", "joint_2", "joint_3", "joint_5"], [0.0] * 4, time.time())
     with pytest.raises(RunError, match=r"lack the joints joint_4, joint_6 \(they have"):
         deadline = time.monotonic() + 2.0

@@ -532,6 +532,15 @@ class Ros2Arm:
             self._index = np.array([names.index(j) for j in self.joints], dtype=np.intp)
             self._names = list(names)
         angles = np.asarray(position, dtype=np.float64)[self._index]
+        if not math.isfinite(sum(angles.tolist())):
+            bad = [
+                j for j, a in zip(self.joints, angles.tolist(), strict=True) if not math.isfinite(a)
+            ]
+            raise RunError(
+                f"a joint state on {self.where()} has a non-finite position for {', '.join(bad)}",
+                key="joint_states",
+                value=bad,
+            )
         if self.robot.nq == self.robot.nv:
             return angles
         return self.robot.configuration(angles)
@@ -551,7 +560,7 @@ class Ros2Arm:
         if age > self.settings.stale:
             raise RunError(
                 f"the joint states on {self.where()} stopped: the newest is {age:.3f} s old "
-                f"(stale = {self.settings.stale:g} s)",
+                f"(stale = {self.settings.stale:g} s; or its stamps do not advance)",
                 key="joint_states",
                 value=self.state_topic,
             )

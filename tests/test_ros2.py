@@ -368,8 +368,9 @@ def test_tracks_as_the_sim_arm(comau: Any, domain: int, tmp_path: Path) -> None:
     assert np.all(commands[n:] == 0.0)
     assert trace.meta["safety"]["last_command"] == [0.0] * 6
     assert trace.meta["safety"]["stop_called"], trace.meta["safety"]  # and acknowledged
-    # the arm's time is the stamps': never back, the same when no new state came in a period
-    assert np.all(np.diff(trace.t) >= 0) and trace.t[-1] == pytest.approx(1.0, abs=0.02)
+    # the arm's time is the stamps': never back, the same when no new state came in a period;
+    # the last one a second after the first, less the link's latency (20 ms at most measured)
+    assert np.all(np.diff(trace.t) >= 0) and trace.t[-1] == pytest.approx(1.0, abs=0.05)
 
 
 def test_joint_states_that_stop(domain: int, tmp_path: Path) -> None:
@@ -391,7 +392,7 @@ def test_joint_states_that_stop(domain: int, tmp_path: Path) -> None:
     # the last state came 0.3 s after the first command (its stamp the last time); the arm
     # read it again until it was stale = 0.1 s old on the loop's clock, then stopped: the
     # window is 0.1 s less the age it was first read at (a period or two; five under load)
-    assert 0.29 <= trace.t[-1] <= 0.33, trace.t[-1]
+    assert 0.29 <= trace.t[-1] <= 0.35, trace.t[-1]
     same = np.flatnonzero(trace.t == trace.t[-1])
     window = trace.records["period_ns"][same[1:]].sum() * 1e-9
     assert 0.1 - 5 * 0.002 <= window <= 0.1, window

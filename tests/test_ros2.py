@@ -154,6 +154,8 @@ def test_type_names_and_fields_are_ros2s(distro: str) -> None:
         assert cls.__idl_typename__ == f"{pkg}::msg::dds_::{base}_"
         assert list(cls.__dataclass_fields__) == [f for f, _ in ts.fielddefs[msgtype][1]]
     assert ours_state().serialize()[:4] == b"\x00\x01\x00\x00"  # CDR little endian, XCDR1
+    for msgtype, digest in ros2.TYPE_HASHES.items():  # ROS 2's type hashes (Humble has none)
+        assert digest == ts.hash_rihs01(msgtype)
 
 
 # --------------------------------------------------------------------------- the [ros2] table
@@ -283,6 +285,15 @@ def test_joint_states_by_name(comau: Any, domain: int) -> None:
         while time.monotonic() < deadline:
             arm.read()
     assert "rt/joint_states, domain" in arm.where()
+    # our reader, as the publisher discovered it: its type hash in its USER_DATA, as ROS 2's
+    from cyclonedds.core import Policy
+
+    (seen,) = [pub.writer.get_matched_subscription_data(h)
+               for h in pub.writer.get_matched_subscriptions()]  # fmt: skip
+    assert seen.type_name == "sensor_msgs::msg::dds_::JointState_"
+    assert seen.qos[Policy.Userdata].data == (
+        b"typehash=RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e;"
+    )
 
 
 def test_stamps_back_and_sas(comau: Any, domain: int) -> None:

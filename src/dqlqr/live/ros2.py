@@ -17,7 +17,8 @@ when an arm is made): no ROS installation, no rclpy.
 - **QoS.** The commands: reliable, volatile, keep last 1 (ros2_control's controllers subscribe
   reliable; keep last 1 never queues an old command behind a new one). The joint states:
   best effort, keep last 1 (a best-effort reader matches reliable and best-effort publishers;
-  only the newest state is of use).
+  only the newest state is of use). Both endpoints carry their type's ROS 2 type hash
+  (:data:`TYPE_HASHES`) in their USER_DATA, as ROS 2 Iron and later expect.
 - **Joint states by name.** Each message's ``name`` list maps its positions to the URDF's
   joints (any order, extra joints ignored; a missing joint is an error naming it). A message
   with no names at all (SmartArmStack's) is taken in the ``joints`` order, and must have
@@ -363,13 +364,35 @@ def command_message(values: Sequence[float]) -> Any:
     )
 
 
+#: The ROS 2 type hashes (REP 2016, ``RIHS01``) of the two topic types, as ROS 2 Iron and later
+#: compute them (the same in every distribution since; checked against rosbags' in
+#: tests/test_ros2.py). Each endpoint carries its type's in its USER_DATA, ``typehash=...;``,
+#: as ``rmw_cyclonedds_cpp`` puts it there.
+TYPE_HASHES: dict[str, str] = {
+    "sensor_msgs/msg/JointState": (
+        "RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e"
+    ),
+    "std_msgs/msg/Float64MultiArray": (
+        "RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f"
+    ),
+}
+
+
+def user_data(msgtype: str) -> bytes:
+    """An endpoint's USER_DATA: ``typehash=RIHS01_...;`` of ``msgtype``."""
+    return f"typehash={TYPE_HASHES[msgtype]};".encode()
+
+
 def state_qos() -> Any:
     """The joint states' reader QoS: best effort, keep last 1 (module docstring)."""
     from cyclonedds.core import Policy
     from cyclonedds.qos import Qos
 
     return Qos(
-        Policy.Reliability.BestEffort, Policy.History.KeepLast(1), Policy.Durability.Volatile
+        Policy.Reliability.BestEffort,
+        Policy.History.KeepLast(1),
+        Policy.Durability.Volatile,
+        Policy.Userdata(user_data("sensor_msgs/msg/JointState")),
     )
 
 
@@ -383,6 +406,7 @@ def command_qos() -> Any:
         Policy.Reliability.Reliable(duration(milliseconds=100)),
         Policy.History.KeepLast(1),
         Policy.Durability.Volatile,
+        Policy.Userdata(user_data("std_msgs/msg/Float64MultiArray")),
     )
 
 
@@ -624,6 +648,7 @@ def live_arm(scenario: Any, **options: Any) -> Ros2Arm:
 __all__ = [
     "CONVENTIONS",
     "KEYS",
+    "TYPE_HASHES",
     "ZERO_REPEATS",
     "Ros2Arm",
     "Ros2Settings",

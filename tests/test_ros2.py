@@ -224,13 +224,20 @@ def test_bad_ros2_table(tmp_path: Path, table: str, key: str, says: str) -> None
     assert says in str(info.value)
 
 
-def test_bad_ros2_table_exits_2(tmp_path: Path) -> None:
+def test_bad_ros2_table_exits_2(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from cli_runner import run_cli
 
     path = scenario_file(tmp_path, "stale = -1")
     code, _out, err = run_cli(["run", str(path), "--arm", "ros2", "--duration", "0.1"], tmp_path)
     assert code == 2
     assert err.startswith(f"dqlqr: error: {path}: [ros2] stale: expected seconds > 0"), err
+    monkeypatch.setenv("ROS_DOMAIN_ID", "300")
+    code, _out, err = run_cli(["run", "paper", "--arm", "ros2", "--duration", "0.1"], tmp_path)
+    assert (code, err) == (
+        2,
+        "dqlqr: error: ROS_DOMAIN_ID: expected a DDS domain id, a whole number from 0 to 232, "
+        "got 300\n",
+    )
 
 
 # --------------------------------------------------------------------------- the arm, in process

@@ -133,6 +133,31 @@ def test_two_engines_one_answer(arm, inner: str) -> None:
     assert rms_torque(muj) > 1.0  # the arm is held against gravity, not at rest
 
 
+@pytest.mark.parametrize("gravity_torque", [False, True])
+def test_the_engine_applies_no_force_of_its_own(gravity_torque: bool) -> None:
+    """With the PD loop's gravity computed (``gravity_torque``) or not, MuJoCo applies no force
+    but ``qfrc_applied``: at rest with none, its acceleration is Pinocchio's ABA under zero
+    torque (1e-9), and ``qfrc_gravcomp`` is Pinocchio's ``g(q)``. MuJoCo 4.2 added the gravity
+    routed to actuators into ``qfrc_actuator`` with no actuator at all: the arm hung still and the
+    PD loop compensated gravity twice, until actuation was switched off in the model."""
+    import pinocchio as pin
+
+    robot = dqlqr.load_robot("ur5")
+    q = np.array(UR5_TARGET)
+    model = build_model(robot, step=1e-4, gravity_torque=gravity_torque, contacts=False)
+    data = mujoco.MjData(model)
+    data.qpos[:] = q
+    mujoco.mj_forward(model, data)
+    pdata = robot.model.createData()
+    free_fall = pin.aba(robot.model, pdata, q, np.zeros(6), np.zeros(6))
+    assert np.max(np.abs(free_fall)) > 1.0
+    np.testing.assert_allclose(data.qacc, free_fall, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(data.qfrc_actuator, 0.0, rtol=0, atol=0)
+    if gravity_torque:
+        gravity = pin.computeGeneralizedGravity(robot.model, pdata, q)
+        np.testing.assert_allclose(-data.qfrc_gravcomp, -gravity, rtol=0, atol=1e-9)
+
+
 def test_latency_noise_and_seed_are_the_dynamic_plants(arm) -> None:
     """Two runs in one batch with latency 2 and noise 1e-3 rad (seeds 3 and 4): each run's
     measured joints on MuJoCo within 1e-6 rad of the dynamic plant's (1e-4 on the Panda,

@@ -165,7 +165,7 @@ def build_model(
         for body in spec.bodies:
             body.gravcomp = 1.0
         for joint in spec.joints:
-            joint.actgravcomp = True  # computed, and left to actuators (there are none)
+            joint.actgravcomp = True  # computed, left to actuators: none, actuation is off
     spec.option.timestep = float(step)
     spec.option.integrator = {
         "euler": mujoco.mjtIntegrator.mjINT_EULER,
@@ -174,6 +174,11 @@ def build_model(
         "rk4": mujoco.mjtIntegrator.mjINT_RK4,
     }[integrator]
     spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
+    # The model has no actuators: the inner loop's torque is qfrc_applied. With actuation off,
+    # nothing the engine routes to actuators is applied: MuJoCo 4.2 adds the gravity routed by
+    # actgravcomp into qfrc_actuator even with no actuator (4.1 did not), which compensated
+    # gravity twice in the PD loop (UR5 Err. +15%, Panda +119% against the dynamic plant).
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
     if not contacts:
         spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
     try:

@@ -298,7 +298,9 @@ class ConstraintStage:
         low[low <= -_NONE], top[top >= _NONE] = -np.inf, np.inf
         rows = self.obstacles.evaluate(q)[1] if self.avoids and self.obstacles else None
         H, f = self.objective(N, b, posture=posture)
-        return H, f, low, top, *((rows.A, rows.c) if rows is not None else (None, None))
+        if rows is None:
+            return H, f, low, top, None, None
+        return H, f, low, top, rows.A, rows.c
 
     def _box(
         self, ql: list[float], prev: list[float], near: list[int] | None = None

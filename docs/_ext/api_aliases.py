@@ -14,6 +14,7 @@ stays a warning (an error, with ``-W``).
 
 from __future__ import annotations
 
+import functools
 import importlib
 import inspect
 import re
@@ -158,7 +159,9 @@ def _has(cls: type, name: str) -> bool:
 
 def _external(target: str, reftype: str) -> bool:
     """Whether a reference names another project's module or something in it (``numpy.ndarray``,
-    ``:mod:`qpsolvers```): importable, and not dqlqr's."""
+    ``:mod:`qpsolvers```): not dqlqr's, and importable or one of the project's optional
+    dependencies (:func:`optional_modules`: a site built with ``.[docs]`` alone has no
+    ``qpsolvers`` or ``crocoddyl`` to import, and names them all the same)."""
     import importlib.util
 
     top = target.split(".")[0]
@@ -166,10 +169,29 @@ def _external(target: str, reftype: str) -> bool:
         return False
     if "." not in target and reftype != "mod":  # an unqualified name: ours, or a typo
         return False
+    if top in optional_modules():
+        return True
     try:
         return importlib.util.find_spec(top) is not None
     except (ImportError, ValueError):
         return False
+
+
+@functools.cache
+def optional_modules() -> frozenset[str]:
+    """The import names of the distributions the project's extras require (``qpsolvers``,
+    ``crocoddyl``, ``mujoco``, ...), as dqlqr's installed metadata lists them: each
+    distribution's name with ``-`` as ``_`` (true of every one of them)."""
+    from importlib import metadata
+
+    from packaging.requirements import Requirement
+
+    names = set()
+    for text in metadata.requires("dqlqr") or []:
+        req = Requirement(text)
+        if req.marker is not None and "extra" in str(req.marker):
+            names.add(req.name.lower().replace("-", "_"))
+    return frozenset(names)
 
 
 def skip_public(

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import select
 import subprocess
 import sys
 import time
@@ -337,6 +338,8 @@ def start_peer(
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(),
     )  # fmt: skip
     assert proc.stdout is not None
+    if not select.select([proc.stdout], [], [], 30.0)[0]:  # a peer that hangs fails the test
+        proc.kill()
     assert proc.stdout.readline().strip() == "ready", proc.communicate()
     return proc
 

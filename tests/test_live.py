@@ -6,6 +6,7 @@ import gc
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -163,9 +164,10 @@ def test_a_non_finite_measurement_stops_the_run(short):
     arm = RecordingArm(short, nan_on=20)
     res = live.run(short, arm, rate=1000, duration=1.0)
     assert res.exit_code == 1
-    assert "the controller raised InputError: q: entries [0, 1, 2, 3, 4, 5] are not finite" in (
-        res.interrupted
+    assert res.interrupted.startswith(
+        "the arm read joint positions [nan, nan, nan, nan, nan, nan] at t = "
     )
+    assert res.interrupted.endswith("; expected 6 finite numbers")
     assert res.trace.t.size == 19 and arm.stops == 1
     np.testing.assert_array_equal(arm.commands[-1], np.zeros(6))
 
@@ -211,28 +213,6 @@ def test_bad_inputs(short):
         live.run(short, arm, rate=0, duration=1.0)
     with pytest.raises(InputError, match="max_missed"):
         live.run(short, arm, rate=100, duration=1.0, max_missed=0)
-
-
-def test_ctrl_c_to_a_subprocess(tmp_path):
-    out = tmp_path / "t.npz"
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "dqlqr_cli.app", "run", "paper", "--horizon", "20",
-         "--rate", "100", "--out", str(out)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True, cwd=tmp_path,
-    )  # fmt: skip
-    time.sleep(6.0)  # loading and planning (about 2 s here), then the loop
-    assert proc.poll() is None, proc.communicate()
-    proc.send_signal(signal.SIGINT)
-    _stdout, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 130, stderr
-    assert stderr.strip().count("\n") == 0, stderr
-    assert stderr.startswith("dqlqr: interrupted: interrupted by Ctrl-C (SIGINT)")
-    trace = dqlqr.Trace.load(out)
-    assert trace.meta["interrupted"].startswith("interrupted by Ctrl-C")
-    assert 50 < trace.t.size < 2001
-    assert trace.meta["safety"]["last_command"] == [0.0] * 6
-    assert trace.meta["safety"]["stop_called"]
 
 
 def test_cli_json(short, tmp_path):
@@ -285,3 +265,456 @@ def test_view_shows_the_arm_from_another_process(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "meshcat: http://127.0.0.1:" in proc.stderr
     assert json.loads(proc.stdout)["timing"]["cycles"] > 10
+
+
+# ---------------------------------------------------------------- issue 29: an arm it cannot hurt
+# The UR5 (example-robot-data) on a reference of these tests' own: a circle of 5 cm radius, one
+# turn a second, about a point ``offset`` from the tool's start, the start's orientation held.
+
+UR5_Q0 = [0.1, -1.3, 1.7, -1.8, -1.67, 0.4]
+
+
+def ur5_folder(folder: Path, *, offset=(0.0, 0.0, 0.0), extra: str = "", q0=UR5_Q0) -> Path:
+    """``folder/s.toml``: the UR5 at ``q0`` on the circle, the K controller (k = 20, nothing
+    planned), 2 s at 5 ms (the reference runs 10 s); ``extra`` appended to the file."""
+    from dqlqr import dualquat as dq
+
+    robot = dqlqr.load_robot("ur5")
+    h0 = robot.pose(np.array(q0))
+    p0 = dq.translation(h0) + np.array(offset)
+    quat = h0[:4] * np.sign(h0[0])
+    t = np.arange(0.0, 10.0 + 1e-9, 0.01)
+    p = p0 + 0.05 * np.column_stack(
+        [np.sin(2 * np.pi * t), 1 - np.cos(2 * np.pi * t), np.zeros_like(t)]
+    )
+    rows = ["t,x,y,z,qw,qx,qy,qz"] + [
+        ",".join(f"{v:.12g}" for v in (ti, *pi, *quat)) for ti, pi in zip(t, p, strict=True)
+    ]
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "ref.csv").write_text("\n".join(rows) + "\n")
+    (folder / "s.toml").write_text(
+        f'[robot]\nname = "ur5"\nq0 = {list(q0)}\n[time]\nhorizon = 2.0\nstep = 0.005\n'
+        '[trajectory]\nkind = "csv"\npath = "ref.csv"\n[controller]\nkind = "k"\nk = 20.0\n' + extra
+    )
+    return folder / "s.toml"
+
+
+@pytest.fixture(scope="module")
+def ur5(tmp_path_factory):
+    """The UR5 on the circle about its start: within its velocity limits."""
+    return dqlqr.load_scenario(ur5_folder(tmp_path_factory.mktemp("ur5")))
+
+
+@pytest.fixture(scope="module")
+def ur5_far(tmp_path_factory):
+    """The circle 0.3 m from the tool's start: K's first commands ask for several times the
+    UR5's velocity limits."""
+    return dqlqr.load_scenario(ur5_folder(tmp_path_factory.mktemp("far"), offset=(0.3, 0, 0)))
+
+
+class KinematicArm(live.Arm):
+    """The kinematic arm (``q`` follows the held command exactly for the time that passed),
+    on the monotonic clock from its first read, written here against the protocol: it keeps
+    every command and counts its stops; subclasses break one thing."""
+
+    def __init__(self, scenario):
+        self.robot = scenario.robot
+        self.q = np.array(scenario.q0, dtype=float)
+        self.qdot = np.zeros(self.robot.nv)
+        self.t0 = None
+        self.last = 0.0
+        self.reads = 0
+        self.commands: list[np.ndarray] = []
+        self.stops = 0
+
+    def clock(self) -> float:
+        now = time.monotonic()
+        if self.t0 is None:
+            self.t0 = now
+        return now - self.t0
+
+    def read(self):
+        self.reads += 1
+        t = self.clock()
+        self.q = self.q + self.qdot * (t - self.last)
+        self.last = t
+        return t, self.q.copy()
+
+    def command(self, qdot):
+        self.commands.append(np.array(qdot, dtype=float))
+        self.qdot = np.array(qdot, dtype=float)
+
+    def stop(self):
+        self.stops += 1
+        self.qdot = np.zeros(self.robot.nv)
+
+    @property
+    def at_rest(self) -> bool:
+        return not np.any(self.qdot) and not np.any(self.commands[-1])
+
+
+def assert_stopped_safely(arm, res, out, code, reason):
+    """The end every way out must have: the exit code, the reason, a zero command then one
+    stop(), the arm at rest, every command within the velocity limits, the trace on disk."""
+    assert res.exit_code == code, res.interrupted
+    assert res.interrupted is not None and reason in res.interrupted, res.interrupted
+    assert arm.stops == 1 and arm.at_rest
+    vmax = arm.robot.velocity_limits
+    assert all(np.all(np.abs(c) <= vmax) for c in arm.commands)
+    trace = dqlqr.Trace.load(out)
+    assert trace.meta["interrupted"] == res.interrupted
+    assert trace.t.size == res.trace.t.size
+    assert trace.meta["safety"]["commanded_zero"]
+    return trace
+
+
+def test_every_command_within_the_velocity_limits(ur5_far, tmp_path):
+    arm = KinematicArm(ur5_far)
+    res = live.run(ur5_far, arm, rate=200, duration=0.3, out=tmp_path / "t.npz")
+    assert res.exit_code == 0, res.interrupted
+    vmax = ur5_far.robot.velocity_limits
+    sent = np.array(arm.commands[:-1])  # the last: the zero of the stop
+    assert np.all(np.abs(sent) <= vmax) and np.all(np.abs(res.trace.qdot) <= vmax)
+    v = res.safety["velocity"]
+    ratio = res.trace.records["speed_ratio"]
+    assert v["bounded"] and v["peak_ratio"] > 3.0, v  # the controller asked for far more
+    assert v["scaled_cycles"] == int(np.count_nonzero(ratio > 1.0)) >= 1
+    # where scaled, the fastest joint (relative to its limit) runs at its limit
+    fastest = np.max(np.abs(res.trace.qdot) / vmax, axis=1)
+    np.testing.assert_allclose(fastest[ratio > 1.0], 1.0, rtol=1e-11)
+    np.testing.assert_allclose(fastest[ratio <= 1.0], ratio[ratio <= 1.0], rtol=1e-12)
+    # the first command against the same cycle unbounded (the same q0 at t = 0): the same
+    # direction, scaled by the ratio
+    free = KinematicArm(ur5_far)
+    unbounded = live.run(ur5_far, free, rate=200, duration=0.02, velocity_limits=False)
+    assert unbounded.safety["velocity"]["scaled_cycles"] == 0
+    u0 = free.commands[0]
+    assert np.max(np.abs(u0) / vmax) == pytest.approx(ratio[0], rel=1e-12)
+    np.testing.assert_allclose(arm.commands[0], u0 / ratio[0], rtol=1e-11)
+
+
+def test_opting_out_takes_the_live_key(tmp_path):
+    scn = dqlqr.load_scenario(
+        ur5_folder(tmp_path / "off", offset=(0.3, 0, 0), extra="[live]\nvelocity_limits = false\n")
+    )
+    assert scn.live_velocity_limits is False
+    arm = KinematicArm(scn)
+    res = live.run(scn, arm, rate=200, duration=0.05)
+    assert res.exit_code == 0 and res.safety["velocity"]["scaled_cycles"] == 0
+    assert np.max(np.abs(arm.commands[0]) / scn.robot.velocity_limits) > 3.0
+    for extra, message in (
+        (
+            "[live]\nvelocity_limit = false\n",
+            "[live] velocity_limit: unknown key, expected one of velocity_limits",
+        ),
+        (
+            "[live]\nvelocity_limits = 0\n",
+            "[live] velocity_limits: expected true (bound every command",
+        ),
+    ):
+        with pytest.raises(dqlqr.DqlqrError, match=re.escape(message)):
+            dqlqr.load_scenario(ur5_folder(tmp_path / str(len(extra)), extra=extra))
+
+
+def test_cli_warns_once_when_it_scaled(tmp_path):
+    from cli_runner import run_cli
+
+    ur5_folder(tmp_path, offset=(0.3, 0, 0))
+    code, out, err = run_cli(
+        ["run", "s.toml", "--rate", "200", "--duration", "0.2", "--json", "--quiet"], tmp_path
+    )
+    assert code == 0, err
+    assert err.count("times its velocity limit") == 1, err
+    got = json.loads(out)
+    v = got["safety"]["velocity"]
+    assert f"joint {v['peak_joint']} for {v['peak_ratio']:.3g} times its velocity limit" in err
+    assert f"{v['scaled_cycles']} of {got['cycles']} commands were scaled down" in err
+    assert got["constraints"] is None and "contacts" not in got
+
+
+class UnzeroedClock(KinematicArm):
+    def clock(self):
+        return time.monotonic()  # the machine's, not zeroed
+
+
+class SteppingBack(KinematicArm):
+    def clock(self):
+        t = super().clock()
+        return t - 0.4 if self.reads >= 12 else t
+
+
+class JumpingAhead(KinematicArm):
+    def clock(self):
+        t = super().clock()
+        return t + 0.5 if self.reads >= 12 else t
+
+
+class NaNClock(KinematicArm):
+    def clock(self):
+        t = super().clock()
+        return math.nan if self.reads == 12 else t
+
+
+class JumpingJoint(KinematicArm):
+    def read(self):
+        t, q = super().read()
+        if self.reads == 12:
+            q[2] += 0.2
+        return t, q
+
+
+class DriftingOut(KinematicArm):
+    """Joint 0 creeps 5 mrad a read (within the jump tolerance) past its upper limit 2 pi."""
+
+    def read(self):
+        t, q = super().read()
+        q[0] += 0.005 * self.reads
+        return t, q
+
+
+@pytest.mark.parametrize(
+    ("arm_class", "reason"),
+    [
+        (UnzeroedClock, "the arm's clock started at t = "),
+        (SteppingBack, "the arm's clock stepped back from t = "),
+        (JumpingAhead, "the arm's clock jumped from t = "),
+        (NaNClock, "the arm's clock read t = nan s; expected a finite time in seconds"),
+        (JumpingJoint, "joint elbow_joint moved 0.19"),
+        (DriftingOut, "joint shoulder_pan_joint is at 6.29"),
+    ],
+)
+def test_a_clock_or_joints_that_cannot_be_right_stop_the_arm(arm_class, reason, ur5, tmp_path):
+    scn = ur5
+    if arm_class is DriftingOut:
+        q0 = [6.2, *UR5_Q0[1:]]
+        scn = dqlqr.load_scenario(ur5_folder(tmp_path / "edge", q0=q0))
+    arm = arm_class(scn)
+    out = tmp_path / "t.npz"
+    res = live.run(scn, arm, rate=200, duration=1.0, out=out)
+    trace = assert_stopped_safely(arm, res, out, 1, reason)
+    if arm_class is UnzeroedClock:
+        assert trace.t.size == 0 and "expected about 0 (within 0.025 s" in res.interrupted
+    elif arm_class is DriftingOut:
+        assert "outside its URDF limits [-6.28319, 6.28319] (tolerance 0.01)" in res.interrupted
+        assert np.all(trace.q[:, 0] <= 2 * np.pi + 0.01)
+    else:
+        assert trace.t.size == 11  # the 12th read stopped it, nothing computed from it
+    if arm_class is SteppingBack:
+        assert f"stepped back from t = {trace.t[-1]:.9g} s to " in res.interrupted
+
+
+class Raising(KinematicArm):
+    """Raises ``exc`` in ``method`` at its 12th call (``read``, ``command``) or in ``stop``."""
+
+    def __init__(self, scenario, method, exc):
+        super().__init__(scenario)
+        self.method, self.exc, self.calls = method, exc, 0
+
+    def _maybe(self, method):
+        if method == self.method:
+            self.calls += 1
+            if method == "stop" or self.calls == 12:
+                raise self.exc
+
+    def read(self):
+        self._maybe("read")
+        return super().read()
+
+    def command(self, qdot):
+        self._maybe("command")
+        super().command(qdot)
+
+    def stop(self):
+        super().stop()  # the arm did stop: the failure is the report of it
+        self._maybe("stop")
+
+
+@pytest.mark.parametrize(
+    ("method", "exc", "code", "reason"),
+    [
+        ("read", KeyboardInterrupt(), 130, "the arm's read() raised KeyboardInterrupt"),
+        ("read", SystemExit(3), 1, "the arm's read() raised SystemExit: 3"),
+        ("command", ConnectionError("gone"), 1, "the arm's command() raised ConnectionError: gone"),
+        ("command", KeyboardInterrupt(), 130, "the arm's command() raised KeyboardInterrupt"),
+        ("command", SystemExit(), 1, "the arm's command() raised SystemExit"),
+        (
+            "stop",
+            RuntimeError("brake fault"),
+            1,
+            "the arm's stop() raised RuntimeError: brake fault",
+        ),
+        ("stop", KeyboardInterrupt(), 1, "the arm's stop() raised KeyboardInterrupt"),
+    ],
+)
+def test_every_way_out_stops_the_arm(method, exc, code, reason, ur5, tmp_path):
+    arm = Raising(ur5, method, exc)
+    out = tmp_path / "t.npz"
+    res = live.run(ur5, arm, rate=200, duration=0.1, out=out)
+    trace = assert_stopped_safely(arm, res, out, code, reason)
+    if method == "stop":  # the run itself finished: 21 cycles, then the stop that failed
+        assert res.interrupted == reason and trace.t.size + res.timing["skipped"] == 21
+        assert not trace.meta["safety"]["stop_called"]
+    else:
+        assert trace.t.size == 11
+        assert trace.meta["safety"]["stop_called"]
+
+
+class CtrlCAtRead(KinematicArm):
+    """Ctrl-C (a real SIGINT to this process) at its 12th read; more in ``stop``."""
+
+    def __init__(self, scenario, in_stop=0):
+        super().__init__(scenario)
+        self.in_stop, self.stopped_fully = in_stop, False
+
+    def read(self):
+        if self.reads == 11:
+            os.kill(os.getpid(), signal.SIGINT)
+        return super().read()
+
+    def stop(self):
+        for _ in range(self.in_stop):  # Ctrl-C again, during the safe stop: ignored
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.01)
+        super().stop()
+        self.stopped_fully = True
+
+
+def test_ctrl_c_and_again_during_the_safe_stop(ur5, tmp_path):
+    arm = CtrlCAtRead(ur5, in_stop=2)
+    out = tmp_path / "t.npz"
+    res = live.run(ur5, arm, rate=200, duration=0.5, out=out)
+    trace = assert_stopped_safely(arm, res, out, 130, "interrupted by Ctrl-C (SIGINT)")
+    assert arm.stopped_fully and trace.meta["safety"]["interrupts"] == 3
+    assert trace.t.size == 12  # the read the signal came in finished its cycle
+
+
+def test_ctrl_c_during_start_up(ur5, tmp_path):
+    ctrl = ur5.controller()
+    law_at = ctrl.law_at
+    sent = []
+
+    def ctrl_c_once(t, h_d, dh_d):  # the controller's warm-up call: Ctrl-C comes meanwhile
+        while len(sent) < signals:
+            sent.append(1)
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.01)
+        return law_at(t, h_d, dh_d)
+
+    ctrl.law_at = ctrl_c_once
+    signals = 1
+    arm = KinematicArm(ur5)
+    out = tmp_path / "t.npz"
+    res = live.run(ur5, arm, rate=200, duration=0.5, controller=ctrl, out=out)
+    assert (
+        res.exit_code == 130 and res.interrupted == "interrupted by Ctrl-C (SIGINT) during start-up"
+    )
+    assert arm.stops == 1 and arm.reads == 0 and dqlqr.Trace.load(out).t.size == 0
+    sent.clear()
+    signals = 2  # the second raises out of the start-up, the arm stopped first
+    arm = KinematicArm(ur5)
+    with pytest.raises(KeyboardInterrupt):
+        live.run(ur5, arm, rate=200, duration=0.5, controller=ctrl)
+    assert arm.stops == 1 and arm.commands and not np.any(arm.commands[-1])
+
+
+def test_two_ctrl_c_50_ms_apart_to_dqlqr_run(tmp_path):
+    ur5_folder(tmp_path)
+    out = tmp_path / "t.npz"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dqlqr_cli.app", "run", "s.toml", "--rate", "100",
+         "--horizon", "10", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True, cwd=tmp_path,
+    )  # fmt: skip
+    time.sleep(4.0)  # loading (about 1.5 s here), then the loop of 10 s
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "interrupted" in stderr and "Traceback" not in stderr, stderr
+    trace = dqlqr.Trace.load(out)
+    assert trace.meta["interrupted"].startswith("interrupted by")
+    assert 0 < trace.t.size < 1001
+    assert trace.meta["safety"]["last_command"] == [0.0] * 6 and trace.meta["safety"]["stop_called"]
+
+
+@pytest.mark.parametrize("after", [0.3, 1.0])
+def test_ctrl_c_early_says_interrupted(after, tmp_path):
+    ur5_folder(tmp_path)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dqlqr_cli.app", "run", "s.toml", "--rate", "100"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True, cwd=tmp_path,
+    )  # fmt: skip
+    time.sleep(after)
+    proc.send_signal(signal.SIGINT)
+    _stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert stderr.startswith("dqlqr: interrupted") and "Traceback" not in stderr, stderr
+
+
+def test_the_obstacles_closest_distance_is_reported(tmp_path):
+    # a floor 0.4 m below the tool's start, avoided: the report's closest distance is the
+    # per-cycle distances' smallest (it was always 0)
+    extra = (
+        '[[obstacles]]\nname = "floor"\nkind = "plane"\npoint = [0.0, 0.0, -0.15]\n'
+        "normal = [0.0, 0.0, 1.0]\nmargin = 0.02\n"
+    )
+    scn = dqlqr.load_scenario(ur5_folder(tmp_path, extra=extra))
+    res = live.run(scn, KinematicArm(scn), rate=200, duration=0.2)
+    assert res.exit_code == 0, res.interrupted
+    d = res.trace.records["distances"]
+    assert d.shape[0] == res.trace.t.size and np.all(d > 0.1)
+    (floor,) = res.trace.meta["constraints"]["obstacles"]
+    assert floor["name"] == "floor" and floor["min_distance"] == pytest.approx(float(d.min()))
+    # by a second method: the tool's height above the plane at the recorded q
+    from dqlqr import dualquat as dq
+
+    heights = [dq.translation(scn.robot.pose(q))[2] + 0.15 for q in res.trace.q]
+    assert floor["min_distance"] == pytest.approx(min(heights), abs=1e-9)
+
+
+# ---------------------------------------------------------------- issue 34: the wait policy
+
+
+def test_wait_until_each_policy():
+    from dqlqr.live.runner import wait_until
+
+    for wait in ("sleep", "spin", "hybrid"):
+        target = time.monotonic() + 0.003
+        woke = wait_until(target, wait, 0.001)
+        assert woke >= target, wait
+    with pytest.raises(InputError, match="wait: expected one of sleep, spin, hybrid, got 'nap'"):
+        paper = dqlqr.load_scenario("paper")
+        live.run(paper, KinematicArm(paper), rate=100, duration=0.1, wait="nap")
+
+
+def test_each_wait_gives_the_same_run(ur5):
+    # the same law at the same times: Err. within 1% whatever the wait (the clock's noise)
+    errors = {}
+    for wait in ("sleep", "spin", "hybrid"):
+        res = live.run(ur5, KinematicArm(ur5), rate=200, duration=0.5, wait=wait)
+        assert res.exit_code == 0 and res.timing["wait"] == wait
+        errors[wait] = res.trace.meta["metrics"]["error"]
+    for wait in ("sleep", "spin"):
+        assert errors[wait] == pytest.approx(errors["hybrid"], rel=0.01), errors
+
+
+def test_cli_wait_options(tmp_path):
+    from cli_runner import run_cli
+
+    ur5_folder(tmp_path)
+    code, out, err = run_cli(
+        ["run", "s.toml", "--rate", "200", "--duration", "0.1", "--wait", "SPIN", "--json"],
+        tmp_path,
+    )
+    assert code == 0, err
+    assert json.loads(out)["timing"]["wait"] == "spin"
+    code, _, err = run_cli(["run", "s.toml", "--wait", "nap"], tmp_path)
+    assert code == 2 and "--wait: expected one of sleep, spin, hybrid, got 'nap'" in err, err
+    code, _, err = run_cli(["run", "s.toml", "--wait", "sleep", "--wait-margin", "0.001"], tmp_path)
+    assert code == 2 and "--wait-margin: the hybrid wait's margin" in err, err
+    code, _, err = run_cli(["run", "s.toml", "--wait-margin", "2"], tmp_path)
+    assert code == 2 and "--wait-margin: expected seconds in [0, 1), got 2" in err, err

@@ -61,7 +61,9 @@ def guarded(options: dict[str, str] | None = None) -> Iterator[None]:
     allocation that fails), are one line and exit 1 too, never a traceback.
     """
     from dqlqr.errors import DqlqrError
+    from dqlqr_cli import command_started
 
+    command_started()
     try:
         yield
     except DqlqrError as exc:

@@ -168,12 +168,12 @@ def _result(
         "constraints": trace.meta.get("constraints"),
         "posture": scn.posture.describe() if scn.posture is not None else None,
         "plant": trace.meta.get("plant", {"kind": "kinematic"}),
-        **_contacts(trace),
+        **contacts_report(trace),
         "outputs": {option.lstrip("-"): str(path) for option, path in outputs.items()},
     }
 
 
-def _contacts(trace: Trace) -> dict[str, Any]:
+def contacts_report(trace: Trace) -> dict[str, Any]:
     """``{"contacts": {count, first_time, max_penetration}}`` of a run on the mujoco plant."""
     from dqlqr.metrics import contact_summary
 
@@ -219,7 +219,7 @@ def _print_result(result: dict[str, Any]) -> None:
     typer.echo(f"  {'cost':18s} {result['cost']:12.6g}  {_COST_NOTE}")
     typer.echo(f"  {_limits_text(result['limits'], result['steps'])}")
     if result["constraints"] is not None:
-        typer.echo(f"  {_constraints_text(result['constraints'], result['steps'])}")
+        typer.echo(f"  {constraints_text(result['constraints'], result['steps'])}")
     if "contacts" in result:
         c = result["contacts"]
         typer.echo(
@@ -232,7 +232,7 @@ def _print_result(result: dict[str, Any]) -> None:
         typer.echo(f"wrote {path} (--{option})")
 
 
-def _constraints_text(report: dict[str, Any], steps: int) -> str:
+def constraints_text(report: dict[str, Any], steps: int) -> str:
     obstacles = "; ".join(
         f"{o['name']!r} at {o['min_distance']:.4g} m at the closest (margin {o['margin']:g})"
         for o in report["obstacles"]

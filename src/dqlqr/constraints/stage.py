@@ -560,7 +560,8 @@ class ConstraintStage:
             "pairs": [],
         }
         if self.obstacles is not None:
-            d = self.distances[:, i]
+            # the steps run (a live run has rows for every cycle it might have had)
+            d = self.distances[: max(len(flags), 1), i]
             out["pairs"] = self.obstacles.labels()
             for j, obs in enumerate(self.obstacles.obstacles):
                 cols = [n for n, (o, _, _) in enumerate(self.obstacles.pairs) if o == j]

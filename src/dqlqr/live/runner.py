@@ -165,35 +165,178 @@ def short_switch(interval: float = 1e-4) -> Iterator[None]:
         sys.setswitchinterval(old)
 
 
-@contextlib.contextmanager
-def sigint_flag(flag: list[bool]) -> Iterator[None]:
-    """The first SIGINT sets ``flag[0]``; a second raises KeyboardInterrupt. Restored after."""
+class Interrupts:
+    """Ctrl-C (SIGINT) in a live run: the first sets :attr:`requested` (the loop checks it at
+    each cycle's start, so a step is never cut in the middle); the second, while the loop runs,
+    raises :class:`KeyboardInterrupt` once (out of an arm's ``read`` that blocks, say); any more,
+    and any during the safe stop, are counted and ignored until the arm is stopped and the trace
+    written (:func:`run`). Installed by :meth:`installed`, the old handler restored after."""
 
-    def handler(signum: int, frame: FrameType | None) -> None:
-        if flag[0]:
+    def __init__(self) -> None:
+        self.count = 0
+        self.stopping = False
+
+    @property
+    def requested(self) -> bool:
+        return self.count > 0
+
+    def handler(self, signum: int, frame: FrameType | None) -> None:
+        self.count += 1
+        if self.count >= 2 and not self.stopping:
+            self.stopping = True  # raised once: the safe stop is never cut
             raise KeyboardInterrupt
-        flag[0] = True
 
-    try:
-        old = signal.signal(signal.SIGINT, handler)
-    except ValueError:  # not the main thread: Ctrl-C stays what it was
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, old)
+    @contextlib.contextmanager
+    def installed(self) -> Iterator[Interrupts]:
+        try:
+            old = signal.signal(signal.SIGINT, self.handler)
+        except ValueError:  # not the main thread: Ctrl-C stays what it was
+            yield self
+            return
+        try:
+            yield self
+        finally:
+            signal.signal(signal.SIGINT, old)
 
 
-def wait_until(target: float, spin: float, clock: Callable[[], float] = time.monotonic) -> float:
-    """Sleep until ``spin`` s before ``target`` (monotonic), spin to it; the time of waking."""
+#: How the runner waits for a cycle's start (``wait``): ``"sleep"`` (``time.sleep`` to the
+#: start), ``"spin"`` (read the clock until the start: a core busy all the time), ``"hybrid"``
+#: (sleep to ``margin`` before the start, spin the rest; the default).
+WAITS: tuple[str, ...] = ("sleep", "spin", "hybrid")
+#: The hybrid wait's default margin (s), chosen from ``benchmarks/bench_live.py`` on this
+#: project's 2-core VM: the margins 0.2, 0.3, 0.5 and 0.7 ms side by side at 1 kHz
+#: (``docs/howto/live-loop.md``, the wait policy table).
+HYBRID_MARGIN = 5e-4
+
+
+def wait_until(
+    target: float,
+    wait: str = "hybrid",
+    margin: float = HYBRID_MARGIN,
+    clock: Callable[[], float] = time.monotonic,
+) -> float:
+    """Wait for ``target`` (on ``clock``) by the policy ``wait`` (:data:`WAITS`); the time of
+    waking (``sleep`` may wake a little after ``target``, the others on it)."""
     now = clock()
-    if target - now > spin:
-        time.sleep(target - now - spin)
-    now = clock()
+    if wait != "spin":
+        lead = margin if wait == "hybrid" else 0.0
+        if target - now > lead:
+            time.sleep(target - now - lead)
+        now = clock()
+        if wait == "sleep":
+            return now
     while now < target:
         now = clock()
     return now
+
+
+#: The arm's clock may run ahead of the loop's by this many periods between two reads (and
+#: start this many periods from zero) before the run stops.
+CLOCK_PERIODS = 5
+#: A joint may move this much (rad, or m) beyond what the last two commands allow between two
+#: reads, and stand this far outside its URDF limits, before the run stops.
+POSITION_TOLERANCE = 0.01
+#: A command bounded by the velocity limits is scaled to this fraction of them (at the
+#: fastest joint relative to its limit): the rounding of the product never lands above.
+BOUNDED_TO = 1.0 - 1e-12
+
+
+class Watch:
+    """The checks of every read, before anything is computed from it (module docstring,
+    **Safety**): the arm's clock and its joint positions. Each returns None, or the message
+    that ends the run."""
+
+    def __init__(self, robot: Any, q0: Array, period: float, tolerance: float) -> None:
+        self.robot, self.period, self.tolerance = robot, period, tolerance
+        self.slack = CLOCK_PERIODS * period
+        self.names = robot.coordinate_names()[1]
+        self.same_size = robot.nq == robot.nv
+        limits = [
+            (iq, iv, lo, hi)
+            for iq, iv, lo, hi in (
+                (iq, iv, float(robot.lower_limits[iq]), float(robot.upper_limits[iq]))
+                for iq, iv in _scalar_joints(robot)
+            )
+            if math.isfinite(lo) or math.isfinite(hi)
+        ]
+        self.idx_q = np.array([x[0] for x in limits], dtype=np.intp)
+        self.idx_v = [x[1] for x in limits]
+        self.lower = np.array([x[2] for x in limits]) - tolerance
+        self.upper = np.array([x[3] for x in limits]) + tolerance
+        # before the first read: the arm at rest at the scenario's q0, at time 0
+        self.t, self.q = 0.0, np.array(q0, dtype=np.float64)
+        self.before = 0.0
+        self.u_last = self.u_prev = np.zeros(robot.nv)
+
+    def clock(self, i: int, t: float, before: float, after: float) -> str | None:
+        """The arm's time ``t`` of cycle ``i``, read between the loop's ``before`` and
+        ``after`` (its monotonic clock)."""
+        if not math.isfinite(t):
+            return f"the arm's clock read t = {t!r} s; expected a finite time in seconds"
+        if i == 0:
+            if abs(t) > self.slack:
+                return (
+                    f"the arm's clock started at t = {t:.9g} s; expected about 0 (within "
+                    f"{self.slack:g} s, {CLOCK_PERIODS} periods): the arm's time counts from "
+                    "the run's first read"
+                )
+        elif t < self.t:
+            return (
+                f"the arm's clock stepped back from t = {self.t:.9g} s to {t:.9g} s; expected a "
+                "time that never decreases"
+            )
+        elif t - self.t > after - self.before + self.slack:
+            return (
+                f"the arm's clock jumped from t = {self.t:.9g} s to {t:.9g} s while "
+                f"{after - self.before:.6g} s passed on the loop's clock; expected at most "
+                f"{self.slack:g} s ({CLOCK_PERIODS} periods) more"
+            )
+        return None
+
+    def positions(self, t: float, q: Array) -> str | None:
+        """The joint positions ``q`` read at ``t`` (after :meth:`clock` passed)."""
+        qq = np.asarray(q, dtype=np.float64)
+        if qq.shape != (self.robot.nq,) or not math.isfinite(sum(qq.tolist())):
+            return (
+                f"the arm read joint positions {np.asarray(q).tolist()!r} at t = {t:.6g} s; "
+                f"expected {self.robot.nq} finite numbers"
+            )
+        moved = np.abs(qq - self.q if self.same_size else self.robot.difference(self.q, qq))
+        allowed = np.maximum(np.abs(self.u_last), np.abs(self.u_prev)) * (t - self.t)
+        allowed += self.tolerance
+        if not np.all(moved <= allowed):
+            j = int(np.argmax(moved - allowed))
+            return (
+                f"joint {self.names[j]} moved {moved[j]:.6g} between t = {self.t:.6g} s and "
+                f"{t:.6g} s; the last commands allow at most {allowed[j]:.6g} "
+                f"({max(abs(self.u_last[j]), abs(self.u_prev[j])):.6g} /s for "
+                f"{t - self.t:.6g} s plus the tolerance {self.tolerance:g})"
+            )
+        if self.idx_q.size:
+            x = qq[self.idx_q]
+            out = np.flatnonzero((x < self.lower) | (x > self.upper))
+            if out.size:
+                k = int(out[0])
+                return (
+                    f"joint {self.names[self.idx_v[k]]} is at {x[k]:.6g} at t = {t:.6g} s, "
+                    f"outside its URDF limits [{self.lower[k] + self.tolerance:.6g}, "
+                    f"{self.upper[k] - self.tolerance:.6g}] (tolerance {self.tolerance:g})"
+                )
+        return None
+
+    def passed(self, t: float, q: Array, before: float, command: Array) -> None:
+        """Cycle done: its read and the command sent after it."""
+        self.t, self.q, self.before = t, q, before
+        self.u_prev, self.u_last = self.u_last, command
+
+
+def _scalar_joints(robot: Any) -> list[tuple[int, int]]:
+    """``(idx_q, idx_v)`` of the joints with one coordinate (the ones with position limits)."""
+    return [
+        (int(j.idx_q), int(j.idx_v))
+        for j in list(robot.model.joints)[1:]
+        if j.nq == 1 and j.nv == 1
+    ]
 
 
 class Cycle:
@@ -267,7 +410,10 @@ def run(
     max_missed: int | None = None,
     out: str | os.PathLike[str] | None = None,
     realtime: bool = False,
-    spin: float = 2e-4,
+    wait: str = "hybrid",
+    wait_margin: float = HYBRID_MARGIN,
+    velocity_limits: bool | None = None,
+    position_tolerance: float = POSITION_TOLERANCE,
     on_cycle: Callable[[int, float, Array], None] | None = None,
 ) -> LiveRun:
     """Run ``scenario``'s controller on ``arm`` at ``rate`` Hz for ``duration`` s (module
@@ -290,15 +436,24 @@ def run(
         Write the trace there (``.npz``, atomically) at the end, early or not.
     realtime
         Ask for ``SCHED_FIFO`` (reported in ``meta["realtime"]``).
-    spin
-        Seconds before a cycle's start spent spinning on the clock instead of sleeping.
+    wait, wait_margin
+        How the loop waits for a cycle's start (:data:`WAITS`), and the hybrid wait's margin
+        in seconds (spun before the start).
+    velocity_limits
+        Bound every command by the URDF's velocity limits (scaled as a whole, the direction
+        kept); default: the scenario's ``[live] velocity_limits`` (true unless it says false).
+    position_tolerance
+        Rad (or m): how far a read may be from what the last commands allow, or outside the
+        URDF's limits, before the run stops.
     on_cycle
         Called as ``on_cycle(i, t, q)`` after each command (a viewer's hook: keep it cheap).
 
     Raises
     ------
     InputError
-        Before the loop: a rate, duration or max_missed out of range.
+        Before the loop: a rate, duration, max_missed, wait or margin out of range.
+    KeyboardInterrupt
+        A second Ctrl-C while the controller is made, before the loop (the arm stopped first).
     """
     if not (isinstance(rate, int | float) and math.isfinite(rate) and rate > 0):
         raise InputError.about("rate", f"expected cycles per second > 0, got {rate!r}")
@@ -313,114 +468,212 @@ def run(
         )
     if max_missed is not None and not (isinstance(max_missed, int) and max_missed >= 1):
         raise InputError.about("max_missed", f"expected a whole number >= 1, got {max_missed!r}")
-    ctrl = scenario.controller() if controller is None else controller
+    if wait not in WAITS:
+        raise InputError.about(
+            "wait", f"expected one of {', '.join(WAITS)}, got {wait!r}", value=wait
+        )
+    if not (isinstance(wait_margin, int | float) and 0 <= wait_margin < 1):
+        raise InputError.about(
+            "wait_margin", f"expected seconds in [0, 1), got {wait_margin!r}", value=wait_margin
+        )
+    if not (math.isfinite(position_tolerance) and position_tolerance > 0):
+        raise InputError.about(
+            "position_tolerance", f"expected a number > 0 (rad or m), got {position_tolerance!r}"
+        )
+    bound = scenario.live_velocity_limits if velocity_limits is None else bool(velocity_limits)
     period = 1.0 / float(rate)
     n = round(duration * rate) + 1
-    cycle = Cycle(scenario, ctrl, float(duration), period, n)
+    robot = scenario.robot
+    nv = robot.nv
+    zeros = np.zeros(nv)
+    signals = Interrupts()
+    with signals.installed():
+        try:  # the controller and the cycle made: a second Ctrl-C here stops the arm too
+            ctrl = scenario.controller() if controller is None else controller
+            cycle = Cycle(scenario, ctrl, float(duration), period, n)
+        except BaseException:
+            safe_stop(arm, zeros, zeros, signals)
+            raise
+        return _loop(
+            scenario, arm, cycle, ctrl, signals,
+            rate=float(rate), duration=float(duration), n=n, max_missed=max_missed, out=out,
+            realtime=realtime, wait=wait, margin=float(wait_margin), bound=bound,
+            tolerance=float(position_tolerance), on_cycle=on_cycle,
+        )  # fmt: skip
+
+
+def velocity_bound(robot: Any) -> Array:
+    """``1 / v_max`` per joint of the URDF's velocity limits (0 where a joint has none: a
+    limit not finite or ``<= 0``), so that ``max |qdot| * bound`` is the command's speed
+    relative to its limits."""
+    v = robot.velocity_limits
+    ok = np.isfinite(v) & (v > 0)
+    return np.where(ok, 1.0 / np.where(ok, v, 1.0), 0.0)
+
+
+def _loop(
+    scenario: Any,
+    arm: Arm,
+    cycle: Cycle,
+    ctrl: Controller,
+    signals: Interrupts,
+    *,
+    rate: float,
+    duration: float,
+    n: int,
+    max_missed: int | None,
+    out: str | os.PathLike[str] | None,
+    realtime: bool,
+    wait: str,
+    margin: float,
+    bound: bool,
+    tolerance: float,
+    on_cycle: Callable[[int, float, Array], None] | None,
+) -> LiveRun:
+    """The loop of :func:`run`, its safe stop and its trace (inside ``signals``)."""
+    period = 1.0 / rate
     robot = scenario.robot
     nq, nv = robot.nq, robot.nv
     rec_t = np.zeros(n)
     rec_q, rec_qdot = np.zeros((n, nq)), np.zeros((n, nv))
     rec_h, rec_hd, rec_e, rec_u = (np.zeros((n, 8)) for _ in range(4))
     rec_smin = np.zeros(n)
+    rec_ratio = np.zeros(n)
     rec_flags = np.zeros(n, dtype=np.int8)
     compute = np.zeros(n, dtype=np.int64)
     periods = np.zeros(n, dtype=np.int64)
     lateness = np.zeros(n, dtype=np.int64)
     zeros = np.zeros(nv)
-    flag = [False]
+    # the speed relative to the URDF's limits (0 for joints without, or bound = False: then
+    # only the command's finiteness is checked)
+    inv_vmax = velocity_bound(robot) if bound else np.zeros(nv)
+    watch = Watch(robot, scenario.q0, period, tolerance)
     reason: str | None = None
     code = EXIT_OK
     error: BaseException | None = None
-    missed = run_of_misses = skipped = 0
+    missed = run_of_misses = skipped = scaled = 0
     done = 0
     rt: dict[str, Any] = {}
     clock, ns = time.monotonic, time.perf_counter_ns
     last_command: Array = zeros
+    where = "the loop"
     # a non-finite command is refused below, not warned about on the way
     errstate = np.errstate(over="ignore", invalid="ignore")
-    with sigint_flag(flag), realtime_priority(realtime, rt), no_gc(), errstate, short_switch():
-        start = clock()
-        prev_wake = 0
-        slot = 0  # cycle i runs in the slot [start + slot period, + period)
-        for i in range(n):
-            if slot >= n:
-                break
-            sched = start + slot * period
-            wake = wait_until(sched, spin, clock)
-            wake_ns = int(wake * 1e9)
-            if flag[0]:
-                reason, code = "interrupted by Ctrl-C (SIGINT)", EXIT_INTERRUPTED
-                break
+    with realtime_priority(realtime, rt), no_gc(), errstate, short_switch():
+        try:
             try:
-                t, q = arm.read()
-            except Exception as exc:  # the arm's failure ends the run safely
-                reason, code, error = f"the arm's read() raised {_describe(exc)}", EXIT_FAILED, exc
-                break
-            c0 = ns()
-            try:
-                r, qdot, h_d, lim = cycle(i, float(t), q)
-            except Exception as exc:
-                reason, code, error = f"the controller raised {_describe(exc)}", EXIT_FAILED, exc
-                break
-            finite = math.isfinite(sum(qdot.tolist()))  # a NaN or an infinity makes it one
-            c1 = ns()  # compute: the cycle's step and the command's check, all but read/command
-            if not finite:
-                reason = f"non-finite command at t = {float(t):.6g} s (not sent)"
-                code = EXIT_FAILED
-                break
-            try:
-                arm.command(qdot)
-            except Exception as exc:
-                reason = f"the arm's command() raised {_describe(exc)}"
-                code, error = EXIT_FAILED, exc
-                break
-            last_command = qdot
-            sent = clock()
-            rec_t[i] = t
-            rec_q[i] = q
-            rec_qdot[i] = qdot
-            rec_h[i] = r.h
-            rec_hd[i] = h_d
-            rec_e[i] = r.e
-            np.negative(r.b, out=rec_u[i])
-            rec_smin[i] = r.sigma_min
-            rec_flags[i] = lim
-            compute[i] = c1 - c0
-            periods[i] = wake_ns - prev_wake if i else 0
-            lateness[i] = int((wake - sched) * 1e9)
-            prev_wake = wake_ns
-            done = i + 1
-            if on_cycle is not None:
-                on_cycle(i, float(t), q)
-            deadline = sched + period
-            slot += 1
-            if sent > deadline:
-                missed += 1
-                run_of_misses += 1
-                # the slots the late command overran get no cycle (the next one starts at the
-                # next slot, so the run keeps to its clock): counted, as skipped
-                late_slots = min(int((sent - start) / period) + 1, n) - slot
-                skipped += late_slots
-                slot += late_slots
-                if max_missed is not None and run_of_misses >= max_missed:
-                    reason = (
-                        f"{run_of_misses} consecutive deadline misses (max_missed = {max_missed})"
-                        f" at t = {float(t):.6g} s"
-                    )
-                    code = EXIT_FAILED
-                    break
-            else:
-                run_of_misses = 0
-        safety = _stop(arm, zeros, last_command)
+                if signals.requested:
+                    raise _Stop("interrupted by Ctrl-C (SIGINT) during start-up", EXIT_INTERRUPTED)
+                start = clock()
+                prev_wake = 0
+                slot = 0  # cycle i runs in the slot [start + slot period, + period)
+                for i in range(n):
+                    if slot >= n:
+                        break
+                    sched = start + slot * period
+                    wake = wait_until(sched, wait, margin, clock)
+                    wake_ns = int(wake * 1e9)
+                    if signals.requested:
+                        raise _Stop("interrupted by Ctrl-C (SIGINT)", EXIT_INTERRUPTED)
+                    where = "the arm's read()"
+                    t, q = arm.read()
+                    after = clock()
+                    c0 = ns()
+                    where = "the loop"
+                    t = float(t)
+                    bad = watch.clock(i, t, wake, after) or watch.positions(t, q)
+                    if bad is not None:
+                        raise _Stop(bad, EXIT_FAILED)
+                    where = "the controller"
+                    r, qdot, h_d, lim = cycle(i, t, q)
+                    where = "the loop"
+                    ratio = float(np.max(np.abs(qdot) * inv_vmax))
+                    if ratio > 1.0:  # the whole command scaled: every joint within its limit
+                        qdot = qdot * (BOUNDED_TO / ratio)
+                        scaled += 1
+                    # a NaN or an infinity makes the sum one (and the ratio NaN, never > 1)
+                    finite = math.isfinite(sum(qdot.tolist()))
+                    c1 = ns()  # compute: the checks, the step and the bound; not read/command
+                    if not finite:
+                        raise _Stop(f"non-finite command at t = {t:.6g} s (not sent)", EXIT_FAILED)
+                    where = "the arm's command()"
+                    arm.command(qdot)
+                    last_command = qdot
+                    sent = clock()
+                    where = "the loop"
+                    watch.passed(t, q, wake, qdot)
+                    rec_t[i] = t
+                    rec_q[i] = q
+                    rec_qdot[i] = qdot
+                    rec_h[i] = r.h
+                    rec_hd[i] = h_d
+                    rec_e[i] = r.e
+                    np.negative(r.b, out=rec_u[i])
+                    rec_smin[i] = r.sigma_min
+                    rec_ratio[i] = ratio
+                    rec_flags[i] = lim
+                    compute[i] = c1 - c0
+                    periods[i] = wake_ns - prev_wake if i else 0
+                    lateness[i] = int((wake - sched) * 1e9)
+                    prev_wake = wake_ns
+                    done = i + 1
+                    if on_cycle is not None:
+                        where = "on_cycle"
+                        on_cycle(i, t, q)
+                        where = "the loop"
+                    deadline = sched + period
+                    slot += 1
+                    if sent > deadline:
+                        missed += 1
+                        run_of_misses += 1
+                        # the slots the late command overran get no cycle (the next one starts
+                        # at the next slot, so the run keeps to its clock): counted, as skipped
+                        late_slots = min(int((sent - start) / period) + 1, n) - slot
+                        skipped += late_slots
+                        slot += late_slots
+                        if max_missed is not None and run_of_misses >= max_missed:
+                            raise _Stop(
+                                f"{run_of_misses} consecutive deadline misses (max_missed = "
+                                f"{max_missed}) at t = {t:.6g} s",
+                                EXIT_FAILED,
+                            )
+                    else:
+                        run_of_misses = 0
+            except _Stop as stop:
+                reason, code = stop.reason, stop.code
+            except BaseException as exc:  # anything: the arm is stopped below, whatever it was
+                reason, code, error = _ended_by(exc, where, signals), _code_of(exc), exc
+        except BaseException as exc:  # a second Ctrl-C while the first exception was handled
+            reason, code, error = _ended_by(exc, where, signals), _code_of(exc), exc
+        safety = safe_stop(arm, zeros, last_command, signals)
+        arm_records = _arm_records(arm, done, safety)
+    if "stop_error" in safety or "command_error" in safety:
+        failed = "; ".join(
+            f"the arm's {what} raised {safety[key]}"
+            for key, what in (("command_error", "command(zeros)"), ("stop_error", "stop()"))
+            if key in safety
+        )
+        reason = failed if reason is None else f"{reason}; then {failed}"
+        code = EXIT_FAILED
     timing = timing_summary(compute[:done], periods[:done], lateness[:done], missed)
     timing["skipped"] = skipped
+    timing["wait"] = wait
+    timing["wait_margin_us"] = margin * 1e6 if wait == "hybrid" else None
+    ratios = rec_ratio[:done]
+    safety["velocity"] = {
+        "bounded": bound,
+        "limits": [float(v) for v in robot.velocity_limits],
+        "scaled_cycles": scaled,
+        "peak_ratio": float(ratios.max(initial=0.0)),
+        "peak_t": float(rec_t[int(np.argmax(ratios))]) if done else None,
+        "peak_joint": _fastest(robot, rec_qdot[:done], ratios, bound),
+    }
     meta: dict[str, Any] = {
         "robot": robot.spec(),
         "controller": ctrl.describe(),
         "trajectory": scenario.trajectory.describe(),
         "scenario": scenario.name,
-        "clock": {"kind": "live", "rate": float(rate), "period": period, "duration": duration},
+        "clock": {"kind": "live", "rate": rate, "period": period, "duration": duration},
         "timing": timing,
         "realtime": rt,
         "safety": safety,
@@ -431,6 +684,8 @@ def run(
         "compute_ns": compute[:done].copy(),
         "period_ns": periods[:done].copy(),
         "lateness_ns": lateness[:done].copy(),
+        "speed_ratio": ratios.copy(),
+        **arm_records,
     }
     if cycle.constraints is not None:
         # the active rows worked out after the run, as offline (flags updated in place)
@@ -463,21 +718,67 @@ def run(
     return LiveRun(trace, timing, reason, code, error, written, safety)
 
 
-def _stop(arm: Arm, zeros: Array, last: Array) -> dict[str, Any]:
-    """Command zero, then ``stop()``; each attempted whatever the other did. What happened."""
+class _Stop(Exception):
+    """The loop's own reasons to end (a check failed, Ctrl-C, misses): ``reason``, ``code``."""
+
+    def __init__(self, reason: str, code: int) -> None:
+        super().__init__(reason)
+        self.reason, self.code = reason, code
+
+
+def _ended_by(exc: BaseException, where: str, signals: Interrupts) -> str:
+    if isinstance(exc, KeyboardInterrupt) and signals.count >= 2:
+        return f"interrupted by a second Ctrl-C (SIGINT) in {where}"
+    return f"{where} raised {_describe(exc)}"
+
+
+def _code_of(exc: BaseException) -> int:
+    return EXIT_INTERRUPTED if isinstance(exc, KeyboardInterrupt) else EXIT_FAILED
+
+
+def _fastest(robot: Any, qdot: Array, ratios: Array, bound: bool) -> str | None:
+    """The joint fastest relative to its limit at the cycle of the peak ratio."""
+    if not ratios.size or not ratios.max() > 0:
+        return None
+    k = int(np.argmax(ratios))
+    j = int(np.argmax(np.abs(qdot[k]) * velocity_bound(robot)))
+    return str(robot.coordinate_names()[1][j])
+
+
+def _arm_records(arm: Arm, done: int, safety: dict[str, Any]) -> dict[str, NDArray[Any]]:
+    """An arm's own per-read records (its optional ``records()``, asked once after the stop:
+    the MuJoCo arm's contacts), the first ``done`` of each; a failure said in ``safety``."""
+    get = getattr(arm, "records", None)
+    if not callable(get):
+        return {}
+    try:
+        got = {str(k): np.asarray(v) for k, v in dict(get()).items()}
+    except Exception as exc:  # a report, not the arm's safety: said, never raised
+        safety["records_error"] = _describe(exc)
+        return {}
+    return {k: v[:done].copy() for k, v in got.items() if v.ndim >= 1 and v.shape[0] >= done}
+
+
+def safe_stop(arm: Arm, zeros: Array, last: Array, signals: Interrupts) -> dict[str, Any]:
+    """The one way every live run ends: ``arm.command(zeros)``, then ``arm.stop()``, each
+    attempted whatever the other did (any exception, ``KeyboardInterrupt`` and ``SystemExit``
+    too, is recorded, never raised); Ctrl-C is ignored meanwhile. What happened: ``{
+    "commanded_zero", "stop_called", "last_command"}`` and ``command_error``, ``stop_error``."""
+    signals.stopping = True
     out: dict[str, Any] = {"commanded_zero": False, "stop_called": False}
     try:
         arm.command(zeros)
         out["commanded_zero"] = True
         last = zeros
-    except Exception as exc:
+    except BaseException as exc:
         out["command_error"] = _describe(exc)
     try:
         arm.stop()
         out["stop_called"] = True
-    except Exception as exc:
+    except BaseException as exc:
         out["stop_error"] = _describe(exc)
     out["last_command"] = [float(x) for x in last]
+    out["interrupts"] = signals.count
     return out
 
 

@@ -583,6 +583,8 @@ class MujocoArm:
         self._t0: float | None = None
         self._steps = 0
         self.stopped = False
+        self._contacts: list[int] = []
+        self._depths: list[float] = []
 
     def read(self) -> tuple[float, Array]:
         """The arm's time (s since the first read) and its measured ``q`` after following the
@@ -591,10 +593,24 @@ class MujocoArm:
         if self._t0 is None:
             self._t0 = now
         due = int((now - self._t0) / self.plant.step)
+        plant = self.plant
+        plant._ncon[:] = 0
+        plant._depth[:] = 0.0
         if due > self._steps:
-            self.plant.follow(self._qdot, due - self._steps)
+            plant.follow(self._qdot, due - self._steps)
             self._steps = due
-        return self._steps * self.plant.step, self.plant.measured()[0].copy()
+        self._contacts.append(int(plant._ncon[0]))
+        self._depths.append(float(plant._depth[0]))
+        return self._steps * plant.step, plant.measured()[0].copy()
+
+    def records(self) -> dict[str, Array]:
+        """Per read, as the offline plant records them per period: ``contacts`` (the most at
+        a plant step since the read before) and ``penetration`` (the deepest, m): the live
+        loop keeps them in its trace (:func:`dqlqr.metrics.contact_summary`)."""
+        return {
+            "contacts": np.array(self._contacts, dtype=np.int64),
+            "penetration": np.array(self._depths),
+        }
 
     def command(self, qdot: Array) -> None:
         """Hold ``qdot`` (nv,) from now on."""

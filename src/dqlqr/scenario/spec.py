@@ -117,6 +117,7 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     ),
     # an array of tables, [[obstacles]]: the keys of every kind (each kind checks its own)
     "obstacles": OBSTACLE_KEYS,
+    "live": ("velocity_limits",),
 }
 
 
@@ -187,6 +188,10 @@ class Scenario:
         The ``[[obstacles]]`` (:class:`~dqlqr.constraints.Plane`,
         :class:`~dqlqr.constraints.Sphere`),
         their arm spheres resolved (the tool frame by default); none in the paper's.
+    live_velocity_limits
+        ``[live] velocity_limits``: whether the live loop (:func:`dqlqr.live.run`) bounds every
+        command by the URDF's velocity limits (the default); ``False`` only when the file
+        says so.
     """
 
     robot: Robot
@@ -211,6 +216,7 @@ class Scenario:
     window: float | None = None
     replan: float | None = None
     obstacles: tuple[Obstacle, ...] = ()
+    live_velocity_limits: bool = True
 
     def __post_init__(self) -> None:
         # q0 as given: nv joint angles or nq coordinates (Robot.check_q); stored as nq
@@ -654,6 +660,7 @@ class Scenario:
             "window": self.window,
             "replan": self.replan,
             "obstacles": [o.describe() for o in self.obstacles],
+            "live_velocity_limits": self.live_velocity_limits,
         }
 
 

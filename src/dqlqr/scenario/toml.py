@@ -76,6 +76,9 @@ defaults to the paper's value::
     frames = ["tool0"]            # the arm's spheres: frame origins (default: the tool frame)
     radii = [0.0]                 # their radii, m (default zeros)
     avoid = true                  # false: only in the world (drawn, distances reported)
+    [live]                        # optional: the live loop (dqlqr run, dqlqr.live.run)
+    velocity_limits = true        # every command bounded by the URDF's velocity limits; false:
+                                  #   sent as computed (the only way to opt out)
 
 Relative paths (``urdf``, ``package_dirs``, ``path``) resolve against the scenario file's
 folder. An unknown table or key is an error (with the nearest valid key suggested), never
@@ -464,6 +467,7 @@ class _Reader:
             window=receding["window"],
             replan=receding["replan"],
             obstacles=obstacles,
+            live_velocity_limits=self.live(),
             **pinv,
         )
         try:
@@ -792,6 +796,17 @@ class _Reader:
             where = "[robot] q0" if exc.key == "q0" else "[limits]"
             raise self.error(where, exc.reason) from None
         return limits
+
+    def live(self) -> bool:
+        """``[live] velocity_limits``: true (the default) or false, nothing else."""
+        value = self.table("live").get("velocity_limits", True)
+        if not isinstance(value, bool):
+            raise self.error(
+                "[live] velocity_limits",
+                f"expected true (bound every command by the URDF's velocity limits) or false "
+                f"(send the commands as computed), got {show_value(value)}",
+            )
+        return value
 
     def obstacles(self, robot: Robot, q0: Array) -> tuple[Obstacle, ...]:
         """``[[obstacles]]``: planes and spheres, their arm spheres on frames of ``robot``

@@ -70,7 +70,8 @@ def run(
         float | None,
         typer.Option(
             "--wait-margin",
-            help="Seconds spun before each cycle with --wait hybrid (default 0.0005).",
+            help="Seconds before each cycle the hybrid wait wakes, warms up and spins "
+            "(default 0.0003).",
         ),
     ] = None,
     json_out: JsonOpt = False,

@@ -206,7 +206,7 @@ WAITS: tuple[str, ...] = ("sleep", "spin", "hybrid")
 #: The hybrid wait's default margin (s), chosen from ``benchmarks/bench_live.py`` on this
 #: project's 2-core VM: the margins 0.2, 0.3, 0.5 and 0.7 ms side by side at 1 kHz
 #: (``docs/howto/live-loop.md``, the wait policy table).
-HYBRID_MARGIN = 5e-4
+HYBRID_MARGIN = 3e-4
 
 
 def wait_until(
@@ -214,14 +214,18 @@ def wait_until(
     wait: str = "hybrid",
     margin: float = HYBRID_MARGIN,
     clock: Callable[[], float] = time.monotonic,
+    warm: Callable[[], object] | None = None,
 ) -> float:
     """Wait for ``target`` (on ``clock``) by the policy ``wait`` (:data:`WAITS`); the time of
-    waking (``sleep`` may wake a little after ``target``, the others on it)."""
+    waking (``sleep`` may wake a little after ``target``, the others on it). ``hybrid`` calls
+    ``warm()`` once on waking from its sleep, before it spins."""
     now = clock()
     if wait != "spin":
         lead = margin if wait == "hybrid" else 0.0
         if target - now > lead:
             time.sleep(target - now - lead)
+            if warm is not None and wait == "hybrid":
+                warm()
         now = clock()
         if wait == "sleep":
             return now
@@ -381,6 +385,16 @@ class Cycle:
         self.fk_prev = None
         if self.constraints is not None:
             self.constraints.qdot_prev[:] = 0.0
+
+    def warm(self, t: float, q: Array) -> None:
+        """The cycle's step at ``(t, q)``, its result dropped and nothing kept (the constraint
+        stage, with its records, not run): the hybrid wait runs it on waking, so that the
+        cycle after finds its code and data in the caches again (module docstring, **Wait**)."""
+        tc = min(max(t, 0.0), self.end)
+        h_d, dh_d = self.reference.one(tc)
+        GF, f = self.controller.law_at(tc, h_d, dh_d)
+        h_base = None if self.base is None else self.base.pose(tc)
+        run_step(self.robot, self.pinv, q, self.fk_prev, hminus_c8(h_d), 1.0, GF, f, h_base)
 
     def __call__(self, i: int, t: float, q: Array) -> tuple[Any, Array, Array, int]:
         # a last cycle late past the end is asked at the end
@@ -557,6 +571,10 @@ def _loop(
     clock, ns = time.monotonic, time.perf_counter_ns
     last_command: Array = zeros
     where = "the loop"
+
+    def warm() -> None:  # the hybrid wait's: the step at the last reading, dropped
+        cycle.warm(watch.t, watch.q)
+
     # a non-finite command is refused below, not warned about on the way
     errstate = np.errstate(over="ignore", invalid="ignore")
     with realtime_priority(realtime, rt), no_gc(), errstate, short_switch():
@@ -571,7 +589,7 @@ def _loop(
                     if slot >= n:
                         break
                     sched = start + slot * period
-                    wake = wait_until(sched, wait, margin, clock)
+                    wake = wait_until(sched, wait, margin, clock, warm)
                     wake_ns = int(wake * 1e9)
                     if signals.requested:
                         raise _Stop("interrupted by Ctrl-C (SIGINT)", EXIT_INTERRUPTED)

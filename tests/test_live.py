@@ -718,3 +718,82 @@ def test_cli_wait_options(tmp_path):
     assert code == 2 and "--wait-margin: the hybrid wait's margin" in err, err
     code, _, err = run_cli(["run", "s.toml", "--wait-margin", "2"], tmp_path)
     assert code == 2 and "--wait-margin: expected seconds in [0, 1), got 2" in err, err
+
+
+# ---------------------------------------------------------------- issue 29: a streamed reference
+
+
+def circle_sample(robot, t):
+    """The circle of :func:`ur5_folder` at ``t``: position, quaternion."""
+    from dqlqr import dualquat as dq
+
+    h0 = robot.pose(np.array(UR5_Q0))
+    p = dq.translation(h0) + 0.05 * np.array(
+        [np.sin(2 * np.pi * t), 1 - np.cos(2 * np.pi * t), 0.0]
+    )
+    return p, h0[:4] * np.sign(h0[0])
+
+
+def streamed(tmp_path, upto):
+    """The UR5 scenario with a receding horizon (W = 0.2 s, R = 0.05 s) on a stream of the
+    circle, and the thread that feeds it at 100 Hz, 0.3 s ahead of the wall clock, up to
+    ``upto`` s of the stream's time."""
+    import dataclasses
+    import threading
+
+    extra = "window = 0.2\nreplan = 0.05\n"
+    path = ur5_folder(tmp_path)
+    path.write_text(path.read_text().replace('kind = "k"\nk = 20.0\n', 'kind = "lqr"\n' + extra))
+    scn = dqlqr.load_scenario(path)
+    stream = dqlqr.StreamingReference(keep=80)
+    times = np.round(np.arange(0.0, upto + 1e-9, 0.01), 10)
+    for t in times[times <= 0.3]:
+        stream.append(t, *circle_sample(scn.robot, t))
+    start = time.monotonic()
+    done = threading.Event()
+
+    def feed():
+        for t in times[times > 0.3]:
+            while time.monotonic() - start < t - 0.3 and not done.is_set():
+                time.sleep(0.002)
+            stream.append(t, *circle_sample(scn.robot, t))
+
+    feeder = threading.Thread(target=feed, daemon=True)
+    return dataclasses.replace(scn, trajectory=stream), feeder, done
+
+
+def test_a_streamed_reference_as_it_arrives(tmp_path):
+    scn, feeder, done = streamed(tmp_path, upto=2.0)
+    feeder.start()
+    arm = KinematicArm(scn)
+    try:
+        res = live.run(scn, arm, rate=100, duration=0.6)
+    finally:
+        done.set()
+    assert res.exit_code == 0, res.interrupted
+    assert res.trace.meta["controller"]["replans"] >= 10
+    # the reference the loop used, against the circle's own spline (the CSV of it, sampled
+    # whole): the stream's end condition moves it a little near the newest sample only
+    whole = dqlqr.load_scenario(tmp_path / "s.toml").trajectory
+    h_d, _ = whole.sample(res.trace.t)
+    side = np.sign(np.dot(res.trace.h_d[0], h_d[0]))  # the run's reference sign, either way
+    off = np.abs(res.trace.h_d - side * h_d).max(axis=1)
+    # within 1e-6 where the stream was well ahead of the loop; a cycle that found the feeder
+    # lagging (this machine's load) near the newest sample, within the end condition's 1e-3
+    assert np.mean(off < 1e-6) > 0.9 and off.max() < 1e-3, off
+    assert np.dot(res.trace.h_d[0], res.trace.h[0]) > 0  # on the start pose's side
+    assert res.trace.meta["metrics"]["error"] > 0 and arm.stops == 1
+
+
+def test_a_stream_that_falls_behind_stops_the_arm(tmp_path):
+    scn, feeder, done = streamed(tmp_path, upto=0.5)  # the window past 0.5 s never arrives
+    feeder.start()
+    arm = KinematicArm(scn)
+    out = tmp_path / "t.npz"
+    try:
+        res = live.run(scn, arm, rate=100, duration=1.0, out=out)
+    finally:
+        done.set()
+    trace = assert_stopped_safely(arm, res, out, 1, "the controller raised TrajectoryError")
+    assert "stream has samples for [" in res.interrupted and "not arrived yet" in res.interrupted
+    assert 0.2 < trace.t[-1] < 0.5

@@ -16,6 +16,7 @@ stream fed 0.1 s ahead are within 7.7e-10 of those planned on the whole recordin
 
 from __future__ import annotations
 
+import threading
 from typing import Any
 
 import numpy as np
@@ -65,6 +66,8 @@ class StreamingReference(Trajectory):
         self._spline: SampledTrajectory | None = None
         self._t0 = 0.0
         self.duration = None
+        # appended on one thread while a live loop samples on another (dqlqr.live.run)
+        self._lock = threading.RLock()
 
     def __len__(self) -> int:
         return len(self._t)
@@ -78,6 +81,10 @@ class StreamingReference(Trajectory):
         TrajectoryError
             For a time not after the last one, or a sample that is not finite.
         """
+        with self._lock:
+            self._append(t, position, orientation)
+
+    def _append(self, t: float, position: ArrayLike, orientation: ArrayLike) -> None:
         tt = float(t)
         p = np.array(position, dtype=np.float64).reshape(3)
         q = np.array(orientation, dtype=np.float64).reshape(4)
@@ -124,23 +131,25 @@ class StreamingReference(Trajectory):
         TrajectoryError
             Naming the newest (or oldest) sample, for a time outside.
         """
-        spline = self._current()
+        with self._lock:
+            spline = self._current()
+            lo, hi, t0 = self._t[0], self._t[-1], self._t0
         tt = np.asarray(t, dtype=np.float64)
-        lo, hi = self._t[0], self._t[-1]
         if tt.size and (float(tt.max()) > hi + 1e-9 * max(1.0, hi) or float(tt.min()) < lo - 1e-9):
             raise TrajectoryError.about(
                 "t",
                 f"{self.source} has samples for [{lo:g}, {hi:g}] s, asked for "
                 f"[{float(tt.min()):g}, {float(tt.max()):g}] s (not arrived yet, or dropped)",
             )
-        return spline.sample(np.clip(tt - self._t0, 0.0, hi - self._t0))
+        return spline.sample(np.clip(tt - t0, 0.0, hi - t0))
 
     def describe(self) -> dict[str, Any]:
         """``{"kind": "stream", "source", "samples", "first", "last"}``."""
-        return {
-            "kind": "stream",
-            "source": self.source,
-            "samples": len(self._t),
-            "first": self._t[0] if self._t else None,
-            "last": self._t[-1] if self._t else None,
-        }
+        with self._lock:
+            return {
+                "kind": "stream",
+                "source": self.source,
+                "samples": len(self._t),
+                "first": self._t[0] if self._t else None,
+                "last": self._t[-1] if self._t else None,
+            }

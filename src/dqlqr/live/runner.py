@@ -58,6 +58,7 @@ from dqlqr.live.arm import Arm
 from dqlqr.live.reference import ReferenceTable
 from dqlqr.loop.batch import joint_stage, run_step
 from dqlqr.loop.trace import Trace
+from dqlqr.streaming import StreamingReference
 
 Array = NDArray[np.float64]
 
@@ -343,6 +344,17 @@ def _scalar_joints(robot: Any) -> list[tuple[int, int]]:
     ]
 
 
+class _Signed:
+    """A stream's ``h_d``, ``dh_d`` at one time, times the run's sign (``ReferenceTable.one``)."""
+
+    def __init__(self, stream: StreamingReference, sign: float) -> None:
+        self.stream, self.sign = stream, sign
+
+    def one(self, t: float) -> tuple[Array, Array]:
+        h_d, dh_d = self.stream.sample(t)
+        return self.sign * h_d, self.sign * dh_d
+
+
 class Cycle:
     """One cycle's computation, ``cycle(i, t, q) -> (step, qdot, h_d, flags)``: the offline
     loop's step (:func:`~dqlqr.loop.batch.run_step`, :func:`~dqlqr.loop.batch.joint_stage`)
@@ -374,11 +386,17 @@ class Cycle:
             h0 = dq.mul(self.base.pose(0.0), h0)
         hd0, dhd0 = scenario.trajectory.sample(0.0)
         self.sign = float(signs.reference_sign(h0[None], hd0, dhd0)[0])
-        # the reference and its H8-(h_d) C8 with the run's sign, as the offline loop records it
-        self.reference = ReferenceTable(
-            scenario.trajectory, min(duration, self.horizon), scenario.step, self.sign
-        )
         self.end = min(duration, self.horizon)
+        # the reference with the run's sign, as the offline loop records it: sampled ahead, or
+        # a stream asked at each cycle's time for what has arrived (a stream behind raises)
+        self.stream = (
+            scenario.trajectory if isinstance(scenario.trajectory, StreamingReference) else None
+        )
+        self.reference: Any = (
+            _Signed(self.stream, self.sign)
+            if self.stream is not None
+            else ReferenceTable(scenario.trajectory, self.end, scenario.step, self.sign)
+        )
         # everything computed on first use (the law's slopes, Pinocchio's first call) now,
         # before the loop; then the first pose's sign by the chain product, as offline
         self(n, 0.0, scenario.q0)  # record row n: spare, never part of the trace

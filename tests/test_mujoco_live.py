@@ -95,3 +95,37 @@ def test_run_arm_mujoco_matches_simulate(tmp_path: Path) -> None:
         warnings.warn(f"the live loop was stalled by the machine: {timing}", stacklevel=1)
     code, _, err = run_cli(["run", "paper", "--arm", "mujoco", "--duration", "1"], tmp_path)
     assert code == 2 and "link_1, link_2, link_3, link_4, link_5, link_6 have none" in err
+
+
+def test_run_json_reports_contacts_and_constraints(tmp_path: Path) -> None:
+    """``dqlqr run --arm mujoco --json`` reports the contacts as ``simulate --json`` does: a
+    ball of 3 cm about the tool's start (not avoided) touches the wrist from the start; the
+    deepest penetration is the same as the simulated run's, and the obstacle's closest distance
+    is the per-cycle distances' smallest (the tool's centre inside the ball: -radius)."""
+    from dqlqr import dualquat as dq
+
+    scenario_folder(tmp_path)
+    robot = dqlqr.load_robot("ur5")
+    p = dq.translation(robot.pose(np.array([0.1, -1.3, 1.7, -1.8, -1.67, 0.4])))
+    ball = (
+        '[[obstacles]]\nname = "ball"\nkind = "sphere"\n'
+        f"center = {[float(x) for x in p]}\nradius = 0.03\navoid = false\n"
+    )
+    text = (tmp_path / "s.toml").read_text().replace("horizon = 1.0", "horizon = 0.4")
+    (tmp_path / "s.toml").write_text(text + ball)
+    code, out, err = run_cli(
+        ["run", "s.toml", "--arm", "mujoco", "--rate", "250", "--json", "--out", "t.npz"],
+        tmp_path,
+    )
+    assert code == 0, err
+    got = json.loads(out)
+    code, out, err = run_cli(["simulate", "s.toml", "--json", "--quiet"], tmp_path)
+    assert code == 0, err
+    base = json.loads(out)
+    c, b = got["contacts"], base["contacts"]
+    assert c["count"] >= 0.9 * got["cycles"] and b["count"] >= 0.9 * base["steps"]
+    assert c["first_time"] <= 2 / 250  # the first read is before any plant step
+    assert c["max_penetration"] == pytest.approx(b["max_penetration"], abs=1e-3)
+    (obstacle,) = got["constraints"]["obstacles"]
+    d = dqlqr.Trace.load(tmp_path / "t.npz").records["distances"]
+    assert obstacle["min_distance"] == pytest.approx(float(d.min())) == pytest.approx(-0.03)

@@ -11,8 +11,13 @@ An arm is any object with three methods (a :class:`typing.Protocol`, no base cla
 - ``stop()``: zero velocity and hold (a controlled stop). The loop calls it once when it ends,
   normally or not, after a last ``command(zeros)``.
 
-Per cycle the loop calls ``read``, computes, then ``command``. An exception from any of the
-three ends the run safely (:mod:`dqlqr.live.runner`). A real robot's adapter wraps its
+Per cycle the loop calls ``read``, computes, then ``command``; an arm only reads and writes,
+the loop does the rest: it checks the arm's time and joints, bounds every command by the
+URDF's velocity limits, and ends every run, normal or not, in one safe stop (zero, then
+``stop()``). Anything raised by the three (``KeyboardInterrupt`` and ``SystemExit`` too) ends
+the run safely (:mod:`dqlqr.live.runner`). Optionally an arm may have ``records() -> {name:
+array}``, one row per ``read``, asked once after the stop and kept in the trace's records (the
+MuJoCo arm's contacts). A real robot's adapter wraps its
 joint-velocity interface: UR RTDE ``speedJ``, Franka's joint velocity mode, a ros2_control
 velocity controller (``docs/howto/live-loop.md`` shows one). The built-in arms are registered
 in :data:`ARMS` by name (``dqlqr run --arm NAME``); only arms that are tested ship.

@@ -12,21 +12,44 @@ goes out after its deadline (its slot's end) is a deadline miss: counted, never 
 slots it overran get no cycle (counted as ``skipped``), so the run keeps to the clock and ends
 at ``duration``.
 
-**Safety.** The run ends early, and safely, on Ctrl-C (SIGINT: the first sets a flag the loop
-checks every cycle, so a step is never cut in the middle; a second one raises), an exception
-from the arm (or the controller), a non-finite command (never sent), or ``max_missed``
-consecutive deadline misses. Then, as at a normal end: ``arm.command(zeros)``, ``arm.stop()``,
-and the trace recorded so far is written (``out``, atomically) with ``meta["interrupted"]``
-the reason. :class:`LiveRun` says what happened; its ``exit_code`` is 0, 130 (Ctrl-C) or 1.
+**Safety.** Every read is checked before anything is computed from it (:class:`Watch`): the
+arm's time must be finite, start within :data:`CLOCK_PERIODS` periods of zero, never step back,
+and never run more than :data:`CLOCK_PERIODS` periods ahead of the loop's own clock between two
+reads; each joint may not move more than the last two commands allow for the time that passed
+plus :data:`POSITION_TOLERANCE`, nor stand further than that outside its URDF limits. Every
+command is bounded by the URDF's velocity limits (unless the scenario's ``[live]
+velocity_limits = false`` or ``velocity_limits=False`` opts out): the constraint stage's rows
+where ``[limits]`` is on, then, whatever came out of the step, ``s = max_i |qdot_i| / v_i``
+and, if ``s > 1``, ``qdot <- qdot (1 - 1e-12) / s``: the whole command scaled by one factor,
+the direction kept, so the fastest joint (relative to its limit) runs at its limit and no
+joint above its own; counted, and the speed asked recorded per cycle (``speed_ratio``). A
+command that is not finite is never sent.
+
+The run ends early on Ctrl-C (:class:`Interrupts`: the first sets a flag the loop checks at each
+cycle's start; a second raises once, out of an arm's ``read`` that blocks; any more are
+ignored until the arm is stopped), on a check that fails, on anything the arm, the controller
+or ``on_cycle`` raises (``KeyboardInterrupt`` and ``SystemExit`` too), a non-finite command, or
+``max_missed`` consecutive deadline misses. Every way out ends in :func:`safe_stop`:
+``arm.command(zeros)``, ``arm.stop()`` (each attempted whatever the other did, Ctrl-C ignored
+meanwhile), then the trace recorded so far is written (``out``, atomically) with
+``meta["interrupted"]`` the reason. :class:`LiveRun` says what happened; its ``exit_code`` is 0,
+130 (Ctrl-C, a ``KeyboardInterrupt``) or 1 (anything else, and a ``command(zeros)`` or
+``stop()`` that raised, even after a run that finished).
+
+**Wait.** Between cycles the loop waits by a policy (:data:`WAITS`): ``sleep`` to the cycle's
+start, ``spin`` on the clock, or ``hybrid`` (the default): sleep to :data:`HYBRID_MARGIN` before
+the start, run the cycle's step once on the last reading (:meth:`Cycle.warm`, its result
+dropped: after a sleep the code and data of the step are out of the caches, and the first step
+after waking costs about three times the next), then spin to the start.
 
 **Real-time hygiene.** No garbage collection inside the loop (``gc.collect``, ``gc.freeze``,
 ``gc.disable``; restored after), the records preallocated, the reference sampled ahead
 (:class:`~dqlqr.live.reference.ReferenceTable`: ``h_d`` and ``dh_d`` at the time by one
-product, with the run's sign), the LQR law at the time by one product
+product, with the run's sign; a :class:`~dqlqr.streaming.StreamingReference` is asked at each
+cycle's time instead, for what has arrived), the LQR law at the time by one product
 (:class:`~dqlqr.planner.spline.ScheduleSpline`), and optionally the real-time scheduler
 (``SCHED_FIFO``) where the OS allows it (``meta["realtime"]`` says whether it was granted, and
-why not). The wait is a sleep to ``spin`` seconds before the start, then a spin on the clock.
-numpy still allocates a few small arrays per cycle, its results (``np.dot`` into a
+why not). numpy still allocates a few small arrays per cycle, its results (``np.dot`` into a
 preallocated ``out=`` costs more than into a new small array: 1.5 against 1.2 us here).
 """
 

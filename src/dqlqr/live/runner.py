@@ -199,6 +199,7 @@ class Interrupts:
     def __init__(self) -> None:
         self.count = 0
         self.stopping = False
+        self.stopped = False  # safe_stop done
 
     @property
     def requested(self) -> bool:
@@ -543,18 +544,20 @@ def run(
     zeros = np.zeros(nv)
     signals = Interrupts()
     with signals.installed():
-        try:  # the controller and the cycle made: a second Ctrl-C here stops the arm too
+        try:
+            # the controller and the cycle made: a second Ctrl-C here stops the arm too
             ctrl = scenario.controller() if controller is None else controller
             cycle = Cycle(scenario, ctrl, float(duration), period, n)
-        except BaseException:
-            safe_stop(arm, zeros, zeros, signals)
+            return _loop(
+                scenario, arm, cycle, ctrl, signals,
+                rate=float(rate), duration=float(duration), n=n, max_missed=max_missed,
+                out=out, realtime=realtime, wait=wait, margin=float(wait_margin), bound=bound,
+                tolerance=float(position_tolerance), on_cycle=on_cycle,
+            )  # fmt: skip
+        except BaseException:  # before the loop's own handling, or writing the trace
+            if not signals.stopped:
+                safe_stop(arm, zeros, zeros, signals)
             raise
-        return _loop(
-            scenario, arm, cycle, ctrl, signals,
-            rate=float(rate), duration=float(duration), n=n, max_missed=max_missed, out=out,
-            realtime=realtime, wait=wait, margin=float(wait_margin), bound=bound,
-            tolerance=float(position_tolerance), on_cycle=on_cycle,
-        )  # fmt: skip
 
 
 def velocity_bound(robot: Any) -> Array:
@@ -838,6 +841,7 @@ def safe_stop(arm: Arm, zeros: Array, last: Array, signals: Interrupts) -> dict[
         out["stop_error"] = _describe(exc)
     out["last_command"] = [float(x) for x in last]
     out["interrupts"] = signals.count
+    signals.stopped = True
     return out
 
 

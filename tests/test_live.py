@@ -479,15 +479,15 @@ class DriftingOut(KinematicArm):
         (SteppingBack, "the arm's clock stepped back from t = "),
         (JumpingAhead, "the arm's clock jumped from t = "),
         (NaNClock, "the arm's clock read t = nan s; expected a finite time in seconds"),
-        (JumpingJoint, "joint elbow_joint moved 0.19"),
+        (JumpingJoint, "joint elbow_joint moved 0.18"),
         (DriftingOut, "joint shoulder_pan_joint is at 6.29"),
     ],
 )
-def test_a_clock_or_joints_that_cannot_be_right_stop_the_arm(arm_class, reason, ur5, tmp_path):
-    scn = ur5
+def test_a_clock_or_joints_that_cannot_be_right_stop_the_arm(arm_class, reason, ur5_far, tmp_path):
+    scn = ur5_far  # its commands are scaled to the velocity limits: checked on every one
     if arm_class is DriftingOut:
         q0 = [6.2, *UR5_Q0[1:]]
-        scn = dqlqr.load_scenario(ur5_folder(tmp_path / "edge", q0=q0))
+        scn = dqlqr.load_scenario(ur5_folder(tmp_path / "edge", q0=q0, offset=(0.3, 0, 0)))
     arm = arm_class(scn)
     out = tmp_path / "t.npz"
     res = live.run(scn, arm, rate=200, duration=1.0, out=out)
@@ -546,10 +546,11 @@ class Raising(KinematicArm):
         ("stop", KeyboardInterrupt(), 1, "the arm's stop() raised KeyboardInterrupt"),
     ],
 )
-def test_every_way_out_stops_the_arm(method, exc, code, reason, ur5, tmp_path):
-    arm = Raising(ur5, method, exc)
+def test_every_way_out_stops_the_arm(method, exc, code, reason, ur5_far, tmp_path):
+    arm = Raising(ur5_far, method, exc)
     out = tmp_path / "t.npz"
-    res = live.run(ur5, arm, rate=200, duration=0.1, out=out)
+    res = live.run(ur5_far, arm, rate=200, duration=0.1, out=out)
+    assert res.safety["velocity"]["scaled_cycles"] > 0  # the bound was at work
     trace = assert_stopped_safely(arm, res, out, code, reason)
     if method == "stop":  # the run itself finished: 21 cycles, then the stop that failed
         assert res.interrupted == reason and trace.t.size + res.timing["skipped"] == 21
@@ -579,10 +580,10 @@ class CtrlCAtRead(KinematicArm):
         self.stopped_fully = True
 
 
-def test_ctrl_c_and_again_during_the_safe_stop(ur5, tmp_path):
-    arm = CtrlCAtRead(ur5, in_stop=2)
+def test_ctrl_c_and_again_during_the_safe_stop(ur5_far, tmp_path):
+    arm = CtrlCAtRead(ur5_far, in_stop=2)
     out = tmp_path / "t.npz"
-    res = live.run(ur5, arm, rate=200, duration=0.5, out=out)
+    res = live.run(ur5_far, arm, rate=200, duration=0.5, out=out)
     trace = assert_stopped_safely(arm, res, out, 130, "interrupted by Ctrl-C (SIGINT)")
     assert arm.stopped_fully and trace.meta["safety"]["interrupts"] == 3
     assert trace.t.size == 12  # the read the signal came in finished its cycle
@@ -797,3 +798,24 @@ def test_a_stream_that_falls_behind_stops_the_arm(tmp_path):
     trace = assert_stopped_safely(arm, res, out, 1, "the controller raised TrajectoryError")
     assert "stream has samples for [" in res.interrupted and "not arrived yet" in res.interrupted
     assert 0.2 < trace.t[-1] < 0.5
+
+
+def brake_fault_arm(scenario, **options):
+    """For ``--arm brakefault``: its stop() raises."""
+    return Raising(scenario, "stop", RuntimeError("brake fault"))
+
+
+def test_cli_a_stop_that_raises_is_a_failure(tmp_path, monkeypatch):
+    from cli_runner import run_cli
+
+    monkeypatch.setitem(ARMS, "brakefault", "test_live:brake_fault_arm")
+    ur5_folder(tmp_path)
+    code, out, err = run_cli(
+        ["run", "s.toml", "--rate", "100", "--duration", "0.1", "--arm", "brakefault",
+         "--out", "t.npz"],
+        tmp_path,
+    )  # fmt: skip
+    assert code == 1 and out == "", err
+    assert err.startswith("dqlqr: error: the arm's stop() raised RuntimeError: brake fault; wrote")
+    trace = dqlqr.Trace.load(tmp_path / "t.npz")
+    assert trace.meta["safety"]["commanded_zero"] and not trace.meta["safety"]["stop_called"]

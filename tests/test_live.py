@@ -463,6 +463,12 @@ class JumpingJoint(KinematicArm):
         return t, q
 
 
+class ElsewhereAtStart(KinematicArm):
+    def __init__(self, scenario):
+        super().__init__(scenario)
+        self.q[1] += 0.05  # not where the scenario starts it
+
+
 class DriftingOut(KinematicArm):
     """Joint 0 creeps 5 mrad a read (within the jump tolerance) past its upper limit 2 pi."""
 
@@ -481,6 +487,7 @@ class DriftingOut(KinematicArm):
         (NaNClock, "the arm's clock read t = nan s; expected a finite time in seconds"),
         (JumpingJoint, "joint elbow_joint moved 0.18"),
         (DriftingOut, "joint shoulder_pan_joint is at 6.29"),
+        (ElsewhereAtStart, "joint shoulder_lift_joint is at -1.25 at the first read, the scenario"),
     ],
 )
 def test_a_clock_or_joints_that_cannot_be_right_stop_the_arm(arm_class, reason, ur5_far, tmp_path):
@@ -494,6 +501,8 @@ def test_a_clock_or_joints_that_cannot_be_right_stop_the_arm(arm_class, reason, 
     trace = assert_stopped_safely(arm, res, out, 1, reason)
     if arm_class is UnzeroedClock:
         assert trace.t.size == 0 and "expected about 0 (within 0.025 s" in res.interrupted
+    elif arm_class is ElsewhereAtStart:
+        assert trace.t.size == 0 and "starts it at q0 = -1.3 (tolerance 0.01)" in res.interrupted
     elif arm_class is DriftingOut:
         assert "outside its URDF limits [-6.28319, 6.28319] (tolerance 0.01)" in res.interrupted
         assert np.all(trace.q[:, 0] <= 2 * np.pi + 0.01)

@@ -296,6 +296,7 @@ class Watch:
         self.t, self.q = 0.0, np.array(q0, dtype=np.float64)
         self.before = 0.0
         self.u_last = self.u_prev = np.zeros(robot.nv)
+        self.first = True
 
     def clock(self, i: int, t: float, before: float, after: float) -> str | None:
         """The arm's time ``t`` of cycle ``i``, read between the loop's ``before`` and
@@ -335,6 +336,12 @@ class Watch:
         allowed += self.tolerance
         if not np.all(moved <= allowed):
             j = int(np.argmax(moved - allowed))
+            if self.first:
+                return (
+                    f"joint {self.names[j]} is at {qq[j]:.6g} at the first read, the scenario "
+                    f"starts it at q0 = {self.q[j]:.6g} (tolerance {self.tolerance:g}); move the "
+                    "arm to q0, or set [robot] q0 to where it is"
+                )
             return (
                 f"joint {self.names[j]} moved {moved[j]:.6g} between t = {self.t:.6g} s and "
                 f"{t:.6g} s; the last commands allow at most {allowed[j]:.6g} "
@@ -357,6 +364,7 @@ class Watch:
         """Cycle done: its read and the command sent after it."""
         self.t, self.q, self.before = t, q, before
         self.u_prev, self.u_last = self.u_last, command
+        self.first = False
 
 
 def _scalar_joints(robot: Any) -> list[tuple[int, int]]:

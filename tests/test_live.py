@@ -274,16 +274,18 @@ def test_view_shows_the_arm_from_another_process(tmp_path):
 UR5_Q0 = [0.1, -1.3, 1.7, -1.8, -1.67, 0.4]
 
 
-def ur5_folder(folder: Path, *, offset=(0.0, 0.0, 0.0), extra: str = "", q0=UR5_Q0) -> Path:
+def ur5_folder(
+    folder: Path, *, offset=(0.0, 0.0, 0.0), extra: str = "", q0=UR5_Q0, length: float = 2.0
+) -> Path:
     """``folder/s.toml``: the UR5 at ``q0`` on the circle, the K controller (k = 20, nothing
-    planned), 2 s at 5 ms (the reference runs 10 s); ``extra`` appended to the file."""
+    planned), 2 s at 5 ms (the reference runs ``length`` s); ``extra`` appended to the file."""
     from dqlqr import dualquat as dq
 
     robot = dqlqr.load_robot("ur5")
     h0 = robot.pose(np.array(q0))
     p0 = dq.translation(h0) + np.array(offset)
     quat = h0[:4] * np.sign(h0[0])
-    t = np.arange(0.0, 10.0 + 1e-9, 0.01)
+    t = np.arange(0.0, length + 1e-9, 0.01)
     p = p0 + 0.05 * np.column_stack(
         [np.sin(2 * np.pi * t), 1 - np.cos(2 * np.pi * t), np.zeros_like(t)]
     )
@@ -628,7 +630,7 @@ def test_ctrl_c_during_start_up(ur5, tmp_path):
 
 
 def test_two_ctrl_c_50_ms_apart_to_dqlqr_run(tmp_path):
-    ur5_folder(tmp_path)
+    ur5_folder(tmp_path, length=10.0)
     out = tmp_path / "t.npz"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     proc = subprocess.Popen(

@@ -671,9 +671,9 @@ def _loop(
                     last_command = qdot
                     sent = clock()
                     where = "the loop"
-                    watch.passed(t, q, wake, qdot)
                     rec_t[i] = t
                     rec_q[i] = q
+                    watch.passed(t, rec_q[i], wake, qdot)  # our copy: an arm may reuse its q
                     rec_qdot[i] = qdot
                     rec_h[i] = r.h
                     rec_hd[i] = h_d

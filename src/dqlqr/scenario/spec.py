@@ -120,6 +120,7 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     # an array of tables, [[obstacles]]: the keys of every kind (each kind checks its own)
     "obstacles": OBSTACLE_KEYS,
     "ros2": ROS2_KEYS,
+    "live": ("velocity_limits",),
 }
 
 
@@ -193,6 +194,10 @@ class Scenario:
     ros2
         The ``[ros2]`` table (:class:`~dqlqr.live.ros2.Ros2Settings`) for ``--arm ros2``, or
         None (its defaults).
+    live_velocity_limits
+        ``[live] velocity_limits``: whether the live loop (:func:`dqlqr.live.run`) bounds every
+        command by the URDF's velocity limits (the default); ``False`` only when the file
+        says so.
     """
 
     robot: Robot
@@ -218,6 +223,7 @@ class Scenario:
     replan: float | None = None
     obstacles: tuple[Obstacle, ...] = ()
     ros2: Ros2Settings | None = None
+    live_velocity_limits: bool = True
 
     def __post_init__(self) -> None:
         # q0 as given: nv joint angles or nq coordinates (Robot.check_q); stored as nq
@@ -662,6 +668,7 @@ class Scenario:
             "replan": self.replan,
             "obstacles": [o.describe() for o in self.obstacles],
             "ros2": None if self.ros2 is None else self.ros2.describe(),
+            "live_velocity_limits": self.live_velocity_limits,
         }
 
 

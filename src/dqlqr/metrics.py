@@ -16,6 +16,10 @@ the pseudo-inverse:
 - ``command_variation`` = ``sum_{k=0}^{N-1} ||u_k - u_{k-1}||`` with ``u_{-1} = 0``, the
   integral of ``||du/dt|| dt`` including the jump from rest at ``t = 0`` (a step-independent
   measure of how much the command moves; not a row of Table I)
+- ``peak_command_rate`` = ``max_{k=0}^{N-1} ||u_k - u_{k-1}|| / tau`` over the same samples
+  (``/ (t_k - t_{k-1})`` on a live run's times, ``tau`` at ``k = 0``): the largest rate of the
+  command, 1/s (its jump from rest at ``t = 0`` included). ``u_{-1}`` is zero, or the trace's
+  ``meta["u_start"]`` (a run that started from a moving command: the rate law's state)
 - ``final_error`` = ``||e(t_f)||``; ``peak_joint_speed`` = ``max_k max_i |qdot_i|`` (rad/s);
   ``error_after_1_5s`` = ``max ||e(t)||`` for ``t >= 1.5 s`` (when the run is that long);
   ``min_sigma`` = smallest singular value of ``N`` seen.
@@ -46,20 +50,26 @@ def metrics(trace: Any) -> dict[str, float]:
     tau = float(trace.t[1] - trace.t[0])
     e = np.linalg.norm(trace.e, axis=1)
     u = np.linalg.norm(trace.u, axis=1)
-    du = np.diff(trace.u[:-1], axis=0, prepend=np.zeros((1, 8)))
+    u_start = (getattr(trace, "meta", None) or {}).get("u_start")
+    before = np.zeros((1, 8)) if u_start is None else np.asarray(u_start, dtype=float)[None]
+    du = np.diff(trace.u[:-1], axis=0, prepend=before)
+    jumps = np.linalg.norm(du, axis=1)
     late = trace.t >= 1.5 - 1e-12
     dt = np.diff(trace.t)
     if np.all(np.abs(dt - tau) <= 1e-9 * tau):  # the grid
         error, velocity = float(np.sum(e[:-1]) * tau), float(np.sum(u[:-1]) * tau)
         variation = float(np.sum(np.abs(np.diff(u[:-1]))) * tau)
+        peak_rate = float(np.max(jumps)) / tau
     else:  # a live run's own times: each sample weighs the interval it starts
         error, velocity = float(np.dot(e[:-1], dt)), float(np.dot(u[:-1], dt))
         variation = float(np.dot(np.abs(np.diff(u[:-1])), dt[1:]))
+        peak_rate = float(np.max(jumps / np.concatenate(([tau], dt[:-1]))))
     out = {
         "error": error,
         "velocity": velocity,
         "speed_variation": variation,
-        "command_variation": float(np.sum(np.linalg.norm(du, axis=1))),
+        "command_variation": float(np.sum(jumps)),
+        "peak_command_rate": peak_rate,
         "final_error": float(e[-1]),
         "peak_joint_speed": float(np.max(np.abs(trace.qdot[:-1]))),
         "min_sigma": float(np.min(trace.sigma_min)),

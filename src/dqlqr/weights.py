@@ -326,7 +326,7 @@ def as_weight(spec: WeightSpec, name: str) -> TimeMatrix:
 
 @dataclass(frozen=True, init=False)
 class Weights:
-    """The three weights of Eq. (6).
+    r"""The weights of Eq. (6), and of the two members of the DQ-LQR family beside it.
 
     Parameters
     ----------
@@ -336,18 +336,36 @@ class Weights:
         Error weight ``Q(t) >= 0``: any spec of :func:`as_weight`.
     r
         Effort weight ``R(t) > 0``: any spec of :func:`as_weight`.
+    rate
+        The rate weight ``W(t) > 0`` of the rate-penalised law (any spec of :func:`as_weight`),
+        or None (the paper's law). With it the command is a state, ``z = [e; u]``, its rate
+        ``w = du/dt`` the input, and the cost
+        ``1/2 z(t_f)^T S_z z(t_f) + 1/2 int (e^T Q e + u^T R u + w^T W w) dt`` with
+        ``S_z = diag(S, 0)`` (the terminal command is free).
+    feedforward
+        The feed-forward law: ``R`` weighs the command's deviation ``u + c`` from the reference's
+        own motion (``c`` of Eq. (5), with a modelled disturbance's ``dc``) instead of ``u``.
 
     Raises
     ------
     WeightsError
-        Naming ``"s"``, ``"q"`` or ``"r"`` and what was expected.
+        Naming ``"s"``, ``"q"``, ``"r"``, ``"rate"`` or ``"feedforward"`` and what was expected.
     """
 
     s: TimeMatrix
     q: TimeMatrix
     r: TimeMatrix
+    rate: TimeMatrix | None
+    feedforward: bool
 
-    def __init__(self, s: WeightSpec = 0.0, q: WeightSpec = 1.0, r: WeightSpec = 0.001) -> None:
+    def __init__(
+        self,
+        s: WeightSpec = 0.0,
+        q: WeightSpec = 1.0,
+        r: WeightSpec = 0.001,
+        rate: WeightSpec | None = None,
+        feedforward: bool = False,
+    ) -> None:
         s_ = as_weight(s, "s")
         if not s_.is_constant:
             raise WeightsError.about(
@@ -358,9 +376,19 @@ class Weights:
         q_ = as_weight(q, "q")
         r_ = as_weight(r, "r")
         r_.require_positive_definite("r")
+        w_ = None
+        if rate is not None:
+            w_ = as_weight(rate, "rate")
+            w_.require_positive_definite("rate")
+        if not isinstance(feedforward, bool | np.bool_):
+            raise WeightsError.about(
+                "feedforward", f"expected true or false, got {feedforward!r}"
+            )
         object.__setattr__(self, "s", s_)
         object.__setattr__(self, "q", q_)
         object.__setattr__(self, "r", r_)
+        object.__setattr__(self, "rate", w_)
+        object.__setattr__(self, "feedforward", bool(feedforward))
 
     @classmethod
     def paper(cls, r: WeightSpec = 0.001) -> Weights:
@@ -378,6 +406,35 @@ class Weights:
         """The terminal weight ``S`` (8, 8)."""
         return self.s.values[0].copy()
 
+    @property
+    def dim(self) -> int:
+        """The dimension of the planner's state: 8 (``e``), or 16 (``[e; u]``) with a rate weight."""
+        return 8 if self.rate is None else 16
+
+    def replace(self, **changes: Any) -> Weights:
+        """These weights with some of ``s``, ``q``, ``r``, ``rate``, ``feedforward`` changed."""
+        fields = {
+            "s": self.s,
+            "q": self.q,
+            "r": self.r,
+            "rate": self.rate,
+            "feedforward": self.feedforward,
+        }
+        unknown = set(changes) - set(fields)
+        if unknown:
+            raise InputError(f"Weights.replace: unknown fields {sorted(unknown)}")
+        return Weights(**{**fields, **changes})
+
     def describe(self) -> dict[str, Any]:
-        """``{"s": spec, "q": spec, "r": spec}``, JSON-able; ``Weights(**d)`` rebuilds it."""
-        return {"s": self.s.describe(), "q": self.q.describe(), "r": self.r.describe()}
+        """``{"s": spec, "q": spec, "r": spec}`` (plus ``"rate"`` and ``"feedforward"`` when
+        set), JSON-able; ``Weights(**d)`` rebuilds it."""
+        out: dict[str, Any] = {
+            "s": self.s.describe(),
+            "q": self.q.describe(),
+            "r": self.r.describe(),
+        }
+        if self.rate is not None:
+            out["rate"] = self.rate.describe()
+        if self.feedforward:
+            out["feedforward"] = True
+        return out

@@ -7,6 +7,9 @@ Every controller maps the current pose ``h`` and pose Jacobian ``J`` (8 x nv) at
     ``e = 1 - h* h_d``  (Eq. (4)),    ``N = H8-(h_d) C8 J``.
 
 - LQR: ``u = -R^-1 (P e + xi)``, ``qdot = N^+ R^-1 (P e + xi)``      (Eq. (14))
+- the feed-forward LQR: ``u = -(c + d) - R^-1 P e``; the rate-penalised LQR: the command a state,
+  ``u_k = u_{k-1} + step w_k``, ``w_k = -W^-1 [0 I] (P [e_k; u_{k-1}] + xi)`` (an affine law
+  with the term ``U u_{k-1}``, :class:`AffineLaw`)
 - K:   ``u = -K e``,                  ``qdot = N^+ K e``
 - K+FF (the paper's, ``feedforward="current"``): ``qdot = N^+ (K e - vec(h* dh_d))``;
   with ``feedforward="desired"``: ``qdot = N^+ (K e - vec(h_d* dh_d))`` (the term then cancels
@@ -64,16 +67,21 @@ class Command(NamedTuple):
 
 
 class AffineLaw(NamedTuple):
-    """A control law over a chunk of ``c`` steps as plain data: ``-u_k = G_k e_k + F_k h_k + f_k``.
+    """A control law over a chunk of ``c`` steps as plain data:
+    ``-u_k = G_k e_k + F_k h_k + U_k u_{k-1} + f_k``.
 
-    ``G`` (c, 8, 8) feeds back the error, ``F`` (c, 8, 8) the pose (``None`` when zero) and ``f``
-    (c, 8) is the feed-forward; ``G`` may be one (8, 8) and ``f`` one (8,) for every step. The
-    closed loop combines these for any number of runs at once.
+    ``G`` (c, 8, 8) feeds back the error, ``F`` (c, 8, 8) the pose (``None`` when zero), ``U``
+    (c, 8, 8) the previous command ``u_{k-1}`` (``None`` when zero: a law without state; the
+    rate law's, whose command is a state, has one) and ``f`` (c, 8) is the feed-forward; ``G``
+    may be one (8, 8) and ``f`` one (8,) for every step. The closed loop combines these for any
+    number of runs at once, ``u_{k-1}`` its own record of each run's last command (``u_{-1}``:
+    the command before the run, zero from rest).
     """
 
     G: Array
     F: Array | None
     f: Array
+    U: Array | None = None
 
 
 class Controller:
@@ -173,7 +181,13 @@ class Controller:
         hc = hminus_c8(h_d)
         e = ONE - hc.dot(h)  # Eq. (4): e = 1 - h* h_d
         GF, f = self.law_at(t, h_d, dh_d)
-        b = GF.dot(np.concatenate((e, h)) if GF.shape[1] == 16 else e) + f
+        if GF.shape[1] == 24:  # a law with state (the rate law): its last command
+            last = getattr(self, "last_u", None)
+            up = np.zeros(8) if last is None else last
+            b = GF.dot(np.concatenate((e, h, up))) + f
+            self.last_u = -b
+        else:
+            b = GF.dot(np.concatenate((e, h)) if GF.shape[1] == 16 else e) + f
         qdot, s_min = self.pinv.solve(hc.dot(J), b)
         return Command(qdot, -b, e, s_min)
 
@@ -252,6 +266,9 @@ class LQRController(Controller):
         pinv: Pseudoinverse | None = None,
         spline: ScheduleSpline | None = None,
     ) -> None:
+        """A rate-law schedule (:attr:`dqlqr.planner.Schedule.rate`) plays on its own grid
+        only, and :meth:`command` (one run's real-time call) then keeps the last command
+        itself (:attr:`last_u`, zero at first; set it to the arm's before a run)."""
         from dqlqr.planner import Schedule
 
         if not isinstance(schedule, Schedule):
@@ -264,9 +281,14 @@ class LQRController(Controller):
         self.schedule = schedule
         self.spline = spline
         self._play_step: float | None = None  # the run's step, when not the schedule's
+        #: The rate law's last command ``u_{k-1}`` for :meth:`command` (8,).
+        self.last_u = np.zeros(8)
 
     def law(self, steps: slice, h_d: Array, dh_d: Array) -> AffineLaw:
         s = self.schedule
+        if s.rate:
+            G, U, f = s.rate_law(steps, s.step)
+            return AffineLaw(G, None, f, U)
         if self._play_step is not None:
             assert self.spline is not None  # check_grid
             start = steps.start or 0
@@ -277,11 +299,20 @@ class LQRController(Controller):
     def law_at(self, t: float, h_d: Array, dh_d: Array) -> tuple[Array, Array]:
         """``(R^-1 P(t), R^-1 xi(t))`` from the spline (module :mod:`dqlqr.planner.spline`).
 
+        The rate law's: ``([G 0 U] (8, 24), f)`` at the grid point nearest ``t``
+        (:meth:`dqlqr.planner.Schedule.rate_law` at the schedule's step), so that
+        ``-u = G e + U u_prev + f``.
+
         Raises
         ------
         ScheduleError
-            Without a spline.
+            Without a spline (the paper's and the feed-forward law).
         """
+        s = self.schedule
+        if s.rate:
+            k = s.index(min(max(t, 0.0), s.horizon))
+            G, U, f = s.rate_law(slice(k, k + 1), s.step)
+            return np.concatenate((G[0], np.zeros((8, 8)), U[0]), axis=1), f[0]
         if self.spline is None:
             raise ScheduleError(
                 "this LQR controller has no ScheduleSpline, so it answers only on its "
@@ -292,7 +323,11 @@ class LQRController(Controller):
     def task_command(self, k: int, e: Array, h: Array, h_d: Array, dh_d: Array) -> Array:
         """The law at one step, from the schedule's gains cached a chunk at a time
         (:meth:`dqlqr.planner.Schedule.command`): what a real-time loop calls."""
-        return self.schedule.command(k, e)
+        if not self.schedule.rate:
+            return self.schedule.command(k, e)
+        u = self.schedule.command(k, e, self.last_u)
+        self.last_u = u
+        return u
 
     def check_grid(self, n_steps: int, step: float) -> None:
         """Raise unless the run's grid is the schedule's, or (with a spline) another grid of
@@ -300,6 +335,18 @@ class LQRController(Controller):
         s = self.schedule
         self._play_step = None
         same = s.n_steps == n_steps and abs(s.step - step) <= 1e-12 * max(1.0, step)
+        if s.rate:
+            if not same:
+                raise ScheduleError(
+                    f"a rate-penalised schedule ({s.n_steps} steps of {s.step:g} s) plays on its "
+                    f"own grid only, not on {n_steps} steps of {step:g} s (its law's command "
+                    "moves by step * w a step); plan it again on the run's grid"
+                )
+            from dqlqr.planner.stiffness import check_closed_loop, max_rate_gain
+
+            gain, where = max_rate_gain(s)
+            check_closed_loop(gain, step, f"lambda_max(W^-1 P_uu) at t = {where:g} s")
+            return
         if not same:
             if self.spline is None or abs(n_steps * step - s.horizon) > 1e-9 * max(1.0, s.horizon):
                 raise ScheduleError(

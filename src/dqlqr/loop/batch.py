@@ -94,6 +94,7 @@ def simulate_many(
     align_reference: bool = True,
     plant: Plant | None = None,
     errors: str = "raise",
+    u_start: ArrayLike | None = None,
 ) -> list[Any]:
     """``m`` closed-loop runs of one robot on one grid, run side by side (module docstring).
 
@@ -132,6 +133,10 @@ def simulate_many(
         (:func:`dqlqr.sign.reference_sign`).
     plant
         What the loop drives (:mod:`dqlqr.loop.plant`); the paper's kinematic arm by default.
+    u_start
+        The task-space command before the run, ``u_{-1}`` (8,) or one per run (m, 8): the state
+        a rate-penalised law starts from (None: zero, from rest). Recorded in
+        ``meta["u_start"]`` when given.
     errors
         ``"raise"``: the first run that fails raises its :class:`~dqlqr.errors.RunError`;
         ``"return"``: a failed run's place in the result holds its ``RunError``, the other runs
@@ -175,6 +180,13 @@ def simulate_many(
     if limits is not None or obstacles:
         stage = ConstraintStage(robot, limits, list(obstacles), len(controllers), t.size, step)
     loop = _Loop(robot, controllers, trajectory, t, h_base, stage, posture, plant, failed)
+    if u_start is not None:
+        u0 = np.asarray(u_start, dtype=np.float64)
+        if u0.shape not in ((8,), (len(controllers), 8)) or not np.all(np.isfinite(u0)):
+            raise InputError.about(
+                "u_start", f"expected 8 finite numbers or one row per run, got shape {u0.shape}"
+            )
+        loop.u_start[:] = u0
     loop.start(starts, align_reference)
     n = len(t) - 1
     # small matrices: one BLAS thread (a thread hand-off costs more than the arithmetic, and
@@ -195,7 +207,7 @@ def simulate_many(
         "horizon": float(horizon),
         "posture": posture.describe() if posture is not None else None,
     }
-    return loop.results(extra)
+    return loop.results(extra, u_start is not None)
 
 
 def _starts(robot: Robot, q0: ArrayLike, m: int) -> Array:
@@ -307,6 +319,8 @@ class _Loop:
         self.qdot_rec = _faulted((n1, m, nv))
         self.h_rec, self.e_rec, self.u_rec = (_faulted((n1, m, 8)) for _ in range(3))
         self.smin_rec = _faulted((n1, m))
+        #: The task-space command before the run, ``u_{-1}`` (m, 8): zero, from rest.
+        self.u_start = np.zeros((m, 8))
         self.uarm_rec = _faulted((n1, m, 8))  # -N qdot: what the arm realised, for the cost
         self.buffers: dict[tuple[str, tuple[int, ...]], Array] = {}
         self.flags = np.zeros((m, n1), dtype=np.int8)
@@ -347,17 +361,21 @@ class _Loop:
                 law = ctrl.law(sl, *signed[float(self.sign[i])])
                 assert law is not None  # _is_affine
                 laws.append(law)
-        with_f = any(law.F is not None for law in laws)
+        with_u = any(law.U is not None for law in laws)  # a law with state: [G F U]
+        with_f = with_u or any(law.F is not None for law in laws)
         # step-major, so that one step's laws of all runs are contiguous
         full = len(laws) == m and (not with_f or all(law.F is not None for law in laws))
-        GF = self._buffer("GF", (c, m, 8, 16 if with_f else 8), full)
+        full = full and (not with_u or all(law.U is not None for law in laws))
+        GF = self._buffer("GF", (c, m, 8, 24 if with_u else 16 if with_f else 8), full)
         f = self._buffer("f", (c, m, 8), full)
         for i, law in zip((i for i in range(m) if self.laws[i]), laws, strict=True):
             GF[:, i, :, :8] = law.G
             if law.F is not None:
-                GF[:, i, :, 8:] = law.F
+                GF[:, i, :, 8:16] = law.F
+            if law.U is not None:
+                GF[:, i, :, 16:] = law.U
             f[:, i] = law.f
-        self.GF, self.f, self.with_f = GF, f, with_f
+        self.GF, self.f, self.with_f, self.with_u = GF, f, with_f, with_u
 
     def _buffer(self, name: str, shape: tuple[int, ...], full: bool) -> Array:
         """The array ``name`` of ``shape`` for a chunk, the same memory from chunk to chunk (its
@@ -411,7 +429,10 @@ class _Loop:
             J = dq.hplus(self.h_base[k]) @ J
         # Eq. (4): e = 1 - h* (s h_d)
         e = ONE - self.sign_e * rows.matmul(h, self.hcT[j])
-        x = np.concatenate((e, h), axis=1) if self.with_f else e
+        if self.with_u:  # the law's state: each run's last command, u_{-1} before the run
+            x = np.concatenate((e, h, self.u_prev(k)), axis=1)
+        else:
+            x = np.concatenate((e, h), axis=1) if self.with_f else e
         b = (self.GF[j] @ x[..., None])[..., 0] + self.f[j]  # -u
         for i in self.custom:
             si = s[i]
@@ -444,6 +465,7 @@ class _Loop:
             self.f[j, 0],
             None if self.h_base is None else self.h_base[k],
             task,
+            self.u_prev(k)[0] if self.with_u else None,
         )
         self.fk_prev = r.fk
         return (
@@ -455,6 +477,11 @@ class _Loop:
             r.qdot[None],
             np.array([r.sigma_min]),
         )
+
+    def u_prev(self, k: int) -> Array:
+        """Each run's command before step ``k`` (m, 8): the record of step ``k - 1``, the
+        command before the run (:attr:`u_start`, zero from rest) at ``k = 0``."""
+        return self.u_rec[k - 1] if k > 0 else self.u_start
 
     def _fail(self, k: int, qdot: Array) -> None:
         """Mark the runs whose joint velocity is not finite as failed (diverged)."""
@@ -471,7 +498,7 @@ class _Loop:
                 self.first_failure = exc
             qdot[i] = 0.0
 
-    def results(self, extra: dict[str, Any]) -> list[Any]:
+    def results(self, extra: dict[str, Any], record_start: bool = False) -> list[Any]:
         """One :class:`Trace` per run, or its ``RunError``."""
         from dqlqr.metrics import metrics
 
@@ -498,6 +525,8 @@ class _Loop:
                 if self.constraints is None
                 else self.constraints.report(i, self.flags[i]),
             }
+            if record_start:
+                meta["u_start"] = [float(x) for x in self.u_start[i]]
             trace = Trace(
                 self.t,
                 self.q_rec[:, i],
@@ -531,6 +560,7 @@ def run_step(
     f: Array,
     h_base: Array | None = None,
     task: Callable[[Array, Array], Array] | None = None,
+    u_prev: Array | None = None,
 ) -> Step:
     r"""One run's control step from its measured ``q``: the step of the offline loop's batch of
     one and of the live loop (:mod:`dqlqr.live`), which differ only in where the reference and
@@ -552,11 +582,14 @@ def run_step(
     hc, s
         ``H8-(h_d) C8`` (8, 8) of the reference at the step's time and the run's reference sign.
     GF, f
-        The law's ``[G F]`` (8, 8), or (8, 16) with a pose feedback ``F``, and ``f`` (8,).
+        The law's ``[G F]`` (8, 8), or (8, 16) with a pose feedback ``F``, or ``[G F U]``
+        (8, 24) with a term ``U u_{k-1}`` of the previous command (the rate law), and ``f`` (8,).
     h_base
         The base pose ``h_b`` at the step's time, or None (a fixed base).
     task
         For a law that is not affine: ``u = task(e, h)`` replaces ``GF``, ``f``.
+    u_prev
+        The previous command ``u_{k-1}`` (8,), for a ``GF`` of 24 columns.
 
     Returns
     -------
@@ -575,7 +608,14 @@ def run_step(
     if task is not None:
         b = -np.asarray(task(e, h), dtype=np.float64)
     else:
-        b = GF.dot(np.concatenate((e, h)) if GF.shape[1] == 16 else e) + f  # -u
+        width = GF.shape[1]
+        if width == 24:
+            if u_prev is None:
+                raise InputError.about("u_prev", "a law with a term U u_(k-1) needs the last command")
+            x = np.concatenate((e, h, u_prev))
+        else:
+            x = np.concatenate((e, h)) if width == 16 else e
+        b = GF.dot(x) + f  # -u
     N = hc.dot(J) if s == 1.0 else s * hc.dot(J)  # N = H8-(s h_d) C8 J
     qdot, smin = pinv.solve(N, b)
     return Step(e, h, J, N, b, qdot, smin, fk)

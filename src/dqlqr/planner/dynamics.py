@@ -80,22 +80,32 @@ def error_dynamics(
 
 
 def riccati_rhs(
-    P: Array, xi: Array, A: Array, c: Array, Q: Array, Rinv: Array
+    P: Array,
+    xi: Array,
+    A: Array,
+    c: Array,
+    Q: Array,
+    Rinv: Array,
+    lin: Array | None = None,
 ) -> tuple[Array, Array]:
-    r"""The right-hand sides of Eq. (13) (batched over leading axes).
+    r"""The right-hand sides of Eq. (13) (batched over leading axes, any state dimension).
 
     .. math::
 
         \dot P = -P A - A^T P + P R^{-1} P - Q, \qquad
-        \dot \xi = -A^T \xi + P R^{-1} \xi - P c.
+        \dot \xi = -A^T \xi + P R^{-1} \xi - P c - l.
 
-    ``P`` must be symmetric (``A^T P`` is computed as ``(P A)^T``).
+    ``P`` must be symmetric (``A^T P`` is computed as ``(P A)^T``). ``lin`` is the linear term
+    ``l`` of a cost ``1/2 x^T Q x + l^T x`` (None: 0). The rate law passes its 16-dimensional
+    ``A_z``, ``c_z``, ``Q_z`` and ``M = B W^{-1} B^T`` in place of ``R^{-1}``.
     """
     pa = P @ A
     m = P @ Rinv
     dP = m @ P - pa - np.swapaxes(pa, -1, -2) - Q
     dxi = (m @ xi[..., None])[..., 0] - (np.swapaxes(A, -1, -2) @ xi[..., None])[..., 0]
     dxi -= (P @ c[..., None])[..., 0]
+    if lin is not None:
+        dxi -= lin
     return dP, dxi
 
 

@@ -49,6 +49,22 @@ PACK[IU] = np.arange(36)
 PACK[IU[1], IU[0]] = np.arange(36)
 
 
+#: The state dimensions a schedule has: 8 (the paper's ``e``) and 16 (the rate law's ``[e; u]``).
+DIMS = (8, 16)
+
+
+def packing(d: int) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+    """``(IU0, IU1, PACK)`` of a ``d x d`` symmetric matrix: its upper triangle's rows and
+    columns (``numpy.triu_indices(d)`` order) and the packed index of each entry."""
+    if d == 8:
+        return IU0, IU1, PACK
+    i0, i1 = np.triu_indices(d)
+    pack = np.zeros((d, d), dtype=np.intp)
+    pack[i0, i1] = np.arange(i0.size)
+    pack[i1, i0] = np.arange(i0.size)
+    return i0, i1, pack
+
+
 def sample_hash(*arrays: Array) -> str:
     h = hashlib.sha256()
     for a in arrays:
@@ -99,6 +115,11 @@ def weights_hashes(weights: Sequence[Weights], t: ArrayLike) -> list[str]:
             after_q.append((w, state))
         h = state.copy()
         _hash_samples(h, w.r, t)
+        if w.rate is not None:  # the family's members (the paper's weights: the digest as before)
+            h.update(b"rate")
+            _hash_samples(h, w.rate, t)
+        if w.feedforward:
+            h.update(b"feedforward")
         out.append(h.hexdigest())
     return out
 
@@ -173,16 +194,20 @@ class Schedule:
         xi: ArrayLike,
         Rinv: ArrayLike,
         meta: dict[str, Any] | None = None,
+        offset: ArrayLike | None = None,
     ) -> None:
         t_, P_, xi_, R_ = _validated(t, P, xi, Rinv, "schedule")
+        off = None if offset is None else _validated_offset(offset, t_.size, "schedule")
         rinv_const = R_[0] if np.all(R_ == R_[0]) else None
+        i0, i1, _ = packing(P_.shape[1])
         self._setup(
             t_,
-            P_[:, IU0, IU1],
+            P_[:, i0, i1],
             xi_,
             rinv_const,
             None if rinv_const is not None else R_[:, IU0, IU1],
             {} if meta is None else meta,
+            off,
         )
 
     @classmethod
@@ -194,10 +219,11 @@ class Schedule:
         rinv_const: Array | None,
         rinv_upper: Array | None,
         meta: dict[str, Any],
+        offset: Array | None = None,
     ) -> Schedule:
         """A schedule from the planner's packed arrays (checked there)."""
         self = cls.__new__(cls)
-        self._setup(t, P_upper, xi, rinv_const, rinv_upper, meta)
+        self._setup(t, P_upper, xi, rinv_const, rinv_upper, meta, offset)
         return self
 
     def _setup(
@@ -208,8 +234,14 @@ class Schedule:
         rinv_const: Array | None,
         rinv_upper: Array | None,
         meta: dict[str, Any],
+        offset: Array | None = None,
     ) -> None:
         self.t = np.ascontiguousarray(t, dtype=np.float64)
+        #: The state dimension: 8 (``e``), or 16 (``[e; u]``, the rate law's).
+        self.dim = int(xi.shape[1])
+        self._iu0, self._iu1, self._pack = packing(self.dim)
+        #: The feed-forward law's ``c_k`` (N + 1, 8) (``-u = R^-1 P e + c``), else None.
+        self.offset = None if offset is None else np.ascontiguousarray(offset, dtype=np.float64)
         self._P_upper = np.ascontiguousarray(P_upper, dtype=np.float64)
         self.xi = np.ascontiguousarray(xi, dtype=np.float64)
         self._rinv_const = None if rinv_const is None else np.array(rinv_const, dtype=np.float64)
@@ -221,18 +253,26 @@ class Schedule:
                 self._rinv_scalar = rho
         self._rinv_upper = rinv_upper
         self.meta = meta
-        # k_k = R_k^-1 xi_k, so that a command is one matvec and one add (rho xi: the same bits)
+        # k_k = R_k^-1 xi_k, so that a command is one matvec and one add (rho xi: the same bits);
+        # the rate law's: W_k^-1 xi_u,k (the command's rows of xi)
+        xi_u = self.xi if self.dim == 8 else self.xi[:, 8:]
         if self._rinv_scalar is not None:
-            self._ff = self._rinv_scalar * self.xi
+            self._ff = self._rinv_scalar * xi_u
         else:
-            self._ff = np.empty_like(self.xi)
+            self._ff = np.empty_like(xi_u)
             for sl in chunks(self.t.size):
-                self._ff[sl] = (self._rinv(sl) @ self.xi[sl, :, None])[..., 0]
-        for a in (self.t, self._P_upper, self.xi, self._ff, self._rinv_const, self._rinv_upper):
+                self._ff[sl] = (self._rinv(sl) @ xi_u[sl, :, None])[..., 0]
+        if self.offset is not None:  # the feed-forward law: -u = R^-1 P e + c
+            self._ff = self._ff + self.offset
+        for a in (
+            self.t, self._P_upper, self.xi, self._ff, self._rinv_const, self._rinv_upper,
+            self.offset,
+        ):  # fmt: skip
             if a is not None:
                 a.setflags(write=False)
         self._block = -1
         self._block_minus_gain = np.empty((0, 8, 8))
+        self._block_rate: tuple[Array, Array] = (np.empty((0, 8, 8)), np.empty((0, 8, 8)))
 
     def __repr__(self) -> str:
         return (
@@ -249,15 +289,22 @@ class Schedule:
 
     @property
     def P(self) -> Array:
-        """``P(t_k)`` ``(N + 1, 8, 8)``, built from :attr:`P_upper` (read-only)."""
-        out = self._P_upper[:, PACK]
+        """``P(t_k)`` ``(N + 1, d, d)``, built from :attr:`P_upper` (read-only)."""
+        out = self._P_upper[:, self._pack]
         out.setflags(write=False)
         return out
 
     @property
     def P_upper(self) -> Array:
-        """The upper triangle of ``P(t_k)``, ``(N + 1, 36)`` in ``numpy.triu_indices(8)`` order."""
+        """The upper triangle of ``P(t_k)``, ``(N + 1, d (d + 1) / 2)`` in
+        ``numpy.triu_indices(d)`` order (``d = 8``: 36 entries)."""
         return self._P_upper
+
+    @property
+    def rate(self) -> bool:
+        """Whether this is the rate-penalised law's schedule (state ``[e; u]``, :attr:`dim` 16):
+        then :attr:`Rinv` holds ``W^-1`` and :meth:`rate_law` gives the law."""
+        return self.dim == 16
 
     @property
     def Rinv(self) -> Array:
@@ -303,12 +350,40 @@ class Schedule:
         return self._ff
 
     def gains(self, steps: slice | NDArray[Any]) -> Array:
-        """The feedback gains ``R_k^{-1} P_k`` (c, 8, 8) of the grid steps ``steps``."""
+        """The feedback gains ``R_k^{-1} P_k`` (c, 8, 8) of the grid steps ``steps``; for the rate
+        law ``W_k^{-1} [P_ue P_uu]`` (c, 8, 16): ``w_k = -(gains [e; u] + feedforward)``."""
+        if self.dim != 8:
+            P = self._P_upper[steps][:, self._pack[8:]]
+            if self._rinv_scalar is not None:
+                P *= self._rinv_scalar
+                return P
+            return self._rinv(steps) @ P
         P = self._P_upper[steps][:, PACK]
         if self._rinv_scalar is not None:
             P *= self._rinv_scalar
             return P
         return self._rinv(steps) @ P
+
+    def rate_law(self, steps: slice | NDArray[Any], step: float) -> tuple[Array, Array, Array]:
+        r"""The rate law on the grid steps ``steps`` as ``(G, U, f)``, (c, 8, 8) twice and (c, 8):
+        ``-u_k = G_k e_k + U_k u_{k-1} + f_k``, from
+
+        .. math::
+
+            u_k = u_{k-1} + \tau w_k, \qquad
+            w_k = -W_k^{-1} [0\; I] (P_k [e_k; u_{k-1}] + \xi_k),
+
+        so ``G = tau W^-1 P_ue``, ``U = tau W^-1 P_uu - I`` and ``f = tau W^-1 xi_u``
+        (``tau`` = ``step``, the loop's).
+        """
+        if self.dim != 16:
+            raise ScheduleError("rate_law: this schedule is not the rate-penalised law's")
+        K = self.gains(steps)
+        K *= step
+        G = K[:, :, :8]
+        U = K[:, :, 8:]
+        U -= np.eye(8)
+        return G, U, step * self._ff[steps]
 
     def index(self, t: float) -> int:
         """The grid index ``k`` nearest to time ``t``; InputError outside ``[0, t_f]``."""
@@ -317,7 +392,7 @@ class Schedule:
             raise InputError(f"t: {t!r} s is outside the schedule's grid [0, {self.horizon:g}] s")
         return k
 
-    def command(self, k: int, e: ArrayLike) -> Array:
+    def command(self, k: int, e: ArrayLike, u_prev: ArrayLike | None = None) -> Array:
         r"""The optimal task-space command at grid index ``k``, Eqs. (8) and (10).
 
         .. math:: u_k = -R_k^{-1} (P_k e + \xi_k)
@@ -328,6 +403,10 @@ class Schedule:
             Grid index, ``0 <= k <= N`` (negative counts from the end, as in numpy).
         e
             The error ``vec(1 - h* h_d)`` (8,).
+
+        u_prev
+            The rate law's previous command ``u_{k-1}`` (8,) (zero if None); the law is then
+            :meth:`rate_law` at the schedule's step.
 
         Returns
         -------
@@ -341,6 +420,16 @@ class Schedule:
         if not 0 <= k < size:
             raise IndexError(f"k: index {k} is out of the grid 0..{size - 1}")
         block, i = divmod(k, CHUNK)
+        if self.dim != 8:
+            if block != self._block:
+                G, U, _ = self.rate_law(slice(block * CHUNK, (block + 1) * CHUNK), self.step)
+                self._block_rate = (np.negative(G), np.negative(U))
+                self._block = block
+            up = np.zeros(8) if u_prev is None else np.asarray(u_prev, dtype=np.float64)
+            mG, mU = self._block_rate
+            ur: Array = mG[i].dot(e) + mU[i].dot(up)
+            ur -= self.step * self._ff[k]
+            return ur
         if block != self._block:
             # -K_k: u = (-K_k) e - k_k has the bits of -(K_k e + k_k), in one call less
             self._block_minus_gain = np.negative(
@@ -361,6 +450,8 @@ class Schedule:
         k
             Grid indices ``(M,)``; default ``0..N`` (then ``M = N + 1``).
         """
+        if self.dim != 8:
+            raise ScheduleError("commands: the rate law's command depends on the previous one")
         idx = np.arange(self.t.size) if k is None else np.asarray(k, dtype=np.intp)
         ee = np.asarray(e, dtype=np.float64)
         if ee.shape != idx.shape + (8,):
@@ -382,10 +473,11 @@ class Schedule:
             If the folder does not exist.
         """
         meta = json.dumps(self.meta, sort_keys=True)
+        extra = {} if self.offset is None else {"offset": self.offset}
         return atomic_write(
             path,
             lambda f: np.savez(
-                f, t=self.t, P=self.P, xi=self.xi, Rinv=self.Rinv, meta=np.array(meta)
+                f, t=self.t, P=self.P, xi=self.xi, Rinv=self.Rinv, meta=np.array(meta), **extra
             ),
         )
 
@@ -433,7 +525,21 @@ class Schedule:
             want = meta[k]
             if not isinstance(want, int | float) or abs(have - want) > 1e-9 * max(1.0, abs(want)):
                 raise ScheduleError(f"{name}: meta {k} = {want!r} but the grid has {have!r}")
-        return cls(t=t, P=P, xi=xi, Rinv=Rinv, meta=meta)
+        offset = arrays.get("offset")
+        wmeta = meta.get("weights") if isinstance(meta.get("weights"), dict) else {}
+        ff, rate = bool(wmeta.get("feedforward", False)), "rate" in wmeta
+        if (P.shape[1] == 16) != rate:
+            raise ScheduleError(
+                f"{name}: 'P' is {P.shape[1]}x{P.shape[1]} but the weights in 'meta' "
+                f"{'have a' if rate else 'have no'} rate weight (16x16 goes with one)"
+            )
+        if (offset is not None) != (ff and not rate):
+            has = "has" if offset is not None else "lacks"
+            raise ScheduleError(
+                f"{name}: the feed-forward law's schedule (feedforward, no rate) has an 'offset' "
+                f"array and any other none; this one {has} it"
+            )
+        return cls(t=t, P=P, xi=xi, Rinv=Rinv, meta=meta, offset=offset)
 
     def check_matches(
         self,
@@ -518,7 +624,8 @@ def _validated(t: Any, P: Any, xi: Any, Rinv: Any, name: str) -> tuple[Array, Ar
     if t_.ndim != 1 or t_.size < 2:
         raise ScheduleError(f"{name}: 't' must have shape (N + 1,) with N >= 1, got {t_.shape}")
     n = t_.size
-    for k, a, want in (("P", P_, (n, 8, 8)), ("xi", xi_, (n, 8)), ("Rinv", R_, (n, 8, 8))):
+    d = P_.shape[1] if P_.ndim == 3 and P_.shape[1] in DIMS else 8
+    for k, a, want in (("P", P_, (n, d, d)), ("xi", xi_, (n, d)), ("Rinv", R_, (n, 8, 8))):
         if a.shape != want:
             raise ScheduleError(
                 f"{name}: {k!r} must have shape {want} for {n} times, got {a.shape}"
@@ -543,3 +650,16 @@ def _validated(t: Any, P: Any, xi: Any, Rinv: Any, name: str) -> tuple[Array, Ar
                 f"(|M - M^T| = {asym[i]:.3g}, |M| = {scale[i]:.3g})"
             )
     return t_, P_, xi_, R_
+
+
+def _validated_offset(offset: Any, n: int, name: str) -> Array:
+    """The feed-forward law's ``c_k`` (n, 8): real, finite."""
+    a = np.asarray(offset)
+    if a.dtype.kind not in "fiu" or a.shape != (n, 8):
+        raise ScheduleError(
+            f"{name}: 'offset' must hold real numbers of shape {(n, 8)}, got {a.dtype} {a.shape}"
+        )
+    a = np.array(a, dtype=np.float64)
+    if not np.all(np.isfinite(a)):
+        raise ScheduleError(f"{name}: 'offset' has NaN or inf")
+    return a

@@ -37,6 +37,7 @@ from dqlqr.planner.schedule import (
     Schedule,
     describe_object,
     disturbance_hash,
+    packing,
     sample_hash,
     weights_hashes,
 )
@@ -446,23 +447,33 @@ def _plan_many(
 ) -> list[Schedule]:
     """The body of :func:`plan` and :func:`plan_many`: checked grid, BLAS pinned."""
     h_d, dh_d = trajectory.sample(t)
-    results: list[tuple[Array, Array]] = []
+    results: list[tuple[Array, Array]] = [(np.empty(0), np.empty(0))] * len(weights)
+    # one solve per member of the LQR family (the paper's weights: one group, as before)
+    groups: dict[tuple[int, bool], list[int]] = {}
+    for i, w in enumerate(weights):
+        groups.setdefault((w.dim, w.feedforward), []).append(i)
     with np.errstate(over="ignore", invalid="ignore"):
-        if solver == "euler":
-            P_up, xis = _euler(n, _sampled(t, h_d, dh_d, disturbance, step), weights, step)
-            results = [(P_up[i], xis[i]) for i in range(len(weights))]
-        elif solver == "rk4":
-            A, c = error_dynamics_on(t, h_d, dh_d, disturbance)
-            for w in weights:
-                Q = w.q.at(t)
-                Rinv = _inverse(w.r.at(t))
+        for members in groups.values():
+            ws = [weights[i] for i in members]
+            if solver == "euler":
+                P_up, xis = _euler(n, _sampled(t, h_d, dh_d, disturbance, step), ws, step)
+                solved = [(P_up[i], xis[i]) for i in range(len(ws))]
+            elif solver == "rk4":
+                A, c = error_dynamics_on(t, h_d, dh_d, disturbance)
                 tm = t[:-1] + 0.5 * step
                 _, _, Am, cm = dynamics_on(trajectory, disturbance, tm)
-                Qm, Rinvm = w.q.at(tm), _inverse(w.r.at(tm))
-                P, xi = _rk4(A, c, Q, Rinv, Am, cm, Qm, Rinvm, w.S, step)
-                results.append((P[:, IU0, IU1], xi))
-        else:
-            results = _lsoda(trajectory, weights, disturbance, t, h_d, dh_d, rtol, atol)
+                solved = []
+                for w in ws:
+                    P, xi = _rk4_family(w, t, A, c, tm, Am, cm, step)
+                    i0, i1, _ = packing(w.dim)
+                    solved.append((P[:, i0, i1], xi))
+            else:
+                solved = _lsoda(trajectory, ws, disturbance, t, h_d, dh_d, rtol, atol)
+            for i, r in zip(members, solved, strict=True):
+                results[i] = r
+    offset = None
+    if any(w.feedforward and w.dim == 8 for w in weights):
+        offset = error_dynamics_on(t, h_d, dh_d, disturbance)[1]
 
     common: dict[str, Any] = {
         "format_version": FORMAT_VERSION,
@@ -489,18 +500,52 @@ def _plan_many(
             )
         meta = {**common, "weights": w.describe(), "weights_hash": digest}
         rinv_const, rinv_up = _rinv_parts(w, t)
-        schedules.append(Schedule.from_upper(t, P_up, xi, rinv_const, rinv_up, meta))
+        off = offset if w.feedforward and w.dim == 8 else None
+        schedules.append(Schedule.from_upper(t, P_up, xi, rinv_const, rinv_up, meta, off))
     return schedules
 
 
 def _rinv_parts(w: Weights, t: Array) -> tuple[Array | None, Array | None]:
-    """``R^{-1}`` on the grid: ``(constant (8, 8), None)`` or ``(None, upper triangles)``."""
-    if w.r.is_constant:
-        return _inverse(w.r.values[0]), None
+    """``R^{-1}`` on the grid (the rate law's ``W^{-1}``): ``(constant (8, 8), None)`` or
+    ``(None, upper triangles)``."""
+    r = w.r if w.rate is None else w.rate
+    if r.is_constant:
+        return _inverse(r.values[0]), None
     out = np.empty((t.size, 36))
     for sl in chunks(t.size):
-        out[sl] = _inverse(w.r.at(t[sl]))[:, IU0, IU1]
+        out[sl] = _inverse(r.at(t[sl]))[:, IU0, IU1]
     return None, out
+
+
+def _rk4_family(
+    w: Weights, t: Array, A: Array, c: Array, tm: Array, Am: Array, cm: Array, step: float
+) -> tuple[Array, Array]:
+    """:func:`_rk4` for one member of the family: the paper's matrices, ``c = 0`` for the
+    feed-forward law, the lifted ``A_z, c_z, Q_z, M`` and linear term for the rate law."""
+    if w.rate is None:
+        if w.feedforward:
+            c, cm = np.zeros_like(c), np.zeros_like(cm)
+        Q, Rinv = w.q.at(t), _inverse(w.r.at(t))
+        Qm, Rinvm = w.q.at(tm), _inverse(w.r.at(tm))
+        return _rk4(A, c, Q, Rinv, Am, cm, Qm, Rinvm, w.S, step)
+    S = np.zeros((16, 16))
+    S[:8, :8] = w.S
+
+    def lifted(tt: Array, a: Array, cc: Array) -> tuple[Array, ...]:
+        az = np.zeros((tt.size, 16, 16))
+        az[:, :8, :8] = a
+        az[:, :8, 8:] = np.eye(8)
+        cz = np.zeros((tt.size, 16))
+        cz[:, :8] = cc
+        qa = rate_q(w, tt, cc if w.feedforward else None)
+        mz = np.zeros((tt.size, 16, 16))
+        assert w.rate is not None
+        mz[:, 8:, 8:] = _inverse(w.rate.at(tt))
+        return az, cz, qa[:, :16, :16], mz, qa[:, :16, 16]
+
+    az, cz, qz, mz, lz = lifted(t, A, c)
+    azm, czm, qzm, mzm, lzm = lifted(tm, Am, cm)
+    return _rk4(az, cz, qz, mz, azm, czm, qzm, mzm, S, step, lz, lzm)
 
 
 #: The data of the euler steps ``k = lo .. hi - 1`` of a grid (the points ``k + 1``), asked for a
@@ -568,9 +613,20 @@ def _euler(
     steps at a time, the block short enough that the per-run data of a block stay within
     :data:`_EULER_BLOCK_BYTES`.
 
-    Returns ``P`` upper triangles ``(B, n + 1, 36)`` and ``xi`` ``(B, n + 1, 8)``.
+    **The family** (all ``weights`` one member: :func:`family_of`). The feed-forward law's
+    plan is the same recursion with ``c = 0`` (so ``xi = 0``). The rate law's state is
+    ``z = [e; u]`` (``d = 16``): the data's rows are lifted to those of ``tau A_z + I/2``,
+    ``A_z = [[A, I, c], [0, 0, 0]]`` (:func:`lift_rows`), ``Qa = [[Q, 0, 0], [0, R, l],
+    [0, l^T, 0]]`` with the linear term ``l = R c`` of the feed-forward rate law (else 0),
+    ``M = [[0, 0], [0, W^{-1}]]``: the product ``tau/2 M Pa`` has the command's rows only. The
+    same steps on ``(d + 1) x (d + 1)`` matrices; no scaling.
+
+    Returns ``P`` upper triangles ``(B, n + 1, d (d + 1) / 2)`` and ``xi`` ``(B, n + 1, d)``.
     """
     nb = len(weights)
+    d, feedforward = family_of(weights)
+    if d != 8:
+        return _euler_rate(n, data, weights, step, feedforward)
     P_up = np.empty((nb, n + 1, 36))
     xis = np.empty((nb, n + 1, 8))
     # the distinct Q(t) (a sweep over r shares one): each evaluated once a block
@@ -626,6 +682,9 @@ def _euler(
         lo = max(hi - block, 0)
         m = hi - lo
         aa, tc, tq = data(lo, hi)  # aa[j]: the first eight rows of tau Aa + I/2 for P_{lo + j}
+        if feedforward:  # the feed-forward law's plan: c = 0
+            aa = aa.copy()
+            aa[:, :, 8] = 0.0
         if not shared_rows:
             aa = aa[:, None] * ratio  # (m, B, 8, 9)
         # G tau Qa G: (m, 9, 9) when the runs share it, else (m, B, 9, 9)
@@ -696,6 +755,104 @@ def _euler(
     return P_up, xis
 
 
+def family_of(weights: Sequence[Weights]) -> tuple[int, bool]:
+    """``(d, feedforward)`` shared by ``weights``: the state dimension (8, or 16 with a rate
+    weight) and the feed-forward law; InputError when they are not all the same member."""
+    kinds = {(w.dim, w.feedforward) for w in weights}
+    if len(kinds) != 1:
+        raise InputError.about(
+            "weights", f"expected one member of the LQR family per solve, got {sorted(kinds)}"
+        )
+    return kinds.pop()
+
+
+def lift_rows(aa: Array, step: float) -> Array:
+    """The rows ``(m, 16, 17)`` of ``tau A_z + I/2``, ``A_z = [[A, I, c], [0, 0, 0]]``, from
+    those ``(m, 8, 9)`` of ``tau A_a + I/2`` (:func:`euler_rows`)."""
+    out = np.zeros((aa.shape[0], 16, 17))
+    out[:, :8, :8] = aa[:, :, :8]
+    out[:, :8, 16] = aa[:, :, 8]
+    idx = np.arange(8)
+    out[:, idx, 8 + idx] = step
+    out[:, 8 + idx, 8 + idx] = 0.5
+    return out
+
+
+def rate_q(weights: Weights, t: Array, c: Array | None) -> Array:
+    """``Qa (m, 17, 17)`` of the rate law at ``t``: ``[[Q, 0, 0], [0, R, l], [0, l^T, 0]]``,
+    ``l = R c`` for the feed-forward rate law (``c`` (m, 8) given), else 0."""
+    qa = np.zeros((t.size, 17, 17))
+    qa[:, :8, :8] = weights.q.at(t)
+    r = weights.r.at(t)
+    qa[:, 8:16, 8:16] = r
+    if c is not None:
+        lin = (r @ c[..., None])[..., 0]
+        qa[:, 8:16, 16] = lin
+        qa[:, 16, 8:16] = lin
+    return qa
+
+
+def _euler_rate(
+    n: int, data: EulerData, weights: list[Weights], step: float, feedforward: bool
+) -> tuple[Array, Array]:
+    """:func:`_euler` for the rate law (its docstring, "The family"): ``Y + Y^T + tau Qa`` with
+    ``Y = Pa (tau A_z + I/2 - tau/2 M Pa)`` on 17x17 matrices."""
+    d = 16
+    nb = len(weights)
+    iu0, iu1, _ = packing(d)
+    P_up = np.empty((nb, n + 1, iu0.size))
+    xis = np.empty((nb, n + 1, d))
+    w_const = all(w.rate is not None and w.rate.is_constant for w in weights)
+    half_w = np.empty((nb, 8, 8))
+    if w_const:
+        for i, w in enumerate(weights):
+            assert w.rate is not None
+            half_w[i] = 0.5 * step * _inverse(w.rate.values[0])
+    fits = _EULER_BLOCK_BYTES // (8 * (d + 1) ** 2 * (3 * nb + 1))
+    block = min(CHUNK, n, max(16, fits))
+    buf = np.empty((block, nb, d + 1, d + 1))
+    state = np.zeros((nb, d + 1, d + 1))
+    for i, w in enumerate(weights):
+        state[i, :8, :8] = w.S
+    P_up[:, n] = state[:, iu0, iu1]
+    xis[:, n] = 0.0
+    p = state
+    mat = np.zeros((nb, d + 1, d + 1))
+    mat[:, d, d] = 0.5
+    y = np.empty((nb, d + 1, d + 1))
+    hi = n
+    while hi > 0:
+        lo = max(hi - block, 0)
+        m = hi - lo
+        aa8, tc, _ = data(lo, hi)
+        aa = lift_rows(aa8, step)  # (m, 16, 17)
+        # tau Qa of each run, (m, B, 17, 17); tau l = R (tau c), tau c the rows' last column
+        qz = np.empty((m, nb, d + 1, d + 1))
+        for i, w in enumerate(weights):
+            qa = rate_q(w, tc, aa8[:, :, 8] if feedforward else None)
+            qa[:, :16, :16] *= step
+            qz[:, i] = qa
+        if not w_const:
+            half_wc = np.empty((m, nb, 8, 8))
+            for i, w in enumerate(weights):
+                assert w.rate is not None
+                half_wc[:, i] = 0.5 * step * _inverse(w.rate.at(tc))
+        for j in range(m - 1, -1, -1):
+            mat[:, :d, :] = aa[j]
+            hw = half_w if w_const else half_wc[j]
+            mat[:, 8:16, :] -= hw @ p[:, 8:16, :]
+            np.matmul(p, mat, out=y)
+            p = buf[j]
+            np.add(y, y.transpose(0, 2, 1), out=p)
+            p += qz[j]
+        P_up[:, lo:hi] = np.swapaxes(buf[:m][:, :, iu0, iu1], 0, 1)
+        xis[:, lo:hi] = np.swapaxes(buf[:m, :, :d, d], 0, 1)
+        state[:] = buf[0]
+        p = state
+        hi = lo
+    return P_up, xis
+
+
 def _rk4(
     A: Array,
     c: Array,
@@ -707,21 +864,33 @@ def _rk4(
     Rinvm: Array,
     S: Array,
     step: float,
+    lin: Array | None = None,
+    linm: Array | None = None,
 ) -> tuple[Array, Array]:
-    """Classic RK4 backwards from ``t_{k+1}`` to ``t_k``, midpoint data at ``t_k + step/2``."""
-    n = A.shape[0] - 1
-    P = np.empty((n + 1, 8, 8))
-    xi = np.empty((n + 1, 8))
+    """Classic RK4 backwards from ``t_{k+1}`` to ``t_k``, midpoint data at ``t_k + step/2``.
+
+    Any state dimension ``d`` (``A`` (n + 1, d, d)); ``lin``, ``linm`` the cost's linear term
+    on the grid and at the midpoints (:func:`riccati_rhs`), or None."""
+    n, d = A.shape[0] - 1, A.shape[-1]
+    P = np.empty((n + 1, d, d))
+    xi = np.empty((n + 1, d))
     P[n] = S
     xi[n] = 0.0
     h = -step
+    no = [None] * (n + 1)
+    ln = no if lin is None else lin
+    lm = no if linm is None else linm
     for k in range(n, 0, -1):
         p, x = P[k], xi[k]
         j = k - 1  # midpoint index of [t_{k-1}, t_k]
-        k1p, k1x = riccati_rhs(p, x, A[k], c[k], Q[k], Rinv[k])
-        k2p, k2x = riccati_rhs(p + 0.5 * h * k1p, x + 0.5 * h * k1x, Am[j], cm[j], Qm[j], Rinvm[j])
-        k3p, k3x = riccati_rhs(p + 0.5 * h * k2p, x + 0.5 * h * k2x, Am[j], cm[j], Qm[j], Rinvm[j])
-        k4p, k4x = riccati_rhs(p + h * k3p, x + h * k3x, A[j], c[j], Q[j], Rinv[j])
+        k1p, k1x = riccati_rhs(p, x, A[k], c[k], Q[k], Rinv[k], ln[k])
+        k2p, k2x = riccati_rhs(
+            p + 0.5 * h * k1p, x + 0.5 * h * k1x, Am[j], cm[j], Qm[j], Rinvm[j], lm[j]
+        )
+        k3p, k3x = riccati_rhs(
+            p + 0.5 * h * k2p, x + 0.5 * h * k2x, Am[j], cm[j], Qm[j], Rinvm[j], lm[j]
+        )
+        k4p, k4x = riccati_rhs(p + h * k3p, x + h * k3x, A[j], c[j], Q[j], Rinv[j], ln[j])
         pn = p + (h / 6.0) * (k1p + 2.0 * (k2p + k3p) + k4p)
         P[j] = 0.5 * (pn + pn.T)
         xi[j] = x + (h / 6.0) * (k1x + 2.0 * (k2x + k3x) + k4x)
@@ -751,6 +920,24 @@ _AUG_DY[_AUG_COL * 9 + _AUG_ROW, np.arange(44)] = 1.0
 
 
 _EYE9 = np.eye(9)
+
+
+def _aug_tables(d: int) -> tuple[NDArray[np.intp], ...]:
+    """``(AUG_OF, AUG_AT, AUG_ROW, AUG_COL)`` and ``AUG_DY`` of the tables above for a state of
+    dimension ``d`` (the tables themselves for 8)."""
+    if d == 8:
+        return _AUG_OF, _AUG_AT, _AUG_ROW, _AUG_COL, _AUG_DY  # type: ignore[return-value]
+    i0, i1, pack = packing(d)
+    npk, a = i0.size, d + 1
+    of = np.zeros((a, a), dtype=np.intp)
+    of[:d, :d] = pack
+    of[:d, d] = of[d, :d] = npk + np.arange(d)
+    at = np.concatenate([i0 * a + i1, np.arange(d) * a + d])
+    row, col = np.divmod(at, a)
+    dy = np.zeros((a * a, npk + d))
+    dy[at, np.arange(npk + d)] = 1.0
+    dy[col * a + row, np.arange(npk + d)] = 1.0
+    return of, at, row, col, dy
 
 
 class AugmentedDynamics:
@@ -913,11 +1100,18 @@ def _lsoda_one(
 
     n = t.size - 1
     tf = float(t[-1])
+    d = weights.dim
+    i0, i1, _ = packing(d)
+    npk = i0.size
     knots = np.union1d(weights.q.times, weights.r.times)
+    if weights.rate is not None:
+        knots = np.union1d(knots, weights.rate.times)
     breaks = np.concatenate([[tf], knots[(knots > 0) & (knots < tf)][::-1], [0.0]])
-    P_up = np.empty((n + 1, 36))
-    xi = np.empty((n + 1, 8))
-    y = np.concatenate([weights.S[IU], np.zeros(8)])
+    P_up = np.empty((n + 1, npk))
+    xi = np.empty((n + 1, d))
+    S = np.zeros((d, d))
+    S[:8, :8] = weights.S
+    y = np.concatenate([S[i0, i1], np.zeros(d)])
     for t0, t1 in itertools.pairwise(breaks):
         # grid points in [t1, t0] (t0 first: odeint starts at its first time), then t1 itself
         sel = np.flatnonzero((t <= t0) & (t >= t1))[::-1]
@@ -948,8 +1142,8 @@ def _lsoda_one(
                 f"solver 'lsoda' failed between t = {t1:g} and {t0:g} s: {info['message']}; "
                 "try a looser rtol/atol"
             )
-        P_up[sel] = ys[start : start + sel.size, :36]
-        xi[sel] = ys[start : start + sel.size, 36:]
+        P_up[sel] = ys[start : start + sel.size, :npk]
+        xi[sel] = ys[start : start + sel.size, npk:]
         y = ys[-1]
     return P_up, xi
 
@@ -970,7 +1164,14 @@ def segment_equations(
     blocks. Its Jacobian is the Lyapunov operator ``dP_a -> dP_a K^T + K dP_a``,
     ``K = P_a M - A_a^T``, on the 44 unknowns, so LSODA's stiff phase never estimates it by
     differences. ``Q`` and ``R`` are affine on the segment: ``Q(t) = Q(t_0) + (t - t_0) Q'``.
+
+    The family: the feed-forward law's ``A_a`` has ``c = 0``; the rate law's is lifted to
+    ``17 x 17`` (:func:`lift_rows`), with ``M = [[0, 0, 0], [0, W^{-1}, 0], [0, 0, 0]]`` and
+    ``Q_a`` of :func:`rate_q` (152 unknowns).
     """
+    if weights.rate is not None:
+        return _rate_segment_equations(dynamics, weights, t0, t1)
+    ff = weights.feedforward
     q_0 = np.zeros((9, 9))
     q_0[:8, :8] = weights.q.at(t0)
     q_slope = np.zeros((9, 9))
@@ -991,10 +1192,16 @@ def segment_equations(
 
     half_m_0 = 0.5 * m_0
 
+    def a_at(time: float) -> Array:
+        a = dynamics(time)
+        if ff:
+            a[:8, 8] = 0.0
+        return a
+
     def rhs(time: float, y: Array) -> Array:
         pa = y[_AUG_OF]
         half_m = 0.5 * m_at(time) if r_sloped else half_m_0
-        w = pa @ (half_m @ pa - dynamics(time))
+        w = pa @ (half_m @ pa - a_at(time))
         d = w + w.T
         d -= (q_0 + (time - t0) * q_slope) if q_sloped else q_0
         out: Array = d.ravel()[_AUG_AT]
@@ -1002,13 +1209,59 @@ def segment_equations(
 
     def jac(time: float, y: Array) -> Array:
         pa = y[_AUG_OF]
-        k = pa @ m_at(time) - dynamics(time).T
+        k = pa @ m_at(time) - a_at(time).T
         # rows (i, j) of the Lyapunov operator: d(dPa)_ij / d(Pa)_kl = K_ik d_jl + d_ik K_jl
         lyap = (
             k[_AUG_ROW][:, :, None] * _EYE9[_AUG_COL][:, None, :]
             + _EYE9[_AUG_ROW][:, :, None] * k[_AUG_COL][:, None, :]
         ).reshape(44, 81)
         out: Array = lyap @ _AUG_DY
+        return out
+
+    return rhs, jac
+
+
+def _rate_segment_equations(
+    dynamics: AugmentedDynamics, weights: Weights, t0: float, t1: float
+) -> tuple[Callable[[float, Array], Array], Callable[[float, Array], Array]]:
+    """:func:`segment_equations` of the rate law: the same Riccati equation on the 17x17
+    ``P_a`` of ``z = [e; u]``, ``Q_a(t)`` and ``M(t)`` evaluated at each call."""
+    assert weights.rate is not None
+    rate = weights.rate
+    of, at, row, col, dy = _aug_tables(16)
+    eye = np.eye(17)
+    n_y = at.size
+    ff = weights.feedforward
+
+    def parts(time: float) -> tuple[Array, Array, Array]:
+        a9 = dynamics(time)
+        a = np.zeros((17, 17))  # A_z augmented: [[A, I, c], [0, 0, 0], [0, 0, 0]]
+        a[:8, :8] = a9[:8, :8]
+        a[:8, 8:16] = np.eye(8)
+        a[:8, 16] = a9[:8, 8]
+        tt = np.array([time])
+        qa = rate_q(weights, tt, a9[None, :8, 8] if ff else None)[0]
+        m = np.zeros((17, 17))
+        m[8:16, 8:16] = _inverse(rate.at(time))
+        return a, qa, m
+
+    def rhs(time: float, y: Array) -> Array:
+        pa = y[of]
+        a, qa, m = parts(time)
+        w = pa @ (0.5 * m @ pa - a)
+        dd = w + w.T
+        dd -= qa
+        out: Array = dd.ravel()[at]
+        return out
+
+    def jac(time: float, y: Array) -> Array:
+        pa = y[of]
+        a, _, m = parts(time)
+        k = pa @ m - a.T
+        lyap = (
+            k[row][:, :, None] * eye[col][:, None, :] + eye[row][:, :, None] * k[col][:, None, :]
+        ).reshape(n_y, 289)
+        out: Array = lyap @ dy
         return out
 
     return rhs, jac

@@ -49,7 +49,11 @@ def riccati_rate(weights: Weights, horizon: float) -> tuple[float, float, str]:
     """
     tf = float(horizon)
     knots = np.union1d(weights.q.times, weights.r.times)
+    if weights.rate is not None:
+        knots = np.union1d(knots, weights.rate.times)
     times = np.union1d(knots[(knots > 0.0) & (knots < tf)], [0.0, tf])
+    if weights.rate is not None:
+        return _rate_law_rate(weights, times)
     Q = weights.q.at(times)
     L = np.linalg.cholesky(weights.r.at(times))
     # L^-1 Q L^-T has the eigenvalues of Q R^-1 and is symmetric
@@ -63,6 +67,24 @@ def riccati_rate(weights: Weights, horizon: float) -> tuple[float, float, str]:
     if rate_s > rate_q:
         return rate_s, tf, "2 lambda_max(S R^-1)"
     return rate_q, float(times[i]), "2 sqrt(lambda_max(Q R^-1))"
+
+
+def _rate_law_rate(weights: Weights, times: Array) -> tuple[float, float, str]:
+    r"""The rate law's :func:`riccati_rate`: its Hamiltonian's eigenvalues ``lambda`` solve
+    ``W lambda^4 - R lambda^2 + Q = 0`` for scalar weights, so
+    ``|lambda|^2 <= max(R/W, sqrt(Q/W)) <= lambda_max(R W^-1) + sqrt(lambda_max(Q W^-1))``
+    (the sum: a bound also when the matrices do not commute, to first order), and the rate is
+    ``2 |lambda|``. The terminal weight ``S_z = diag(S, 0)`` acts on ``e`` only, which has no
+    direct input: it sets no faster mode."""
+    assert weights.rate is not None
+    L = np.linalg.cholesky(weights.rate.at(times))
+    Li = np.linalg.inv(L)
+    LiT = np.swapaxes(Li, -1, -2)
+    lam_q = np.linalg.eigvalsh(Li @ weights.q.at(times) @ LiT)[:, -1]
+    lam_r = np.linalg.eigvalsh(Li @ weights.r.at(times) @ LiT)[:, -1]
+    mod2 = lam_r + np.sqrt(np.maximum(lam_q, 0.0))
+    i = int(np.argmax(mod2))
+    return 2.0 * float(np.sqrt(mod2[i])), float(times[i]), "2 sqrt(lambda_max(R W^-1) + sqrt(lambda_max(Q W^-1)))"
 
 
 def check_step(solver: str, weights: Weights, horizon: float, step: float) -> None:
@@ -158,6 +180,19 @@ def max_feedback_gain(schedule: Any, at_least: float = 0.0) -> tuple[float, floa
             i = int(np.argmax(lam))
             if lam[i] > best and lam[i] >= floor:
                 best, where = float(lam[i]), float(schedule.t[sl][idx[i]])
+    return best, where
+
+
+def max_rate_gain(schedule: Any) -> tuple[float, float]:
+    """``(g, t)``: the rate law's largest eigenvalue of ``W_k^-1 P_uu,k`` over the grid, and
+    where: its command obeys ``u_k = (I - step W^-1 P_uu) u_{k-1} + ...``, so the sampled loop
+    needs ``step g < 2`` (:func:`check_closed_loop`)."""
+    best, where = 0.0, 0.0
+    for sl in chunks(schedule.n_steps + 1):
+        lam = np.abs(np.linalg.eigvals(schedule.gains(sl)[:, :, 8:])).max(axis=1)
+        i = int(np.argmax(lam))
+        if lam[i] > best:
+            best, where = float(lam[i]), float(schedule.t[sl][i])
     return best, where
 
 

@@ -381,9 +381,7 @@ class Weights:
             w_ = as_weight(rate, "rate")
             w_.require_positive_definite("rate")
         if not isinstance(feedforward, bool | np.bool_):
-            raise WeightsError.about(
-                "feedforward", f"expected true or false, got {feedforward!r}"
-            )
+            raise WeightsError.about("feedforward", f"expected true or false, got {feedforward!r}")
         object.__setattr__(self, "s", s_)
         object.__setattr__(self, "q", q_)
         object.__setattr__(self, "r", r_)
@@ -408,7 +406,7 @@ class Weights:
 
     @property
     def dim(self) -> int:
-        """The dimension of the planner's state: 8 (``e``), or 16 (``[e; u]``) with a rate weight."""
+        """The planner's state dimension: 8 (``e``), or 16 (``[e; u]``) with a rate weight."""
         return 8 if self.rate is None else 16
 
     def replace(self, **changes: Any) -> Weights:

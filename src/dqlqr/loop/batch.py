@@ -611,7 +611,9 @@ def run_step(
         width = GF.shape[1]
         if width == 24:
             if u_prev is None:
-                raise InputError.about("u_prev", "a law with a term U u_(k-1) needs the last command")
+                raise InputError.about(
+                    "u_prev", "a law with a term U u_(k-1) needs the last command"
+                )
             x = np.concatenate((e, h, u_prev))
         else:
             x = np.concatenate((e, h)) if width == 16 else e

@@ -473,13 +473,10 @@ class Schedule:
             If the folder does not exist.
         """
         meta = json.dumps(self.meta, sort_keys=True)
-        extra = {} if self.offset is None else {"offset": self.offset}
-        return atomic_write(
-            path,
-            lambda f: np.savez(
-                f, t=self.t, P=self.P, xi=self.xi, Rinv=self.Rinv, meta=np.array(meta), **extra
-            ),
-        )
+        arrays: dict[str, Any] = {"t": self.t, "P": self.P, "xi": self.xi, "Rinv": self.Rinv}
+        if self.offset is not None:
+            arrays["offset"] = self.offset
+        return atomic_write(path, lambda f: np.savez(f, meta=np.array(meta), **arrays))
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Schedule:
@@ -526,7 +523,7 @@ class Schedule:
             if not isinstance(want, int | float) or abs(have - want) > 1e-9 * max(1.0, abs(want)):
                 raise ScheduleError(f"{name}: meta {k} = {want!r} but the grid has {have!r}")
         offset = arrays.get("offset")
-        wmeta = meta.get("weights") if isinstance(meta.get("weights"), dict) else {}
+        wmeta: dict[str, Any] = meta["weights"] if isinstance(meta.get("weights"), dict) else {}
         ff, rate = bool(wmeta.get("feedforward", False)), "rate" in wmeta
         if (P.shape[1] == 16) != rate:
             raise ScheduleError(

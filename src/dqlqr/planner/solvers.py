@@ -30,7 +30,6 @@ from dqlqr.planner.dynamics import (
 )
 from dqlqr.planner.schedule import (
     FORMAT_VERSION,
-    IU,
     IU0,
     IU1,
     PACK,
@@ -922,11 +921,11 @@ _AUG_DY[_AUG_COL * 9 + _AUG_ROW, np.arange(44)] = 1.0
 _EYE9 = np.eye(9)
 
 
-def _aug_tables(d: int) -> tuple[NDArray[np.intp], ...]:
+def _aug_tables(d: int) -> tuple[Any, ...]:
     """``(AUG_OF, AUG_AT, AUG_ROW, AUG_COL)`` and ``AUG_DY`` of the tables above for a state of
     dimension ``d`` (the tables themselves for 8)."""
     if d == 8:
-        return _AUG_OF, _AUG_AT, _AUG_ROW, _AUG_COL, _AUG_DY  # type: ignore[return-value]
+        return _AUG_OF, _AUG_AT, _AUG_ROW, _AUG_COL, _AUG_DY
     i0, i1, pack = packing(d)
     npk, a = i0.size, d + 1
     of = np.zeros((a, a), dtype=np.intp)

@@ -84,7 +84,11 @@ def _rate_law_rate(weights: Weights, times: Array) -> tuple[float, float, str]:
     lam_r = np.linalg.eigvalsh(Li @ weights.r.at(times) @ LiT)[:, -1]
     mod2 = lam_r + np.sqrt(np.maximum(lam_q, 0.0))
     i = int(np.argmax(mod2))
-    return 2.0 * float(np.sqrt(mod2[i])), float(times[i]), "2 sqrt(lambda_max(R W^-1) + sqrt(lambda_max(Q W^-1)))"
+    return (
+        2.0 * float(np.sqrt(mod2[i])),
+        float(times[i]),
+        "2 sqrt(lambda_max(R W^-1) + sqrt(lambda_max(Q W^-1)))",
+    )
 
 
 def check_step(solver: str, weights: Weights, horizon: float, step: float) -> None:

@@ -43,6 +43,13 @@ def refuse_unread(scn: Scenario, options: dict[str, Any]) -> None:
     """Refuse an option that the run of ``scn``'s controller does not read: ``--k`` for LQR
     (whose gain comes from ``--r``), ``--solver`` for K and K+FF (which plan nothing)."""
     kind = scn.controller_kind
+    for key in ("rate_weight", "feedforward"):
+        if options.get(key) is not None and kind != "lqr":
+            name = key.replace("_", "-")
+            raise fail(
+                f"--{name}: a member of the LQR family (the lqr controller's plan); this run's "
+                f"controller is {kind}"
+            )
     if options.get("k") is not None and kind == "lqr":
         raise fail(
             f"--k {options['k']:g}: the gain of the k and kff controllers; this run's controller "
@@ -148,7 +155,9 @@ def load_trace(path: Path) -> Trace:
 
 def run_label(scn: Scenario) -> str:
     if scn.controller_kind == "lqr":
-        return f"LQR r={gain_text(scn.gain())}"
+        w = scn.weights
+        rate = "" if w.rate is None else f" W={gain_text(w.rate.describe())}"
+        return f"LQR{'+FF' if w.feedforward else ''} r={gain_text(scn.gain())}{rate}"
     return f"{'K' if scn.controller_kind == 'k' else 'K+FF'} k={scn.k:g}"
 
 

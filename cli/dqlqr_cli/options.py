@@ -55,6 +55,21 @@ ScenarioArg = Annotated[
     ),
 ]
 ROpt = Annotated[float | None, typer.Option("--r", help="Override [weights] r: R = r I8 (r > 0).")]
+RateWeightOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--rate-weight",
+        help="Override [weights] rate: the rate-penalised LQR, W = w I8 (w > 0) weighs du/dt.",
+    ),
+]
+FeedforwardOpt = Annotated[
+    bool | None,
+    typer.Option(
+        "--feedforward/--no-feedforward",
+        help="Override [controller] feedforward for lqr: the feed-forward LQR, "
+        "u = -(c + d) - R^-1 P e (R weighs the deviation from the reference's own motion).",
+    ),
+]
 KOpt = Annotated[
     float | None, typer.Option("--k", help="Override [controller] k, the gain of K and K+FF.")
 ]
@@ -157,6 +172,8 @@ SCENARIO_OPTIONS: dict[str, Any] = {
     "controller": ControllerOpt,
     "robot": RobotOpt,
     "r": ROpt,
+    "rate_weight": RateWeightOpt,
+    "feedforward": FeedforwardOpt,
     "k": KOpt,
     "horizon": HorizonOpt,
     "step": StepOpt,
@@ -174,7 +191,7 @@ SCENARIO_OPTIONS: dict[str, Any] = {
 }
 
 #: The overrides of a run of the scenario's controller (``run``, ``optimality``).
-CONTROL = ("controller", "r", "k", "horizon", "step", "solver")
+CONTROL = ("controller", "r", "rate_weight", "feedforward", "k", "horizon", "step", "solver")
 
 #: The overrides of the plant a simulated run drives (``simulate``).
 PLANT = (

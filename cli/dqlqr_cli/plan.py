@@ -13,7 +13,7 @@ from dqlqr_cli.options import JsonOpt, QuietOpt, ScenarioArg, scenario_options
 from dqlqr_cli.outputs import Outputs
 
 
-@scenario_options("r", "horizon", "step", "solver")
+@scenario_options("r", "rate_weight", "feedforward", "horizon", "step", "solver")
 def plan(
     scenario: ScenarioArg = "paper",
     out: Annotated[
@@ -71,5 +71,13 @@ def plan(
             return
         typer.echo(
             f"planned {scn.name}: {schedule.n_steps} steps of {schedule.step:g} s "
-            f"(solver {meta['solver']}, r = {gain_text(meta['weights']['r'])}) -> {out}"
+            f"(solver {meta['solver']}, r = {gain_text(meta['weights']['r'])}{_family(meta)}) "
+            f"-> {out}"
         )
+
+
+def _family(meta: dict[str, Any]) -> str:
+    """``, W = 1e-05, feed-forward`` for a member of the LQR family ('' for the paper's)."""
+    w = meta["weights"]
+    rate = f", W = {gain_text(w['rate'])}" if "rate" in w else ""
+    return rate + (", feed-forward" if w.get("feedforward") else "")

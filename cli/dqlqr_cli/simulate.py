@@ -142,6 +142,16 @@ def _write_trace(outputs: Outputs, scn: Scenario, trace: Trace) -> None:
             playback.write_html(staged("--html"), scn.robot, trace)
 
 
+def _family(scn: Scenario) -> dict[str, Any]:
+    """The LQR family's member of an lqr run: ``rate_weight`` (W's spec) and ``feedforward``,
+    only when set (the paper's LQR: nothing, the output as before)."""
+    w = scn.weights
+    if scn.controller_kind != "lqr" or (w.rate is None and not w.feedforward):
+        return {}
+    return {"rate_weight": None if w.rate is None else w.rate.describe(),
+            "feedforward": w.feedforward}  # fmt: skip
+
+
 def _result(
     scn: Scenario,
     trace: Trace,
@@ -154,6 +164,7 @@ def _result(
         "scenario": scn.name,
         "controller": scn.controller_kind,
         "gain": scn.gain(),
+        **_family(scn),
         # the solver that made the schedule played, not the command line's
         "solver": schedule.meta.get("solver") if schedule is not None else None,
         "robot": scn.robot.name,

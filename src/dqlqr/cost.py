@@ -193,7 +193,14 @@ def _base_poses(disturbance: BaseDrift | None, t: Array) -> Array | None:
     return np.asarray(disturbance.pose(t), dtype=np.float64)
 
 
-def cost(trace: Any, weights: Weights, robot: Robot, disturbance: BaseDrift | None = None) -> float:
+def cost(
+    trace: Any,
+    weights: Weights,
+    robot: Robot,
+    disturbance: BaseDrift | None = None,
+    trajectory: Any = None,
+    modelled: Any = None,
+) -> float:
     r"""The cost ``J`` of a run on its grid (module docstring), from its trace.
 
     ``J = tau sum_{k=0}^{N-1} (e_k' Q_k e_k + u_k' R_k u_k) + e_N' S e_N``, with ``e_k`` the
@@ -213,12 +220,24 @@ def cost(trace: Any, weights: Weights, robot: Robot, disturbance: BaseDrift | No
         The arm the trace ran on.
     disturbance
         The base drift the run underwent (:attr:`dqlqr.scenario.Scenario.disturbance`), or None.
+    trajectory, modelled
+        The reference and the modelled disturbance (or None) of the feed-forward LQR's cost
+        (``weights.feedforward``: ``R`` weighs ``u_k + c_k``, ``c`` of Eq. (5) with the modelled
+        ``dc``, as the plan; ``trajectory`` needed then).
+
+    The family's terms: with ``weights.feedforward`` the running term is
+    ``(u_k + c_k)' R_k (u_k + c_k)``; with ``weights.rate`` it adds ``w_k' W_k w_k``,
+    ``w_k = (u_k - u_{k-1}) / tau`` of the controller's command (the rate law's state; ``u_{-1}``
+    zero or ``meta["u_start"]``).
     """
     t = np.asarray(trace.t, dtype=np.float64)
     if t.ndim != 1 or t.size < 2:
         raise InputError(f"trace: t must be a vector of >= 2 times, got shape {t.shape}")
     n = t.size - 1
+    tau = float(t[1] - t[0])
     u_arm = getattr(trace, "u_arm", None)
+    if weights.feedforward and trajectory is None:
+        raise InputError.about("trajectory", "the feed-forward LQR's cost needs the reference")
     running = 0.0
     # a chunk of steps at a time: the memory stays bounded, not proportional to the horizon
     for sl in chunks(n):
@@ -233,6 +252,17 @@ def cost(trace: Any, weights: Weights, robot: Robot, disturbance: BaseDrift | No
             M = task_maps(trace.h_d[sl], _base_poses(disturbance, tt))
             u = np.einsum("kij,kj->ki", M, Jq)
         e = np.asarray(trace.e[sl], dtype=np.float64)
+        if weights.feedforward:
+            from dqlqr.planner.dynamics import error_dynamics_on
+
+            u = u + error_dynamics_on(tt, *trajectory.sample(tt), modelled)[1]
         running += float(np.sum(weights.q.quadratic(tt, e)) + np.sum(weights.r.quadratic(tt, u)))
+        if weights.rate is not None:
+            cmd = np.asarray(trace.u, dtype=np.float64)
+            start = (getattr(trace, "meta", None) or {}).get("u_start")
+            before = np.zeros(8) if start is None else np.asarray(start, dtype=np.float64)
+            prev = cmd[sl.start - 1] if sl.start > 0 else before
+            w = np.diff(cmd[sl], axis=0, prepend=prev[None]) / tau
+            running += float(np.sum(weights.rate.quadratic(tt, w)))
     e_n = np.asarray(trace.e[n], dtype=np.float64)
     return float((t[1] - t[0]) * running + e_n @ weights.S @ e_n)

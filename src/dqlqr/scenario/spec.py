@@ -78,7 +78,7 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     "robot": ("name", "urdf", "frame", "package_dirs", "locked_joints", "q0"),
     "time": ("horizon", "step"),
     "trajectory": ("kind", "path", "sign", "center", "amplitude", "orientation_offset", "at"),
-    "weights": ("s", "q", "r"),
+    "weights": ("s", "q", "r", "rate"),
     "controller": (
         "kind",
         "k",
@@ -146,6 +146,7 @@ WEIGHT_FORMS = {
     "s": "a number >= 0, an 8-vector or an 8x8 matrix",
     "q": "a number >= 0, an 8-vector or (t, value) knots",
     "r": "a number > 0, an 8-vector or (t, value) knots",
+    "rate": "a number > 0, an 8-vector, an 8x8 matrix or (t, value) knots",
 }
 
 
@@ -242,6 +243,8 @@ class Scenario:
         self,
         *,
         r: WeightSpec | None = None,
+        rate_weight: WeightSpec | None = None,
+        feedforward: bool | None = None,
         k: float | None = None,
         horizon: float | None = None,
         step: float | None = None,
@@ -260,7 +263,10 @@ class Scenario:
         robot-specific tables (``[limits]``, ``[posture]``, ``[plant]``) can change arm.
 
         Each argument left ``None`` keeps the scenario's value; ``r`` replaces ``R(t)`` (any
-        spec of :func:`dqlqr.weights.as_weight`), keeping ``S`` and ``Q(t)``. ``limits=True``
+        spec of :func:`dqlqr.weights.as_weight`), keeping ``S`` and ``Q(t)`` (and the
+        family's ``rate`` and ``feedforward``); ``rate_weight`` sets ``W`` of the
+        rate-penalised LQR, ``feedforward`` the feed-forward LQR (both: the LQR family,
+        :class:`dqlqr.weights.Weights`). ``limits=True``
         enforces joint limits (the scenario's ``[limits]``, else the URDF's), ``False`` none.
         ``plant`` (``"kinematic"``, ``"dynamic"`` or ``"mujoco"``) and ``plant_options`` (keys of
         ``[plant]`` but ``kind``, over the scenario's) replace the plant; an error about a
@@ -277,9 +283,22 @@ class Scenario:
             if is_number(r) and not float(r) > 0:  # type: ignore[arg-type]
                 raise ScenarioError(f"r: expected a number > 0 (R = r I8 > 0), got {r!r}")
             try:
-                changes["weights"] = Weights(s=scn.weights.s, q=scn.weights.q, r=r)
+                changes["weights"] = scn.weights.replace(r=r)
             except DqlqrError as exc:
                 raise ScenarioError(str(exc)) from None
+        if rate_weight is not None:
+            if is_number(rate_weight) and not float(rate_weight) > 0:  # type: ignore[arg-type]
+                raise ScenarioError(
+                    f"rate-weight: expected a number > 0 (W = w I8 > 0), got {rate_weight!r}"
+                )
+            try:
+                changes["weights"] = changes.get("weights", scn.weights).replace(rate=rate_weight)
+            except DqlqrError as exc:
+                raise ScenarioError(f"rate-weight: {exc}") from None
+        if feedforward is not None:
+            changes["weights"] = changes.get("weights", scn.weights).replace(
+                feedforward=bool(feedforward)
+            )
         if k is not None:
             if not (is_number(k) and math.isfinite(k) and k > 0):
                 raise ScenarioError(f"k: expected a finite gain > 0, got {k!r}")
@@ -578,7 +597,10 @@ class Scenario:
         """
         check_finite_metrics(trace)
         trace.meta["scenario"] = self.name
-        trace.meta["cost"] = cost(trace, self.weights, self.robot, self.disturbance)
+        trace.meta["cost"] = cost(
+            trace, self.weights, self.robot, self.disturbance, self.trajectory,
+            self.modelled_disturbance,
+        )  # fmt: skip
         return trace
 
     def start_alignment(self) -> float:

@@ -24,11 +24,13 @@ defaults to the paper's value::
     s = 0.0                       # a number, 8 numbers (diagonal) or 8x8
     q = [[0.0, 0.001], [0.5, 0.001], [1.0, 1.0]]   # also (t, value) knots
     r = 0.001                     # must be > 0
+    rate = 1e-5                   # optional: the rate-penalised LQR, W weighs du/dt (as r: > 0)
     [controller]
     kind = "lqr"                  # "lqr" | "k" | "kff"
     k = 10.0
     solver = "euler"              # "euler" | "rk4" | "lsoda"
-    feedforward = "current"       # kff: vec(h* dh_d) ("current", the paper's) or h_d ("desired")
+    feedforward = "current"       # kff: vec(h* dh_d) ("current", the paper's) or h_d ("desired");
+                                  # lqr: true = the feed-forward LQR, u = -(c + d) - R^-1 P e
     window = 0.5                  # lqr, optional: receding horizon, plan over [t, t + window] s
     replan = 0.01                 #   every replan s (default: the step); multiples of the step
     threshold = 0.01              # damped least squares below this smallest singular value of N
@@ -430,9 +432,18 @@ class _Reader:
         kind = self.string("controller", "kind", ctl.get("kind", "lqr"), CONTROLLERS)
         k = self.number("controller", "k", ctl.get("k", PAPER_K), "a gain > 0")
         solver = self.string("controller", "solver", ctl.get("solver", "euler"), SOLVERS)
-        feedforward = self.string(
-            "controller", "feedforward", ctl.get("feedforward", "current"), FEEDFORWARDS
-        )
+        raw_ff = ctl.get("feedforward", "current")
+        if isinstance(raw_ff, bool):  # the feed-forward LQR (true) or the paper's (false)
+            if kind != "lqr":
+                raise self.error(
+                    "[controller] feedforward",
+                    f'true or false chooses the LQR law (kind = "lqr"), this is kind = "{kind}";'
+                    f" expected one of {', '.join(map(repr, FEEDFORWARDS))}",
+                )
+            weights = weights.replace(feedforward=raw_ff)
+            feedforward = "current"
+        else:
+            feedforward = self.string("controller", "feedforward", raw_ff, FEEDFORWARDS)
         pinv = {
             key: self.number("controller", key, ctl.get(key, 1e-2), "a number >= 0", strict=False)
             for key in ("threshold", "damping")
@@ -690,10 +701,12 @@ class _Reader:
     def weights(self) -> Weights:
         t = self.table("weights")
         specs = {"s": t.get("s", 0.0), "q": t.get("q", PAPER_Q), "r": t.get("r", PAPER_R)}
+        if "rate" in t:  # the rate-penalised LQR
+            specs["rate"] = t["rate"]
         for key, spec in specs.items():
             form = WEIGHT_FORMS[key]
             if is_number(spec):
-                ok = math.isfinite(spec) and (spec > 0 if key == "r" else spec >= 0)
+                ok = math.isfinite(spec) and (spec > 0 if key in ("r", "rate") else spec >= 0)
             else:
                 ok = isinstance(spec, list) and len(spec) > 0
             if not ok:

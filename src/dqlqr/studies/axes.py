@@ -29,7 +29,8 @@ CONTROLLER_KEYS: dict[str, frozenset[str]] = {
     "controller.replan": frozenset({"lqr"}),
     "disturbance.modelled": frozenset({"lqr"}),
     "controller.k": frozenset({"k", "kff"}),
-    "controller.feedforward": frozenset({"kff"}),
+    # kff's "current" | "desired", and lqr's true | false (the feed-forward LQR)
+    "controller.feedforward": frozenset({"lqr", "kff"}),
 }
 
 

@@ -76,6 +76,7 @@ RUN_KEYS: dict[str, str] = {
     "weights.s": "weights",
     "weights.q": "weights",
     "weights.r": "weights",
+    "weights.rate": "weights",
     "controller.kind": "controller_kind",
     "controller.k": "k",
     "controller.solver": "solver",

@@ -43,6 +43,10 @@ def test_jump_from_rest_counts_in_command_variation_not_in_speed_variation():
     tr = synthetic()
     tr.u = np.ones_like(tr.u)  # a constant command switched on at t = 0
     assert metrics(tr)["command_variation"] == pytest.approx(np.sqrt(8.0))
+    tau = float(tr.t[1] - tr.t[0])
+    assert metrics(tr)["peak_command_rate"] == pytest.approx(np.sqrt(8.0) / tau)
+    tr.meta = {"u_start": [1.0] * 8}  # the command before the run: no jump
+    assert metrics(tr)["command_variation"] == 0.0 == metrics(tr)["peak_command_rate"]
     assert metrics(tr)["speed_variation"] == 0.0
 
 
@@ -116,6 +120,9 @@ def test_each_metric_is_its_formula_over_its_summation_range():
         "speed_variation": tau * sum(abs(norm(u[k]) - norm(u[k - 1])) for k in range(1, n)),
         # sum_{k=0}^{N-1} ||u_k - u_{k-1}||, u_{-1} = 0
         "command_variation": norm(u[0]) + sum(norm(u[k] - u[k - 1]) for k in range(1, n)),
+        # max_{k=0}^{N-1} ||u_k - u_{k-1}|| / tau, u_{-1} = 0
+        "peak_command_rate": max([norm(u[0])] + [norm(u[k] - u[k - 1]) for k in range(1, n)])
+        / tau,
         "final_error": norm(e[n]),
         "peak_joint_speed": max(abs(float(x)) for k in range(n) for x in qdot[k]),
         "min_sigma": min(float(s) for s in tr.sigma_min),

@@ -143,7 +143,7 @@ def test_q0_defaults_to_the_builtin_home_and_is_required_otherwise(tmp_path: Pat
 ERRORS = [
     ("[robot\n", "not valid TOML: Expected ']' at the end of a table declaration"),
     (COMAU + "[weights]\nrr = 1\n",
-     '[weights] rr: unknown key, expected one of s, q, r; did you mean "r"?'),
+     '[weights] rr: unknown key, expected one of s, q, r, rate; did you mean "r"?'),
     (COMAU + "[weight]\nr = 1\n", "[weight]: unknown table, expected one of [robot], [time], "
      "[trajectory], [weights], [controller], [disturbance], [limits], [posture], [plant], "
      "[[obstacles]]; "

@@ -232,10 +232,15 @@ class Cycle:
             scenario.trajectory, min(duration, self.horizon), scenario.step, self.sign
         )
         self.end = min(duration, self.horizon)
+        # a law with state (the rate-penalised LQR): its last command u_(k-1), and the arm's
+        # joint command before the run (its ``last_command``, if it has one) for u_(-1)
+        self.u_prev = np.zeros(8)
+        self.start_qdot: Array | None = None
         # everything computed on first use (the law's slopes, Pinocchio's first call) now,
         # before the loop; then the first pose's sign by the chain product, as offline
         self(n, 0.0, scenario.q0)  # record row n: spare, never part of the trace
         self.fk_prev = None
+        self.u_prev = np.zeros(8)
         if self.constraints is not None:
             self.constraints.qdot_prev[:] = 0.0
 
@@ -246,7 +251,15 @@ class Cycle:
         hc = hminus_c8(h_d)
         GF, f = self.controller.law_at(tc, h_d, dh_d)
         h_base = None if self.base is None else self.base.pose(tc)
-        r = run_step(self.robot, self.pinv, q, self.fk_prev, hc, 1.0, GF, f, h_base)
+        stateful = GF.shape[1] == 24
+        if stateful and self.start_qdot is not None:  # u_(-1) = -N qdot of the arm's command
+            J = self.robot.pose_and_jacobian(q, side_of=self.fk_prev)[1]
+            J = J if h_base is None else dq.hplus(h_base).dot(J)
+            self.u_prev, self.start_qdot = -hc.dot(J).dot(self.start_qdot), None
+        r = run_step(self.robot, self.pinv, q, self.fk_prev, hc, 1.0, GF, f, h_base, None,
+                     self.u_prev if stateful else None)  # fmt: skip
+        if stateful:
+            self.u_prev = -r.b
         self.fk_prev = r.fk
         if self.posture is None and self.constraints is None:
             return r, r.qdot, h_d, 0
@@ -317,6 +330,8 @@ def run(
     period = 1.0 / float(rate)
     n = round(duration * rate) + 1
     cycle = Cycle(scenario, ctrl, float(duration), period, n)
+    last = getattr(arm, "last_command", None)  # the rate law's u_(-1), from the arm's command
+    cycle.start_qdot = None if last is None else np.asarray(last, dtype=np.float64)
     robot = scenario.robot
     nq, nv = robot.nq, robot.nv
     rec_t = np.zeros(n)

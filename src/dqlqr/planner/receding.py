@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dqlqr.control import AffineLaw, Controller, Pseudoinverse
-from dqlqr.errors import InputError
+from dqlqr.errors import InputError, ScheduleError
 from dqlqr.planner.dynamics import ModelledDisturbance
 from dqlqr.planner.schedule import Schedule
 from dqlqr.planner.solvers import WindowTerms, plan_window
@@ -247,6 +247,19 @@ class RecedingLQRController(Controller):
         G = np.empty((c, 8, 8))
         f = np.empty((c, 8))
         on_grid = abs(self._play_step - r.step) <= 1e-12 * r.step
+        if r.weights.rate is not None:  # the rate law: its windows on their grid, G U f
+            if not on_grid:
+                raise ScheduleError(
+                    "a receding-horizon rate-penalised law plays on its plan's grid only "
+                    f"({r.step:g} s), not at {self._play_step:g} s"
+                )
+            U = np.empty((c, 8, 8))
+            j = np.minimum(k // r.n_replan, r.last)
+            for jj in np.unique(j):
+                rows = np.flatnonzero(j == jj)
+                local = k[rows] - int(jj) * r.n_replan
+                G[rows], U[rows], f[rows] = r.window_of(int(jj)).rate_law(local, r.step)
+            return AffineLaw(G, None, f, U)
         if on_grid:
             j = np.minimum(k // r.n_replan, r.last)
             for jj in np.unique(j):
@@ -265,6 +278,11 @@ class RecedingLQRController(Controller):
         """The law of the window playing at ``t``, between its knots by its spline; the next
         window is planned meanwhile on a worker thread (:meth:`RecedingHorizon.prefetch`)."""
         r = self.receding
+        if r.weights.rate is not None:
+            raise ScheduleError(
+                "a receding-horizon rate-penalised law plays on its plan's grid only (not on a "
+                "clock: the live loop)"
+            )
         j = r.index(t)
         spline = r.spline_of(j)
         r.prefetch(j + 1)

@@ -242,13 +242,15 @@ def plan_window(
             A, c = error_dynamics_on(t, h_d, dh_d, disturbance)
             tm = t[:-1] + 0.5 * step
             _, _, Am, cm = dynamics_on(trajectory, disturbance, tm)
-            Q, Rinv = weights.q.at(t), _inverse(weights.r.at(t))
-            P, xi = _rk4(A, c, Q, Rinv, Am, cm, weights.q.at(tm), _inverse(weights.r.at(tm)),
-                         weights.S, step)  # fmt: skip
-            P_up = P[:, IU0, IU1]
+            P, xi = _rk4_family(weights, t, A, c, tm, Am, cm, step)
+            i0, i1, _ = packing(weights.dim)
+            P_up = P[:, i0, i1]
     rinv_const, rinv_up = _rinv_parts(weights, t)
+    offset = None
+    if weights.feedforward and weights.rate is None:
+        offset = error_dynamics_on(t, h_d, dh_d, disturbance)[1]
     return _window_schedule(
-        t, start, end, P_up, xi, solver, step, weights.describe(), rinv_const, rinv_up
+        t, start, end, P_up, xi, solver, step, weights.describe(), rinv_const, rinv_up, offset
     )
 
 
@@ -263,8 +265,10 @@ def _window_schedule(
     weights_meta: Any,
     rinv_const: Array | None,
     rinv_up: Array | None,
+    offset: Array | None = None,
 ) -> Schedule:
-    """The schedule of a window on the grid ``t`` (checked finite), its times from ``start``."""
+    """The schedule of a window on the grid ``t`` (checked finite), its times from ``start``;
+    ``offset`` the feed-forward law's ``c`` there."""
     if not (np.isfinite(P_up).all() and np.isfinite(xi).all()):
         raise RunError(
             f"solver {solver!r} diverged in the window [{start:g}, {end:g}] s: P or xi is not "
@@ -281,7 +285,7 @@ def _window_schedule(
         "weights": weights_meta,
     }
     rel = np.asarray(t - start, dtype=np.float64)
-    return Schedule.from_upper(rel, P_up, xi, rinv_const, rinv_up, meta)
+    return Schedule.from_upper(rel, P_up, xi, rinv_const, rinv_up, meta, offset)
 
 
 class WindowTerms:
@@ -317,7 +321,9 @@ class WindowTerms:
         self.trajectory, self.weights, self.disturbance = trajectory, weights, disturbance
         self.step, self.n = float(step), int(n)
         self._meta = weights.describe()
-        self._rinv_const = _inverse(weights.r.values[0]) if weights.r.is_constant else None
+        rr = weights.r if weights.rate is None else weights.rate  # the rate law's: W^-1
+        self._rinv_const = _inverse(rr.values[0]) if rr.is_constant else None
+        self._offset = weights.feedforward and weights.rate is None
         # the grid points base .. base + len - 1 computed so far: t, rows, tau Q; replaced,
         # never written, so that a window planned meanwhile keeps its views
         empty = np.empty(0)
@@ -377,9 +383,11 @@ class WindowTerms:
             if self._rinv_const is not None
             else _rinv_parts(self.weights, t)
         )
+        # the feed-forward law's c: the rows' last column is tau c
+        offset = rows[:, :, 8] / self.step if self._offset else None
         return _window_schedule(
             t, first * self.step, last * self.step, P_up[0], xis[0], "euler", self.step,
-            self._meta, rinv_const, rinv_up,
+            self._meta, rinv_const, rinv_up, offset,
         )  # fmt: skip
 
 

@@ -355,3 +355,97 @@ def test_bad_rate_weight_and_grid():
     s = dqlqr.plan(traj, dqlqr.Weights.paper(0.001).replace(rate=1e-5), horizon=0.2, step=TAU)
     with pytest.raises(ScheduleError, match="own grid"):
         dqlqr.LQRController(s).check_grid(100, 2 * TAU)
+
+
+# ------------------------------------------------------------ everywhere a law goes
+
+SHORT = """[robot]
+name = "comau_smart_six"
+q0 = [0.0, 0.0, -1.5707963267948966, 0.0, 1.5707963267948966, 0.0]
+[time]
+horizon = 0.3
+[weights]
+{weights}
+[controller]
+{controller}
+"""
+
+
+def _write(tmp_path, weights="", controller="", name="s.toml"):
+    path = tmp_path / name
+    path.write_text(SHORT.format(weights=weights, controller=controller))
+    return path
+
+
+def test_scenario_keys_and_cli_options_choose_the_member(tmp_path):
+    from cli_runner import run_cli
+
+    import json
+
+    scn = dqlqr.load_scenario(_write(tmp_path, "rate = 1e-5", "feedforward = true"))
+    assert scn.weights.rate is not None and scn.weights.feedforward
+    direct = dqlqr.simulate(scn.robot, scn.q0, scn.trajectory, dqlqr.LQRController(scn.plan()),
+                            horizon=0.3, step=TAU)  # fmt: skip
+    code, out, _ = run_cli(["simulate", "s.toml", "--json"], tmp_path)
+    assert code == 0
+    got = json.loads(out)
+    assert got["rate_weight"] == 1e-5 and got["feedforward"] is True
+    assert got["metrics"]["error"] == direct.meta["metrics"]["error"]
+    assert got["metrics"]["peak_command_rate"] == direct.meta["metrics"]["peak_command_rate"]
+    # the same member from the command line on a plain scenario
+    plain = _write(tmp_path, name="plain.toml")
+    code, out, _ = run_cli(["simulate", plain.name, "--rate-weight", "1e-5", "--feedforward",
+                            "--json"], tmp_path)  # fmt: skip
+    assert code == 0 and json.loads(out)["metrics"] == got["metrics"]
+    # plan -> file -> simulate --schedule: the schedule records the member
+    code, _, _ = run_cli(["plan", "s.toml", "-o", "p.npz"], tmp_path)
+    assert code == 0 and dqlqr.Schedule.load(tmp_path / "p.npz").rate
+    code, out, _ = run_cli(["simulate", "s.toml", "--schedule", "p.npz", "--json"], tmp_path)
+    assert code == 0 and json.loads(out)["metrics"] == got["metrics"]
+    code, _, err = run_cli(["simulate", plain.name, "--schedule", "p.npz"], tmp_path)
+    assert code == 2 and "rate" in err
+    # bad input: exit 2, naming the field
+    code, _, err = run_cli(["simulate", plain.name, "--rate-weight", "-1"], tmp_path)
+    assert code == 2 and "rate-weight" in err
+    code, _, err = run_cli(["simulate", plain.name, "--controller", "k", "--feedforward"],
+                           tmp_path)  # fmt: skip
+    assert code == 2 and "--feedforward" in err
+    bad = _write(tmp_path, "rate = 0.0", name="bad.toml")
+    with pytest.raises(dqlqr.DqlqrError, match=r"\[weights\] rate"):
+        dqlqr.load_scenario(bad)
+    bad = _write(tmp_path, "", 'kind = "kff"\nfeedforward = true', name="bad.toml")
+    with pytest.raises(dqlqr.DqlqrError, match=r"\[controller\] feedforward"):
+        dqlqr.load_scenario(bad)
+
+
+def test_sweep_over_the_rate_weight_batches_and_equals_single_runs(tmp_path):
+    path = _write(tmp_path)
+    table = dqlqr.sweep(path, over={"weights.rate": [1e-5, 1e-4],
+                                    "controller.feedforward": [True, False]})  # fmt: skip
+    scn = dqlqr.load_scenario(path)
+    assert len(table["error"]) == 4
+    for i in range(4):
+        row = {k: table[k][i] for k in table}
+        w = scn.weights.replace(rate=float(row["weights.rate"]),
+                                feedforward=row["controller.feedforward"] in (True, "true"))  # fmt: skip
+        s = dqlqr.plan(scn.trajectory, w, horizon=0.3, step=TAU)
+        one = dqlqr.simulate(scn.robot, scn.q0, scn.trajectory, dqlqr.LQRController(s),
+                             horizon=0.3, step=TAU)  # fmt: skip
+        assert float(row["error"]) == pytest.approx(one.meta["metrics"]["error"], rel=1e-12)
+        assert float(row["peak_command_rate"]) == pytest.approx(
+            one.meta["metrics"]["peak_command_rate"], rel=1e-9
+        )
+
+
+@pytest.mark.parametrize("member", ["feedforward", "rate+feedforward"])
+def test_receding_horizon_with_the_whole_window_is_the_full_plan(tmp_path, member):
+    """A window as long as the horizon replans the tail of the full problem: the run equals
+    the full-horizon run of the same member (to 1e-9)."""
+    r, rate, ff = MEMBERS[member]
+    weights = f"rate = {rate}" if rate else ""
+    scn = dqlqr.load_scenario(_write(tmp_path, weights, f"feedforward = {str(ff).lower()}\n"
+                                     "window = 0.3\nreplan = 0.05"))  # fmt: skip
+    receding = scn.simulate()
+    full = dqlqr.simulate(scn.robot, scn.q0, scn.trajectory, dqlqr.LQRController(scn.plan()),
+                          horizon=0.3, step=TAU)  # fmt: skip
+    assert np.abs(receding.u - full.u).max() <= 1e-9

@@ -121,8 +121,7 @@ def test_each_metric_is_its_formula_over_its_summation_range():
         # sum_{k=0}^{N-1} ||u_k - u_{k-1}||, u_{-1} = 0
         "command_variation": norm(u[0]) + sum(norm(u[k] - u[k - 1]) for k in range(1, n)),
         # max_{k=0}^{N-1} ||u_k - u_{k-1}|| / tau, u_{-1} = 0
-        "peak_command_rate": max([norm(u[0])] + [norm(u[k] - u[k - 1]) for k in range(1, n)])
-        / tau,
+        "peak_command_rate": max([norm(u[0])] + [norm(u[k] - u[k - 1]) for k in range(1, n)]) / tau,
         "final_error": norm(e[n]),
         "peak_joint_speed": max(abs(float(x)) for k in range(n) for x in qdot[k]),
         "min_sigma": min(float(s) for s in tr.sigma_min),

@@ -378,9 +378,9 @@ def _write(tmp_path, weights="", controller="", name="s.toml"):
 
 
 def test_scenario_keys_and_cli_options_choose_the_member(tmp_path):
-    from cli_runner import run_cli
-
     import json
+
+    from cli_runner import run_cli
 
     scn = dqlqr.load_scenario(_write(tmp_path, "rate = 1e-5", "feedforward = true"))
     assert scn.weights.rate is not None and scn.weights.feedforward
@@ -426,8 +426,8 @@ def test_sweep_over_the_rate_weight_batches_and_equals_single_runs(tmp_path):
     assert len(table["error"]) == 4
     for i in range(4):
         row = {k: table[k][i] for k in table}
-        w = scn.weights.replace(rate=float(row["weights.rate"]),
-                                feedforward=row["controller.feedforward"] in (True, "true"))  # fmt: skip
+        ff = row["controller.feedforward"] in (True, "true")
+        w = scn.weights.replace(rate=float(row["weights.rate"]), feedforward=ff)
         s = dqlqr.plan(scn.trajectory, w, horizon=0.3, step=TAU)
         one = dqlqr.simulate(scn.robot, scn.q0, scn.trajectory, dqlqr.LQRController(s),
                              horizon=0.3, step=TAU)  # fmt: skip
@@ -441,7 +441,7 @@ def test_sweep_over_the_rate_weight_batches_and_equals_single_runs(tmp_path):
 def test_receding_horizon_with_the_whole_window_is_the_full_plan(tmp_path, member):
     """A window as long as the horizon replans the tail of the full problem: the run equals
     the full-horizon run of the same member (to 1e-9)."""
-    r, rate, ff = MEMBERS[member]
+    _, rate, ff = MEMBERS[member]
     weights = f"rate = {rate}" if rate else ""
     scn = dqlqr.load_scenario(_write(tmp_path, weights, f"feedforward = {str(ff).lower()}\n"
                                      "window = 0.3\nreplan = 0.05"))  # fmt: skip

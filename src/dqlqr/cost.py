@@ -255,7 +255,8 @@ def cost(
         if weights.feedforward:
             from dqlqr.planner.dynamics import error_dynamics_on
 
-            u = u + error_dynamics_on(tt, *trajectory.sample(tt), modelled)[1]
+            h_d, dh_d = trajectory.sample(tt)
+            u = u + error_dynamics_on(tt, h_d, dh_d, modelled)[1]
         running += float(np.sum(weights.q.quadratic(tt, e)) + np.sum(weights.r.quadratic(tt, u)))
         if weights.rate is not None:
             cmd = np.asarray(trace.u, dtype=np.float64)

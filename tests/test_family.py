@@ -449,3 +449,44 @@ def test_receding_horizon_with_the_whole_window_is_the_full_plan(tmp_path, membe
     full = dqlqr.simulate(scn.robot, scn.q0, scn.trajectory, dqlqr.LQRController(scn.plan()),
                           horizon=0.3, step=TAU)  # fmt: skip
     assert np.abs(receding.u - full.u).max() <= 1e-9
+
+
+def test_live_cycle_plays_the_rate_law_as_the_offline_loop(tmp_path):
+    """The live loop's cycle (the offline step, at the arm's time) keeps the rate law's last
+    command: fed the offline run's joint positions at the grid times, it gives its commands;
+    with the arm's last joint command ``qdot`` before the run, ``u_(-1) = -N qdot``."""
+    from dqlqr.live.runner import Cycle
+
+    scn = dqlqr.load_scenario(_write(tmp_path, "rate = 1e-5"))
+    ctrl = scn.controller()
+    offline = scn.simulate()
+    cycle = Cycle(scn, ctrl, 0.3, TAU, 301)
+    for k in range(5):
+        step = cycle(k, k * TAU, offline.q[k])[0]
+        assert np.abs(-step.b - offline.u[k]).max() <= 1e-12
+    cycle = Cycle(scn, ctrl, 0.3, TAU, 301)
+    qdot = np.linspace(-0.2, 0.3, 6)
+    cycle.start_qdot = qdot
+    step = cycle(0, 0.0, np.array(scn.q0))[0]
+    u_before = -step.N @ qdot
+    G, U, f = ctrl.schedule.rate_law(slice(0, 1), TAU)
+    assert np.allclose(-step.b, -(G[0] @ step.e + U[0] @ u_before + f[0]), atol=1e-12)
+
+
+def test_run_cost_has_the_members_terms(tmp_path):
+    """``J`` of a rate-law run: ``tau sum (e'Qe + u_arm'R u_arm + w'Ww) + e_N'S e_N``, with
+    ``w_k = (u_k - u_(k-1)) / tau`` of the command; of a feed-forward run: R on ``u_arm + c``."""
+    for weights, ctl in (("rate = 1e-5", ""), ("", "feedforward = true")):
+        scn = dqlqr.load_scenario(_write(tmp_path, weights, ctl))
+        tr = scn.simulate()
+        w = scn.weights
+        t, n = tr.t, tr.t.size - 1
+        v = tr.u_arm[:n]
+        if w.feedforward:
+            v = v + error_dynamics(*scn.trajectory.sample(t[:n]))[1]
+        run = np.einsum("ki,kij,kj->", tr.e[:n], w.q.at(t[:n]), tr.e[:n])
+        run += np.einsum("ki,kij,kj->", v, w.r.at(t[:n]), v)
+        if w.rate is not None:
+            rate = np.diff(tr.u[:n], axis=0, prepend=np.zeros((1, 8))) / TAU
+            run += np.einsum("ki,kij,kj->", rate, w.rate.at(t[:n]), rate)
+        assert tr.meta["cost"] == pytest.approx(TAU * run, rel=1e-12)

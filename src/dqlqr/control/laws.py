@@ -342,9 +342,13 @@ class LQRController(Controller):
                     f"own grid only, not on {n_steps} steps of {step:g} s (its law's command "
                     "moves by step * w a step); plan it again on the run's grid"
                 )
-            from dqlqr.planner.stiffness import check_closed_loop, max_rate_gain
+            from dqlqr.planner.stiffness import (
+                CLOSED_LOOP_LIMIT,
+                check_closed_loop,
+                max_rate_gain,
+            )
 
-            gain, where = max_rate_gain(s)
+            gain, where = max_rate_gain(s, at_least=CLOSED_LOOP_LIMIT / step)
             check_closed_loop(gain, step, f"lambda_max(W^-1 P_uu) at t = {where:g} s")
             return
         if not same:

@@ -272,7 +272,9 @@ class Schedule:
                 a.setflags(write=False)
         self._block = -1
         self._block_minus_gain = np.empty((0, 8, 8))
-        self._block_rate: tuple[Array, Array] = (np.empty((0, 8, 8)), np.empty((0, 8, 8)))
+        self._block_rate: tuple[Array, Array, Array] = (
+            np.empty((0, 8, 8)), np.empty((0, 8, 8)), np.empty((0, 8)),
+        )  # fmt: skip
 
     def __repr__(self) -> str:
         return (
@@ -405,7 +407,8 @@ class Schedule:
             The error ``vec(1 - h* h_d)`` (8,).
 
         u_prev
-            The rate law's previous command ``u_{k-1}`` (8,) (zero if None); the law is then
+            The rate law's previous command ``u_{k-1}`` (8,) (zero if None; an array of
+            float64, not checked: a real-time loop's call); the law is then
             :meth:`rate_law` at the schedule's step.
 
         Returns
@@ -422,13 +425,15 @@ class Schedule:
         block, i = divmod(k, CHUNK)
         if self.dim != 8:
             if block != self._block:
-                G, U, _ = self.rate_law(slice(block * CHUNK, (block + 1) * CHUNK), self.step)
-                self._block_rate = (np.negative(G), np.negative(U))
+                # u = (-G) e + (-U) u_prev - f, the chunk's three at once
+                G, U, f = self.rate_law(slice(block * CHUNK, (block + 1) * CHUNK), self.step)
+                self._block_rate = (np.negative(G), np.negative(U), f)
                 self._block = block
-            up = np.zeros(8) if u_prev is None else np.asarray(u_prev, dtype=np.float64)
-            mG, mU = self._block_rate
-            ur: Array = mG[i].dot(e) + mU[i].dot(up)
-            ur -= self.step * self._ff[k]
+            mG, mU, f = self._block_rate
+            ur: Array = mG[i].dot(e)
+            if u_prev is not None:
+                ur += mU[i].dot(u_prev)
+            ur -= f[i]
             return ur
         if block != self._block:
             # -K_k: u = (-K_k) e - k_k has the bits of -(K_k e + k_k), in one call less

@@ -1240,22 +1240,43 @@ def _rate_segment_equations(
     n_y = at.size
     ff = weights.feedforward
 
+    # Q, R and W are affine on the segment: their values at t0 and slopes, once
+    span = t1 - t0
+    q_0 = np.zeros((17, 17))
+    q_0[:8, :8] = weights.q.at(t0)
+    q_0[8:16, 8:16] = weights.r.at(t0)
+    q_slope = np.zeros((17, 17))
+    q_slope[:8, :8] = (weights.q.at(t1) - q_0[:8, :8]) / span
+    q_slope[8:16, 8:16] = (weights.r.at(t1) - q_0[8:16, 8:16]) / span
+    q_sloped = bool(np.any(q_slope))
+    w_0 = rate.at(t0)
+    w_slope = (rate.at(t1) - w_0) / span
+    w_sloped = bool(np.any(w_slope))
+    m_0 = np.zeros((17, 17))
+    m_0[8:16, 8:16] = _inverse(w_0)
+    a = np.zeros((17, 17))  # A_z augmented: [[A, I, c], [0, 0, 0], [0, 0, 0]]
+    a[:8, 8:16] = np.eye(8)
+
     def parts(time: float) -> tuple[Array, Array, Array]:
         a9 = dynamics(time)
-        a = np.zeros((17, 17))  # A_z augmented: [[A, I, c], [0, 0, 0], [0, 0, 0]]
-        a[:8, :8] = a9[:8, :8]
-        a[:8, 8:16] = np.eye(8)
-        a[:8, 16] = a9[:8, 8]
-        tt = np.array([time])
-        qa = rate_q(weights, tt, a9[None, :8, 8] if ff else None)[0]
-        m = np.zeros((17, 17))
-        m[8:16, 8:16] = _inverse(rate.at(time))
-        return a, qa, m
+        az = a.copy()
+        az[:8, :8] = a9[:8, :8]
+        az[:8, 16] = a9[:8, 8]
+        qa = q_0 + (time - t0) * q_slope if q_sloped else q_0.copy()
+        if ff:  # l = R c
+            lin = qa[8:16, 8:16] @ a9[:8, 8]
+            qa[8:16, 16] = lin
+            qa[16, 8:16] = lin
+        m = m_0
+        if w_sloped:
+            m = np.zeros((17, 17))
+            m[8:16, 8:16] = _inverse(w_0 + (time - t0) * w_slope)
+        return az, qa, m
 
     def rhs(time: float, y: Array) -> Array:
         pa = y[of]
-        a, qa, m = parts(time)
-        w = pa @ (0.5 * m @ pa - a)
+        az, qa, m = parts(time)
+        w = pa @ (0.5 * m @ pa - az)
         dd = w + w.T
         dd -= qa
         out: Array = dd.ravel()[at]
@@ -1263,8 +1284,8 @@ def _rate_segment_equations(
 
     def jac(time: float, y: Array) -> Array:
         pa = y[of]
-        a, _, m = parts(time)
-        k = pa @ m - a.T
+        az, _, m = parts(time)
+        k = pa @ m - az.T
         lyap = (
             k[row][:, :, None] * eye[col][:, None, :] + eye[row][:, :, None] * k[col][:, None, :]
         ).reshape(n_y, 289)

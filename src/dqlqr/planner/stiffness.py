@@ -187,16 +187,23 @@ def max_feedback_gain(schedule: Any, at_least: float = 0.0) -> tuple[float, floa
     return best, where
 
 
-def max_rate_gain(schedule: Any) -> tuple[float, float]:
+def max_rate_gain(schedule: Any, at_least: float = 0.0) -> tuple[float, float]:
     """``(g, t)``: the rate law's largest eigenvalue of ``W_k^-1 P_uu,k`` over the grid, and
     where: its command obeys ``u_k = (I - step W^-1 P_uu) u_{k-1} + ...``, so the sampled loop
-    needs ``step g < 2`` (:func:`check_closed_loop`)."""
+    needs ``step g < 2`` (:func:`check_closed_loop`). With ``at_least``, only gains of at least
+    that much are looked for (:func:`max_feedback_gain`): the largest row sum of magnitudes
+    bounds the eigenvalues, and settles the steps where it is below ``at_least``."""
     best, where = 0.0, 0.0
     for sl in chunks(schedule.n_steps + 1):
-        lam = np.abs(np.linalg.eigvals(schedule.gains(sl)[:, :, 8:])).max(axis=1)
+        G = schedule.gains(sl)[:, :, 8:]
+        bound = np.abs(G).sum(axis=2).max(axis=1)
+        idx = np.flatnonzero((bound >= at_least) & (bound > best))
+        if not idx.size:
+            continue
+        lam = np.abs(np.linalg.eigvals(G[idx])).max(axis=1)
         i = int(np.argmax(lam))
-        if lam[i] > best:
-            best, where = float(lam[i]), float(schedule.t[sl][i])
+        if lam[i] > best and lam[i] >= at_least:
+            best, where = float(lam[i]), float(schedule.t[sl][idx[i]])
     return best, where
 
 

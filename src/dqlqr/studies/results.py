@@ -110,6 +110,12 @@ class FrontierPoint:
     error_band: tuple[float, float]
     velocity_band: tuple[float, float]
     nondominated: bool = False
+    #: The median ``peak_command_rate`` (1/s) over its starts (NaN without the column), and
+    #: whether no point beats it on (Err., Vel., peak command rate) together.
+    command_rate: float = math.nan
+    nondominated_3d: bool = False
+    #: The median ``command_variation`` over its starts (NaN without the column).
+    command_variation: float = math.nan
 
     def family(self, swept: Sequence[str]) -> tuple[str, tuple[tuple[str, str], ...]]:
         """The curve it belongs to: its controller kind and the other swept keys' values."""
@@ -145,6 +151,8 @@ def frontier_points(table: SweepTable) -> list[FrontierPoint]:
     out = []
     for rows in points.values():
         err, vel = table["error"][rows], table["velocity"][rows]
+        rate = table["peak_command_rate"][rows] if "peak_command_rate" in table else None
+        var = table["command_variation"][rows] if "command_variation" in table else None
         i0 = rows[0]
         out.append(
             FrontierPoint(
@@ -156,6 +164,8 @@ def frontier_points(table: SweepTable) -> list[FrontierPoint]:
                 velocity=float(np.median(vel)),
                 error_band=(float(np.percentile(err, 10)), float(np.percentile(err, 90))),
                 velocity_band=(float(np.percentile(vel, 10)), float(np.percentile(vel, 90))),
+                command_rate=math.nan if rate is None else float(np.median(rate)),
+                command_variation=math.nan if var is None else float(np.median(var)),
             )
         )
     out.sort(key=lambda p: (p.velocity, p.error))
@@ -164,6 +174,12 @@ def frontier_points(table: SweepTable) -> list[FrontierPoint]:
         if p.error < best:
             p.nondominated = True
             best = p.error
+    for p in out:  # the three objectives: none at most as bad on all three, better on one
+        a = (p.error, p.velocity, p.command_rate)
+        p.nondominated_3d = not any(
+            all(y <= x for x, y in zip(a, b, strict=True)) and b != a
+            for b in ((q.error, q.velocity, q.command_rate) for q in out)
+        )
     return out
 
 

@@ -7,6 +7,11 @@ swept key) are joined in the order of their gain and labelled with it at a reada
 the points no other point beats on both axes (non-dominated) are ringed. With random starts,
 the band around each curve spans the 10 % to 90 % percentiles over the starts, on both axes.
 For the paper's scenario, the five points of the paper's Table I are drawn as well.
+
+A sweep of the LQR family's keys (``weights.rate``, ``controller.feedforward``), or any with
+``smoothness`` given, adds a second panel: Err. against the command's smoothness
+(``peak_command_rate`` by default, or ``command_variation``), and the points non-dominated on the
+three objectives (Err., Vel., peak command rate) together are ringed on both panels.
 """
 
 from __future__ import annotations
@@ -30,6 +35,10 @@ GAIN_SYMBOLS = {"lqr": "r", "k": "k", "kff": "k"}
 LABEL_GAP = 0.09
 
 
+#: The swept keys that add the smoothness panel (module docstring).
+FAMILY_AXES = frozenset({"weights.rate", "controller.feedforward"})
+
+
 #: The keys Table I varies: a sweep of the paper's scenario over these only is of its runs.
 PAPER_AXES = frozenset({"weights.r", "controller.kind", "controller.k"})
 
@@ -50,23 +59,36 @@ def plot_frontier(
     *,
     paper_points: bool | None = None,
     title: str | None = None,
-    figsize: tuple[float, float] = (8.0, 6.0),
+    figsize: tuple[float, float] | None = None,
     dpi: int = 110,
+    smoothness: str | None = None,
 ) -> Any:
     """Draw the frontier of ``table`` (module docstring); write it to ``path`` if given.
 
     ``paper_points``: draw Table I's five points (default: when the runs are the paper's, the
     built-in ``"paper"`` scenario from its own start, sweeping only what Table I varies:
     :data:`PAPER_AXES`). Returns the matplotlib ``Figure``. The format follows the suffix
-    (``.png``, ``.pdf``, ``.svg``); the file is written atomically.
+    (``.png``, ``.pdf``, ``.svg``); the file is written atomically. ``smoothness``:
+    ``"peak_command_rate"`` or ``"command_variation"`` for the second panel (default: the
+    first, when a key of :data:`FAMILY_AXES` is swept; else no second panel).
     """
+    if smoothness is None and FAMILY_AXES & set(table.swept) and "peak_command_rate" in table:
+        smoothness = "peak_command_rate"
+    if smoothness not in (None, "peak_command_rate", "command_variation"):
+        from dqlqr.errors import InputError
+
+        raise InputError.about(
+            "smoothness", f"expected 'peak_command_rate' or 'command_variation', got {smoothness!r}"
+        )
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     fmt = figure_format(Path(path), example="frontier.png") if path is not None else "png"
+    if figsize is None:
+        figsize = (8.0, 6.0) if smoothness is None else (14.0, 6.0)
     fig = Figure(figsize=figsize, dpi=dpi, layout="constrained")
     FigureCanvasAgg(fig)
-    ax = fig.add_subplot(1, 1, 1)
+    ax = fig.add_subplot(1, 1 if smoothness is None else 2, 1)
     points = frontier_points(table)
     families = _families(points, table.swept)
     for (kind, others), curve in families.items():
@@ -97,11 +119,54 @@ def plot_frontier(
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize="small", loc="best")
     _label_gains(ax, [(kind, curve) for (kind, _), curve in families.items()])
+    if smoothness is not None:
+        _smoothness_panel(fig.add_subplot(1, 2, 2), table, smoothness, families)
+        ringed = [p for p in points if p.nondominated_3d]
+        ax.scatter([p.velocity for p in ringed], [p.error for p in ringed], s=110, marker="s",
+                   facecolors="none", edgecolors="C4", linewidths=0.9, zorder=5,
+                   label="non-dominated in (Err., Vel., peak command rate)")  # fmt: skip
+        ax.legend(fontsize="small", loc="best")
     if path is not None:
         buf = io.BytesIO()
         fig.savefig(buf, format=fmt, dpi=dpi)
         atomic_write_bytes(path, buf.getvalue())
     return fig
+
+
+def _smoothness_panel(
+    ax: Any,
+    table: SweepTable,
+    key: str,
+    families: Mapping[tuple[str, tuple[tuple[str, str], ...]], list[FrontierPoint]],
+) -> None:
+    """Err. against the command's smoothness ``key``, the medians over each point's starts."""
+    value = {
+        id(p): p.command_rate if key == "peak_command_rate" else p.command_variation
+        for curve in families.values()
+        for p in curve
+    }
+    for (kind, others), curve in families.items():
+        color = FAMILY_COLORS.get(kind, "C7")
+        label = curve_label(kind, others, table.meta)
+        xs, ys = [value[id(p)] for p in curve], [p.error for p in curve]
+        ax.plot(xs, ys, "o-", color=color, markersize=3.5, linewidth=1.3, label=label)
+    ringed = [p for curve in families.values() for p in curve if p.nondominated_3d]
+    ax.scatter([value[id(p)] for p in ringed], [p.error for p in ringed], s=110, marker="s",
+               facecolors="none", edgecolors="C4", linewidths=0.9, zorder=5,
+               label="non-dominated in (Err., Vel., peak command rate)")  # fmt: skip
+    vals = [v for v in value.values() if v > 0]
+    if vals and all(p.error > 0 for c in families.values() for p in c):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+    ax.set_xlabel(
+        r"smoothness: peak command rate $\max_k \|u_k - u_{k-1}\| / \tau$ (1/s)"
+        if key == "peak_command_rate"
+        else r"smoothness: command variation $\sum_k \|u_k - u_{k-1}\|$"
+    )
+    ax.set_ylabel(r"tracking error: Err. = $\int \|e\|\,dt$")
+    ax.set_title("Error against the command's smoothness")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize="small", loc="best")
 
 
 def _families(

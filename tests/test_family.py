@@ -490,3 +490,28 @@ def test_run_cost_has_the_members_terms(tmp_path):
             rate = np.diff(tr.u[:n], axis=0, prepend=np.zeros((1, 8))) / TAU
             run += np.einsum("ki,kij,kj->", rate, w.rate.at(t[:n]), rate)
         assert tr.meta["cost"] == pytest.approx(TAU * run, rel=1e-12)
+
+
+def test_frontier_in_three_dimensions(tmp_path):
+    """A sweep of the rate weight: the frontier's smoothness panel, and its non-dominated
+    points in (Err., Vel., peak command rate) exactly those no point beats on all three."""
+    from dqlqr.studies.results import frontier_points
+    from dqlqr.viz.frontier import plot_frontier
+
+    over = {"weights.r": [0.01, 0.001], "weights.rate": [1e-6, 1e-4],
+            "controller.kind": ["lqr", "k", "kff"]}  # fmt: skip
+    table = dqlqr.sweep(_write(tmp_path), over=over)
+    points = frontier_points(table)
+    assert len(points) == 6
+    for p in points:
+        a = (p.error, p.velocity, p.command_rate)
+        beaten = any(
+            all(y <= x for x, y in zip(a, (q.error, q.velocity, q.command_rate), strict=True))
+            and (q.error, q.velocity, q.command_rate) != a
+            for q in points
+        )
+        assert p.nondominated_3d == (not beaten)
+    assert all(p.nondominated_3d for p in points if p.nondominated)  # 2-d front is in the 3-d
+    fig = plot_frontier(table, tmp_path / "f.png")
+    assert len(fig.axes) == 2 and "smoothness" in fig.axes[1].get_xlabel()
+    assert len(plot_frontier(table, smoothness=None).axes) == 2  # the family's sweep: by default

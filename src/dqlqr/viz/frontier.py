@@ -31,6 +31,8 @@ from dqlqr.viz.figures import figure_format
 FAMILY_NAMES = {"lqr": "LQR", "k": "K", "kff": "K+FF"}
 FAMILY_COLORS = {"lqr": "C0", "k": "C3", "kff": "C2"}
 GAIN_SYMBOLS = {"lqr": "r", "k": "k", "kff": "k"}
+#: The line styles of a family's curves, in turn (a sweep over another key: one curve a value).
+LINE_STYLES = ("-", "--", ":", "-.")
 #: The least distance between two gain labels, in axes fractions.
 LABEL_GAP = 0.09
 
@@ -91,9 +93,11 @@ def plot_frontier(
     ax = fig.add_subplot(1, 1 if smoothness is None else 2, 1)
     points = frontier_points(table)
     families = _families(points, table.swept)
+    styles = _styles(families)
     for (kind, others), curve in families.items():
         label = curve_label(kind, others, table.meta)
-        _draw_curve(ax, kind, label, curve, table.meta.get("starts", 0) > 0)
+        _draw_curve(ax, kind, label, curve, table.meta.get("starts", 0) > 0,
+                    styles[kind, others])  # fmt: skip
     best = [p for p in points if p.nondominated]
     if best:
         ax.scatter(
@@ -140,6 +144,7 @@ def _smoothness_panel(
     families: Mapping[tuple[str, tuple[tuple[str, str], ...]], list[FrontierPoint]],
 ) -> None:
     """Err. against the command's smoothness ``key``, the medians over each point's starts."""
+    styles = _styles(families)
     value = {
         id(p): p.command_rate if key == "peak_command_rate" else p.command_variation
         for curve in families.values()
@@ -149,7 +154,8 @@ def _smoothness_panel(
         color = FAMILY_COLORS.get(kind, "C7")
         label = curve_label(kind, others, table.meta)
         xs, ys = [value[id(p)] for p in curve], [p.error for p in curve]
-        ax.plot(xs, ys, "o-", color=color, markersize=3.5, linewidth=1.3, label=label)
+        ax.plot(xs, ys, "o", linestyle=styles[kind, others], color=color, markersize=3.5,
+                linewidth=1.3, label=label)  # fmt: skip
     ringed = [p for curve in families.values() for p in curve if p.nondominated_3d]
     ax.scatter([value[id(p)] for p in ringed], [p.error for p in ringed], s=110, marker="s",
                facecolors="none", edgecolors="C4", linewidths=0.9, zorder=5,
@@ -167,6 +173,17 @@ def _smoothness_panel(
     ax.set_title("Error against the command's smoothness")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize="small", loc="best")
+
+
+def _styles(families: Mapping[tuple[str, Any], Any]) -> dict[tuple[str, Any], str]:
+    """Each curve's line style: a family's curves take :data:`LINE_STYLES` in turn."""
+    seen: dict[str, int] = {}
+    out = {}
+    for kind, others in families:
+        n = seen.get(kind, 0)
+        seen[kind] = n + 1
+        out[kind, others] = LINE_STYLES[n % len(LINE_STYLES)]
+    return out
 
 
 def _families(
@@ -208,11 +225,12 @@ def _draw_curve(
     label: str,
     curve: list[FrontierPoint],
     band: bool,
+    style: str = "-",
 ) -> None:
     color = FAMILY_COLORS.get(kind, "C7")
     x = np.array([p.velocity for p in curve])
     y = np.array([p.error for p in curve])
-    ax.plot(x, y, "o-", color=color, markersize=3.5, linewidth=1.3, label=label)
+    ax.plot(x, y, "o", linestyle=style, color=color, markersize=3.5, linewidth=1.3, label=label)
     if band and len(curve) > 1:
         lo = [(p.velocity_band[0], p.error_band[0]) for p in curve]
         hi = [(p.velocity_band[1], p.error_band[1]) for p in curve]

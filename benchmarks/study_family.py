@@ -221,7 +221,10 @@ def goals(table: list[dict[str, Any]]) -> dict[str, Any]:
                 r["peak_joint_acceleration"] / kff["peak_joint_acceleration"], 0.5),
         }  # fmt: skip
         if r.get("torque_variation") is not None:
-            checks["torque variation <= 1x"] = (r["torque_variation"] / kff["torque_variation"], 1.0)
+            checks["torque variation <= 1x"] = (
+                r["torque_variation"] / kff["torque_variation"],
+                1.0,
+            )
         res = {}
         for what, (ratio, hi, *lo) in checks.items():
             res[what] = {"ratio": ratio, "met": bool(ratio <= hi and (not lo or ratio >= lo[0]))}

@@ -165,7 +165,12 @@ def test_rows_equal_the_runs_done_one_by_one_with_simulate(short: Path) -> None:
         alone = simulate_json([scenario, *args], short)
         assert row["status"] == "ok"
         for name in metrics:
-            assert abs(float(row[name]) - alone[name]) <= 1e-12, (row["run"], name)
+            # peak_command_rate is a jump ||u_k - u_(k-1)|| divided by the step (0.001 s here):
+            # compared as the jump, the same 1e-12 as the others (as a rate, the batch's
+            # rounding of the jump shows 1000 times larger)
+            scale = 0.001 if name == "peak_command_rate" else 1.0
+            diff = abs(float(row[name]) - alone[name]) * scale
+            assert diff <= 1e-12, (row["run"], name)
 
 
 def test_starts_lie_within_the_spread_inside_the_joint_limits(comau) -> None:

@@ -187,7 +187,8 @@ CASES = [
          ["scenario.toml: not valid TOML: Expected ']' at the end of a table declaration "
           "(at line 1, column 7)"], text("scenario.toml", "[robot\nname = 1\n")),
     Case("unknown key", SIM,
-         ['scenario.toml: [weights] rr: unknown key, expected one of s, q, r; did you mean "r"?'],
+         ['scenario.toml: [weights] rr: unknown key, expected one of s, q, r, rate; did you mean '
+          '"r"?'],
          text("scenario.toml", COMAU + "[weights]\nrr = 0.1\n")),
     Case("unknown table", SIM,
          ["scenario.toml: [weight]: unknown table", "did you mean [weights]?"],

@@ -475,7 +475,7 @@ def test_live_cycle_plays_the_rate_law_as_the_offline_loop(tmp_path):
 
 def test_run_cost_has_the_members_terms(tmp_path):
     """``J`` of a rate-law run: ``tau sum (e'Qe + u_arm'R u_arm + w'Ww) + e_N'S e_N``, with
-    ``w_k = (u_k - u_(k-1)) / tau`` of the command; of a feed-forward run: R on ``u_arm + c``."""
+    ``w_k = (u_arm,k - u_arm,k-1) / tau``; of a feed-forward run: R on ``u_arm + c``."""
     for weights, ctl in (("rate = 1e-5", ""), ("", "feedforward = true")):
         scn = dqlqr.load_scenario(_write(tmp_path, weights, ctl))
         tr = scn.simulate()
@@ -487,7 +487,7 @@ def test_run_cost_has_the_members_terms(tmp_path):
         run = np.einsum("ki,kij,kj->", tr.e[:n], w.q.at(t[:n]), tr.e[:n])
         run += np.einsum("ki,kij,kj->", v, w.r.at(t[:n]), v)
         if w.rate is not None:
-            rate = np.diff(tr.u[:n], axis=0, prepend=np.zeros((1, 8))) / TAU
+            rate = np.diff(tr.u_arm[:n], axis=0, prepend=np.zeros((1, 8))) / TAU
             run += np.einsum("ki,kij,kj->", rate, w.rate.at(t[:n]), rate)
         assert tr.meta["cost"] == pytest.approx(TAU * run, rel=1e-12)
 
@@ -515,3 +515,45 @@ def test_frontier_in_three_dimensions(tmp_path):
     fig = plot_frontier(table, tmp_path / "f.png")
     assert len(fig.axes) == 2 and "smoothness" in fig.axes[1].get_xlabel()
     assert len(plot_frontier(table, smoothness=None).axes) == 2  # the family's sweep: by default
+
+
+def test_optimality_with_the_members_cost(tmp_path):
+    """The nonlinear problem of the family's cost (Crocoddyl): its action model's derivatives
+    against Crocoddyl's finite differences, its cost on the run's rollout the run's ``J``, and
+    FDDP's optimum at most the run's cost (the gap, stated in the docs)."""
+    crocoddyl = pytest.importorskip("crocoddyl")
+    from dqlqr import ocp
+    from dqlqr.cost import TrackingCost, kinematics
+    from dqlqr.optimality import optimality
+
+    scn = dqlqr.load_scenario(_write(tmp_path, "rate = 1e-4", "feedforward = true"))
+    scn = scn.with_overrides(step=0.01)
+    result = optimality(scn)
+    trace = result.run
+    assert result.run_cost == pytest.approx(trace.meta["cost"], rel=1e-12)
+    assert result.converged and result.optimum_cost <= result.run_cost
+    fk, _ = kinematics(scn.robot, trace.q)
+    tracking = TrackingCost.for_run(trace, scn.weights, fk, None, scn.trajectory)
+    problem = ocp.problem(scn.robot, tracking, scn.q0, eps=0.0)  # J exactly
+    n = tracking.n_steps
+    prev = np.vstack((np.zeros(8), trace.u_arm[:n]))
+    xs = [np.concatenate((q, p)) for q, p in zip(trace.q, prev, strict=True)]
+    assert problem.calc(xs, list(trace.qdot[:n])) == pytest.approx(result.run_cost, rel=1e-9)
+    rng = np.random.default_rng(3)
+    for k in (0, 11, n - 1):
+        model = problem.runningModels[k]
+        x = xs[k] + rng.normal(0.0, 0.05, 14)
+        u = trace.qdot[k] + rng.normal(0.0, 0.5, 6)
+        nd = crocoddyl.ActionModelNumDiff(model, True)
+        d, dn = model.createData(), nd.createData()
+        model.calc(d, x, u)
+        model.calcDiff(d, x, u)
+        nd.calc(dn, x, u)
+        nd.calcDiff(dn, x, u)
+        assert d.cost == pytest.approx(dn.cost, rel=1e-14)
+        for name, rtol in (("Fx", 1e-6), ("Fu", 1e-5), ("Lx", 1e-5), ("Lu", 1e-5)):
+            ours, theirs = getattr(d, name), getattr(dn, name)
+            assert np.max(np.abs(ours - theirs)) <= rtol * np.max(np.abs(theirs)), name
+        for name in ("Lxx", "Lxu", "Luu"):
+            ours, theirs = getattr(d, name), getattr(dn, name)
+            assert np.max(np.abs(ours - theirs)) <= 1e-6 * np.max(np.abs(theirs)), name

@@ -86,6 +86,13 @@ class TrackingCost:
         ``Q(t_k)``, ``R(t_k)`` (N, 8, 8) for the running nodes ``k = 0..N-1``.
     S
         The terminal weight (8, 8).
+    C
+        The feed-forward LQR's ``c_k`` (N, 8), whose ``R`` weighs ``u_k + c_k``; None otherwise.
+    W
+        The rate-penalised LQR's ``W(t_k)`` (N, 8, 8): the running cost adds ``w_k' W_k w_k``,
+        ``w_k = (u_k - u_{k-1}) / tau``, ``u_{-1}`` = :attr:`u_start`; None otherwise.
+    u_start
+        ``u_{-1}`` (8,) (zero from rest).
     """
 
     t: Array
@@ -93,6 +100,9 @@ class TrackingCost:
     Q: Array
     R: Array
     S: Array
+    C: Array | None = None
+    W: Array | None = None
+    u_start: Array | None = None
 
     @property
     def step(self) -> float:
@@ -124,9 +134,17 @@ class TrackingCost:
 
     @classmethod
     def for_run(
-        cls, trace: Any, weights: Weights, fk: ArrayLike, disturbance: BaseDrift | None = None
+        cls,
+        trace: Any,
+        weights: Weights,
+        fk: ArrayLike,
+        disturbance: BaseDrift | None = None,
+        trajectory: Any = None,
+        modelled: Any = None,
     ) -> TrackingCost:
-        """:meth:`from_trace` with the tool poses ``fk = FK(q_k)`` (N+1, 8) already computed."""
+        """:meth:`from_trace` with the tool poses ``fk = FK(q_k)`` (N+1, 8) already computed;
+        ``trajectory`` and ``modelled`` (the modelled disturbance) give the feed-forward LQR's
+        ``c_k`` (:func:`cost`)."""
         t = np.asarray(trace.t, dtype=np.float64)
         if t.ndim != 1 or t.size < 2:
             raise InputError(f"trace: t must be a vector of >= 2 times, got shape {t.shape}")
@@ -134,16 +152,37 @@ class TrackingCost:
         M = task_maps(trace.h_d, h_base)
         h = np.asarray(fk) if h_base is None else dq.mul(h_base, fk)
         signs = sign.continuous(h, np.asarray(trace.h, dtype=np.float64))
-        return cls.build(t, weights, M * signs[:, None, None])
+        start = (getattr(trace, "meta", None) or {}).get("u_start")
+        return cls.build(t, weights, M * signs[:, None, None], trajectory, modelled, start)
 
     @classmethod
-    def build(cls, t: ArrayLike, weights: Weights, M: ArrayLike) -> TrackingCost:
-        """From the grid ``t`` (N+1,), the weights and the maps ``M`` (N+1, 8, 8)."""
+    def build(
+        cls,
+        t: ArrayLike,
+        weights: Weights,
+        M: ArrayLike,
+        trajectory: Any = None,
+        modelled: Any = None,
+        u_start: ArrayLike | None = None,
+    ) -> TrackingCost:
+        """From the grid ``t`` (N+1,), the weights and the maps ``M`` (N+1, 8, 8) (and, for the
+        feed-forward LQR, the reference: :func:`cost`)."""
         tt = np.asarray(t, dtype=np.float64)
         MM = np.asarray(M, dtype=np.float64)
         if MM.shape != (tt.size, 8, 8):
             raise InputError(f"M: expected shape ({tt.size}, 8, 8), got {MM.shape}")
-        return cls(tt, MM, weights.q.at(tt[:-1]), weights.r.at(tt[:-1]), weights.S)
+        C = W = start = None
+        if weights.feedforward:
+            if trajectory is None:
+                raise InputError.about("trajectory", "the feed-forward LQR's cost needs it")
+            from dqlqr.planner.dynamics import error_dynamics_on
+
+            h_d, dh_d = trajectory.sample(tt[:-1])
+            C = error_dynamics_on(tt[:-1], h_d, dh_d, modelled)[1]
+        if weights.rate is not None:
+            W = weights.rate.at(tt[:-1])
+            start = np.zeros(8) if u_start is None else np.asarray(u_start, dtype=np.float64)
+        return cls(tt, MM, weights.q.at(tt[:-1]), weights.r.at(tt[:-1]), weights.S, C, W, start)
 
     def realised(self, J: ArrayLike, qdot: ArrayLike) -> Array:
         """``u_k = -N_k qdot_k = -M_k J_k qdot_k`` (K, 8) from the FK Jacobians ``J`` (K, 8, nv)
@@ -155,9 +194,14 @@ class TrackingCost:
         """``J`` of the errors ``e`` (N+1, 8) and realised velocities ``u`` (N+1 or N, 8)."""
         n = self.n_steps
         ee, uu = np.asarray(e, dtype=np.float64), np.asarray(u, dtype=np.float64)[:n]
+        vv = uu if self.C is None else uu + self.C  # the feed-forward LQR: R on u + c
         running = np.einsum("ki,kij,kj->", ee[:n], self.Q, ee[:n]) + np.einsum(
-            "ki,kij,kj->", uu, self.R, uu
+            "ki,kij,kj->", vv, self.R, vv
         )
+        if self.W is not None:  # the rate-penalised LQR: w' W w, w = du/dt
+            before = np.zeros(8) if self.u_start is None else self.u_start
+            w = np.diff(uu, axis=0, prepend=before[None]) / self.step
+            running += np.einsum("ki,kij,kj->", w, self.W, w)
         return float(self.step * running + ee[n] @ self.S @ ee[n])
 
     def rollout(self, robot: Robot, q: ArrayLike, qdot: ArrayLike) -> float:
@@ -227,8 +271,8 @@ def cost(
 
     The family's terms: with ``weights.feedforward`` the running term is
     ``(u_k + c_k)' R_k (u_k + c_k)``; with ``weights.rate`` it adds ``w_k' W_k w_k``,
-    ``w_k = (u_k - u_{k-1}) / tau`` of the controller's command (the rate law's state; ``u_{-1}``
-    zero or ``meta["u_start"]``).
+    ``w_k = (u_k - u_{k-1}) / tau`` of the same realised ``u`` (``u_{-1}`` zero or
+    ``meta["u_start"]``), as :class:`TrackingCost` and the nonlinear problem have it.
     """
     t = np.asarray(trace.t, dtype=np.float64)
     if t.ndim != 1 or t.size < 2:
@@ -239,6 +283,7 @@ def cost(
     if weights.feedforward and trajectory is None:
         raise InputError.about("trajectory", "the feed-forward LQR's cost needs the reference")
     running = 0.0
+    prev: Array | None = None
     # a chunk of steps at a time: the memory stays bounded, not proportional to the horizon
     for sl in chunks(n):
         tt = t[sl]
@@ -252,6 +297,7 @@ def cost(
             M = task_maps(trace.h_d[sl], _base_poses(disturbance, tt))
             u = np.einsum("kij,kj->ki", M, Jq)
         e = np.asarray(trace.e[sl], dtype=np.float64)
+        ur = u  # the realised velocity, whose rate the rate-penalised LQR's W weighs
         if weights.feedforward:
             from dqlqr.planner.dynamics import error_dynamics_on
 
@@ -259,11 +305,11 @@ def cost(
             u = u + error_dynamics_on(tt, h_d, dh_d, modelled)[1]
         running += float(np.sum(weights.q.quadratic(tt, e)) + np.sum(weights.r.quadratic(tt, u)))
         if weights.rate is not None:
-            cmd = np.asarray(trace.u, dtype=np.float64)
-            start = (getattr(trace, "meta", None) or {}).get("u_start")
-            before = np.zeros(8) if start is None else np.asarray(start, dtype=np.float64)
-            prev = cmd[sl.start - 1] if sl.start > 0 else before
-            w = np.diff(cmd[sl], axis=0, prepend=prev[None]) / tau
+            if prev is None:
+                start = (getattr(trace, "meta", None) or {}).get("u_start")
+                prev = np.zeros(8) if start is None else np.asarray(start, dtype=np.float64)
+            w = np.diff(ur, axis=0, prepend=prev[None]) / tau
             running += float(np.sum(weights.rate.quadratic(tt, w)))
+            prev = ur[-1]
     e_n = np.asarray(trace.e[n], dtype=np.float64)
     return float((t[1] - t[0]) * running + e_n @ weights.S @ e_n)

@@ -42,6 +42,13 @@ and the derivatives are analytic:
 - the dynamics: ``F_x = I``, ``F_u = tau I`` (arms whose joints each have one coordinate,
   ``nq == nv``: revolute and prismatic; ``integrate`` is then ``q + tau qdot``).
 
+**The LQR family's costs** (:class:`FamilyRunningModel`). The feed-forward LQR's ``R`` weighs
+``u_k + c_k``: its residual is ``sqrt(2 tau) R_k^(1/2) (u_k + c_k)``, the same derivatives. The
+rate-penalised LQR's adds ``sqrt(2 tau) W_k^(1/2) (u_k - u_{k-1}) / tau``: the state becomes
+``x = [q; u_prev]`` (``u_prev`` the previous node's realised ``u``, ``u_{-1}`` at the start),
+``x_{k+1} = [q_k + tau qdot_k; u_k]``, so ``F_x = [[I, 0], [-M dJ/dt, 0]]`` and
+``F_u = [[tau I], [-M J]]``; the terminal node ignores ``u_prev`` (``S_z = diag(S, 0)``).
+
 This module imports :mod:`crocoddyl` (the ``dqlqr[optimal]`` extra); :mod:`dqlqr.optimality`
 imports it only when it is used.
 """
@@ -167,28 +174,114 @@ class RunningModel(crocoddyl.ActionModelAbstract):
         return data
 
 
+class FamilyRunningModel(RunningModel):
+    """:class:`RunningModel` with the LQR family's terms (module docstring): ``offset`` is
+    ``sqrt(2 tau) R_k^(1/2) c_k`` (8,) or None, ``Ww`` is ``sqrt(2 tau) W_k^(1/2) / tau`` (8, 8)
+    or None (then the state is ``q`` alone, as :class:`RunningModel`'s)."""
+
+    def __init__(
+        self,
+        kinematics: Kinematics,
+        M: Array,
+        Wq: Array,
+        Wr: Array,
+        step: float,
+        eps: float,
+        offset: Array | None,
+        Ww: Array | None,
+    ) -> None:
+        nv = kinematics.robot.nv
+        extra = 0 if Ww is None else 8
+        n_r = 16 + nv + extra
+        crocoddyl.ActionModelAbstract.__init__(self, crocoddyl.StateVector(nv + extra), nv, n_r)
+        self.kin, self.step, self.nv = kinematics, float(step), nv
+        self.M = M
+        self.A = Wq @ M
+        self.a = Wq[:, 0].copy()
+        self.B = Wr @ M
+        self.bc = np.zeros(8) if offset is None else np.asarray(offset, dtype=np.float64)
+        self.Ww = Ww
+        self.w = float(np.sqrt(2.0 * step * eps))
+        self.Ieps = self.w**2 * np.eye(nv)
+
+    def calc(self, data: Any, x: Array, u: Array) -> None:
+        nv = self.nv
+        q = x[:nv]
+        h, J = self.kin.robot.pose_and_jacobian(q)
+        Ju = J @ u
+        parts = [self.a - self.A @ h, self.bc - self.B @ Ju, self.w * u]
+        xnext = q + self.step * u
+        if self.Ww is not None:
+            uk = -self.M @ Ju
+            parts.append(self.Ww @ (uk - x[nv:]))
+            xnext = np.concatenate((xnext, uk))
+        r = np.concatenate(parts)
+        data.xnext = xnext
+        data.r = r
+        data.cost = 0.5 * float(r @ r)
+
+    def calcDiff(self, data: Any, x: Array, u: Array) -> None:
+        nv, nx = self.nv, self.state.nx
+        q = x[:nv]
+        h, J, dJ = self.kin.pose_jacobian_rate(q, u)
+        Ju = J @ u
+        rows = [self.a - self.A @ h, self.bc - self.B @ Ju, self.w * u]
+        Rx = np.zeros((self.nr, nx))
+        Ru = np.zeros((self.nr, nv))
+        Rx[:8, :nv] = -self.A @ J
+        Rx[8:16, :nv] = -self.B @ dJ
+        Ru[8:16] = -self.B @ J
+        Ru[16 : 16 + nv] = self.w * np.eye(nv)
+        Fx = np.zeros((nx, nx))
+        Fx[:nv, :nv] = np.eye(nv)
+        Fu = np.zeros((nx, nv))
+        Fu[:nv] = self.step * np.eye(nv)
+        if self.Ww is not None:
+            MJ, MdJ = self.M @ J, self.M @ dJ
+            rows.append(self.Ww @ (-MJ @ u - x[nv:]))
+            Rx[16 + nv :, :nv] = -self.Ww @ MdJ
+            Rx[16 + nv :, nv:] = -self.Ww
+            Ru[16 + nv :] = -self.Ww @ MJ
+            Fx[nv:, :nv] = -MdJ
+            Fu[nv:] = -MJ
+        r = np.concatenate(rows)
+        data.Lx = Rx.T @ r
+        data.Lu = Ru.T @ r
+        data.Lxx = Rx.T @ Rx
+        data.Lxu = Rx.T @ Ru
+        data.Luu = Ru.T @ Ru
+        data.Fx = Fx
+        data.Fu = Fu
+
+    def createData(self) -> Any:
+        return crocoddyl.ActionModelAbstract.createData(self)
+
+
 class TerminalModel(crocoddyl.ActionModelAbstract):
     r"""The terminal node: ``l_N = e_N' S e_N = (1/2) ||r_N||^2``, ``r_N = Ws e_N``, no control.
 
     ``Ws = sqrt(2) S^(1/2)``; the other parameters as for :class:`RunningModel`.
     """
 
-    def __init__(self, kinematics: Kinematics, M: Array, Ws: Array) -> None:
+    def __init__(self, kinematics: Kinematics, M: Array, Ws: Array, extra: int = 0) -> None:
         nv = kinematics.robot.nv
-        crocoddyl.ActionModelAbstract.__init__(self, crocoddyl.StateVector(nv), 0, 8)
+        crocoddyl.ActionModelAbstract.__init__(self, crocoddyl.StateVector(nv + extra), 0, 8)
         self.kin = kinematics
         self.A = Ws @ M
         self.a = Ws[:, 0].copy()
+        self.nv, self.extra = nv, extra  # extra: the rate law's u_prev, free at the end
 
     def calc(self, data: Any, x: Array, u: Array | None = None) -> None:
-        r = self.a - self.A @ self.kin.robot.pose(x)
+        r = self.a - self.A @ self.kin.robot.pose(x[: self.nv] if self.extra else x)
         data.r = r
         data.cost = 0.5 * float(r @ r)
 
     def calcDiff(self, data: Any, x: Array, u: Array | None = None) -> None:
-        h, J = self.kin.robot.pose_and_jacobian(x)
+        h, J = self.kin.robot.pose_and_jacobian(x[: self.nv] if self.extra else x)
         r = self.a - self.A @ h
         Rx = -self.A @ J
+        if self.extra:
+            Rx = np.concatenate((Rx, np.zeros((8, self.extra))), axis=1)
         data.Lx = Rx.T @ r
         data.Lxx = Rx.T @ Rx
 
@@ -211,6 +304,21 @@ def problem(
     kin = Kinematics(robot)
     Wq = np.sqrt(2.0 * tau) * _sqrtm_psd(tracking.Q)
     Wr = np.sqrt(2.0 * tau) * _sqrtm_psd(tracking.R)
-    running = [RunningModel(kin, tracking.M[k], Wq[k], Wr[k], tau, eps) for k in range(n)]
-    terminal = TerminalModel(kin, tracking.M[n], np.sqrt(2.0) * _sqrtm_psd(tracking.S))
-    return crocoddyl.ShootingProblem(robot.check_q(q0, "q0"), running, terminal)
+    Ws = np.sqrt(2.0) * _sqrtm_psd(tracking.S)
+    x0 = robot.check_q(q0, "q0")
+    if tracking.C is None and tracking.W is None:  # the paper's cost
+        running = [RunningModel(kin, tracking.M[k], Wq[k], Wr[k], tau, eps) for k in range(n)]
+        terminal = TerminalModel(kin, tracking.M[n], Ws)
+        return crocoddyl.ShootingProblem(x0, running, terminal)
+    offsets = None if tracking.C is None else (Wr @ tracking.C[..., None])[..., 0]
+    Ww = None if tracking.W is None else np.sqrt(2.0 * tau) * _sqrtm_psd(tracking.W) / tau
+    running = []
+    for k in range(n):
+        off = None if offsets is None else offsets[k]
+        ww = None if Ww is None else Ww[k]
+        running.append(FamilyRunningModel(kin, tracking.M[k], Wq[k], Wr[k], tau, eps, off, ww))
+    extra = 0 if Ww is None else 8
+    if extra:
+        start = np.zeros(8) if tracking.u_start is None else tracking.u_start
+        x0 = np.concatenate((x0, start))
+    return crocoddyl.ShootingProblem(x0, running, TerminalModel(kin, tracking.M[n], Ws, extra))

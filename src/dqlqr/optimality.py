@@ -241,7 +241,10 @@ def optimality(
     sim_progress = None if progress is None else (lambda k, n: progress("simulate", k, n))
     trace = scenario.simulate(controller, progress=sim_progress)
     fk, J = kinematics(robot, trace.q)
-    tracking = TrackingCost.for_run(trace, scenario.weights, fk, scenario.disturbance)
+    tracking = TrackingCost.for_run(
+        trace, scenario.weights, fk, scenario.disturbance, scenario.trajectory,
+        scenario.modelled_disturbance,
+    )  # fmt: skip
     run_realised = _as_trace(trace, tracking, fk, J, trace.q, trace.qdot, scenario)
     run_realised.meta["controller"] = trace.meta["controller"]
     run_cost = tracking.total(trace.e, run_realised.u)
@@ -257,10 +260,16 @@ def optimality(
         us = [np.zeros(robot.nv)] * n
     else:
         xs, us = list(trace.q), list(trace.qdot[:n])
+    if tracking.W is not None:  # the rate law's state [q; u_prev]: the realised u before
+        before = np.zeros(8) if tracking.u_start is None else tracking.u_start
+        prev = np.vstack((before, run_realised.u[:n])) if not cold else np.zeros((n + 1, 8))
+        if cold:
+            prev[0] = before
+        xs = [np.concatenate((x, p)) for x, p in zip(xs, prev, strict=True)]
     start = time.perf_counter()
     converged = bool(solver.solve(xs, us, max_iterations, not cold))
     seconds = time.perf_counter() - start
-    q_opt = np.array(solver.xs)
+    q_opt = np.array(solver.xs)[:, : robot.nq]
     qdot_opt = np.vstack([np.array(solver.us), np.zeros((1, robot.nv))])
     fk_o, J_o = kinematics(robot, q_opt)
     optimum = _as_trace(trace, tracking, fk_o, J_o, q_opt, qdot_opt, scenario)

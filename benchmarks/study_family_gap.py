@@ -12,9 +12,8 @@ from __future__ import annotations
 
 import time
 
-from common import machine, pin_blas
-
 import dqlqr
+from common import machine, pin_blas
 from dqlqr.optimality import optimality
 
 MEMBERS = (

@@ -479,9 +479,10 @@ class Schedule:
         """
         meta = json.dumps(self.meta, sort_keys=True)
         arrays: dict[str, Any] = {"t": self.t, "P": self.P, "xi": self.xi, "Rinv": self.Rinv}
+        arrays["meta"] = np.array(meta)  # the order of the files in the archive, as before
         if self.offset is not None:
             arrays["offset"] = self.offset
-        return atomic_write(path, lambda f: np.savez(f, meta=np.array(meta), **arrays))
+        return atomic_write(path, lambda f: np.savez(f, **arrays))
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Schedule:

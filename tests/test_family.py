@@ -557,3 +557,20 @@ def test_optimality_with_the_members_cost(tmp_path):
         for name in ("Lxx", "Lxu", "Luu"):
             ours, theirs = getattr(d, name), getattr(dn, name)
             assert np.max(np.abs(ours - theirs)) <= 1e-6 * np.max(np.abs(theirs)), name
+
+
+def test_feedforward_law_between_the_knots(tmp_path):
+    """The feed-forward LQR's schedule played on another grid of its horizon (its spline): at
+    the knots the law is the schedule's, ``f = c``, and a 10 ms plan played at 1 ms runs as
+    the 1 ms plan within 1e-3 of its Err."""
+    scn = dqlqr.load_scenario(_write(tmp_path, "", "feedforward = true"))
+    ctrl = scn.controller()
+    s = ctrl.schedule
+    for k in (0, 17, 300):
+        G, f = ctrl.law_at(k * TAU, None, None)
+        assert np.allclose(G, s.gains(slice(k, k + 1))[0], rtol=1e-12, atol=1e-12)
+        assert np.allclose(f, s.feedforward[k], rtol=1e-12, atol=1e-12)
+    coarse = scn.with_overrides(step=0.01)
+    played = scn.simulate(controller=scn.lqr_controller(coarse.plan()))
+    fine = scn.simulate()
+    assert played.meta["metrics"]["error"] == pytest.approx(fine.meta["metrics"]["error"], rel=1e-3)

@@ -87,6 +87,14 @@ class ScheduleSpline:
         self._spline: Hermite | None = None
         self._law_spline: Hermite | None = None
         self._gidx, self._nG = PACK, 36
+        # the feed-forward LQR: planned with c = 0 (xi = 0 throughout), its law adds c(t)
+        self._ff = weights.feedforward and weights.rate is None
+
+    def _c_at(self, t: Array) -> Array:
+        """``c(t)`` (c, 8) of Eq. (5) with the modelled disturbance at the loop times ``t``: the
+        feed-forward LQR's ``f``."""
+        h_d, dh_d = self.trajectory.sample(t)
+        return error_dynamics_on(t, h_d, dh_d, self.disturbance)[1]
 
     def _knots(self) -> tuple[Array, Array]:
         """``Y = [P upper (36), xi (8)]`` at the knots and its slopes, Eq. (13)'s right-hand
@@ -100,6 +108,8 @@ class ScheduleSpline:
             t = s.t[sl] + self.offset
             h_d, dh_d = self.trajectory.sample(t)
             A, c = error_dynamics_on(t, h_d, dh_d, self.disturbance)
+            if self._ff:
+                c = np.zeros_like(c)
             P = s.P_upper[sl][:, PACK]
             dP, dxi = riccati_rhs(P, s.xi[sl], A, c, self.weights.q.at(t), s.Rinv[sl])
             dy[sl, :36] = dP[:, IU0, IU1]
@@ -148,10 +158,14 @@ class ScheduleSpline:
         law = self._law()
         if law is not None:
             y = law.at(tt)
-            return y[:, self._gidx], np.ascontiguousarray(y[:, self._nG :])
-        P, xi = self.at(tt)
-        rinv = self._rinv_at(tt)
-        return rinv @ P, (rinv @ xi[..., None])[..., 0]
+            G, f = y[:, self._gidx], np.ascontiguousarray(y[:, self._nG :])
+        else:
+            P, xi = self.at(tt)
+            rinv = self._rinv_at(tt)
+            G, f = rinv @ P, (rinv @ xi[..., None])[..., 0]
+        if self._ff:  # the feed-forward LQR: -u = R^-1 P e + c
+            f = f + self._c_at(tt)
+        return G, f
 
     def law_at_one(self, t: float) -> tuple[Array, Array]:
         """:meth:`law_at` at one time, for a real-time loop: ``G (8, 8)``, ``f (8,)``; with a
@@ -159,10 +173,14 @@ class ScheduleSpline:
         law = self._law_spline if self._law_spline is not None else self._law()
         if law is not None:
             y = law.value(t)
-            return y[self._gidx], y[self._nG :]
-        y = self._hermite().value(t)
-        rinv = self._rinv_at(np.array([t]))[0]
-        return rinv.dot(y[PACK]), rinv.dot(y[36:])
+            G, f = y[self._gidx], y[self._nG :]
+        else:
+            y = self._hermite().value(t)
+            rinv = self._rinv_at(np.array([t]))[0]
+            G, f = rinv.dot(y[PACK]), rinv.dot(y[36:])
+        if self._ff:  # the feed-forward LQR: -u = R^-1 P e + c
+            f = f + self._c_at(np.array([t]))[0]
+        return G, f
 
     def _rinv_at(self, t: Array) -> Array:
         if self._rinv is not None:

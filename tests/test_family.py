@@ -471,6 +471,12 @@ def test_live_cycle_plays_the_rate_law_as_the_offline_loop(tmp_path):
     u_before = -step.N @ qdot
     G, U, f = ctrl.schedule.rate_law(slice(0, 1), TAU)
     assert np.allclose(-step.b, -(G[0] @ step.e + U[0] @ u_before + f[0]), atol=1e-12)
+    # between the grid points: the law linear in t, exact at them
+    GF, f_mid = ctrl.law_at(2.5 * TAU, None, None)
+    G, U, f = ctrl.schedule.rate_law(slice(2, 4), TAU)
+    assert np.allclose(GF[:, :8], 0.5 * (G[0] + G[1]), atol=1e-14)
+    assert np.allclose(GF[:, 16:], 0.5 * (U[0] + U[1]), atol=1e-14)
+    assert np.allclose(f_mid, 0.5 * (f[0] + f[1]), atol=1e-14)
 
 
 def test_run_cost_has_the_members_terms(tmp_path):

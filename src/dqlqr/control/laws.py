@@ -299,9 +299,9 @@ class LQRController(Controller):
     def law_at(self, t: float, h_d: Array, dh_d: Array) -> tuple[Array, Array]:
         """``(R^-1 P(t), R^-1 xi(t))`` from the spline (module :mod:`dqlqr.planner.spline`).
 
-        The rate law's: ``([G 0 U] (8, 24), f)`` at the grid point nearest ``t``
-        (:meth:`dqlqr.planner.Schedule.rate_law` at the schedule's step), so that
-        ``-u = G e + U u_prev + f``.
+        The rate law's: ``([G 0 U] (8, 24), f)``, :meth:`dqlqr.planner.Schedule.rate_law` at
+        the schedule's step, linear in ``t`` between the two grid points around it (exact at
+        them), so that ``-u = G e + U u_prev + f``.
 
         Raises
         ------
@@ -310,8 +310,14 @@ class LQRController(Controller):
         """
         s = self.schedule
         if s.rate:
-            k = s.index(min(max(t, 0.0), s.horizon))
-            G, U, f = s.rate_law(slice(k, k + 1), s.step)
+            x = min(max(t, 0.0), s.horizon) / s.step
+            k = min(int(x), s.n_steps - 1)
+            a = min(max(x - k, 0.0), 1.0)
+            G, U, f = s.rate_law(slice(k, k + 2), s.step)
+            if a == 0.0:
+                G, U, f = G[:1], U[:1], f[:1]
+            else:
+                G, U, f = ((1.0 - a) * m[:1] + a * m[1:] for m in (G, U, f))
             return np.concatenate((G[0], np.zeros((8, 8)), U[0]), axis=1), f[0]
         if self.spline is None:
             raise ScheduleError(

@@ -18,7 +18,9 @@ is ``n``, resp. ``(p - c) / ||p - c||``; times the point's translational Jacobia
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -29,14 +31,29 @@ from dqlqr.errors import InputError
 Array = NDArray[np.float64]
 
 #: Obstacle kinds, as the scenario's ``[[obstacles]] kind`` names them.
-KINDS: tuple[str, ...] = ("plane", "sphere")
+KINDS: tuple[str, ...] = ("plane", "sphere", "box", "capsule", "cylinder", "mesh")
 
 #: The keys of one ``[[obstacles]]`` table, for every kind, and those of each kind.
 COMMON_KEYS: tuple[str, ...] = ("name", "kind", "margin", "gain", "frames", "radii", "avoid")
 KIND_KEYS: dict[str, tuple[str, ...]] = {
     "plane": ("point", "normal"),
     "sphere": ("center", "radius"),
+    "box": ("center", "size", "orientation", "arm"),
+    "capsule": ("center", "axis", "radius", "length", "arm"),
+    "cylinder": ("center", "axis", "radius", "length", "arm"),
+    "mesh": ("path", "center", "orientation", "scale", "arm"),
 }
+#: The keys each kind needs (the others have defaults).
+REQUIRED_KEYS: dict[str, tuple[str, ...]] = {
+    "plane": ("point", "normal"),
+    "sphere": ("center", "radius"),
+    "box": ("center", "size"),
+    "capsule": ("center", "axis", "radius", "length"),
+    "cylinder": ("center", "axis", "radius", "length"),
+    "mesh": ("path",),
+}
+#: What a shape obstacle keeps away from: the arm's collision model or spheres on frames.
+ARMS: tuple[str, ...] = ("collision", "frames")
 
 #: The vector-field gain eta (1/s) when none is given: DQ Robotics' examples use 10 at 1 ms.
 DEFAULT_GAIN = 10.0
@@ -124,6 +141,14 @@ class Obstacle:
     def _shape(self) -> dict[str, Any]:
         raise NotImplementedError
 
+    def closest(self, robot: Any, q: ArrayLike) -> tuple[float, str]:
+        """The smallest distance at ``q`` (m) between the obstacle and what keeps away from
+        it, and where (a frame, or a pair ``"link_a/link_b"``)."""
+        frames = self.frames or (robot.frame,)
+        d = self.distance(frame_points(robot, q, frames), self.radii or (0.0,) * len(frames))
+        i = int(np.argmin(d))
+        return float(d[i]), frames[i]
+
     def with_frames(self, frames: tuple[str, ...], radii: tuple[float, ...]) -> Obstacle:
         """A copy on other arm spheres (the scenario resolves the default tool frame)."""
         from dataclasses import replace
@@ -194,11 +219,325 @@ class Sphere(Obstacle):
 
 
 def obstacle(kind: str, **fields: Any) -> Obstacle:
-    """An obstacle of ``kind`` (``"plane"`` or ``"sphere"``) from its fields."""
-    classes: dict[str, type[Obstacle]] = {"plane": Plane, "sphere": Sphere}
+    """An obstacle of ``kind`` (one of :data:`KINDS`) from its fields."""
+    classes: dict[str, type[Obstacle]] = {
+        "plane": Plane,
+        "sphere": Sphere,
+        "box": Box,
+        "capsule": Capsule,
+        "cylinder": Cylinder,
+        "mesh": Mesh,
+    }
     if kind not in classes:
-        raise InputError.about("kind", f'expected "plane" or "sphere", got {kind!r}')
+        raise InputError.about("kind", f"expected one of {', '.join(KINDS)}, got {kind!r}")
     return classes[kind](**fields)
+
+
+def rotation(orientation: ArrayLike | None, key: str = "orientation") -> Array:
+    """The rotation matrix of a quaternion ``[w, x, y, z]`` (normalised here) or of roll,
+    pitch, yaw ``[r, p, y]`` (rad, ``R = Rz(y) Ry(p) Rx(r)``); the identity for None."""
+    if orientation is None:
+        return np.eye(3)
+    v = np.array(orientation, dtype=np.float64).reshape(-1)
+    if not np.all(np.isfinite(v)) or v.shape not in ((3,), (4,)):
+        raise InputError.about(
+            key,
+            f"expected a quaternion [w, x, y, z] or roll, pitch, yaw [r, p, y], got {v.tolist()}",
+        )
+    import pinocchio as pin
+
+    if v.shape == (3,):
+        return np.array(pin.rpy.rpyToMatrix(*v.tolist()))
+    n = float(np.linalg.norm(v))
+    if not n > 1e-12:
+        raise InputError.about(key, f"expected a nonzero quaternion, got {v.tolist()}")
+    w, x, y, z = (v / n).tolist()
+    return np.array(pin.Quaternion(w, x, y, z).toRotationMatrix())
+
+
+def z_to(axis: Array) -> Array:
+    """A rotation matrix taking the z axis onto the unit vector ``axis``."""
+    z = np.array([0.0, 0.0, 1.0])
+    v, c = np.cross(z, axis), float(z @ axis)
+    if c < -1.0 + 1e-12:  # opposite: a half turn about x
+        return np.diag([1.0, -1.0, -1.0])
+    K = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    return np.eye(3) + K + K @ K / (1.0 + c)
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Geometric(Obstacle):
+    """An obstacle whose distances coal computes between convex geometries
+    (:mod:`dqlqr.constraints.collision`): the arm's self-collision, and the shapes.
+
+    Attributes
+    ----------
+    detection
+        The distance (m, ``>= margin``) under which a pair gets its row and coal's distance;
+        beyond it the broad phase's bound stands for it.
+    arm_model
+        The arm's :class:`~dqlqr.constraints.collision.ArmGeometry` (shared by every obstacle
+        of a scenario), or None: made from the robot when needed.
+    """
+
+    detection: float = 0.05
+    arm_model: Any = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not (np.isfinite(self.detection) and self.detection >= self.margin):
+            raise InputError.about(
+                "detection",
+                f"expected a distance >= the margin {self.margin:g} m, got {self.detection!r}",
+                value=self.detection,
+            )
+
+    @property
+    def needs_arm(self) -> bool:
+        """Whether its pairs are with the arm's collision model."""
+        return True
+
+    def geometry_pairs(self, robot: Any, arm: Any) -> list[tuple[Any, Any, str, float]]:
+        """Per pair ``((key, (name, joint, placement, coal geometry)) x 2, label, radius)``:
+        the geometries of :class:`~dqlqr.constraints.collision.GeometryRows` (a key names a
+        geometry shared by several pairs)."""
+        raise NotImplementedError
+
+    def closest(self, robot: Any, q: ArrayLike) -> tuple[float, str]:
+        from dqlqr.constraints.collision import GeometryRows
+
+        rows = GeometryRows(robot, (self,), [0])
+        d = rows.distances(np.asarray(q, dtype=np.float64), exact=True)
+        if not d:
+            return math.inf, ""
+        i = int(np.argmin(d))
+        return d[i], rows.pairs[i][1]
+
+    def surface_distance(self, points: ArrayLike) -> Array:
+        """coal's distance from the shape to world points (spheres of radius 0)."""
+        import coal
+
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        g, T = self.shape()
+        req, dot = coal.DistanceRequest(), coal.Sphere(0.0)
+        out = []
+        for x in p:
+            res = coal.DistanceResult()
+            out.append(coal.distance(g, T, dot, coal.Transform3s(np.eye(3), x), req, res))
+        return np.array(out).reshape(np.shape(points)[:-1])
+
+    def shape(self) -> tuple[Any, Any]:
+        """The coal geometry and its placement in the world (``coal.Transform3s``)."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class SelfCollision(Geometric):
+    """The arm's own links as obstacles of each other (``[collisions]``): the pairs of
+    :class:`~dqlqr.constraints.collision.ArmGeometry`, ``srdf`` the file its disabled pairs
+    come from (None: example-robot-data's for a built-in, else the no-SRDF rule)."""
+
+    kind: ClassVar[str] = "self"
+    srdf: str | None = None
+
+    def geometry_pairs(self, robot: Any, arm: Any) -> list[tuple[Any, Any, str, float]]:
+        obj = arm.objects
+        return [
+            (
+                (("arm", a), obj[a][0:1] + obj[a][2:]),
+                (("arm", b), obj[b][0:1] + obj[b][2:]),
+                arm.label(a, b),
+                0.0,
+            )
+            for a, b in arm.pairs
+        ]
+
+    def _shape(self) -> dict[str, Any]:
+        arm = self.arm_model
+        return {
+            "detection": self.detection,
+            "srdf": None if arm is None or arm.srdf is None else str(arm.srdf),
+            "n_pairs": None if arm is None else len(arm.pairs),
+        }
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Shape(Geometric):
+    """A convex shape in the world, placed by ``center`` and ``orientation`` (a quaternion
+    ``[w, x, y, z]`` or roll, pitch, yaw), kept against the arm's collision model (``arm =
+    "collision"``) or against the spheres of ``frames``/``radii`` (``arm = "frames"``)."""
+
+    center: Array = field(default_factory=lambda: np.zeros(3))
+    orientation: Any = None
+    arm: str = "frames"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        object.__setattr__(self, "center", _vector3(self.center, "center"))
+        if self.arm not in ARMS:
+            raise InputError.about("arm", f'expected "collision" or "frames", got {self.arm!r}')
+        object.__setattr__(self, "_rotation", rotation(self.orientation))
+
+    @property
+    def needs_arm(self) -> bool:
+        return self.arm == "collision"
+
+    def shape(self) -> tuple[Any, Any]:
+        import coal
+
+        return self.geometry(), coal.Transform3s(self.rotation_matrix, self.center)
+
+    @property
+    def rotation_matrix(self) -> Array:
+        return self._rotation  # type: ignore[attr-defined,no-any-return]
+
+    def geometry(self) -> Any:
+        """The coal geometry in the shape's own frame."""
+        raise NotImplementedError
+
+    def geometry_pairs(self, robot: Any, arm: Any) -> list[tuple[Any, Any, str, float]]:
+        import coal
+        import pinocchio as pin
+
+        me = (
+            ("obstacle", self.name),
+            (self.name, 0, pin.SE3(self.rotation_matrix, self.center), self.geometry()),
+        )
+        if self.arm == "collision":
+            return [
+                (me, (("arm", g), (o[0], o[2], o[3], o[4])), o[1], 0.0)
+                for g, o in enumerate(arm.objects)
+            ]
+        model = robot.model
+        out = []
+        for f, r in zip(self.frames or (robot.frame,), self.radii or (0.0,), strict=True):
+            frame = model.frames[model.getFrameId(f)]
+            sphere = (
+                f"{f} sphere {r:g}",
+                int(frame.parentJoint),
+                pin.SE3(frame.placement),
+                coal.Sphere(r),
+            )
+            out.append((me, (("frame", f, r), sphere), f, r))
+        return out
+
+    def _shape(self) -> dict[str, Any]:
+        return {
+            "center": self.center.tolist(),
+            "rotation": self.rotation_matrix.tolist(),
+            "arm": self.arm,
+            "detection": self.detection,
+            **self._size(),
+        }
+
+    def _size(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Box(Shape):
+    """A box of full side lengths ``size`` (m) about its centre."""
+
+    kind: ClassVar[str] = "box"
+    size: Array = field(default_factory=lambda: np.ones(3))
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        size = _vector3(self.size, "size")
+        if np.any(size <= 0):
+            raise InputError.about("size", f"expected 3 side lengths > 0 (m), got {size.tolist()}")
+        object.__setattr__(self, "size", size)
+
+    def geometry(self) -> Any:
+        import coal
+
+        return coal.Box(*self.size.tolist())
+
+    def _size(self) -> dict[str, Any]:
+        return {"size": self.size.tolist()}
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Capsule(Shape):
+    """A capsule: the segment of ``length`` (m) along ``axis`` through ``center``, swept by a
+    ball of ``radius``."""
+
+    kind: ClassVar[str] = "capsule"
+    axis: Array = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+    radius: float = 0.0
+    length: float = 0.0
+
+    def __post_init__(self) -> None:
+        axis = _vector3(self.axis, "axis")
+        norm = float(np.linalg.norm(axis))
+        if not norm > 1e-12:
+            raise InputError.about("axis", f"expected a nonzero vector, got {axis.tolist()}")
+        object.__setattr__(self, "axis", axis / norm)
+        object.__setattr__(self, "orientation", None)
+        super().__post_init__()
+        object.__setattr__(self, "_rotation", z_to(self.axis))
+        for key in ("radius", "length"):
+            v = getattr(self, key)
+            if not (np.isfinite(v) and v > 0):
+                raise InputError.about(key, f"expected a number > 0 (m), got {v!r}")
+            object.__setattr__(self, key, float(v))
+
+    def geometry(self) -> Any:
+        import coal
+
+        return coal.Capsule(self.radius, self.length)
+
+    def _size(self) -> dict[str, Any]:
+        return {"axis": self.axis.tolist(), "radius": self.radius, "length": self.length}
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Cylinder(Capsule):
+    """A solid cylinder of ``radius`` and ``length`` (m) along ``axis`` about ``center``."""
+
+    kind: ClassVar[str] = "cylinder"
+
+    def geometry(self) -> Any:
+        import coal
+
+        return coal.Cylinder(self.radius, self.length)
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Mesh(Shape):
+    """The convex hull of an STL/OBJ mesh file ``path`` (its coordinates times ``scale``),
+    its origin placed at ``center`` with ``orientation``."""
+
+    kind: ClassVar[str] = "mesh"
+    path: str = ""
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not (np.isfinite(self.scale) and self.scale > 0):
+            raise InputError.about("scale", f"expected a number > 0, got {self.scale!r}")
+        import coal
+
+        p = Path(self.path)
+        if not p.is_file():
+            raise InputError.about("path", f"{p}: no such mesh file", value=str(p))
+        try:
+            bvh = coal.MeshLoader().load(str(p), np.full(3, float(self.scale)))
+            bvh.buildConvexHull(True, "Qt")
+            hull = bvh.convex
+        except (RuntimeError, ValueError) as exc:
+            raise InputError.about(
+                "path", f"{p}: coal cannot load this mesh (STL or OBJ expected): {exc}"
+            ) from None
+        if hull is None or hull.num_points < 4:
+            raise InputError.about("path", f"{p}: the mesh has no volume (fewer than 4 points)")
+        object.__setattr__(self, "_hull", hull)
+
+    def geometry(self) -> Any:
+        return self._hull  # type: ignore[attr-defined]
+
+    def _size(self) -> dict[str, Any]:
+        return {"path": str(self.path), "scale": self.scale}
 
 
 def frame_points(robot: Any, q: ArrayLike, frames: tuple[str, ...]) -> Array:
@@ -215,20 +554,20 @@ def frame_points(robot: Any, q: ArrayLike, frames: tuple[str, ...]) -> Array:
 def check_start(
     robot: Any, q0: ArrayLike, obstacles: tuple[Obstacle, ...] | list[Obstacle]
 ) -> None:
-    """Raise :class:`InputError` (key ``"q0"``, naming the obstacle) if an arm sphere of an
-    avoided obstacle starts closer than its margin."""
+    """Raise :class:`InputError` (key ``"q0"``, naming the obstacle and the closest frame or
+    pair) if an avoided obstacle starts closer than its margin."""
     for obs in obstacles:
         if not obs.avoid:
             continue
-        frames = obs.frames or (robot.frame,)
-        d = obs.distance(frame_points(robot, q0, frames), obs.radii or (0.0,) * len(frames))
-        i = int(np.argmin(d))
-        if d[i] < obs.margin:
+        d, where = obs.closest(robot, q0)
+        if d < obs.margin:
+            what = "pair" if obs.kind == "self" else "frame"
             raise InputError.about(
                 "q0",
-                f"the arm starts {d[i]:.4g} m from obstacle {obs.name!r} (frame "
-                f"{frames[i]!r}), closer than its margin {obs.margin:g} m; start farther "
+                f"the arm starts {d:.4g} m from obstacle {obs.name!r} ({what} "
+                f"{where!r}), closer than its margin {obs.margin:g} m; start farther "
                 "away, or lower the margin",
-                value=float(d[i]),
+                value=float(d),
                 obstacle=obs.name,
+                pair=where,
             )

@@ -32,7 +32,8 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dqlqr.constraints.obstacles import Obstacle, Plane, Sphere
+from dqlqr.constraints.collision import GeometryRows, chain_reach
+from dqlqr.constraints.obstacles import Geometric, Obstacle, Plane, Sphere
 from dqlqr.errors import InputError
 
 Array = NDArray[np.float64]
@@ -190,7 +191,13 @@ class ObstacleRows:
         self.data = self.model.createData()
         self.pairs: list[tuple[int, str, float]] = []
         frames: list[str] = []
+        # the shapes and the arm's own links: coal's pairs (dqlqr.constraints.collision),
+        # after the planes' and spheres' pairs
+        geometric = [i for i, o in enumerate(self.obstacles) if isinstance(o, Geometric)]
+        self.geometry = GeometryRows(robot, self.obstacles, geometric) if geometric else None
         for i, obs in enumerate(self.obstacles):
+            if i in geometric:
+                continue
             fr = obs.frames or (robot.frame,)
             radii = obs.radii or (0.0,) * len(fr)
             for f, r in zip(fr, radii, strict=True):
@@ -238,35 +245,28 @@ class ObstacleRows:
             else:
                 self._curved.append((r, j))
         self._row_frame = [self._frame_of_pair[j] for j, _, _, _ in self.checks]
+        self._n0 = len(self.pairs)  # the planes' and spheres' pairs
+        self._r0 = len(self.checks)  # and their rows
+        if self.geometry is not None:
+            g = self.geometry
+            self.pairs += g.pairs
+            self.avoided = np.concatenate((self.avoided, g.avoided + self._n0))
 
     def _reach(self, frame_id: int) -> list[float]:
-        """Per velocity index, the bound of :attr:`reach` for the origin of ``frame_id``.
-
-        A revolute joint moves the point at ``|axis x (p - o_j)| <= |p - o_j|`` per rad/s, and
-        ``|p - o_j|`` is at most the sum of the placements' lengths from the joint to the point
-        while every joint in between is revolute; a prismatic joint moves it at 1 per m/s. Past
-        any other joint (or a prismatic one, whose length varies) the bound is infinite.
-        """
-        model = self.model
-        frame = model.frames[frame_id]
-        chain = [int(j) for j in model.supports[int(frame.parentJoint)]][1:]
-        out = [0.0] * model.nv
+        """Per velocity index, the bound of :attr:`reach` for the origin of ``frame_id``
+        (:func:`~dqlqr.constraints.collision.chain_reach`)."""
+        frame = self.model.frames[frame_id]
         tail = float(np.linalg.norm(frame.placement.translation))
-        rigid = True  # every joint between this one and the point is revolute
-        for j in reversed(chain):
-            joint = model.joints[j]
-            short = joint.shortname()
-            revolute = joint.nv == 1 and short.startswith("JointModelR")
-            prismatic = joint.nv == 1 and short.startswith("JointModelP")
-            for iv in range(joint.idx_v, joint.idx_v + joint.nv):
-                out[iv] = 1.0 if prismatic else (tail if revolute and rigid else math.inf)
-            rigid = rigid and revolute
-            tail += float(np.linalg.norm(model.jointPlacements[j].translation))
-        return out
+        return chain_reach(self.model, int(frame.parentJoint), tail)
 
     @property
     def n_pairs(self) -> int:
         return len(self.pairs)
+
+    @property
+    def n_rows(self) -> int:
+        """The rows of the avoided pairs."""
+        return self._r0 + (len(self.geometry.checks) if self.geometry is not None else 0)
 
     def labels(self) -> list[dict[str, Any]]:
         """JSON-able, per pair: the obstacle's name, the frame, the radius."""
@@ -302,21 +302,33 @@ class ObstacleRows:
         i = self.pairs[j][0]
         return list(self.obstacles[i].gradient(np.array(p)))
 
-    def distances(self, q: Array) -> list[float]:
+    def distances(self, q: Array, exact: bool = False) -> list[float]:
         """The signed distance of every pair at ``q`` (Pinocchio's forward kinematics, then
-        floats: a few pairs cost less as Python floats than as numpy calls)."""
-        pin, model, data = self._pin, self.model, self.data
-        pin.forwardKinematics(model, data, q)
-        points = [
-            pin.updateFramePlacement(model, data, f).translation.tolist() for f in self.frame_ids
-        ]
-        return self._distances(points)
+        floats: a few pairs cost less as Python floats than as numpy calls). coal's pairs
+        beyond their ``detection`` give the broad phase's lower bound unless ``exact``
+        (:meth:`~dqlqr.constraints.collision.GeometryRows.distances`)."""
+        out: list[float] = []
+        if self._n0:
+            pin, model, data = self._pin, self.model, self.data
+            pin.forwardKinematics(model, data, q)
+            points = [
+                pin.updateFramePlacement(model, data, f).translation.tolist()
+                for f in self.frame_ids
+            ]
+            out = self._distances(points)
+        if self.geometry is not None:
+            out += self.geometry.distances(q, exact)
+        return out
 
     def bounds(self, d: list[float]) -> list[tuple[float, float, float]]:
         """Per avoided row, ``(R / eta, R, d_j - margin)`` at the distances ``d`` of a
         configuration ``q_e`` (``R`` the pair's largest :attr:`reach`): what :meth:`hold_by`
-        tests, made once for a reference the constraint stage keeps."""
-        return [(top / gain, top, d[j] - margin) for j, gain, margin, top in self.checks]
+        tests, made once for a reference the constraint stage keeps; coal's rows give one
+        triple per gain (:meth:`~dqlqr.constraints.collision.GeometryRows.bounds`)."""
+        out = [(top / gain, top, d[j] - margin) for j, gain, margin, top in self.checks]
+        if self.geometry is not None:
+            out += self.geometry.bounds(d[self._n0 :])
+        return out
 
     @staticmethod
     def hold_by(bounds: list[tuple[float, float, float]], speed: float, moved: float) -> bool:
@@ -357,6 +369,14 @@ class ObstacleRows:
         """The exact rows of the avoided pairs at ``q`` written into ``A (r, nv)`` and ``c
         (r,)`` (the constraint stage's buffers: nothing allocated but the distances); returns
         the signed distances of every pair (as :meth:`distances`)."""
+        if self.geometry is None:
+            return self._rows_into(q, A, c)
+        r0 = self._r0
+        d = self._rows_into(q, A[:r0], c[:r0]) if self._n0 else []
+        return d + self.geometry.rows_into(q, A[r0:], c[r0:])
+
+    def _rows_into(self, q: Array, A: Array, c: Array) -> list[float]:
+        """:meth:`rows_into` for the planes and spheres."""
         points, jacobians = self._kinematics(q)
         fp = self._frame_of_pair
         d = self._distances(points)
@@ -377,7 +397,7 @@ class ObstacleRows:
         """``(d, rows)`` at ``q``: the signed distances of every pair, and the exact rows of the
         avoided pairs (None if no obstacle is avoided), with Pinocchio's translational
         Jacobians in the world frame (:meth:`rows_into`, into new arrays)."""
-        r = len(self.checks)
+        r = self.n_rows
         A, c = np.empty((r, self.model.nv)), np.empty(r)
         d = self.rows_into(q, A, c)
         return d, (Rows(A, c) if r else None)

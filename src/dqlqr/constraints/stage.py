@@ -492,7 +492,8 @@ class ConstraintStage:
         if self.obstacles is not None:
             for k in range(q.shape[0]):
                 for i in range(q.shape[1]):
-                    self.distances[k, i] = self.obstacles.distances(q[k, i])
+                    # coal's distances of every pair, beyond detection too: the reports'
+                    self.distances[k, i] = self.obstacles.distances(q[k, i], exact=True)
         for i in range(q.shape[1]):
             for k in np.flatnonzero(flags[i] & SOLVED).tolist():
                 prev = qdot[k - 1, i] if k > 0 else zero
@@ -564,5 +565,27 @@ class ConstraintStage:
             out["pairs"] = self.obstacles.labels()
             for j, obs in enumerate(self.obstacles.obstacles):
                 cols = [n for n, (o, _, _) in enumerate(self.obstacles.pairs) if o == j]
-                out["obstacles"].append({**obs.describe(), "min_distance": float(d[:, cols].min())})
+                low = float(d[:, cols].min()) if cols else math.inf
+                out["obstacles"].append({**obs.describe(), "min_distance": low})
+                if obs.kind == "self":
+                    out["collisions"] = self._self_report(i, j, cols, d)
         return out
+
+    def _self_report(self, i: int, j: int, cols: list[int], d: NDArray[Any]) -> dict[str, Any]:
+        """``meta["constraints"]["collisions"]`` of run ``i``: the self-collision pairs'
+        count, the steps where one of their rows was active, the smallest distance and the
+        pair where it was (``cols``: the pairs' columns of ``d``, obstacle ``j``)."""
+        assert self.obstacles is not None
+        rows = [r for r, n in enumerate(self.obstacles.avoided.tolist()) if n in set(cols)]
+        active = self.obstacle_rows[:-1, i][:, rows].any(axis=1) if rows else np.zeros(0)
+        if not cols:
+            return {"pairs": 0, "active_steps": 0, "min_distance": None, "closest_pair": None}
+        sub = d[:, cols]
+        k, c = np.unravel_index(int(np.argmin(sub)), sub.shape)
+        return {
+            "pairs": len(cols),
+            "active_steps": int(np.count_nonzero(active)),
+            "min_distance": float(sub[k, c]),
+            "closest_pair": self.obstacles.pairs[cols[int(c)]][1],
+            "closest_step": int(k),
+        }

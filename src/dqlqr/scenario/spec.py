@@ -70,7 +70,9 @@ PLANTS: tuple[str, ...] = ("kinematic", "dynamic", "mujoco")
 
 
 #: The keys of an ``[[obstacles]]`` table.
-OBSTACLE_KEYS: tuple[str, ...] = COMMON_KEYS + tuple(k for ks in KIND_KEYS.values() for k in ks)
+OBSTACLE_KEYS: tuple[str, ...] = tuple(
+    dict.fromkeys(COMMON_KEYS + tuple(k for ks in KIND_KEYS.values() for k in ks))
+)
 
 
 #: Every table of a scenario file and its keys.
@@ -115,6 +117,8 @@ SCHEMA: dict[str, tuple[str, ...]] = {
         "integrator",
         "contacts",
     ),
+    # the arm's collision model (dqlqr.constraints.collision)
+    "collisions": ("self", "margin", "gain", "detection", "srdf"),
     # an array of tables, [[obstacles]]: the keys of every kind (each kind checks its own)
     "obstacles": OBSTACLE_KEYS,
 }

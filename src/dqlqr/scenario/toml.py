@@ -105,7 +105,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dqlqr.constraints import DEFAULT_SOLVER, Obstacle, QPSolver, check_start, obstacle
-from dqlqr.constraints.obstacles import COMMON_KEYS, DEFAULT_GAIN, KIND_KEYS, KINDS
+from dqlqr.constraints.collision import DEFAULT_DETECTION, DEFAULT_MARGIN, ArmGeometry
+from dqlqr.constraints.obstacles import (
+    ARMS,
+    COMMON_KEYS,
+    DEFAULT_GAIN,
+    KIND_KEYS,
+    KINDS,
+    REQUIRED_KEYS,
+    SelfCollision,
+)
 from dqlqr.disturbance import BaseDrift
 from dqlqr.errors import (
     DqlqrError,
@@ -793,10 +802,57 @@ class _Reader:
             raise self.error(where, exc.reason) from None
         return limits
 
+    def collisions(self, robot: Robot) -> SelfCollision | None:
+        """``[collisions]``: the arm's collision model (:mod:`dqlqr.constraints.collision`)
+        and its self-collision rows (``self = false``: distances reported only), or None."""
+        if "collisions" not in self.data:
+            return None
+        t = self.table("collisions")
+        avoid = t.get("self", True)
+        if not isinstance(avoid, bool):
+            raise self.error(
+                "[collisions] self", f"expected true or false, got {show_value(avoid)}"
+            )
+        margin = self.number(
+            "collisions",
+            "margin",
+            t.get("margin", DEFAULT_MARGIN),
+            "a number >= 0 (m)",
+            strict=False,
+        )
+        gain = self.number("collisions", "gain", t.get("gain", DEFAULT_GAIN), "a number > 0 (1/s)")
+        detection = self.number(
+            "collisions",
+            "detection",
+            t.get("detection", max(DEFAULT_DETECTION, margin)),
+            f"a distance >= the margin {margin:g} m",
+            minimum=margin,
+            strict=False,
+        )
+        srdf = None
+        if "srdf" in t:
+            srdf = self.resolve(self.string("collisions", "srdf", t["srdf"]))
+        try:
+            arm = ArmGeometry(robot, srdf)
+        except DqlqrError as exc:
+            raise self.error(f"[collisions] {exc.key}", exc.reason) from None
+        return SelfCollision(
+            name="self-collision",
+            margin=margin,
+            gain=gain,
+            detection=detection,
+            avoid=avoid,
+            srdf=None if srdf is None else str(srdf),
+            arm_model=arm,
+        )
+
     def obstacles(self, robot: Robot, q0: Array) -> tuple[Obstacle, ...]:
-        """``[[obstacles]]``: planes and spheres, their arm spheres on frames of ``robot``
-        (default: its tool frame, radius 0); a start closer than a margin is refused."""
+        """``[[obstacles]]``: planes, spheres and shapes, their arm spheres on frames of
+        ``robot`` (default: its tool frame, radius 0) or, for shapes, the arm's collision
+        model (the default with ``[collisions]``); and ``[collisions]``' self-collision last.
+        A start closer than a margin is refused."""
         out: list[Obstacle] = []
+        collisions = self.collisions(robot)
         for i, t in enumerate(self.data.get("obstacles", [])):
             where = f"[[obstacles]] {i + 1}"
             t = dict(t)
@@ -808,23 +864,39 @@ class _Reader:
             where = f"[[obstacles]] {name!r}"
             try:
                 kind = self.string("obstacles", "kind", t.pop("kind"), KINDS)
-                for key in KIND_KEYS[kind]:
+                for key in REQUIRED_KEYS[kind]:
                     if key not in t:
-                        needs = " and ".join(KIND_KEYS[kind])
+                        needs = " and ".join(REQUIRED_KEYS[kind])
                         raise self.error(f"[obstacles] {key}", f"missing; a {kind} needs {needs}")
                 fields = self._obstacle_fields(t, robot)
             except ScenarioError as exc:  # name the obstacle, not the array
                 raise ScenarioError(str(exc).replace("[obstacles]", where, 1)) from None
             fields.setdefault("frames", (robot.frame,))
             fields.setdefault("gain", DEFAULT_GAIN)
+            if kind not in ("plane", "sphere"):  # a shape: coal's, with [collisions]' model
+                fields.setdefault("arm", "collision" if collisions is not None else "frames")
+                if collisions is not None:
+                    fields["arm_model"] = collisions.arm_model
+                    fields.setdefault(
+                        "detection", max(collisions.detection, fields.get("margin", 0.0))
+                    )
+                else:
+                    fields.setdefault(
+                        "detection", max(DEFAULT_DETECTION, fields.get("margin", 0.0))
+                    )
+                if "path" in fields:
+                    fields["path"] = str(self.resolve(fields["path"]))
             try:
                 out.append(obstacle(kind, name=name, **fields))
             except DqlqrError as exc:
                 raise self.error(f"{where} {exc.key}", exc.reason) from None
+        if collisions is not None:
+            out.append(collisions)
         try:
             check_start(robot, q0, out)
         except DqlqrError as exc:
-            where = f"[[obstacles]] {getattr(exc, 'obstacle', '')!r}"
+            name = getattr(exc, "obstacle", "")
+            where = "[collisions] margin" if name == "self-collision" else f"[[obstacles]] {name!r}"
             raise self.error(where, exc.reason) from None
         return tuple(out)
 
@@ -833,8 +905,18 @@ class _Reader:
         frame_names = [str(f.name) for f in robot.model.frames]
         fields: dict[str, Any] = {}
         for key, value in t.items():
-            if key in ("point", "normal", "center"):
+            if key in ("point", "normal", "center", "axis"):
                 fields[key] = self.vector("obstacles", key, value, 3, "3 numbers (m)")
+            elif key == "size":
+                fields[key] = self.vector("obstacles", key, value, 3, "3 side lengths (m)")
+            elif key == "orientation":
+                fields[key] = self.vector(
+                    "obstacles", key, value, None, "a quaternion [w, x, y, z] or [roll, pitch, yaw]"
+                )
+            elif key in ("length", "scale"):
+                fields[key] = self.number("obstacles", key, value, "a number > 0")
+            elif key in ("path", "arm"):
+                fields[key] = self.string("obstacles", key, value, ARMS if key == "arm" else ())
             elif key in ("margin", "radius"):
                 fields[key] = self.number(
                     "obstacles", key, value, "a number >= 0 (m)", strict=False

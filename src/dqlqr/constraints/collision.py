@@ -1,0 +1,418 @@
+r"""The arm's collision model and the rows that keep pairs of geometries apart (issue 31).
+
+**The arm's geometry** (:class:`ArmGeometry`) is Pinocchio's ``GeometryModel`` of the URDF's
+``<collision>`` elements, each mesh replaced by its convex hull (coal's
+``buildConvexHull(True, "Qt")``), primitives (boxes, cylinders, spheres) kept. Its
+**self-collision pairs** are every pair of geometries on links that move relative to each
+other (geometries fixed to one joint never change their distance), minus the SRDF's
+``disable_collisions`` (example-robot-data's SRDF for a built-in arm that has one, or
+``[collisions] srdf``). Without an SRDF the pairs of adjacent links (one joint apart) are left
+out, and so are the pairs already in contact at the robot's home pose, with a warning naming
+them.
+
+**The rows** (:class:`GeometryRows`). For a pair ``(A, B)`` of convex geometries coal gives the
+distance ``d`` (negative: the penetration depth), the witness points ``p_A``, ``p_B`` and the
+unit normal ``n`` from ``A`` to ``B``. Then, with ``J_X(p)`` the translational Jacobian of the
+point ``p`` fixed to the body of ``X`` (Pinocchio's joint Jacobian in the world frame, ``J_lin
++ [p]_x^T J_ang``, i.e. ``n^T J_X(p) = n^T J_lin + (p \times n)^T J_ang``),
+
+.. math::
+
+    \dot d = n^T (J_B(p_B) - J_A(p_A)) \dot q = J_d \dot q, \qquad
+    -J_d \dot q \le \eta (d - d_{margin}),
+
+the vector-field inequality of the other obstacles (:mod:`dqlqr.constraints.rows`). A shape
+obstacle (:class:`~dqlqr.constraints.obstacles.Box`, ...) is a geometry of the world
+(``J_A = 0``) paired with every arm geometry (``arm = "collision"``) or with spheres on frames
+(``arm = "frames"``).
+
+**Broad phase.** Each geometry has a bounding sphere (centre and radius of coal's local AABB),
+carried by the geometry's placement; ``|c_A - c_B| - rho_A - rho_B`` is a lower bound of the
+pair's distance. A pair whose bound is at least ``detection`` gets no narrow phase and a row
+that always holds (``0 <= eta (d_lb - margin)``); only the pairs that may be within
+``detection`` go to coal.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dqlqr.errors import InputError
+
+Array = NDArray[np.float64]
+
+#: ``[collisions]`` defaults: the margin (m), the distance under which a pair gets a row (m).
+DEFAULT_MARGIN = 0.01
+DEFAULT_DETECTION = 0.05
+
+
+class CollisionWarning(UserWarning):
+    """A pair left out of the self-collision pairs without an SRDF saying so."""
+
+
+def chain_reach(model: Any, joint_id: int, tail: float) -> list[float]:
+    """Per velocity index, a bound on the speed of any point within ``tail`` (m) of the origin
+    of joint ``joint_id`` per unit speed of that joint (0 for joints that do not carry it).
+
+    A revolute joint moves the point at ``|axis x (p - o_j)| <= |p - o_j|`` per rad/s, and
+    ``|p - o_j|`` is at most ``tail`` plus the lengths of the joint placements from the joint
+    to ``joint_id`` while every joint in between is revolute; a prismatic joint moves it at 1
+    per m/s. Past any other joint (or a prismatic one, whose length varies) the bound is
+    infinite."""
+    chain = [int(j) for j in model.supports[int(joint_id)]][1:]
+    out = [0.0] * model.nv
+    rigid = True  # every joint between this one and the point is revolute
+    for j in reversed(chain):
+        joint = model.joints[j]
+        short = joint.shortname()
+        revolute = joint.nv == 1 and short.startswith("JointModelR")
+        prismatic = joint.nv == 1 and short.startswith("JointModelP")
+        for iv in range(joint.idx_v, joint.idx_v + joint.nv):
+            out[iv] = 1.0 if prismatic else (tail if revolute and rigid else math.inf)
+        rigid = rigid and revolute
+        tail += float(np.linalg.norm(model.jointPlacements[j].translation))
+    return out
+
+
+def _bounding_sphere(geometry: Any) -> tuple[Array, float]:
+    """The centre (in the geometry's frame) and radius of coal's local AABB's sphere."""
+    geometry.computeLocalAABB()
+    return np.array(geometry.aabb_center, dtype=np.float64), float(geometry.aabb_radius)
+
+
+def builtin_srdf(robot: Any) -> Path | None:
+    """example-robot-data's SRDF of a built-in arm, if it ships one (the Panda, the UR5)."""
+    if not getattr(robot, "builtin", False) or getattr(robot, "urdf_path", None) is None:
+        return None
+    from dqlqr.robot.model import BUILTINS
+
+    spec = BUILTINS.get(robot.name)
+    if spec is None or spec.erd_loader is None:
+        return None
+    from example_robot_data import robots_loader
+
+    name = getattr(getattr(robots_loader, spec.erd_loader), "srdf_filename", "")
+    if not name:
+        return None
+    path = Path(robot.urdf_path).parents[1] / "srdf" / name
+    return path if path.is_file() else None
+
+
+def read_srdf(path: Path, links: list[str]) -> list[tuple[str, str]]:
+    """The ``disable_collisions`` link pairs of the SRDF ``path``.
+
+    Raises
+    ------
+    InputError
+        Key ``srdf``: the file does not exist or is not XML, or it names links the URDF lacks
+        (listing them).
+    """
+    if not path.is_file():
+        raise InputError.about("srdf", f"{path}: no such SRDF file", value=str(path))
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise InputError.about("srdf", f"{path}: not an SRDF (XML) file: {exc}") from None
+    pairs = [(e.get("link1", ""), e.get("link2", "")) for e in root.iter("disable_collisions")]
+    unknown = sorted({x for p in pairs for x in p if x not in links})
+    if unknown:
+        raise InputError.about(
+            "srdf",
+            f"{path}: names links the robot does not have: {', '.join(unknown)}; its links "
+            f"are {', '.join(links)}",
+            value=unknown,
+        )
+    return pairs
+
+
+class ArmGeometry:
+    """The arm's collision geometries and self-collision pairs (module docstring).
+
+    Attributes
+    ----------
+    objects
+        Per geometry: ``(name, link, parent joint, placement in the joint's frame, coal
+        geometry)``; meshes are their convex hulls.
+    pairs
+        The self-collision pairs, as indices into :attr:`objects`.
+    srdf
+        The SRDF whose pairs were disabled, or None (the no-SRDF rule).
+    left_out
+        Without an SRDF: the link pairs left out because they touch at the home pose.
+    """
+
+    def __init__(self, robot: Any, srdf: str | Path | None = None) -> None:
+        import coal
+        import pinocchio as pin
+
+        base = getattr(robot, "collision_model", None)
+        if base is None:
+            why = getattr(robot, "visual_error", None) or "it has no <collision> elements"
+            raise InputError.about(
+                "collisions", f"robot {robot.name!r} has no collision model: {why}"
+            )
+        model = robot.model
+        self.model = model
+        self.objects: list[tuple[str, str, int, Any, Any]] = []
+        for go in base.geometryObjects:
+            geometry = go.geometry
+            if isinstance(geometry, coal.BVHModelBase):
+                geometry.buildConvexHull(True, "Qt")
+                geometry = geometry.convex
+            link = str(model.frames[go.parentFrame].name)
+            self.objects.append(
+                (str(go.name), link, int(go.parentJoint), pin.SE3(go.placement), geometry)
+            )
+        links = [str(f.name) for f in model.frames if f.type == pin.FrameType.BODY]
+        path = Path(srdf) if srdf is not None else builtin_srdf(robot)
+        self.srdf = path
+        disabled = {frozenset(p) for p in read_srdf(path, links)} if path is not None else set()
+        candidates = []
+        for a in range(len(self.objects)):
+            for b in range(a + 1, len(self.objects)):
+                (_, la, ja, _, _), (_, lb, jb, _, _) = self.objects[a], self.objects[b]
+                if ja == jb or frozenset((la, lb)) in disabled:
+                    continue
+                if path is None and (model.parents[ja] == jb or model.parents[jb] == ja):
+                    continue
+                candidates.append((a, b))
+        self.left_out: list[tuple[str, str]] = []
+        if path is None:
+            home = getattr(robot, "home", None)
+            q = np.asarray(home if home is not None else pin.neutral(model), dtype=np.float64)
+            d = self.pair_distances(q, candidates)
+            touching = [p for p, x in zip(candidates, d, strict=True) if x <= 0.0]
+            self.left_out = sorted({(self.objects[a][1], self.objects[b][1]) for a, b in touching})
+            if self.left_out:
+                names = ", ".join(f"{a}/{b}" for a, b in self.left_out)
+                warnings.warn(
+                    f"robot {robot.name!r} has no SRDF: left out the adjacent links and the "
+                    f"pairs in contact at its home pose: {names} (give [collisions] srdf to "
+                    "choose)",
+                    CollisionWarning,
+                    stacklevel=2,
+                )
+            candidates = [p for p in candidates if p not in touching]
+        self.pairs = candidates
+
+    def label(self, a: int, b: int) -> str:
+        """``"link_a/link_b"``: a pair as reports name it."""
+        return f"{self.objects[a][1]}/{self.objects[b][1]}"
+
+    def pair_distances(self, q: Array, pairs: list[tuple[int, int]] | None = None) -> list[float]:
+        """coal's distance of each pair (default :attr:`pairs`) at ``q``, computed here directly
+        (``coal.distance`` on the placed hulls): the ground truth the rows are judged by."""
+        import coal
+        import pinocchio as pin
+
+        data = self.model.createData()
+        pin.forwardKinematics(self.model, data, q)
+        placed = [data.oMi[j] * placement for (_, _, j, placement, _) in self.objects]
+        out = []
+        req = coal.DistanceRequest()
+        for a, b in self.pairs if pairs is None else pairs:
+            res = coal.DistanceResult()
+            Ta = coal.Transform3s(placed[a].rotation, placed[a].translation)
+            Tb = coal.Transform3s(placed[b].rotation, placed[b].translation)
+            out.append(
+                float(coal.distance(self.objects[a][4], Ta, self.objects[b][4], Tb, req, res))
+            )
+        return out
+
+
+class GeometryRows:
+    """The distances and rows of the geometry pairs of some obstacles (module docstring).
+
+    Parameters
+    ----------
+    robot
+        The arm.
+    obstacles
+        The scenario's obstacles, all of them (the indices name them); those with a
+        ``geometry_pairs`` method (:class:`~dqlqr.constraints.obstacles.SelfCollision`, the
+        shapes) give pairs here.
+    offset
+        The index of this object's first pair among all pairs (for :attr:`pairs`).
+
+    Attributes
+    ----------
+    pairs
+        Per pair ``(obstacle index, label, radius)``, as :class:`ObstacleRows` lists them.
+    avoided
+        The indices into :attr:`pairs` of the avoided pairs: the rows' order.
+    """
+
+    def __init__(self, robot: Any, obstacles: tuple[Any, ...], indices: list[int]) -> None:
+        import pinocchio as pin
+
+        self._pin = pin
+        self.model = robot.model
+        self.data = self.model.createData()
+        arm = next(
+            (obstacles[i].arm_model for i in indices if obstacles[i].arm_model is not None), None
+        )
+        geom = pin.GeometryModel()
+        self._geom_ids: dict[tuple[str, Any], int] = {}
+        self.pairs: list[tuple[int, str, float]] = []
+        pair_geoms: list[tuple[int, int]] = []
+        params: list[tuple[float, float, float, bool]] = []  # gain, margin, detection, avoid
+
+        def add(key: tuple[str, Any], name: str, joint: int, placement: Any, g: Any) -> int:
+            if key not in self._geom_ids:
+                go = pin.GeometryObject(name, joint, placement, g)
+                self._geom_ids[key] = int(geom.addGeometryObject(go))
+            return self._geom_ids[key]
+
+        for i in indices:
+            obs = obstacles[i]
+            if arm is None and obs.needs_arm:
+                arm = ArmGeometry(robot)  # the built-in's SRDF, or the no-SRDF rule
+            for (ka, a), (kb, b), label, radius in obs.geometry_pairs(robot, arm):
+                ia, ib = add(ka, *a), add(kb, *b)
+                pair_geoms.append((ia, ib))
+                self.pairs.append((i, label, radius))
+                params.append((obs.gain, obs.margin, obs.detection, obs.avoid))
+        for ia, ib in pair_geoms:
+            geom.addCollisionPair(pin.CollisionPair(ia, ib))
+        self.geom = geom
+        self.gdata = pin.GeometryData(geom)
+        self.arm = arm
+        self._pair_geoms = pair_geoms
+        self._params = params
+        spheres = [_bounding_sphere(go.geometry) for go in geom.geometryObjects]
+        self._centres = [c for c, _ in spheres]
+        self._radii = np.array([r for _, r in spheres])
+        self._joints = [int(go.parentJoint) for go in geom.geometryObjects]
+        # per geometry its speed bound per joint (chain_reach): any of its points is within
+        # |placement * centre| + radius of its joint's origin
+        reach = [
+            np.array(
+                chain_reach(self.model, j, float(np.linalg.norm(go.placement.act(c))) + r)
+                if j > 0
+                else [0.0] * self.model.nv
+            )
+            for go, j, (c, r) in zip(geom.geometryObjects, self._joints, spheres, strict=True)
+        ]
+        supports = [set(int(s) for s in self.model.supports[j]) for j in self._joints]
+        self.avoided = np.array([k for k, p in enumerate(params) if p[3]], dtype=np.intp)
+        self.checks: list[tuple[int, float, float, float]] = []
+        for k in self.avoided.tolist():
+            ia, ib = pair_geoms[k]
+            # a joint that carries both geometries moves them rigidly: it does not change d
+            shared = supports[ia] & supports[ib]
+            r = reach[ia] + reach[ib]
+            for j in shared - {0}:
+                joint = self.model.joints[j]
+                r[joint.idx_v : joint.idx_v + joint.nv] = 0.0
+            self.checks.append((k, params[k][0], params[k][1], float(r.max())))
+        self._ia = np.array([a for a, _ in pair_geoms], dtype=np.intp)
+        self._ib = np.array([b for _, b in pair_geoms], dtype=np.intp)
+        self._rsum = self._radii[self._ia] + self._radii[self._ib] if pair_geoms else np.zeros(0)
+        self._detection = np.array([p[2] for p in params])
+        # the broad phase's centres, homogeneous, in their joints' frames (the world's for
+        # the obstacles, joint 0)
+        self._carriers = sorted(set(self._joints))
+        self._carrier_of = np.array([self._carriers.index(j) for j in self._joints], dtype=np.intp)
+        self._centres_h = np.array(
+            [
+                [*go.placement.act(c).tolist(), 1.0]
+                for go, c in zip(geom.geometryObjects, self._centres, strict=True)
+            ]
+        ).reshape(-1, 4, 1)
+        self._gains = sorted({gain for _, gain, _, _ in self.checks})
+
+    @property
+    def n_pairs(self) -> int:
+        return len(self.pairs)
+
+    def _place(self, q: Array) -> None:
+        """Forward kinematics and the geometries' placements at ``q``."""
+        pin = self._pin
+        pin.forwardKinematics(self.model, self.data, q)
+        pin.updateGeometryPlacements(self.model, self.data, self.geom, self.gdata)
+
+    def _lower_bounds(self) -> Array:
+        """The broad phase: per pair ``|c_A - c_B| - rho_A - rho_B`` (after :meth:`_place`),
+        the centres carried by their joints' placements (one 4x4 product per geometry, in
+        one numpy call)."""
+        oMi = self.data.oMi
+        H = np.array([oMi[j].homogeneous for j in self._carriers])
+        C = np.matmul(H[self._carrier_of], self._centres_h)[:, :3, 0]
+        D = C[self._ia] - C[self._ib]
+        return np.sqrt(np.einsum("ij,ij->i", D, D)) - self._rsum
+
+    def distances(self, q: Array, exact: bool = False) -> list[float]:
+        """Per pair its distance at ``q``: coal's for the pairs the broad phase finds within
+        ``detection`` (all of them with ``exact``), the broad phase's lower bound (at least
+        ``detection``) for the others."""
+        return self._evaluate(q, exact, None, None)
+
+    def _evaluate(self, q: Array, exact: bool, A: Array | None, c: Array | None) -> list[float]:
+        pin = self._pin
+        self._place(q)
+        d = self._lower_bounds()
+        near = np.arange(len(d)) if exact else np.flatnonzero(d < self._detection)
+        results = {}
+        for k in near.tolist():
+            res = pin.computeDistance(self.geom, self.gdata, k)
+            results[k] = res
+            d[k] = res.min_distance
+        out = d.tolist()
+        if A is None or c is None:
+            return out
+        A[:] = 0.0
+        jac: dict[int, Array] = {}
+        if results:
+            pin.computeJointJacobians(self.model, self.data, q)
+        for r, (k, gain, margin, _) in enumerate(self.checks):
+            c[r] = gain * (out[k] - margin)
+            res = results.get(k)
+            if res is None:  # beyond detection: the row 0 <= c always holds
+                continue
+            nx, ny, nz = res.normal.tolist()
+            ia, ib = self._pair_geoms[k]
+            for g, p, sign in (
+                (ia, res.getNearestPoint1(), 1.0),
+                (ib, res.getNearestPoint2(), -1.0),
+            ):
+                j = self._joints[g]
+                if j == 0:
+                    continue
+                J = jac.get(j)
+                if J is None:
+                    J = jac[j] = pin.getJointJacobian(self.model, self.data, j, pin.WORLD)
+                # the row is -J_d = n' J_A(p_A) - n' J_B(p_B); n' J(p) = [n; p x n]' J
+                px, py, pz = p.tolist()
+                w = (nx, ny, nz, py * nz - pz * ny, pz * nx - px * nz, px * ny - py * nx)
+                A[r] += np.dot(np.multiply(w, sign), J)
+        return out
+
+    def rows_into(self, q: Array, A: Array, c: Array) -> list[float]:
+        """The rows of the avoided pairs at ``q`` into ``A (r, nv)``, ``c (r,)``; returns every
+        pair's distance (:meth:`distances`)."""
+        return self._evaluate(q, False, A, c)
+
+    def bounds(self, d: list[float]) -> list[tuple[float, float, float]]:
+        """:meth:`ObstacleRows.bounds` of these rows, one triple per gain: ``R / eta speed + R
+        moved <= d - margin`` for every row is ``speed / eta + moved <= min (d - margin) / R``."""
+        out = []
+        for gain in self._gains:
+            room = math.inf
+            for k, g, margin, top in self.checks:
+                if g != gain:
+                    continue
+                if math.isinf(top):
+                    room = -math.inf
+                elif top > 0.0:
+                    room = min(room, (d[k] - margin) / top)
+                elif d[k] < margin:  # a pair that cannot move: holds as it is or never
+                    room = -math.inf
+            out.append((1.0 / gain, 1.0, room))
+        return out

@@ -166,11 +166,20 @@ def _result(
         "schedule": str(schedule_path) if schedule_path is not None else None,
         "limits": trace.meta["limits"],
         "constraints": trace.meta.get("constraints"),
+        # [collisions]: the self-collision pairs' summary (dqlqr.constraints.collision)
+        **_collisions(trace),
         "posture": scn.posture.describe() if scn.posture is not None else None,
         "plant": trace.meta.get("plant", {"kind": "kinematic"}),
         **_contacts(trace),
         "outputs": {option.lstrip("-"): str(path) for option, path in outputs.items()},
     }
+
+
+def _collisions(trace: Trace) -> dict[str, Any]:
+    """``{"collisions": {pairs, active_steps, min_distance, closest_pair, closest_step}}`` of
+    a run with ``[collisions]``."""
+    report = (trace.meta.get("constraints") or {}).get("collisions")
+    return {} if report is None else {"collisions": report}
 
 
 def _contacts(trace: Trace) -> dict[str, Any]:
@@ -220,6 +229,12 @@ def _print_result(result: dict[str, Any]) -> None:
     typer.echo(f"  {_limits_text(result['limits'], result['steps'])}")
     if result["constraints"] is not None:
         typer.echo(f"  {_constraints_text(result['constraints'], result['steps'])}")
+    if "collisions" in result:
+        c = result["collisions"]
+        typer.echo(
+            f"  self-collision: {c['pairs']} pairs, rows active on {c['active_steps']} steps, "
+            f"closest {c['min_distance']:.4g} m ({c['closest_pair']})"
+        )
     if "contacts" in result:
         c = result["contacts"]
         typer.echo(

@@ -51,6 +51,10 @@ Array = NDArray[np.float64]
 #: ``[collisions]`` defaults: the margin (m), the distance under which a pair gets a row (m).
 DEFAULT_MARGIN = 0.01
 DEFAULT_DETECTION = 0.05
+#: coal's GJK tolerance (its default is 1e-6): at 1e-6 its distances move by up to about 3e-7
+#: m between nearby configurations, which shows as 4% in a finite difference of 1e-5 rad; at
+#: 1e-9 the rows match the differences to 1e-7, at 6% more time.
+GJK_TOLERANCE = 1e-9
 
 
 class CollisionWarning(UserWarning):
@@ -217,6 +221,7 @@ class ArmGeometry:
         placed = [data.oMi[j] * placement for (_, _, j, placement, _) in self.objects]
         out = []
         req = coal.DistanceRequest()
+        req.gjk_tolerance = GJK_TOLERANCE
         for a, b in self.pairs if pairs is None else pairs:
             res = coal.DistanceResult()
             Ta = coal.Transform3s(placed[a].rotation, placed[a].translation)
@@ -281,8 +286,13 @@ class GeometryRows:
                 params.append((obs.gain, obs.margin, obs.detection, obs.avoid))
         for ia, ib in pair_geoms:
             geom.addCollisionPair(pin.CollisionPair(ia, ib))
+        # Pinocchio orders each pair (first < second): coal's point 1 is on ``first``
+        pair_geoms = [(int(p.first), int(p.second)) for p in geom.collisionPairs]
+        assert len(pair_geoms) == len(self.pairs)
         self.geom = geom
         self.gdata = pin.GeometryData(geom)
+        for request in self.gdata.distanceRequests:
+            request.gjk_tolerance = GJK_TOLERANCE
         self.arm = arm
         self._pair_geoms = pair_geoms
         self._params = params

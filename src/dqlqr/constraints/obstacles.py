@@ -389,7 +389,7 @@ class Shape(Geometric):
 
     @property
     def rotation_matrix(self) -> Array:
-        return self._rotation  # type: ignore[attr-defined,no-any-return]
+        return self._rotation  # type: ignore[attr-defined]
 
     def geometry(self) -> Any:
         """The coal geometry in the shape's own frame."""

@@ -160,7 +160,10 @@ def build_model(
     _lock_joints(spec, robot)
     _exclude_adjacent(spec)
     for obstacle in obstacles:
-        add_obstacle(spec, obstacle)
+        if getattr(obstacle, "kind", None) == "self":
+            _exclude_all_but(spec, obstacle.arm_model)
+        else:
+            add_obstacle(spec, obstacle)
     if gravity_torque:
         for body in spec.bodies:
             body.gravcomp = 1.0
@@ -251,6 +254,29 @@ def _exclude_adjacent(spec: Any) -> None:
                 spec.add_exclude(bodyname1=a, bodyname2=b)
 
 
+def _exclude_all_but(spec: Any, arm: Any) -> None:
+    """Exclude the contacts between the links that are not a self-collision pair of ``arm``
+    (:class:`~dqlqr.constraints.collision.ArmGeometry`: the SRDF's disabled pairs, ...), so
+    that MuJoCo's self-contacts judge the same pairs as the controller's rows."""
+    if arm is None:
+        return
+    keep = {frozenset((arm.objects[a][1], arm.objects[b][1])) for a, b in arm.pairs}
+    done = {frozenset((e.bodyname1, e.bodyname2)) for e in spec.excludes}
+    bodies = [b.name for b in spec.bodies if b.name != "world" and b.geoms]
+    for i, a in enumerate(bodies):
+        for b in bodies[i + 1 :]:
+            pair = frozenset((a, b))
+            if pair not in keep and pair not in done:
+                spec.add_exclude(bodyname1=a, bodyname2=b)
+
+
+def _quat(R: Any) -> Array:
+    """MuJoCo's quaternion ``[w, x, y, z]`` of a rotation matrix."""
+    quat = np.zeros(4)
+    _mujoco().mju_mat2Quat(quat, np.ascontiguousarray(R, dtype=np.float64).reshape(9))
+    return quat
+
+
 def add_obstacle(spec: Any, obstacle: Any) -> None:
     """Add ``obstacle`` (a :class:`~dqlqr.constraints.Plane` or
     :class:`~dqlqr.constraints.Sphere`) to the world body of ``spec`` as a geom of its name.
@@ -280,9 +306,33 @@ def add_obstacle(spec: Any, obstacle: Any) -> None:
             size=[float(obstacle.radius), 0.0, 0.0],
             pos=np.asarray(obstacle.center, dtype=np.float64),
         )
+    elif kind in ("box", "capsule", "cylinder", "mesh"):
+        # the shapes as coal has them (dqlqr.constraints.obstacles); a mesh collides as its
+        # convex hull in MuJoCo too
+        geom = mujoco.mjtGeom
+        extra: dict[str, Any] = {}
+        if kind == "box":
+            extra = {"type": geom.mjGEOM_BOX, "size": 0.5 * np.asarray(obstacle.size)}
+        elif kind in ("capsule", "cylinder"):
+            extra = {
+                "type": geom.mjGEOM_CAPSULE if kind == "capsule" else geom.mjGEOM_CYLINDER,
+                "size": [obstacle.radius, 0.5 * obstacle.length, 0.0],
+            }
+        else:
+            mesh = spec.add_mesh(name=f"{name} mesh", file=str(obstacle.path))
+            mesh.scale = [float(obstacle.scale)] * 3
+            extra = {"type": geom.mjGEOM_MESH, "meshname": f"{name} mesh"}
+        spec.worldbody.add_geom(
+            name=name,
+            pos=np.asarray(obstacle.center, dtype=np.float64),
+            quat=_quat(obstacle.rotation_matrix),
+            **extra,
+        )
     else:
         raise InputError.about(
-            "obstacles", f"the mujoco plant takes planes and spheres, got {kind!r}", value=kind
+            "obstacles",
+            f"the mujoco plant takes planes, spheres and shapes, got {kind!r}",
+            value=kind,
         )
 
 

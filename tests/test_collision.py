@@ -1,0 +1,383 @@
+"""Self-collision and shape obstacles (dqlqr.constraints.collision), judged from outside: coal's
+distances recomputed directly from the trace's ``q``, MuJoCo's contacts and ``mj_geomDistance``
+on the same hulls, finite differences, the run without ``[collisions]``."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import dqlqr
+from cli_runner import run_cli
+from collision_reference import FOLDS, folding_reference
+from dqlqr.constraints.collision import ArmGeometry, CollisionWarning
+from dqlqr.constraints.obstacles import Box, Mesh, SelfCollision, check_start
+from dqlqr.constraints.rows import ObstacleRows
+from dqlqr.errors import InputError
+from dqlqr.limits import JointLimits
+
+MARGIN = 0.01
+#: The controller step of these runs (s) and the tracking gain: the fold takes 1 s.
+STEP = 0.005
+K = 20.0
+
+
+@pytest.fixture(scope="module")
+def arms() -> dict[str, tuple[object, ArmGeometry]]:
+    """The Panda and the UR5 with their collision models (hulls built once here)."""
+    out = {}
+    for name in ("panda", "ur5"):
+        robot = dqlqr.load_robot(name)
+        out[name] = (robot, ArmGeometry(robot))
+    return out
+
+
+def coal_min(arm: ArmGeometry, Q: np.ndarray) -> float:
+    """The smallest distance over every self-collision pair along ``Q``, by coal directly."""
+    return float(min(min(arm.pair_distances(q)) for q in Q))
+
+
+def run(robot, trajectory, obstacles, plant=None, limits=True):
+    lim = JointLimits.from_robot(robot) if limits else None
+    return dqlqr.simulate(
+        robot,
+        robot.home,
+        trajectory,
+        dqlqr.FeedforwardController(K),
+        horizon=trajectory.duration,
+        step=STEP,
+        obstacles=obstacles,
+        plant=plant,
+        limits=lim,
+    )
+
+
+def mujoco_plant(obstacles):
+    from dqlqr.loop.mujoco import MujocoPlant
+
+    return MujocoPlant(step=0.0005, obstacles=obstacles)
+
+
+# ---------------------------------------------------------------------- the model and rows
+
+
+def test_pairs_are_the_srdf_filtered_ones(arms) -> None:
+    # ecosystem notes: the UR5 keeps 17 of its pairs after ur5.srdf, the Panda 44
+    for name, n in (("ur5", 17), ("panda", 44)):
+        robot, arm = arms[name]
+        assert arm.srdf is not None and arm.srdf.name == f"{name}.srdf"
+        assert len(arm.pairs) == n
+        # Pinocchio's own SRDF filter over the same geometries gives the same link pairs
+        import pinocchio as pin
+
+        gm = robot.collision_model.copy()
+        gm.addAllCollisionPairs()
+        pin.removeCollisionPairs(robot.model, gm, str(arm.srdf))
+        link = {g.name: robot.model.frames[g.parentFrame].name for g in gm.geometryObjects}
+        theirs = {
+            frozenset(
+                (link[gm.geometryObjects[p.first].name], link[gm.geometryObjects[p.second].name])
+            )
+            for p in gm.collisionPairs
+            if gm.geometryObjects[p.first].parentJoint != gm.geometryObjects[p.second].parentJoint
+        }
+        ours = {frozenset((arm.objects[a][1], arm.objects[b][1])) for a, b in arm.pairs}
+        assert ours == theirs
+
+
+def test_no_srdf_leaves_out_adjacent_and_touching_pairs_with_a_warning() -> None:
+    robot = dqlqr.load_robot("ur10")  # example-robot-data ships no SRDF for it
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        arm = ArmGeometry(robot)
+    assert arm.srdf is None
+    model = robot.model
+    for a, b in arm.pairs:
+        ja, jb = arm.objects[a][2], arm.objects[b][2]
+        assert ja != jb and model.parents[ja] != jb and model.parents[jb] != ja
+    # every pair kept is apart at home; the ones left out touch there and are named
+    assert min(arm.pair_distances(np.asarray(robot.home))) > 0.0
+    named = [str(w.message) for w in caught if issubclass(w.category, CollisionWarning)]
+    assert bool(named) == bool(arm.left_out)
+    for a, b in arm.left_out:
+        assert f"{a}/{b}" in named[0]
+
+
+def test_rows_are_the_distance_derivative(arms) -> None:
+    """-A v is d's directional derivative, by central differences of coal's distances."""
+    robot, arm = arms["panda"]
+    rows = ObstacleRows(robot, (SelfCollision(name="self", margin=MARGIN, arm_model=arm),))
+    rng = np.random.default_rng(3)
+    A, c = np.zeros((rows.n_rows, robot.nv)), np.zeros(rows.n_rows)
+    checked = 0
+    for _ in range(15):
+        q = np.asarray(robot.home) + 0.5 * rng.standard_normal(robot.nv)
+        d = rows.rows_into(q, A, c)
+        v, h = rng.standard_normal(robot.nv), 1e-5
+        fd = (
+            np.array(rows.distances(q + h * v, exact=True)) - rows.distances(q - h * v, exact=True)
+        ) / (2 * h)
+        for r, j in enumerate(rows.avoided.tolist()):
+            assert c[r] == pytest.approx(10.0 * (d[j] - MARGIN))
+            if A[r].any():  # coal's witness points' row
+                if d[j] > 1e-3:
+                    assert -A[r] @ v == pytest.approx(fd[j], abs=1e-6)
+                    checked += 1
+            else:  # the broad phase put it beyond detection: a row that holds
+                assert d[j] >= 0.05 and c[r] > 0
+    assert checked > 5
+
+
+def test_broad_phase_bounds_from_below_and_skips_pairs(arms) -> None:
+    robot, arm = arms["panda"]
+    rows = ObstacleRows(robot, (SelfCollision(name="self", margin=MARGIN, arm_model=arm),))
+    rng = np.random.default_rng(4)
+    skipped = 0
+    for _ in range(20):
+        q = np.asarray(robot.home) + 0.8 * rng.standard_normal(robot.nv)
+        lower, exact = np.array(rows.distances(q)), np.array(arm.pair_distances(q))
+        assert np.all(lower <= exact + 1e-9)
+        near = exact < 0.05
+        np.testing.assert_allclose(lower[near], exact[near], atol=1e-9)  # coal's there
+        skipped += int(np.count_nonzero(lower >= 0.05))
+    assert skipped > 0
+
+
+def test_coal_matches_mujoco_geom_distance_on_the_same_hulls(arms) -> None:
+    import mujoco
+
+    from dqlqr.loop.mujoco import build_model
+
+    for name in ("ur5", "panda"):
+        robot, arm = arms[name]
+        sc = SelfCollision(name="self", margin=MARGIN, arm_model=arm)
+        model = build_model(robot, step=1e-3, obstacles=(sc,))
+        data = mujoco.MjData(model)
+        geoms: dict[str, list[int]] = {}
+        for g in range(model.ngeom):
+            body = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, model.geom_bodyid[g])
+            geoms.setdefault(body, []).append(g)
+        links = sorted({(arm.objects[a][1], arm.objects[b][1]) for a, b in arm.pairs})
+        rng = np.random.default_rng(5)
+        lo, hi = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
+        fromto, compared, worst = np.zeros(6), 0, 0.0
+        for _ in range(100):
+            q = rng.uniform(np.maximum(lo, -3.0), np.minimum(hi, 3.0))
+            data.qpos[:] = q
+            mujoco.mj_kinematics(model, data)
+            d = arm.pair_distances(q)
+            for la, lb in links:
+                ours = min(
+                    x
+                    for (a, b), x in zip(arm.pairs, d, strict=True)
+                    if {arm.objects[a][1], arm.objects[b][1]} == {la, lb}
+                )
+                theirs = min(
+                    mujoco.mj_geomDistance(model, data, ga, gb, 1.0, fromto)
+                    for ga in geoms[la]
+                    for gb in geoms[lb]
+                )
+                if 0 < ours < 0.9 and theirs > 0:
+                    compared += 1
+                    worst = max(worst, abs(ours - theirs))
+        assert compared > 1000
+        assert worst < 1e-4
+
+
+# ---------------------------------------------------------------------- runs
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5"])
+def test_self_collision_avoided_on_the_kinematic_and_mujoco_plants(arms, name) -> None:
+    robot, arm = arms[name]
+    ref = folding_reference(robot)
+    sc = SelfCollision(name="self-collision", margin=MARGIN, arm_model=arm)
+    free = run(robot, ref, (), mujoco_plant((sc,)))
+    # the unconstrained run folds the arm into itself: coal and MuJoCo both see it
+    assert coal_min(arm, free.q) < 0.0
+    assert free.meta["plant"]["contacts"]["count"] > 0
+    for plant in (None, mujoco_plant((sc,))):
+        kept = run(robot, ref, (sc,), plant)
+        # the discrete-time bound: d_(k+1) - margin >= (1 - eta tau)(d_k - margin) - O(tau^2)
+        assert coal_min(arm, kept.q) >= MARGIN - 1e-3
+        report = kept.meta["constraints"]["collisions"]
+        assert report["pairs"] == len(arm.pairs) and report["active_steps"] > 0
+        assert report["min_distance"] >= MARGIN - 1e-3
+        assert np.all(np.isfinite(kept.q))
+        if plant is not None:
+            assert kept.meta["plant"]["contacts"]["count"] == 0
+
+
+def _sweep_reference(robot):
+    """The UR5's shoulder pan through +1 rad: its wrist sweeps through the box put there."""
+    return folding_reference(robot, fold=(1.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+
+
+def _in_the_way(robot) -> np.ndarray:
+    q = np.asarray(robot.home) + 0.6 * np.array([1.0, 0, 0, 0, 0, 0])
+    return np.asarray(dqlqr.dualquat.translation(robot.pose(q)))
+
+
+def _cube_obj(path: Path, half: float) -> Path:
+    v = [(x, y, z) for x in (-half, half) for y in (-half, half) for z in (-half, half)]
+    faces = [(1, 3, 4, 2), (5, 6, 8, 7), (1, 2, 6, 5), (3, 7, 8, 4), (1, 5, 7, 3), (2, 4, 8, 6)]
+    lines = [f"v {x} {y} {z}" for x, y, z in v]
+    lines += [f"f {a} {b} {c}\nf {a} {c} {d}" for a, b, c, d in faces]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+@pytest.mark.parametrize("kind", ["box", "mesh"])
+def test_shape_obstacle_avoided_by_the_arm_geometry(arms, kind, tmp_path) -> None:
+    robot, arm = arms["ur5"]
+    centre = _in_the_way(robot) + np.array([0.0, 0.0, 0.1])
+    if kind == "box":
+        shape = Box(
+            name="box",
+            center=centre,
+            size=[0.1, 0.1, 0.1],
+            margin=MARGIN,
+            arm="collision",
+            arm_model=arm,
+            orientation=[0.0, 0.0, 0.3],
+        )
+    else:
+        shape = Mesh(
+            name="mesh",
+            path=str(_cube_obj(tmp_path / "cube.obj", 0.05)),
+            center=centre,
+            margin=MARGIN,
+            arm="collision",
+            arm_model=arm,
+            orientation=[0.0, 0.0, 0.3],
+        )
+    ref = _sweep_reference(robot)
+
+    def shape_min(Q):
+        rows = ObstacleRows(robot, (shape,))
+        return float(min(min(rows.distances(q, exact=True)) for q in Q))
+
+    free = run(robot, ref, (), mujoco_plant((shape,)))
+    assert shape_min(free.q) < 0.0
+    assert free.meta["plant"]["contacts"]["count"] > 0
+    for plant in (None, mujoco_plant((shape,))):
+        kept = run(robot, ref, (shape,), plant)
+        assert shape_min(kept.q) >= MARGIN - 1e-3
+        (obs,) = kept.meta["constraints"]["obstacles"]
+        assert obs["min_distance"] >= MARGIN - 1e-3 and obs["kind"] == kind
+        if plant is not None:
+            assert kept.meta["plant"]["contacts"]["count"] == 0
+
+
+def test_far_from_every_pair_the_run_is_the_run_without_collisions(arms) -> None:
+    robot, arm = arms["panda"]
+    ref = folding_reference(robot, fold=(0.3, 0.0, 0.2, 0.0, 0.3, 0.0, 0.3))
+    sc = SelfCollision(name="self-collision", margin=MARGIN, detection=0.02, arm_model=arm)
+    kept = run(robot, ref, (sc,), limits=False)
+    assert coal_min(arm, kept.q) > 0.02  # every pair beyond detection, all the way
+    free = run(robot, ref, (), limits=False)
+    assert np.array_equal(kept.q, free.q) and np.array_equal(kept.qdot, free.qdot)
+
+
+@settings(
+    max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    name=st.sampled_from(["panda", "ur5"]),
+    seed=st.integers(0, 2**16),
+    scale=st.floats(0.8, 1.3),
+)
+def test_property_no_pair_below_the_bound(arms, name, seed, scale) -> None:
+    robot, arm = arms[name]
+    rng = np.random.default_rng(seed)
+    fold = scale * np.asarray(FOLDS[name]) + 0.2 * rng.standard_normal(robot.nv)
+    start = np.asarray(robot.home) + 0.1 * rng.standard_normal(robot.nv)
+    sc = SelfCollision(name="self-collision", margin=MARGIN, arm_model=arm)
+    if min(arm.pair_distances(start)) < MARGIN:
+        return  # a start inside the margin is refused (test_start_inside_the_margin...)
+    lim = JointLimits.from_robot(robot)
+    ref = folding_reference(robot, fold=fold, duration=0.5, n=21)
+    trace = dqlqr.simulate(
+        robot,
+        start,
+        ref,
+        dqlqr.FeedforwardController(K),
+        horizon=0.75,
+        step=STEP,
+        obstacles=(sc,),
+        limits=lim,
+    )
+    assert np.all(np.isfinite(trace.q)) and np.all(np.isfinite(trace.qdot))
+    assert coal_min(arm, trace.q) >= MARGIN - 1e-3
+    assert np.all(trace.q >= lim.lower) and np.all(trace.q <= lim.upper)
+
+
+# ---------------------------------------------------------------------- bad input
+
+HEAD = '[robot]\nname = "ur5"\n[time]\nhorizon = 0.02\nstep = 0.01\n'
+
+
+@pytest.mark.parametrize(
+    ("text", "key", "says"),
+    [
+        ('[collisions]\nsrdf = "nowhere.srdf"\n', "[collisions] srdf", "no such SRDF"),
+        ('[collisions]\nsrdf = "bad.srdf"\n', "[collisions] srdf", "not_a_link"),
+        ("[collisions]\nmargin = 0.05\n", "[collisions] margin", "wrist_2_link/ee_link"),
+        (
+            "[collisions]\nmargin = 0.01\ndetection = 0.005\n",
+            "[collisions] detection",
+            ">= the margin",
+        ),
+        (
+            '[collisions]\n[[obstacles]]\nkind = "mesh"\npath = "junk.stl"\n'
+            "center = [1.0, 1.0, 1.0]\n",
+            "[[obstacles]] 'obstacle 1' path",
+            "cannot load",
+        ),
+    ],
+)
+def test_bad_collision_input_exits_2_naming_the_key(tmp_path, text, key, says) -> None:
+    (tmp_path / "bad.srdf").write_text(
+        '<robot name="ur5"><disable_collisions link1="base_link" link2="not_a_link" '
+        'reason="Never"/></robot>'
+    )
+    (tmp_path / "junk.stl").write_bytes(b"this is not a mesh\x00\x01")
+    (tmp_path / "s.toml").write_text(HEAD + text)
+    code, out, err = run_cli(["simulate", "s.toml", "--json"], tmp_path)
+    assert code == 2, (out, err)
+    assert key in err and says in err
+
+
+def test_start_inside_the_margin_names_the_pair(arms) -> None:
+    robot, arm = arms["ur5"]
+    sc = SelfCollision(name="self-collision", margin=0.03, arm_model=arm)
+    with pytest.raises(InputError, match="wrist_2_link/ee_link") as info:
+        check_start(robot, robot.home, (sc,))
+    assert info.value.pair == "wrist_2_link/ee_link" and info.value.value == pytest.approx(
+        0.0198, abs=1e-4
+    )
+
+
+def test_simulate_json_reports_the_collisions(tmp_path) -> None:
+    (tmp_path / "s.toml").write_text(
+        HEAD.replace("0.02", "0.05")
+        + '[collisions]\nmargin = 0.01\n[[obstacles]]\nname = "crate"\nkind = "box"\n'
+        "center = [0.6, 0.6, 0.2]\nsize = [0.1, 0.1, 0.1]\n"
+    )
+    import json
+
+    code, out, err = run_cli(["simulate", "s.toml", "--json"], tmp_path)
+    assert code == 0, err
+    report = json.loads(out)
+    col = report["collisions"]
+    assert col["pairs"] == 17 and col["min_distance"] == pytest.approx(0.0198, abs=1e-4)
+    assert col["closest_pair"] == "wrist_2_link/ee_link"
+    crate = next(o for o in report["constraints"]["obstacles"] if o["name"] == "crate")
+    robot = dqlqr.load_robot("ur5")
+    box = Box(name="crate", center=[0.6, 0.6, 0.2], size=[0.1, 0.1, 0.1], arm="collision")
+    assert crate["min_distance"] == pytest.approx(box.closest(robot, robot.home)[0], abs=1e-3)

@@ -30,7 +30,8 @@ obstacle (:class:`~dqlqr.constraints.obstacles.Box`, ...) is a geometry of the w
 carried by the geometry's placement; ``|c_A - c_B| - rho_A - rho_B`` is a lower bound of the
 pair's distance. A pair whose bound is at least ``detection`` gets no narrow phase and a row
 that always holds (``0 <= eta (d_lb - margin)``); only the pairs that may be within
-``detection`` go to coal.
+``detection`` go to coal, and only those coal finds within it get a row of its witness points
+(the others' rows are ``0 <= eta (d - margin)``, as mink's and placo's detection distance).
 """
 
 from __future__ import annotations
@@ -337,6 +338,22 @@ class GeometryRows:
             ]
         ).reshape(-1, 4, 1)
         self._gains = sorted({gain for _, gain, _, _ in self.checks})
+        # per row: its pair, gain, margin, and the columns of the joints that carry each side
+        self._row_pair = np.array([k for k, _, _, _ in self.checks], dtype=np.intp)
+        self._gain = np.array([g for _, g, _, _ in self.checks])
+        self._margin = np.array([m for _, _, m, _ in self.checks])
+        nv = self.model.nv
+
+        def carried(j: int) -> Array:
+            mask = np.zeros(nv)
+            for s in list(self.model.supports[j])[1:]:
+                joint = self.model.joints[int(s)]
+                mask[joint.idx_v : joint.idx_v + joint.nv] = 1.0
+            return mask
+
+        masks = [carried(j) for j in self._joints]
+        self._mask_a = np.array([masks[pair_geoms[k][0]] for k in self._row_pair]).reshape(-1, nv)
+        self._mask_b = np.array([masks[pair_geoms[k][1]] for k in self._row_pair]).reshape(-1, nv)
 
     @property
     def n_pairs(self) -> int:
@@ -366,43 +383,39 @@ class GeometryRows:
 
     def _evaluate(self, q: Array, exact: bool, A: Array | None, c: Array | None) -> list[float]:
         pin = self._pin
-        self._place(q)
-        d = self._lower_bounds()
-        near = np.arange(len(d)) if exact else np.flatnonzero(d < self._detection)
-        results = {}
-        for k in near.tolist():
-            res = pin.computeDistance(self.geom, self.gdata, k)
-            results[k] = res
-            d[k] = res.min_distance
-        out = d.tolist()
+        gdata, geom = self.gdata, self.geom
+        if exact or A is not None:
+            # every pair in one call: near contact (where rows are asked for) most pairs are
+            # within the broad phase's reach, and one C++ pass costs less than a call each
+            pin.computeDistances(self.model, self.data, geom, gdata, q)
+            d = np.array([r.min_distance for r in gdata.distanceResults])
+        else:
+            self._place(q)
+            d = self._lower_bounds()
+            compute = pin.computeDistance
+            for k in np.flatnonzero(d < self._detection).tolist():
+                d[k] = compute(geom, gdata, k).min_distance
         if A is None or c is None:
-            return out
+            return d.tolist()
+        # the rows, -J_d = n' J_A(p_A) - n' J_B(p_B) with n' J_X(p) = [n; p x n]' J_X: every
+        # joint's world Jacobian is data.J's columns of the joints that carry it
+        np.multiply(self._gain, d[self._row_pair] - self._margin, out=c)
         A[:] = 0.0
-        jac: dict[int, Array] = {}
-        if results:
+        # a row for each pair within detection (coal's distance); the others' always hold
+        rows = np.flatnonzero(d[self._row_pair] < self._detection[self._row_pair])
+        if len(rows):
+            results = gdata.distanceResults
+            wa, wb = [], []
+            for k in self._row_pair[rows].tolist():
+                res = results[k]
+                nx, ny, nz = res.normal.tolist()
+                for p, w in ((res.getNearestPoint1(), wa), (res.getNearestPoint2(), wb)):
+                    px, py, pz = p.tolist()
+                    w.append((nx, ny, nz, py * nz - pz * ny, pz * nx - px * nz, px * ny - py * nx))
             pin.computeJointJacobians(self.model, self.data, q)
-        for r, (k, gain, margin, _) in enumerate(self.checks):
-            c[r] = gain * (out[k] - margin)
-            res = results.get(k)
-            if res is None:  # beyond detection: the row 0 <= c always holds
-                continue
-            nx, ny, nz = res.normal.tolist()
-            ia, ib = self._pair_geoms[k]
-            for g, p, sign in (
-                (ia, res.getNearestPoint1(), 1.0),
-                (ib, res.getNearestPoint2(), -1.0),
-            ):
-                j = self._joints[g]
-                if j == 0:
-                    continue
-                J = jac.get(j)
-                if J is None:
-                    J = jac[j] = pin.getJointJacobian(self.model, self.data, j, pin.WORLD)
-                # the row is -J_d = n' J_A(p_A) - n' J_B(p_B); n' J(p) = [n; p x n]' J
-                px, py, pz = p.tolist()
-                w = (nx, ny, nz, py * nz - pz * ny, pz * nx - px * nz, px * ny - py * nx)
-                A[r] += np.dot(np.multiply(w, sign), J)
-        return out
+            J = self.data.J
+            A[rows] = np.dot(wa, J) * self._mask_a[rows] - np.dot(wb, J) * self._mask_b[rows]
+        return d.tolist()
 
     def rows_into(self, q: Array, A: Array, c: Array) -> list[float]:
         """The rows of the avoided pairs at ``q`` into ``A (r, nv)``, ``c (r,)``; returns every

@@ -381,3 +381,81 @@ def test_simulate_json_reports_the_collisions(tmp_path) -> None:
     robot = dqlqr.load_robot("ur5")
     box = Box(name="crate", center=[0.6, 0.6, 0.2], size=[0.1, 0.1, 0.1], arm="collision")
     assert crate["min_distance"] == pytest.approx(box.closest(robot, robot.home)[0], abs=1e-3)
+
+
+class _Window:
+    """meshcat's window, recording the commands a scene sends (no server)."""
+
+    def __init__(self) -> None:
+        self.commands: list[dict] = []
+
+    def send(self, command) -> None:
+        self.commands.append(command.lower())
+
+
+def test_playback_draws_the_shapes_and_the_hulls(arms, tmp_path) -> None:
+    import meshcat
+
+    from dqlqr.constraints.obstacles import Capsule
+    from dqlqr.viz import playback
+
+    robot, arm = arms["ur5"]
+    far = dict(margin=MARGIN, arm="collision", arm_model=arm)
+    cube = _cube_obj(tmp_path / "c.obj", 0.05)
+    obstacles = (
+        Box(name="crate", center=[1.5, 0.0, 0.2], size=[0.1, 0.2, 0.3], **far),
+        Capsule(
+            name="pole", center=[0.0, 1.5, 0.2], axis=[0, 0, 1], radius=0.05, length=0.3, **far
+        ),
+        Mesh(name="cube", path=str(cube), center=[-1.5, 0, 0.2], orientation=[0, 0, 0.5], **far),
+    )
+    ref = folding_reference(robot, fold=(0.1, 0, 0, 0, 0, 0), duration=0.05, n=6)
+    trace = dqlqr.simulate(
+        robot,
+        robot.home,
+        ref,
+        dqlqr.FeedforwardController(K),
+        horizon=ref.duration,
+        step=0.025,
+        obstacles=obstacles,
+    )
+    window = _Window()
+    playback.build_scene(meshcat.Visualizer(window=window), robot, trace, hulls=True)
+    objects = {c["path"]: c["object"] for c in window.commands if c["type"] == "set_object"}
+    transforms = {
+        c["path"]: np.array(c["matrix"]).reshape(4, 4).T
+        for c in window.commands
+        if c["type"] == "set_transform"
+    }
+    node = f"/meshcat/{playback.OBSTACLES_NODE}"
+    crate = objects[f"{node}/crate"]["geometries"][0]
+    assert crate["type"] == "BoxGeometry"
+    assert [crate["width"], crate["height"], crate["depth"]] == pytest.approx([0.1, 0.2, 0.3])
+    np.testing.assert_allclose(transforms[f"{node}/crate"][:3, 3], [1.5, 0.0, 0.2])
+    # the capsule's cylinder (meshcat's along y) turned onto the shape's axis z
+    assert objects[f"{node}/pole/body"]["geometries"][0]["type"] == "CylinderGeometry"
+    np.testing.assert_allclose(transforms[f"{node}/pole/body"][:3, 1], [0, 0, 1], atol=1e-12)
+    assert f"{node}/pole/cap_a" in objects and f"{node}/cube" in objects
+    R = transforms[f"{node}/cube"][:3, :3]
+    np.testing.assert_allclose(R, obstacles[2].rotation_matrix, atol=1e-12)
+    # every geometry of the arm's collision model, its hull's vertices as coal has them
+    hulls = {p: o for p, o in objects.items() if p.startswith(f"/meshcat/{playback.HULLS_NODE}/")}
+    assert len(hulls) == len(arm.objects)
+
+
+def test_sweep_gets_the_collision_columns(tmp_path) -> None:
+    import csv
+
+    (tmp_path / "s.toml").write_text(
+        HEAD + '[controller]\nkind = "k"\n[collisions]\nmargin = 0.01\n'
+    )
+    code, out, err = run_cli(
+        ["sweep", "s.toml", "--over", "controller.k=5,10", "-o", "s.csv", "--quiet"], tmp_path
+    )
+    assert code == 0, err
+    rows = list(csv.DictReader((tmp_path / "s.csv").open()))
+    assert len(rows) == 2
+    for row in rows:
+        # the UR5's wrist_2/ee pair never moves: 0.0198 m whatever the gain
+        assert float(row["collisions.min_distance"]) == pytest.approx(0.0198, abs=1e-4)
+        assert float(row["min_distance[self-collision]"]) == pytest.approx(0.0198, abs=1e-4)

@@ -44,6 +44,14 @@ def view(
             "arm's: a dynamic run's trace holds both.",
         ),
     ] = False,
+    hulls: Annotated[
+        bool,
+        typer.Option(
+            "--hulls",
+            help="Also draw the arm's collision model as [collisions] sees it (the URDF's "
+            "collision meshes as convex hulls).",
+        ),
+    ] = False,
 ) -> None:
     """Play a saved trace in meshcat: live in the browser until Ctrl-C, or as one HTML file.
 
@@ -71,10 +79,16 @@ def view(
         warn_meshes(robot)
         if html is not None:
             with outputs.writing() as staged:
-                playback.write_html(staged("--html"), robot, trace, measured=measured)
+                playback.write_html(staged("--html"), robot, trace, measured=measured, hulls=hulls)
             typer.echo(f"wrote {html}")
             return
         warn_host(host)
         playback.serve(
-            robot, trace, open_browser=open_browser, port=port, host=host, measured=measured
+            robot,
+            trace,
+            open_browser=open_browser,
+            port=port,
+            host=host,
+            measured=measured,
+            hulls=hulls,
         )

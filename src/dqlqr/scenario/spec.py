@@ -682,7 +682,8 @@ def reported_metrics(trace: Trace) -> dict[str, float]:
     ``meta["metrics"]`` (:func:`dqlqr.metrics.metrics`, the dynamic plant's among them),
     ``cost``, the counts of its ``limits`` entry as ``limits.<name>``, and with constraints
     (:mod:`dqlqr.constraints`) ``active_steps``, ``infeasible_steps`` and each obstacle's
-    ``min_distance[<name>]``."""
+    ``min_distance[<name>]``; with ``[collisions]`` ``collisions.min_distance`` and
+    ``collisions.active_steps`` (the self-collision pairs')."""
     counts = {
         f"limits.{name}": float(value)
         for name, value in trace.meta.get("limits", {}).items()
@@ -695,6 +696,10 @@ def reported_metrics(trace: Trace) -> dict[str, float]:
         out["infeasible_steps"] = float(report["infeasible_steps"])
         for obs in report["obstacles"]:
             out[f"min_distance[{obs['name']}]"] = float(obs["min_distance"])
+        collisions = report.get("collisions")
+        if collisions and collisions.get("min_distance") is not None:
+            out["collisions.min_distance"] = float(collisions["min_distance"])
+            out["collisions.active_steps"] = float(collisions["active_steps"])
     return out
 
 

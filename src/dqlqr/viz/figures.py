@@ -270,7 +270,8 @@ def panel_arrays(label: str, trace: Any) -> dict[str, Array]:
     for a run on the dynamic plant ``tau`` (K,): ``max_i |tau_i| / effort_i`` (the URDF's
     ``effort``, as ``meta["plant"]`` records it), or ``||tau||`` without efforts; for a run with
     obstacles, ``distances`` (K, pairs) of each (obstacle, arm sphere) pair with their
-    ``margins`` and ``pair_labels`` (:mod:`dqlqr.constraints`)."""
+    ``margins`` and ``pair_labels`` (:mod:`dqlqr.constraints`), coal's obstacles (the
+    self-collision of ``[collisions]``, the shapes) as the closest of their pairs."""
     fields = {}
     for name in ("t", "h", "h_d", "u"):
         if not hasattr(trace, name):
@@ -309,12 +310,27 @@ def panel_arrays(label: str, trace: Any) -> dict[str, Array]:
     report = ((getattr(trace, "meta", None) or {}).get("constraints")) or {}
     pairs = report.get("pairs") or []
     if d is not None and np.ndim(d) == 2 and np.shape(d) == (t.size, len(pairs)) and pairs:
-        margins = {o["name"]: float(o["margin"]) for o in report.get("obstacles", [])}
-        out["distances"] = np.asarray(d, dtype=np.float64)
-        out["margins"] = np.array([margins.get(p["obstacle"], 0.0) for p in pairs])
-        out["pair_labels"] = np.array(
-            [f"{p['obstacle']} / {p['frame']}" for p in pairs], dtype=object
-        )
+        obstacles = report.get("obstacles", [])
+        margins = {o["name"]: float(o["margin"]) for o in obstacles}
+        d = np.asarray(d, dtype=np.float64)
+        # a plane's or sphere's pairs one line each; coal's obstacles (the self-collision, the
+        # shapes: a pair per arm geometry) as the closest of their pairs
+        coal = {o["name"] for o in obstacles if o.get("kind") not in ("plane", "sphere")}
+        cols, margin, labels = [], [], []
+        for j, p in enumerate(pairs):
+            if p["obstacle"] not in coal:
+                cols.append(d[:, j])
+                margin.append(margins.get(p["obstacle"], 0.0))
+                labels.append(f"{p['obstacle']} / {p['frame']}")
+        for name in sorted(coal):
+            idx = [j for j, p in enumerate(pairs) if p["obstacle"] == name]
+            if idx:
+                cols.append(d[:, idx].min(axis=1))
+                margin.append(margins.get(name, 0.0))
+                labels.append(f"{name} (closest of {len(idx)} pairs)")
+        out["distances"] = np.stack(cols, axis=1)
+        out["margins"] = np.array(margin)
+        out["pair_labels"] = np.array(labels, dtype=object)
     return out
 
 

@@ -111,6 +111,7 @@ def build_scene(
     fps: float = DEFAULT_FPS,
     loop: bool = True,
     measured: bool = False,
+    hulls: bool = False,
 ) -> Scene:
     """Draw ``trace`` in the meshcat visualizer ``vis`` and set it as an animation.
 
@@ -119,7 +120,9 @@ def build_scene(
     ``h`` and ``h_d`` (K, 8). The trace is sampled every ``stride`` steps, ``stride =
     round(1 / (fps step))``, so the animation runs in real time at ``1 / (stride step)`` frames
     per second; ``loop`` repeats it forever, otherwise it plays once. ``measured`` plays the
-    measured ``q`` of a dynamic run rather than the arm's (module docstring).
+    measured ``q`` of a dynamic run rather than the arm's (module docstring). ``hulls`` also
+    draws the arm's collision model as the constraints see it (convex hulls and primitives,
+    :class:`~dqlqr.constraints.collision.ArmGeometry`) under ``world/hulls``.
     """
     mc = _meshcat()
     g = mc.geometry
@@ -176,6 +179,7 @@ def build_scene(
         "obstacles", []
     ):
         _draw_obstacle(g, vis, obstacle)
+    hull_nodes = _draw_hulls(g, vis, robot) if hulls else []
     T_d, T = dq.to_matrix(h_d[idx]), dq.to_matrix(h[idx])
     vis[DESIRED_FRAME_NODE].set_object(_triad(g, TOOL_TRIAD_M, opacity=0.6))
     vis[DESIRED_FRAME_NODE].set_transform(T_d[0])
@@ -197,12 +201,16 @@ def build_scene(
                         frame[node].set_property("scale", "vector3", scale.tolist())
             for node, j in joints:
                 frame[node].set_transform(np.asarray(data.oMi[j].homogeneous))
+            for node, j, placement in hull_nodes:
+                frame[node].set_transform(np.asarray((data.oMi[j] * placement).homogeneous))
             frame[DESIRED_FRAME_NODE].set_transform(T_d[f])
             frame[ACTUAL_FRAME_NODE].set_transform(T[f])
     vis.set_animation(anim, play=True, repetitions=math.inf if loop else 1)
 
     center = _frame_camera(vis, np.concatenate([p_d, p, *origins]), pad=_link_pad(visual_model))
-    animated = tuple([n for n, _, _ in geoms] + [n for n, _ in joints])
+    animated = tuple(
+        [n for n, _, _ in geoms] + [n for n, _ in joints] + [n for n, _, _ in hull_nodes]
+    )
     return Scene(
         robot_node=ROBOT_NODE,
         animated=(*animated, DESIRED_FRAME_NODE, ACTUAL_FRAME_NODE),
@@ -214,16 +222,19 @@ def build_scene(
 
 def _draw_obstacle(g: Any, vis: Any, obstacle: dict[str, Any]) -> None:
     """An obstacle of ``meta["constraints"]["obstacles"]`` under ``obstacles/<name>``: a
-    sphere, or a plane as a thin square slab (:data:`PLANE_SIZE_M` wide) through its point,
-    translucent; grey when it is only in the world (``avoid = false``)."""
+    sphere, a plane as a thin square slab (:data:`PLANE_SIZE_M` wide) through its point, a box,
+    a cylinder, a capsule (a cylinder and two balls) or a mesh file, translucent; grey when it
+    is only in the world (``avoid = false``). The self-collision of ``[collisions]`` has no
+    shape of its own (``hulls`` draws the arm's)."""
     color = OBSTACLE_COLOR if obstacle.get("avoid", True) else OBSTACLE_SEEN_COLOR
     material = g.MeshLambertMaterial(color=color, opacity=0.45, transparent=True)
     node = vis[f"{OBSTACLES_NODE}/{obstacle['name']}"]
     T = np.eye(4)
-    if obstacle["kind"] == "sphere":
+    kind = obstacle["kind"]
+    if kind == "sphere":
         node.set_object(g.Sphere(float(obstacle["radius"])), material)
         T[:3, 3] = obstacle["center"]
-    elif obstacle["kind"] == "plane":
+    elif kind == "plane":
         n = np.asarray(obstacle["normal"], dtype=float)
         node.set_object(g.Box([PLANE_SIZE_M, PLANE_SIZE_M, 0.002]), material)
         # a rotation taking z to the normal
@@ -237,9 +248,66 @@ def _draw_obstacle(g: Any, vis: Any, obstacle: dict[str, Any]) -> None:
         elif c < 0:
             T[:3, :3] = np.diag([1.0, -1.0, -1.0])
         T[:3, 3] = obstacle["point"]
+    elif kind in ("box", "cylinder", "capsule", "mesh"):
+        T[:3, :3] = np.asarray(obstacle["rotation"], dtype=float)
+        T[:3, 3] = obstacle["center"]
+        if kind == "box":
+            node.set_object(g.Box(list(obstacle["size"])), material)
+        elif kind == "mesh":
+            path = str(obstacle["path"])
+            loader = g.StlMeshGeometry if path.lower().endswith(".stl") else g.ObjMeshGeometry
+            node.set_object(loader.from_file(path), material)
+            T[:3, :3] *= float(obstacle.get("scale", 1.0))  # R (s v): the file's scale
+        else:
+            r, length = float(obstacle["radius"]), float(obstacle["length"])
+            # meshcat's cylinder is along its y axis: turn it onto the shape's z (its axis)
+            Rx = np.array([[1.0, 0, 0, 0], [0, 0, -1.0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]])
+            node["body"].set_object(g.Cylinder(length, r), material)
+            node["body"].set_transform(Rx)
+            if kind == "capsule":
+                for end, sign in (("cap_a", 1.0), ("cap_b", -1.0)):
+                    cap = np.eye(4)
+                    cap[2, 3] = sign * length / 2
+                    node[end].set_object(g.Sphere(r), material)
+                    node[end].set_transform(cap)
     else:
         return
     node.set_transform(T)
+
+
+HULLS_NODE = "world/hulls"
+HULL_COLOR = 0x3CB44B  # green: the arm's collision model as the constraints see it
+
+
+def _draw_hulls(g: Any, vis: Any, robot: Any) -> list[tuple[str, int, Any]]:
+    """The arm's collision hulls and primitives under ``world/hulls/<name>``; per node its
+    joint and placement in the joint's frame (for the animation), none without a collision
+    model."""
+    from dqlqr.constraints.collision import ArmGeometry
+
+    try:
+        arm = ArmGeometry(robot)
+    except InputError:
+        return []
+    material = g.MeshLambertMaterial(color=HULL_COLOR, opacity=0.35, transparent=True)
+    out = []
+    for name, _, joint, placement, geom in arm.objects:
+        node = vis[f"{HULLS_NODE}/{name}"]
+        kind = type(geom).__name__
+        if hasattr(geom, "num_polygons"):  # a convex hull
+            points = np.array([geom.points(i) for i in range(geom.num_points)])
+            faces = np.array(
+                [[geom.polygons(i)[k] for k in range(3)] for i in range(geom.num_polygons)]
+            )
+            node.set_object(g.TriangularMeshGeometry(points, faces), material)
+        elif kind == "Box":
+            node.set_object(g.Box((2.0 * np.asarray(geom.halfSide)).tolist()), material)
+        elif kind == "Sphere":
+            node.set_object(g.Sphere(float(geom.radius)), material)
+        else:
+            continue
+        out.append((f"{HULLS_NODE}/{name}", int(joint), placement))
+    return out
 
 
 def played_joints(
@@ -623,6 +691,7 @@ def serve(
     out: TextIO | None = None,
     host: str = HOST,
     measured: bool = False,
+    hulls: bool = False,
 ) -> None:
     """Play ``trace`` in a meshcat server on loopback until Ctrl-C (or SIGTERM), then stop it.
 
@@ -631,7 +700,8 @@ def serve(
 
     Prints the URL to ``out`` (default stdout; pass ``sys.stderr`` when stdout carries JSON),
     opens it in the default browser if ``open_browser``. ``robot`` may be ``None`` (loaded from
-    ``trace.meta["robot"]``). ``measured``: play the measured joints (:func:`build_scene`).
+    ``trace.meta["robot"]``). ``measured``: play the measured joints, ``hulls``: draw the arm's
+    collision hulls (:func:`build_scene`).
     Returns once the server has exited.
     """
     robot = _resolve_robot(robot, trace)
@@ -641,7 +711,7 @@ def serve(
         # Ctrl-C from here on is the normal way to stop, wherever it lands (a loaded machine
         # can deschedule this thread between printing the URL and the wait loop)
         try:
-            build_scene(live.vis, robot, trace, fps=fps, measured=measured)
+            build_scene(live.vis, robot, trace, fps=fps, measured=measured, hulls=hulls)
             print(f"meshcat: {live.url}  (Ctrl-C to stop)", file=stream, flush=True)
             if open_browser:
                 webbrowser.open(live.url, new=2)
@@ -671,15 +741,23 @@ def _interrupt_on_term() -> Iterator[None]:
             signal.signal(getattr(signal, n), h)
 
 
-def render_html(robot: Any, trace: Any, *, fps: float = DEFAULT_FPS, measured: bool = False) -> str:
-    """The scene of ``trace`` as one self-contained HTML page (meshcat's ``static_html``).
+def render_html(
+    robot: Any,
+    trace: Any,
+    *,
+    fps: float = DEFAULT_FPS,
+    measured: bool = False,
+    hulls: bool = False,
+) -> str:
+    """The scene of ``trace`` as one self-contained HTML page (meshcat's ``static_html``);
+    ``hulls``: with the arm's collision hulls (:func:`build_scene`).
 
     Starts a meshcat server for the purpose and stops it before returning.
     """
     robot = _resolve_robot(robot, trace)
     _check_trace(robot, trace)
     with LiveViewer() as live:
-        build_scene(live.vis, robot, trace, fps=fps, measured=measured)
+        build_scene(live.vis, robot, trace, fps=fps, measured=measured, hulls=hulls)
         return str(live.vis.static_html())
 
 
@@ -690,13 +768,15 @@ def write_html(
     *,
     fps: float = DEFAULT_FPS,
     measured: bool = False,
+    hulls: bool = False,
 ) -> Path:
-    """Write the animation of ``trace`` as one HTML file that plays offline; returns the path.
+    """Write the animation of ``trace`` as one HTML file that plays offline; returns the path
+    (``hulls``: with the arm's collision hulls, :func:`build_scene`).
 
     The file is written atomically (a temporary file in the same folder, then renamed). A
     missing output folder raises :class:`InputError`.
     """
     path = check_output_path(path, example="play.html")
-    html = render_html(robot, trace, fps=fps, measured=measured)
+    html = render_html(robot, trace, fps=fps, measured=measured, hulls=hulls)
     atomic_write_bytes(path, html.encode("utf-8"))
     return path

@@ -146,7 +146,7 @@ ERRORS = [
      '[weights] rr: unknown key, expected one of s, q, r; did you mean "r"?'),
     (COMAU + "[weight]\nr = 1\n", "[weight]: unknown table, expected one of [robot], [time], "
      "[trajectory], [weights], [controller], [disturbance], [limits], [posture], [plant], "
-     "[[obstacles]]; "
+     "[[obstacles]], [collisions]; "
      "did you mean [weights]?"),
     (COMAU + "horizon = 1\n", "did you mean [time] horizon?"),
     ("horizon = 1\n" + COMAU, "horizon: unknown top-level key"),

@@ -117,10 +117,10 @@ SCHEMA: dict[str, tuple[str, ...]] = {
         "integrator",
         "contacts",
     ),
-    # the arm's collision model (dqlqr.constraints.collision)
-    "collisions": ("self", "margin", "gain", "detection", "srdf"),
     # an array of tables, [[obstacles]]: the keys of every kind (each kind checks its own)
     "obstacles": OBSTACLE_KEYS,
+    # the arm's collision model and its self-collision (dqlqr.constraints.collision)
+    "collisions": ("self", "margin", "gain", "detection", "srdf"),
 }
 
 

@@ -76,6 +76,20 @@ defaults to the paper's value::
     frames = ["tool0"]            # the arm's spheres: frame origins (default: the tool frame)
     radii = [0.0]                 # their radii, m (default zeros)
     avoid = true                  # false: only in the world (drawn, distances reported)
+                                  # shapes (coal): "box" (center, size = full sides,
+                                  #   orientation = [w, x, y, z] or [r, p, y]), "capsule" and
+                                  #   "cylinder" (center, axis, radius, length), "mesh" (path,
+                                  #   center, orientation, scale: the file's convex hull);
+                                  #   arm = "collision" (the default with [collisions]: the
+                                  #   arm's collision model) or "frames" (frames/radii)
+    [collisions]                  # optional: the arm's own links kept apart
+    self = true                   # false: their distances reported, not kept
+    margin = 0.01                 # m
+    gain = 10.0                   # eta, 1/s
+    detection = 0.05              # m, >= margin: a pair gets its row closer than this
+    srdf = "arm.srdf"             # its disable_collisions pairs left out (default:
+                                  #   example-robot-data's for the Panda and the UR5; none:
+                                  #   adjacent links and pairs touching at home, warned)
 
 Relative paths (``urdf``, ``package_dirs``, ``path``) resolve against the scenario file's
 folder. An unknown table or key is an error (with the nearest valid key suggested), never

@@ -449,7 +449,7 @@ def test_sweep_gets_the_collision_columns(tmp_path) -> None:
     (tmp_path / "s.toml").write_text(
         HEAD + '[controller]\nkind = "k"\n[collisions]\nmargin = 0.01\n'
     )
-    code, out, err = run_cli(
+    code, _, err = run_cli(
         ["sweep", "s.toml", "--over", "controller.k=5,10", "-o", "s.csv", "--quiet"], tmp_path
     )
     assert code == 0, err
@@ -459,3 +459,30 @@ def test_sweep_gets_the_collision_columns(tmp_path) -> None:
         # the UR5's wrist_2/ee pair never moves: 0.0198 m whatever the gain
         assert float(row["collisions.min_distance"]) == pytest.approx(0.0198, abs=1e-4)
         assert float(row["min_distance[self-collision]"]) == pytest.approx(0.0198, abs=1e-4)
+
+
+def test_shapes_against_frame_spheres_are_the_analytic_distances(arms) -> None:
+    """arm = "frames": coal's distance from a box, a capsule and a cylinder to the tool
+    frame's sphere is the closed-form one (a point to a box, to a segment, to a disc's rim)."""
+    from dqlqr.constraints.obstacles import Capsule, Cylinder, frame_points
+
+    robot, _ = arms["ur5"]
+    r = 0.02
+    spheres = dict(frames=("tool0",), radii=(r,), arm="frames")
+    c, R = np.array([0.3, 0.2, 0.1]), np.eye(3)
+    box = Box(name="box", center=c, size=[0.2, 0.1, 0.3], **spheres)
+    cap = Capsule(name="cap", center=c, axis=[0, 0, 1], radius=0.05, length=0.2, **spheres)
+    cyl = Cylinder(name="cyl", center=c, axis=[0, 0, 1], radius=0.05, length=0.2, **spheres)
+    rng = np.random.default_rng(6)
+    for _ in range(10):
+        q = np.asarray(robot.home) + 0.6 * rng.standard_normal(robot.nv)
+        p = frame_points(robot, q, ("tool0",))[0] - c
+        box_d = np.linalg.norm(np.maximum(np.abs(R.T @ p) - [0.1, 0.05, 0.15], 0.0))
+        seg = np.array([0, 0, np.clip(p[2], -0.1, 0.1)])
+        cap_d = np.linalg.norm(p - seg) - 0.05
+        radial = max(np.hypot(p[0], p[1]) - 0.05, 0.0)
+        cyl_d = np.hypot(radial, max(abs(p[2]) - 0.1, 0.0))
+        for shape, want in ((box, box_d), (cap, cap_d), (cyl, cyl_d)):
+            if want > 1e-3:  # outside: coal's distance is the Euclidean one
+                (d,) = ObstacleRows(robot, (shape,)).distances(q, exact=True)
+                assert d == pytest.approx(want - r, abs=1e-7), shape.kind

@@ -405,7 +405,8 @@ class GeometryRows:
         rows = np.flatnonzero(d[self._row_pair] < self._detection[self._row_pair])
         if len(rows):
             results = gdata.distanceResults
-            wa, wb = [], []
+            wa: list[tuple[float, ...]] = []
+            wb: list[tuple[float, ...]] = []
             for k in self._row_pair[rows].tolist():
                 res = results[k]
                 nx, ny, nz = res.normal.tolist()

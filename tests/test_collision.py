@@ -102,10 +102,14 @@ def test_no_srdf_leaves_out_adjacent_and_touching_pairs_with_a_warning() -> None
         assert ja != jb and model.parents[ja] != jb and model.parents[jb] != ja
     # every pair kept is apart at home; the ones left out touch there and are named
     assert min(arm.pair_distances(np.asarray(robot.home))) > 0.0
-    named = [str(w.message) for w in caught if issubclass(w.category, CollisionWarning)]
-    assert bool(named) == bool(arm.left_out)
+    (named,) = [str(w.message) for w in caught if issubclass(w.category, CollisionWarning)]
+    assert "no SRDF" in named
     for a, b in arm.left_out:
-        assert f"{a}/{b}" in named[0]
+        assert f"{a}/{b}" in named
+    # a left-out pair touches at home, by coal directly
+    link = {o[1]: i for i, o in enumerate(arm.objects)}
+    for a, b in arm.left_out:
+        assert min(arm.pair_distances(np.asarray(robot.home), [(link[a], link[b])])) <= 0.0
 
 
 def test_rows_are_the_distance_derivative(arms) -> None:

@@ -234,6 +234,8 @@ def _print_result(result: dict[str, Any]) -> None:
         typer.echo(
             f"  self-collision: {c['pairs']} pairs, rows active on {c['active_steps']} steps, "
             f"closest {c['min_distance']:.4g} m ({c['closest_pair']})"
+            if c["pairs"]
+            else "  self-collision: no pairs"
         )
     if "contacts" in result:
         c = result["contacts"]

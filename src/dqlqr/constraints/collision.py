@@ -158,7 +158,7 @@ class ArmGeometry:
         import pinocchio as pin
 
         base = getattr(robot, "collision_model", None)
-        if base is None:
+        if base is None or int(base.ngeoms) == 0:
             why = getattr(robot, "visual_error", None) or "it has no <collision> elements"
             raise InputError.about(
                 "collisions", f"robot {robot.name!r} has no collision model: {why}"
@@ -195,15 +195,13 @@ class ArmGeometry:
             d = self.pair_distances(q, candidates)
             touching = [p for p, x in zip(candidates, d, strict=True) if x <= 0.0]
             self.left_out = sorted({(self.objects[a][1], self.objects[b][1]) for a, b in touching})
-            if self.left_out:
-                names = ", ".join(f"{a}/{b}" for a, b in self.left_out)
-                warnings.warn(
-                    f"robot {robot.name!r} has no SRDF: left out the adjacent links and the "
-                    f"pairs in contact at its home pose: {names} (give [collisions] srdf to "
-                    "choose)",
-                    CollisionWarning,
-                    stacklevel=2,
-                )
+            names = ", ".join(f"{a}/{b}" for a, b in self.left_out) or "none"
+            warnings.warn(
+                f"robot {robot.name!r} has no SRDF: left out the adjacent links' pairs and those "
+                f"in contact at its home pose ({names}); give [collisions] srdf to choose",
+                CollisionWarning,
+                stacklevel=2,
+            )
             candidates = [p for p in candidates if p not in touching]
         self.pairs = candidates
 

@@ -561,7 +561,13 @@ def check_start(
             continue
         d, where = obs.closest(robot, q0)
         if d < obs.margin:
-            what = "pair" if obs.kind == "self" else "frame"
+            what = (
+                "pair"
+                if obs.kind == "self"
+                else "link"
+                if getattr(obs, "arm", "frames") == "collision"
+                else "frame"
+            )
             raise InputError.about(
                 "q0",
                 f"the arm starts {d:.4g} m from obstacle {obs.name!r} ({what} "

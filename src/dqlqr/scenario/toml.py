@@ -849,7 +849,8 @@ class _Reader:
         try:
             arm = ArmGeometry(robot, srdf)
         except DqlqrError as exc:
-            raise self.error(f"[collisions] {exc.key}", exc.reason) from None
+            where = "[collisions]" if exc.key == "collisions" else f"[collisions] {exc.key}"
+            raise self.error(where, exc.reason) from None
         return SelfCollision(
             name="self-collision",
             margin=margin,

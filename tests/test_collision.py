@@ -286,6 +286,23 @@ def test_far_from_every_pair_the_run_is_the_run_without_collisions(arms) -> None
     assert coal_min(arm, kept.q) > 0.02  # every pair beyond detection, all the way
     free = run(robot, ref, (), limits=False)
     assert np.array_equal(kept.q, free.q) and np.array_equal(kept.qdot, free.qdot)
+    # and with the QP solved for the velocity limits: the pairs' rows (0 <= c) change no bit
+    slow = JointLimits.from_robot(robot, velocity_scale=0.1)
+    runs = [
+        dqlqr.simulate(
+            robot,
+            robot.home,
+            ref,
+            dqlqr.FeedforwardController(K),
+            horizon=ref.duration,
+            step=STEP,
+            obstacles=o,
+            limits=slow,
+        )
+        for o in ((sc,), ())
+    ]
+    assert runs[1].meta["constraints"]["active_steps"] > 100
+    assert np.array_equal(runs[0].q, runs[1].q) and np.array_equal(runs[0].qdot, runs[1].qdot)
 
 
 @settings(

@@ -507,3 +507,25 @@ def test_shapes_against_frame_spheres_are_the_analytic_distances(arms) -> None:
             if want > 1e-3:  # outside: coal's distance is the Euclidean one
                 (d,) = ObstacleRows(robot, (shape,)).distances(q, exact=True)
                 assert d == pytest.approx(want - r, abs=1e-7), shape.kind
+
+
+def test_plot_draws_the_closest_pair_against_the_margin(arms) -> None:
+    from dqlqr.viz import figures
+
+    robot, arm = arms["ur5"]
+    sc = SelfCollision(name="self-collision", margin=MARGIN, arm_model=arm)
+    ref = folding_reference(robot, duration=0.2, n=11)
+    trace = dqlqr.simulate(
+        robot,
+        robot.home,
+        ref,
+        dqlqr.FeedforwardController(K),
+        horizon=ref.duration,
+        step=0.02,
+        obstacles=(sc,),
+    )
+    arrays = figures.panel_arrays("run", trace)
+    assert list(arrays["pair_labels"]) == [f"self-collision (closest of {len(arm.pairs)} pairs)"]
+    np.testing.assert_allclose(arrays["margins"], [MARGIN])
+    closest = [min(arm.pair_distances(q)) for q in trace.q]
+    np.testing.assert_allclose(arrays["distances"][:, 0], closest, atol=1e-9)

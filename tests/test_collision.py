@@ -529,3 +529,46 @@ def test_plot_draws_the_closest_pair_against_the_margin(arms) -> None:
     np.testing.assert_allclose(arrays["margins"], [MARGIN])
     closest = [min(arm.pair_distances(q)) for q in trace.q]
     np.testing.assert_allclose(arrays["distances"][:, 0], closest, atol=1e-9)
+
+
+def test_planes_spheres_and_coal_pairs_stack_in_one_set_of_rows(arms) -> None:
+    """A plane and a sphere beside the self-collision and a box: their rows are the rows each
+    gives alone, stacked (planes' and spheres' first), and so are their distances."""
+    from dqlqr.constraints import Plane, Sphere
+
+    robot, arm = arms["panda"]
+    plane = Plane(name="floor", point=[0, 0, -0.2], normal=[0, 0, 1], margin=0.01)
+    ball = Sphere(
+        name="ball",
+        center=[0.5, 0.3, 0.5],
+        radius=0.1,
+        margin=0.01,
+        frames=("panda_hand_tcp", "panda_link5"),
+        radii=(0.02, 0.05),
+    )
+    sc = SelfCollision(name="self-collision", margin=MARGIN, arm_model=arm)
+    box = Box(
+        name="box",
+        center=[0.4, -0.3, 0.3],
+        size=[0.1, 0.1, 0.1],
+        margin=0.01,
+        arm="collision",
+        arm_model=arm,
+    )
+    both = ObstacleRows(robot, (plane, sc, ball, box))
+    classic, coal_rows = ObstacleRows(robot, (plane, ball)), ObstacleRows(robot, (sc, box))
+    rng = np.random.default_rng(8)
+    for _ in range(5):
+        q = np.asarray(robot.home) + 0.6 * rng.standard_normal(robot.nv)
+        d, rows = both.evaluate(q)
+        d1, r1 = classic.evaluate(q)
+        d2, r2 = coal_rows.evaluate(q)
+        assert d == d1 + d2
+        np.testing.assert_array_equal(rows.A, np.vstack((r1.A, r2.A)))
+        np.testing.assert_array_equal(rows.c, np.concatenate((r1.c, r2.c)))
+    # the pairs name their obstacle by its place in the scenario
+    names = [both.obstacles[i].name for i, _, _ in both.pairs]
+    assert names[:3] == ["floor", "ball", "ball"]
+    assert names.count("self-collision") == len(arm.pairs) and names.count("box") == len(
+        arm.objects
+    )

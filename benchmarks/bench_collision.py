@@ -30,6 +30,7 @@ import argparse
 import statistics
 import sys
 import time
+import timeit
 from pathlib import Path
 from typing import Any
 
@@ -238,6 +239,20 @@ def main() -> None:
         for name, t in med.items():
             print(row(name, 1e6 * t, "us"))
         ratio = med["dqlqr GeometryRows.rows_into"] / med["mink CollisionAvoidanceLimit"]
+        print(verdict(ratio, 1.0, "ours / mink"))
+        # at one configuration, the fastest of rounds of many calls: less of the machine's
+        # noise than a median over configurations
+        q = qs[len(qs) // 2]
+        best = {}
+        for name, fn in fns.items():
+            calls = 20 if name.startswith("pink") else 1000
+            best[name] = (
+                min(timeit.repeat(lambda fn=fn: fn(q), number=calls, repeat=args.repeats)) / calls
+            )
+        print(f"\nat one of them, the fastest of {args.repeats} rounds of 1000 calls (pink: 20)")
+        for name, t in best.items():
+            print(row(name, 1e6 * t, "us"))
+        ratio = best["dqlqr GeometryRows.rows_into"] / best["mink CollisionAvoidanceLimit"]
         print(verdict(ratio, 1.0, "ours / mink"))
 
 

@@ -46,6 +46,7 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 #: The catalogue of error messages (docs/reference/errors.md, between <!-- errors --> markers).
 ERRORS = Path(__file__).resolve().parents[1] / "docs" / "reference" / "errors.md"
 COMAU = '[robot]\nname = "comau_smart_six"\n[time]\nhorizon = 0.2\n'
+UR5 = '[robot]\nname = "ur5"\n[time]\nhorizon = 0.02\nstep = 0.01\n'
 
 
 def run_runner(args: list[str], cwd: Path) -> tuple[int, str, str]:
@@ -332,6 +333,27 @@ CASES = [
          ["scenario.toml: [controller] window: a receding-horizon controller plans its own "
           "windows as it runs and plays no schedule"],
          text("scenario.toml", COMAU + "[controller]\nwindow = 0.1\n"), listed=False),
+    Case("SRDF missing", SIM, ["scenario.toml: [collisions] srdf: nowhere.srdf: no such SRDF"],
+         text("scenario.toml", UR5 + '[collisions]\nsrdf = "nowhere.srdf"\n'), listed=False),
+    Case("SRDF naming a link the URDF lacks", SIM,
+         ["scenario.toml: [collisions] srdf: bad.srdf: names links the robot does not have: "
+          "not_a_link"],
+         steps(text("scenario.toml", UR5 + '[collisions]\nsrdf = "bad.srdf"\n'),
+               text("bad.srdf", '<robot name="ur5"><disable_collisions link1="base_link" '
+                    'link2="not_a_link" reason="Never"/></robot>')), listed=False),
+    Case("start inside the collision margin", SIM,
+         ["scenario.toml: [collisions] margin: the arm starts 0.0198 m from obstacle "
+          "'self-collision' (pair 'wrist_2_link/ee_link'), closer than its margin 0.05 m"],
+         text("scenario.toml", UR5 + "[collisions]\nmargin = 0.05\n"), listed=False),
+    Case("detection below the margin", SIM,
+         ["scenario.toml: [collisions] detection: expected a distance >= the margin 0.01 m, "
+          "got 0.005"],
+         text("scenario.toml", UR5 + "[collisions]\ndetection = 0.005\n"), listed=False),
+    Case("mesh obstacle that does not load", SIM,
+         ["scenario.toml: [[obstacles]] 'fixture' path: junk.stl: coal cannot load this mesh"],
+         steps(text("scenario.toml", UR5 + '[[obstacles]]\nname = "fixture"\nkind = "mesh"\n'
+                    'path = "junk.stl"\n'), text("junk.stl", b"not a mesh\x00\x01")),
+         listed=False),
 ]  # fmt: skip
 
 

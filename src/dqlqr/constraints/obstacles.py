@@ -526,8 +526,13 @@ class Mesh(Shape):
             bvh.buildConvexHull(True, "Qt")
             hull = bvh.convex
         except (RuntimeError, ValueError) as exc:
+            # coal's (assimp's) message: where in its C++, then "message: ..." and details
+            lines = [x.strip() for x in str(exc).splitlines() if x.strip()]
+            start = next((i for i, x in enumerate(lines) if x.startswith("message:")), None)
+            said = lines[start:] if start is not None else lines[-1:]
+            why = "; ".join(x.removeprefix("message:").strip() for x in said if "Hint" not in x)
             raise InputError.about(
-                "path", f"{p}: coal cannot load this mesh (STL or OBJ expected): {exc}"
+                "path", f"{p}: coal cannot load this mesh (STL or OBJ expected): {why}"
             ) from None
         if hull is None or hull.num_points < 4:
             raise InputError.about("path", f"{p}: the mesh has no volume (fewer than 4 points)")

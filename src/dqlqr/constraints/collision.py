@@ -239,11 +239,10 @@ class GeometryRows:
     robot
         The arm.
     obstacles
-        The scenario's obstacles, all of them (the indices name them); those with a
-        ``geometry_pairs`` method (:class:`~dqlqr.constraints.obstacles.SelfCollision`, the
-        shapes) give pairs here.
-    offset
-        The index of this object's first pair among all pairs (for :attr:`pairs`).
+        The scenario's obstacles, all of them (the indices name them).
+    indices
+        Those of coal's obstacles (:class:`~dqlqr.constraints.obstacles.SelfCollision`, the
+        shapes), whose ``geometry_pairs`` give the pairs here.
 
     Attributes
     ----------

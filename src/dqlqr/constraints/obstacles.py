@@ -400,7 +400,7 @@ class Shape(Geometric):
         import pinocchio as pin
 
         me = (
-            ("obstacle", self.name),
+            ("obstacle", id(self)),  # two obstacles of one name stay two
             (self.name, 0, pin.SE3(self.rotation_matrix, self.center), self.geometry()),
         )
         if self.arm == "collision":

@@ -65,6 +65,14 @@ def simulate(
         bool,
         typer.Option("--view", help="Play the run in meshcat in the browser until Ctrl-C."),
     ] = False,
+    hulls: Annotated[
+        bool,
+        typer.Option(
+            "--hulls",
+            help="With --html or --view: also draw the arm's collision model as [collisions] "
+            "sees it (its collision meshes as convex hulls).",
+        ),
+    ] = False,
     host: HostOpt = "127.0.0.1",
     quiet: QuietOpt = False,
     *,
@@ -87,6 +95,8 @@ def simulate(
     with guarded():
         if not view:
             refuse_typed(ctx, ("host",), VIEWER_ONLY)
+            if html is None:
+                refuse_typed(ctx, ("hulls",), "drawn in playback; it goes with --html or --view")
         scn = scenario_with_overrides(scenario, overrides)
         from dqlqr.feasibility import reference_warnings, scenario_warnings
 
@@ -105,7 +115,7 @@ def simulate(
                 schedule = plan_with_progress(scn, bar)
             ctrl = scn.controller(schedule)
             trace = scn.simulate(ctrl, progress=bar.bind("simulate"))
-        _write_trace(outputs, scn, trace)
+        _write_trace(outputs, scn, trace, hulls)
         result = _result(scn, trace, schedule_path, schedule, outputs)
         after = reference_warnings(trace, scn.robot, sigma_threshold=scn.threshold)
         for w in after:
@@ -120,10 +130,12 @@ def simulate(
 
             warn_host(host)
             warn_meshes(scn.robot)
-            playback.serve(scn.robot, trace, out=sys.stderr if json_out else None, host=host)
+            playback.serve(
+                scn.robot, trace, out=sys.stderr if json_out else None, host=host, hulls=hulls
+            )
 
 
-def _write_trace(outputs: Outputs, scn: Scenario, trace: Trace) -> None:
+def _write_trace(outputs: Outputs, scn: Scenario, trace: Trace, hulls: bool = False) -> None:
     if not outputs:
         return
     with outputs.writing() as staged:
@@ -139,7 +151,7 @@ def _write_trace(outputs: Outputs, scn: Scenario, trace: Trace) -> None:
             from dqlqr.viz import playback
 
             warn_meshes(scn.robot)
-            playback.write_html(staged("--html"), scn.robot, trace)
+            playback.write_html(staged("--html"), scn.robot, trace, hulls=hulls)
 
 
 def _result(

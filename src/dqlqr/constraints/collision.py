@@ -231,6 +231,12 @@ class ArmGeometry:
         return out
 
 
+def _w(nx: float, ny: float, nz: float, p: list[float]) -> tuple[float, ...]:
+    """``[n; p x n]``: ``n' J(p) = [n; p x n]' J`` for a world joint Jacobian ``J``."""
+    px, py, pz = p
+    return (nx, ny, nz, py * nz - pz * ny, pz * nx - px * nz, px * ny - py * nx)
+
+
 class GeometryRows:
     """The distances and rows of the geometry pairs of some obstacles (module docstring).
 
@@ -351,6 +357,9 @@ class GeometryRows:
         masks = [carried(j) for j in self._joints]
         self._mask_a = np.array([masks[pair_geoms[k][0]] for k in self._row_pair]).reshape(-1, nv)
         self._mask_b = np.array([masks[pair_geoms[k][1]] for k in self._row_pair]).reshape(-1, nv)
+        # per run, per pair: its witness points and normal of the step before, in the frames
+        # of the joints that carry them (rows_into)
+        self._last: dict[int, tuple[int, dict[int, tuple[Any, Any, Array]]]] = {}
 
     @property
     def n_pairs(self) -> int:
@@ -378,7 +387,14 @@ class GeometryRows:
         ``detection``) for the others."""
         return self._evaluate(q, exact, None, None)
 
-    def _evaluate(self, q: Array, exact: bool, A: Array | None, c: Array | None) -> list[float]:
+    def _evaluate(
+        self,
+        q: Array,
+        exact: bool,
+        A: Array | None,
+        c: Array | None,
+        run: tuple[int, int] | None = None,
+    ) -> list[float]:
         pin = self._pin
         gdata, geom = self.gdata, self.geom
         if exact or A is not None:
@@ -396,29 +412,84 @@ class GeometryRows:
             return d.tolist()
         # the rows, -J_d = n' J_A(p_A) - n' J_B(p_B) with n' J_X(p) = [n; p x n]' J_X: every
         # joint's world Jacobian is data.J's columns of the joints that carry it
-        np.multiply(self._gain, d[self._row_pair] - self._margin, out=c)
+        n = len(self.checks)
+        np.multiply(self._gain, d[self._row_pair] - self._margin, out=c[:n])
         A[:] = 0.0
         # a row for each pair within detection (coal's distance); the others' always hold
         rows = np.flatnonzero(d[self._row_pair] < self._detection[self._row_pair])
-        if len(rows):
-            results = gdata.distanceResults
-            wa: list[tuple[float, ...]] = []
-            wb: list[tuple[float, ...]] = []
-            for k in self._row_pair[rows].tolist():
-                res = results[k]
-                nx, ny, nz = res.normal.tolist()
-                for p, w in ((res.getNearestPoint1(), wa), (res.getNearestPoint2(), wb)):
-                    px, py, pz = p.tolist()
-                    w.append((nx, ny, nz, py * nz - pz * ny, pz * nx - px * nz, px * ny - py * nx))
-            pin.computeJointJacobians(self.model, self.data, q)
-            J = self.data.J
-            A[rows] = np.dot(wa, J) * self._mask_a[rows] - np.dot(wb, J) * self._mask_b[rows]
+        c[n:] = 1.0  # the rows of the step before's witness points: 0 <= 1 unless made below
+        # the run's witness points of the step before (if its rows were made then), and those
+        # of this step for the next
+        last: dict[int, tuple[Any, Any, Array]] | None = None
+        previous: dict[int, tuple[Any, Any, Array]] = {}
+        if run is not None:
+            k_before, previous = self._last.get(run[0], (None, {}))
+            if k_before != run[1] - 1:
+                previous = {}
+            last = {}
+            self._last[run[0]] = (run[1], last)
+        if not len(rows):
+            return d.tolist()
+        results = gdata.distanceResults
+        oMi = self.data.oMi
+        wa: list[tuple[float, ...]] = []
+        wb: list[tuple[float, ...]] = []
+        va: list[tuple[float, ...]] = []  # the same at the step before's witness points
+        vb: list[tuple[float, ...]] = []
+        before: list[tuple[int, float]] = []  # (row, phi) of the rows of the step before's
+        for r, k in zip(rows.tolist(), self._row_pair[rows].tolist(), strict=True):
+            res = results[k]
+            normal = res.normal
+            nx, ny, nz = normal.tolist()
+            pa, pb = res.getNearestPoint1(), res.getNearestPoint2()
+            for p, w in ((pa, wa), (pb, wb)):
+                px, py, pz = p.tolist()
+                w.append((nx, ny, nz, py * nz - pz * ny, pz * nx - px * nz, px * ny - py * nx))
+            if last is None:
+                continue
+            ia, ib = self._pair_geoms[k]
+            Ma, Mb = oMi[self._joints[ia]], oMi[self._joints[ib]]
+            old = previous.get(k)
+            # the witness points and normal in the joints' frames, for the next step
+            last[k] = (Ma.actInv(pa), Mb.actInv(pb), Ma.rotation.T @ normal)
+            if old is not None:
+                # the step before's witness points, carried by their bodies to q, and its
+                # normal carried by A: phi = n' (p_B - p_A) <= |p_B - p_A|
+                qa, qb, na = Ma.act(old[0]), Mb.act(old[1]), Ma.rotation @ old[2]
+                mx, my, mz = na.tolist()
+                va.append(_w(mx, my, mz, qa.tolist()))
+                vb.append(_w(mx, my, mz, qb.tolist()))
+                before.append((r, float(na @ (qb - qa))))
+        pin.computeJointJacobians(self.model, self.data, q)
+        J = self.data.J
+        A[rows] = np.dot(wa, J) * self._mask_a[rows] - np.dot(wb, J) * self._mask_b[rows]
+        if before:
+            idx = np.array([r for r, _ in before], dtype=np.intp)
+            A[n + idx] = np.dot(va, J) * self._mask_a[idx] - np.dot(vb, J) * self._mask_b[idx]
+            phi = np.array([x for _, x in before])
+            c[n + idx] = self._gain[idx] * (phi - self._margin[idx])
         return d.tolist()
 
-    def rows_into(self, q: Array, A: Array, c: Array) -> list[float]:
-        """The rows of the avoided pairs at ``q`` into ``A (r, nv)``, ``c (r,)``; returns every
-        pair's distance (:meth:`distances`)."""
-        return self._evaluate(q, False, A, c)
+    @property
+    def n_rows(self) -> int:
+        """Two rows per avoided pair (:meth:`rows_into`)."""
+        return 2 * len(self.checks)
+
+    def rows_into(
+        self, q: Array, A: Array, c: Array, run: tuple[int, int] | None = None
+    ) -> list[float]:
+        """The rows of the avoided pairs at ``q`` into ``A (2 r, nv)``, ``c (2 r,)``; returns
+        every pair's distance (:meth:`distances`); ``run``: ``(run, step)`` of the closed loop.
+
+        Rows ``0..r-1``: each pair's vector-field row at coal's witness points. Rows
+        ``r..2r-1``: with ``run``, the same row at the witness points of that run's step before
+        (if its rows were made then; carried by their bodies, the normal by ``A``'s),
+        ``phi = n' (p_B - p_A)`` for ``d``.
+        Between nearly parallel faces coal's witness points jump from one corner to another
+        from step to step, and a row at one corner lets the other approach (the distance of
+        polytopes is not differentiable there): the two rows hold both corners. Without
+        ``run`` (or at a pair's first step within detection) these rows are ``0 <= 1``."""
+        return self._evaluate(q, False, A, c, run)
 
     def bounds(self, d: list[float]) -> list[tuple[float, float, float]]:
         """:meth:`ObstacleRows.bounds` of these rows, one triple per gain: ``R / eta speed + R

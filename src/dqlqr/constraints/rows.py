@@ -265,8 +265,9 @@ class ObstacleRows:
 
     @property
     def n_rows(self) -> int:
-        """The rows of the avoided pairs."""
-        return self._r0 + (len(self.geometry.checks) if self.geometry is not None else 0)
+        """The rows of the avoided pairs: one per plane's or sphere's pair, two per coal pair
+        (:meth:`~dqlqr.constraints.collision.GeometryRows.rows_into`)."""
+        return self._r0 + (self.geometry.n_rows if self.geometry is not None else 0)
 
     def labels(self) -> list[dict[str, Any]]:
         """JSON-able, per pair: the obstacle's name, the frame, the radius."""
@@ -365,15 +366,18 @@ class ObstacleRows:
             points.append(data.oMf[fid].translation.tolist())
         return points, jacobians
 
-    def rows_into(self, q: Array, A: Array, c: Array) -> list[float]:
+    def rows_into(
+        self, q: Array, A: Array, c: Array, run: tuple[int, int] | None = None
+    ) -> list[float]:
         """The exact rows of the avoided pairs at ``q`` written into ``A (r, nv)`` and ``c
         (r,)`` (the constraint stage's buffers: nothing allocated but the distances); returns
-        the signed distances of every pair (as :meth:`distances`)."""
+        the signed distances of every pair (as :meth:`distances`). ``run``: ``(run, step)``
+        of the closed loop, for coal's pairs' rows at the step before's witness points."""
         if self.geometry is None:
             return self._rows_into(q, A, c)
         r0 = self._r0
         d = self._rows_into(q, A[:r0], c[:r0]) if self._n0 else []
-        return d + self.geometry.rows_into(q, A[r0:], c[r0:])
+        return d + self.geometry.rows_into(q, A[r0:], c[r0:], run)
 
     def _rows_into(self, q: Array, A: Array, c: Array) -> list[float]:
         """:meth:`rows_into` for the planes and spheres."""

@@ -170,7 +170,8 @@ class ConstraintStage:
         # per run (a solver's workspace in it follows that run's steps alone), made when
         # first solved
         self._qps: list[QPProblem | None] = [None] * m
-        self._Pa = Pa
+        # the QP's obstacle rows: coal's pairs have two each (ObstacleRows.n_rows)
+        self._Pa = self.obstacles.n_rows if self.obstacles is not None else 0
         # far from every position limit (each joint more than 2 qdot_max,i tau / gamma inside
         # both), the box is the velocity box alone, exactly: (q_max,i - q_i) gamma / tau >=
         # 2 qdot_max,i (1 - 3 eps) > qdot_max,i, and the next sample stays inside, so nothing
@@ -396,10 +397,10 @@ class ConstraintStage:
             if hold:
                 d = self.obstacles.distances(q)
                 if not self.obstacles.surely_hold(d, speed):  # not settled: the exact rows
-                    self.obstacles.rows_into(q, A, c)
+                    self.obstacles.rows_into(q, A, c, run=(i, k))
                     hold = not (A.dot(x0) > c).any()
             else:
-                self.obstacles.rows_into(q, A, c)
+                self.obstacles.rows_into(q, A, c, run=(i, k))
         if hold and self._quick:
             slack = min(min(map(sub, self._hi, ql)), min(map(sub, ql, self._lo)))
             self._ref[i] = self._reference(ql, slack, d)
@@ -526,7 +527,7 @@ class ConstraintStage:
             rows = self.obstacles.evaluate(q)[1]
             assert rows is not None
             tight = rows.A.dot(x) >= rows.c - ACTIVE_TOL * (1.0 + np.abs(rows.c))
-            self.obstacle_rows[k, i] = tight
+            self.obstacle_rows[k, i] = tight[: self.obstacle_rows.shape[2]]
             if tight.any():
                 flag |= OBSTACLE
         return flag

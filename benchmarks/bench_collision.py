@@ -27,6 +27,7 @@ BLAS on one thread; medians of per-call times, the median over rounds.
 from __future__ import annotations
 
 import argparse
+import itertools
 import statistics
 import sys
 import time
@@ -80,7 +81,8 @@ def our_loop(
 
 
 def near_configurations(robot: Any, arm: ArmGeometry) -> list[np.ndarray]:
-    """The configurations of the folding run where a self-collision row was active."""
+    """The steps and configurations of the folding run where a self-collision row was
+    active (most of them one after another)."""
     import dqlqr
 
     sc = SelfCollision(name="self-collision", margin=MARGIN, detection=DETECTION, arm_model=arm)
@@ -95,7 +97,7 @@ def near_configurations(robot: Any, arm: ArmGeometry) -> list[np.ndarray]:
         limits=JointLimits.from_robot(robot),
     )
     active = trace.records["constraint_obstacles"].any(axis=1)
-    return [trace.q[k] for k in np.flatnonzero(active)]
+    return [(k, trace.q[k]) for k in np.flatnonzero(active).tolist()]
 
 
 def mink_phase(robot: Any, sc: SelfCollision) -> Any:
@@ -121,7 +123,7 @@ def mink_phase(robot: Any, sc: SelfCollision) -> Any:
     configuration = mink.Configuration(model)
     n_pairs = sum(len(a) * len(b) for a, b in pairs)
 
-    def phase(q: np.ndarray) -> Any:
+    def phase(k: int, q: np.ndarray) -> Any:
         configuration.update(q)
         return limit.compute_qp_inequalities(configuration, 1e-3)
 
@@ -144,7 +146,7 @@ def pink_phase(robot: Any, arm: ArmGeometry) -> Any:
     )
     barrier = SelfCollisionBarrier(n_collision_pairs=len(arm.pairs), d_min=MARGIN)
 
-    def phase(q: np.ndarray) -> Any:
+    def phase(k: int, q: np.ndarray) -> Any:
         configuration.update(q)
         return barrier.compute_barrier(configuration), barrier.compute_jacobian(configuration)
 
@@ -199,7 +201,10 @@ def main() -> None:
         far = [np.asarray(robot.home) + 0.05 * rng.standard_normal(robot.nv) for _ in range(200)]
         g = ours.geometry
         assert g is not None
-        for label, configs in (("far (home +- 0.05 rad)", far), ("near (the fold)", qs)):
+        for label, configs in (
+            ("far (home +- 0.05 rad)", far),
+            ("near (the fold)", [q for _, q in qs]),
+        ):
             skipped = np.mean([np.mean(np.array(ours.distances(q)) >= DETECTION) for q in configs])
             t = interleaved(
                 {
@@ -219,17 +224,19 @@ def main() -> None:
         mink_fn, mink_pairs = mink_phase(robot, sc)
         pink_fn = pink_phase(robot, arm)
         fns = {
-            "dqlqr GeometryRows.rows_into": lambda q: ours.rows_into(q, A, c),
+            # as the stage calls it: run 0 at step k (its rows at the step before's witness
+            # points too, where the step before had rows)
+            "dqlqr GeometryRows.rows_into": lambda k, q: ours.rows_into(q, A, c, run=(0, k)),
             "mink CollisionAvoidanceLimit": mink_fn,
             "pink SelfCollisionBarrier": pink_fn,
         }
         times: dict[str, list[float]] = {k: [] for k in fns}
         clock = time.perf_counter
         for _ in range(args.repeats):
-            for q in qs:
+            for k, q in qs:
                 for name, fn in fns.items():
                     start = clock()
-                    fn(q)
+                    fn(k, q)
                     times[name].append(clock() - start)
         print(
             f"\n2. near contact, {len(qs)} configurations x {args.repeats}; pairs: ours "
@@ -242,12 +249,22 @@ def main() -> None:
         print(verdict(ratio, 1.0, "ours / mink"))
         # at one configuration, the fastest of rounds of many calls: less of the machine's
         # noise than a median over configurations
-        q = qs[len(qs) // 2]
+        k, q = qs[len(qs) // 2]
         best = {}
         for name, fn in fns.items():
             calls = 20 if name.startswith("pink") else 1000
+            # the same configuration at steps k, k + 1, ...: ours makes the rows at the step
+            # before's witness points at every call, as on consecutive steps near contact
+            steps = itertools.count(k)
             best[name] = (
-                min(timeit.repeat(lambda fn=fn: fn(q), number=calls, repeat=args.repeats)) / calls
+                min(
+                    timeit.repeat(
+                        lambda fn=fn, steps=steps: fn(next(steps), q),
+                        number=calls,
+                        repeat=args.repeats,
+                    )
+                )
+                / calls
             )
         print(f"\nat one of them, the fastest of {args.repeats} rounds of 1000 calls (pink: 20)")
         for name, t in best.items():

@@ -231,12 +231,6 @@ class ArmGeometry:
         return out
 
 
-def _w(nx: float, ny: float, nz: float, p: list[float]) -> tuple[float, ...]:
-    """``[n; p x n]``: ``n' J(p) = [n; p x n]' J`` for a world joint Jacobian ``J``."""
-    px, py, pz = p
-    return (nx, ny, nz, py * nz - pz * ny, pz * nx - px * nz, px * ny - py * nx)
-
-
 class GeometryRows:
     """The distances and rows of the geometry pairs of some obstacles (module docstring).
 
@@ -357,9 +351,12 @@ class GeometryRows:
         masks = [carried(j) for j in self._joints]
         self._mask_a = np.array([masks[pair_geoms[k][0]] for k in self._row_pair]).reshape(-1, nv)
         self._mask_b = np.array([masks[pair_geoms[k][1]] for k in self._row_pair]).reshape(-1, nv)
-        # per run, per pair: its witness points and normal of the step before, in the frames
-        # of the joints that carry them (rows_into)
-        self._last: dict[int, tuple[int, dict[int, tuple[Any, Any, Array]]]] = {}
+        # per run: the step of its last rows and, per pair, the witness points and normal
+        # then, in the frames of the joints that carry them (rows_into)
+        self._last: dict[int, tuple[int, dict[int, tuple[Array, Array, Array]]]] = {}
+        # per row, the index into _carriers of each side's joint
+        self._carrier_a = self._carrier_of[[pair_geoms[k][0] for k in self._row_pair]]
+        self._carrier_b = self._carrier_of[[pair_geoms[k][1] for k in self._row_pair]]
 
     @property
     def n_pairs(self) -> int:
@@ -418,57 +415,63 @@ class GeometryRows:
         # a row for each pair within detection (coal's distance); the others' always hold
         rows = np.flatnonzero(d[self._row_pair] < self._detection[self._row_pair])
         c[n:] = 1.0  # the rows of the step before's witness points: 0 <= 1 unless made below
-        # the run's witness points of the step before (if its rows were made then), and those
-        # of this step for the next
-        last: dict[int, tuple[Any, Any, Array]] | None = None
-        previous: dict[int, tuple[Any, Any, Array]] = {}
-        if run is not None:
-            k_before, previous = self._last.get(run[0], (None, {}))
-            if k_before != run[1] - 1:
-                previous = {}
-            last = {}
-            self._last[run[0]] = (run[1], last)
         if not len(rows):
+            if run is not None:
+                self._last.pop(run[0], None)
             return d.tolist()
         results = gdata.distanceResults
-        oMi = self.data.oMi
-        wa: list[tuple[float, ...]] = []
-        wb: list[tuple[float, ...]] = []
-        va: list[tuple[float, ...]] = []  # the same at the step before's witness points
-        vb: list[tuple[float, ...]] = []
-        before: list[tuple[int, float]] = []  # (row, phi) of the rows of the step before's
-        for r, k in zip(rows.tolist(), self._row_pair[rows].tolist(), strict=True):
+        k_rows = self._row_pair[rows]
+        # per row: n, p_A, p_B (world); one read of coal's result each
+        W = np.empty((len(rows), 3, 3))
+        for i, k in enumerate(k_rows.tolist()):
             res = results[k]
-            normal = res.normal
-            nx, ny, nz = normal.tolist()
-            pa, pb = res.getNearestPoint1(), res.getNearestPoint2()
-            for p, w in ((pa, wa), (pb, wb)):
-                px, py, pz = p.tolist()
-                w.append((nx, ny, nz, py * nz - pz * ny, pz * nx - px * nz, px * ny - py * nx))
-            if last is None:
-                continue
-            ia, ib = self._pair_geoms[k]
-            Ma, Mb = oMi[self._joints[ia]], oMi[self._joints[ib]]
-            old = previous.get(k)
-            # the witness points and normal in the joints' frames, for the next step
-            last[k] = (Ma.actInv(pa), Mb.actInv(pb), Ma.rotation.T @ normal)
-            if old is not None:
-                # the step before's witness points, carried by their bodies to q, and its
-                # normal carried by A: phi = n' (p_B - p_A) <= |p_B - p_A|
-                qa, qb, na = Ma.act(old[0]), Mb.act(old[1]), Ma.rotation @ old[2]
-                mx, my, mz = na.tolist()
-                va.append(_w(mx, my, mz, qa.tolist()))
-                vb.append(_w(mx, my, mz, qb.tolist()))
-                before.append((r, float(na @ (qb - qa))))
+            W[i] = (res.normal, res.getNearestPoint1(), res.getNearestPoint2())
+        normal, pa, pb = W[:, 0], W[:, 1], W[:, 2]
         pin.computeJointJacobians(self.model, self.data, q)
         J = self.data.J
-        A[rows] = np.dot(wa, J) * self._mask_a[rows] - np.dot(wb, J) * self._mask_b[rows]
-        if before:
-            idx = np.array([r for r, _ in before], dtype=np.intp)
-            A[n + idx] = np.dot(va, J) * self._mask_a[idx] - np.dot(vb, J) * self._mask_b[idx]
-            phi = np.array([x for _, x in before])
-            c[n + idx] = self._gain[idx] * (phi - self._margin[idx])
+        A[rows] = self._side_rows(normal, pa, pb, J, rows)
+        if run is None:
+            return d.tolist()
+        # the witness points and normals in their joints' frames, for the run's next step;
+        # the step before's, carried by their bodies to q, give the second rows
+        oMi = self.data.oMi
+        H = np.array([oMi[j].homogeneous for j in self._carriers])
+        Ra, ta = H[self._carrier_a[rows], :3, :3], H[self._carrier_a[rows], :3, 3]
+        Rb, tb = H[self._carrier_b[rows], :3, :3], H[self._carrier_b[rows], :3, 3]
+        local = (
+            np.einsum("rji,rj->ri", Ra, normal),
+            np.einsum("rji,rj->ri", Ra, pa - ta),
+            np.einsum("rji,rj->ri", Rb, pb - tb),
+        )
+        k_before, before = self._last.get(run[0], (None, None))
+        self._last[run[0]] = (
+            run[1],
+            dict(zip(k_rows.tolist(), zip(*local, strict=True), strict=True)),
+        )
+        if before is None or k_before != run[1] - 1:
+            return d.tolist()
+        had = [i for i, k in enumerate(k_rows.tolist()) if k in before]
+        if not had:
+            return d.tolist()
+        old = np.array([before[k] for k in k_rows[had].tolist()])  # (rows, 3: n, p_A, p_B)
+        h = np.array(had, dtype=np.intp)
+        # phi = n' (p_B - p_A) <= |p_B - p_A|: the step before's points, carried to q
+        na = np.einsum("rij,rj->ri", Ra[h], old[:, 0])
+        qa = np.einsum("rij,rj->ri", Ra[h], old[:, 1]) + ta[h]
+        qb = np.einsum("rij,rj->ri", Rb[h], old[:, 2]) + tb[h]
+        phi = np.einsum("ri,ri->r", na, qb - qa)
+        r2 = rows[h]
+        A[n + r2] = self._side_rows(na, qa, qb, J, r2)
+        c[n + r2] = self._gain[r2] * (phi - self._margin[r2])
         return d.tolist()
+
+    def _side_rows(self, n: Array, pa: Array, pb: Array, J: Array, rows: NDArray[np.intp]) -> Array:
+        """``-J_d = n' J_A(p_A) - n' J_B(p_B)`` of ``rows`` (normals and points ``(r, 3)``),
+        ``n' J_X(p) = [n; p x n]' J_X``, every joint's world Jacobian ``data.J``'s columns of
+        the joints that carry it."""
+        wa = np.concatenate((n, np.cross(pa, n)), axis=1)
+        wb = np.concatenate((n, np.cross(pb, n)), axis=1)
+        return np.dot(wa, J) * self._mask_a[rows] - np.dot(wb, J) * self._mask_b[rows]
 
     @property
     def n_rows(self) -> int:

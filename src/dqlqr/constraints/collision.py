@@ -58,6 +58,12 @@ DEFAULT_DETECTION = 0.05
 GJK_TOLERANCE = 1e-9
 
 
+#: The Levi-Civita symbol: ``(a x b)_i = eps_ijk a_j b_k``.
+_LEVI_CIVITA = np.zeros((3, 3, 3))
+_LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
+_LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
+
+
 class CollisionWarning(UserWarning):
     """A pair left out of the self-collision pairs without an SRDF saying so."""
 
@@ -351,9 +357,10 @@ class GeometryRows:
         masks = [carried(j) for j in self._joints]
         self._mask_a = np.array([masks[pair_geoms[k][0]] for k in self._row_pair]).reshape(-1, nv)
         self._mask_b = np.array([masks[pair_geoms[k][1]] for k in self._row_pair]).reshape(-1, nv)
-        # per run: the step of its last rows and, per pair, the witness points and normal
-        # then, in the frames of the joints that carry them (rows_into)
-        self._last: dict[int, tuple[int, dict[int, tuple[Array, Array, Array]]]] = {}
+        # per run: the step of its last rows, per pair its place in them (-1: none) and the
+        # witness normal and points then, in the frames of the joints that carry them
+        # (rows_into)
+        self._last: dict[int, tuple[int, NDArray[np.intp], Array]] = {}
         # per row, the index into _carriers of each side's joint
         self._carrier_a = self._carrier_of[[pair_geoms[k][0] for k in self._row_pair]]
         self._carrier_b = self._carrier_of[[pair_geoms[k][1] for k in self._row_pair]]
@@ -436,29 +443,27 @@ class GeometryRows:
         # the step before's, carried by their bodies to q, give the second rows
         oMi = self.data.oMi
         H = np.array([oMi[j].homogeneous for j in self._carriers])
-        Ra, ta = H[self._carrier_a[rows], :3, :3], H[self._carrier_a[rows], :3, 3]
-        Rb, tb = H[self._carrier_b[rows], :3, :3], H[self._carrier_b[rows], :3, 3]
-        local = (
-            np.einsum("rji,rj->ri", Ra, normal),
-            np.einsum("rji,rj->ri", Ra, pa - ta),
-            np.einsum("rji,rj->ri", Rb, pb - tb),
-        )
-        k_before, before = self._last.get(run[0], (None, None))
-        self._last[run[0]] = (
-            run[1],
-            dict(zip(k_rows.tolist(), zip(*local, strict=True), strict=True)),
-        )
-        if before is None or k_before != run[1] - 1:
+        Ha, Hb = H[self._carrier_a[rows]], H[self._carrier_b[rows]]
+        Ra, ta, Rb, tb = Ha[:, :3, :3], Ha[:, :3, 3], Hb[:, :3, :3], Hb[:, :3, 3]
+        local = np.empty_like(W)  # R' n, R_A' (p_A - t_A), R_B' (p_B - t_B)
+        np.einsum("rji,rj->ri", Ra, normal, out=local[:, 0])
+        np.einsum("rji,rj->ri", Ra, pa - ta, out=local[:, 1])
+        np.einsum("rji,rj->ri", Rb, pb - tb, out=local[:, 2])
+        k_before, pos, old = self._last.get(run[0], (None, None, None))
+        where = np.full(len(d), -1, dtype=np.intp)
+        where[k_rows] = np.arange(len(rows))
+        self._last[run[0]] = (run[1], where, local)
+        if pos is None or old is None or k_before != run[1] - 1:
             return d.tolist()
-        had = [i for i, k in enumerate(k_rows.tolist()) if k in before]
-        if not had:
+        at = pos[k_rows]  # each row's place in the step before's, -1: none
+        h = np.flatnonzero(at >= 0)
+        if not len(h):
             return d.tolist()
-        old = np.array([before[k] for k in k_rows[had].tolist()])  # (rows, 3: n, p_A, p_B)
-        h = np.array(had, dtype=np.intp)
+        was = old[at[h]]
         # phi = n' (p_B - p_A) <= |p_B - p_A|: the step before's points, carried to q
-        na = np.einsum("rij,rj->ri", Ra[h], old[:, 0])
-        qa = np.einsum("rij,rj->ri", Ra[h], old[:, 1]) + ta[h]
-        qb = np.einsum("rij,rj->ri", Rb[h], old[:, 2]) + tb[h]
+        na = np.einsum("rij,rj->ri", Ra[h], was[:, 0])
+        qa = np.einsum("rij,rj->ri", Ra[h], was[:, 1]) + ta[h]
+        qb = np.einsum("rij,rj->ri", Rb[h], was[:, 2]) + tb[h]
         phi = np.einsum("ri,ri->r", na, qb - qa)
         r2 = rows[h]
         A[n + r2] = self._side_rows(na, qa, qb, J, r2)
@@ -469,8 +474,9 @@ class GeometryRows:
         """``-J_d = n' J_A(p_A) - n' J_B(p_B)`` of ``rows`` (normals and points ``(r, 3)``),
         ``n' J_X(p) = [n; p x n]' J_X``, every joint's world Jacobian ``data.J``'s columns of
         the joints that carry it."""
-        wa = np.concatenate((n, np.cross(pa, n)), axis=1)
-        wb = np.concatenate((n, np.cross(pb, n)), axis=1)
+        # p x n by the Levi-Civita symbol: one einsum, where np.cross costs ten numpy calls
+        wa = np.concatenate((n, np.einsum("ijk,rj,rk->ri", _LEVI_CIVITA, pa, n)), axis=1)
+        wb = np.concatenate((n, np.einsum("ijk,rj,rk->ri", _LEVI_CIVITA, pb, n)), axis=1)
         return np.dot(wa, J) * self._mask_a[rows] - np.dot(wb, J) * self._mask_b[rows]
 
     @property

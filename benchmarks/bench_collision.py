@@ -19,7 +19,9 @@ Run: ``python benchmarks/bench_collision.py [--steps 1500] [--repeats 5]``
    their convex hulls; its bounding-sphere broad phase on, detection 5 cm); pink 4.4's
    ``SelfCollisionBarrier`` (``Configuration.update``, which runs ``computeDistances`` on all
    pairs, then ``compute_barrier`` and ``compute_jacobian`` over all 44 pairs). Target: ours at
-   most mink's.
+   most mink's. Ours has two rows per pair (this step's witness points and the step before's,
+   :meth:`~dqlqr.constraints.collision.GeometryRows.rows_into`), mink one; the last figure is
+   ours with this step's rows alone.
 
 BLAS on one thread; medians of per-call times, the median over rounds.
 """
@@ -266,6 +268,11 @@ def main() -> None:
                 )
                 / calls
             )
+        # ours without the rows at the step before's witness points (no run): what they cost
+        best["dqlqr rows_into, this step's witness rows only"] = (
+            min(timeit.repeat(lambda: ours.rows_into(q, A, c), number=1000, repeat=args.repeats))
+            / 1000
+        )
         print(f"\nat one of them, the fastest of {args.repeats} rounds of 1000 calls (pink: 20)")
         for name, t in best.items():
             print(row(name, 1e6 * t, "us"))

@@ -170,7 +170,8 @@ class ConstraintStage:
         # per run (a solver's workspace in it follows that run's steps alone), made when
         # first solved
         self._qps: list[QPProblem | None] = [None] * m
-        self._Pa = Pa
+        # the QP's obstacle rows: coal's pairs have two each (ObstacleRows.n_rows)
+        self._Pa = self.obstacles.n_rows if self.obstacles is not None else 0
         # far from every position limit (each joint more than 2 qdot_max,i tau / gamma inside
         # both), the box is the velocity box alone, exactly: (q_max,i - q_i) gamma / tau >=
         # 2 qdot_max,i (1 - 3 eps) > qdot_max,i, and the next sample stays inside, so nothing
@@ -396,10 +397,10 @@ class ConstraintStage:
             if hold:
                 d = self.obstacles.distances(q)
                 if not self.obstacles.surely_hold(d, speed):  # not settled: the exact rows
-                    self.obstacles.rows_into(q, A, c)
+                    self.obstacles.rows_into(q, A, c, run=(i, k))
                     hold = not (A.dot(x0) > c).any()
             else:
-                self.obstacles.rows_into(q, A, c)
+                self.obstacles.rows_into(q, A, c, run=(i, k))
         if hold and self._quick:
             slack = min(min(map(sub, self._hi, ql)), min(map(sub, ql, self._lo)))
             self._ref[i] = self._reference(ql, slack, d)
@@ -494,7 +495,8 @@ class ConstraintStage:
         if self.obstacles is not None:
             for k in range(q.shape[0]):
                 for i in range(q.shape[1]):
-                    self.distances[k, i] = self.obstacles.distances(q[k, i])
+                    # coal's distances of every pair, beyond detection too: the reports'
+                    self.distances[k, i] = self.obstacles.distances(q[k, i], exact=True)
         for i in range(q.shape[1]):
             for k in np.flatnonzero(flags[i] & SOLVED).tolist():
                 prev = qdot[k - 1, i] if k > 0 else zero
@@ -525,7 +527,7 @@ class ConstraintStage:
             rows = self.obstacles.evaluate(q)[1]
             assert rows is not None
             tight = rows.A.dot(x) >= rows.c - ACTIVE_TOL * (1.0 + np.abs(rows.c))
-            self.obstacle_rows[k, i] = tight
+            self.obstacle_rows[k, i] = tight[: self.obstacle_rows.shape[2]]
             if tight.any():
                 flag |= OBSTACLE
         return flag
@@ -567,5 +569,27 @@ class ConstraintStage:
             out["pairs"] = self.obstacles.labels()
             for j, obs in enumerate(self.obstacles.obstacles):
                 cols = [n for n, (o, _, _) in enumerate(self.obstacles.pairs) if o == j]
-                out["obstacles"].append({**obs.describe(), "min_distance": float(d[:, cols].min())})
+                low = float(d[:, cols].min()) if cols else math.inf
+                out["obstacles"].append({**obs.describe(), "min_distance": low})
+                if obs.kind == "self":
+                    out["collisions"] = self._self_report(i, j, cols, d)
         return out
+
+    def _self_report(self, i: int, j: int, cols: list[int], d: NDArray[Any]) -> dict[str, Any]:
+        """``meta["constraints"]["collisions"]`` of run ``i``: the self-collision pairs'
+        count, the steps where one of their rows was active, the smallest distance and the
+        pair where it was (``cols``: the pairs' columns of ``d``, obstacle ``j``)."""
+        assert self.obstacles is not None
+        rows = [r for r, n in enumerate(self.obstacles.avoided.tolist()) if n in set(cols)]
+        active = self.obstacle_rows[:-1, i][:, rows].any(axis=1) if rows else np.zeros(0)
+        if not cols:
+            return {"pairs": 0, "active_steps": 0, "min_distance": None, "closest_pair": None}
+        sub = d[:, cols]
+        k, c = np.unravel_index(int(np.argmin(sub)), sub.shape)
+        return {
+            "pairs": len(cols),
+            "active_steps": int(np.count_nonzero(active)),
+            "min_distance": float(sub[k, c]),
+            "closest_pair": self.obstacles.pairs[cols[int(c)]][1],
+            "closest_step": int(k),
+        }

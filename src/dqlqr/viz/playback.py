@@ -295,7 +295,7 @@ def _draw_hulls(g: Any, vis: Any, robot: Any) -> list[tuple[str, int, Any]]:
         node = vis[f"{HULLS_NODE}/{name}"]
         kind = type(geom).__name__
         if hasattr(geom, "num_polygons"):  # a convex hull
-            points = np.array([geom.points(i) for i in range(geom.num_points)])
+            points = np.array(geom.points())  # (num_points, 3); points(i) is deprecated
             faces = np.array(
                 [[geom.polygons(i)[k] for k in range(3)] for i in range(geom.num_polygons)]
             )

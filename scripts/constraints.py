@@ -2,7 +2,8 @@
 compared with one.
 
 ``constraints.txt`` pins every distribution the README's test command installs (the project's
-dependencies and its ``test`` and ``dev`` extras, with theirs), as ``pip freeze`` names them. Both
+dependencies and its ``test`` and ``dev`` extras, with theirs) and the ``bench`` extra's, as
+``pip freeze`` names them. Both
 README commands and ``.ci/run`` install with ``-c constraints.txt``, so a fresh machine gets what
 CI ran, whatever PyPI serves that day. ``.ci/latest`` installs the newest releases instead and
 runs the suite: it says here what moved.
@@ -30,7 +31,8 @@ HEADER = """\
 # The versions the test suite runs with (Python 3.11, Linux x86_64): both README commands and
 # .ci/run install with `-c constraints.txt`, so a fresh machine gets what CI ran.
 # Rewritten by `python scripts/constraints.py freeze` in a venv made by the README's test
-# command without `-c`; `.ci/latest` runs the suite on the newest releases and says what moved.
+# command (and `pip install -e ".[bench]"` for the benchmarks' peers) without `-c`;
+# `.ci/latest` runs the suite on the newest releases and says what moved.
 """
 # installers and the project itself: never pinned here
 SKIP = {"pip", "setuptools", "wheel", "dqlqr"}

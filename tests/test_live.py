@@ -830,3 +830,18 @@ def test_cli_a_stop_that_raises_is_a_failure(tmp_path, monkeypatch):
     assert err.startswith("dqlqr: error: the arm's stop() raised RuntimeError: brake fault; wrote")
     trace = dqlqr.Trace.load(tmp_path / "t.npz")
     assert trace.meta["safety"]["commanded_zero"] and not trace.meta["safety"]["stop_called"]
+
+
+def test_the_rate_law_on_a_clock_of_another_period(paper):
+    """The rate-penalised LQR (W = 1e-5) planned at the scenario's 1 ms, played live at 500 Hz:
+    its command moves by the clock's period times w a cycle (``play_on_clock``), so the run is
+    the offline run planned and played at 2 ms (Err. and Vel. within 1%; with the schedule's
+    1 ms as tau, the command moved half as fast: Err. 4.0% off; with it 0.19%)."""
+    scn = paper.with_overrides(rate_weight=1e-5, horizon=1.0)
+    res = live.run(scn, live.make_arm("sim", scn), rate=500, duration=1.0)
+    assert res.exit_code == 0, res.interrupted
+    base = scn.with_overrides(step=0.002).simulate().meta["metrics"]
+    got = res.trace.meta["metrics"]
+    tol = 0.01 if res.timing["skipped"] <= 5 else 0.05
+    assert abs(got["error"] / base["error"] - 1) < tol, res.timing
+    assert abs(got["velocity"] / base["velocity"] - 1) < tol, res.timing

@@ -281,6 +281,9 @@ class LQRController(Controller):
         self.schedule = schedule
         self.spline = spline
         self._play_step: float | None = None  # the run's step, when not the schedule's
+        #: The rate law's ``tau`` in :meth:`law_at` (the command moves by ``tau w`` a call):
+        #: the schedule's step, or a clock's period (:meth:`play_on_clock`).
+        self.clock_step: float | None = None
         #: The rate law's last command ``u_{k-1}`` for :meth:`command` (8,).
         self.last_u = np.zeros(8)
 
@@ -300,8 +303,9 @@ class LQRController(Controller):
         """``(R^-1 P(t), R^-1 xi(t))`` from the spline (module :mod:`dqlqr.planner.spline`).
 
         The rate law's: ``([G 0 U] (8, 24), f)``, :meth:`dqlqr.planner.Schedule.rate_law` at
-        the schedule's step, linear in ``t`` between the two grid points around it (exact at
-        them), so that ``-u = G e + U u_prev + f``.
+        the schedule's step (or the clock's period, :meth:`play_on_clock`), linear in ``t``
+        between the two grid points around it (exact at them), so that
+        ``-u = G e + U u_prev + f``.
 
         Raises
         ------
@@ -313,7 +317,8 @@ class LQRController(Controller):
             x = min(max(t, 0.0), s.horizon) / s.step
             k = min(int(x), s.n_steps - 1)
             a = min(max(x - k, 0.0), 1.0)
-            G, U, f = s.rate_law(slice(k, k + 2), s.step)
+            tau = s.step if self.clock_step is None else self.clock_step
+            G, U, f = s.rate_law(slice(k, k + 2), tau)
             if a == 0.0:
                 G, U, f = G[:1], U[:1], f[:1]
             else:
@@ -325,6 +330,19 @@ class LQRController(Controller):
                 "schedule's grid; make it with Scenario.controller() or pass spline="
             )
         return self.spline.law_at_one(t)
+
+    def play_on_clock(self, period: float) -> None:
+        """Play on a clock of ``period`` s (the live loop's, :meth:`law_at`): the rate law's
+        command moves by ``period * w`` a cycle, whatever the schedule's step, after its
+        closed loop's stability is checked at that period (``RunError`` if not stable);
+        the other laws answer at any time as they are."""
+        if not self.schedule.rate:
+            return
+        from dqlqr.planner.stiffness import CLOSED_LOOP_LIMIT, check_closed_loop, max_rate_gain
+
+        gain, where = max_rate_gain(self.schedule, at_least=CLOSED_LOOP_LIMIT / period)
+        check_closed_loop(gain, period, f"lambda_max(W^-1 P_uu) at t = {where:g} s")
+        self.clock_step = float(period)
 
     def task_command(self, k: int, e: Array, h: Array, h_d: Array, dh_d: Array) -> Array:
         """The law at one step, from the schedule's gains cached a chunk at a time

@@ -399,6 +399,9 @@ class Cycle:
         self.robot = scenario.robot
         self.fk_prev: Array | None = None
         self.controller = controller
+        play_on_clock = getattr(controller, "play_on_clock", None)
+        if play_on_clock is not None:  # the rate law's command moves by period * w a cycle
+            play_on_clock(period)
         self.pinv = controller.pinv
         self.posture = scenario.posture
         obstacles = list(getattr(scenario, "obstacles", ()))

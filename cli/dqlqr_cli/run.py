@@ -23,7 +23,7 @@ from dqlqr_cli.options import (
     warn_host,
 )
 from dqlqr_cli.outputs import Outputs
-from dqlqr_cli.simulate import constraints_text, contacts_report
+from dqlqr_cli.simulate import constraints_text, contacts_report, contacts_text
 
 
 @scenario_options(*CONTROL)
@@ -235,12 +235,6 @@ def _print(report: dict[str, Any]) -> None:
     if report["constraints"] is not None:
         typer.echo(f"  {constraints_text(report['constraints'], report['cycles'])}")
     if "contacts" in report:
-        c = report["contacts"]
-        typer.echo(
-            f"  contacts: none in {report['cycles']} cycles"
-            if not c["count"]
-            else f"  contacts: on {c['count']} of {report['cycles']} cycles, the first at "
-            f"t = {c['first_time']:g} s, at most {c['max_penetration'] * 1e3:.3g} mm deep"
-        )
+        typer.echo(f"  {contacts_text(report['contacts'], report['cycles'], 'cycles')}")
     for option, path in report["outputs"].items():
         typer.echo(f"wrote {path} (--{option})")

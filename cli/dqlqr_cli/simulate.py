@@ -261,15 +261,20 @@ def _print_result(result: dict[str, Any]) -> None:
             else "  self-collision: no pairs"
         )
     if "contacts" in result:
-        c = result["contacts"]
-        typer.echo(
-            f"  contacts: none in {result['steps']} steps"
-            if not c["count"]
-            else f"  contacts: on {c['count']} of {result['steps']} steps, the first at "
-            f"t = {c['first_time']:g} s, at most {c['max_penetration'] * 1e3:.3g} mm deep"
-        )
+        typer.echo(f"  {contacts_text(result['contacts'], result['steps'], 'steps')}")
     for option, path in result["outputs"].items():
         typer.echo(f"wrote {path} (--{option})")
+
+
+def contacts_text(contacts: dict[str, Any], n: int, unit: str) -> str:
+    """The text line of a mujoco run's contacts over its ``n`` steps (or cycles: ``unit``)."""
+    c = contacts
+    if not c["count"]:
+        return f"contacts: none in {n} {unit}"
+    return (
+        f"contacts: on {c['count']} of {n} {unit}, the first at t = {c['first_time']:g} s, "
+        f"at most {c['max_penetration'] * 1e3:.3g} mm deep"
+    )
 
 
 def constraints_text(report: dict[str, Any], steps: int) -> str:

@@ -72,7 +72,6 @@ def test_run_arm_mujoco_matches_simulate(tmp_path: Path) -> None:
     scenario on the same plant: Err. and Vel. within 1% (5% when the machine stalled the
     loop: its periods are the machine's, the simulation's exact); the COMAU (no inertias)
     exits 2 naming its links."""
-    pytest.importorskip("dqlqr.live.runner", reason="the live runner (branch clock) not merged")
     scenario_folder(tmp_path)
     code, out, err = run_cli(
         ["run", "s.toml", "--arm", "mujoco", "--rate", "500", "--duration", "1", "--json"],

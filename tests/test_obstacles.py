@@ -130,7 +130,7 @@ def test_obstacles_table_parsed(tmp_path: Path) -> None:
         ('kind = "sphere"\ncenter = [2, 2, 2]\nradius = 0.1\nmargin = -1\n', r"'o' margin"),
         (
             'kind = "plane"\npoint = [0, 0, 0]\nnormal = [0, 0, 1]\nradius = 1\n',
-            r"'o' radius: unknown key .*sphere",
+            r"'o' radius: only used with kind = \"sphere\", this is kind = \"plane\"",
         ),
         (
             'kind = "plane"\npoint = [0, 0, 0]\nnormal = [0, 0, 1]\ncolour = 1\n',
@@ -145,6 +145,102 @@ def test_obstacles_table_parsed(tmp_path: Path) -> None:
 def test_bad_obstacle_keys_are_refused(tmp_path: Path, text: str, match: str) -> None:
     with pytest.raises(ScenarioError, match=match):
         load_scenario(write(tmp_path, '[[obstacles]]\nname = "o"\n' + text))
+
+
+PLANE = 'kind = "plane"\npoint = [0, 0, -0.5]\nnormal = [0, 0, 1]\n'
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        # an unknown kind is refused as a kind, whatever keys come with it
+        (
+            'kind = "cone"\ncenter = [0, 0, 0]\nradius = 0.1\n',
+            r"'o' kind: expected one of "
+            r"\"plane\", \"sphere\", got \"cone\"",
+        ),
+        (
+            'kind = "Sphere"\ncenter = [2, 2, 2]\nradius = 0.1\nnormal = [0, 0, 1]\n',
+            r"'o' normal: only used with kind = \"plane\", this is kind = \"sphere\"",
+        ),
+        # an empty list is no sphere (frames) and no radius (radii), never the default
+        (PLANE + "frames = []\n", r"'o' frames: expected at least one frame name, got \[\]"),
+        (
+            PLANE + 'frames = ["wrist_3_link", "tool0"]\nradii = [0.05]\n',
+            r"'o' radii: expected 2 radii >= 0 \(m\), one per frame, got 1 number$",
+        ),
+        (
+            PLANE + 'frames = ["tool0", "wrist_3_link", "tool0"]\n',
+            r"'o' frames: \"tool0\" is given twice",
+        ),
+        # a frame no joint moves: its distance never changes
+        (
+            PLANE + 'frames = ["world"]\n',
+            r"'o' frames: frame 'world' of robot 'ur5' is fixed "
+            r"to the base.*expected frames on the arm, e\.g\. .*tool0",
+        ),
+    ],
+)
+def test_obstacle_inputs_are_refused_by_class(tmp_path: Path, text: str, match: str) -> None:
+    with pytest.raises(ScenarioError, match=match):
+        load_scenario(write(tmp_path, '[[obstacles]]\nname = "o"\n' + text))
+
+
+def test_two_obstacles_of_one_name_are_refused_from_files_and_python(tmp_path: Path) -> None:
+    """Names tell obstacles apart in reports and sweep columns: a name twice is refused, also
+    when one is the default name of another ("obstacle 2"), and from Python as from a file."""
+    two = '[[obstacles]]\nname = "obstacle 2"\n' + PLANE + "[[obstacles]]\n" + PLANE
+    with pytest.raises(
+        ScenarioError,
+        match=r"\[\[obstacles\]\] 'obstacle 2' name: two "
+        r"obstacles are named 'obstacle 2'; expected a name of its own",
+    ):
+        load_scenario(write(tmp_path, two))
+    robot = dqlqr.load_robot("ur5")
+    walls = [Plane(name="w", point=[0, 0, -0.5]), Sphere(name="w", center=[2, 0, 0])]
+    with pytest.raises(InputError, match="two obstacles are named 'w'") as err:
+        dqlqr.simulate(
+            robot,
+            Q0,
+            dqlqr.PaperTrajectory(),
+            dqlqr.ProportionalController(1.0),
+            horizon=0.01,
+            step=0.001,
+            obstacles=walls,
+        )
+    assert (err.value.key, err.value.obstacle) == ("name", "w")
+    fixed = [Plane(name="floor", point=[0, 0, -0.5], frames=("base_link",))]
+    with pytest.raises(InputError, match="'base_link' of robot 'ur5' is fixed") as err:
+        dqlqr.simulate(
+            robot,
+            Q0,
+            dqlqr.PaperTrajectory(),
+            dqlqr.ProportionalController(1.0),
+            horizon=0.01,
+            step=0.001,
+            obstacles=fixed,
+        )
+    assert err.value.key == "frames"
+
+
+def test_bad_obstacle_input_exits_2_naming_the_file_field_and_expectation(
+    tmp_path: Path,
+) -> None:
+    from cli_runner import run_cli
+
+    write(
+        tmp_path,
+        '[[obstacles]]\nname = "o"\n'
+        + PLANE
+        + 'frames = ["shoulder_link", ""]\n'
+        + '[[obstacles]]\nname = "o"\n'
+        + PLANE,
+    )
+    code, out, err = run_cli(["simulate", "scenario.toml", "--horizon", "0.01"], tmp_path)
+    assert (code, out) == (2, "")
+    assert err.strip() == (
+        "dqlqr: error: scenario.toml: [[obstacles]] 'o' frames: robot 'ur5' has no frame ''"
+    )
 
 
 def test_start_inside_the_margin_is_refused_naming_the_obstacle(tmp_path: Path) -> None:

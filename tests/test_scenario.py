@@ -178,6 +178,20 @@ ERRORS = [
     (COMAU + 'package_dirs = ["."]\n', "[robot] package_dirs: only used with urdf"),
     (COMAU + '[trajectory]\nkind = "spline"\n',
      '[trajectory] kind: expected one of "paper", "csv", "npz", got "spline"'),
+    (COMAU + '[trajectory]\nkind = "spline"\npath = "r.csv"\n',  # the kind first
+     '[trajectory] kind: expected one of "paper", "csv", "npz", got "spline"'),
+    (COMAU + '[plant]\nkind = "rigid"\nbandwidth = 100.0\n',
+     '[plant] kind: expected one of "kinematic", "dynamic", "mujoco", got "rigid"'),
+    (COMAU + '[plant]\ncontacts = false\n',  # kinematic: the kinds that read it, not "dynamic"
+     '[plant] contacts: only used with kind = "mujoco", this is kind = "kinematic"'),
+    (COMAU + '[plant]\nbandwidth = 100.0\n',
+     '[plant] bandwidth: only used with kind = "dynamic" or "mujoco", this is kind = "kinematic"'),
+    (COMAU + '[plant]\nkind = "dynamic"\nbandwith = 100.0\n',
+     '[plant] bandwith: unknown key, expected one of kind, step, inner, bandwidth, '
+     'torque_limits, latency, noise, seed; did you mean "bandwidth"?'),
+    (f'[robot]\nurdf = "{urdf_dir() / "comau_smart_six.urdf"}"\nframe = "tool"\n'
+     'locked_joints = ["joint_6", "joint_6"]\n',
+     '[robot] locked_joints: "joint_6" is given twice; expected each name once'),
     (COMAU + '[trajectory]\nkind = "csv"\n', "[trajectory] path: missing"),
     (COMAU + '[trajectory]\nkind = "csv"\npath = "r.npz"\n',
      '[trajectory] path: r.npz looks like a .npz file but kind = "csv"'),

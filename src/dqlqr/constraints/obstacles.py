@@ -18,6 +18,7 @@ is ``n``, resp. ``(p - c) / ||p - c||``; times the point's translational Jacobia
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -212,11 +213,69 @@ def frame_points(robot: Any, q: ArrayLike, frames: tuple[str, ...]) -> Array:
     return np.array([data.oMf[model.getFrameId(f)].translation for f in frames]).reshape(-1, 3)
 
 
+def check_obstacles(robot: Any, obstacles: tuple[Obstacle, ...] | list[Obstacle]) -> None:
+    """Raise :class:`InputError` (naming the obstacle in its field ``obstacle``) unless the
+    obstacles can be told apart and each arm sphere is on a frame a joint of ``robot`` moves:
+
+    - two obstacles of one name (key ``"name"``): reports, messages and the sweep's
+      ``min_distance[<name>]`` columns name them;
+    - a frame the model lacks, one named twice in an obstacle, or one fixed to the base (key
+      ``"frames"``): no joint moves a fixed frame, so its distance never changes and its row
+      could never be met by moving.
+    """
+    seen: set[str] = set()
+    names = [str(f.name) for f in robot.model.frames]
+    for obs in obstacles:
+        if obs.name in seen:
+            raise InputError.about(
+                "name",
+                f"two obstacles are named {obs.name!r}; expected a name of its own for each "
+                "(reports and messages name them)",
+                value=obs.name,
+                obstacle=obs.name,
+            )
+        seen.add(obs.name)
+        twice = sorted({f for f in obs.frames if obs.frames.count(f) > 1})
+        if twice:
+            raise InputError.about(
+                "frames",
+                f"{twice[0]!r} is named twice; expected each frame once (one sphere per frame)",
+                value=list(obs.frames),
+                obstacle=obs.name,
+            )
+        for f in obs.frames:
+            if f not in names:
+                close = difflib.get_close_matches(f, names, n=1, cutoff=0.5)
+                raise InputError.about(
+                    "frames",
+                    f"robot {robot.name!r} has no frame {f!r}"
+                    + (f'; did you mean "{close[0]}"?' if close else ""),
+                    value=f,
+                    obstacle=obs.name,
+                )
+            if int(robot.model.frames[robot.model.getFrameId(f)].parentJoint) == 0:
+                moved = [
+                    str(x.name)
+                    for x in robot.model.frames
+                    if int(x.parentJoint) > 0 and str(x.type).endswith(("BODY", "OP_FRAME"))
+                ]
+                raise InputError.about(
+                    "frames",
+                    f"frame {f!r} of robot {robot.name!r} is fixed to the base: no joint moves "
+                    "it, so its distance to the obstacle never changes; expected frames on the "
+                    f"arm, e.g. {', '.join(moved[-3:])}",
+                    value=f,
+                    obstacle=obs.name,
+                )
+
+
 def check_start(
     robot: Any, q0: ArrayLike, obstacles: tuple[Obstacle, ...] | list[Obstacle]
 ) -> None:
-    """Raise :class:`InputError` (key ``"q0"``, naming the obstacle) if an arm sphere of an
-    avoided obstacle starts closer than its margin."""
+    """Raise :class:`InputError` (naming the obstacle in its field ``obstacle``) if the
+    obstacles are not well made for ``robot`` (:func:`check_obstacles`), or (key ``"q0"``) if
+    an arm sphere of an avoided obstacle starts closer than its margin."""
+    check_obstacles(robot, obstacles)
     for obs in obstacles:
         if not obs.avoid:
             continue

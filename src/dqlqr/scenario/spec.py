@@ -142,6 +142,36 @@ PAPER_K = section4.K_GAIN
 PAPER_KEYS = ("center", "amplitude", "orientation_offset", "at")
 
 
+#: ``[plant]`` keys only the mujoco plant has, and those of every plant but the kinematic one.
+MUJOCO_ONLY: tuple[str, ...] = ("integrator", "contacts")
+DYNAMIC_KEYS: tuple[str, ...] = tuple(
+    k for k in SCHEMA["plant"] if k != "kind" and k not in MUJOCO_ONLY
+)
+
+
+#: The tables whose keys depend on their ``kind``: the kind when none is given (None: it must
+#: be), the keys of every kind, and each kind's own keys. The reader checks the kind first,
+#: then every key against it, from this table alone: a kind added here (or to
+#: :data:`dqlqr.constraints.obstacles.KIND_KEYS`) needs no other change to be read.
+KIND_TABLES: dict[str, tuple[str | None, tuple[str, ...], dict[str, tuple[str, ...]]]] = {
+    "trajectory": (
+        "paper",
+        ("kind",),
+        {"paper": PAPER_KEYS, "csv": ("path", "sign"), "npz": ("path", "sign")},
+    ),
+    "plant": (
+        "kinematic",
+        ("kind",),
+        {
+            "kinematic": (),
+            "dynamic": DYNAMIC_KEYS,
+            "mujoco": DYNAMIC_KEYS + MUJOCO_ONLY,
+        },
+    ),
+    "obstacles": (None, COMMON_KEYS, KIND_KEYS),
+}
+
+
 WEIGHT_FORMS = {
     "s": "a number >= 0, an 8-vector or an 8x8 matrix",
     "q": "a number >= 0, an 8-vector or (t, value) knots",
@@ -721,9 +751,6 @@ PLANT_OPTIONS = {
     "integrator": "integrator",
     "contacts": "contacts",
 }
-
-#: ``[plant]`` keys only the mujoco plant has.
-MUJOCO_ONLY: tuple[str, ...] = ("integrator", "contacts")
 
 
 def build_plant(

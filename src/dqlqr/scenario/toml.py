@@ -105,7 +105,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dqlqr.constraints import DEFAULT_SOLVER, Obstacle, QPSolver, check_start, obstacle
-from dqlqr.constraints.obstacles import COMMON_KEYS, DEFAULT_GAIN, KIND_KEYS, KINDS
+from dqlqr.constraints.obstacles import DEFAULT_GAIN, KIND_KEYS, KINDS
 from dqlqr.disturbance import BaseDrift
 from dqlqr.errors import (
     DqlqrError,
@@ -125,11 +125,9 @@ from dqlqr.scenario.spec import (
     BUILTIN_SCENARIOS,
     CONTROLLERS,
     FEEDFORWARDS,
-    MUJOCO_ONLY,
-    OBSTACLE_KEYS,
+    KIND_TABLES,
     PAPER_HORIZON,
     PAPER_K,
-    PAPER_KEYS,
     PAPER_Q,
     PAPER_R,
     PAPER_STEP,
@@ -293,6 +291,9 @@ class _Reader:
                     f"{self.label}: {key}: expected the table [{key}] (on its own line, then "
                     f"key = value lines), got {key} = {show_value(value)}"
                 )
+            if key in KIND_TABLES:
+                self._check_kind(key, value, f"[{key}]")
+                continue
             for sub in value:
                 if sub not in SCHEMA[key]:
                     owner = [t for t, keys in SCHEMA.items() if sub in keys and t != key]
@@ -304,26 +305,53 @@ class _Reader:
         return data
 
     def _check_obstacles(self, value: Any) -> None:
-        """``[[obstacles]]``: an array of tables, each with the keys of its kind only."""
+        """``[[obstacles]]``: an array of tables, each with the keys of its kind only, and
+        names that tell them apart."""
         if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
             raise ScenarioError(
                 f"{self.label}: obstacles: expected [[obstacles]] tables (each on its own "
                 f"[[obstacles]] line, then key = value lines), got {show_value(value)}"
             )
         for i, table in enumerate(value):
-            kind = table.get("kind")
-            valid = (
-                COMMON_KEYS + KIND_KEYS.get(kind, ()) if isinstance(kind, str) else OBSTACLE_KEYS
-            )
             label = repr(table["name"]) if isinstance(table.get("name"), str) else str(i + 1)
-            for sub in table:
-                if sub not in valid:
-                    other = [k for k, keys in KIND_KEYS.items() if sub in keys]
-                    why = f' (a key of kind = "{other[0]}")' if other else ""
-                    raise ScenarioError(
-                        f"{self.label}: [[obstacles]] {label} {sub}: unknown key{why}, expected "
-                        f"one of {', '.join(valid)}{suggest(sub, valid)}"
-                    )
+            self._check_kind("obstacles", table, f"[[obstacles]] {label}")
+
+    def _check_kind(self, table: str, value: dict[str, Any], where: str) -> str:
+        """The kind of a table of :data:`KIND_TABLES` (``where`` names it in messages), checked
+        first, then every key against that kind: an unknown kind is refused as such, a key of
+        another kind names the kinds that have it, any other key is unknown."""
+        default, common, own = KIND_TABLES[table]
+        kinds = tuple(own)
+        names = ", ".join(f'"{k}"' for k in kinds)
+        if "kind" not in value and default is None:
+            raise ScenarioError(f"{self.label}: {where} kind: missing; expected one of {names}")
+        kind = value.get("kind", default)
+        if isinstance(kind, str):
+            kind = choice_of(kind, kinds)
+        if kind not in kinds:
+            hint = suggest(kind, kinds) if isinstance(kind, str) else ""
+            raise ScenarioError(
+                f"{self.label}: {where} kind: expected one of {names}, got {show_value(kind)}{hint}"
+            )
+        valid = common + own[kind]
+        for sub in value:
+            if sub in valid:
+                continue
+            others = [k for k, keys in own.items() if sub in keys]
+            if others:
+                used = " or ".join(f'"{k}"' for k in others)
+                raise ScenarioError(
+                    f"{self.label}: {where} {sub}: only used with kind = {used}, this is "
+                    f'kind = "{kind}"'
+                )
+            owner = [t for t, keys in SCHEMA.items() if sub in keys and t != table]
+            every = common + tuple(k for keys in own.values() for k in keys)
+            hint = f"; did you mean [{owner[0]}] {sub}?" if owner else suggest(sub, every)
+            raise ScenarioError(
+                f"{self.label}: {where} {sub}: unknown key, expected one of "
+                f"{', '.join(valid)}{hint}"
+            )
+        return kind
 
     def _refuse_other_kind(self) -> None:
         """Say what the file is when it is clearly not a scenario (a trace, a CSV, ...)."""
@@ -396,9 +424,15 @@ class _Reader:
         return arr
 
     def strings(self, table: str, key: str, value: Any) -> list[str]:
+        """A list of strings, each given once (a name twice is a slip, never a meaning)."""
         if not isinstance(value, list) or not all(isinstance(x, str) for x in value):
             raise self.error(
                 f"[{table}] {key}", f"expected a list of strings, got {show_value(value)}"
+            )
+        twice = next((x for i, x in enumerate(value) if x in value[:i]), None)
+        if twice is not None:
+            raise self.error(
+                f"[{table}] {key}", f'"{twice}" is given twice; expected each name once'
             )
         return list(value)
 
@@ -611,13 +645,7 @@ class _Reader:
     def trajectory(self, robot: Robot, q0: Array, horizon: float | None) -> Trajectory:
         t = self.table("trajectory")
         kind = self.string("trajectory", "kind", t.get("kind", "paper"), TRAJECTORIES)
-        if kind == "paper":
-            for key in ("path", "sign"):
-                if key in t:
-                    raise self.error(
-                        f"[trajectory] {key}",
-                        f'only used with kind = "csv" or "npz", this is kind = "{kind}"',
-                    )
+        if kind == "paper":  # each kind's own keys: _check_kind
             args: dict[str, Any] = {}
             if "center" in t:
                 args["center"] = self.vector(
@@ -654,11 +682,6 @@ class _Reader:
                 return PaperTrajectory(**args)
             except TrajectoryError as exc:
                 raise self.error(f"[trajectory] {exc.key}", exc.reason) from None
-        for key in PAPER_KEYS:
-            if key in t:
-                raise self.error(
-                    f"[trajectory] {key}", f'only used with kind = "paper", this is kind = "{kind}"'
-                )
         if "path" not in t:
             raise self.error(
                 "[trajectory] path",
@@ -803,8 +826,6 @@ class _Reader:
             name = t.pop("name", f"obstacle {i + 1}")
             if not isinstance(name, str) or not name:
                 raise self.error(f"{where} name", f"expected a string, got {show_value(name)}")
-            if "kind" not in t:
-                raise self.error(f"{where} kind", 'missing; expected "plane" or "sphere"')
             where = f"[[obstacles]] {name!r}"
             try:
                 kind = self.string("obstacles", "kind", t.pop("kind"), KINDS)
@@ -825,12 +846,13 @@ class _Reader:
             check_start(robot, q0, out)
         except DqlqrError as exc:
             where = f"[[obstacles]] {getattr(exc, 'obstacle', '')!r}"
+            if exc.key != "q0":
+                where += f" {exc.key}"
             raise self.error(where, exc.reason) from None
         return tuple(out)
 
     def _obstacle_fields(self, t: dict[str, Any], robot: Robot) -> dict[str, Any]:
         """The typed values of one ``[[obstacles]]`` table (its name and kind taken out)."""
-        frame_names = [str(f.name) for f in robot.model.frames]
         fields: dict[str, Any] = {}
         for key, value in t.items():
             if key in ("point", "normal", "center"):
@@ -849,15 +871,17 @@ class _Reader:
                 fields[key] = value
             elif key == "frames":
                 frames = self.strings("obstacles", key, value)
-                for f in frames:
-                    if f not in frame_names:
-                        raise self.error(
-                            "[obstacles] frames",
-                            f"robot {robot.name!r} has no frame {f!r}{suggest(f, frame_names)}",
-                        )
-                fields[key] = tuple(frames)
+                if not frames:  # no frame is no sphere, not the tool frame's default
+                    raise self.error(
+                        "[obstacles] frames",
+                        f"expected at least one frame name, got []; leave frames out for the "
+                        f"tool frame ({robot.frame!r})",
+                    )
+                fields[key] = tuple(frames)  # each a frame of the arm: check_obstacles
             elif key == "radii":
-                radii = self.vector("obstacles", key, value, None, "radii >= 0 (m)")
+                n = len(t["frames"]) if isinstance(t.get("frames"), list) and t["frames"] else 1
+                what = f"{n} radi{'us' if n == 1 else 'i'} >= 0 (m), one per frame"
+                radii = self.vector("obstacles", key, value, n, what)
                 fields[key] = tuple(radii.tolist())
         return fields
 
@@ -890,18 +914,8 @@ class _Reader:
     ) -> DynamicPlant | None:
         t = self.table("plant")
         kind = self.string("plant", "kind", t.pop("kind", "kinematic"), PLANTS)
-        if kind == "kinematic":
-            if t:
-                key = next(iter(t))
-                raise self.error(
-                    f"[plant] {key}", 'only used with kind = "dynamic", this is kind = "kinematic"'
-                )
+        if kind == "kinematic":  # each kind's own keys: _check_kind
             return None
-        for key in MUJOCO_ONLY:
-            if key in t and kind != "mujoco":
-                raise self.error(
-                    f"[plant] {key}", f'only used with kind = "mujoco", this is kind = "{kind}"'
-                )
         settings: dict[str, Any] = {}
         for key, value in t.items():
             if key == "inner":

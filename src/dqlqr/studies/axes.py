@@ -159,6 +159,10 @@ def axes_from(over: Mapping[str, Any] | Sequence[str] | None) -> list[Axis]:
         if axis.key in seen:
             raise SweepError(f"{axis.key}: swept twice; give all its values in one --over")
         seen.add(axis.key)
+        shown = [format_value(v) for v in axis.values]
+        twice = next((v for i, v in enumerate(shown) if v in shown[:i]), None)
+        if twice is not None:  # the same runs twice, and one point on the frontier
+            raise SweepError(f"{axis.key}: {twice} is given twice; expected each value once")
     return axes
 
 

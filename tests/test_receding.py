@@ -171,6 +171,73 @@ def test_streaming_refuses_what_it_does_not_have():
         stream.append(0.2, p[0], q[0])
 
 
+@pytest.mark.parametrize(
+    ("t", "position", "orientation", "key", "match"),
+    [
+        (0.0, [0.5, 0.0, 1.0], [0.5, 0.5, 0.0, 0.0], "orientation", "has norm 0.707107, expected"),
+        (0.0, [0.5, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0], "orientation", "has norm 0, expected"),
+        (0.0, [0.5, 0.0, 1.0], [1.0, 0.0, 0.0], "orientation", "expected a unit quaternion"),
+        (0.0, [0.5, 0.0, 1.0], None, "orientation", "got None"),
+        (0.0, [0.5, 0.0], [1.0, 0.0, 0.0, 0.0], "position", r"expected 3 finite numbers \(m\)"),
+        (0.0, ["a", 0.0, 1.0], [1.0, 0.0, 0.0, 0.0], "position", "got \\['a', 0.0, 1.0\\]"),
+        ("soon", [0.5, 0.0, 1.0], [1.0, 0.0, 0.0, 0.0], "t", "expected a time in seconds"),
+        ([0.0, 1.0], [0.5, 0.0, 1.0], [1.0, 0.0, 0.0, 0.0], "t", "expected a time in seconds"),
+    ],
+)
+def test_a_bad_sample_is_a_trajectory_error_with_its_fields(t, position, orientation, key, match):
+    """Every bad sample is refused as a TrajectoryError naming the field (never numpy's bare
+    ValueError, nor a zero or non-unit quaternion taken in), and the stream is left as it was."""
+    stream = StreamingReference(source="hand")
+    stream.append(-1.0, [0.5, 0.0, 1.0], [1.0, 0.0, 0.0, 0.0])
+    with pytest.raises(TrajectoryError, match=match) as err:
+        stream.append(t, position, orientation)
+    assert type(err.value) is TrajectoryError and str(err.value).startswith("hand: sample")
+    assert err.value.key == key and err.value.expected.startswith(("a ", "3 "))
+    assert len(stream) == 1
+    stream.append(0.0, [0.5, 0.0, 1.0], [0.0, 0.0, 0.0, 1.0004])  # rounded: normalised
+    assert np.linalg.norm(stream._q[-1]) == pytest.approx(1.0, abs=1e-15)
+
+
+def test_a_receding_run_says_what_ran_in_text_and_json(tmp_path):
+    """The run's solver (the one that plans its windows), its window and replanning period,
+    in simulate's text and --json and in sweep's; a swept replanning period keeps the frontier's
+    points apart in the text."""
+    from cli_runner import run_cli
+
+    path = _scenario(
+        tmp_path, '[controller]\nsolver = "euler"\nwindow = 0.02\nreplan = 0.002\n', 0.03
+    )
+    code, out, err = run_cli(["simulate", str(path), "--json"], tmp_path)
+    assert code == 0, err
+    result = json.loads(out)
+    assert (result["solver"], result["receding"]) == ("euler", {"window": 0.02, "replan": 0.002})
+    code, out, err = run_cli(["simulate", str(path), "--r", "0.01"], tmp_path)
+    assert code == 0, err
+    assert (
+        "lqr (r = 0.01, solver euler, receding horizon: window 0.02 s, replanned every "
+        "0.002 s), 30 steps" in out.splitlines()[0]
+    )
+    code, out, err = run_cli(["simulate", str(path), "--controller", "kff", "--json"], tmp_path)
+    assert (json.loads(out)["solver"], json.loads(out)["receding"]) == (None, None)
+    code, out, err = run_cli(
+        ["sweep", str(path), "--over", "controller.replan=0.001,0.01", "-o", "r.csv", "--quiet"],
+        tmp_path,
+    )
+    assert code == 0, err
+    lines = out.splitlines()
+    assert lines[1] == "  lqr runs: receding horizon: window 0.02 s"
+    points = [x.split()[:3] for x in lines[3:]]
+    assert sorted(points) == [
+        ["lqr", "r=0.001", "(controller.replan=0.001)"],
+        ["lqr", "r=0.001", "(controller.replan=0.01)"],
+    ]
+    code, out, err = run_cli(
+        ["sweep", str(path), "--over", "weights.r=0.1", "-o", "q.csv", "--quiet", "--json"],
+        tmp_path,
+    )
+    assert json.loads(out)["receding"] == {"window": 0.02, "replan": 0.002}
+
+
 def test_a_receding_plan_on_a_stream_fed_ahead():
     # windows planned while the samples arrive, W + 0.1 s ahead, against the whole recording
     t, p, q = _samples()

@@ -527,3 +527,26 @@ def test_ur5_csv_reference_matches_the_analytic_one(tmp_path: Path) -> None:
     # the sign taken from the data alone puts this reference on the far side of the robot
     data_sign = load_scenario(ur5_scenario(tmp_path, "ref.csv", 'sign = "data"\n'))
     assert data_sign.start_alignment() < -0.9
+
+
+def test_a_gain_error_blames_what_made_it_fail(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The option that set the gain, else an option that made it fail at its step, else (the
+    file alone fails too) the file's own key: never an option the user did not type, nor one
+    that changes nothing the failing gain depends on (``--controller`` for a posture gain)."""
+    monkeypatch.chdir(tmp_path)
+    write(tmp_path, '[robot]\nname = "panda"\n[time]\nhorizon = 0.05\n[posture]\ngain = 2500.0\n')
+    scn = load_scenario("scenario.toml", check_gains=False)
+    with pytest.raises(ScenarioError, match=r"^scenario.toml: \[posture\] gain: 2500 1/s cannot"):
+        scn.with_overrides(controller="k", k=5.0)
+    write(tmp_path, '[robot]\nname = "panda"\n[time]\nhorizon = 0.05\n[posture]\ngain = 250.0\n')
+    scn = load_scenario("scenario.toml", check_gains=False)
+    with pytest.raises(ScenarioError, match=r"^step: \[posture\] gain = 250 1/s cannot .* 0.01 s"):
+        scn.with_overrides(controller="k", step=0.01)
+    write(tmp_path, COMAU + "[controller]\nk = 3000.0\n")  # lqr: k not read
+    scn = load_scenario("scenario.toml", check_gains=False)
+    with pytest.raises(ScenarioError, match=r"^controller: \[controller\] k = 3000 1/s"):
+        scn.with_overrides(controller="kff", horizon=0.5)
+    with pytest.raises(ScenarioError, match=r"^k: \[controller\] k = 3000 1/s"):
+        scn.with_overrides(controller="kff", k=3000.0)

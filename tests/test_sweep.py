@@ -140,7 +140,8 @@ def test_rows_equal_the_runs_done_one_by_one_with_simulate(short: Path) -> None:
     assert code == 0, err
     summary = json.loads(out)
     assert {k: summary[k] for k in ("runs", "ok", "failed")} == {"runs": 12, "ok": 12, "failed": 0}
-    assert set(summary) == {"runs", "ok", "failed", "seconds", "outputs", "frontier"}
+    assert set(summary) == {"runs", "ok", "failed", "seconds", "outputs", "receding", "frontier"}
+    assert summary["receding"] is None  # the LQR of the whole horizon
     rows = read_rows(short / "r.csv")
     names = list(rows[0])
     metrics = list(simulate_json(["short.toml"], short))

@@ -32,7 +32,9 @@ def scenario_with_overrides(
     try:
         scn = scn.with_overrides(**override_keywords(options))
     except DqlqrError as exc:
-        raise fail(f"--{exc}") from None
+        # an option's error names the option; the scenario's own (a gain its file sets that
+        # no option changed) names the file
+        raise fail(str(exc) if str(exc).startswith(f"{scn.name}: ") else f"--{exc}") from None
     if not plan_only:
         refuse_unread(scn, options)
     warn_scenario(scn)
@@ -150,6 +152,15 @@ def run_label(scn: Scenario) -> str:
     if scn.controller_kind == "lqr":
         return f"LQR r={gain_text(scn.gain())}"
     return f"{'K' if scn.controller_kind == 'k' else 'K+FF'} k={scn.k:g}"
+
+
+def receding_text(receding: dict[str, float]) -> str:
+    """A receding horizon (:meth:`~dqlqr.scenario.Scenario.receding`: its ``window`` and
+    ``replan``, either left out when the caller shows it elsewhere) in words."""
+    parts = [f"window {receding['window']:g} s"] if "window" in receding else []
+    if "replan" in receding:
+        parts.append(f"replanned every {receding['replan']:g} s")
+    return "receding horizon: " + ", ".join(parts)
 
 
 def gain_text(gain: Any) -> str:

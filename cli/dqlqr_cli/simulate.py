@@ -13,6 +13,7 @@ from dqlqr_cli.loading import (
     gain_text,
     load_schedule,
     plan_with_progress,
+    receding_text,
     run_label,
     scenario_with_overrides,
     warn_meshes,
@@ -154,8 +155,12 @@ def _result(
         "scenario": scn.name,
         "controller": scn.controller_kind,
         "gain": scn.gain(),
-        # the solver that made the schedule played, not the command line's
-        "solver": schedule.meta.get("solver") if schedule is not None else None,
+        # the solver that made the schedule played (not the command line's), else the one
+        # that plans the receding horizon's windows; K and K+FF plan nothing
+        "solver": schedule.meta.get("solver")
+        if schedule is not None
+        else (scn.solver if scn.controller_kind == "lqr" else None),
+        "receding": scn.receding(),
         "robot": scn.robot.name,
         "metrics": m,
         "cost": trace.meta["cost"],
@@ -206,6 +211,8 @@ def _print_result(result: dict[str, Any]) -> None:
     ctrl = result["controller"]
     gain = result["gain"]
     what = f"r = {gain_text(gain)}, solver {result['solver']}" if ctrl == "lqr" else f"k = {gain:g}"
+    if result["receding"] is not None:
+        what += ", " + receding_text(result["receding"])
     typer.echo(
         f"{result['scenario']}: {result['robot']}, {ctrl} ({what}), "
         f"{result['steps']} steps of {result['step']:g} s"

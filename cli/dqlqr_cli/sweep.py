@@ -12,7 +12,7 @@ from typing import Annotated, Any
 import typer
 
 from dqlqr_cli.common import emit_json, fail, guarded, refuse_typed
-from dqlqr_cli.loading import warn_scenario
+from dqlqr_cli.loading import receding_text, warn_scenario
 from dqlqr_cli.outputs import Outputs
 
 
@@ -193,6 +193,9 @@ def sweep(
             "failed": table.n_runs - ok,
             "seconds": round(time.perf_counter() - begin, 3),
             "outputs": {option.lstrip("-"): str(path) for option, path in outputs.items()},
+            # the scenario's receding horizon (its LQR runs'; a swept window or replan is in
+            # each frontier point's keys)
+            "receding": base.receding(),
             "frontier": table.frontier(),
         }
         if json_out:
@@ -202,15 +205,37 @@ def sweep(
             f"swept {scenario}: {result['runs']} runs, {ok} ok, {result['failed']} failed, "
             f"in {result['seconds']:.1f} s -> {out}"
         )
+        receding = result["receding"] or {}
+        fixed = {k: v for k, v in receding.items() if f"controller.{k}" not in table.swept}
+        if fixed:  # a swept window or replan: each point names its own
+            typer.echo(f"  lqr runs: {receding_text(fixed)}")
         front = result["frontier"]
         shown = front[:: max(1, -(-len(front) // 12))]
         typer.echo(f"non-dominated: {len(front)} points, {len(shown)} shown (error, velocity):")
-        for p in shown:
-            gain = "" if p["gain"] is None else f" {'r' if p['controller'] == 'lqr' else 'k'}="
-            gain += "" if p["gain"] is None else f"{p['gain']:.4g}"
-            typer.echo(f"  {p['controller']:4s}{gain:14s} {p['error']:10.5f} {p['velocity']:10.5f}")
+        labels = [_point_label(p, table.swept) for p in shown]
+        width = max((len(x) for x in labels), default=0)
+        for p, label in zip(shown, labels, strict=True):
+            typer.echo(f"  {label:{width}s} {p['error']:10.5f} {p['velocity']:10.5f}")
         if plot is not None:
             typer.echo(f"wrote {plot} (--plot)")
+
+
+def _point_label(point: dict[str, Any], swept: tuple[str, ...]) -> str:
+    """A frontier point as the text output names it: its controller, its gain and the values
+    of every other swept key (two points never share a label: a grid point is its values)."""
+    from dqlqr.studies.axes import format_value
+
+    kind = point["controller"]
+    gain_key = "weights.r" if kind == "lqr" else "controller.k"
+    label = f"{kind:4s}"
+    if point["gain"] is not None:
+        label += f" {'r' if kind == 'lqr' else 'k'}={point['gain']:.4g}"
+    others = [
+        f"{key}={format_value(point[key])}"
+        for key in swept
+        if key not in ("controller.kind", gain_key) and point.get(key) is not None
+    ]
+    return label + (f" ({', '.join(others)})" if others else "")
 
 
 #: The library's parameters as this command's options, for its messages.

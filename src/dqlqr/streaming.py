@@ -23,7 +23,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from dqlqr import sign
 from dqlqr.errors import TrajectoryError
-from dqlqr.trajectory import MIN_ROWS, SampledTrajectory, Trajectory
+from dqlqr.trajectory import (
+    MIN_ROWS,
+    NORM_TOLERANCE,
+    ROUNDED_NORM_TOLERANCE,
+    SampledTrajectory,
+    Trajectory,
+)
 
 Array = NDArray[np.float64]
 
@@ -71,18 +77,33 @@ class StreamingReference(Trajectory):
 
     def append(self, t: float, position: ArrayLike, orientation: ArrayLike) -> None:
         """Add the sample at time ``t`` (s, later than the last): position (3,) m, unit
-        quaternion (4,) ``[qw, qx, qy, qz]`` (put on the side of the previous sample).
+        quaternion (4,) ``[qw, qx, qy, qz]`` (put on the side of the previous sample; a norm
+        within ``1e-3`` of 1, as rounded values have it, is normalised, as a CSV's rows are).
 
         Raises
         ------
         TrajectoryError
-            For a time not after the last one, or a sample that is not finite.
+            With ``key`` ``"t"``, ``"position"`` or ``"orientation"``, ``value`` and
+            ``expected``: a time not after the last one, a value of the wrong shape or type or
+            not finite, an orientation that is not a unit quaternion (a zero one, say).
         """
-        tt = float(t)
-        p = np.array(position, dtype=np.float64).reshape(3)
-        q = np.array(orientation, dtype=np.float64).reshape(4)
-        if not (np.isfinite(tt) and np.isfinite(p).all() and np.isfinite(q).all()):
-            raise TrajectoryError(f"{self.source}: sample at t = {tt!r} s is not finite")
+        tt = self._value(t, (), "t", "a time in seconds")
+        p = self._value(position, (3,), "position", "3 finite numbers (m)")
+        q = self._value(orientation, (4,), "orientation", "a unit quaternion [qw, qx, qy, qz]")
+        norm = float(np.linalg.norm(q))
+        if not abs(norm - 1.0) <= ROUNDED_NORM_TOLERANCE:
+            expected = (
+                f"a unit quaternion [qw, qx, qy, qz] (norm within {ROUNDED_NORM_TOLERANCE:g} of 1)"
+            )
+            raise TrajectoryError(
+                f"{self.source}: sample at t = {tt!r} s: orientation {q.tolist()} has norm "
+                f"{norm:.6g}, expected {expected}",
+                key="orientation",
+                value=q.tolist(),
+                expected=expected,
+            )
+        if abs(norm - 1.0) > NORM_TOLERANCE:  # rounded values, as a CSV's rows
+            q = q / norm
         if self._t and tt <= self._t[-1]:
             raise TrajectoryError(
                 f"{self.source}: sample at t = {tt!r} s is not after the last one "
@@ -100,6 +121,22 @@ class StreamingReference(Trajectory):
         self._spline = None
         if len(self._t) >= MIN_ROWS:
             self.duration = self._t[-1]
+
+    def _value(self, value: Any, shape: tuple[int, ...], key: str, expected: str) -> Any:
+        """``value`` as finite floats of ``shape`` (a float for ``()``), else the error naming
+        ``key``, what came and what was ``expected``."""
+        try:
+            v = np.array(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            v = None
+        if v is None or v.shape != shape or not np.isfinite(v).all():
+            raise TrajectoryError(
+                f"{self.source}: sample {key}: expected {expected}, got {value!r}",
+                key=key,
+                value=value,
+                expected=expected,
+            )
+        return float(v) if shape == () else v
 
     def _current(self) -> SampledTrajectory:
         if self._spline is None:

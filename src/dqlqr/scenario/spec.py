@@ -372,10 +372,7 @@ class Scenario:
         try:
             out.check_gains()
         except DqlqrError as exc:
-            given = {"k": k, "step": step, "controller": controller}
-            key = next((name for name, v in given.items() if v is not None), "k")
-            table, _, name = (exc.key or "").partition(".")
-            raise ScenarioError(f"{key}: [{table}] {name} = {exc.reason}") from None
+            raise scn._blame(exc, k=k, step=step, controller=controller) from None
         if horizon is not None or step is not None:
             # the grid's size is the step's doing when it was given; the reference's coverage
             # the horizon's
@@ -393,6 +390,23 @@ class Scenario:
                     f"horizon {out.horizon:g} s"
                 )
         return out
+
+    def _blame(self, exc: DqlqrError, **given: Any) -> ScenarioError:
+        """The error of :meth:`check_gains` on this scenario with the options ``given`` (those
+        not None) applied, blaming what made the gain fail: the option that set it (``k`` for
+        ``controller.k``), else one that made it fail (``controller``, which makes ``k`` read;
+        ``step``) if the scenario alone passes, else the scenario's own key."""
+        table, _, name = (exc.key or "").partition(".")
+        typed = [o for o, v in given.items() if v is not None]
+        causes = {"controller.k": ("controller", "step"), "posture.gain": ("step",)}
+        if exc.key == "controller.k" and "k" in typed:
+            return ScenarioError(f"k: [{table}] {name} = {exc.reason}")
+        try:
+            self.check_gains()
+        except DqlqrError:
+            return ScenarioError(f"{self.name}: [{table}] {name}: {exc.reason}", key=exc.key)
+        option = next((o for o in causes.get(exc.key or "", ()) if o in typed), typed[0])
+        return ScenarioError(f"{option}: [{table}] {name} = {exc.reason}")
 
     def on_robot(self, name: str) -> Scenario:
         """This scenario on the built-in arm ``name``, from its home, the paper's reference
@@ -516,17 +530,27 @@ class Scenario:
             self.k, feedforward=self.feedforward, pinv=self.pseudoinverse()
         )
 
+    def receding(self) -> dict[str, float] | None:
+        """The receding horizon that runs, ``{"window", "replan"}`` in seconds (the window at
+        most the horizon, a replan every step unless ``replan`` says otherwise), or None for a
+        controller that is not one (no ``[controller] window``, or not LQR)."""
+        if self.controller_kind != "lqr" or self.window is None:
+            return None
+        replan = self.step if self.replan is None else self.replan
+        return {"window": min(self.window, self.horizon), "replan": replan}
+
     def receding_controller(self) -> Controller:
         """The receding-horizon DQ-LQR controller of ``[controller] window`` and ``replan``
         (``replan`` defaults to the step: a replan every period)."""
         from dqlqr.planner.receding import RecedingHorizon, RecedingLQRController
 
-        assert self.window is not None
+        settings = self.receding()
+        assert settings is not None
         receding = RecedingHorizon(
             self.trajectory,
             self.weights,
-            window=min(self.window, self.horizon),
-            replan=self.step if self.replan is None else self.replan,
+            window=settings["window"],
+            replan=settings["replan"],
             step=self.step,
             horizon=self.horizon,
             solver=self.solver,

@@ -230,3 +230,66 @@ def test_obstacles_without_limits_and_the_scale_method(folder: Path) -> None:
         assert trace.meta["constraints"]["obstacles"][0]["min_distance"] >= 0.02 - 1e-3
         if limits is not None:
             assert np.all(np.abs(trace.qdot) <= limits.velocity * (1 + 1e-12))
+
+
+CROSSING = """[robot]
+name = "ur5"
+q0 = [0.1, -1.3, 1.7, -1.8, -1.67, 0.4]
+[time]
+horizon = 0.5
+[trajectory]
+kind = "paper"
+at = "start"
+[controller]
+kind = "kff"
+k = 20.0
+[limits]
+acceleration = [{a}, {a}, {a}, {a}, {a}, {a}]
+[[obstacles]]
+name = "screen"
+kind = "plane"
+point = [0.43, 0.0, 0.0]
+normal = [1.0, 0.0, 0.0]
+margin = 0.03
+frames = ["tool0", "wrist_3_link"]
+"""
+
+
+def test_an_obstacle_crossed_on_infeasible_steps_warns_with_its_depth(tmp_path: Path) -> None:
+    """The reference runs 9 cm past a screen the tool starts 11 cm from, the joints allowed
+    3 rad/s^2: the rows cannot all hold, the screen's give way, and the run warns naming the
+    screen, the frame and the depth inside the margin (on stderr and in --json); the report's
+    min_distance is the one Pinocchio gives from the trace's q, and its infeasible steps are
+    the trace's flag-32 steps. With 50 rad/s^2 the margin holds and nothing is said."""
+    (tmp_path / "s.toml").write_text(CROSSING.format(a=3.0))
+    code, out, err = run_cli(["simulate", "s.toml", "--json", "--out", "t.npz"], tmp_path)
+    assert code == 0, err
+    result = json.loads(out)
+    trace = Trace.load(tmp_path / "t.npz")
+    report = result["constraints"]
+    flags = np.asarray(trace.limit_flags, dtype=np.int64)
+    assert report["infeasible_steps"] == np.count_nonzero(flags & 32) > 0
+    robot = dqlqr.load_robot("ur5")
+    model, data = robot.model, robot.model.createData()
+    ids = [model.getFrameId(f) for f in ("tool0", "wrist_3_link")]
+    heights = []
+    for q in trace.q:
+        pin.framesForwardKinematics(model, data, q)
+        heights.append([data.oMf[i].translation[0] - 0.43 for i in ids])
+    d = np.array(heights)
+    assert report["obstacles"][0]["min_distance"] == pytest.approx(d.min(), abs=1e-12)
+    k, j = np.unravel_index(np.argmin(d), d.shape)
+    (warning,) = [w for w in result["warnings"] if w["kind"] == "obstacle"]
+    assert (warning["obstacle"], warning["frame"]) == ("screen", ["tool0", "wrist_3_link"][j])
+    assert warning["depth"] == pytest.approx(0.03 - d.min(), abs=1e-12) and warning["depth"] > 0.01
+    assert warning["t"] == pytest.approx(trace.t[k])
+    assert warning["infeasible_steps"] == report["infeasible_steps"]
+    assert f"{warning['depth'] * 1e3:.3g} mm inside its margin 0.03 m" in err
+    assert "obstacle 'screen'" in err and f"on {report['infeasible_steps']} steps" in err
+
+    (tmp_path / "s.toml").write_text(CROSSING.format(a=50.0))
+    code, out, err = run_cli(["simulate", "s.toml", "--json"], tmp_path)
+    result = json.loads(out)
+    assert code == 0 and result["constraints"]["infeasible_steps"] == 0
+    assert result["constraints"]["obstacles"][0]["min_distance"] >= 0.03 - 1e-6
+    assert not [w for w in result["warnings"] if w["kind"] == "obstacle"] and "screen" not in err

@@ -453,3 +453,55 @@ def test_a_continuous_joint_is_a_hinge_angle_in_mujoco(tmp_path: Path) -> None:
         final[plant.kind] = plant.true_state()[0][0]
     assert final["mujoco"].shape == (7,)
     assert np.max(np.abs(final["mujoco"] - final["dynamic"])) < 1e-9
+
+
+def test_a_run_that_starts_in_contact_warns_naming_the_pair_and_its_depth(tmp_path: Path) -> None:
+    """A post (a sphere only in the world: avoid = false, so the start check lets it be) through
+    the UR5's forearm at q0: the run warns that it starts in contact, naming the post and the
+    link, with MuJoCo's depth; coal (Pinocchio's collision library, on the same convex hull)
+    gives the same depth. A folded arm (the wrist on the upper arm) starts in contact with
+    itself and says so; the arm at its usual start says nothing."""
+    import coal
+    import pinocchio as pin
+
+    from dqlqr.feasibility import run_warnings
+
+    post = '[[obstacles]]\nname = "post"\nkind = "sphere"\ncenter = [0.29, 0.045, 0.42]\n'
+    (tmp_path / "s.toml").write_text(
+        '[robot]\nname = "ur5"\nq0 = [0.1, -1.3, 1.7, -1.8, -1.67, 0.4]\n[time]\nhorizon = 0.01\n'
+        '[trajectory]\nat = "start"\n[plant]\nkind = "mujoco"\n'
+        + post
+        + "radius = 0.04\navoid = false\n"
+    )
+    scn = load_scenario(tmp_path / "s.toml")
+    trace = scn.simulate()
+    (warning,) = [w for w in run_warnings(trace, scn.robot) if w["kind"] == "start_contact"]
+    assert warning["pairs"] == ["post/forearm_link"]
+    assert "post/forearm_link (" in warning["message"] and "mm deep" in warning["message"]
+    robot = scn.robot
+    geoms = robot.collision_model
+    data = geoms.createData()
+    pin.updateGeometryPlacements(robot.model, robot.model.createData(), geoms, data, scn.q0)
+    i = [g.name for g in geoms.geometryObjects].index("forearm_link_0")
+    mesh = geoms.geometryObjects[i].geometry
+    mesh.buildConvexHull(True, "Qt")  # MuJoCo collides a mesh's convex hull
+    request, result = coal.DistanceRequest(), coal.DistanceResult()
+    request.enable_signed_distance = True
+    placement = data.oMg[i]
+    signed = coal.distance(
+        mesh.convex,
+        coal.Transform3s(placement.rotation, placement.translation),
+        coal.Sphere(0.04),
+        coal.Transform3s(np.eye(3), np.array([0.29, 0.045, 0.42])),
+        request,
+        result,
+    )
+    assert warning["depth"] == pytest.approx(-signed, abs=1e-6) and warning["depth"] > 0.05
+
+    folded = MujocoPlant()
+    folded.start(robot, np.array([[0.0, -0.3, 2.9, 0.0, 0.0, 0.0]]), STEP, 1)
+    pairs = [c["pair"] for c in folded.describe(run=0)["start_contacts"]]
+    assert "upper_arm_link/wrist_2_link" in pairs
+    clear = MujocoPlant()
+    clear.start(robot, scn.q0[None], STEP, 1)
+    assert clear.describe(run=0)["start_contacts"] == []

@@ -89,7 +89,7 @@ def simulate(
         if not view:
             refuse_typed(ctx, ("host",), VIEWER_ONLY)
         scn = scenario_with_overrides(scenario, overrides)
-        from dqlqr.feasibility import reference_warnings, scenario_warnings
+        from dqlqr.feasibility import run_warnings, scenario_warnings
 
         before = scenario_warnings(scn)  # said on loading (scenario_with_overrides)
         outputs = Outputs({**scn.files(), "the --schedule": schedule_path})
@@ -108,7 +108,7 @@ def simulate(
             trace = scn.simulate(ctrl, progress=bar.bind("simulate"))
         _write_trace(outputs, scn, trace)
         result = _result(scn, trace, schedule_path, schedule, outputs)
-        after = reference_warnings(trace, scn.robot, sigma_threshold=scn.threshold)
+        after = run_warnings(trace, scn.robot, sigma_threshold=scn.threshold)
         for w in after:
             warn(w["message"])
         result["warnings"] = before + after
@@ -230,9 +230,10 @@ def _print_result(result: dict[str, Any]) -> None:
     if "contacts" in result:
         c = result["contacts"]
         typer.echo(
-            f"  contacts: none in {result['steps']} steps"
+            # counted over the trace's samples, t_0 to t_K (the final state's too)
+            f"  contacts: none at {result['steps'] + 1} samples"
             if not c["count"]
-            else f"  contacts: on {c['count']} of {result['steps']} steps, the first at "
+            else f"  contacts: at {c['count']} of {result['steps'] + 1} samples, the first at "
             f"t = {c['first_time']:g} s, at most {c['max_penetration'] * 1e3:.3g} mm deep"
         )
     for option, path in result["outputs"].items():

@@ -11,6 +11,11 @@ controller:
   times the URDF's velocity limit of joint ``i``. (The paper's K run peaks at 2.6 times the
   COMAU's rated speeds in its first milliseconds, a controller's transient, not a reference
   out of reach; the factor leaves that alone.)
+- **an avoided obstacle crossed** (:func:`constraint_warnings`): its distance went inside its
+  margin, for example where the rows could not all hold (an acceleration bound too tight to
+  stop in time);
+- **a start in contact** (:func:`contact_warnings`): on the mujoco plant, the arm's collision
+  geometry touches an obstacle or itself at ``q0``.
 """
 
 from __future__ import annotations
@@ -79,6 +84,97 @@ def reference_warnings(
                 }
             )
     return out
+
+
+#: An avoided obstacle's distance this far (m) inside its margin is "crossed": the kinematic
+#: arm keeps the margin to rounding, a dynamic plant's lag to about 0.02 mm (docs/howto).
+CROSSING_TOLERANCE = 1e-4
+
+
+def run_warnings(
+    trace: Trace, robot: Robot, *, sigma_threshold: float = DEFAULT_SIGMA
+) -> list[dict[str, Any]]:
+    """Every warning of one finished run: :func:`reference_warnings`, then
+    :func:`constraint_warnings` and :func:`contact_warnings`."""
+    return [
+        *reference_warnings(trace, robot, sigma_threshold=sigma_threshold),
+        *constraint_warnings(trace),
+        *contact_warnings(trace),
+    ]
+
+
+def constraint_warnings(trace: Trace) -> list[dict[str, Any]]:
+    """One ``{"kind": "obstacle", "obstacle", "frame", "t", "distance", "margin", "depth",
+    "infeasible_steps", "message"}`` per avoided obstacle whose distance went more than
+    :data:`CROSSING_TOLERANCE` inside its margin (at the closest step; ``depth`` the metres
+    inside the margin), with the run's infeasible steps (``infeasible_steps``: rows relaxed,
+    flag bit 32, as ``meta["constraints"]`` counts them): the QP could not keep it."""
+    report = trace.meta.get("constraints")
+    d_all = trace.records.get("distances") if trace.records else None
+    if not report or d_all is None or not report.get("pairs"):
+        return []
+    pairs, out = report["pairs"], []
+    infeasible = int(report.get("infeasible_steps", 0))
+    for obs in report["obstacles"]:
+        if not obs.get("avoid", True):
+            continue
+        cols = [n for n, pair in enumerate(pairs) if pair["obstacle"] == obs["name"]]
+        d = np.asarray(d_all, dtype=np.float64)[:, cols]
+        k, c = (int(i) for i in np.unravel_index(int(np.argmin(d)), d.shape))
+        distance, margin = float(d[k, c]), float(obs["margin"])
+        depth = margin - distance
+        if not depth > CROSSING_TOLERANCE:
+            continue
+        frame = pairs[cols[c]]["frame"]
+        through = f", {-distance * 1e3:.3g} mm through its surface" if distance < 0 else ""
+        why = (
+            f"; the rows could not all hold on {infeasible} step{'s' if infeasible != 1 else ''} "
+            "(infeasible_steps: the obstacle's rows gave way)"
+            if infeasible
+            else ""
+        )
+        out.append(
+            {
+                "kind": "obstacle",
+                "obstacle": obs["name"],
+                "frame": frame,
+                "t": float(trace.t[k]),
+                "distance": distance,
+                "margin": margin,
+                "depth": depth,
+                "infeasible_steps": infeasible,
+                "message": (
+                    f"t = {trace.t[k]:.3f} s: the arm (frame {frame!r}) came within "
+                    f"{distance:.4g} m of obstacle {obs['name']!r}, {depth * 1e3:.3g} mm inside "
+                    f"its margin {margin:g} m{through}{why}"
+                ),
+            }
+        )
+    return out
+
+
+def contact_warnings(trace: Trace) -> list[dict[str, Any]]:
+    """``{"kind": "start_contact", "pairs", "depth", "message"}`` when a run on the mujoco
+    plant starts in contact (its plant's ``start_contacts``: each touching pair, obstacle or
+    link first, with its depth in m): the contacts the run reports were there before it
+    moved."""
+    start = (trace.meta.get("plant") or {}).get("start_contacts")
+    if not start:
+        return []
+    depth = max(c["depth"] for c in start)
+    shown = ", ".join(f"{c['pair']} ({c['depth'] * 1e3:.3g} mm deep)" for c in start)
+    return [
+        {
+            "kind": "start_contact",
+            "pairs": [c["pair"] for c in start],
+            "depth": depth,
+            "message": (
+                f"t = 0: the arm starts in contact in MuJoCo: {shown}; its collision "
+                "geometry already touches there, before any command (start elsewhere, or move "
+                "the obstacle)"
+            ),
+        }
+    ]
 
 
 #: A sampled reference whose times run this many horizons (or whose positions lie this many

@@ -476,6 +476,9 @@ class _Loop:
         from dqlqr.metrics import metrics
 
         records = self.plant.records()
+        # the final sample's command is never applied: it takes no step, and so flags none
+        # (the reports count the K steps; counting the trace's flags gives the same numbers)
+        self.flags[:, -1] = 0
         if self.constraints is not None:
             self.constraints.finish(self.q_rec, self.qdot_rec, self.flags)
         out: list[Any] = []

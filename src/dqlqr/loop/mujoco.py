@@ -409,6 +409,7 @@ class MujocoPlant(DynamicPlant):
             else str(mujoco.mj_id2name(model, obj.mjOBJ_BODY, model.geom_bodyid[g]))
             for g in range(model.ngeom)
         ]
+        self._start_contacts = [self._touching(d) for d in self._datas]  # at q0 (mj_forward)
         self._measure()
 
     def apply(self, qdot: Array, step: float) -> None:
@@ -453,7 +454,23 @@ class MujocoPlant(DynamicPlant):
             rec = {name: self._rec[name][run, : k + 1] for name in ("contacts", "penetration")}
             out["contacts"] = contact_summary(t, rec)
             out["contact_pairs"] = dict(sorted(self._pairs[run].items()))
+            out["start_contacts"] = self._start_contacts[run]
         return out
+
+    def _touching(self, d: Any) -> list[dict[str, Any]]:
+        """The pairs in contact in ``d`` now, ``[{"pair", "depth"}]`` (as the pair table names
+        them; the deepest contact of each, m, ``>= 0``), deepest first."""
+        n, contact, names = int(d.ncon), d.contact, self._geom_name
+        depth: dict[str, float] = {}
+        for g1, g2, dist in zip(
+            contact.geom1[:n], contact.geom2[:n], contact.dist[:n], strict=True
+        ):
+            key = f"{names[g1]}/{names[g2]}"
+            depth[key] = max(depth.get(key, 0.0), -float(dist))
+        return [
+            {"pair": key, "depth": v}
+            for key, v in sorted(depth.items(), key=lambda kv: (-kv[1], kv[0]))
+        ]
 
     # ------------------------------------------------------------------ the arm
 

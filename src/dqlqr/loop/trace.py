@@ -36,7 +36,9 @@ class Trace:
     (:data:`dqlqr.limits.VELOCITY`) when a velocity limit scaled ``qdot`` (or, with the QP,
     a velocity row was active), bit 2 (:data:`dqlqr.limits.POSITION`) when a joint was stopped
     at a position limit (a position row was active), and the constraint stage's bits 4
-    (acceleration row), 8 (obstacle row), 16 (the QP was solved), 32 (rows relaxed).
+    (acceleration row), 8 (obstacle row), 16 (the QP was solved), 32 (rows relaxed); the
+    final row takes no step (its command is never applied) and flags nothing, so counts of
+    these bits over the trace are the counts ``meta`` reports (``infeasible_steps``, ...).
     ``records``: the plant's per-step records (:meth:`dqlqr.loop.plant.Plant.records`, this run's
     ``(K, ...)`` arrays: the dynamic plant's ``tau``, ``qddot``, ``q_true``, ...), empty for
     the kinematic plant; saved in the ``.npz`` under their names. ``u_arm`` (K, 8): the

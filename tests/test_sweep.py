@@ -20,7 +20,7 @@ import pytest
 import dqlqr
 from cli_runner import run_cli
 from dqlqr.studies.axes import SweepError, parse_values, used_by
-from dqlqr.studies.results import frontier_points
+from dqlqr.studies.results import SweepTable, frontier_points
 from dqlqr.studies.sweep import start_configurations
 
 SHORT = '[robot]\nname = "comau_smart_six"\n[time]\nhorizon = 0.2\n'
@@ -561,3 +561,53 @@ def test_a_sweeps_row_is_the_single_run_of_its_values_for_every_key(
         assert any(without.get(m) != pytest.approx(alone[m], rel=1e-6, abs=1e-12) for m in alone), (
             f"{key}: the case's value does not change the run; pick one that does"
         )
+
+
+def _crowded_table() -> SweepTable:
+    """A frontier as crowded as the paper's sweep of 120 runs: three families of 40 points
+    whose gains bunch at one end (LQR's error against effort flattens as r falls), the paper's
+    Table I points among them."""
+    r = np.logspace(0, -4, 40)
+    k = np.linspace(1.0, 40.0, 40)
+    kinds = ["lqr"] * 40 + ["k"] * 40 + ["kff"] * 40
+    velocity = np.concatenate([5.1 - 3.6 * r**0.25, 2.1 + 4.6 * (k / 40) ** 0.6, 5.4 + k / 30])
+    error = np.concatenate([0.35 + 1.8 * r**0.3, 2.2 / (1 + k / 8), 1.7 / (1 + k / 1.6)])
+    n = velocity.size
+    columns = {
+        "run": np.arange(n),
+        "weights.r": np.concatenate([r, np.full(80, np.nan)]),
+        "controller.kind": np.array(kinds, dtype=object),
+        "controller.k": np.concatenate([np.full(40, np.nan), k, k]),
+        "start": np.zeros(n, dtype=int),
+        "error": error,
+        "velocity": velocity,
+        "status": np.array(["ok"] * n, dtype=object),
+    }
+    meta = {"scenario": "paper", "controller": "lqr", "r": 1e-3, "k": 10.0, "starts": 0}
+    swept = ("weights.r", "controller.kind", "controller.k")
+    return SweepTable(columns, swept, ("error", "velocity"), meta)
+
+
+def test_frontier_labels_never_overlap(tmp_path: Path) -> None:
+    """On a crowded frontier every label (the paper's five, the gains) stands inside the axes
+    clear of every other label, of the legend and of every marker; the paper's all drawn,
+    and some gains on each curve."""
+    from dqlqr.viz.frontier import plot_frontier
+
+    fig = plot_frontier(_crowded_table(), tmp_path / "f.png")
+    ax = fig.axes[0]
+    renderer = fig.canvas.get_renderer()
+    boxes = [(t.get_text(), t.get_window_extent(renderer)) for t in ax.texts]
+    texts = [text for text, _ in boxes]
+    assert sum(text.endswith("(paper)") for text in texts) == 5
+    assert {text[0] for text in texts if not text.endswith("(paper)")} == {"r", "k"}
+    assert sum(text.startswith("k=") for text in texts) >= 6
+    for i, (a, box) in enumerate(boxes):
+        for b, other in boxes[:i]:
+            assert not box.overlaps(other), (a, b)
+        assert not box.overlaps(ax.get_legend().get_window_extent(renderer)), a
+        frame = ax.get_window_extent(renderer)
+        assert frame.contains(box.x0, box.y0) and frame.contains(box.x1, box.y1), a
+        for collection in ax.collections:  # the rings and the stars
+            for xy in ax.transData.transform(np.asarray(collection.get_offsets())):
+                assert not box.contains(*xy), (a, xy)

@@ -12,6 +12,7 @@ For the paper's scenario, the five points of the paper's Table I are drawn as we
 from __future__ import annotations
 
 import io
+import itertools
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -26,8 +27,6 @@ from dqlqr.viz.figures import figure_format
 FAMILY_NAMES = {"lqr": "LQR", "k": "K", "kff": "K+FF"}
 FAMILY_COLORS = {"lqr": "C0", "k": "C3", "kff": "C2"}
 GAIN_SYMBOLS = {"lqr": "r", "k": "k", "kff": "k"}
-#: The least distance between two gain labels, in axes fractions.
-LABEL_GAP = 0.09
 
 
 #: The keys Table I varies: a sweep of the paper's scenario over these only is of its runs.
@@ -95,8 +94,13 @@ def plot_frontier(
     what = f", median and 10-90 % over {starts + 1} starts" if starts else ""
     ax.set_title(title or f"Error against effort: {table.meta.get('scenario', '')}{what}")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize="small", loc="best")
-    _label_gains(ax, [(kind, curve) for (kind, _), curve in families.items()])
+    legend = ax.legend(fontsize="small", loc="best")
+    paper = (
+        _paper_labels()
+        if paper_points or (paper_points is None and runs_are_the_papers(table))
+        else []
+    )
+    _place_labels(ax, legend, paper, [(kind, curve) for (kind, _), curve in families.items()])
     if path is not None:
         buf = io.BytesIO()
         fig.savefig(buf, format=fmt, dpi=dpi)
@@ -164,37 +168,111 @@ def _draw_curve(
         )
 
 
-def _label_gains(ax: Any, curves: Sequence[tuple[str, list[FrontierPoint]]]) -> None:
-    """Label points with their gain, greedily, where no label lies within ``LABEL_GAP`` of
-    another on the axes (ends of each curve first)."""
+#: Where a label may stand beside its point, in points, nearest first (right and up first, as
+#: labels usually stand; a label left of its point ends there, one below hangs from it).
+LABEL_OFFSETS: tuple[tuple[float, float], ...] = (
+    (5, 3), (5, -3), (-5, 3), (-5, -3), (0, 7), (0, -7),
+    (12, 9), (12, -9), (-12, 9), (-12, -9), (0, 16), (0, -16),
+)  # fmt: skip
+#: The least distance between two gain labels' points, in axes fractions: a readable density.
+LABEL_GAP = 0.09
+
+
+def _place_labels(
+    ax: Any,
+    legend: Any,
+    paper: Sequence[tuple[str, float, float, str]],
+    curves: Sequence[tuple[str, list[FrontierPoint]]],
+) -> None:
+    """Label the paper's points (every one) and the curves' points with their gain (no two of
+    these within :data:`LABEL_GAP`, a curve's ends first), greedily: each at the first of
+    :data:`LABEL_OFFSETS` where its text's box stays in the axes and overlaps no label placed
+    before it, no marker, no curve and not the legend. A paper label that fits nowhere takes
+    the place that overlaps least; a gain label that fits nowhere is left out."""
+    from matplotlib.transforms import Bbox
+
     fig = ax.figure
-    fig.canvas.draw()  # fixes the limits and scales, so that positions are final
+    fig.canvas.draw()  # fixes the limits, the scales and the legend, so that boxes are final
+    renderer = fig.canvas.get_renderer()
+    taken = [legend.get_window_extent(renderer)] if legend is not None else []
+    r = 3.5 * fig.dpi / 72.0  # a marker's half-size, pixels
+    dots: list[Any] = []
+    for line in ax.get_lines():  # the curves, sampled every r pixels, and their markers
+        xy = ax.transData.transform(np.asarray(line.get_xydata(), dtype=np.float64))
+        for a, b in itertools.pairwise(xy):
+            n = max(1, int(np.hypot(*(b - a)) / r))
+            dots += [a + (b - a) * i / n for i in range(n)]
+        dots += list(xy[-1:])
+    for collection in ax.collections:
+        dots += list(ax.transData.transform(np.asarray(collection.get_offsets())))
+    taken += [Bbox([[x - r, y - r], [x + r, y + r]]) for x, y in dots]
+    frame = ax.get_window_extent(renderer)
+
+    def place(text: str, xy: tuple[float, float], color: Any, must: bool) -> bool:
+        best: tuple[int, tuple[float, float]] | None = None
+        for offset in LABEL_OFFSETS:
+            label = _annotate(ax, text, xy, offset, color)
+            box = label.get_window_extent(renderer)
+            inside = frame.contains(box.x0, box.y0) and frame.contains(box.x1, box.y1)
+            hits = sum(box.overlaps(other) for other in taken) + (0 if inside else 1000)
+            if hits == 0:
+                taken.append(box)
+                return True
+            label.remove()
+            if best is None or hits < best[0]:
+                best = (hits, offset)
+        if must and best is not None:
+            taken.append(_annotate(ax, text, xy, best[1], color).get_window_extent(renderer))
+        return must
+
+    for text, x, y, color in paper:
+        place(text, (x, y), color, must=True)
     to_axes = ax.transData + ax.transAxes.inverted()
-    placed: list[Any] = []
+    labelled: list[Any] = []
     for kind, curve in curves:
         order = [0, len(curve) - 1, *range(1, len(curve) - 1)] if len(curve) > 1 else [0]
         for i in order:
             p = curve[i]
-            if math.isnan(p.gain):
-                continue
             where = to_axes.transform((p.velocity, p.error))
-            if any(np.hypot(*(where - other)) < LABEL_GAP for other in placed):
+            if math.isnan(p.gain) or any(np.hypot(*(where - o)) < LABEL_GAP for o in labelled):
                 continue
-            placed.append(where)
-            ax.annotate(
-                f"{GAIN_SYMBOLS.get(kind, 'gain')}={p.gain:.3g}",
-                (p.velocity, p.error),
-                textcoords="offset points",
-                xytext=(4, 4),
-                fontsize=7,
-                color=FAMILY_COLORS.get(kind, "C7"),
-            )
+            text = f"{GAIN_SYMBOLS.get(kind, 'gain')}={p.gain:.3g}"
+            if place(text, (p.velocity, p.error), FAMILY_COLORS.get(kind, "C7"), must=False):
+                labelled.append(where)
+
+
+def _annotate(
+    ax: Any, text: str, xy: tuple[float, float], offset: tuple[float, float], color: Any
+) -> Any:
+    """``text`` beside the data point ``xy``, ``offset`` points away, aligned away from it."""
+    dx, dy = offset
+    return ax.annotate(
+        text,
+        xy,
+        textcoords="offset points",
+        xytext=offset,
+        fontsize=7,
+        color=color,
+        ha="left" if dx > 0 else "right" if dx < 0 else "center",
+        va="bottom" if dy > 0 else "top" if dy < 0 else "center",
+    )
+
+
+def _paper_labels() -> list[tuple[str, float, float, str]]:
+    """The paper's Table I points as labels: text, Vel., Err., colour."""
+    from dqlqr.paper import TABLE_I
+
+    return [
+        (f"{FAMILY_NAMES[kind]} {GAIN_SYMBOLS[kind]}={gain:g} (paper)", row["velocity"],
+         row["error"], "black")
+        for (kind, gain), row in TABLE_I.items()
+    ]  # fmt: skip
 
 
 def _draw_paper(ax: Any) -> None:
     from dqlqr.paper import TABLE_I
 
-    for n, ((kind, gain), row) in enumerate(TABLE_I.items()):
+    for n, ((kind, _), row) in enumerate(TABLE_I.items()):
         ax.scatter(
             row["velocity"],
             row["error"],
@@ -205,11 +283,4 @@ def _draw_paper(ax: Any) -> None:
             linewidths=0.6,
             zorder=6,
             label="paper, Table I" if n == 0 else None,
-        )
-        ax.annotate(
-            f"{FAMILY_NAMES[kind]} {GAIN_SYMBOLS[kind]}={gain:g} (paper)",
-            (row["velocity"], row["error"]),
-            textcoords="offset points",
-            xytext=(5, -11),
-            fontsize=7,
         )

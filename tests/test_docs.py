@@ -10,6 +10,7 @@ import re
 import subprocess
 import sys
 import tomllib
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -128,6 +129,146 @@ def test_no_page_points_outside_the_repository(page: Path) -> None:
     """No path of the machine the docs were written on (the notes users do not have)."""
     text = page.read_text(encoding="utf-8")
     assert not re.findall(r"/work/|shared/notes|/home/\w+|/root/", text)
+
+
+# ------------------------------------------------------------------------------ tables
+
+
+def site_extensions() -> list[str]:
+    """``myst_enable_extensions`` of docs/conf.py (read, not imported: conf.py sets up a build)."""
+    import ast
+
+    for node in ast.parse((DOCS / "conf.py").read_text(encoding="utf-8")).body:
+        if (
+            isinstance(node, ast.Assign)
+            and getattr(node.targets[0], "id", "") == "myst_enable_extensions"
+        ):
+            return list(ast.literal_eval(node.value))
+    raise AssertionError("docs/conf.py sets no myst_enable_extensions")
+
+
+def built_html(page: Path) -> str:
+    """The page as the site renders it: the site's own file when a build newer than the page
+    is there (``docs/_build/html``, which the README's docs command writes before the tests in
+    CI), else the page through MyST's docutils writer, the parser and extensions the site uses
+    (about 30 ms a page: no second Sphinx build)."""
+    if page.is_relative_to(DOCS):
+        built = DOCS / "_build" / "html" / page.relative_to(DOCS).with_suffix(".html")
+        if built.is_file() and built.stat().st_mtime >= page.stat().st_mtime:
+            return built.read_text(encoding="utf-8")
+    from docutils.core import publish_string
+    from myst_parser.parsers.docutils_ import Parser
+
+    settings = {
+        "myst_enable_extensions": site_extensions(),
+        "report_level": 5,  # the site's roles and directives are Sphinx's: not this check's
+        "halt_level": 5,
+        "output_encoding": "unicode",
+    }
+    text = page.read_text(encoding="utf-8")
+    return str(
+        publish_string(text, parser=Parser(), writer_name="html5", settings_overrides=settings)
+    )
+
+
+def html_tables(html: str) -> list[list[list[str]]]:
+    """Every table of ``html``: its rows (the header's first), each the text of its cells."""
+    from html.parser import HTMLParser
+
+    tables: list[list[list[str]]] = []
+
+    class Tables(HTMLParser):
+        cell: list[str] | None = None
+
+        def handle_starttag(self, tag: str, attrs: Any) -> None:
+            if tag == "table":
+                tables.append([])
+            elif tag == "tr" and tables:
+                tables[-1].append([])
+            elif tag in ("td", "th") and tables and tables[-1]:
+                self.cell = []
+
+        def handle_endtag(self, tag: str) -> None:
+            if tag in ("td", "th") and self.cell is not None:
+                tables[-1][-1].append("".join(self.cell).strip())
+                self.cell = None
+
+        def handle_data(self, data: str) -> None:
+            if self.cell is not None:
+                self.cell.append(data)
+
+    Tables(convert_charrefs=True).feed(html)
+    return tables
+
+
+def source_tables(text: str) -> list[list[str]]:
+    """The Markdown tables of a page outside code blocks: their lines, the delimiter row left
+    out."""
+    text = re.sub(r"^(```|~~~).*?^\1[ \t]*$", "", text, flags=re.S | re.M)
+    out: list[list[str]] = []
+    block: list[str] = []
+    for line in [*text.splitlines(), ""]:
+        if line.lstrip().startswith("|"):
+            block.append(line)
+            continue
+        if len(block) >= 2 and re.fullmatch(r"\s*\|?(\s*:?-+:?\s*\|)+\s*:?-*:?\s*", block[1]):
+            out.append([block[0], *block[2:]])
+        block = []
+    return out
+
+
+def words(text: str) -> Counter[str]:
+    """The words a reader sees, but those of links and roles (MyST's docutils writer cannot
+    resolve a link to another page or a Sphinx role, and drops their text), comments and
+    escapes."""
+    text = re.sub(r"\[[^\]]*\]\([^)]*\)|\{[\w:-]+\}`[^`]*`|<!--.*?-->|\\", " ", text)
+    return Counter(re.findall(r"[A-Za-z0-9_]+", text))
+
+
+def broken_tables(page: Path) -> list[str]:
+    """Rows of the page's tables that the site renders without their header's cells, or
+    with text of the source lost or a code span broken (a ``|`` inside code ends a cell in
+    a Markdown table unless written ``\\|``)."""
+    rendered = [t for t in html_tables(built_html(page)) if t and t[0]]
+    bad: list[str] = []
+    for source in source_tables(page.read_text(encoding="utf-8")):
+        header = words(source[0])
+        match = next((t for t in rendered if words(" ".join(t[0])) == header), None)
+        if match is None:
+            bad.append(f"{source[0].strip()[:60]}: not rendered as a table")
+            continue
+        rendered.remove(match)
+        for line, cells in zip(source[1:], match[1:], strict=False):
+            lost = words(line) - words(" ".join(cells))
+            if len(cells) != len(match[0]) or lost or any("`" in c for c in cells):
+                why = (
+                    f"{len(cells)} cells for {len(match[0])} headers"
+                    if len(cells) != len(match[0])
+                    else f"lost {' '.join(sorted(lost))}"
+                    if lost
+                    else "a code span broken"
+                )
+                bad.append(f"{line.strip()[:60]}...: {why}")
+        if len(match) != len(source):
+            bad.append(
+                f"{source[0].strip()[:60]}: {len(match) - 1} rows rendered of {len(source) - 1}"
+            )
+    return bad
+
+
+def test_the_table_checker_sees_broken_rows(tmp_path: Path) -> None:
+    page = tmp_path / "t.md"
+    page.write_text(
+        "| a | b |\n|---|---|\n| `x \\| y` | fine |\n| `|z|` | lost |\n| one | two | three |\n"
+    )
+    assert [b.split(": ")[-1] for b in broken_tables(page)] == ["lost lost", "lost three"]
+
+
+def test_every_table_row_has_its_headers_cells() -> None:
+    """Every table of the site and the README, as rendered (:func:`built_html`), has every row
+    with its header's cells and all of its text."""
+    bad = {name(p): broken_tables(p) for p in pages()}
+    assert not {k: v for k, v in bad.items() if v}
 
 
 def test_the_readme_is_a_front_page() -> None:

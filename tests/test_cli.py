@@ -332,6 +332,86 @@ CASES = [
          ["scenario.toml: [controller] window: a receding-horizon controller plans its own "
           "windows as it runs and plays no schedule"],
          text("scenario.toml", COMAU + "[controller]\nwindow = 0.1\n"), listed=False),
+    # the receding horizon's keys
+    Case("window not whole steps", SIM,
+         ["scenario.toml: [controller] window: expected a whole number of steps of 0.001 s ([time] "
+          "step), got 0.0105"], text("scenario.toml", COMAU + "[controller]\nwindow = 0.0105\n"),
+         listed=False),
+    Case("replan without a window", SIM,
+         ["scenario.toml: [controller] replan: only used with a window (add [controller] window "
+          "= W)"], text("scenario.toml", COMAU + "[controller]\nreplan = 0.01\n"), listed=False),
+    Case("replan longer than the window", SIM,
+         ["scenario.toml: [controller] replan: 0.2 s is longer than the window 0.1 s; expected "
+          "replan <= window"],
+         text("scenario.toml", COMAU + "[controller]\nwindow = 0.1\nreplan = 0.2\n"),
+         listed=False),
+    Case("window with the k controller", SIM,
+         ['scenario.toml: [controller] window: a receding horizon is an lqr controller, this one '
+          'is kind = "k"'],
+         text("scenario.toml", COMAU + '[controller]\nkind = "k"\nwindow = 0.1\n'), listed=False),
+    Case("window with lsoda", SIM,
+         ['scenario.toml: [controller] window: a receding horizon plans its windows with "euler" '
+          'or "rk4", not "lsoda"'],
+         text("scenario.toml", COMAU + '[controller]\nsolver = "lsoda"\nwindow = 0.1\n'),
+         listed=False),
+    # obstacles
+    Case("obstacle of an unknown kind", SIM,
+         ['scenario.toml: [[obstacles]] \'crate\' kind: expected one of "plane", "sphere", got '
+          '"box"'],
+         text("scenario.toml", COMAU + '[[obstacles]]\nname = "crate"\nkind = "box"\n'
+              'center = [1, 0, 0]\n'), listed=False),
+    Case("obstacle key of another kind", SIM,
+         ['scenario.toml: [[obstacles]] \'floor\' center: only used with kind = "sphere", this is '
+          'kind = "plane"'],
+         text("scenario.toml", COMAU + '[[obstacles]]\nname = "floor"\nkind = "plane"\n'
+              'center = [0, 0, 0]\n'), listed=False),
+    Case("obstacle without a kind", SIM,
+         ['scenario.toml: [[obstacles]] 1 kind: missing; expected one of "plane", "sphere"'],
+         text("scenario.toml", COMAU + "[[obstacles]]\nradius = 0.1\n"), listed=False),
+    Case("two obstacles of one name", SIM,
+         ["scenario.toml: [[obstacles]] 'ball' name: two obstacles are named 'ball'; expected a "
+          "name of its own for each (reports and messages name them)"],
+         text("scenario.toml", COMAU + 2 * ('[[obstacles]]\nname = "ball"\nkind = "sphere"\n'
+              'center = [3, 0, 0]\nradius = 0.1\n')), listed=False),
+    Case("obstacle frames = []", SIM,
+         ["scenario.toml: [[obstacles]] 'ball' frames: expected at least one frame name, got []; "
+          "leave frames out for the tool frame ('tool')"],
+         text("scenario.toml", COMAU + '[[obstacles]]\nname = "ball"\nkind = "sphere"\n'
+              'center = [3, 0, 0]\nradius = 0.1\nframes = []\n'), listed=False),
+    Case("obstacle frame fixed to the base", SIM,
+         ["scenario.toml: [[obstacles]] 'ball' frames: frame 'base_link' of robot "
+          "'comau_smart_six' is fixed to the base: no joint moves it, so its distance to the "
+          "obstacle never changes; expected frames on the arm"],
+         text("scenario.toml", COMAU + '[[obstacles]]\nname = "ball"\nkind = "sphere"\n'
+              'center = [3, 0, 0]\nradius = 0.1\nframes = ["base_link"]\n'), listed=False),
+    Case("obstacle radii not one per frame", SIM,
+         ["scenario.toml: [[obstacles]] 'ball' radii: expected 2 radii >= 0 (m), one per frame, "
+          "got 1 number"],
+         text("scenario.toml", COMAU + '[[obstacles]]\nname = "ball"\nkind = "sphere"\n'
+              'center = [3, 0, 0]\nradius = 0.1\nframes = ["tool", "link_5"]\nradii = [0.1]\n'),
+         listed=False),
+    Case("start inside an obstacle's margin", SIM,
+         ["scenario.toml: [[obstacles]] 'floor': the arm starts"],
+         text("scenario.toml", COMAU + '[[obstacles]]\nname = "floor"\nkind = "plane"\n'
+              'point = [0, 0, 2]\nnormal = [0, 0, 1]\n'), listed=False),
+    # a gain's error names what made it fail: here the file's, not --controller (issue 29)
+    Case("posture gain too fast, another controller", [*SIM, "--controller", "k"],
+         ["scenario.toml: [posture] gain: 2500 1/s cannot be followed at the step 0.001 s"],
+         text("scenario.toml", '[robot]\nname = "panda"\n[time]\nhorizon = 0.2\n'
+              "[posture]\ngain = 2500.0\n"), listed=False),
+    Case("a swept value twice", ["sweep", "--over", "weights.r=0.1,0.01,0.1", "-o", "r.csv"],
+         ["weights.r: 0.1 is given twice; expected each value once"], listed=False),
+    # the live loop's options (dqlqr run)
+    Case("run on an unknown arm", ["run", *SHORT, "--arm", "robot"],
+         ["--arm: expected one of mujoco, sim, got 'robot'"], listed=False),
+    Case("run at a rate of 0", ["run", *SHORT, "--rate", "0"],
+         ["--rate: expected cycles per second > 0, got 0.0"], listed=False),
+    Case("run longer than the horizon", ["run", *SHORT, "--duration", "5"],
+         ["--duration: 5 s is longer than the scenario's horizon 0.2 s (the controller answers "
+          "only inside it); use --duration <= the horizon or a longer [time] horizon"],
+         listed=False),
+    Case("run --out of another suffix", ["run", *SHORT, "--out", "t.csv"],
+         ["--out t.csv: expected a file name ending in .npz, got .csv"], listed=False),
 ]  # fmt: skip
 
 

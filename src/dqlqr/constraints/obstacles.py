@@ -283,11 +283,15 @@ def check_start(
         d = obs.distance(frame_points(robot, q0, frames), obs.radii or (0.0,) * len(frames))
         i = int(np.argmin(d))
         if d[i] < obs.margin:
+            where = (
+                f"{-d[i]:.4g} m inside obstacle {obs.name!r}"
+                if d[i] < 0
+                else f"{d[i]:.4g} m from obstacle {obs.name!r}"
+            )
             raise InputError.about(
                 "q0",
-                f"the arm starts {d[i]:.4g} m from obstacle {obs.name!r} (frame "
-                f"{frames[i]!r}), closer than its margin {obs.margin:g} m; start farther "
-                "away, or lower the margin",
+                f"the arm starts {where} (frame {frames[i]!r}), closer than its margin "
+                f"{obs.margin:g} m; start farther away, or lower the margin",
                 value=float(d[i]),
                 obstacle=obs.name,
             )

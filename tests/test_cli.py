@@ -399,6 +399,10 @@ CASES = [
          ["scenario.toml: [posture] gain: 2500 1/s cannot be followed at the step 0.001 s"],
          text("scenario.toml", '[robot]\nname = "panda"\n[time]\nhorizon = 0.2\n'
               "[posture]\ngain = 2500.0\n"), listed=False),
+    Case("--step that the plant step no longer divides", [*SIM, "--step", "0.00015"],
+         ["--step: the plant step 0.0001 s does not divide the control step 0.00015 s"],
+         text("scenario.toml", '[robot]\nname = "ur5"\n[time]\nhorizon = 0.03\n'
+              '[trajectory]\nat = "start"\n[plant]\nkind = "dynamic"\n'), listed=False),
     Case("a swept value twice", ["sweep", "--over", "weights.r=0.1,0.01,0.1", "-o", "r.csv"],
          ["weights.r: 0.1 is given twice; expected each value once"], listed=False),
     # the live loop's options (dqlqr run)

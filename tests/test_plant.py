@@ -324,7 +324,8 @@ def test_kinematic_plant_takes_no_dynamic_keys_and_comau_is_refused(tmp_path: Pa
     assert code == 2 and err.startswith("dqlqr: error: --noise: only used with the dynamic plant")
     for args, message in [
         (["--plant", "dynamic", "--plant-step", "0.0003"], "--plant-step: the plant step 0.0003"),
-        (["--plant", "dynamic", "--step", "0.00025"], "--plant-step: the plant step 0.0001 s"),
+        # the control step typed, the plant step the default: --step is at fault (issue 29)
+        (["--plant", "dynamic", "--step", "0.00025"], "--step: the plant step 0.0001 s"),
         (["--plant", "dynamic", "--bandwidth", "-1"], "--bandwidth: expected a bandwidth >= 0"),
         (["--plant", "dynamic", "--latency", "-2"], "--latency: expected a whole number"),
         (["--plant", "dynamo"], "--plant: expected one of kinematic, dynamic"),

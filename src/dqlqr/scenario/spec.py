@@ -366,8 +366,17 @@ class Scenario:
                     obstacles=scn.obstacles,
                 )
             except DqlqrError as exc:
-                key = PLANT_OPTIONS.get(exc.key or "", "plant")
-                raise ScenarioError(f"{key}: {exc.reason}") from None
+                # the option of the key at fault if it was given, else one given that made it
+                # fail (the control step a plant step no longer divides, say)
+                if exc.key in options:
+                    name = PLANT_OPTIONS[exc.key]
+                elif exc.key == "step" and step is not None:
+                    name = "step"
+                elif plant is not None or not options:
+                    name = "plant"
+                else:
+                    name = PLANT_OPTIONS[next(iter(options))]
+                raise ScenarioError(f"{name}: {exc.reason}") from None
         out = dataclasses.replace(scn, **changes)
         try:
             out.check_gains()

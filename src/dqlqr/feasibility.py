@@ -86,8 +86,9 @@ def reference_warnings(
     return out
 
 
-#: An avoided obstacle's distance this far (m) inside its margin is "crossed": the kinematic
-#: arm keeps the margin to rounding, a dynamic plant's lag to about 0.02 mm (docs/howto).
+#: An avoided obstacle's distance this far (m) inside its margin is "crossed": well above the
+#: rounding and the O(tau^2) slack of a feasible step (the constraints how-to's runs keep the
+#: margin to the micrometre), well below what a relaxed row lets through (centimetres).
 CROSSING_TOLERANCE = 1e-4
 
 

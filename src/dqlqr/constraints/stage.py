@@ -298,7 +298,9 @@ class ConstraintStage:
         low[low <= -_NONE], top[top >= _NONE] = -np.inf, np.inf
         rows = self.obstacles.evaluate(q)[1] if self.avoids and self.obstacles else None
         H, f = self.objective(N, b, posture=posture)
-        return H, f, low, top, *((rows.A, rows.c) if rows is not None else (None, None))
+        if rows is None:
+            return H, f, low, top, None, None
+        return H, f, low, top, rows.A, rows.c
 
     def _box(
         self, ql: list[float], prev: list[float], near: list[int] | None = None
@@ -560,7 +562,8 @@ class ConstraintStage:
             "pairs": [],
         }
         if self.obstacles is not None:
-            d = self.distances[:, i]
+            # the steps run (a live run has rows for every cycle it might have had)
+            d = self.distances[: max(len(flags), 1), i]
             out["pairs"] = self.obstacles.labels()
             for j, obs in enumerate(self.obstacles.obstacles):
                 cols = [n for n, (o, _, _) in enumerate(self.obstacles.pairs) if o == j]

@@ -38,6 +38,8 @@ from dqlqr.errors import (
 )
 from dqlqr.grid import time_grid
 from dqlqr.limits import JointLimits
+from dqlqr.live.ros2 import KEYS as ROS2_KEYS
+from dqlqr.live.ros2 import Ros2Settings
 from dqlqr.loop import Trace, simulate_many
 from dqlqr.loop.plant import DynamicPlant
 from dqlqr.planner import SOLVERS, Schedule, plan
@@ -117,6 +119,8 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     ),
     # an array of tables, [[obstacles]]: the keys of every kind (each kind checks its own)
     "obstacles": OBSTACLE_KEYS,
+    "ros2": ROS2_KEYS,
+    "live": ("velocity_limits",),
 }
 
 
@@ -217,6 +221,13 @@ class Scenario:
         The ``[[obstacles]]`` (:class:`~dqlqr.constraints.Plane`,
         :class:`~dqlqr.constraints.Sphere`),
         their arm spheres resolved (the tool frame by default); none in the paper's.
+    ros2
+        The ``[ros2]`` table (:class:`~dqlqr.live.ros2.Ros2Settings`) for ``--arm ros2``, or
+        None (its defaults).
+    live_velocity_limits
+        ``[live] velocity_limits``: whether the live loop (:func:`dqlqr.live.run`) bounds every
+        command by the URDF's velocity limits (the default); ``False`` only when the file
+        says so.
     """
 
     robot: Robot
@@ -241,6 +252,8 @@ class Scenario:
     window: float | None = None
     replan: float | None = None
     obstacles: tuple[Obstacle, ...] = ()
+    ros2: Ros2Settings | None = None
+    live_velocity_limits: bool = True
 
     def __post_init__(self) -> None:
         # q0 as given: nv joint angles or nq coordinates (Robot.check_q); stored as nq
@@ -717,6 +730,8 @@ class Scenario:
             "window": self.window,
             "replan": self.replan,
             "obstacles": [o.describe() for o in self.obstacles],
+            "ros2": None if self.ros2 is None else self.ros2.describe(),
+            "live_velocity_limits": self.live_velocity_limits,
         }
 
 

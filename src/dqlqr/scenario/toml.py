@@ -76,6 +76,18 @@ defaults to the paper's value::
     frames = ["tool0"]            # the arm's spheres: frame origins (default: the tool frame)
     radii = [0.0]                 # their radii, m (default zeros)
     avoid = true                  # false: only in the world (drawn, distances reported)
+    [ros2]                        # optional, for --arm ros2 (dqlqr.live.ros2)
+    joint_states = "/joint_states"   # sensor_msgs/JointState, read by joint name
+    command = "/forward_velocity_controller/commands"  # std_msgs/Float64MultiArray, rad/s
+    joints = [...]                # the command's joint order (default: the URDF's)
+    domain = 0                    # the DDS domain (default: ROS_DOMAIN_ID, else 0)
+    stale = 0.1                   # s: a joint state older than this stops the arm
+    timeout = 3.0                 # s to wait for the first joint state
+    convention = "ros2_control"   # or "sas": DQ Robotics' SmartArmStack topics, <prefix>/get/
+    prefix = "/arm1"              #   joint_states and <prefix>/set/target_joint_velocities
+    [live]                        # optional: the live loop (dqlqr run, dqlqr.live.run)
+    velocity_limits = true        # every command bounded by the URDF's velocity limits; false:
+                                  #   sent as computed (the only way to opt out)
 
 Relative paths (``urdf``, ``package_dirs``, ``path``) resolve against the scenario file's
 folder. An unknown table or key is an error (with the nearest valid key suggested), never
@@ -110,12 +122,14 @@ from dqlqr.disturbance import BaseDrift
 from dqlqr.errors import (
     DqlqrError,
     FrameNotFound,
+    InputError,
     RobotError,
     ScenarioError,
     TrajectoryError,
 )
 from dqlqr.grid import time_grid
 from dqlqr.limits import METHODS, JointLimits
+from dqlqr.live.ros2 import Ros2Settings
 from dqlqr.loop.mujoco import INTEGRATORS
 from dqlqr.loop.plant import INNER_LOOPS, DynamicPlant
 from dqlqr.planner import SOLVERS
@@ -477,6 +491,7 @@ class _Reader:
         posture = self.posture(robot, q0)
         obstacles = self.obstacles(robot, q0)
         plant = self.plant(robot, step, obstacles)
+        ros2 = self.ros2(robot)
         scn = Scenario(
             robot=robot,
             q0=q0,
@@ -498,6 +513,8 @@ class _Reader:
             window=receding["window"],
             replan=receding["replan"],
             obstacles=obstacles,
+            ros2=ros2,
+            live_velocity_limits=self.live(),
             **pinv,
         )
         try:
@@ -816,6 +833,17 @@ class _Reader:
             raise self.error(where, exc.reason) from None
         return limits
 
+    def live(self) -> bool:
+        """``[live] velocity_limits``: true (the default) or false, nothing else."""
+        value = self.table("live").get("velocity_limits", True)
+        if not isinstance(value, bool):
+            raise self.error(
+                "[live] velocity_limits",
+                f"expected true (bound every command by the URDF's velocity limits) or false "
+                f"(send the commands as computed), got {show_value(value)}",
+            )
+        return value
+
     def obstacles(self, robot: Robot, q0: Array) -> tuple[Obstacle, ...]:
         """``[[obstacles]]``: planes and spheres, their arm spheres on frames of ``robot``
         (default: its tool frame, radius 0); a start closer than a margin is refused."""
@@ -908,6 +936,16 @@ class _Reader:
         else:
             home = np.array(robot.home if robot.home is not None else q0, dtype=np.float64)
         return NullspacePosture(home, gain)
+
+    def ros2(self, robot: Robot) -> Ros2Settings | None:
+        """``[ros2]``: the ROS 2 arm's topics, joint order, domain and safety (``--arm ros2``);
+        None without the table. Checked here, whatever the arm, as every table is."""
+        if "ros2" not in self.data:
+            return None
+        try:
+            return Ros2Settings.from_table(self.table("ros2"), robot.joint_names)
+        except InputError as exc:
+            raise self.error(f"[ros2] {exc.key}", exc.reason) from None
 
     def plant(
         self, robot: Robot, step: float, obstacles: tuple[Obstacle, ...] = ()

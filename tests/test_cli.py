@@ -419,7 +419,7 @@ CASES = [
          ["weights.r: 0.1 is given twice; expected each value once"], listed=False),
     # the live loop's options (dqlqr run)
     Case("run on an unknown arm", ["run", *SHORT, "--arm", "robot"],
-         ["--arm: expected one of mujoco, sim, got 'robot'"], listed=False),
+         ["--arm: expected one of mujoco, ros2, sim, got 'robot'"], listed=False),
     Case("run at a rate of 0", ["run", *SHORT, "--rate", "0"],
          ["--rate: expected cycles per second > 0, got 0.0"], listed=False),
     Case("run longer than the horizon", ["run", *SHORT, "--duration", "5"],

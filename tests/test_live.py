@@ -19,6 +19,7 @@ import pytest
 import dqlqr
 from dqlqr import live
 from dqlqr.errors import InputError
+from dqlqr.limits import POSITION, SOLVED, VELOCITY
 from dqlqr.live.arm import ARMS
 
 
@@ -252,6 +253,11 @@ def test_the_live_loop_runs_the_constraint_stage(short):
     assert report["active_steps"] > 10
     offline = scn.simulate()
     assert offline.meta["constraints"]["active_steps"] > 10
+    # the reports count the trace's flags, every cycle's (live) and every step's (offline)
+    for trace in (res.trace, offline):
+        flags = np.asarray(trace.limit_flags, dtype=np.int64)
+        active = np.count_nonzero(flags & (SOLVED | VELOCITY | POSITION))
+        assert trace.meta["constraints"]["active_steps"] == active
     assert "constraint_joints" in res.trace.records
 
 

@@ -544,8 +544,10 @@ class ConstraintStage:
         return out
 
     def report(self, i: int, flags: NDArray[np.int8]) -> dict[str, Any]:
-        """``meta["constraints"]`` of run ``i`` (``flags``: its limit flags, K steps)."""
-        f = np.asarray(flags[:-1], dtype=np.int64)
+        """``meta["constraints"]`` of run ``i`` (``flags``: its limit flags, one per command;
+        the offline loop's final row, a command never applied, flags nothing): the counts are
+        those of the trace's ``limit_flags``."""
+        f = np.asarray(flags, dtype=np.int64)
         out: dict[str, Any] = {
             "method": self.method,
             "solver": self.solver_name,

@@ -143,6 +143,16 @@ def _write_trace(outputs: Outputs, scn: Scenario, trace: Trace) -> None:
             playback.write_html(staged("--html"), scn.robot, trace)
 
 
+def _family(scn: Scenario) -> dict[str, Any]:
+    """The LQR family's member of an lqr run: ``rate_weight`` (W's spec) and ``feedforward``,
+    only when set (the paper's LQR: nothing, the output as before)."""
+    w = scn.weights
+    if scn.controller_kind != "lqr" or (w.rate is None and not w.feedforward):
+        return {}
+    return {"rate_weight": None if w.rate is None else w.rate.describe(),
+            "feedforward": w.feedforward}  # fmt: skip
+
+
 def _result(
     scn: Scenario,
     trace: Trace,
@@ -155,6 +165,7 @@ def _result(
         "scenario": scn.name,
         "controller": scn.controller_kind,
         "gain": scn.gain(),
+        **_family(scn),
         # the solver that made the schedule played (not the command line's), else the one
         # that plans the receding horizon's windows; K and K+FF plan nothing
         "solver": schedule.meta.get("solver")

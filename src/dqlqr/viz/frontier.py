@@ -278,17 +278,20 @@ def _place_labels(
     fig.canvas.draw()  # fixes the limits, the scales and the legend, so that boxes are final
     renderer = fig.canvas.get_renderer()
     taken = [legend.get_window_extent(renderer)] if legend is not None else []
-    r = 3.5 * fig.dpi / 72.0  # a marker's half-size, pixels
-    dots: list[Any] = []
-    for line in ax.get_lines():  # the curves, sampled every r pixels, and their markers
+    px = fig.dpi / 72.0  # pixels a point
+    dots: list[tuple[Any, float]] = []  # centre and half-size (pixels) of what labels avoid
+    for line in ax.get_lines():  # the curves, sampled every few pixels, and their markers
+        r = max(line.get_markersize(), 3.0) / 2 * px
         xy = ax.transData.transform(np.asarray(line.get_xydata(), dtype=np.float64))
         for a, b in itertools.pairwise(xy):
             n = max(1, int(np.hypot(*(b - a)) / r))
-            dots += [a + (b - a) * i / n for i in range(n)]
-        dots += list(xy[-1:])
-    for collection in ax.collections:
-        dots += list(ax.transData.transform(np.asarray(collection.get_offsets())))
-    taken += [Bbox([[x - r, y - r], [x + r, y + r]]) for x, y in dots]
+            dots += [(a + (b - a) * i / n, r) for i in range(n)]
+        dots += [(c, r) for c in xy[-1:]]
+    for collection in ax.collections:  # scatter sizes are areas, points^2
+        sizes = np.broadcast_to(collection.get_sizes(), (len(collection.get_offsets()),))
+        centres = ax.transData.transform(np.asarray(collection.get_offsets()))
+        dots += [(c, np.sqrt(a) / 2 * px) for c, a in zip(centres, sizes, strict=True)]
+    taken += [Bbox([[x - r, y - r], [x + r, y + r]]) for (x, y), r in dots]
     frame = ax.get_window_extent(renderer)
 
     def place(text: str, xy: tuple[float, float], color: Any, must: bool) -> bool:

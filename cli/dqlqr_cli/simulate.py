@@ -202,6 +202,7 @@ _METRIC_NOTES = {
     "velocity": 'integral of ||u|| dt (Table I "Vel.")',
     "speed_variation": 'tau sum | ||u_k|| - ||u_(k-1)|| | (Table I "Acc.")',
     "command_variation": "sum ||u_k - u_(k-1)||, u_(-1) = 0: integral of ||du/dt|| dt",
+    "peak_command_rate": "max ||u_k - u_(k-1)|| / tau (1/s), the jump from rest included",
     "final_error": "||e(t_f)||",
     "peak_joint_speed": "max |qdot_i| (rad/s)",
     "min_sigma": "smallest singular value of N seen",

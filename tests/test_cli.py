@@ -46,6 +46,7 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 #: The catalogue of error messages (docs/reference/errors.md, between <!-- errors --> markers).
 ERRORS = Path(__file__).resolve().parents[1] / "docs" / "reference" / "errors.md"
 COMAU = '[robot]\nname = "comau_smart_six"\n[time]\nhorizon = 0.2\n'
+UR5 = '[robot]\nname = "ur5"\n[time]\nhorizon = 0.02\nstep = 0.01\n'
 
 
 def run_runner(args: list[str], cwd: Path) -> tuple[int, str, str]:
@@ -345,6 +346,27 @@ CASES = [
          ["scenario.toml: [controller] window: a receding-horizon controller plans its own "
           "windows as it runs and plays no schedule"],
          text("scenario.toml", COMAU + "[controller]\nwindow = 0.1\n"), listed=False),
+    Case("SRDF missing", SIM, ["scenario.toml: [collisions] srdf: nowhere.srdf: no such SRDF"],
+         text("scenario.toml", UR5 + '[collisions]\nsrdf = "nowhere.srdf"\n'), listed=False),
+    Case("SRDF naming a link the URDF lacks", SIM,
+         ["scenario.toml: [collisions] srdf: bad.srdf: names links the robot does not have: "
+          "not_a_link"],
+         steps(text("scenario.toml", UR5 + '[collisions]\nsrdf = "bad.srdf"\n'),
+               text("bad.srdf", '<robot name="ur5"><disable_collisions link1="base_link" '
+                    'link2="not_a_link" reason="Never"/></robot>')), listed=False),
+    Case("start inside the collision margin", SIM,
+         ["scenario.toml: [collisions] margin: the arm starts 0.0198 m from obstacle "
+          "'self-collision' (pair 'wrist_2_link/ee_link'), closer than its margin 0.05 m"],
+         text("scenario.toml", UR5 + "[collisions]\nmargin = 0.05\n"), listed=False),
+    Case("detection below the margin", SIM,
+         ["scenario.toml: [collisions] detection: expected a distance >= the margin 0.01 m, "
+          "got 0.005"],
+         text("scenario.toml", UR5 + "[collisions]\ndetection = 0.005\n"), listed=False),
+    Case("mesh obstacle that does not load", SIM,
+         ["scenario.toml: [[obstacles]] 'fixture' path: junk.stl: coal cannot load this mesh"],
+         steps(text("scenario.toml", UR5 + '[[obstacles]]\nname = "fixture"\nkind = "mesh"\n'
+                    'path = "junk.stl"\n'), text("junk.stl", b"not a mesh\x00\x01")),
+         listed=False),
     # the receding horizon's keys
     Case("window not whole steps", SIM,
          ["scenario.toml: [controller] window: expected a whole number of steps of 0.001 s ([time] "
@@ -369,17 +391,18 @@ CASES = [
          listed=False),
     # obstacles
     Case("obstacle of an unknown kind", SIM,
-         ['scenario.toml: [[obstacles]] \'crate\' kind: expected one of "plane", "sphere", got '
-          '"box"'],
-         text("scenario.toml", COMAU + '[[obstacles]]\nname = "crate"\nkind = "box"\n'
+         ['scenario.toml: [[obstacles]] \'crate\' kind: expected one of "plane", "sphere", "box", '
+          '"capsule", "cylinder", "mesh", got "cone"'],
+         text("scenario.toml", COMAU + '[[obstacles]]\nname = "crate"\nkind = "cone"\n'
               'center = [1, 0, 0]\n'), listed=False),
     Case("obstacle key of another kind", SIM,
-         ['scenario.toml: [[obstacles]] \'floor\' center: only used with kind = "sphere", this is '
-          'kind = "plane"'],
+         ['scenario.toml: [[obstacles]] \'floor\' center: only used with kind = "sphere", "box", '
+          '"capsule", "cylinder" or "mesh", this is kind = "plane"'],
          text("scenario.toml", COMAU + '[[obstacles]]\nname = "floor"\nkind = "plane"\n'
               'center = [0, 0, 0]\n'), listed=False),
     Case("obstacle without a kind", SIM,
-         ['scenario.toml: [[obstacles]] 1 kind: missing; expected one of "plane", "sphere"'],
+         ['scenario.toml: [[obstacles]] 1 kind: missing; expected one of "plane", "sphere", "box", '
+          '"capsule", "cylinder", "mesh"'],
          text("scenario.toml", COMAU + "[[obstacles]]\nradius = 0.1\n"), listed=False),
     Case("two obstacles of one name", SIM,
          ["scenario.toml: [[obstacles]] 'ball' name: two obstacles are named 'ball'; expected a "
@@ -404,7 +427,7 @@ CASES = [
               'center = [3, 0, 0]\nradius = 0.1\nframes = ["tool", "link_5"]\nradii = [0.1]\n'),
          listed=False),
     Case("start inside an obstacle's margin", SIM,
-         ["scenario.toml: [[obstacles]] 'floor': the arm starts"],
+         ["scenario.toml: [[obstacles]] 'floor': the arm starts 0.925 m inside obstacle 'floor'"],
          text("scenario.toml", COMAU + '[[obstacles]]\nname = "floor"\nkind = "plane"\n'
               'point = [0, 0, 2]\nnormal = [0, 0, 1]\n'), listed=False),
     # a gain's error names what made it fail: here the file's, not --controller (issue 29)

@@ -130,7 +130,8 @@ def test_obstacles_table_parsed(tmp_path: Path) -> None:
         ('kind = "sphere"\ncenter = [2, 2, 2]\nradius = 0.1\nmargin = -1\n', r"'o' margin"),
         (
             'kind = "plane"\npoint = [0, 0, 0]\nnormal = [0, 0, 1]\nradius = 1\n',
-            r"'o' radius: only used with kind = \"sphere\", this is kind = \"plane\"",
+            r"'o' radius: only used with kind = \"sphere\", \"capsule\" or \"cylinder\", this is "
+            r"kind = \"plane\"",
         ),
         (
             'kind = "plane"\npoint = [0, 0, 0]\nnormal = [0, 0, 1]\ncolour = 1\n',
@@ -157,7 +158,7 @@ PLANE = 'kind = "plane"\npoint = [0, 0, -0.5]\nnormal = [0, 0, 1]\n'
         (
             'kind = "cone"\ncenter = [0, 0, 0]\nradius = 0.1\n',
             r"'o' kind: expected one of "
-            r"\"plane\", \"sphere\", got \"cone\"",
+            r"\"plane\", \"sphere\", \"box\", \"capsule\", \"cylinder\", \"mesh\", got \"cone\"",
         ),
         (
             'kind = "Sphere"\ncenter = [2, 2, 2]\nradius = 0.1\nnormal = [0, 0, 1]\n',

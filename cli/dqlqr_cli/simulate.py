@@ -66,6 +66,14 @@ def simulate(
         bool,
         typer.Option("--view", help="Play the run in meshcat in the browser until Ctrl-C."),
     ] = False,
+    hulls: Annotated[
+        bool,
+        typer.Option(
+            "--hulls",
+            help="With --html or --view: also draw the arm's collision model as [collisions] "
+            "sees it (its collision meshes as convex hulls).",
+        ),
+    ] = False,
     host: HostOpt = "127.0.0.1",
     quiet: QuietOpt = False,
     *,
@@ -88,6 +96,8 @@ def simulate(
     with guarded():
         if not view:
             refuse_typed(ctx, ("host",), VIEWER_ONLY)
+            if html is None:
+                refuse_typed(ctx, ("hulls",), "drawn in playback; it goes with --html or --view")
         scn = scenario_with_overrides(scenario, overrides)
         from dqlqr.feasibility import run_warnings, scenario_warnings
 
@@ -106,7 +116,7 @@ def simulate(
                 schedule = plan_with_progress(scn, bar)
             ctrl = scn.controller(schedule)
             trace = scn.simulate(ctrl, progress=bar.bind("simulate"))
-        _write_trace(outputs, scn, trace)
+        _write_trace(outputs, scn, trace, hulls)
         result = _result(scn, trace, schedule_path, schedule, outputs)
         after = run_warnings(trace, scn.robot, sigma_threshold=scn.threshold)
         for w in after:
@@ -121,10 +131,12 @@ def simulate(
 
             warn_host(host)
             warn_meshes(scn.robot)
-            playback.serve(scn.robot, trace, out=sys.stderr if json_out else None, host=host)
+            playback.serve(
+                scn.robot, trace, out=sys.stderr if json_out else None, host=host, hulls=hulls
+            )
 
 
-def _write_trace(outputs: Outputs, scn: Scenario, trace: Trace) -> None:
+def _write_trace(outputs: Outputs, scn: Scenario, trace: Trace, hulls: bool = False) -> None:
     if not outputs:
         return
     with outputs.writing() as staged:
@@ -140,7 +152,7 @@ def _write_trace(outputs: Outputs, scn: Scenario, trace: Trace) -> None:
             from dqlqr.viz import playback
 
             warn_meshes(scn.robot)
-            playback.write_html(staged("--html"), scn.robot, trace)
+            playback.write_html(staged("--html"), scn.robot, trace, hulls=hulls)
 
 
 def _family(scn: Scenario) -> dict[str, Any]:
@@ -182,11 +194,20 @@ def _result(
         "schedule": str(schedule_path) if schedule_path is not None else None,
         "limits": trace.meta["limits"],
         "constraints": trace.meta.get("constraints"),
+        # [collisions]: the self-collision pairs' summary (dqlqr.constraints.collision)
+        **_collisions(trace),
         "posture": scn.posture.describe() if scn.posture is not None else None,
         "plant": trace.meta.get("plant", {"kind": "kinematic"}),
         **contacts_report(trace),
         "outputs": {option.lstrip("-"): str(path) for option, path in outputs.items()},
     }
+
+
+def _collisions(trace: Trace) -> dict[str, Any]:
+    """``{"collisions": {pairs, active_steps, min_distance, closest_pair, closest_step}}`` of
+    a run with ``[collisions]``."""
+    report = (trace.meta.get("constraints") or {}).get("collisions")
+    return {} if report is None else {"collisions": report}
 
 
 def contacts_report(trace: Trace) -> dict[str, Any]:
@@ -239,6 +260,14 @@ def _print_result(result: dict[str, Any]) -> None:
     typer.echo(f"  {_limits_text(result['limits'], result['steps'])}")
     if result["constraints"] is not None:
         typer.echo(f"  {constraints_text(result['constraints'], result['steps'])}")
+    if "collisions" in result:
+        c = result["collisions"]
+        typer.echo(
+            f"  self-collision: {c['pairs']} pairs, rows active on {c['active_steps']} steps, "
+            f"closest {c['min_distance']:.4g} m ({c['closest_pair']})"
+            if c["pairs"]
+            else "  self-collision: no pairs"
+        )
     if "contacts" in result:
         c = result["contacts"]
         typer.echo(

@@ -72,7 +72,9 @@ PLANTS: tuple[str, ...] = ("kinematic", "dynamic", "mujoco")
 
 
 #: The keys of an ``[[obstacles]]`` table.
-OBSTACLE_KEYS: tuple[str, ...] = COMMON_KEYS + tuple(k for ks in KIND_KEYS.values() for k in ks)
+OBSTACLE_KEYS: tuple[str, ...] = tuple(
+    dict.fromkeys(COMMON_KEYS + tuple(k for ks in KIND_KEYS.values() for k in ks))
+)
 
 
 #: Every table of a scenario file and its keys.
@@ -119,6 +121,8 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     ),
     # an array of tables, [[obstacles]]: the keys of every kind (each kind checks its own)
     "obstacles": OBSTACLE_KEYS,
+    # the arm's collision model and its self-collision (dqlqr.constraints.collision)
+    "collisions": ("self", "margin", "gain", "detection", "srdf"),
     "ros2": ROS2_KEYS,
     "live": ("velocity_limits",),
 }
@@ -778,7 +782,8 @@ def reported_metrics(trace: Trace) -> dict[str, float]:
     ``meta["metrics"]`` (:func:`dqlqr.metrics.metrics`, the dynamic plant's among them),
     ``cost``, the counts of its ``limits`` entry as ``limits.<name>``, and with constraints
     (:mod:`dqlqr.constraints`) ``active_steps``, ``infeasible_steps`` and each obstacle's
-    ``min_distance[<name>]``."""
+    ``min_distance[<name>]``; with ``[collisions]`` ``collisions.min_distance`` and
+    ``collisions.active_steps`` (the self-collision pairs')."""
     counts = {
         f"limits.{name}": float(value)
         for name, value in trace.meta.get("limits", {}).items()
@@ -791,6 +796,10 @@ def reported_metrics(trace: Trace) -> dict[str, float]:
         out["infeasible_steps"] = float(report["infeasible_steps"])
         for obs in report["obstacles"]:
             out[f"min_distance[{obs['name']}]"] = float(obs["min_distance"])
+        collisions = report.get("collisions")
+        if collisions and collisions.get("min_distance") is not None:
+            out["collisions.min_distance"] = float(collisions["min_distance"])
+            out["collisions.active_steps"] = float(collisions["active_steps"])
     return out
 
 

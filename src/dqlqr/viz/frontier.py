@@ -272,6 +272,7 @@ def _place_labels(
     :data:`LABEL_OFFSETS` where its text's box stays in the axes and overlaps no label placed
     before it, no marker, no curve and not the legend. A paper label that fits nowhere takes
     the place that overlaps least; a gain label that fits nowhere is left out."""
+    from matplotlib.collections import PathCollection
     from matplotlib.transforms import Bbox
 
     fig = ax.figure
@@ -287,7 +288,9 @@ def _place_labels(
             n = max(1, int(np.hypot(*(b - a)) / r))
             dots += [(a + (b - a) * i / n, r) for i in range(n)]
         dots += [(c, r) for c in xy[-1:]]
-    for collection in ax.collections:  # scatter sizes are areas, points^2
+    for collection in ax.collections:  # the scatters' markers, their sizes areas (points^2)
+        if not isinstance(collection, PathCollection):  # error bars, bands: no markers
+            continue
         sizes = np.broadcast_to(collection.get_sizes(), (len(collection.get_offsets()),))
         centres = ax.transData.transform(np.asarray(collection.get_offsets()))
         dots += [(c, np.sqrt(a) / 2 * px) for c, a in zip(centres, sizes, strict=True)]

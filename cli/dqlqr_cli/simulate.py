@@ -13,6 +13,7 @@ from dqlqr_cli.loading import (
     gain_text,
     load_schedule,
     plan_with_progress,
+    receding_text,
     run_label,
     scenario_with_overrides,
     warn_meshes,
@@ -98,7 +99,7 @@ def simulate(
             if html is None:
                 refuse_typed(ctx, ("hulls",), "drawn in playback; it goes with --html or --view")
         scn = scenario_with_overrides(scenario, overrides)
-        from dqlqr.feasibility import reference_warnings, scenario_warnings
+        from dqlqr.feasibility import run_warnings, scenario_warnings
 
         before = scenario_warnings(scn)  # said on loading (scenario_with_overrides)
         outputs = Outputs({**scn.files(), "the --schedule": schedule_path})
@@ -117,7 +118,7 @@ def simulate(
             trace = scn.simulate(ctrl, progress=bar.bind("simulate"))
         _write_trace(outputs, scn, trace, hulls)
         result = _result(scn, trace, schedule_path, schedule, outputs)
-        after = reference_warnings(trace, scn.robot, sigma_threshold=scn.threshold)
+        after = run_warnings(trace, scn.robot, sigma_threshold=scn.threshold)
         for w in after:
             warn(w["message"])
         result["warnings"] = before + after
@@ -177,8 +178,12 @@ def _result(
         "controller": scn.controller_kind,
         "gain": scn.gain(),
         **_family(scn),
-        # the solver that made the schedule played, not the command line's
-        "solver": schedule.meta.get("solver") if schedule is not None else None,
+        # the solver that made the schedule played (not the command line's), else the one
+        # that plans the receding horizon's windows; K and K+FF plan nothing
+        "solver": schedule.meta.get("solver")
+        if schedule is not None
+        else (scn.solver if scn.controller_kind == "lqr" else None),
+        "receding": scn.receding(),
         "robot": scn.robot.name,
         "metrics": m,
         "cost": trace.meta["cost"],
@@ -218,6 +223,7 @@ _METRIC_NOTES = {
     "velocity": 'integral of ||u|| dt (Table I "Vel.")',
     "speed_variation": 'tau sum | ||u_k|| - ||u_(k-1)|| | (Table I "Acc.")',
     "command_variation": "sum ||u_k - u_(k-1)||, u_(-1) = 0: integral of ||du/dt|| dt",
+    "peak_command_rate": "max ||u_k - u_(k-1)|| / tau (1/s), the jump from rest included",
     "final_error": "||e(t_f)||",
     "peak_joint_speed": "max |qdot_i| (rad/s)",
     "min_sigma": "smallest singular value of N seen",
@@ -238,6 +244,8 @@ def _print_result(result: dict[str, Any]) -> None:
     ctrl = result["controller"]
     gain = result["gain"]
     what = f"r = {gain_text(gain)}, solver {result['solver']}" if ctrl == "lqr" else f"k = {gain:g}"
+    if result["receding"] is not None:
+        what += ", " + receding_text(result["receding"])
     typer.echo(
         f"{result['scenario']}: {result['robot']}, {ctrl} ({what}), "
         f"{result['steps']} steps of {result['step']:g} s"
@@ -261,18 +269,19 @@ def _print_result(result: dict[str, Any]) -> None:
             else "  self-collision: no pairs"
         )
     if "contacts" in result:
-        typer.echo(f"  {contacts_text(result['contacts'], result['steps'], 'steps')}")
+        # counted over the trace's samples, t_0 to t_K (the final state's too)
+        typer.echo(f"  {contacts_text(result['contacts'], result['steps'] + 1, 'samples')}")
     for option, path in result["outputs"].items():
         typer.echo(f"wrote {path} (--{option})")
 
 
 def contacts_text(contacts: dict[str, Any], n: int, unit: str) -> str:
-    """The text line of a mujoco run's contacts over its ``n`` steps (or cycles: ``unit``)."""
+    """The text line of a mujoco run's contacts over its ``n`` samples (or cycles: ``unit``)."""
     c = contacts
     if not c["count"]:
-        return f"contacts: none in {n} {unit}"
+        return f"contacts: none at {n} {unit}"
     return (
-        f"contacts: on {c['count']} of {n} {unit}, the first at t = {c['first_time']:g} s, "
+        f"contacts: at {c['count']} of {n} {unit}, the first at t = {c['first_time']:g} s, "
         f"at most {c['max_penetration'] * 1e3:.3g} mm deep"
     )
 

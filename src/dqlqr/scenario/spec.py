@@ -150,6 +150,36 @@ PAPER_K = section4.K_GAIN
 PAPER_KEYS = ("center", "amplitude", "orientation_offset", "at")
 
 
+#: ``[plant]`` keys only the mujoco plant has, and those of every plant but the kinematic one.
+MUJOCO_ONLY: tuple[str, ...] = ("integrator", "contacts")
+DYNAMIC_KEYS: tuple[str, ...] = tuple(
+    k for k in SCHEMA["plant"] if k != "kind" and k not in MUJOCO_ONLY
+)
+
+
+#: The tables whose keys depend on their ``kind``: the kind when none is given (None: it must
+#: be), the keys of every kind, and each kind's own keys. The reader checks the kind first,
+#: then every key against it, from this table alone: a kind added here (or to
+#: :data:`dqlqr.constraints.obstacles.KIND_KEYS`) needs no other change to be read.
+KIND_TABLES: dict[str, tuple[str | None, tuple[str, ...], dict[str, tuple[str, ...]]]] = {
+    "trajectory": (
+        "paper",
+        ("kind",),
+        {"paper": PAPER_KEYS, "csv": ("path", "sign"), "npz": ("path", "sign")},
+    ),
+    "plant": (
+        "kinematic",
+        ("kind",),
+        {
+            "kinematic": (),
+            "dynamic": DYNAMIC_KEYS,
+            "mujoco": DYNAMIC_KEYS + MUJOCO_ONLY,
+        },
+    ),
+    "obstacles": (None, COMMON_KEYS, KIND_KEYS),
+}
+
+
 WEIGHT_FORMS = {
     "s": "a number >= 0, an 8-vector or an 8x8 matrix",
     "q": "a number >= 0, an 8-vector or (t, value) knots",
@@ -372,16 +402,22 @@ class Scenario:
                     obstacles=scn.obstacles,
                 )
             except DqlqrError as exc:
-                key = PLANT_OPTIONS.get(exc.key or "", "plant")
-                raise ScenarioError(f"{key}: {exc.reason}") from None
+                # the option of the key at fault if it was given, else one given that made it
+                # fail (the control step a plant step no longer divides, say)
+                if exc.key in options:
+                    name = PLANT_OPTIONS[exc.key]
+                elif exc.key == "step" and step is not None:
+                    name = "step"
+                elif plant is not None or not options:
+                    name = "plant"
+                else:
+                    name = PLANT_OPTIONS[next(iter(options))]
+                raise ScenarioError(f"{name}: {exc.reason}") from None
         out = dataclasses.replace(scn, **changes)
         try:
             out.check_gains()
         except DqlqrError as exc:
-            given = {"k": k, "step": step, "controller": controller}
-            key = next((name for name, v in given.items() if v is not None), "k")
-            table, _, name = (exc.key or "").partition(".")
-            raise ScenarioError(f"{key}: [{table}] {name} = {exc.reason}") from None
+            raise scn._blame(exc, k=k, step=step, controller=controller) from None
         if horizon is not None or step is not None:
             # the grid's size is the step's doing when it was given; the reference's coverage
             # the horizon's
@@ -399,6 +435,23 @@ class Scenario:
                     f"horizon {out.horizon:g} s"
                 )
         return out
+
+    def _blame(self, exc: DqlqrError, **given: Any) -> ScenarioError:
+        """The error of :meth:`check_gains` on this scenario with the options ``given`` (those
+        not None) applied, blaming what made the gain fail: the option that set it (``k`` for
+        ``controller.k``), else one that made it fail (``controller``, which makes ``k`` read;
+        ``step``) if the scenario alone passes, else the scenario's own key."""
+        table, _, name = (exc.key or "").partition(".")
+        typed = [o for o, v in given.items() if v is not None]
+        causes = {"controller.k": ("controller", "step"), "posture.gain": ("step",)}
+        if exc.key == "controller.k" and "k" in typed:
+            return ScenarioError(f"k: [{table}] {name} = {exc.reason}")
+        try:
+            self.check_gains()
+        except DqlqrError:
+            return ScenarioError(f"{self.name}: [{table}] {name}: {exc.reason}", key=exc.key)
+        option = next((o for o in causes.get(exc.key or "", ()) if o in typed), typed[0])
+        return ScenarioError(f"{option}: [{table}] {name} = {exc.reason}")
 
     def on_robot(self, name: str) -> Scenario:
         """This scenario on the built-in arm ``name``, from its home, the paper's reference
@@ -522,17 +575,27 @@ class Scenario:
             self.k, feedforward=self.feedforward, pinv=self.pseudoinverse()
         )
 
+    def receding(self) -> dict[str, float] | None:
+        """The receding horizon that runs, ``{"window", "replan"}`` in seconds (the window at
+        most the horizon, a replan every step unless ``replan`` says otherwise), or None for a
+        controller that is not one (no ``[controller] window``, or not LQR)."""
+        if self.controller_kind != "lqr" or self.window is None:
+            return None
+        replan = self.step if self.replan is None else self.replan
+        return {"window": min(self.window, self.horizon), "replan": replan}
+
     def receding_controller(self) -> Controller:
         """The receding-horizon DQ-LQR controller of ``[controller] window`` and ``replan``
         (``replan`` defaults to the step: a replan every period)."""
         from dqlqr.planner.receding import RecedingHorizon, RecedingLQRController
 
-        assert self.window is not None
+        settings = self.receding()
+        assert settings is not None
         receding = RecedingHorizon(
             self.trajectory,
             self.weights,
-            window=min(self.window, self.horizon),
-            replan=self.step if self.replan is None else self.replan,
+            window=settings["window"],
+            replan=settings["replan"],
             step=self.step,
             horizon=self.horizon,
             solver=self.solver,
@@ -767,9 +830,6 @@ PLANT_OPTIONS = {
     "integrator": "integrator",
     "contacts": "contacts",
 }
-
-#: ``[plant]`` keys only the mujoco plant has.
-MUJOCO_ONLY: tuple[str, ...] = ("integrator", "contacts")
 
 
 def build_plant(

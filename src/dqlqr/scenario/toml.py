@@ -95,7 +95,8 @@ defaults to the paper's value::
     [ros2]                        # optional, for --arm ros2 (dqlqr.live.ros2)
     joint_states = "/joint_states"   # sensor_msgs/JointState, read by joint name
     command = "/forward_velocity_controller/commands"  # std_msgs/Float64MultiArray, rad/s
-    joints = [...]                # the command's joint order (default: the URDF's)
+    joints = ["joint_1", "joint_2", "joint_3", "joint_4", "joint_5", "joint_6"]
+                                  # the command's joint order (default: the URDF's)
     domain = 0                    # the DDS domain (default: ROS_DOMAIN_ID, else 0)
     stale = 0.1                   # s: a joint state older than this stops the arm
     timeout = 3.0                 # s to wait for the first joint state

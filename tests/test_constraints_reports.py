@@ -293,3 +293,19 @@ def test_an_obstacle_crossed_on_infeasible_steps_warns_with_its_depth(tmp_path: 
     assert code == 0 and result["constraints"]["infeasible_steps"] == 0
     assert result["constraints"]["obstacles"][0]["min_distance"] >= 0.03 - 1e-6
     assert not [w for w in result["warnings"] if w["kind"] == "obstacle"] and "screen" not in err
+
+
+def test_a_live_run_that_crosses_an_obstacle_warns_as_simulate_does(tmp_path: Path) -> None:
+    """The same screen and 3 rad/s^2 on ``dqlqr run --arm sim`` (0.5 s at 250 Hz): the run
+    warns naming the screen and the depth, on stderr and in ``--json``'s ``warnings``, the
+    depth being the margin less the report's min_distance."""
+    (tmp_path / "s.toml").write_text(CROSSING.format(a=3.0))
+    args = ["run", "s.toml", "--arm", "sim", "--rate", "250", "--duration", "0.5", "--json"]
+    code, out, err = run_cli(args, tmp_path)
+    assert code == 0, err
+    result = json.loads(out)
+    (warning,) = [w for w in result["warnings"] if w["kind"] == "obstacle"]
+    closest = result["constraints"]["obstacles"][0]["min_distance"]
+    assert warning["obstacle"] == "screen" and warning["depth"] > 0.005
+    assert warning["depth"] == pytest.approx(0.03 - closest, abs=1e-12)
+    assert "obstacle 'screen'" in err and "inside its margin 0.03 m" in err

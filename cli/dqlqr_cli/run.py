@@ -180,6 +180,13 @@ def _report(
             f"{speed['scaled_cycles']} of {report['cycles']} commands were scaled down to "
             "the URDF's velocity limits as a whole (the direction kept)"
         )
+    # what simulate says of a finished run's constraints and contacts, said of this one too
+    from dqlqr.feasibility import constraint_warnings, contact_warnings
+
+    found = [*constraint_warnings(result.trace), *contact_warnings(result.trace)]
+    for w in found:
+        warn(w["message"])
+    report["warnings"] = found
     if result.interrupted is not None:
         if json_out:
             emit_json(report)

@@ -304,8 +304,8 @@ class Schedule:
 
     @property
     def rate(self) -> bool:
-        """Whether this is the rate-penalised law's schedule (state ``[e; u]``, :attr:`dim` 16):
-        then :attr:`Rinv` holds ``W^-1`` and :meth:`rate_law` gives the law."""
+        """Whether this is the rate-penalised law's schedule (state ``[e; u]``, ``dim`` 16:
+        ``P`` 16x16): then :attr:`Rinv` holds ``W^-1`` and :meth:`rate_law` gives the law."""
         return self.dim == 16
 
     @property

@@ -62,6 +62,19 @@ GJK_TOLERANCE = 1e-9
 _LEVI_CIVITA = np.zeros((3, 3, 3))
 _LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
 _LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
+_ZERO, _ONE = np.zeros(1), np.ones(1)
+#: ``p x n = vec(p n') E``: the cross product as one matrix product of the outer product
+#: (``vec(p n')_{3j+k} = p_j n_k``), so ``(p x n)' J_ang = vec(p n') (E J_ang)``.
+_CROSS = _LEVI_CIVITA.transpose(1, 2, 0).reshape(9, 3)
+
+
+def _carry(M: Array, V: Array, carriers: NDArray[np.intp]) -> Array:
+    """``M[carriers[i]] V[i]`` for every vector ``i`` (``M (c, 3, 4)`` affine maps, ``V (...,
+    4)`` homogeneous vectors, ``carriers`` of ``V``'s leading shape): one matrix product of
+    every map with every vector, then the products asked for picked out."""
+    flat = V.reshape(-1, 4)
+    every = np.dot(M.reshape(-1, 4), flat.T).reshape(len(M), 3, len(flat))
+    return every[carriers.reshape(-1), :, np.arange(len(flat))].reshape(*V.shape[:-1], 3)
 
 
 class CollisionWarning(UserWarning):
@@ -316,30 +329,36 @@ class GeometryRows:
         ]
         supports = [set(int(s) for s in self.model.supports[j]) for j in self._joints]
         self.avoided = np.array([k for k, p in enumerate(params) if p[3]], dtype=np.intp)
-        self.checks: list[tuple[int, float, float, float]] = []
-        for k in self.avoided.tolist():
-            ia, ib = pair_geoms[k]
+        # per pair R: |d(q) - d(q')| <= R |q' - q|_1 (inf: no bound)
+        tops = []
+        for ia, ib in pair_geoms:
             # a joint that carries both geometries moves them rigidly: it does not change d
             shared = supports[ia] & supports[ib]
             r = reach[ia] + reach[ib]
             for j in shared - {0}:
                 joint = self.model.joints[j]
                 r[joint.idx_v : joint.idx_v + joint.nv] = 0.0
-            self.checks.append((k, params[k][0], params[k][1], float(r.max())))
+            tops.append(float(r.max()) if len(r) else 0.0)
+        self._top = np.array(tops)
+        self.checks = [(k, params[k][0], params[k][1], tops[k]) for k in self.avoided.tolist()]
         self._ia = np.array([a for a, _ in pair_geoms], dtype=np.intp)
         self._ib = np.array([b for _, b in pair_geoms], dtype=np.intp)
         self._rsum = self._radii[self._ia] + self._radii[self._ib] if pair_geoms else np.zeros(0)
         self._detection = np.array([p[2] for p in params])
         # the broad phase's centres, homogeneous, in their joints' frames (the world's for
-        # the obstacles, joint 0)
+        # the obstacles, joint 0); per pair c_A - c_B = [M_1 .. M_c] (3, 4c) times its column
+        # here, M_i the top rows of the placement of the i-th joint that carries geometries
         self._carriers = sorted(set(self._joints))
         self._carrier_of = np.array([self._carriers.index(j) for j in self._joints], dtype=np.intp)
-        self._centres_h = np.array(
-            [
-                [*go.placement.act(c).tolist(), 1.0]
-                for go, c in zip(geom.geometryObjects, self._centres, strict=True)
-            ]
-        ).reshape(-1, 4, 1)
+        centres_h = [
+            [*go.placement.act(c).tolist(), 1.0]
+            for go, c in zip(geom.geometryObjects, self._centres, strict=True)
+        ]
+        self._centre_diff = np.zeros((4 * len(self._carriers), len(pair_geoms)))
+        for k, (a, b) in enumerate(pair_geoms):
+            ca, cb = 4 * int(self._carrier_of[a]), 4 * int(self._carrier_of[b])
+            self._centre_diff[ca : ca + 4, k] += centres_h[a]
+            self._centre_diff[cb : cb + 4, k] -= centres_h[b]
         self._gains = sorted({gain for _, gain, _, _ in self.checks})
         # per row: its pair, gain, margin, and the columns of the joints that carry each side
         self._row_pair = np.array([k for k, _, _, _ in self.checks], dtype=np.intp)
@@ -355,129 +374,147 @@ class GeometryRows:
             return mask
 
         masks = [carried(j) for j in self._joints]
-        self._mask_a = np.array([masks[pair_geoms[k][0]] for k in self._row_pair]).reshape(-1, nv)
-        self._mask_b = np.array([masks[pair_geoms[k][1]] for k in self._row_pair]).reshape(-1, nv)
-        # per run: the step of its last rows, per pair its place in them (-1: none) and the
-        # witness normal and points then, in the frames of the joints that carry them
+        self._masks = np.array(
+            [[masks[pair_geoms[k][side]] for k in self._row_pair] for side in (0, 1)]
+        ).reshape(2, -1, nv)
+        # per run: the step of its last rows, per row its place in them, the witness normals
+        # and points then (world, homogeneous) and the placements of the joints then
         # (rows_into)
-        self._last: dict[int, tuple[int, NDArray[np.intp], Array]] = {}
-        # per row, the index into _carriers of each side's joint
-        self._carrier_a = self._carrier_of[[pair_geoms[k][0] for k in self._row_pair]]
-        self._carrier_b = self._carrier_of[[pair_geoms[k][1] for k in self._row_pair]]
+        self._last: dict[int, tuple[int, dict[int, int], Array, Array]] = {}
+        # per run the configuration and distances (or lower bounds) of its last evaluation:
+        # d(q) >= d(q') - R |q - q'|_1 bounds the pairs that were far then (_bounds)
+        self._seen: dict[int, tuple[Array, Array]] = {}
+        # per row, the index into _carriers of the joints that carry its normal, p_A and p_B
+        # (rows_into: the normal is A's)
+        carrier_a = self._carrier_of[[pair_geoms[k][0] for k in self._row_pair]].reshape(-1)
+        carrier_b = self._carrier_of[[pair_geoms[k][1] for k in self._row_pair]].reshape(-1)
+        self._carrier_w = np.array([carrier_a, carrier_a, carrier_b], dtype=np.intp)
+        # per pair (plain lists: read once per pair in rows_into's loop) its detection and
+        # its row (-1: not avoided)
+        self._detection_l = self._detection.tolist()
+        row_of = [-1] * len(pair_geoms)
+        for r, k in enumerate(self._row_pair.tolist()):
+            row_of[k] = r
+        self._row_of = row_of
 
     @property
     def n_pairs(self) -> int:
         return len(self.pairs)
 
-    def _place(self, q: Array) -> None:
-        """Forward kinematics and the geometries' placements at ``q``."""
+    def _place(self, q: Array, jacobians: bool = False) -> Array:
+        """Forward kinematics at ``q`` (and every joint's world Jacobian, ``data.J``, with
+        ``jacobians``), the geometries' placements; returns the placements ``(c, 4, 4)`` of the
+        joints that carry geometries (``_carriers``)."""
         pin = self._pin
-        pin.forwardKinematics(self.model, self.data, q)
+        if jacobians:
+            pin.computeJointJacobians(self.model, self.data, q)  # forward kinematics too
+        else:
+            pin.forwardKinematics(self.model, self.data, q)
         pin.updateGeometryPlacements(self.model, self.data, self.geom, self.gdata)
-
-    def _lower_bounds(self) -> Array:
-        """The broad phase: per pair ``|c_A - c_B| - rho_A - rho_B`` (after :meth:`_place`),
-        the centres carried by their joints' placements (one 4x4 product per geometry, in
-        one numpy call)."""
         oMi = self.data.oMi
-        H = np.array([oMi[j].homogeneous for j in self._carriers])
-        C = np.matmul(H[self._carrier_of], self._centres_h)[:, :3, 0]
-        D = C[self._ia] - C[self._ib]
-        return np.sqrt(np.einsum("ij,ij->i", D, D)) - self._rsum
+        return np.array([oMi[j].homogeneous for j in self._carriers])
 
-    def distances(self, q: Array, exact: bool = False) -> list[float]:
+    def _bounds(self, q: Array, H: Array, run: int | None) -> Array:
+        """The broad phase: per pair a lower bound of its distance at ``q``, the larger of
+        ``|c_A - c_B| - rho_A - rho_B`` (the bounding spheres carried by their joints'
+        placements ``H``, :meth:`_place`; one matrix product for all pairs) and, for a run
+        evaluated before (at ``q'``, distances or bounds ``d'``), ``d' - R |q - q'|_1`` (``R``
+        the pair's speed bound, as :meth:`bounds` uses it): near contact the spheres of the
+        Panda's long links keep two thirds of its pairs, this one the few within reach."""
+        D = np.dot(H[:, :3].transpose(1, 0, 2).reshape(3, -1), self._centre_diff)
+        d = np.sqrt(np.einsum("ij,ij->j", D, D)) - self._rsum
+        seen = self._seen.get(run) if run is not None else None
+        if seen is not None:
+            moved = np.abs(self._pin.difference(self.model, seen[0], q)).sum()
+            # fmax: an unbounded pair (R inf) that did not move gives nan, and keeps the spheres'
+            np.fmax(d, seen[1] - self._top * moved, out=d)
+        return d
+
+    def distances(self, q: Array, exact: bool = False, run: int | None = None) -> list[float]:
         """Per pair its distance at ``q``: coal's for the pairs the broad phase finds within
         ``detection`` (all of them with ``exact``), the broad phase's lower bound (at least
-        ``detection``) for the others."""
-        return self._evaluate(q, exact, None, None)
+        ``detection``) for the others; ``run``: the run whose evaluations these are (the
+        broad phase bounds the distances from its last one, :meth:`_bounds`)."""
+        if exact:
+            pin = self._pin
+            pin.computeDistances(self.model, self.data, self.geom, self.gdata, q)
+            return [r.min_distance for r in self.gdata.distanceResults]
+        d = self._bounds(q, self._place(q), run)
+        compute, geom, gdata = self._pin.computeDistance, self.geom, self.gdata
+        for k in np.flatnonzero(d < self._detection).tolist():
+            d[k] = compute(geom, gdata, k).min_distance
+        if run is not None:
+            self._seen[run] = (q.copy(), d)
+        return d.tolist()
 
-    def _evaluate(
-        self,
-        q: Array,
-        exact: bool,
-        A: Array | None,
-        c: Array | None,
-        run: tuple[int, int] | None = None,
+    def _rows(
+        self, q: Array, A: Array, c: Array, run: tuple[int, int] | None = None
     ) -> list[float]:
-        pin = self._pin
-        gdata, geom = self.gdata, self.geom
-        if exact or A is not None:
-            # every pair in one call: near contact (where rows are asked for) most pairs are
-            # within the broad phase's reach, and one C++ pass costs less than a call each
-            pin.computeDistances(self.model, self.data, geom, gdata, q)
-            d = np.array([r.min_distance for r in gdata.distanceResults])
-        else:
-            self._place(q)
-            d = self._lower_bounds()
-            compute = pin.computeDistance
-            for k in np.flatnonzero(d < self._detection).tolist():
-                d[k] = compute(geom, gdata, k).min_distance
-        if A is None or c is None:
-            return d.tolist()
-        # the rows, -J_d = n' J_A(p_A) - n' J_B(p_B) with n' J_X(p) = [n; p x n]' J_X: every
-        # joint's world Jacobian is data.J's columns of the joints that carry it
+        """:meth:`rows_into`. The broad phase, coal's narrow phase on the pairs it keeps (one
+        call each: reading a result back from a call on all pairs costs as much as computing
+        it), then the rows' algebra in a few numpy calls over all rows at once: on ~12 rows
+        each numpy call costs more than its arithmetic (:meth:`_side_rows`, :func:`_carry`)."""
+        H = self._place(q, jacobians=True)
+        d = self._bounds(q, H, None if run is None else run[0])
+        compute, geom, gdata = self._pin.computeDistance, self.geom, self.gdata
+        detection, row_of = self._detection_l, self._row_of
+        rows: list[int] = []
+        witness: list[Array] = []  # per row n, p_A, p_B (world), homogeneous
+        for k in np.flatnonzero(d < self._detection).tolist():
+            res = compute(geom, gdata, k)
+            x = d[k] = res.min_distance
+            if x < detection[k] and row_of[k] >= 0:
+                rows.append(row_of[k])
+                witness += (res.normal, _ZERO, res.getNearestPoint1(), _ONE)
+                witness += (res.getNearestPoint2(), _ONE)
+        if run is not None:
+            self._seen[run[0]] = (q.copy(), d)
         n = len(self.checks)
         np.multiply(self._gain, d[self._row_pair] - self._margin, out=c[:n])
         A[:] = 0.0
-        # a row for each pair within detection (coal's distance); the others' always hold
-        rows = np.flatnonzero(d[self._row_pair] < self._detection[self._row_pair])
         c[n:] = 1.0  # the rows of the step before's witness points: 0 <= 1 unless made below
-        if not len(rows):
+        if not rows:
             if run is not None:
                 self._last.pop(run[0], None)
             return d.tolist()
-        results = gdata.distanceResults
-        k_rows = self._row_pair[rows]
-        # per row: n, p_A, p_B (world); one read of coal's result each
-        W = np.empty((len(rows), 3, 3))
-        for i, k in enumerate(k_rows.tolist()):
-            res = results[k]
-            W[i] = (res.normal, res.getNearestPoint1(), res.getNearestPoint2())
-        normal, pa, pb = W[:, 0], W[:, 1], W[:, 2]
-        pin.computeJointJacobians(self.model, self.data, q)
+        r = np.array(rows, dtype=np.intp)
+        V = np.concatenate(witness).reshape(-1, 3, 4).transpose(1, 0, 2)  # (3, rows, 4)
         J = self.data.J
-        A[rows] = self._side_rows(normal, pa, pb, J, rows)
         if run is None:
+            A[r] = self._side_rows(V[..., :3], J, r)
             return d.tolist()
-        # the witness points and normals in their joints' frames, for the run's next step;
-        # the step before's, carried by their bodies to q, give the second rows
-        oMi = self.data.oMi
-        H = np.array([oMi[j].homogeneous for j in self._carriers])
-        Ha, Hb = H[self._carrier_a[rows]], H[self._carrier_b[rows]]
-        Ra, ta, Rb, tb = Ha[:, :3, :3], Ha[:, :3, 3], Hb[:, :3, :3], Hb[:, :3, 3]
-        local = np.empty_like(W)  # R' n, R_A' (p_A - t_A), R_B' (p_B - t_B)
-        np.einsum("rji,rj->ri", Ra, normal, out=local[:, 0])
-        np.einsum("rji,rj->ri", Ra, pa - ta, out=local[:, 1])
-        np.einsum("rji,rj->ri", Rb, pb - tb, out=local[:, 2])
-        k_before, pos, old = self._last.get(run[0], (None, None, None))
-        where = np.full(len(d), -1, dtype=np.intp)
-        where[k_rows] = np.arange(len(rows))
-        self._last[run[0]] = (run[1], where, local)
-        if pos is None or old is None or k_before != run[1] - 1:
+        # the step before's normals and points (world) carried by their bodies to q, by each
+        # joint's motion since then, H H'^-1 (phi = n' (p_B - p_A) <= |p_B - p_A|)
+        step_before, place, old, H_before = self._last.get(run[0], (None, {}, None, None))
+        self._last[run[0]] = (run[1], {x: i for i, x in enumerate(rows)}, V, H)
+        if step_before != run[1] - 1 or old is None or H_before is None:
+            A[r] = self._side_rows(V[..., :3], J, r)
             return d.tolist()
-        at = pos[k_rows]  # each row's place in the step before's, -1: none
-        h = np.flatnonzero(at >= 0)
-        if not len(h):
+        at = [place.get(x, -1) for x in rows]
+        h = [i for i, x in enumerate(at) if x >= 0]
+        if not h:
+            A[r] = self._side_rows(V[..., :3], J, r)
             return d.tolist()
-        was = old[at[h]]
-        # phi = n' (p_B - p_A) <= |p_B - p_A|: the step before's points, carried to q
-        na = np.einsum("rij,rj->ri", Ra[h], was[:, 0])
-        qa = np.einsum("rij,rj->ri", Ra[h], was[:, 1]) + ta[h]
-        qb = np.einsum("rij,rj->ri", Rb[h], was[:, 2]) + tb[h]
-        phi = np.einsum("ri,ri->r", na, qb - qa)
-        r2 = rows[h]
-        A[n + r2] = self._side_rows(na, qa, qb, J, r2)
+        r2 = r[h]
+        moved = np.matmul(H, np.linalg.inv(H_before))[:, :3]
+        Q = _carry(moved, old[:, [at[i] for i in h]], self._carrier_w[:, r2])
+        phi = np.einsum("ri,ri->r", Q[0], Q[2] - Q[1])
+        both = np.concatenate((V[..., :3], Q), axis=1)
+        A[np.concatenate((r, n + r2))] = self._side_rows(both, J, np.concatenate((r, r2)))
         c[n + r2] = self._gain[r2] * (phi - self._margin[r2])
         return d.tolist()
 
-    def _side_rows(self, n: Array, pa: Array, pb: Array, J: Array, rows: NDArray[np.intp]) -> Array:
-        """``-J_d = n' J_A(p_A) - n' J_B(p_B)`` of ``rows`` (normals and points ``(r, 3)``),
-        ``n' J_X(p) = [n; p x n]' J_X``, every joint's world Jacobian ``data.J``'s columns of
-        the joints that carry it."""
-        # p x n by the Levi-Civita symbol: one einsum, where np.cross costs ten numpy calls
-        wa = np.concatenate((n, np.einsum("ijk,rj,rk->ri", _LEVI_CIVITA, pa, n)), axis=1)
-        wb = np.concatenate((n, np.einsum("ijk,rj,rk->ri", _LEVI_CIVITA, pb, n)), axis=1)
-        return np.dot(wa, J) * self._mask_a[rows] - np.dot(wb, J) * self._mask_b[rows]
+    def _side_rows(self, P: Array, J: Array, rows: NDArray[np.intp]) -> Array:
+        """``-J_d = n' J_A(p_A) - n' J_B(p_B)`` of ``rows`` (``P (3, m, 3)``: normals, points
+        ``p_A``, ``p_B``), ``n' J_X(p) = n' J_lin + (p x n)' J_ang`` with every joint's world
+        Jacobian ``data.J``'s columns of the joints that carry ``X``; ``p x n = vec(p n')
+        E`` (:data:`_CROSS`): three matrix products for all rows and both sides."""
+        normal, m = P[0], len(rows)
+        along = np.dot(normal, J[:3])
+        outer = (P[1:, :, :, None] * normal[:, None, :]).reshape(2 * m, 9)
+        turn = np.dot(outer, np.dot(_CROSS, J[3:])).reshape(2, m, -1)
+        sides = (along + turn) * self._masks[:, rows]
+        return sides[0] - sides[1]
 
     @property
     def n_rows(self) -> int:
@@ -498,7 +535,7 @@ class GeometryRows:
         from step to step, and a row at one corner lets the other approach (the distance of
         polytopes is not differentiable there): the two rows hold both corners. Without
         ``run`` (or at a pair's first step within detection) these rows are ``0 <= 1``."""
-        return self._evaluate(q, False, A, c, run)
+        return self._rows(q, A, c, run)
 
     def bounds(self, d: list[float]) -> list[tuple[float, float, float]]:
         """:meth:`ObstacleRows.bounds` of these rows, one triple per gain: ``R / eta speed + R

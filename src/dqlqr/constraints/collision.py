@@ -422,10 +422,10 @@ class GeometryRows:
         the pair's speed bound, as :meth:`bounds` uses it): near contact the spheres of the
         Panda's long links keep two thirds of its pairs, this one the few within reach."""
         D = np.dot(H[:, :3].transpose(1, 0, 2).reshape(3, -1), self._centre_diff)
-        d = np.sqrt(np.einsum("ij,ij->j", D, D)) - self._rsum
+        d = np.sqrt(np.add.reduce(D * D, 0)) - self._rsum
         seen = self._seen.get(run) if run is not None else None
         if seen is not None:
-            moved = np.abs(self._pin.difference(self.model, seen[0], q)).sum()
+            moved = sum(map(abs, self._pin.difference(self.model, seen[0], q).tolist()))
             # fmax: an unbounded pair (R inf) that did not move gives nan, and keeps the spheres'
             np.fmax(d, seen[1] - self._top * moved, out=d)
         return d
@@ -496,9 +496,12 @@ class GeometryRows:
             A[r] = self._side_rows(V[..., :3], J, r)
             return d.tolist()
         r2 = r[h]
-        moved = np.matmul(H, np.linalg.inv(H_before))[:, :3]
+        # H H'^-1 = [R R'^T, t - R R'^T t'] (np.linalg.inv costs ten times these four)
+        turned = np.matmul(H[:, :3, :3], H_before[:, :3, :3].transpose(0, 2, 1))
+        shift = H[:, :3, 3:] - np.matmul(turned, H_before[:, :3, 3:])
+        moved = np.concatenate((turned, shift), axis=2)
         Q = _carry(moved, old[:, [at[i] for i in h]], self._carrier_w[:, r2])
-        phi = np.einsum("ri,ri->r", Q[0], Q[2] - Q[1])
+        phi = np.add.reduce(Q[0] * (Q[2] - Q[1]), 1)
         both = np.concatenate((V[..., :3], Q), axis=1)
         A[np.concatenate((r, n + r2))] = self._side_rows(both, J, np.concatenate((r, r2)))
         c[n + r2] = self._gain[r2] * (phi - self._margin[r2])

@@ -303,10 +303,11 @@ class ObstacleRows:
         i = self.pairs[j][0]
         return list(self.obstacles[i].gradient(np.array(p)))
 
-    def distances(self, q: Array, exact: bool = False) -> list[float]:
+    def distances(self, q: Array, exact: bool = False, run: int | None = None) -> list[float]:
         """The signed distance of every pair at ``q`` (Pinocchio's forward kinematics, then
         floats: a few pairs cost less as Python floats than as numpy calls). coal's pairs
-        beyond their ``detection`` give the broad phase's lower bound unless ``exact``
+        beyond their ``detection`` give the broad phase's lower bound unless ``exact``; ``run``:
+        the closed loop's run, whose last evaluation the broad phase bounds these from
         (:meth:`~dqlqr.constraints.collision.GeometryRows.distances`)."""
         out: list[float] = []
         if self._n0:
@@ -318,7 +319,7 @@ class ObstacleRows:
             ]
             out = self._distances(points)
         if self.geometry is not None:
-            out += self.geometry.distances(q, exact)
+            out += self.geometry.distances(q, exact, run)
         return out
 
     def bounds(self, d: list[float]) -> list[tuple[float, float, float]]:

@@ -395,7 +395,7 @@ class ConstraintStage:
         if self.avoids:
             assert self.obstacles is not None
             if hold:
-                d = self.obstacles.distances(q)
+                d = self.obstacles.distances(q, run=i)
                 if not self.obstacles.surely_hold(d, speed):  # not settled: the exact rows
                     self.obstacles.rows_into(q, A, c, run=(i, k))
                     hold = not (A.dot(x0) > c).any()

@@ -56,13 +56,16 @@ DEFAULT_DETECTION = 0.05
 #: m between nearby configurations, which shows as 4% in a finite difference of 1e-5 rad; at
 #: 1e-9 the rows match the differences to 1e-7, at 6% more time.
 GJK_TOLERANCE = 1e-9
+#: How far (m) a run's pairs may have come closer since its last evaluation, by the speed
+#: bound, for :meth:`GeometryRows.rows_into`'s broad phase to bound them from that one alone.
+LAZY_SLACK = 0.02
 
 
 #: The Levi-Civita symbol: ``(a x b)_i = eps_ijk a_j b_k``.
 _LEVI_CIVITA = np.zeros((3, 3, 3))
 _LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
 _LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
-_ZERO, _ONE = np.zeros(1), np.ones(1)
+_ZERO, _ONE, _EYE = np.zeros(1), np.ones(1), np.eye(4)  # _EYE: the world's placement
 #: ``p x n = vec(p n') E``: the cross product as one matrix product of the outer product
 #: (``vec(p n')_{3j+k} = p_j n_k``), so ``(p x n)' J_ang = vec(p n') (E J_ang)``.
 _CROSS = _LEVI_CIVITA.transpose(1, 2, 0).reshape(9, 3)
@@ -70,11 +73,8 @@ _CROSS = _LEVI_CIVITA.transpose(1, 2, 0).reshape(9, 3)
 
 def _carry(M: Array, V: Array, carriers: NDArray[np.intp]) -> Array:
     """``M[carriers[i]] V[i]`` for every vector ``i`` (``M (c, 3, 4)`` affine maps, ``V (...,
-    4)`` homogeneous vectors, ``carriers`` of ``V``'s leading shape): one matrix product of
-    every map with every vector, then the products asked for picked out."""
-    flat = V.reshape(-1, 4)
-    every = np.dot(M.reshape(-1, 4), flat.T).reshape(len(M), 3, len(flat))
-    return every[carriers.reshape(-1), :, np.arange(len(flat))].reshape(*V.shape[:-1], 3)
+    4)`` homogeneous vectors, ``carriers`` of ``V``'s leading shape), in one ``matmul``."""
+    return np.matmul(M[carriers], V[..., None])[..., 0]
 
 
 class CollisionWarning(UserWarning):
@@ -340,6 +340,7 @@ class GeometryRows:
                 r[joint.idx_v : joint.idx_v + joint.nv] = 0.0
             tops.append(float(r.max()) if len(r) else 0.0)
         self._top = np.array(tops)
+        self._top_max = max(tops, default=0.0)  # inf: never lazy (_bounds)
         self.checks = [(k, params[k][0], params[k][1], tops[k]) for k in self.avoided.tolist()]
         self._ia = np.array([a for a, _ in pair_geoms], dtype=np.intp)
         self._ib = np.array([b for _, b in pair_geoms], dtype=np.intp)
@@ -396,6 +397,7 @@ class GeometryRows:
         for r, k in enumerate(self._row_pair.tolist()):
             row_of[k] = r
         self._row_of = row_of
+        self._all_rows = self._row_pair.tolist() == list(range(len(pair_geoms)))
 
     @property
     def n_pairs(self) -> int:
@@ -412,20 +414,25 @@ class GeometryRows:
             pin.forwardKinematics(self.model, self.data, q)
         pin.updateGeometryPlacements(self.model, self.data, self.geom, self.gdata)
         oMi = self.data.oMi
-        return np.array([oMi[j].homogeneous for j in self._carriers])
+        return np.array([oMi[j].homogeneous if j else _EYE for j in self._carriers])
 
-    def _bounds(self, q: Array, H: Array, run: int | None) -> Array:
+    def _bounds(self, q: Array, H: Array, run: int | None, lazy: bool = False) -> Array:
         """The broad phase: per pair a lower bound of its distance at ``q``, the larger of
         ``|c_A - c_B| - rho_A - rho_B`` (the bounding spheres carried by their joints'
         placements ``H``, :meth:`_place`; one matrix product for all pairs) and, for a run
         evaluated before (at ``q'``, distances or bounds ``d'``), ``d' - R |q - q'|_1`` (``R``
         the pair's speed bound, as :meth:`bounds` uses it): near contact the spheres of the
-        Panda's long links keep two thirds of its pairs, this one the few within reach."""
-        D = np.dot(H[:, :3].transpose(1, 0, 2).reshape(3, -1), self._centre_diff)
-        d = np.sqrt(np.add.reduce(D * D, 0)) - self._rsum
+        Panda's long links keep two thirds of its pairs, this one the few within reach.
+        ``lazy``: the second bound alone while it is within :data:`LAZY_SLACK` of ``d'`` (the
+        pairs whose bound falls within detection get coal's distance, which renews it)."""
         seen = self._seen.get(run) if run is not None else None
         if seen is not None:
             moved = sum(map(abs, self._pin.difference(self.model, seen[0], q).tolist()))
+            if lazy and moved * self._top_max <= LAZY_SLACK:
+                return seen[1] - self._top * moved
+        D = np.dot(H[:, :3].transpose(1, 0, 2).reshape(3, -1), self._centre_diff)
+        d = np.sqrt(np.add.reduce(D * D, 0)) - self._rsum
+        if seen is not None:
             # fmax: an unbounded pair (R inf) that did not move gives nan, and keeps the spheres'
             np.fmax(d, seen[1] - self._top * moved, out=d)
         return d
@@ -455,22 +462,28 @@ class GeometryRows:
         it), then the rows' algebra in a few numpy calls over all rows at once: on ~12 rows
         each numpy call costs more than its arithmetic (:meth:`_side_rows`, :func:`_carry`)."""
         H = self._place(q, jacobians=True)
-        d = self._bounds(q, H, None if run is None else run[0])
+        d = self._bounds(q, H, None if run is None else run[0], lazy=True)
         compute, geom, gdata = self._pin.computeDistance, self.geom, self.gdata
         detection, row_of = self._detection_l, self._row_of
         rows: list[int] = []
         witness: list[Array] = []  # per row n, p_A, p_B (world), homogeneous
-        for k in np.flatnonzero(d < self._detection).tolist():
+        near = (d < self._detection).nonzero()[0].tolist()
+        exact = []
+        for k in near:
             res = compute(geom, gdata, k)
-            x = d[k] = res.min_distance
+            x = res.min_distance
+            exact.append(x)
             if x < detection[k] and row_of[k] >= 0:
                 rows.append(row_of[k])
                 witness += (res.normal, _ZERO, res.getNearestPoint1(), _ONE)
                 witness += (res.getNearestPoint2(), _ONE)
+        d[near] = exact
         if run is not None:
             self._seen[run[0]] = (q.copy(), d)
         n = len(self.checks)
-        np.multiply(self._gain, d[self._row_pair] - self._margin, out=c[:n])
+        np.multiply(
+            self._gain, (d if self._all_rows else d[self._row_pair]) - self._margin, out=c[:n]
+        )
         A[:] = 0.0
         c[n:] = 1.0  # the rows of the step before's witness points: 0 <= 1 unless made below
         if not rows:

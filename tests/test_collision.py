@@ -572,3 +572,31 @@ def test_planes_spheres_and_coal_pairs_stack_in_one_set_of_rows(arms) -> None:
     assert names.count("self-collision") == len(arm.pairs) and names.count("box") == len(
         arm.objects
     )
+
+
+def test_broad_phase_from_the_run_before_bounds_from_below(arms) -> None:
+    """With ``run``, the broad phase bounds each pair from the run's last evaluation too
+    (``d' - R |q - q'|_1``): along a walk of small and large steps, the distances stay lower
+    bounds of coal's, are coal's within detection, and the rows of this step's witness points
+    are those made without the run's history."""
+    robot, arm = arms["panda"]
+    sc = SelfCollision(name="self", margin=MARGIN, arm_model=arm)
+    walked, fresh = ObstacleRows(robot, (sc,)), ObstacleRows(robot, (sc,))
+    n = len(arm.pairs)
+    A, c = np.zeros((walked.n_rows, robot.nv)), np.zeros(walked.n_rows)
+    A1, c1 = np.zeros_like(A), np.zeros_like(c)
+    rng = np.random.default_rng(9)
+    q = np.asarray(robot.home) + 0.5 * rng.standard_normal(robot.nv)
+    rows = 0
+    for k in range(60):
+        q = q + (0.3 if k % 10 == 0 else 0.003) * rng.standard_normal(robot.nv)
+        exact = np.array(arm.pair_distances(q))
+        near = exact < 0.05
+        for d in (walked.distances(q, run=0), walked.rows_into(q, A, c, run=(0, k))):
+            d = np.array(d)
+            assert np.all(d <= exact + 1e-9)
+            np.testing.assert_allclose(d[near], exact[near], atol=1e-9)
+        fresh.rows_into(q, A1, c1)
+        np.testing.assert_allclose(A[:n], A1[:n], atol=1e-12)
+        rows += int(np.count_nonzero(A[:n].any(axis=1)))
+    assert rows > 20

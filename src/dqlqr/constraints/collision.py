@@ -28,10 +28,15 @@ obstacle (:class:`~dqlqr.constraints.obstacles.Box`, ...) is a geometry of the w
 
 **Broad phase.** Each geometry has a bounding sphere (centre and radius of coal's local AABB),
 carried by the geometry's placement; ``|c_A - c_B| - rho_A - rho_B`` is a lower bound of the
-pair's distance. A pair whose bound is at least ``detection`` gets no narrow phase and a row
-that always holds (``0 <= eta (d_lb - margin)``); only the pairs that may be within
-``detection`` go to coal, and only those coal finds within it get a row of its witness points
-(the others' rows are ``0 <= eta (d - margin)``, as mink's and placo's detection distance).
+pair's distance. In a closed loop's run (``run``) the last evaluation bounds it too: ``d(q) >=
+d(q') - R |q - q'|_1``, ``R`` the pair's speed bound (:meth:`GeometryRows.bounds`); near
+contact the spheres of the Panda's long links keep about 28 of its 44 pairs, this bound about
+15 (11 within detection). A pair whose bound is at least ``detection`` gets no narrow phase and
+a row that always holds (``0 <= eta (d_lb - margin)``); only the pairs that may be within
+``detection`` go to coal (one ``computeDistance`` each: reading a result back from one call on
+every pair costs about as much as computing it), and only those coal finds within it get a row
+of its witness points (the others' rows are ``0 <= eta (d - margin)``, as mink's and placo's
+detection distance).
 """
 
 from __future__ import annotations

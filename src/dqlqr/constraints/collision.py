@@ -397,11 +397,15 @@ class GeometryRows:
         self._carrier_w = np.array([carrier_a, carrier_a, carrier_b], dtype=np.intp)
         # per pair (plain lists: read once per pair in rows_into's loop) its detection and
         # its row (-1: not avoided)
-        self._detection_l = self._detection.tolist()
         row_of = [-1] * len(pair_geoms)
         for r, k in enumerate(self._row_pair.tolist()):
             row_of[k] = r
         self._row_of = row_of
+        # per pair the distance under which it gets a row: its detection, -inf if not avoided
+        self._within = [
+            x if i >= 0 else -math.inf
+            for x, i in zip(self._detection.tolist(), row_of, strict=True)
+        ]
         self._all_rows = self._row_pair.tolist() == list(range(len(pair_geoms)))
 
     @property
@@ -469,7 +473,7 @@ class GeometryRows:
         H = self._place(q, jacobians=True)
         d = self._bounds(q, H, None if run is None else run[0], lazy=True)
         compute, geom, gdata = self._pin.computeDistance, self.geom, self.gdata
-        detection, row_of = self._detection_l, self._row_of
+        within, row_of = self._within, self._row_of
         rows: list[int] = []
         witness: list[Array] = []  # per row n, p_A, p_B (world), homogeneous
         near = (d < self._detection).nonzero()[0].tolist()
@@ -478,10 +482,10 @@ class GeometryRows:
             res = compute(geom, gdata, k)
             x = res.min_distance
             exact.append(x)
-            if x < detection[k] and row_of[k] >= 0:
+            if x < within[k]:
                 rows.append(row_of[k])
-                witness += (res.normal, _ZERO, res.getNearestPoint1(), _ONE)
-                witness += (res.getNearestPoint2(), _ONE)
+                p_a, p_b = res.getNearestPoint1(), res.getNearestPoint2()
+                witness += (res.normal, _ZERO, p_a, _ONE, p_b, _ONE)
         d[near] = exact
         if run is not None:
             self._seen[run[0]] = (q.copy(), d)

@@ -166,9 +166,7 @@ def built_html(page: Path) -> str:
         "output_encoding": "unicode",
     }
     text = page.read_text(encoding="utf-8")
-    return str(
-        publish_string(text, parser=Parser(), writer_name="html5", settings_overrides=settings)
-    )
+    return str(publish_string(text, parser=Parser(), writer="html5", settings_overrides=settings))
 
 
 def html_tables(html: str) -> list[list[list[str]]]:

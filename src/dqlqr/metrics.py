@@ -63,7 +63,14 @@ def metrics(trace: Any) -> dict[str, float]:
     else:  # a live run's own times: each sample weighs the interval it starts
         error, velocity = float(np.dot(e[:-1], dt)), float(np.dot(u[:-1], dt))
         variation = float(np.dot(np.abs(np.diff(u[:-1])), dt[1:]))
-        peak_rate = float(np.max(jumps / np.concatenate(([tau], dt[:-1]))))
+        # a command's rate over the arm's time since the sample before; where the arm's time
+        # did not move (an arm that got no new state in a period, ROS 2's), over the loop's
+        # period: the command still changed a period after the one before
+        clock = (getattr(trace, "meta", None) or {}).get("clock") or {}
+        period = 1.0 / float(clock["rate"]) if clock.get("rate") else tau
+        spans = np.concatenate(([period], dt[:-1]))
+        spans[spans <= 0.0] = period
+        peak_rate = float(np.max(jumps / spans))
     out = {
         "error": error,
         "velocity": velocity,
